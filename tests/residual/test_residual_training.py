@@ -16,7 +16,6 @@ import pytest
 
 from wbm.residual.config import TERM_NAMES, sharpa_residual_config
 from wbm.residual.train import RunConfig, read_csv_rows, residual_ppo_config, train_variants, variant_grid
-from wbm.rl.config import NetworkConfig
 
 from residual_data import BOX_LIFT
 
@@ -24,9 +23,8 @@ from residual_data import BOX_LIFT
 def _run(out, iterations: int) -> RunConfig:
     return RunConfig(
         task=sharpa_residual_config(str(BOX_LIFT)),
-        ppo=residual_ppo_config(
-            2, 4, num_minibatches=2, num_epochs=1, network=NetworkConfig(actor_hidden=(32,), critic_hidden=(32,), init_std=0.5)
-        ),
+        # The default network (512-256-128): its vmapped init froze the 2-core CPU before the fix in wbm.rl.networks.
+        ppo=residual_ppo_config(2, 4, num_minibatches=2, num_epochs=1),
         variants=variant_grid(["cws", "none"], [0]),
         out=str(out),
         max_iterations=iterations,
@@ -127,3 +125,29 @@ def test_bundle_round_trip(trained, tmp_path):
         assert ckpt is not None and ckpt.name == "iter_00000003"
         assert load_policy(ckpt).obs_size == 551
         assert (restored / name / "progress.csv").read_text() == (out / name / "progress.csv").read_text()
+
+
+def test_sigterm_during_training_saves_a_checkpoint_and_the_run_resumes(box_env, tmp_path):
+    """A scheduler's SIGTERM (or Ctrl-C) mid-run: the runs stop with a checkpoint of the last iteration, no
+    results are written, and the same command continues from there (the compiled programs are the fixture's)."""
+    import os
+    import signal
+
+    from wbm.residual.train import Console
+    from wbm.rl.checkpoint import latest_checkpoint
+
+    class TerminateAfterTheThroughputLine(Console):
+        def print(self, text: str) -> None:
+            super().print(text)
+            if "s per iteration" in text:  # printed once, after the second iteration
+                os.kill(os.getpid(), signal.SIGTERM)
+
+    with pytest.raises(KeyboardInterrupt):
+        train_variants(_run(tmp_path, 50), env=box_env, console=TerminateAfterTheThroughputLine())
+    for name in ("cws_s0", "none_s0"):
+        assert latest_checkpoint(tmp_path / name / "checkpoints").name == "iter_00000002"
+        assert [int(r["iteration"]) for r in read_csv_rows(tmp_path / name / "progress.csv")] == [1, 2]
+    assert not (tmp_path / "results.json").exists()
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is the run's alone
+    resumed = train_variants(_run(tmp_path, 3), env=box_env)
+    assert resumed["resumed"] and resumed["iterations"] == 3

@@ -122,3 +122,15 @@ def test_damaged_checkpoints_give_clear_errors(runs, tmp_path):
         load_checkpoint(bad)
     with pytest.raises(CheckpointError, match="neither a checkpoint"):
         load_checkpoint(tmp_path / "nothing_here")
+
+
+def test_checkpoint_seconds_writes_a_checkpoint_once_the_interval_has_passed(tmp_path):
+    """A GPU installment checkpoints by the clock: with an interval of 0 s every iteration is saved,
+    although `checkpoint_every` alone would save only at the end."""
+    env = PointMass()
+    train_loop(CONFIG, env, jax.random.PRNGKey(0), 3, None, tmp_path / "clock", checkpoint_every=100,
+               keep_checkpoints=0, checkpoint_seconds=0.0)
+    train_loop(CONFIG, env, jax.random.PRNGKey(0), 3, None, tmp_path / "count", checkpoint_every=100, keep_checkpoints=0)
+    saved = lambda d: sorted(p.name for p in (tmp_path / d).iterdir())  # noqa: E731
+    assert saved("clock") == ["iter_00000001", "iter_00000002", "iter_00000003"]
+    assert saved("count") == ["iter_00000003"]

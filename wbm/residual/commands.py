@@ -161,6 +161,8 @@ class TrainResidual:
             train_variants(run)
         except ValueError as e:  # config and file errors name the field; no traceback needed
             raise SystemExit(f"wbm train residual: {e}") from None
+        except KeyboardInterrupt:  # train_variants said what it kept (a checkpoint, or nothing)
+            raise SystemExit(130) from None
         if self.bundle_dir is not None:
             from wbm.residual.train import export_bundle
 

@@ -32,11 +32,15 @@ Either way `train_variants` drives it from the host:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import math
 import os
 import pathlib
+import shutil
+import signal
+import threading
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -369,6 +373,34 @@ def _compile_eval(env: SharpaResidualEnv, config: PPOConfig, run: RunConfig, sha
     return compiled, time.monotonic() - t
 
 
+@contextlib.contextmanager
+def _interrupts_as_keyboard_interrupt():
+    """SIGTERM (a scheduler's or `timeout`'s stop) behaves as Ctrl-C inside the block (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def raise_interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, raise_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _wait_interruptibly(future, poll_s: float = 0.2):
+    """`future.result()`, waking up every `poll_s` so that a signal raises here instead of after the wait."""
+    import concurrent.futures
+
+    while True:
+        try:
+            return future.result(timeout=poll_s)
+        except concurrent.futures.TimeoutError:
+            continue
+
+
 def _ts_without_envs(ts: TrainState) -> TrainState:
     return dataclasses.replace(ts, envs=None)
 
@@ -428,9 +460,10 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
     t0 = time.monotonic()
     console = console or Console()
     out = pathlib.Path(run.out)
-    out.mkdir(parents=True, exist_ok=True)
     if not run.variants:
         raise ValueError("train_variants: no variants")
+    created_out = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
     env = SharpaResidualEnv(run.task) if env is None else env
     V = len(run.variants)
     cfg = run.ppo
@@ -462,23 +495,41 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
         f"obs {obs_sizes}, actions {ACTION_SIZE}, {env.num_frames} reference frames, device {jax.devices()[0].device_kind}"
     )
 
-    # Compile the iteration (and the evaluation) in threads while the main thread compiles and runs the
-    # init: XLA compiles release the GIL, so on a multi-core host the three overlap.
+    # Compile the iteration (and the evaluation) in threads while a third one compiles and runs the init: XLA
+    # compiles release the GIL, so on a multi-core host the three overlap. The main thread only waits, so
+    # that Ctrl-C (or SIGTERM) during the minutes of compilation ends the run at once with nothing written.
     from concurrent.futures import ThreadPoolExecutor
 
     t_compile = time.monotonic()
-    shapes = trainer.state_shapes(keys, curricula)
-    pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="compile")
-    iter_future = pool.submit(trainer.compile_iterate, shapes)
-    eval_future = None
-    if run.final_eval or run.eval_minutes is not None:
-        eval_future = pool.submit(_compile_eval, env, cfg, run, shapes, V)
+    console.print(
+        f"compiling the training step{' and the evaluation' if run.final_eval or run.eval_minutes is not None else ''} "
+        f"(minutes for MJX on a CPU; Ctrl-C stops with nothing written)..."
+    )
+    pool = ThreadPoolExecutor(max_workers=3, thread_name_prefix="compile")
+
+    def setup():
+        shapes = trainer.state_shapes(keys, curricula)
+        iter_future = pool.submit(trainer.compile_iterate, shapes)
+        eval_future = None
+        if run.final_eval or run.eval_minutes is not None:
+            eval_future = pool.submit(_compile_eval, env, cfg, run, shapes, V)
+        ts = _load_variants(run, trainer, keys, curricula, obs_sizes) if run.resume else None
+        resumed = ts is not None
+        if ts is None:
+            ts = jax.block_until_ready(trainer.init(keys, curricula))
+        iter_future.result()
+        return ts, resumed, eval_future
+
+    with _interrupts_as_keyboard_interrupt():
+        try:
+            ts, resumed, eval_future = _wait_interruptibly(pool.submit(setup))
+        except KeyboardInterrupt:
+            if created_out:
+                shutil.rmtree(out, ignore_errors=True)
+            console.print("[yellow]interrupted while compiling: nothing was written[/yellow]")
+            # The compiling threads cannot be cancelled (XLA holds them in C++) and would keep the process alive.
+            os._exit(130)
     pool.shutdown(wait=False)
-    ts = _load_variants(run, trainer, keys, curricula, obs_sizes) if run.resume else None
-    resumed = ts is not None
-    if ts is None:
-        ts = trainer.init(keys, curricula)
-    iter_future.result()
     plan = float(np.asarray(ts.curriculum["plan_env_steps"])[0])
     if fixed_plan is not None:
         plan = float(fixed_plan)
@@ -527,68 +578,84 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
             row["time/elapsed_s"] = now - t0
             loggers[v](it * steps_per_iter, row)
 
-    try:
-        while True:
-            if planned_iters is not None and iteration >= planned_iters:
-                break
-            if deadline is not None and time.monotonic() >= deadline:
-                console.print("[yellow]wall-clock budget reached[/yellow]")
-                break
-            t_call = time.monotonic()
-            ts, metrics = trainer.iterate(ts)
+    interrupted = False
+    with _interrupts_as_keyboard_interrupt():
+        try:
+            while True:
+                if planned_iters is not None and iteration >= planned_iters:
+                    break
+                if deadline is not None and time.monotonic() >= deadline:
+                    console.print("[yellow]wall-clock budget reached[/yellow]")
+                    break
+                t_call = time.monotonic()
+                ts, metrics = trainer.iterate(ts)
+                if pending is not None:
+                    log(pending)
+                pending = (metrics, iteration + 1)
+                iteration += 1
+                if timing["compile_s"] == 0.0:
+                    jax.block_until_ready(metrics)
+                    timing["compile_s"] = time.monotonic() - t_compile
+                    console.print(f"compiled and ran the first iteration in {timing['compile_s']:.0f} s")
+                elif iter_time is None:
+                    jax.block_until_ready(metrics)
+                    iter_time = time.monotonic() - t_call
+                    if planned_iters is None:
+                        left = deadline - time.monotonic()
+                        n_evals = 0 if run.eval_minutes is None else int(left / 60.0 / run.eval_minutes)
+                        left -= n_evals * 5.0 + (30.0 if n_evals else 0.0)  # periodic evaluations (first one compiles)
+                        planned_iters = iteration + max(1, int(0.97 * left / iter_time))
+                        plan = float(planned_iters * steps_per_iter)
+                        ts = _set_plan(ts, plan)
+                        for lg in loggers:
+                            lg.total_env_steps = int(plan)
+                    console.print(
+                        f"{iter_time:.2f} s per iteration = {V * steps_per_iter / iter_time:,.0f} env steps/s "
+                        f"({V} x {cfg.num_envs} envs); plan {planned_iters} iterations = {plan:.3g} env steps per run"
+                    )
+                bar.update(iteration, planned_iters)
+                now = time.monotonic()
+                if now - last_print >= run.print_every_s and pending is not None:
+                    log(pending)
+                    pending = None
+                    console.print(_status(iteration, planned_iters, now - t0, run.variants, loggers))
+                    last_print = now
+                if now - last_ckpt >= 60.0 * run.checkpoint_minutes:
+                    if pending is not None:
+                        log(pending)
+                        pending = None
+                    _save_variants(run, trainer, ts, obs_sizes, metas)
+                    for lg in loggers:
+                        lg.plot()
+                    last_ckpt = time.monotonic()
+                if run.eval_minutes is not None and now - last_eval >= 60.0 * run.eval_minutes and iter_time is not None:
+                    if pending is not None:
+                        log(pending)
+                        pending = None
+                    for v, s in enumerate(evaluate(ts, f"iteration {iteration}")):
+                        loggers[v](iteration * steps_per_iter, {f"eval/{k}": float(x) for k, x in s.items() if isinstance(x, (int, float))})
+                    last_eval = time.monotonic()
             if pending is not None:
                 log(pending)
-            pending = (metrics, iteration + 1)
-            iteration += 1
-            if timing["compile_s"] == 0.0:
-                jax.block_until_ready(metrics)
-                timing["compile_s"] = time.monotonic() - t_compile
-                console.print(f"compiled and ran the first iteration in {timing['compile_s']:.0f} s")
-            elif iter_time is None:
-                jax.block_until_ready(metrics)
-                iter_time = time.monotonic() - t_call
-                if planned_iters is None:
-                    left = deadline - time.monotonic()
-                    n_evals = 0 if run.eval_minutes is None else int(left / 60.0 / run.eval_minutes)
-                    left -= n_evals * 5.0 + (30.0 if n_evals else 0.0)  # periodic evaluations (first one compiles)
-                    planned_iters = iteration + max(1, int(0.97 * left / iter_time))
-                    plan = float(planned_iters * steps_per_iter)
-                    ts = _set_plan(ts, plan)
-                    for lg in loggers:
-                        lg.total_env_steps = int(plan)
-                console.print(
-                    f"{iter_time:.2f} s per iteration = {V * steps_per_iter / iter_time:,.0f} env steps/s "
-                    f"({V} x {cfg.num_envs} envs); plan {planned_iters} iterations = {plan:.3g} env steps per run"
-                )
-            bar.update(iteration, planned_iters)
-            now = time.monotonic()
-            if now - last_print >= run.print_every_s and pending is not None:
-                log(pending)
                 pending = None
-                console.print(_status(iteration, planned_iters, now - t0, run.variants, loggers))
-                last_print = now
-            if now - last_ckpt >= 60.0 * run.checkpoint_minutes:
-                if pending is not None:
-                    log(pending)
-                    pending = None
-                _save_variants(run, trainer, ts, obs_sizes, metas)
-                for lg in loggers:
-                    lg.plot()
-                last_ckpt = time.monotonic()
-            if run.eval_minutes is not None and now - last_eval >= 60.0 * run.eval_minutes and iter_time is not None:
-                if pending is not None:
-                    log(pending)
-                    pending = None
-                for v, s in enumerate(evaluate(ts, f"iteration {iteration}")):
-                    loggers[v](iteration * steps_per_iter, {f"eval/{k}": float(x) for k, x in s.items() if isinstance(x, (int, float))})
-                last_eval = time.monotonic()
-        if pending is not None:
-            log(pending)
-            pending = None
-    finally:
-        bar.close()
+        except KeyboardInterrupt:
+            # `ts` is the state after the last dispatched iteration (each `iterate` returns a whole new state).
+            interrupted = True
+            if pending is not None:
+                log(pending)
+        finally:
+            bar.close()
+        ckpts = _save_variants(run, trainer, ts, obs_sizes, metas)
+    if interrupted:
+        for lg in loggers:
+            lg.close()
+        console.print(
+            f"[yellow]interrupted at iteration {int(np.asarray(ts.iteration)[0])}: checkpoints saved under "
+            f"{out}/*/{RUN_CHECKPOINTS}; "
+            f"run the same command again to resume[/yellow]"
+        )
+        raise KeyboardInterrupt
     timing["train_s"] = time.monotonic() - t0 - timing["eval_s"]
-    ckpts = _save_variants(run, trainer, ts, obs_sizes, metas)
     final = [None] * V
     if run.final_eval:
         final = evaluate(ts, "final")

@@ -66,6 +66,7 @@ def train_loop(
     metadata: Mapping[str, Any] | None = None,
     checkpoint_env_state: bool = True,
     should_stop: Callable[[], bool] | None = None,
+    checkpoint_seconds: float | None = None,
 ) -> TrainState:
     """Trains until `num_iterations` iterations are done (default `config.num_iterations`).
 
@@ -78,7 +79,9 @@ def train_loop(
 
     With `checkpoint_dir`, a checkpoint is written every `checkpoint_every`
     iterations and at the end (the newest `keep_checkpoints` are kept; 0 keeps
-    all). With `resume`, training continues from the newest checkpoint there;
+    all); with `checkpoint_seconds` also whenever that much wall-clock time has
+    passed since the last one (a GPU lease that can end any minute loses at most
+    that much). With `resume`, training continues from the newest checkpoint there;
     the result is bit-for-bit the uninterrupted run's, because the checkpoint
     holds the whole TrainState (params, optimizer, normalizer, envs, PRNG key,
     iteration, lr, curriculum) and chunks restart on the same boundaries
@@ -180,6 +183,7 @@ def train_loop(
 
     pending = None
     saved_at = resumed_at
+    t_saved = time.monotonic()
     while iteration < num_iterations:
         length = min(iterations_per_call - iteration % iterations_per_call, num_iterations - iteration)
         ts, metrics = step(ts, length)
@@ -187,11 +191,15 @@ def train_loop(
             report(pending)
         pending = (metrics, iteration, length)
         iteration += length
-        if checkpoint_dir is not None and (iteration % checkpoint_every == 0 or iteration == num_iterations):
+        due = iteration % checkpoint_every == 0 or iteration == num_iterations
+        if checkpoint_seconds is not None and iteration % iterations_per_call == 0:
+            due = due or time.monotonic() - t_saved >= checkpoint_seconds
+        if checkpoint_dir is not None and due:
             report(pending)
             pending = None
             save(ts)
             saved_at = iteration
+            t_saved = time.monotonic()
         if should_stop is not None and iteration < num_iterations and should_stop():
             break
     if pending is not None:

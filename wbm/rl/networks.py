@@ -8,6 +8,7 @@ batch shape: `x (..., in) -> (..., out)`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Mapping, Sequence
 
@@ -60,6 +61,34 @@ def activation_fn(name: str) -> Callable[[jax.Array], jax.Array]:
         raise ValueError(f"NetworkConfig.activation is {name!r}; expected one of {sorted(ACTIVATIONS)}") from None
 
 
+@functools.lru_cache(maxsize=None)
+def _orthogonal_init(shape: tuple[int, int], scale: float) -> Callable[[jax.Array], jax.Array]:
+    """`key -> (fan_in, fan_out)` orthogonal matrix (QR of a Gaussian), whose batched form (under `jax.vmap`)
+    runs one QR after another instead of one batched QR.
+
+    Why: on the CPU, jaxlib's batched LAPACK QR splits its batch into tasks on XLA's intra-op thread pool
+    (one thread per core) and blocks its pool thread until they finish. When as many batched QRs as there
+    are pool threads run at once (the actor's and critic's layers of `jax.vmap`ped variants on a 2-core
+    machine), every thread waits and none runs a task: `jit(vmap(init))` of two variants with 512-wide
+    layers never returned on the 2-core CPU (`wbm train residual --variants cws,none` froze with CPU time
+    at 0 while the main thread waited in `BlockUntilReady`). Unbatched QRs run inline and cost nothing
+    measurable at init. The values are those of `jax.nn.initializers.orthogonal` for each key.
+    """
+    init = jax.nn.initializers.orthogonal(scale=scale)
+
+    @jax.custom_batching.custom_vmap
+    def orthogonal(key):
+        return init(key, shape, jnp.float32)
+
+    @orthogonal.def_vmap
+    def _one_at_a_time(axis_size, in_batched, key):
+        if not in_batched[0]:
+            return orthogonal(key), False
+        return jax.lax.map(orthogonal, key), True
+
+    return orthogonal
+
+
 def init_mlp(key: jax.Array, sizes: Sequence[int], output_gain: float, hidden_gain: float = HIDDEN_GAIN) -> MLP:
     """Orthogonal weights (gain `hidden_gain`, last layer `output_gain`), zero biases.
 
@@ -69,7 +98,7 @@ def init_mlp(key: jax.Array, sizes: Sequence[int], output_gain: float, hidden_ga
     layers = []
     for i, (k, fan_in, fan_out) in enumerate(zip(keys, sizes[:-1], sizes[1:])):
         gain = output_gain if i == len(sizes) - 2 else hidden_gain
-        w = jax.nn.initializers.orthogonal(scale=gain)(k, (fan_in, fan_out), jnp.float32)
+        w = _orthogonal_init((int(fan_in), int(fan_out)), float(gain))(k)
         layers.append({"w": w, "b": jnp.zeros((fan_out,), jnp.float32)})
     return tuple(layers)
 

@@ -267,6 +267,8 @@ class TrainOptions:
     """Seed of parameters, envs and sampling."""
     checkpoint_every: int = 50
     """Iterations between checkpoints."""
+    checkpoint_minutes: float | None = None
+    """Also checkpoint when this many minutes passed since the last one (GPU installments: 1)."""
     keep_checkpoints: int = 3
     """Newest checkpoints kept (0 keeps all)."""
     iterations_per_call: int = 1

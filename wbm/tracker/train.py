@@ -234,6 +234,7 @@ def train_tracker(
             metadata=metadata,
             checkpoint_env_state=cfg.train.save_env_state,
             should_stop=should_stop,
+            checkpoint_seconds=None if cfg.train.checkpoint_minutes is None else 60.0 * cfg.train.checkpoint_minutes,
         )
     finally:
         logger.close()

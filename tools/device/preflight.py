@@ -1,0 +1,211 @@
+"""Preflight of a GPU device command on this CPU machine: the exact script, tiny sizes, the GPU image's imports.
+
+    python tools/device/preflight.py tools/device/tracker_installment.sh --expect tracker_run.tar
+
+A GPU start is scarce (minutes of a 30-minute lease, often refused), so a command that dies at an import or
+a typo wastes it. The preflight runs the same shell script here with
+
+* `WBM_PREFLIGHT=1` and `DRY_RUN=1` (the scripts shrink env counts, iterations and minutes),
+  `JAX_PLATFORMS=cpu`, `OUT` a scratch folder;
+* the carried wheels checked: `.whl/*.whl` installed together into a scratch target for CPython 3.12 /
+  manylinux x86_64 (the GPU image's interpreter), which catches a missing or doubled wheel; without `.whl`
+  (CI), the package list of `../shared/tools/device-wheels.sh` is read and mapped to modules through the
+  local installs;
+* an import guard: Python runs with `-S` (no site-packages) and sees, besides the standard library and the
+  repository, only a scratch folder of links to the local installs of the GPU image's modules
+  (`DEVICE_IMAGE_MODULES`) and the wheels' modules: placo, pinocchio, viser, example-robot-data,
+  onnxruntime, rich, matplotlib ... are absent here as they are there (an import fails, and
+  `importlib.util.find_spec` answers None, so optional imports take their fallback paths);
+* the G1 URDF from `.g1site/` (built here from the installed example-robot-data when missing), as it travels.
+
+Exit status 0 when the script exits 0 and every `--expect`ed file is under OUT.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata
+import os
+import pathlib
+import re
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+WHEEL_DIR = REPO / ".whl"
+G1SITE = REPO / ".g1site"
+WHEEL_SCRIPT = REPO.parent / "shared" / "tools" / "device-wheels.sh"
+
+# Top-level modules of the GPU image (tools/device/README.md; the workplace's KINDS.md: PyTorch, Triton, JAX with
+# CUDA, CuPy, Python 3.12) and of their own dependencies. Nothing else is there.
+DEVICE_IMAGE_MODULES = frozenset(
+    {
+        "jax", "jaxlib", "jax_plugins", "jax_cuda12_plugin", "jax_cuda12_pjrt", "jax_cuda13_plugin",
+        "jax_cuda13_pjrt", "ml_dtypes", "opt_einsum", "numpy", "scipy",
+        "torch", "torchgen", "functorch", "triton", "cupy", "cupyx", "cupy_backends", "fastrlock", "nvidia",
+        "typing_extensions", "sympy", "mpmath", "networkx", "jinja2", "markupsafe", "fsspec", "filelock",
+        "packaging", "setuptools", "pkg_resources", "_distutils_hack", "pip",
+    }
+)
+# Wheel platform tags of the GPU image (as ../shared/tools/device-wheels.sh downloads them).
+PLATFORMS = ("manylinux_2_28_x86_64", "manylinux_2_27_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64")
+
+
+def _top_level_of_tree(root: pathlib.Path) -> set[str]:
+    """Importable top-level names in an installed site folder."""
+    names = set()
+    for p in root.iterdir():
+        if p.name.endswith((".dist-info", ".data")) or p.name in ("__pycache__", "bin"):
+            continue
+        if p.is_dir():
+            names.add(p.name)
+        elif p.suffix in (".py", ".so", ".pyd"):
+            names.add(p.name.split(".")[0])
+    return names
+
+
+def wheel_modules_from_wheels(wheel_dir: pathlib.Path, scratch: pathlib.Path) -> set[str]:
+    """Install every carried wheel together for CPython 3.12 into `scratch`; its top-level modules."""
+    wheels = sorted(wheel_dir.glob("*.whl"))
+    if not wheels:
+        raise SystemExit(f"preflight: {wheel_dir} holds no wheels; run ../shared/tools/device-wheels.sh")
+    cmd = [sys.executable, "-m", "pip", "install", "-q", "--no-index", "--no-deps", "--no-compile", "--target",
+           str(scratch), "--python-version", "3.12", "--implementation", "cp", "--only-binary=:all:"]
+    for plat in PLATFORMS:
+        cmd += ["--platform", plat]
+    done = subprocess.run(cmd + [str(w) for w in wheels], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"preflight: the wheels in {wheel_dir} do not install together:\n{done.stderr.strip()}")
+    return _top_level_of_tree(scratch)
+
+
+def wheel_package_names(script: pathlib.Path = WHEEL_SCRIPT) -> list[str]:
+    """The `name==version` packages that the wheel script downloads."""
+    if not script.is_file():
+        raise SystemExit(f"preflight: neither {WHEEL_DIR} nor {script} exists; cannot tell what the GPU run carries")
+    return re.findall(r"\b([A-Za-z0-9_.\-]+)==[0-9][A-Za-z0-9.]*", script.read_text())
+
+
+def wheel_modules_from_names(names: list[str]) -> set[str]:
+    """Top-level modules of the named packages, read from their local installs (CI has no `.whl`)."""
+    modules = set()
+    for name in names:
+        try:
+            dist = importlib.metadata.distribution(name)
+        except importlib.metadata.PackageNotFoundError:
+            print(f"preflight: {name} is not installed here; its modules are not allowed", file=sys.stderr)
+            continue
+        top = dist.read_text("top_level.txt")
+        if top:
+            modules |= {line.strip() for line in top.splitlines() if line.strip()}
+            continue
+        for f in dist.files or ():
+            first = f.parts[0]
+            if first.endswith((".dist-info", ".data")) or first in ("..", "__pycache__", "bin"):
+                continue
+            if len(f.parts) > 1 or f.suffix in (".py", ".so"):
+                modules.add(first.split(".")[0])
+    return modules
+
+
+def device_site_view(allowed: set[str], dest: pathlib.Path) -> int:
+    """Links in `dest` to this interpreter's installs of the `allowed` top-level modules, their metadata and
+    bundled libraries (`<pkg>.libs`); returns how many modules were linked."""
+    site = pathlib.Path(sysconfig.get_path("purelib"))
+    dest.mkdir(parents=True)
+    linked = 0
+    for p in site.iterdir():
+        name = p.name.split(".")[0] if p.is_file() else p.name
+        if p.is_dir() and p.name.endswith(".libs") and p.name[: -len(".libs")] in allowed:
+            (dest / p.name).symlink_to(p)
+        elif (p.is_dir() and name in allowed) or (p.is_file() and p.suffix in (".py", ".so") and name in allowed):
+            (dest / p.name).symlink_to(p)
+            linked += 1
+    for info in site.glob("*.dist-info"):
+        top = (info / "top_level.txt").read_text().split() if (info / "top_level.txt").is_file() else []
+        dist_name = info.name.split("-")[0].lower().replace("-", "_")
+        if dist_name in allowed or (top and all(t in allowed for t in top)):
+            (dest / info.name).symlink_to(info)
+    return linked
+
+
+def ensure_g1site(dest: pathlib.Path = G1SITE) -> pathlib.Path:
+    """`.g1site/`: the G1 URDF folder and the example-robot-data metadata, no meshes (the MJX model uses none)."""
+    rel = pathlib.Path("cmeel.prefix/share/example-robot-data/robots/g1_description")
+    if (dest / rel / "urdf").is_dir():
+        return dest
+    dist = importlib.metadata.distribution("example-robot-data")
+    src = pathlib.Path(str(dist.locate_file(rel)))
+    tmp = pathlib.Path(tempfile.mkdtemp(dir=dest.parent, prefix=".g1site_tmp"))
+    shutil.copytree(src / "urdf", tmp / rel / "urdf")
+    (tmp / rel / "meshes").mkdir()
+    info = pathlib.Path(str(dist.locate_file(f"example_robot_data-{dist.version}.dist-info")))
+    shutil.copytree(info, tmp / info.name)
+    tmp.rename(dest)
+    return dest
+
+
+def preflight(script: pathlib.Path, expect: list[str], wheel_names: list[str] | None = None, keep: bool = False,
+              timeout_s: float = 1800.0) -> int:
+    """Run `script` as the GPU machine would, on this CPU (module docstring); the exit status."""
+    scratch = pathlib.Path(tempfile.mkdtemp(prefix="wbm_preflight_"))
+    out = scratch / "out"
+    out.mkdir()
+    if wheel_names is None and WHEEL_DIR.is_dir() and any(WHEEL_DIR.glob("*.whl")):
+        allowed = wheel_modules_from_wheels(WHEEL_DIR, scratch / "site")
+        source = f"{len(list(WHEEL_DIR.glob('*.whl')))} wheels in {WHEEL_DIR} (installed together for cp312)"
+    else:
+        names = wheel_package_names() if wheel_names is None else wheel_names
+        allowed = wheel_modules_from_names(names)
+        source = f"the packages {names}"
+    allowed |= DEVICE_IMAGE_MODULES
+    linked = device_site_view(allowed, scratch / "device_site")
+    ensure_g1site()
+    # `python3` / `python` of the script: this interpreter without its site-packages (-S).
+    bindir = scratch / "bin"
+    bindir.mkdir()
+    for name in ("python3", "python"):
+        (bindir / name).write_text(f'#!/bin/sh\nexec "{sys.executable}" -S "$@"\n')
+        (bindir / name).chmod(0o755)
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTEST", "MUJOCO_GL", "PYTHON"))}
+    env.update(
+        WBM_PREFLIGHT="1", DRY_RUN="1", OUT=str(out), JAX_PLATFORMS="cpu", PYTHONUNBUFFERED="1",
+        WBM_PREFLIGHT_SITE=str(scratch / "device_site"), PATH=f"{bindir}{os.pathsep}{env.get('PATH', '')}",
+        JAX_COMPILATION_CACHE_DIR=str(REPO / ".cache" / "jax"),
+    )
+    print(f"preflight: {script} with {source}; {linked} modules visible besides the stdlib; OUT={out}", flush=True)
+    try:
+        done = subprocess.run(["bash", str(script)], cwd=REPO, env=env, timeout=timeout_s)
+        rc = done.returncode
+    except subprocess.TimeoutExpired:
+        print(f"preflight: {script} ran past {timeout_s:.0f} s", file=sys.stderr)
+        rc = 124
+    missing = [name for name in expect if not (out / name).is_file()]
+    if missing:
+        print(f"preflight: OUT lacks {missing}; it holds {sorted(p.name for p in out.iterdir())}", file=sys.stderr)
+    ok = rc == 0 and not missing
+    print(f"preflight: {'PASSED' if ok else 'FAILED'} (script exit {rc})")
+    if keep:
+        print(f"preflight: kept {scratch}")
+    else:
+        shutil.rmtree(scratch, ignore_errors=True)
+    return 0 if ok else 1
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("script", type=pathlib.Path, help="the device command's script, e.g. tools/device/tracker_installment.sh")
+    ap.add_argument("--expect", nargs="*", default=[], help="files the script must leave under $OUT")
+    ap.add_argument("--wheels", nargs="*", default=None,
+                    help="package names carried as wheels (default: .whl/, else ../shared/tools/device-wheels.sh)")
+    ap.add_argument("--keep", action="store_true", help="keep the scratch folder (OUT, the linked site view)")
+    ap.add_argument("--timeout", type=float, default=1800.0)
+    a = ap.parse_args(argv)
+    return preflight(a.script.resolve(), a.expect, a.wheels, a.keep, a.timeout)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
