@@ -83,10 +83,15 @@ def wheel_modules_from_wheels(wheel_dir: pathlib.Path, scratch: pathlib.Path) ->
 
 
 def wheel_package_names(script: pathlib.Path = WHEEL_SCRIPT) -> list[str]:
-    """The `name==version` packages that the wheel script downloads."""
+    """The packages that the wheel script downloads into `.whl` (its `pip download ... -d .whl NAMES` command)."""
     if not script.is_file():
         raise SystemExit(f"preflight: neither {WHEEL_DIR} nor {script} exists; cannot tell what the GPU run carries")
-    return re.findall(r"\b([A-Za-z0-9_.\-]+)==[0-9][A-Za-z0-9.]*", script.read_text())
+    text = script.read_text().replace("\\\n", " ")
+    for line in text.splitlines():
+        if "pip download" in line and re.search(r"-d \.whl(\s|$)", line):
+            tokens = line.split("-d .whl", 1)[1].split()
+            return [t.split("==")[0] for t in tokens if re.fullmatch(r"[A-Za-z0-9_.\-]+(==[A-Za-z0-9.]+)?", t)]
+    raise SystemExit(f"preflight: {script} has no `pip download ... -d .whl` command")
 
 
 def wheel_modules_from_names(names: list[str]) -> set[str]:
@@ -149,11 +154,13 @@ def ensure_g1site(dest: pathlib.Path = G1SITE) -> pathlib.Path:
 
 
 def preflight(script: pathlib.Path, expect: list[str], wheel_names: list[str] | None = None, keep: bool = False,
-              timeout_s: float = 1800.0) -> int:
-    """Run `script` as the GPU machine would, on this CPU (module docstring); the exit status."""
+              timeout_s: float = 1800.0, out: pathlib.Path | None = None) -> int:
+    """Run `script` as the GPU machine would, on this CPU (module docstring); the exit status.
+
+    `out`: the folder that stands for `$OUT` (created; default: one inside the scratch folder)."""
     scratch = pathlib.Path(tempfile.mkdtemp(prefix="wbm_preflight_"))
-    out = scratch / "out"
-    out.mkdir()
+    out = scratch / "out" if out is None else pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     if wheel_names is None and WHEEL_DIR.is_dir() and any(WHEEL_DIR.glob("*.whl")):
         allowed = wheel_modules_from_wheels(WHEEL_DIR, scratch / "site")
         source = f"{len(list(WHEEL_DIR.glob('*.whl')))} wheels in {WHEEL_DIR} (installed together for cp312)"
@@ -203,8 +210,9 @@ def main(argv=None) -> int:
                     help="package names carried as wheels (default: .whl/, else ../shared/tools/device-wheels.sh)")
     ap.add_argument("--keep", action="store_true", help="keep the scratch folder (OUT, the linked site view)")
     ap.add_argument("--timeout", type=float, default=1800.0)
+    ap.add_argument("--out", type=pathlib.Path, default=None, help="the folder standing for $OUT (kept)")
     a = ap.parse_args(argv)
-    return preflight(a.script.resolve(), a.expect, a.wheels, a.keep, a.timeout)
+    return preflight(a.script.resolve(), a.expect, a.wheels, a.keep, a.timeout, a.out)
 
 
 if __name__ == "__main__":

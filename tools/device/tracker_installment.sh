@@ -1,6 +1,6 @@
 # One GPU installment of the G1 tracker (issue: a trained tracker, in installments). Self-contained and resumable:
 #   device: bash tools/device/tracker_installment.sh     (carry [".whl", ".g1site"]; MIN minutes of training)
-#   here:   bash tools/device/ingest_tracker.sh <files_at>   (commits nothing itself; see tools/device/README.md)
+#   here:   python tools/device/ingest_tracker.py <files_at> --gpu NAME   (then commit what it names)
 # The run resumes from the committed training state in data/training/tracker/ (policy, optimizer, normalizer,
 # sampling curriculum, counters; no env state) and leaves $OUT/tracker_run.tar, refreshed every minute from
 # the run's checkpoints (one a minute, --train.checkpoint-minutes 1) and once more after the final checkpoint,

@@ -1,0 +1,77 @@
+"""The GPU preflight: the device scripts run on the CPU as the GPU image would run them, and the tracker
+installment hands back a tar that becomes the committed training state and a results row."""
+
+from __future__ import annotations
+
+import importlib.util
+import pathlib
+
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(name, REPO / "tools" / "device" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+preflight = _load("preflight")
+
+WHEELS = ["mujoco", "mujoco-mjx", "trimesh", "etils", "absl-py", "safetensors", "optax", "chex", "toolz", "tyro",
+          "docstring-parser", "typeguard"]
+
+
+def _cli_script(tmp_path) -> pathlib.Path:
+    script = tmp_path / "cli.sh"
+    script.write_text(". tools/device/setup.sh\npython3 -m wbm train tracker --help > \"$OUT/help.txt\"\n")
+    return script
+
+
+def test_a_wheel_set_without_tyro_fails_the_preflight_as_it_failed_the_gpu_run(tmp_path):
+    assert preflight.preflight(_cli_script(tmp_path), ["help.txt"], [w for w in WHEELS if w != "tyro"]) == 1
+
+
+def test_the_full_wheel_set_runs_the_cli_and_hides_what_the_gpu_image_lacks(tmp_path):
+    out = tmp_path / "out"
+    assert preflight.preflight(_cli_script(tmp_path), ["help.txt"], WHEELS, out=out) == 0
+    assert "--ppo.num-envs" in (out / "help.txt").read_text()
+    probe = tmp_path / "probe.sh"
+    probe.write_text(
+        ". tools/device/setup.sh\npython3 -c 'import importlib.util as u; "
+        "print(*[m for m in (\"placo\", \"pinocchio\", \"viser\", \"example_robot_data\", \"onnxruntime\", \"rich\", "
+        "\"matplotlib\", \"tyro\", \"mujoco\", \"jax\") if u.find_spec(m)])' > \"$OUT/visible.txt\"\n"
+    )
+    assert preflight.preflight(probe, ["visible.txt"], WHEELS, out=out) == 0
+    assert (out / "visible.txt").read_text().split() == ["tyro", "mujoco", "jax"]
+
+
+def test_the_wheel_script_lists_what_the_cli_needs():
+    if not preflight.WHEEL_SCRIPT.is_file():
+        pytest.skip(f"{preflight.WHEEL_SCRIPT} is not beside this checkout")
+    names = preflight.wheel_package_names()
+    assert {"tyro", "mujoco-mjx", "optax", "safetensors", "docstring-parser", "typeguard"} <= set(names)
+
+
+@pytest.mark.slow
+def test_tracker_installment_dry_run_then_ingest(tmp_path):
+    """The exact GPU command at dry-run sizes (an MJX compile on the CPU), then its ingestion."""
+
+    out = tmp_path / "out"
+    script = REPO / "tools" / "device" / "tracker_installment.sh"
+    assert preflight.preflight(script, ["tracker_run.tar", "tracker_train.log"], WHEELS, out=out) == 0
+    ingest = _load("ingest_tracker")
+    results = tmp_path / "results.md"
+    results.write_text("# Results\n")
+    args = [str(out), "--gpu", "CPU preflight", "--run-dir", str(tmp_path / "run"), "--state-dir",
+            str(tmp_path / "state"), "--ship", str(tmp_path / "ship"), "--results", str(results), "--no-eval"]
+    assert ingest.main(args) == 0
+    state = tmp_path / "state"
+    assert sorted(p.name for p in state.iterdir()) == ["checkpoints", "progress.csv", "run.json"]
+    (ckpt,) = (state / "checkpoints").iterdir()
+    assert sorted(p.name for p in ckpt.iterdir()) == ["config.json", "policy.safetensors", "train_state.safetensors"]
+    assert (tmp_path / "ship" / "policy.safetensors").is_file()
+    rows = [line for line in results.read_text().splitlines() if line.startswith("| 1 |")]
+    assert len(rows) == 1 and "| CPU preflight |" in rows[0]

@@ -1,0 +1,59 @@
+"""After a tracker installment on the GPU: keep its training state, ship its policy, evaluate it, log a row.
+
+    python tools/device/ingest_tracker.py <files_at> --gpu "H100 80GB HBM3"
+
+`<files_at>` is the folder the device tool copied `$OUT` into (it holds `tracker_run.tar`). Then commit
+`data/training/tracker`, `data/checkpoints/tracker` and `docs/results.md` at once: the next installment
+resumes from the committed state (`tools/device/README.md`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import pathlib
+import sys
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("files_at", type=pathlib.Path, help="the folder holding tracker_run.tar")
+    ap.add_argument("--gpu", required=True, help="the card that trained it, as the device tool named it")
+    ap.add_argument("--motions", type=pathlib.Path, default=REPO / "data/motions")
+    ap.add_argument("--run-dir", type=pathlib.Path, default=REPO / "runs/tracker")
+    ap.add_argument("--state-dir", type=pathlib.Path, default=REPO / "data/training/tracker")
+    ap.add_argument("--ship", type=pathlib.Path, default=REPO / "data/checkpoints/tracker")
+    ap.add_argument("--results", type=pathlib.Path, default=REPO / "docs/results.md")
+    ap.add_argument("--clips", type=int, default=None, help="evaluate only the first N held-out clips")
+    ap.add_argument("--no-eval", action="store_true", help="skip the MuJoCo C evaluation (the row says so)")
+    a = ap.parse_args(argv)
+
+    from wbm.rl.checkpoint import RUN_CHECKPOINTS, latest_checkpoint, read_header
+    from wbm.tracker import installments as inst
+    from wbm.tracker.train import export_tracker, replot
+
+    run_dir = inst.unpack_run(a.files_at / "tracker_run.tar", a.run_dir)
+    header = read_header(latest_checkpoint(run_dir / RUN_CHECKPOINTS))
+    ppo = header["ppo_config"]
+    progress = inst.read_progress(run_dir / "progress.csv", int(ppo["num_envs"]) * int(ppo["num_steps"]))
+    inst.save_training_state(run_dir, a.state_dir)
+    replot(run_dir)
+    export_tracker(run_dir, a.ship)
+    summary = None
+    if not a.no_eval:
+        from wbm.tracker.evaluate import evaluate_tracker, summarize
+
+        by_sim = evaluate_tracker(a.ship, a.motions, REPO / "runs/tracker_eval", ("mujoco_c",), a.clips, write_rollouts=False)
+        summary = summarize(by_sim["mujoco_c"])
+    number = inst.installments_so_far(a.results) + 1
+    row = inst.installment_row(number, datetime.date.today().isoformat(), a.gpu, progress, summary)
+    inst.append_installment_row(a.results, row)
+    print(f"iteration {progress.iterations}, {progress.env_steps:,} env steps, {progress.train_minutes:.1f} training minutes "
+          f"over {progress.installments} installment(s)\n{row}\nnow commit {a.state_dir}, {a.ship} and {a.results}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
