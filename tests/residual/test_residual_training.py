@@ -113,9 +113,9 @@ def test_bundle_round_trip(trained, tmp_path):
     from wbm.rl.checkpoint import latest_checkpoint, load_policy
 
     out, _, _ = trained
-    files = export_bundle(out, tmp_path / "bundle", max_part_bytes=400_000)
+    files = export_bundle(out, tmp_path / "bundle", max_part_bytes=4_000_000)  # a 512-256-128 policy is 3.7 MB
     tars = [f for f in files if f.suffix == ".tar"]
-    assert len(files) <= 8 and all(f.stat().st_size <= 400_000 for f in tars)  # what a GPU machine hands back
+    assert len(files) <= 8 and all(f.stat().st_size <= 4_000_000 for f in tars)  # what a GPU machine hands back
     restored = tmp_path / "restored"
     for t in tars:
         with tarfile.open(t) as tar:

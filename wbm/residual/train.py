@@ -762,11 +762,15 @@ def export_bundle(out: str | os.PathLike, dest: str | os.PathLike, max_part_byte
             files += [latest / "config.json", latest / "policy.safetensors"]
     parts: list[list[pathlib.Path]] = [[]]
     size = 0
+    # A tar member costs a 512-byte header plus its data padded to 512 bytes (long names add a header each);
+    # the archive ends in zero blocks and is padded to a 10 KiB record.
+    member_bytes = lambda f: 1024 + -(-f.stat().st_size // 512) * 512  # noqa: E731
+    budget = max_part_bytes - tarfile.RECORDSIZE
     for f in files:
-        n = f.stat().st_size
-        if n > max_part_bytes:
-            raise ValueError(f"export_bundle: {f} is {n} bytes, over the part limit {max_part_bytes}")
-        if parts[-1] and size + n > max_part_bytes:
+        n = member_bytes(f)
+        if n > budget:
+            raise ValueError(f"export_bundle: {f} is {f.stat().st_size} bytes, over the part limit {max_part_bytes}")
+        if parts[-1] and size + n > budget:
             parts.append([])
             size = 0
         parts[-1].append(f)
