@@ -27,3 +27,43 @@ def box_backend(box_env):
     from wbm.sim.mujoco_c import MujocoBackend
 
     return MujocoBackend(box_env)
+
+
+# ---- G1 + Dex3 (one plan from the shipped inpainting model, one untrained tracker, per session) ----
+
+
+@pytest.fixture(scope="session")
+def g1_files(tmp_path_factory):
+    """(plan.npz of box_lift from the shipped inpainting planner, an untrained tracker checkpoint)."""
+    from wbm.inpaint.planner import plan_from_demo
+    from wbm.motion.plan import save_plan
+    from wbm.tracker.policy import save_untrained_tracker
+
+    root = tmp_path_factory.mktemp("g1_files")
+    plan = save_plan(root / "box_lift.plan.npz", plan_from_demo(BOX_LIFT))
+    tracker = save_untrained_tracker(root / "tracker", seed=0, hidden=(32,))
+    return plan, tracker
+
+
+@pytest.fixture(scope="session")
+def g1_reference(g1_files):
+    from wbm.residual.g1_reference import load_g1_reference
+    from wbm.residual.g1_task import CONTROL_HZ
+
+    return load_g1_reference(BOX_LIFT, g1_files[0], CONTROL_HZ)
+
+
+@pytest.fixture(scope="session")
+def g1_env(g1_files, g1_reference):
+    from wbm.residual.g1_config import g1_residual_config
+    from wbm.residual.g1_task import G1ResidualEnv
+
+    cfg = g1_residual_config(str(BOX_LIFT), str(g1_files[0]), tracker=str(g1_files[1]))
+    return G1ResidualEnv(cfg, reference=g1_reference)
+
+
+@pytest.fixture(scope="session")
+def g1_backend(g1_env):
+    from wbm.sim.mujoco_c import MujocoBackend
+
+    return MujocoBackend(g1_env)

@@ -139,3 +139,20 @@ def test_kernels_batch_jit_vmap_and_have_finite_gradients():
     assert np.isfinite(g).all()
     g = jax.grad(lambda x: T.anchor_pos_exp(x, jnp.zeros(3)))(jnp.zeros(3))
     assert np.isfinite(g).all()
+
+
+def test_object_keypoint_laplacian_hand_computed():
+    pos = np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 1.0]], np.float32)  # K = 2 parts
+    quat = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]], np.float32)
+    np.testing.assert_allclose(np.asarray(T.object_keypoint_laplacian(pos, quat, pos, quat)), [1.0, 1.0], atol=1e-6)
+    # A 3 cm shift moves every keypoint 3 cm: exp(-0.03 / 0.1).
+    shifted = pos + np.array([0.0, 0.03, 0.0], np.float32)
+    np.testing.assert_allclose(np.asarray(T.object_keypoint_laplacian(shifted, quat, pos, quat)), math.exp(-0.3), rtol=1e-5)
+    # A turn of a about z moves the four x/y keypoints (1 m out) by 2 sin(a/2), the two z keypoints not at all.
+    a = 0.2
+    turned = np.asarray(wm.quat_mul(np.array([math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)], np.float32), quat))
+    d = 4.0 / 6.0 * 2.0 * math.sin(a / 2)
+    np.testing.assert_allclose(np.asarray(T.object_keypoint_laplacian(pos, turned, pos, quat)), math.exp(-d / 0.1), rtol=1e-4)
+    np.testing.assert_allclose(
+        np.asarray(T.object_keypoint_laplacian(pos, turned, pos, quat, offset=0.5, scale=0.2)), math.exp(-0.5 * d / 0.2), rtol=1e-4
+    )

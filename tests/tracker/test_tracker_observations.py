@@ -111,3 +111,20 @@ def test_observe_on_the_reference_sees_zero_anchor_deltas(eval_env):
     future = pol[sl["ref_anchor_pos_b"]].reshape(4, 3)
     assert np.all(np.linalg.norm(future, axis=1) < 0.1)
     assert tracker_env_config().future_steps == (1, 2, 5, 10)
+
+
+def test_untrained_tracker_checkpoint_has_the_trained_contract(train_env, tmp_path):
+    """`save_untrained_tracker` (tests and CPU smoke runs of the residual tasks) stores what a trained one does."""
+    import numpy as np
+
+    from wbm.tracker.policy import TrackerPolicy, default_tracker_spec, save_untrained_tracker, tracker_spec
+
+    assert default_tracker_spec() == tracker_spec(train_env)
+    policy = TrackerPolicy.load(save_untrained_tracker(tmp_path / "tracker", seed=3, hidden=(16,)))
+    assert policy.spec == tracker_spec(train_env) and policy.checkpoint.iteration == 0
+    obs = np.random.default_rng(0).normal(size=policy.obs_size).astype(np.float32)
+    targets = np.asarray(policy.policy(obs))
+    assert targets.shape == (29,) and np.all(np.isfinite(targets))
+    # The targets are the observation's next reference plus scale x action (the policy's contract).
+    ref_next = obs[policy._next_ref][:29] + np.asarray(policy.spec.default_joint_pos)
+    np.testing.assert_allclose(targets, ref_next + np.asarray(policy.spec.action_scale) * np.asarray(policy.action(obs)), atol=1e-6)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from typing import Any
+from typing import Any, ClassVar
 
 CONTACT_VARIANTS = ("cws", "force_closure", "position", "none")
 
@@ -61,6 +61,9 @@ class RewardWeights:
     termination: float = -100.0
     """On a terminating step (release: -100)."""
 
+    FORCE_CLOSURE_VARIANT: ClassVar[float] = 10.0
+    """Weight of `force_closure` in the `force_closure` variant (the CWS weight it replaces; ours)."""
+
 
 TERM_NAMES = tuple(f.name for f in dataclasses.fields(RewardWeights))
 CONTACT_TERMS = ("cws", "missed", "unintended", "force_closure", "position")
@@ -71,8 +74,9 @@ def contact_reward_weights(variant: str, base: RewardWeights | None = None) -> R
     """`base` (default `RewardWeights()`) with the contact terms of `variant`.
 
     * `cws`: the release's CWS 10, missed -1, unintended -10.
-    * `force_closure`: force closure 10 (the CWS weight it replaces) and
-      unintended -10, as `wbm.rewards.force_closure_contact_config`.
+    * `force_closure`: force closure `type(base).FORCE_CLOSURE_VARIANT` (10 for
+      Sharpa, the CWS weight it replaces, as `wbm.rewards.force_closure_contact_config`;
+      5 per hand for the G1, the release's) and unintended -10.
     * `position`: contact-location matching 10 alone (the paper's
       "position-only" ablation).
     * `none`: no contact reward.
@@ -81,7 +85,7 @@ def contact_reward_weights(variant: str, base: RewardWeights | None = None) -> R
     zero = {k: 0.0 for k in CONTACT_TERMS}
     table = {
         "cws": dict(zero, cws=10.0, missed=-1.0, unintended=-10.0),
-        "force_closure": dict(zero, force_closure=10.0, unintended=-10.0),
+        "force_closure": dict(zero, force_closure=type(base).FORCE_CLOSURE_VARIANT, unintended=-10.0),
         "position": dict(zero, position=10.0),
         "none": zero,
     }
@@ -90,9 +94,9 @@ def contact_reward_weights(variant: str, base: RewardWeights | None = None) -> R
     return dataclasses.replace(base, **table[variant])
 
 
-def weights_to_dict(w: RewardWeights) -> dict[str, float]:
-    """`{"w/<term>": weight}`: the curriculum entries the env reads (plain floats)."""
-    return {WEIGHT_PREFIX + k: float(getattr(w, k)) for k in TERM_NAMES}
+def weights_to_dict(w) -> dict[str, float]:
+    """`{"w/<term>": weight}` of a `RewardWeights` or `G1RewardWeights`: the curriculum entries the env reads."""
+    return {WEIGHT_PREFIX + f.name: float(getattr(w, f.name)) for f in dataclasses.fields(w)}
 
 
 @dataclasses.dataclass(frozen=True)

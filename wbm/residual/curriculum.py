@@ -84,3 +84,29 @@ def residual_curriculum(cfg) -> ResidualCurriculum:
         late_fraction=cfg.late_fraction,
         late_frame0_prob=cfg.late_frame0_prob,
     )
+
+
+def task_curriculum(weights) -> dict[str, Any]:
+    """The curriculum a residual env starts from: VOC schedule state, the reward weights (`w/*`) and the
+    run/eval switches, all scalars (`weights`: a `RewardWeights` or `G1RewardWeights`)."""
+    from wbm.residual.config import weights_to_dict
+
+    cur = dict(VocCurriculum.initial())
+    cur.update({k: jnp.asarray(v, jnp.float32) for k, v in weights_to_dict(weights).items()})
+    cur.update(
+        plan_env_steps=jnp.asarray(1.0, jnp.float32),  # planned env steps of the run (set by the trainer)
+        progress=jnp.asarray(0.0, jnp.float32),  # env steps / plan
+        frame0_prob=jnp.asarray(0.0, jnp.float32),  # chance that a reset starts at frame 0
+        eval_mode=jnp.asarray(0.0, jnp.float32),  # 1: evaluation episodes (frame 0, no VOC, no deviation terminations)
+        init_object_noise=jnp.asarray(0.0, jnp.float32),  # m: uniform xy offset of the objects at a reset
+    )
+    return cur
+
+
+def evaluation_curriculum(curriculum: Mapping[str, Any], init_object_noise: float = 0.0) -> dict[str, Any]:
+    """`curriculum` switched to evaluation episodes (frame 0, VOC 0, no perturbations or deviation terminations)."""
+    cur = dict(curriculum)
+    cur["eval_mode"] = jnp.asarray(1.0, jnp.float32)
+    cur["voc_scale"] = jnp.asarray(0.0, jnp.float32)
+    cur["init_object_noise"] = jnp.asarray(init_object_noise, jnp.float32)
+    return cur

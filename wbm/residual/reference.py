@@ -31,8 +31,10 @@ class ReferenceError(ValueError):
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class SharpaReference:
-    """A demo on the control grid (numpy; T frames, H = 2 hands, K parts, O objects, A hinges, Ch human contact slots).
+class ObjectReference:
+    """The robot-independent part of a residual reference: the demo's objects and human contacts on the control grid.
+
+    numpy; T frames, H = 2 hands, K parts, O objects, A hinges, Ch human contact slots.
 
     Attributes:
       demo_path: the demo file.
@@ -42,8 +44,6 @@ class SharpaReference:
       root_parts: `(O,)` flat part index of each object's root.
       articulation: `(T, A)` hinge angles (rad), A may be 0.
       interaction: `(T,)` bool, frames where the objects interact (all False without a mask).
-      wrist_pos_w, wrist_quat_w: `(T, 2, 3)`, `(T, 2, 4)` retargeted palm poses (the palm body frame).
-      joint_pos: `(T, 2, 22)` retargeted finger joints.
       contact_pos_p, contact_normal_p: `(T, 2, K, Ch, 3)` human contacts in part frames; contact_mask `(T, 2, K, Ch)`.
       basis: `(K, B, 6)` unit directions per part.
       sigma_h: `(T, 2, K, B)` human support per frame.
@@ -60,9 +60,6 @@ class SharpaReference:
     root_parts: np.ndarray
     articulation: np.ndarray
     interaction: np.ndarray
-    wrist_pos_w: np.ndarray
-    wrist_quat_w: np.ndarray
-    joint_pos: np.ndarray
     contact_pos_p: np.ndarray
     contact_normal_p: np.ndarray
     contact_mask: np.ndarray
@@ -85,6 +82,20 @@ class SharpaReference:
     @property
     def num_hinges(self) -> int:
         return int(self.articulation.shape[1])
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SharpaReference(ObjectReference):
+    """A demo and its retargeted Sharpa hands on the control grid (`ObjectReference` plus the hands).
+
+    Attributes:
+      wrist_pos_w, wrist_quat_w: `(T, 2, 3)`, `(T, 2, 4)` retargeted palm poses (the palm body frame).
+      joint_pos: `(T, 2, 22)` retargeted finger joints.
+    """
+
+    wrist_pos_w: np.ndarray
+    wrist_quat_w: np.ndarray
+    joint_pos: np.ndarray
 
 
 def human_support(points_p, normals_p, mask, basis, part_rc, mu: float, num_edges: int) -> np.ndarray:
@@ -121,12 +132,9 @@ def load_sharpa_reference(
     basis_seed: int = 0,
 ) -> SharpaReference:
     """Read a demo and its Sharpa hand reference and put both on the control grid (module docstring)."""
-    import jax
-
     from wbm.demo.format import load_demo, resample_demo
     from wbm.demo.retarget import load_hand_ref, ref_path
     from wbm.math.interp import resample_linear, resample_quat
-    from wbm.rewards.wrench import sample_basis
     from robots.sharpa import constants as sc
 
     demo_path = pathlib.Path(demo_path)
@@ -159,13 +167,45 @@ def load_sharpa_reference(
     joint_pos = resample_linear(np.asarray(ref.joint_pos, np.float64), fps_in, control_hz)
     if wrist_pos.shape[0] != T:
         raise ReferenceError(f"{rpath}: resampled to {wrist_pos.shape[0]} frames, the demo to {T}")
-    parts = d.parts()
-    rc = np.array([p.bounding_radius() for p in parts], np.float32)
-    basis = np.asarray(sample_basis(jax.random.PRNGKey(basis_seed), num_directions, rc))  # (K, B, 6)
-    sigma_h = human_support(d.contact_pos, d.contact_normal, d.contact_mask, basis, rc, mu, num_edges)  # (T, H, K, B)
-    A = 0 if d.articulation is None else d.articulation.shape[1]
+    objects = object_reference_fields(d, control_hz, num_directions=num_directions, mu=mu, num_edges=num_edges, basis_seed=basis_seed)
     return SharpaReference(
         demo_path=str(demo_path),
+        **objects,
+        wrist_pos_w=wrist_pos.astype(np.float32),
+        wrist_quat_w=wrist_quat.astype(np.float32),
+        joint_pos=joint_pos.astype(np.float32),
+    )
+
+
+def object_reference_fields(
+    d,
+    control_hz: float,
+    *,
+    num_directions: int = 512,
+    mu: float = 0.1,
+    num_edges: int = 8,
+    basis_seed: int = 0,
+    basis_rc: bool = True,
+) -> dict:
+    """The `ObjectReference` fields (but `demo_path`) of a demo already resampled to `control_hz`.
+
+    `basis_rc`: divide the basis's torque half by each part's `rc` (this task's
+    sampler so far); False samples it with rc = 1, as every caller of the
+    public release does (facts, "Contact wrench space": rc then enters only
+    through the wrench columns).
+    """
+    import jax
+
+    from wbm.rewards.wrench import sample_basis
+
+    T = d.num_frames
+    parts = d.parts()
+    rc = np.array([p.bounding_radius() for p in parts], np.float32)
+    scale = rc if basis_rc else np.ones_like(rc)
+    basis = np.asarray(sample_basis(jax.random.PRNGKey(basis_seed), num_directions, scale))  # (K, B, 6)
+    sigma_h = human_support(d.contact_pos, d.contact_normal, d.contact_mask, basis, rc, mu, num_edges)  # (T, H, K, B)
+    A = 0 if d.articulation is None else d.articulation.shape[1]
+    return dict(
         fps=float(control_hz),
         objects=d.objects,
         part_rc=rc,
@@ -175,9 +215,6 @@ def load_sharpa_reference(
         root_parts=root_part_indices(d.objects),
         articulation=np.zeros((T, 0), np.float32) if A == 0 else np.asarray(d.articulation, np.float32),
         interaction=np.zeros(T, bool) if d.interaction is None else np.asarray(d.interaction, bool),
-        wrist_pos_w=wrist_pos.astype(np.float32),
-        wrist_quat_w=wrist_quat.astype(np.float32),
-        joint_pos=joint_pos.astype(np.float32),
         contact_pos_p=np.asarray(d.contact_pos, np.float32),
         contact_normal_p=np.asarray(d.contact_normal, np.float32),
         contact_mask=np.asarray(d.contact_mask, bool),

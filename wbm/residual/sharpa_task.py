@@ -67,16 +67,14 @@ import numpy as np
 
 from robots.sharpa import constants as sc
 from robots.sharpa import model as sharpa_model
-from wbm.math import quat_conj, quat_from_rotvec, quat_mul, quat_rotate, quat_rotate_inv, quat_to_matrix, quat_to_rotvec
+from wbm.math import quat_conj, quat_from_rotvec, quat_mul, quat_rotate, quat_rotate_inv, quat_to_rotvec
 from wbm.residual.config import (
     CONTACT_TERMS,
     TERM_NAMES,
-    WEIGHT_PREFIX,
     SharpaResidualConfig,
-    weights_to_dict,
 )
+from wbm.residual.curriculum import evaluation_curriculum, task_curriculum
 from wbm.residual.reference import SharpaReference, load_sharpa_reference
-from wbm.rewards.contact import ContactRewardConfig, contact_position_reward, contact_terms
 from wbm.rewards.tracking import (
     action_l2,
     action_rate_l2,
@@ -89,12 +87,13 @@ from wbm.rewards.tracking import (
     wrist_pos_exp,
     wrist_rot_exp,
 )
-from wbm.rewards.wrench import primitive_wrenches, support
-from wbm.sim.contacts import ContactReadout, contacts_to_world, scene_contact_layout
+from wbm.residual.terms import contact_reward_terms, contacts_in_frame, robot_support, rotation_6d, weighted_terms
+from wbm.rewards.wrench import primitive_wrenches
+from wbm.sim.contacts import ContactReadout, scene_contact_layout
 from wbm.sim.env import Applied, EnvInfo, Evaluation, InitialState, MjxEnv, PhysicsConfig, SimView, SubstepView
 from wbm.sim.perturb import PerturbConfig, PerturbState, perturb_init, perturb_update, perturb_xfrc, wrench_matrix_sampler
 from wbm.sim.scene import SceneSpec, TableSpec, build_scene, exclude_body_pairs
-from wbm.sim.voc import VocCurriculum, VocTarget, effective_scale, scene_voc_layout, sharpa_voc_config, voc_forces
+from wbm.sim.voc import VocTarget, effective_scale, scene_voc_layout, sharpa_voc_config, voc_forces
 from wbm.sim.wrist import build_wrist_layout, wrist_ctrl
 
 Array = jax.Array
@@ -119,9 +118,8 @@ def action_layout() -> dict[str, tuple[int, int]]:
 
 
 # ---------------------------------------------------------------------------
-# Pure kernels (also used by tests and the evaluation)
+# Pure kernels (also used by tests and the evaluation; the contact terms are `wbm.residual.terms`)
 # ---------------------------------------------------------------------------
-
 
 def residual_targets(cfg: SharpaResidualConfig, smoothed) -> tuple[Array, Array, Array]:
     """Scaled, clipped residuals from the smoothed action `(56,)`.
@@ -137,54 +135,6 @@ def residual_targets(cfg: SharpaResidualConfig, smoothed) -> tuple[Array, Array,
     rot = rot * jnp.minimum(1.0, cfg.wrist_rot_clip / jnp.maximum(norm, 1e-9))
     fingers = jnp.clip(cfg.finger_scale * s[12:].reshape(NUM_HANDS, NUM_FINGER_JOINTS), -cfg.finger_clip, cfg.finger_clip)
     return pos, rot, fingers
-
-
-def robot_support(readout_points_p, readout_normals_p, readout_mask, basis, part_rc, mu: float, num_edges: int) -> Array:
-    """`(H, K, B)` support of the robot's contacts (readout `(H, K, C, ...)`) in the per-part basis `(K, B, 6)`."""
-    w, wm = primitive_wrenches(readout_points_p, readout_normals_p, readout_mask, mu, num_edges, part_rc)  # (H, K, C*E, 6)
-    return support(basis, w, wm)
-
-
-def contact_reward_terms(
-    cfg: SharpaResidualConfig,
-    sigma_h,
-    sigma_r,
-    human_points_p,
-    human_mask,
-    robot_points_p,
-    robot_mask,
-) -> dict[str, Array]:
-    """Unweighted contact terms of one env and frame.
-
-    Args:
-      sigma_h, sigma_r: `(H, K, B)` human and robot supports (same basis).
-      human_points_p, human_mask: `(H, K, Ch, 3)`, `(H, K, Ch)` the demo's contacts.
-      robot_points_p, robot_mask: `(H, K, Cr, 3)`, `(H, K, Cr)` the readout.
-
-    Returns:
-      `cws`, `missed`, `unintended`, `force_closure` (`wbm.rewards.contact.contact_terms`)
-      and `position`: `contact_position_reward` averaged over the (hand, part)
-      pairs the human touches (0 when the human touches nothing).
-    """
-    ccfg = ContactRewardConfig(
-        beta=cfg.cws_beta, var=cfg.cws_var, mode=cfg.cws_mode, active=cfg.active, force_closure_eps=cfg.force_closure_eps
-    )
-    terms = dict(contact_terms(sigma_h, sigma_r, ccfg))
-    pos = contact_position_reward(human_points_p, human_mask, robot_points_p, robot_mask, cfg.position_sigma)  # (H, K)
-    touched = jnp.any(jnp.asarray(human_mask), -1).astype(jnp.float32)
-    terms["position"] = jnp.sum(pos * touched) / jnp.maximum(jnp.sum(touched), 1.0)
-    return terms
-
-
-def weighted_terms(curriculum: dict[str, Any], unweighted: dict[str, Array]) -> dict[str, Array]:
-    """`{name: w/<name> * term}` for every reward term (weights read from the curriculum)."""
-    return {k: jnp.asarray(curriculum[WEIGHT_PREFIX + k], jnp.float32) * v for k, v in unweighted.items()}
-
-
-def rotation_6d(quat) -> Array:
-    """First two columns of the rotation matrix `(..., 6)` (a continuous orientation feature)."""
-    m = quat_to_matrix(quat)
-    return jnp.concatenate([m[..., :, 0], m[..., :, 1]], axis=-1)
 
 
 # ---------------------------------------------------------------------------
@@ -340,24 +290,11 @@ class SharpaResidualEnv(MjxEnv):
 
     def default_curriculum(self) -> dict[str, Array]:
         """VOC schedule state, the reward weights of `cfg` and the run/eval switches (all scalars)."""
-        cur = dict(VocCurriculum.initial())
-        cur.update({k: jnp.asarray(v, jnp.float32) for k, v in weights_to_dict(self.cfg.weights).items()})
-        cur.update(
-            plan_env_steps=jnp.asarray(1.0, jnp.float32),  # planned env steps of the run (set by the trainer)
-            progress=jnp.asarray(0.0, jnp.float32),  # env steps / plan
-            frame0_prob=jnp.asarray(0.0, jnp.float32),  # chance that a reset starts at frame 0
-            eval_mode=jnp.asarray(0.0, jnp.float32),  # 1: evaluation episodes (module docstring)
-            init_object_noise=jnp.asarray(0.0, jnp.float32),  # m: uniform xy offset of the objects at a reset
-        )
-        return cur
+        return task_curriculum(self.cfg.weights)
 
     def eval_curriculum(self, init_object_noise: float = 0.0) -> dict[str, Array]:
         """The curriculum of evaluation episodes (frame 0, no VOC, no perturbations, no deviation terminations)."""
-        cur = self.default_curriculum()
-        cur["eval_mode"] = jnp.asarray(1.0, jnp.float32)
-        cur["voc_scale"] = jnp.asarray(0.0, jnp.float32)
-        cur["init_object_noise"] = jnp.asarray(init_object_noise, jnp.float32)
-        return cur
+        return evaluation_curriculum(self.default_curriculum(), init_object_noise)
 
     # ---- helpers -----------------------------------------------------------------------
 
@@ -463,19 +400,7 @@ class SharpaResidualEnv(MjxEnv):
 
     def _contacts_in_wrist(self, c: ContactReadout, part_pos_w, part_quat_w, wrist_pos_w, wrist_quat_w):
         """Per hand and link, the deepest contact over parts: pos, normal `(2, L, 3)` in the wrist frame, mask, force `(2, L)`."""
-        pts_w, nrm_w = contacts_to_world(c, part_pos_w, part_quat_w)  # (2, K, L, 3)
-        key = jnp.where(c.mask, c.dist, jnp.inf)  # (2, K, L)
-        k = jnp.argmin(key, axis=1)  # (2, L)
-        take = lambda x: jnp.take_along_axis(x, k[:, None, :, None], axis=1)[:, 0]  # noqa: E731
-        p = take(pts_w)
-        n = take(nrm_w)
-        mask = jnp.any(c.mask, axis=1)  # (2, L)
-        q = wrist_quat_w[:, None, :]
-        p_b = quat_rotate_inv(q, p - wrist_pos_w[:, None, :])
-        n_b = quat_rotate_inv(q, n)
-        m = mask[..., None]
-        force = jnp.sum(jnp.where(c.mask, c.force, 0.0), axis=1)  # (2, L)
-        return jnp.where(m, p_b, 0.0), jnp.where(m, n_b, 0.0), mask, force
+        return contacts_in_frame(c, part_pos_w, part_quat_w, wrist_pos_w, wrist_quat_w)
 
     def observe(self, view: SimView, info: EnvInfo, curriculum: Any):
         t: SharpaTaskInfo = info.task
@@ -599,6 +524,32 @@ class SharpaResidualEnv(MjxEnv):
         truncated = f >= self.num_frames - 1
         info = dataclasses.replace(info, task=dataclasses.replace(t, contact=jnp.stack([contact[k] for k in CONTACT_TERMS])))
         return Evaluation(reward=reward, terms=terms, terminated=terminated, truncated=truncated, info=info, metrics=metrics)
+
+
+    # ---- the residual-task protocol of training and evaluation (`wbm.residual.tasks`) -------
+
+    robot_name = "sharpa_bimanual"
+
+    def action_layout(self) -> dict[str, tuple[int, int]]:
+        return action_layout()
+
+    def rollout_names(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """(base names, joint names) of rollout files: the two palms, then 44 finger joints."""
+        return (sc.PALM_BODIES["left"], sc.PALM_BODIES["right"]), tuple(sc.JOINT_NAMES["left"]) + tuple(sc.JOINT_NAMES["right"])
+
+    def record_robot(self, qpos) -> dict[str, Array]:
+        """The robot of one state for rollouts: base_pos `(2, 3)`, base_quat `(2, 4)` (the wrists), joint_pos `(44,)`."""
+        rs = self.robot_state(qpos, jnp.zeros((self.mj_model.nv,), jnp.float32))
+        return {"base_pos": rs["pos_w"], "base_quat": rs["quat_w"], "joint_pos": rs["q"].reshape(-1)}
+
+    def eval_frames(self, num_records: int) -> np.ndarray:
+        """`(num_records,)` reference frame of each recorded state of an evaluation episode (frame 0 first)."""
+        return np.minimum(np.arange(num_records), self.num_frames - 1)
+
+    def reference_robot(self, frames) -> dict[str, np.ndarray]:
+        """The reference robot at `frames (T,)`: base_pos, base_quat `(T, 2, ...)`, joint_pos `(T, 44)`."""
+        r = self.reference
+        return {"base_pos": r.wrist_pos_w[frames], "base_quat": r.wrist_quat_w[frames], "joint_pos": r.joint_pos[frames].reshape(len(frames), -1)}
 
 
 def build_sharpa_task(cfg: SharpaResidualConfig, physics: PhysicsConfig | None = None) -> SharpaResidualEnv:

@@ -228,3 +228,24 @@ def joint_limit_l1(joint_pos, lower, upper) -> Array:
     """
     q = jnp.asarray(joint_pos)
     return jnp.sum(jnp.maximum(0.0, jnp.asarray(lower) - q) + jnp.maximum(0.0, q - jnp.asarray(upper)), -1)
+
+
+# --- object keypoints (the release's object term) ---------------------------------
+
+
+@jax.jit
+def object_keypoint_laplacian(pos_w, quat_w, pos_ref_w, quat_ref_w, offset: float = 1.0, scale: float = 0.1) -> Array:
+    """`exp(-d / scale)` per part `(..., K)`, d = mean distance of 6 keypoints at `+-offset` along the part's axes.
+
+    pos `(..., K, 3)`, quat `(..., K, 4)` and their references. The release's
+    object reward (keypoints at +-1 m, Laplacian kernel with scale 0.1, weight
+    20): with a 1 m lever a rotation error of `a` rad moves a keypoint by about
+    `a` m, so position and orientation errors weigh alike.
+    """
+    axes = offset * jnp.concatenate([jnp.eye(3), -jnp.eye(3)], 0)  # (6, 3), part frame
+    p, q = jnp.asarray(pos_w)[..., None, :], jnp.asarray(quat_w)[..., None, :]
+    pr, qr = jnp.asarray(pos_ref_w)[..., None, :], jnp.asarray(quat_ref_w)[..., None, :]
+    kp = p + quat_rotate(jnp.broadcast_to(q, (*q.shape[:-2], 6, 4)), axes)  # (..., K, 6, 3)
+    kp_ref = pr + quat_rotate(jnp.broadcast_to(qr, (*qr.shape[:-2], 6, 4)), axes)
+    d = jnp.mean(jnp.sqrt(jnp.maximum(_sq_norm(kp - kp_ref), 0.0)), -1)  # (..., K)
+    return jnp.exp(-d / scale)

@@ -202,3 +202,58 @@ def tracker_spec(env) -> TrackerSpec:
         tracked_bodies=tuple(cfg.tracked_bodies),
         ctrl_dt=float(env.ctrl_dt),
     )
+
+
+def default_tracker_spec(cfg=None) -> TrackerSpec:
+    """The spec a tracker trained with `cfg` (default `tracker_env_config()`) stores, without building its env."""
+    from wbm.tracker.config import tracker_env_config
+    from wbm.tracker.task import action_scale, default_joint_pos
+
+    cfg = tracker_env_config() if cfg is None else cfg
+    return TrackerSpec(
+        future_steps=tuple(int(s) for s in cfg.future_steps),
+        default_joint_pos=tuple(float(x) for x in default_joint_pos()),
+        action_scale=tuple(float(x) for x in action_scale(cfg)),
+        joint_names=tuple(c.BODY_JOINTS),
+        anchor_body=cfg.anchor_body,
+        tracked_bodies=tuple(cfg.tracked_bodies),
+        ctrl_dt=float(cfg.ctrl_dt),
+    )
+
+
+def save_untrained_tracker(path: str | os.PathLike, seed: int = 0, hidden: tuple[int, ...] = (32,)) -> os.PathLike:
+    """Write a tracker checkpoint with freshly initialized weights (iteration 0) to the directory `path`.
+
+    It has the observation contract of `default_tracker_spec()` and loads with
+    `TrackerPolicy.load`: what tests and CPU smoke runs of the residual tasks
+    use where no trained tracker is shipped. Its actions are small random
+    offsets (the policy head's init gain), not a balance controller.
+    """
+    from wbm.rl.checkpoint import save_checkpoint
+    from wbm.rl.config import NetworkConfig, ppo_config
+    from wbm.rl.networks import init_actor_critic
+    from wbm.rl.normalizer import init_running_stats
+    from wbm.rl.ppo import TrainState
+    from wbm.tracker.observations import critic_extra_layout
+
+    spec = default_tracker_spec()
+    config = dataclasses.replace(ppo_config(), network=NetworkConfig(actor_hidden=tuple(hidden), critic_hidden=tuple(hidden)))
+    obs_sizes = {"policy": spec.obs_size, "critic": spec.obs_size + layout_size(critic_extra_layout(len(spec.tracked_bodies)))}
+    params = init_actor_critic(jax.random.PRNGKey(seed), config.network, obs_sizes, c.NUM_BODY_JOINTS)
+    state = TrainState(
+        params=params,
+        opt_state=None,
+        normalizer={g: init_running_stats(d) for g, d in obs_sizes.items()},
+        envs=None,
+        key=jax.random.PRNGKey(seed),
+        iteration=jnp.zeros((), jnp.int32),
+        lr=jnp.asarray(config.lr, jnp.float32),
+        curriculum={},
+        last_episode_return=jnp.zeros((), jnp.float32),
+        last_episode_length=jnp.zeros((), jnp.float32),
+    )
+    return save_checkpoint(
+        path, config, state, obs_sizes=obs_sizes, action_size=c.NUM_BODY_JOINTS,
+        metadata={METADATA_KEY: spec.to_json(), "note": "untrained (initial weights), for tests and smoke runs"},
+        include_env_state=False,
+    )

@@ -1,0 +1,554 @@
+"""The G1 + Dex3 whole-body residual task: a residual policy on the frozen tracker, following a demo's plan.
+
+Scene (`wbm.sim.scene`, the demo's world): the G1 + Dex3 standing where the
+plan put it (`wbm.residual.g1_reference`), the demo's objects at their first
+reference pose and the demo's table. Candidate collision pairs are kept few
+for MJX: the soles alone touch the floor; only the 14 Dex3 links touch the
+objects (`body_object_collision` adds shins, torso and forearms); no robot
+geom touches the table (`hand_table_collision` adds the hands).
+
+Control (50 Hz, 4 substeps of 5 ms; facts, "Whole body" and the G1 recipe).
+The raw action `a (43,)` is smoothed, `s = 0.7 a + 0.3 s_prev` (the release's
+`filter_residual`), then
+
+| action slice | joints | target |
+|---|---|---|
+| `[0:29]` | body (`constants.BODY_JOINTS`) | the frozen tracker's joint targets + 0.5 s |
+| `[29:43]` | Dex3 (`constants.HAND_JOINTS`) | the retargeted finger reference + 0.15 s |
+
+The tracker (`wbm.tracker.policy.TrackerPolicy`) reads its own observation of
+the current state and the plan window at frames `t + future_steps`, exactly
+as in its training, and its raw action is fed back as its `last_action`: with
+`a = 0` the robot runs the tracker alone. The virtual object controller
+(`wbm.sim.voc`, the release's G1 gains) pulls the objects toward their
+reference with the curriculum's scale.
+
+Time. Control step `t` after a reset at frame `f0` tracks reference frame
+`f(t) = f0 + max(0, t - N)`: the reference is **held** for the first
+`N = hold_steps` steps while the robot, restored at `f0`, settles. During the
+hold the shoulder-yaw reference is "opened" (`shoulder_yaw_open_factor`,
+module `g1_config`) and returns to the plan's by the end of it; the VOC stays at
+scale 1 for its 20-step warm-up (inside the hold), then follows the
+curriculum. An episode runs `T - 1 + N` steps.
+
+Observation "policy" (A = anchor = torso_link; K = the tracker's future steps):
+
+| block | size |
+|---|---|
+| the tracker's observation (gravity, pelvis angular velocity, body joints, its last action, plan window) | 245 |
+| Dex3 joint positions, velocities | 2 x 14 |
+| end-effector (wrist) position deltas to the plan at t + K, in the robot's anchor frame | K x 2 x 3 |
+| joint target deltas (plan / finger reference at t + K minus the state): body, Dex3 | K x (29 + 14) |
+| object parts: position, orientation (6-D), linear and angular velocity relative to the anchor, pose delta to the next reference (anchor frame) | K_parts x 21 |
+| hinge angles and their delta to the next reference | 2 A |
+| last (smoothed) action | 43 |
+| phase f(t) / (T - 1) | 1 |
+
+No contact observation (paper app. E). "critic" adds the VOC scale, the
+warm-up fraction, the normal contact force per Dex3 link and the unweighted
+contact terms.
+
+Rewards (`G1RewardWeights`): object keypoints, imitation of the body joints
+and the fingers, anchor position and orientation (Gaussian), the contact terms
+through `wbm.residual.terms.contact_reward_terms` with contacts read per Dex3
+link (unintended summed over hands, force closure per hand), action rate,
+action, termination. Terminations: the anchor's height error or tilt
+(BeyondMimic's), an object part > 0.10 m or > 0.5 rad off; the end of the
+reference truncates. With `eval_mode`, episodes start at frame 0 with the
+reference fingers, the VOC is off and only a non-finite state ends them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from robots.g1_dex3 import constants as c
+from robots.g1_dex3.model import build_spec, qpos_indices, qvel_indices
+from wbm.math import quat_conj, quat_mul, quat_rotate_inv, quat_to_rotvec
+from wbm.residual.config import CONTACT_TERMS
+from wbm.residual.curriculum import evaluation_curriculum, task_curriculum
+from wbm.residual.g1_config import G1_TERM_NAMES, G1ResidualConfig
+from wbm.residual.g1_reference import G1Reference, load_g1_reference
+from wbm.residual.terms import contact_reward_terms, contacts_in_frame, robot_support, weighted_terms
+from wbm.rewards.tracking import (
+    action_l2,
+    action_rate_l2,
+    anchor_ori_exp,
+    anchor_pos_exp,
+    joint_pos_exp,
+    object_keypoint_laplacian,
+    pos_error,
+    rot_error,
+)
+from wbm.sim.contacts import scene_contact_layout
+from wbm.sim.env import Applied, EnvError, EnvInfo, Evaluation, InitialState, MjxEnv, PhysicsConfig, SimView, SubstepView
+from wbm.sim.scene import TABLE_BODY, SceneSpec, TableSpec, build_scene, exclude_body_pairs, part_body_name
+from wbm.sim.voc import VocTarget, effective_scale, g1_voc_config, scene_voc_layout, voc_forces
+from wbm.tracker.config import TerminationOptions
+from wbm.tracker.observations import frame_deltas
+from wbm.tracker.policy import TrackerPolicy
+from wbm.tracker.terms import tracking_terminations
+
+Array = jax.Array
+
+CONTROL_HZ = 50.0
+NUM_BODY = c.NUM_BODY_JOINTS  # 29
+NUM_FINGERS = c.NUM_HAND_JOINTS  # 14
+ACTION_SIZE = NUM_BODY + NUM_FINGERS  # 43
+CONTACT_FORCE_SCALE = 20.0  # N: the critic sees tanh(force / 20 N)
+SHOULDER_YAW_JOINTS = ("left_shoulder_yaw_joint", "right_shoulder_yaw_joint")
+
+
+def action_layout() -> dict[str, tuple[int, int]]:
+    """Name -> [start, end) of each action slice (the table of the module docstring)."""
+    return {"body": (0, NUM_BODY), "fingers": (NUM_BODY, ACTION_SIZE)}
+
+
+def hold_schedule(start_frame, step, hold_steps: int, last_frame: int, open_factor: float) -> tuple[Array, Array]:
+    """Reference frame `f0 + max(0, t - N)` (clipped to the last frame) and the shoulder-yaw opening at step `t`.
+
+    The opening is `open_factor x max(0, 1 - t / N)`: `open_factor` at the reset, 0 from the end of the hold.
+    """
+    t = jnp.asarray(step)
+    frame = jnp.clip(jnp.asarray(start_frame) + jnp.maximum(0, t - hold_steps), 0, last_frame).astype(jnp.int32)
+    if hold_steps <= 0:
+        return frame, jnp.zeros(jnp.shape(t), jnp.float32)
+    opening = open_factor * jnp.clip(1.0 - t.astype(jnp.float32) / hold_steps, 0.0, 1.0)
+    return frame, opening
+
+
+# ---------------------------------------------------------------------------
+# Per-env task state
+# ---------------------------------------------------------------------------
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class G1TaskInfo:
+    """The task's part of `EnvInfo` (unbatched).
+
+    Attributes:
+      start_frame: `()` int32 reference frame of the reset (`hold_schedule` maps steps to frames).
+      smoothed: `(43,)` the smoothed residual action in effect (unscaled).
+      prev_action: `(43,)` raw action of the step before the current one.
+      tracker_obs: `(245,)` the tracker's observation of the current state.
+      tracker_action: `(29,)` the tracker's last raw action (its `last_action` input).
+      voc_scale: `()` VOC scale applied during the running control step.
+      contact: `(5,)` unweighted contact terms of the last step (`CONTACT_TERMS` order), for the critic.
+    """
+
+    start_frame: Array
+    smoothed: Array
+    prev_action: Array
+    tracker_obs: Array
+    tracker_action: Array
+    voc_scale: Array
+    contact: Array
+
+
+# ---------------------------------------------------------------------------
+# Scene
+# ---------------------------------------------------------------------------
+
+
+def scene_spec(reference: G1Reference) -> SceneSpec:
+    """The G1 + Dex3, the demo's objects at frame 0 and the demo's table (the demo's world)."""
+    poses = []
+    for r in reference.root_parts:
+        p, q = reference.part_pos_w[0, r], reference.part_quat_w[0, r]
+        poses.append(tuple(float(x) for x in np.concatenate([p, q])))
+    table = None if reference.table_height is None else TableSpec(height=float(reference.table_height))
+    return SceneSpec(robot="g1_dex3", objects=reference.objects, table=table, object_poses=tuple(poses))
+
+
+def build_model(scene: SceneSpec, hand_table_collision: bool, body_object_collision: bool) -> mujoco.MjModel:
+    """The MJX model of the scene with the pairs of the module docstring excluded."""
+    mspec = build_scene(scene, "mjx")
+    robot_names = [b.name for b in build_spec("mjx").bodies if b.name and b.name != "world"]
+    any_of = lambda names: "^(" + "|".join(re.escape(n) for n in names) + ")$"  # noqa: E731
+    hand = [n for n in robot_names if "_hand_" in n]
+    not_feet = [n for n in robot_names if n not in c.FOOT_BODIES]
+    not_hand = [n for n in robot_names if n not in hand]
+    parts = [part_body_name(o, p) for o in scene.objects for p in o.parts]
+    rules = [(r"^world$", any_of(not_feet)), (rf"^{TABLE_BODY}$", any_of(not_hand if hand_table_collision else robot_names))]
+    if parts and not body_object_collision:
+        rules.append((any_of(parts), any_of(not_hand)))
+    exclude_body_pairs(mspec, tuple(rules))
+    return mspec.compile()
+
+
+def physics_config(cfg: G1ResidualConfig) -> PhysicsConfig:
+    return PhysicsConfig(substeps=cfg.substeps, solver=cfg.solver, iterations=cfg.iterations, ls_iterations=cfg.ls_iterations)
+
+
+# ---------------------------------------------------------------------------
+# The env
+# ---------------------------------------------------------------------------
+
+
+class G1ResidualEnv(MjxEnv):
+    """G1 + Dex3 residual task of one demo and its plan (see the module docstring).
+
+    Args:
+      cfg: the task config.
+      tracker: the frozen tracker (default: `TrackerPolicy.load(cfg.tracker)`).
+      reference: the reference on the control grid (default: loaded from `cfg.demo` and `cfg.plan`).
+      physics: overrides `physics_config(cfg)` (benchmarks, tests).
+    """
+
+    robot_name = "g1_dex3"
+
+    def __init__(
+        self,
+        cfg: G1ResidualConfig,
+        tracker: TrackerPolicy | None = None,
+        reference: G1Reference | None = None,
+        physics: PhysicsConfig | None = None,
+    ):
+        if reference is None:
+            reference = load_g1_reference(
+                cfg.demo, cfg.plan, CONTROL_HZ, num_directions=cfg.num_directions, mu=cfg.cone_mu,
+                num_edges=cfg.cone_edges, basis_seed=cfg.basis_seed,
+            )
+        tracker = TrackerPolicy.load(cfg.tracker) if tracker is None else tracker
+        if abs(reference.fps - CONTROL_HZ) > 1e-6:
+            raise EnvError(f"G1ResidualEnv: the reference is at {reference.fps} fps, expected the control rate {CONTROL_HZ}")
+        if cfg.hold_steps < 0:
+            raise EnvError(f"G1ResidualConfig.hold_steps={cfg.hold_steps}, expected >= 0")
+        scene = scene_spec(reference)
+        model = build_model(scene, cfg.hand_table_collision, cfg.body_object_collision)
+        physics = physics_config(cfg) if physics is None else physics
+        layout = scene_contact_layout(model, scene)
+        T = reference.num_frames
+        super().__init__(model, physics, ACTION_SIZE, episode_steps=T - 1 + cfg.hold_steps, contact_layout=layout)
+        if abs(tracker.spec.ctrl_dt - self.ctrl_dt) > 1e-9:
+            raise EnvError(f"{cfg.tracker}: the tracker runs at dt {tracker.spec.ctrl_dt} s, this task at {self.ctrl_dt} s")
+        if tracker.spec.anchor_body != c.ANCHOR_BODY:
+            raise EnvError(f"{cfg.tracker}: the tracker's anchor is {tracker.spec.anchor_body!r}, expected {c.ANCHOR_BODY!r}")
+        m = self.mj_model
+        self.cfg = cfg
+        self.tracker = tracker
+        self.reference = reference
+        self.scene = scene
+        self.num_frames = T
+        self.num_parts = reference.num_parts
+        self.num_objects = reference.num_objects
+        self.num_hinges = reference.num_hinges
+        self.voc_layout = scene_voc_layout(m, scene)
+        self.voc_cfg = g1_voc_config()
+        if self.voc_layout.num_hinges != self.num_hinges:
+            raise EnvError(f"{cfg.demo}: the scene has {self.voc_layout.num_hinges} hinges, the demo's articulation {self.num_hinges}")
+        if m.jnt_qposadr[m.joint(c.FREE_JOINT).id] != 0 or m.jnt_dofadr[m.joint(c.FREE_JOINT).id] != 0:
+            raise EnvError("G1ResidualEnv: the G1 free joint must come first in qpos/qvel")
+        # Indices (numpy: constants of the compiled program).
+        self.body_qadr = qpos_indices(m, c.BODY_JOINTS)
+        self.hand_qadr = qpos_indices(m, c.HAND_JOINTS)
+        self.body_dadr = qvel_indices(m, c.BODY_JOINTS)
+        self.hand_dadr = qvel_indices(m, c.HAND_JOINTS)
+        self.body_act = np.array([m.actuator(j).id for j in c.BODY_JOINTS], np.int32)
+        self.hand_act = np.array([m.actuator(j).id for j in c.HAND_JOINTS], np.int32)
+        self.anchor_body = int(m.body(c.ANCHOR_BODY).id)
+        self.wrist_body = np.array([m.body(b).id for b in c.WRIST_BODIES], np.int32)
+        self.part_body = np.asarray(layout.part_body_id, np.int32)  # (K,)
+        self.shoulder_yaw = np.array([c.BODY_JOINTS.index(j) for j in SHOULDER_YAW_JOINTS], np.int32)
+        self.qpos0 = np.asarray(m.qpos0, np.float32)
+        self.future_steps = np.asarray(tracker.future_steps, np.int32)  # (K,)
+        self.terminations = TerminationOptions(
+            anchor_z=cfg.max_anchor_z_err, anchor_gravity_z=cfg.max_anchor_gravity_z_err, end_effector_z=np.inf
+        )
+        # Reference (device arrays, built once).
+        f32 = lambda x: jnp.asarray(np.asarray(x, np.float32))  # noqa: E731
+        r = reference
+        self.ref_part_pos = f32(r.part_pos_w)  # (T, K, 3)
+        self.ref_part_quat = f32(r.part_quat_w)  # (T, K, 4)
+        self.ref_articulation = f32(r.articulation)  # (T, A)
+        self.ref_root_pos = f32(r.root_pos_w)  # (T, 3)
+        self.ref_root_quat = f32(r.root_quat_w)  # (T, 4)
+        self.ref_joint_pos = f32(r.joint_pos)  # (T, 29)
+        self.ref_hand = f32(r.hand_joint_pos)  # (T, 14)
+        self.ref_anchor_pos = f32(r.anchor_pos_w)  # (T, 3)
+        self.ref_anchor_quat = f32(r.anchor_quat_w)  # (T, 4)
+        self.ref_wrist_pos = f32(r.wrist_pos_w)  # (T, 2, 3)
+        self.human_points = f32(r.contact_pos_p)  # (T, 2, K, Ch, 3)
+        self.human_mask = jnp.asarray(r.contact_mask, bool)  # (T, 2, K, Ch)
+        self.sigma_h = f32(r.sigma_h)  # (T, 2, K, B)
+        self.basis = f32(r.basis)  # (K, B, 6)
+        self.part_rc = np.asarray(r.part_rc, np.float32)  # (K,)
+
+    # ---- curriculum --------------------------------------------------------------------
+
+    def default_curriculum(self) -> dict[str, Array]:
+        return task_curriculum(self.cfg.weights)
+
+    def eval_curriculum(self, init_object_noise: float = 0.0) -> dict[str, Array]:
+        return evaluation_curriculum(self.default_curriculum(), init_object_noise)
+
+    # ---- the reference at a step --------------------------------------------------------
+
+    def _schedule(self, start, step) -> tuple[Array, Array]:
+        return hold_schedule(start, step, self.cfg.hold_steps, self.num_frames - 1, self.cfg.shoulder_yaw_open_factor)
+
+    def ref_body_joints(self, start, step) -> Array:
+        """`(29,)` body joint reference at `step`: the plan at its frame, shoulder yaw opened during the hold."""
+        f, opening = self._schedule(start, step)
+        q = self.ref_joint_pos[f]
+        return q.at[self.shoulder_yaw].multiply(1.0 - opening)
+
+    def tracker_window(self, start, step) -> tuple[Array, Array, Array]:
+        """The tracker's reference window at steps `step + future_steps`: joints `(K, 29)`, anchor pos `(K, 3)`, quat `(K, 4)`."""
+        steps = jnp.asarray(step) + jnp.asarray(self.future_steps)
+        frames, _ = self._schedule(start, steps)
+        joints = jax.vmap(lambda s: self.ref_body_joints(start, s))(steps)
+        return joints, self.ref_anchor_pos[frames], self.ref_anchor_quat[frames]
+
+    def _voc_target(self, f) -> VocTarget:
+        roots = self.reference.root_parts
+        return VocTarget(root_pos_w=self.ref_part_pos[f][roots], root_quat_w=self.ref_part_quat[f][roots], joint_pos=self.ref_articulation[f])
+
+    def hinge_angles(self, qpos) -> Array:
+        return qpos[self.voc_layout.hinge_qpos_adr]
+
+    def robot_state(self, view: SimView) -> dict[str, Array]:
+        """Pelvis, anchor, wrists and joints of a state."""
+        qpos, qvel = view.qpos, view.qvel
+        return {
+            "root_pos_w": qpos[0:3],
+            "root_quat_w": qpos[3:7],
+            "root_ang_vel_b": qvel[3:6],
+            "q": qpos[self.body_qadr],
+            "qd": qvel[self.body_dadr],
+            "q_hand": qpos[self.hand_qadr],
+            "qd_hand": qvel[self.hand_dadr],
+            "anchor_pos_w": view.xpos[self.anchor_body],
+            "anchor_quat_w": view.xquat[self.anchor_body],
+            "wrist_pos_w": view.xpos[self.wrist_body],  # (2, 3)
+        }
+
+    def tracker_observation(self, view: SimView, task: G1TaskInfo, step) -> Array:
+        """`(245,)` the tracker's observation of a state at control step `step`."""
+        rs = self.robot_state(view)
+        joints, anchor_pos, anchor_quat = self.tracker_window(task.start_frame, step)
+        return self.tracker.build_obs(
+            rs["root_quat_w"], rs["root_ang_vel_b"], rs["q"], rs["qd"], task.tracker_action,
+            rs["anchor_pos_w"], rs["anchor_quat_w"], joints, anchor_pos, anchor_quat,
+        )
+
+    def tracker_targets(self, tracker_obs) -> tuple[Array, Array]:
+        """The frozen tracker on its observation: joint targets `(29,)` and its raw action `(29,)`."""
+        raw = self.tracker.apply(self.tracker.params, self.tracker.normalizer, tracker_obs)
+        return self.tracker.targets_from_action(tracker_obs, raw), raw
+
+    # ---- hooks -------------------------------------------------------------------------
+
+    def initial_state(self, key: Array, curriculum: Any) -> InitialState:
+        k_frame, k_late, k_close, k_noise = jax.random.split(key, 4)
+        T = self.num_frames
+        evaluating = curriculum["eval_mode"] > 0.5
+        f_rand = jax.random.randint(k_frame, (), 0, T - 1)  # [0, T - 2]: at least one frame to go
+        late = jax.random.uniform(k_late) < curriculum["frame0_prob"]
+        f0 = jnp.where(evaluating | late, 0, f_rand).astype(jnp.int32)
+        close_u = jax.random.uniform(k_close, (2, 1), maxval=self.cfg.max_close_factor)  # per hand
+        close_u = jnp.where(evaluating, 1.0, close_u)
+        fingers = (close_u * self.ref_hand[f0].reshape(2, -1)).reshape(-1)  # (14,) HAND_JOINTS: left 7, right 7
+        body = self.ref_body_joints(f0, 0)
+        qpos = (
+            jnp.asarray(self.qpos0)
+            .at[0:3].set(self.ref_root_pos[f0])
+            .at[3:7].set(self.ref_root_quat[f0])
+            .at[self.body_qadr].set(body)
+            .at[self.hand_qadr].set(fingers)
+        )
+        roots = self.reference.root_parts
+        noise_xy = jax.random.uniform(k_noise, (self.num_objects, 2), minval=-1.0, maxval=1.0) * curriculum["init_object_noise"]
+        ra = self.voc_layout.root_qpos_adr[:, None]
+        qpos = qpos.at[ra + np.arange(3)].set(self.ref_part_pos[f0][roots].at[:, :2].add(noise_xy))
+        qpos = qpos.at[ra + 3 + np.arange(4)].set(self.ref_part_quat[f0][roots])
+        qpos = qpos.at[self.voc_layout.hinge_qpos_adr].set(self.ref_articulation[f0])
+        ctrl = jnp.zeros((self.mj_model.nu,), jnp.float32).at[self.body_act].set(body).at[self.hand_act].set(fingers)
+        task = G1TaskInfo(
+            start_frame=f0,
+            smoothed=jnp.zeros((ACTION_SIZE,), jnp.float32),
+            prev_action=jnp.zeros((ACTION_SIZE,), jnp.float32),
+            tracker_obs=jnp.zeros((self.tracker.obs_size,), jnp.float32),  # set by finish_reset from the first view
+            tracker_action=jnp.zeros((NUM_BODY,), jnp.float32),
+            voc_scale=jnp.where(evaluating, 0.0, 1.0).astype(jnp.float32),
+            contact=jnp.zeros((len(CONTACT_TERMS),), jnp.float32),
+        )
+        return InitialState(qpos=qpos, qvel=jnp.zeros((self.mj_model.nv,), jnp.float32), ctrl=ctrl, task=task)
+
+    def finish_reset(self, data, view: SimView, info: EnvInfo, curriculum: Any):
+        """The base's, after the tracker has observed the reset state (it needs the state's kinematics)."""
+        obs = self.tracker_observation(view, info.task, info.step)
+        info = dataclasses.replace(info, task=dataclasses.replace(info.task, tracker_obs=obs))
+        return super().finish_reset(data, view, info, curriculum)
+
+    def control(self, info: EnvInfo, action: Array, curriculum: Any, key: Array) -> tuple[Array, EnvInfo]:
+        t: G1TaskInfo = info.task
+        cfg = self.cfg
+        evaluating = curriculum["eval_mode"] > 0.5
+        smoothed = cfg.action_ema * action + (1.0 - cfg.action_ema) * t.smoothed
+        body_targets, raw = self.tracker_targets(t.tracker_obs)
+        f_next, _ = self._schedule(t.start_frame, info.step + 1)
+        body = body_targets + cfg.body_scale * smoothed[:NUM_BODY]
+        fingers = self.ref_hand[f_next] + cfg.finger_scale * smoothed[NUM_BODY:]  # the servos' ctrlrange clamps
+        ctrl = jnp.zeros((self.mj_model.nu,), jnp.float32).at[self.body_act].set(body).at[self.hand_act].set(fingers)
+        scale = jnp.where(evaluating, 0.0, effective_scale(self.voc_cfg, curriculum["voc_scale"], info.step))
+        task = dataclasses.replace(t, smoothed=smoothed, prev_action=info.last_action, tracker_action=raw, voc_scale=scale)
+        return ctrl, dataclasses.replace(info, task=task)
+
+    def substep_control(self, sub: SubstepView, ctrl: Array, info: EnvInfo, curriculum: Any) -> Applied:
+        t: G1TaskInfo = info.task
+        f_next, _ = self._schedule(t.start_frame, info.step + 1)
+        xfrc, qfrc = voc_forces(self.voc_layout, self.voc_cfg, sub.qpos, sub.qvel, self._voc_target(f_next), t.voc_scale)
+        return Applied(ctrl=ctrl, xfrc_applied=xfrc, qfrc_applied=qfrc)
+
+    def observe(self, view: SimView, info: EnvInfo, curriculum: Any):
+        t: G1TaskInfo = info.task
+        rs = self.robot_state(view)
+        f, _ = self._schedule(t.start_frame, info.step)
+        steps = info.step + jnp.asarray(self.future_steps)
+        frames, _ = self._schedule(t.start_frame, steps)  # (K,)
+        ap, aq = rs["anchor_pos_w"], rs["anchor_quat_w"]
+        to_anchor = lambda v: quat_rotate_inv(jnp.broadcast_to(aq, (*v.shape[:-1], 4)), v)  # noqa: E731  world vector -> anchor frame
+        wrist_b = to_anchor(rs["wrist_pos_w"] - ap)  # (2, 3)
+        ref_wrist_b = to_anchor(self.ref_wrist_pos[frames] - ap)  # (K, 2, 3)
+        ee_delta = ref_wrist_b - wrist_b[None]
+        body_ref, _, _ = self.tracker_window(t.start_frame, info.step)
+        body_delta = body_ref - rs["q"][None]  # (K, 29)
+        hand_delta = self.ref_hand[frames] - rs["q_hand"][None]  # (K, 14)
+        part_pos = view.xpos[self.part_body]  # (K_parts, 3)
+        part_quat = view.xquat[self.part_body]
+        pos_b, rot_b = frame_deltas(ap, aq, part_pos, part_quat)  # (K_parts, 3), (K_parts, 6)
+        lin_b = to_anchor(view.body_linvel_w[self.part_body])
+        ang_b = to_anchor(view.body_angvel_w[self.part_body])
+        fn = frames[0]
+        dp_b = to_anchor(self.ref_part_pos[fn] - part_pos)
+        dr_b = to_anchor(quat_to_rotvec(quat_mul(self.ref_part_quat[fn], quat_conj(part_quat))))
+        objects = jnp.concatenate([pos_b, rot_b, lin_b, ang_b, dp_b, dr_b], -1)  # (K_parts, 21)
+        hinge = self.hinge_angles(view.qpos)
+        hinge_obs = jnp.concatenate([hinge, self.ref_articulation[fn] - hinge])
+        phase = (f.astype(jnp.float32) / (self.num_frames - 1))[None]
+        policy = jnp.concatenate(
+            [
+                t.tracker_obs,
+                rs["q_hand"],
+                rs["qd_hand"],
+                ee_delta.reshape(-1),
+                body_delta.reshape(-1),
+                hand_delta.reshape(-1),
+                objects.reshape(-1),
+                hinge_obs,
+                t.smoothed,
+                phase,
+            ]
+        )
+        c_force = contacts_in_frame(
+            view.contacts, part_pos, part_quat, jnp.broadcast_to(ap, (2, 3)), jnp.broadcast_to(aq, (2, 4))
+        )[3]  # (2, 7)
+        warmup = jnp.clip(info.step.astype(jnp.float32) / self.voc_cfg.warmup_steps, 0.0, 1.0)
+        critic = jnp.concatenate([policy, t.voc_scale[None], warmup[None], jnp.tanh(c_force / CONTACT_FORCE_SCALE).reshape(-1), t.contact])
+        return {"policy": policy, "critic": critic}
+
+    def contact_terms(self, view: SimView, f) -> dict[str, Array]:
+        """Unweighted contact terms of a state against the human's frame `f`."""
+        c_ = view.contacts
+        cfg = self.cfg
+        sigma_r = robot_support(c_.points_p, c_.normals_p, c_.mask, self.basis, self.part_rc, cfg.cone_mu, cfg.cone_edges)
+        return contact_reward_terms(
+            cfg, self.sigma_h[f], sigma_r, self.human_points[f], self.human_mask[f], c_.points_p, c_.mask,
+            unintended="sum_hands", force_closure="per_hand",
+        )
+
+    def evaluate(self, view: SimView, info: EnvInfo, action: Array, curriculum: Any) -> Evaluation:
+        cfg = self.cfg
+        t: G1TaskInfo = info.task
+        f, _ = self._schedule(t.start_frame, info.step)  # the frame this step reached
+        rs = self.robot_state(view)
+        part_pos = view.xpos[self.part_body]
+        part_quat = view.xquat[self.part_body]
+        ref_pos, ref_quat = self.ref_part_pos[f], self.ref_part_quat[f]
+        pos_err = pos_error(part_pos, ref_pos)  # (K,)
+        rot_err = rot_error(part_quat, ref_quat)
+        contact = self.contact_terms(view, f)
+        flags = tracking_terminations(
+            self.terminations, rs["anchor_pos_w"], rs["anchor_quat_w"], self.ref_anchor_pos[f], self.ref_anchor_quat[f],
+            rs["wrist_pos_w"][:, 2], self.ref_wrist_pos[f][:, 2],
+        )
+        evaluating = curriculum["eval_mode"] > 0.5
+        deviated = (
+            flags["anchor_z"] | flags["anchor_ori"] | jnp.any(pos_err > cfg.max_object_pos_err) | jnp.any(rot_err > cfg.max_object_rot_err)
+        )
+        terminated = deviated & ~evaluating
+        unweighted = {
+            "object": jnp.mean(object_keypoint_laplacian(part_pos, part_quat, ref_pos, ref_quat, cfg.keypoint_offset, cfg.keypoint_scale)),
+            "body": joint_pos_exp(rs["q"], self.ref_body_joints(t.start_frame, info.step), cfg.body_sigma),
+            "fingers": joint_pos_exp(rs["q_hand"], self.ref_hand[f], cfg.finger_sigma),
+            "anchor_pos": anchor_pos_exp(rs["anchor_pos_w"], self.ref_anchor_pos[f], cfg.anchor_pos_sigma),
+            "anchor_rot": anchor_ori_exp(rs["anchor_quat_w"], self.ref_anchor_quat[f], cfg.anchor_rot_sigma),
+            **contact,
+            "action_rate": action_rate_l2(action, t.prev_action),
+            "action": action_l2(action),
+            "termination": terminated.astype(jnp.float32),
+        }
+        terms = weighted_terms(curriculum, {k: unweighted[k] for k in G1_TERM_NAMES})
+        reward = sum(terms.values())
+        hinge_err = jnp.abs(self.hinge_angles(view.qpos) - self.ref_articulation[f])
+        metrics = {f"contact/{k}": v for k, v in contact.items()}
+        metrics.update(
+            {
+                "contact_reward": sum(terms[k] for k in CONTACT_TERMS),  # the VOC gate's metric
+                "err/object_pos": jnp.mean(pos_err),
+                "err/object_rot": jnp.mean(rot_err),
+                "err/wrist_pos": jnp.mean(pos_error(rs["wrist_pos_w"], self.ref_wrist_pos[f])),
+                "err/anchor_pos": pos_error(rs["anchor_pos_w"], self.ref_anchor_pos[f]),
+                "err/hinge": jnp.mean(hinge_err) if self.num_hinges else jnp.zeros(()),
+                "voc_scale": t.voc_scale,
+                "deviated": deviated.astype(jnp.float32),
+                "robot_contacts": jnp.sum(view.contacts.mask.astype(jnp.float32)),
+                **{f"termination/{k}": flags[k].astype(jnp.float32) for k in ("anchor_z", "anchor_ori")},
+            }
+        )
+        truncated = f >= self.num_frames - 1
+        task = dataclasses.replace(
+            t, contact=jnp.stack([contact[k] for k in CONTACT_TERMS]), tracker_obs=self.tracker_observation(view, t, info.step)
+        )
+        return Evaluation(reward=reward, terms=terms, terminated=terminated, truncated=truncated, info=dataclasses.replace(info, task=task), metrics=metrics)
+
+    # ---- the residual-task protocol of training and evaluation (`wbm.residual.tasks`) -------
+
+    def action_layout(self) -> dict[str, tuple[int, int]]:
+        return action_layout()
+
+    def rollout_names(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """(base names, joint names) of rollout files: the pelvis, then the 43 joints (`constants.ALL_JOINTS`)."""
+        return (c.ROOT_BODY,), tuple(c.ALL_JOINTS)
+
+    def record_robot(self, qpos) -> dict[str, Array]:
+        """The robot of one state for rollouts: base_pos `(1, 3)`, base_quat `(1, 4)` (the pelvis), joint_pos `(43,)`."""
+        qpos = jnp.asarray(qpos)
+        return {"base_pos": qpos[None, 0:3], "base_quat": qpos[None, 3:7], "joint_pos": jnp.concatenate([qpos[self.body_qadr], qpos[self.hand_qadr]])}
+
+    def eval_frames(self, num_records: int) -> np.ndarray:
+        """`(num_records,)` reference frame of each recorded state of an evaluation episode (the hold repeats frame 0)."""
+        return np.clip(np.arange(num_records) - self.cfg.hold_steps, 0, self.num_frames - 1)
+
+    def reference_robot(self, frames) -> dict[str, np.ndarray]:
+        """The plan at `frames (T,)`: base_pos `(T, 1, 3)`, base_quat `(T, 1, 4)`, joint_pos `(T, 43)`."""
+        r = self.reference
+        return {
+            "base_pos": r.root_pos_w[frames][:, None],
+            "base_quat": r.root_quat_w[frames][:, None],
+            "joint_pos": np.concatenate([r.joint_pos[frames], r.hand_joint_pos[frames]], -1),
+        }
+
+
+def build_g1_task(cfg: G1ResidualConfig, tracker: TrackerPolicy | None = None, physics: PhysicsConfig | None = None) -> G1ResidualEnv:
+    """The env of `cfg` (loads the demo, the plan, the Dex3 reference and the tracker)."""
+    return G1ResidualEnv(cfg, tracker=tracker, physics=physics)
