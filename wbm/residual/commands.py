@@ -54,11 +54,19 @@ class TrainResidual:
     """
 
     demo: pathlib.Path | None = None
-    """The demo.npz (its `<demo>.sharpa_ref.npz` must be beside it); required unless --plot-only."""
+    """The demo.npz (its `<demo>.sharpa_ref.npz`, or for the G1 its `<demo>.dex3_ref.npz`, must be beside it);
+    required unless --plot-only."""
     out: pathlib.Path = pathlib.Path("runs/residual")
     """Output folder of the whole job."""
-    robot: Literal["sharpa"] = "sharpa"
-    """Robot: the bimanual Sharpa (the G1 whole-body residual comes with the tracker)."""
+    robot: Literal["sharpa", "g1_dex3"] = "sharpa"
+    """Robot: the bimanual Sharpa, or the G1 + Dex3 whole body (a residual on the frozen tracker following the
+    demo's plan)."""
+    plan: pathlib.Path | None = None
+    """G1: the demo's plan.npz (`wbm plan DEMO`); default: plan it now with the shipped inpainting model
+    (written to `<out>/plan.npz`, reused when the job resumes)."""
+    tracker: pathlib.Path | None = None
+    """G1: the frozen tracker checkpoint (a checkpoint, its root or a tracker run folder); default: the shipped
+    one at data/checkpoints/tracker."""
     contact_reward: ContactReward = "cws"
     """Contact reward of a single-variant run."""
     variants: str | None = None
@@ -96,6 +104,36 @@ class TrainResidual:
     """Also pack the results, logs and final policies into a few flat files here (a GPU machine's $OUT):
     `<out name>_results.json/.md` and `<out name>_partN.tar` (< 15 MiB each)."""
 
+    def _g1_tracker(self) -> pathlib.Path:
+        from wbm.residual.g1_config import DEFAULT_TRACKER
+
+        path = self.tracker or pathlib.Path(DEFAULT_TRACKER)
+        if not path.exists():
+            where = "--tracker" if self.tracker else f"the shipped tracker ({DEFAULT_TRACKER})"
+            raise SystemExit(
+                f"wbm train residual --robot g1_dex3: {where} does not exist ({path}). The G1 residual runs on a "
+                "trained whole-body tracker: train one with `wbm train tracker` (a GPU run) and pass its run folder "
+                "with --tracker RUN, or copy a tracker checkpoint to data/checkpoints/tracker."
+            )
+        return path
+
+    def _g1_plan(self) -> pathlib.Path:
+        if self.plan is not None:
+            if not self.plan.is_file():
+                raise SystemExit(f"wbm train residual: --plan {self.plan} is not a file")
+            return self.plan
+        from wbm.motion.plan import file_sha256, load_plan, save_plan
+
+        path = self.out / "plan.npz"
+        if path.is_file() and load_plan(path).demo_sha256 == file_sha256(self.demo):
+            print(f"using the plan of this job: {path}", flush=True)
+            return path
+        from wbm.inpaint.planner import plan_from_demo
+
+        print(f"planning {self.demo} with the shipped inpainting model -> {path}", flush=True)
+        self.out.mkdir(parents=True, exist_ok=True)
+        return save_plan(path, plan_from_demo(self.demo))
+
     def run(self) -> None:
         if self.plot_only:
             from wbm.residual.train import plot_csv
@@ -122,13 +160,18 @@ class TrainResidual:
         bad = [n for n in names if n not in CONTACT_VARIANTS]
         if bad or not names:
             raise SystemExit(f"wbm train residual: --variants {self.variants!r}: expected a comma-separated subset of {CONTACT_VARIANTS}")
-        task = sharpa_residual_config(
-            str(self.demo),
-            names[0],
+        physics = dict(
             iterations=self.env.solver_iterations,
             ls_iterations=self.env.ls_iterations,
             hand_table_collision=self.env.hand_table_collision,
         )
+        if self.robot == "g1_dex3":
+            from wbm.residual.g1_config import g1_residual_config
+
+            tracker = self._g1_tracker()  # before planning: a missing tracker fails at once
+            task = g1_residual_config(str(self.demo), str(self._g1_plan()), names[0], tracker=str(tracker), **physics)
+        else:
+            task = sharpa_residual_config(str(self.demo), names[0], **physics)
         p = self.ppo
         ppo = residual_ppo_config(
             self.env.num_envs,

@@ -6,7 +6,10 @@ y), runs the deterministic policy (the Gaussian mean) with the VOC and the
 perturbations off and no deviation termination, to the end of the reference;
 `wbm.residual.metrics` then decides failure, success, ADD-AUC and the rest
 from the recorded trajectories. Both simulators run the same task code (the
-MuJoCo C backend jits the env's hooks, `wbm.sim.mujoco_c`).
+MuJoCo C backend jits the env's hooks, `wbm.sim.mujoco_c`). Either residual
+task runs here (`wbm.residual.tasks.ResidualTask`): an episode is the env's
+`episode_steps` long (the G1's includes its reference hold), and each recorded
+state is compared with the reference frame `env.eval_frames` gives it.
 """
 
 from __future__ import annotations
@@ -21,9 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from robots.sharpa import constants as sc
 from wbm.residual import metrics as M
-from wbm.residual.sharpa_task import SharpaResidualEnv
+from wbm.residual.tasks import ResidualTask
 from wbm.sim.contacts import contacts_to_world, read_contacts_mjdata, read_contacts_mjx
 
 Array = jax.Array
@@ -45,7 +47,8 @@ class EvalTrajectory:
     """E episodes of T frames (frame 0 = the reset state); numpy.
 
     Attributes:
-      wrist_pos, wrist_quat: `(E, T, 2, 3)`, `(E, T, 2, 4)`; joint_pos `(E, T, 44)` (left fingers then right).
+      base_pos, base_quat: `(E, T, B, 3)`, `(E, T, B, 4)` the robot's floating bases (the two Sharpa wrists,
+        the G1 pelvis); joint_pos `(E, T, J)` (`env.rollout_names()` order).
       part_pos, part_quat: `(E, T, K, 3)`, `(E, T, K, 4)`; hinge `(E, T, A)`.
       contact_pos_w, contact_normal_w: `(E, T, 2, K, L, 3)` robot contacts (None when not recorded);
         contact_mask `(E, T, 2, K, L)`.
@@ -53,8 +56,8 @@ class EvalTrajectory:
       step_metrics: name -> `(E, T)` per-frame env metrics and `reward` (0 at frame 0).
     """
 
-    wrist_pos: np.ndarray
-    wrist_quat: np.ndarray
+    base_pos: np.ndarray
+    base_quat: np.ndarray
     joint_pos: np.ndarray
     part_pos: np.ndarray
     part_quat: np.ndarray
@@ -74,14 +77,11 @@ class EvalTrajectory:
         return int(self.part_pos.shape[1])
 
 
-def _record(env: SharpaResidualEnv, qpos, xpos, xquat, readout, record_contacts: bool) -> dict[str, Any]:
+def _record(env: ResidualTask, qpos, xpos, xquat, readout, record_contacts: bool) -> dict[str, Any]:
     """One frame of one env (jnp or numpy inputs)."""
-    rs = env.robot_state(qpos, jnp.zeros((env.mj_model.nv,), jnp.float32))
     part_pos, part_quat = xpos[env.part_body], xquat[env.part_body]
     out = {
-        "wrist_pos": rs["pos_w"],
-        "wrist_quat": rs["quat_w"],
-        "joint_pos": rs["q"].reshape(-1),
+        **env.record_robot(qpos),
         "part_pos": part_pos,
         "part_quat": part_quat,
         "hinge": env.hinge_angles(qpos),
@@ -97,7 +97,7 @@ def _finite(tree) -> Array:
 
 
 def make_mjx_eval(
-    env: SharpaResidualEnv,
+    env: ResidualTask,
     act_fn: Callable[[Any, Any, Any], Array],
     num_episodes: int,
     num_steps: int | None = None,
@@ -106,10 +106,10 @@ def make_mjx_eval(
     """A pure `run(params, normalizer, key, curriculum) -> arrays (E, T, ...)` of evaluation episodes in MJX.
 
     `act_fn(params, normalizer, obs) -> actions (E, A)` (e.g. `wbm.rl.checkpoint.mean_action` with
-    its config bound). `num_steps` defaults to the reference's length (T - 1 steps). jit it, or
+    its config bound). `num_steps` defaults to the whole episode (`env.episode_steps`). jit it, or
     vmap it over variants (params, normalizer, key and curriculum batched).
     """
-    steps = env.num_frames - 1 if num_steps is None else int(min(num_steps, env.num_frames - 1))
+    steps = env.episode_steps if num_steps is None else int(min(num_steps, env.episode_steps))
 
     def frame(state) -> dict[str, Array]:
         d = state.data
@@ -140,8 +140,8 @@ def trajectory_from_arrays(arrays: dict[str, Any]) -> EvalTrajectory:
     a = jax.tree_util.tree_map(np.asarray, arrays)
     valid = np.cumprod(a["finite"].astype(bool), axis=1).astype(bool)
     return EvalTrajectory(
-        wrist_pos=a["wrist_pos"],
-        wrist_quat=a["wrist_quat"],
+        base_pos=a["base_pos"],
+        base_quat=a["base_quat"],
         joint_pos=a["joint_pos"],
         part_pos=a["part_pos"],
         part_quat=a["part_quat"],
@@ -155,7 +155,7 @@ def trajectory_from_arrays(arrays: dict[str, Any]) -> EvalTrajectory:
 
 
 def run_mujoco_eval(
-    env: SharpaResidualEnv,
+    env: ResidualTask,
     policy: Callable[[Any], Any],
     num_episodes: int,
     key: Array,
@@ -167,7 +167,7 @@ def run_mujoco_eval(
     """Evaluation episodes one after another in MuJoCo C (`policy(obs) -> action (A,)`, unbatched)."""
     from wbm.sim.mujoco_c import MujocoBackend
 
-    steps = env.num_frames - 1 if num_steps is None else int(min(num_steps, env.num_frames - 1))
+    steps = env.episode_steps if num_steps is None else int(min(num_steps, env.episode_steps))
     be = MujocoBackend(env)
     f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
     episodes = []
@@ -207,7 +207,7 @@ def run_mujoco_eval(
 # ---------------------------------------------------------------------------
 
 
-def surface_points(env: SharpaResidualEnv, num_points: int = SURFACE_POINTS, seed: int = 0) -> np.ndarray:
+def surface_points(env: ResidualTask, num_points: int = SURFACE_POINTS, seed: int = 0) -> np.ndarray:
     """`(K, P, 3)` points on each part's surface, part frame (for ADD)."""
     from wbm.geometry.distance import sample_surface
     from wbm.geometry.kinematics import flat_parts
@@ -215,22 +215,21 @@ def surface_points(env: SharpaResidualEnv, num_points: int = SURFACE_POINTS, see
     return np.stack([sample_surface(p, num_points, seed + k)[0] for k, p in enumerate(flat_parts(env.reference.objects))])
 
 
-def reference_arrays(env: SharpaResidualEnv, num_frames: int) -> dict[str, np.ndarray]:
-    """The reference's first `num_frames` frames: part, wrist, finger and hinge arrays `(T, ...)`."""
+def reference_arrays(env: ResidualTask, num_records: int) -> dict[str, np.ndarray]:
+    """The reference of the first `num_records` recorded states of an episode (`env.eval_frames`):
+    part, robot (base_pos, base_quat, joint_pos) and hinge arrays `(T, ...)`."""
     r = env.reference
-    T = num_frames
+    frames = np.asarray(env.eval_frames(num_records))
     return {
-        "part_pos": r.part_pos_w[:T],
-        "part_quat": r.part_quat_w[:T],
-        "wrist_pos": r.wrist_pos_w[:T],
-        "wrist_quat": r.wrist_quat_w[:T],
-        "joint_pos": r.joint_pos[:T].reshape(T, -1),
-        "hinge": r.articulation[:T],
-        "interaction": r.interaction[:T],
+        "part_pos": r.part_pos_w[frames],
+        "part_quat": r.part_quat_w[frames],
+        **env.reference_robot(frames),
+        "hinge": r.articulation[frames],
+        "interaction": r.interaction[frames],
     }
 
 
-def summarize_trajectory(env: SharpaResidualEnv, traj: EvalTrajectory, points: np.ndarray | None = None) -> dict[str, Any]:
+def summarize_trajectory(env: ResidualTask, traj: EvalTrajectory, points: np.ndarray | None = None) -> dict[str, Any]:
     """`wbm.residual.metrics.summarize` of `traj` against the env's reference, plus mean step metrics."""
     E, T = traj.num_episodes, traj.num_frames
     ref = reference_arrays(env, T)
@@ -254,7 +253,7 @@ def summarize_trajectory(env: SharpaResidualEnv, traj: EvalTrajectory, points: n
 
 
 def save_eval_rollout(
-    env: SharpaResidualEnv,
+    env: ResidualTask,
     traj: EvalTrajectory,
     path: str | pathlib.Path,
     simulator: str,
@@ -278,14 +277,14 @@ def save_eval_rollout(
         "failed": M.frame_failed(pos_err, rot_err, traj.valid).astype(np.float32),
         **{k.replace("/", "_"): v for k, v in traj.step_metrics.items()},
     }
-    joint_names = tuple(sc.JOINT_NAMES["left"]) + tuple(sc.JOINT_NAMES["right"])
+    base_names, joint_names = env.rollout_names()
     r = Rollout(
-        robot="sharpa_bimanual",
+        robot=env.robot_name,
         simulator=simulator,
         fps=float(env.reference.fps),
-        base_names=(sc.PALM_BODIES["left"], sc.PALM_BODIES["right"]),
-        base_pos=clean(traj.wrist_pos),
-        base_quat=clean(traj.wrist_quat),
+        base_names=base_names,
+        base_pos=clean(traj.base_pos),
+        base_quat=clean(traj.base_quat),
         joint_names=joint_names,
         joint_pos=clean(traj.joint_pos),
         objects_json=objects_to_json(env.reference.objects),
@@ -293,8 +292,8 @@ def save_eval_rollout(
         object_quat=clean(traj.part_quat),
         ref_object_pos=tile(ref["part_pos"]),
         ref_object_quat=tile(ref["part_quat"]),
-        ref_base_pos=tile(ref["wrist_pos"]),
-        ref_base_quat=tile(ref["wrist_quat"]),
+        ref_base_pos=tile(ref["base_pos"]),
+        ref_base_quat=tile(ref["base_quat"]),
         ref_joint_pos=tile(ref["joint_pos"]),
         contact_pos_w=None if traj.contact_pos_w is None else clean(traj.contact_pos_w),
         contact_normal_w=None if traj.contact_normal_w is None else clean(traj.contact_normal_w),
@@ -338,20 +337,26 @@ def write_summary(path_json: pathlib.Path, data: dict[str, Any]) -> None:
 
 
 def load_checkpoint_env(checkpoint: str | pathlib.Path, demo: str | pathlib.Path | None = None):
-    """(env, Checkpoint) of a residual checkpoint: the task rebuilt from its metadata."""
-    from wbm.residual.config import config_from_dict
+    """(env, Checkpoint) of a residual checkpoint (either task): the task rebuilt from its metadata.
+
+    A G1 checkpoint also names its plan and its tracker checkpoint; both must exist here.
+    """
+    from wbm.residual.tasks import build_task, task_config_from_dict
     from wbm.rl.checkpoint import load_checkpoint
 
     ckpt = load_checkpoint(checkpoint)  # a checkpoint, a run's checkpoints/ folder or the run folder
     meta = ckpt.metadata
-    if meta.get("robot") != "sharpa_bimanual" or "task" not in meta:
-        raise ValueError(f"{ckpt.path}: not a Sharpa residual checkpoint (metadata robot {meta.get('robot')!r})")
-    cfg = config_from_dict(meta["task"], source=f"{ckpt.path}/config.json: metadata.task")
+    if meta.get("robot") not in ("sharpa_bimanual", "g1_dex3") or "task" not in meta:
+        raise ValueError(f"{ckpt.path}: not a residual checkpoint (metadata robot {meta.get('robot')!r}, task entry {'task' in meta})")
+    cfg = task_config_from_dict(meta["robot"], meta["task"], source=f"{ckpt.path}/config.json: metadata.task")
     if demo is not None:
         cfg = dataclasses.replace(cfg, demo=str(demo))
     if not pathlib.Path(cfg.demo).is_file():
         raise ValueError(f"{ckpt.path}: its demo {cfg.demo} is not a file here; pass --demo")
-    env = SharpaResidualEnv(cfg)
+    for field in ("plan", "tracker"):
+        if hasattr(cfg, field) and not pathlib.Path(getattr(cfg, field)).exists():
+            raise ValueError(f"{ckpt.path}: metadata.task.{field} {getattr(cfg, field)} does not exist here")
+    env = build_task(cfg)
     from wbm.rl.env import observation_sizes
 
     sizes = observation_sizes(env)
@@ -407,7 +412,12 @@ def evaluate_checkpoint(opts) -> dict[str, Any]:
         },
         step_metrics={k: v[:n] for k, v in traj.step_metrics.items()},
     )
-    save_eval_rollout(env, part, out / "rollout.npz", opts.sim, summary, {"checkpoint": str(ckpt.path), "demo": env.cfg.demo})
+    meta = {"checkpoint": str(ckpt.path), "demo": env.cfg.demo}
+    if getattr(env.cfg, "plan", None):
+        meta["plan"] = env.cfg.plan
+    if env.scene.table is not None:
+        meta["table"] = dataclasses.asdict(env.scene.table)  # `wbm view` draws it
+    save_eval_rollout(env, part, out / "rollout.npz", opts.sim, summary, meta)
     write_summary(out / "summary.json", summary)
     from wbm.fileio import atomic_write_text
 

@@ -1,7 +1,9 @@
 """Training of residual policies: contact-reward variants x seeds side by side in one compiled program.
 
 A *variant* is a contact-reward choice and a seed (`Variant("cws", 0)` is run
-`cws_s0`). All variants of a run share one env (one demo, one compiled
+`cws_s0`). The task is either residual task (`wbm.residual.tasks`: the
+bimanual Sharpa or the G1 + Dex3 on the frozen tracker; the config's type
+picks it). All variants of a run share one env (one demo, one compiled
 physics step); they differ only in data: the reward weights in their
 curriculum (`wbm.residual.config.weights_to_dict`) and their PRNG key. With
 several variants the PPO iteration of `wbm.rl.ppo` is `jax.vmap`ped over
@@ -45,15 +47,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wbm.residual.config import (
-    CONTACT_VARIANTS,
-    SharpaResidualConfig,
-    config_to_dict,
-    contact_reward_weights,
-    weights_to_dict,
-)
+from wbm.residual.config import CONTACT_VARIANTS, weights_to_dict
 from wbm.residual.curriculum import residual_curriculum
-from wbm.residual.sharpa_task import ACTION_SIZE, SharpaResidualEnv, action_layout
+from wbm.residual.tasks import ResidualTask, TaskConfig, build_task, task_config_to_dict, variant_config
 from wbm.rl.checkpoint import (
     RUN_CHECKPOINTS,
     CheckpointError,
@@ -71,7 +67,7 @@ from wbm.rl.ppo import TrainState, init_train_state, train_iteration
 from wbm.rl.progress import TrainingLogger, plot_rows, read_csv_rows
 
 PROVISIONAL_PLAN = 1e12  # env steps: progress ~0 until the trainer has measured the throughput
-PLOT_KEYS = (
+PLOT_KEYS = (  # keys no row has are skipped (each task logs its own reward terms)
     "episode/return",
     "episode/length",
     "episode/terminated_frac",
@@ -81,6 +77,9 @@ PLOT_KEYS = (
     "env/reward/relative",
     "env/reward/wrist_pos",
     "env/reward/fingers",
+    "env/reward/object",  # G1
+    "env/reward/anchor_pos",  # G1
+    "env/reward/body",  # G1
     "env/reward/cws",
     "env/reward/position",
     "env/reward/termination",
@@ -92,6 +91,7 @@ PLOT_KEYS = (
     "env/err/object_pos",
     "env/err/object_rot",
     "env/err/wrist_pos",
+    "env/err/anchor_pos",  # G1
     "curriculum/voc_scale",
     "curriculum/progress",
     "policy/std",
@@ -140,14 +140,12 @@ def residual_ppo_config(num_envs: int, num_steps: int = 24, **overrides: Any) ->
     return PPOConfig(num_envs=num_envs, num_steps=num_steps, num_iterations=100_000, network=network, **overrides)
 
 
-def variant_task(task: SharpaResidualConfig, variant: Variant) -> SharpaResidualConfig:
+def variant_task(task: TaskConfig, variant: Variant) -> TaskConfig:
     """The task config of one variant (its contact reward and weights)."""
-    return dataclasses.replace(
-        task, contact_reward=variant.contact_reward, weights=contact_reward_weights(variant.contact_reward, task.weights)
-    )
+    return variant_config(task, variant.contact_reward)
 
 
-def variant_curriculum(env: SharpaResidualEnv, task: SharpaResidualConfig, variant: Variant, plan: float) -> dict[str, jax.Array]:
+def variant_curriculum(env: ResidualTask, task: TaskConfig, variant: Variant, plan: float) -> dict[str, jax.Array]:
     """The env's default curriculum with the variant's weights and the planned env steps."""
     cur = dict(env.default_curriculum())
     for k, v in weights_to_dict(variant_task(task, variant).weights).items():
@@ -176,7 +174,7 @@ class VariantTrainer:
     and removes the axis); with V > 1 they are `jax.vmap`ped over variants.
     """
 
-    def __init__(self, config: PPOConfig, env: SharpaResidualEnv, curriculum_fn: Callable, num_variants: int):
+    def __init__(self, config: PPOConfig, env: ResidualTask, curriculum_fn: Callable, num_variants: int):
         validate_config(config)
         self.config = config
         self.env = env
@@ -221,14 +219,14 @@ class VariantTrainer:
 
 
 @functools.lru_cache(maxsize=4)
-def variant_trainer(config: PPOConfig, env: SharpaResidualEnv, curriculum_fn: Callable, num_variants: int) -> VariantTrainer:
+def variant_trainer(config: PPOConfig, env: ResidualTask, curriculum_fn: Callable, num_variants: int) -> VariantTrainer:
     """A `VariantTrainer`, reused for the same (config, env, curriculum, V): a resume in the same process
     (or a second run on the same env) does not compile again."""
     return VariantTrainer(config, env, curriculum_fn, num_variants)
 
 
 @functools.lru_cache(maxsize=4)
-def make_eval_fn(env: SharpaResidualEnv, config: PPOConfig, num_episodes: int, num_steps: int | None, num_variants: int):
+def make_eval_fn(env: ResidualTask, config: PPOConfig, num_episodes: int, num_steps: int | None, num_variants: int):
     """Jitted MJX evaluation of V variants: `(params, normalizer, keys, curricula) -> arrays (V, E, T, ...)`."""
     from wbm.residual.evaluate import make_mjx_eval
 
@@ -309,7 +307,7 @@ class Bar:
 class RunConfig:
     """What `train_variants` runs."""
 
-    task: SharpaResidualConfig
+    task: TaskConfig
     ppo: PPOConfig
     variants: tuple[Variant, ...]
     out: str
@@ -349,7 +347,7 @@ def _status(iteration: int, planned: int | None, elapsed: float, variants, logge
     return " | ".join(parts)
 
 
-def _eval_inputs(env: SharpaResidualEnv, run: RunConfig, curriculum: dict[str, Any]):
+def _eval_inputs(env: ResidualTask, run: RunConfig, curriculum: dict[str, Any]):
     """Keys `(V, 2)` and evaluation curricula `(V,)` (each run's own reward weights, for its reward metrics)."""
     ecur = dict(env.eval_curriculum(run.eval_object_noise))
     ecur = {k: jnp.broadcast_to(ecur[k], np.shape(curriculum[k])) for k in ecur}
@@ -360,7 +358,7 @@ def _eval_inputs(env: SharpaResidualEnv, run: RunConfig, curriculum: dict[str, A
     return keys, ecur
 
 
-def _compile_eval(env: SharpaResidualEnv, config: PPOConfig, run: RunConfig, shapes: TrainState, num_variants: int):
+def _compile_eval(env: ResidualTask, config: PPOConfig, run: RunConfig, shapes: TrainState, num_variants: int):
     """(AOT-compiled evaluation, compile seconds) for train states of `shapes`."""
     t = time.monotonic()
     fn = make_eval_fn(env, config, run.eval_episodes, run.eval_steps, num_variants)
@@ -373,7 +371,7 @@ def _ts_without_envs(ts: TrainState) -> TrainState:
     return dataclasses.replace(ts, envs=None)
 
 
-def _save_variants(run: RunConfig, trainer: VariantTrainer, ts: TrainState, obs_sizes, metas) -> list[pathlib.Path]:
+def _save_variants(run: RunConfig, trainer: VariantTrainer, ts: TrainState, obs_sizes, metas, action_size: int) -> list[pathlib.Path]:
     host = jax.device_get(_ts_without_envs(ts))
     paths = []
     for v, variant in enumerate(run.variants):
@@ -381,14 +379,14 @@ def _save_variants(run: RunConfig, trainer: VariantTrainer, ts: TrainState, obs_
         single = _index(host, v)
         path = root / checkpoint_name(int(single.iteration))
         save_checkpoint(
-            path, run.ppo, single, obs_sizes=obs_sizes, action_size=ACTION_SIZE, metadata=metas[v], include_env_state=False
+            path, run.ppo, single, obs_sizes=obs_sizes, action_size=action_size, metadata=metas[v], include_env_state=False
         )
         prune_checkpoints(root, run.keep_checkpoints)
         paths.append(path)
     return paths
 
 
-def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs_sizes) -> TrainState | None:
+def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs_sizes, action_size: int) -> TrainState | None:
     """The stacked train states of every variant's latest checkpoint (envs fresh), or None when there are none."""
     latest = {v.name: latest_checkpoint(pathlib.Path(run.out) / v.name / RUN_CHECKPOINTS) for v in run.variants}
     found = {k: p for k, p in latest.items() if p is not None}
@@ -404,7 +402,7 @@ def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs
         saved = config_from_dict(header["ppo_config"], source=str(path / "config.json"))
         if ppo_to_dict(saved) != ppo_to_dict(run.ppo):
             raise CheckpointError(f"{path}: the PPO config differs from this run's; pass --no-resume or another --out")
-        if header["obs_sizes"] != obs_sizes or header["action_size"] != ACTION_SIZE:
+        if header["obs_sizes"] != obs_sizes or header["action_size"] != action_size:
             raise CheckpointError(f"{path}: obs sizes {header['obs_sizes']} differ from the env's {obs_sizes}")
         states.append(load_train_state(path, template))
         iterations.add(int(header["iteration"]))
@@ -421,7 +419,7 @@ def _set_plan(ts: TrainState, plan: float) -> TrainState:
     return dataclasses.replace(ts, curriculum=cur)
 
 
-def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console: Console | None = None) -> dict[str, Any]:
+def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Console | None = None) -> dict[str, Any]:
     """Train every variant of `run` (module docstring); returns the results written to `<out>/results.json`."""
     from wbm.residual.evaluate import summarize_trajectory, surface_points, trajectory_from_arrays
 
@@ -431,7 +429,7 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
     out.mkdir(parents=True, exist_ok=True)
     if not run.variants:
         raise ValueError("train_variants: no variants")
-    env = SharpaResidualEnv(run.task) if env is None else env
+    env = build_task(run.task) if env is None else env
     V = len(run.variants)
     cfg = run.ppo
     steps_per_iter = cfg.num_envs * cfg.num_steps
@@ -445,21 +443,21 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
     curricula = _stack([variant_curriculum(env, run.task, v, plan0) for v in run.variants])
     metas = [
         {
-            "robot": "sharpa_bimanual",
-            "task": config_to_dict(variant_task(run.task, v)),
+            "robot": env.robot_name,
+            "task": task_config_to_dict(variant_task(run.task, v)),
             "variant": v.name,
             "contact_reward": v.contact_reward,
             "seed": v.seed,
             "demo": run.task.demo,
-            "action_layout": {k: list(s) for k, s in action_layout().items()},
+            "action_layout": {k: list(s) for k, s in env.action_layout().items()},
             "obs_sizes": obs_sizes,
             "note": "env states are not checkpointed: a resumed run restarts its envs from fresh resets",
         }
         for v in run.variants
     ]
     console.print(
-        f"[bold]residual[/bold] {run.task.demo}: {V} run(s) {[v.name for v in run.variants]} x {cfg.num_envs} envs, "
-        f"obs {obs_sizes}, actions {ACTION_SIZE}, {env.num_frames} reference frames, device {jax.devices()[0].device_kind}"
+        f"[bold]residual {env.robot_name}[/bold] {run.task.demo}: {V} run(s) {[v.name for v in run.variants]} x {cfg.num_envs} envs, "
+        f"obs {obs_sizes}, actions {env.action_size}, {env.num_frames} reference frames, device {jax.devices()[0].device_kind}"
     )
 
     # Compile the iteration (and the evaluation) in threads while the main thread compiles and runs the
@@ -474,7 +472,7 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
     if run.final_eval or run.eval_minutes is not None:
         eval_future = pool.submit(_compile_eval, env, cfg, run, shapes, V)
     pool.shutdown(wait=False)
-    ts = _load_variants(run, trainer, keys, curricula, obs_sizes) if run.resume else None
+    ts = _load_variants(run, trainer, keys, curricula, obs_sizes, env.action_size) if run.resume else None
     resumed = ts is not None
     if ts is None:
         ts = trainer.init(keys, curricula)
@@ -571,7 +569,7 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
                 if pending is not None:
                     log(pending)
                     pending = None
-                _save_variants(run, trainer, ts, obs_sizes, metas)
+                _save_variants(run, trainer, ts, obs_sizes, metas, env.action_size)
                 for lg in loggers:
                     lg.plot()
                 last_ckpt = time.monotonic()
@@ -588,7 +586,7 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
     finally:
         bar.close()
     timing["train_s"] = time.monotonic() - t0 - timing["eval_s"]
-    ckpts = _save_variants(run, trainer, ts, obs_sizes, metas)
+    ckpts = _save_variants(run, trainer, ts, obs_sizes, metas, env.action_size)
     final = [None] * V
     if run.final_eval:
         final = evaluate(ts, "final")
@@ -600,7 +598,7 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
     cur_host = jax.device_get(ts.curriculum)
     results = {
         "demo": run.task.demo,
-        "robot": "sharpa_bimanual",
+        "robot": env.robot_name,
         "device": jax.devices()[0].device_kind,
         "runs_side_by_side": V,
         "num_envs_per_run": cfg.num_envs,
@@ -645,7 +643,7 @@ def write_results(out: pathlib.Path, results: dict[str, Any]) -> None:
 
     write_summary(out / "results.json", results)
     lines = [
-        f"## {pathlib.Path(results['demo']).stem}: residual Sharpa, {results['runs_side_by_side']} runs side by side",
+        f"## {pathlib.Path(results['demo']).stem}: residual {results['robot']}, {results['runs_side_by_side']} runs side by side",
         "",
         f"- device: {results['device']}; {results['num_envs_per_run']} envs per run x {results['num_steps']} steps per iteration, "
         f"{results['iterations']} iterations = {results['env_steps_per_run']:,} env steps per run",
