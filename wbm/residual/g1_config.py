@@ -142,10 +142,11 @@ class G1ResidualConfig:
     use the Sharpa task's 8/8 (measured stable there; not re-measured on the G1)."""
     ls_iterations: int = 8
     hand_table_collision: bool = False
-    """Collide the Dex3 hands with the table (off, as Sharpa's: the references press into it)."""
+    """Collide the Dex3 hands with the table (off, as Sharpa's: the references press into it). box_lift has
+    30 candidate collision pairs with both switches off, 50 with this one on."""
     body_object_collision: bool = False
-    """Collide the arms and torso with the objects (off: only the 14 hand links touch objects, which keeps
-    MJX's candidate pairs few; the contact rewards read the hand links alone)."""
+    """Collide the shins, torso and forearms with the objects (off: only the 14 hand links touch objects;
+    the contact rewards read the hand links alone). On: 43 candidate pairs on box_lift instead of 30."""
 
 
 def g1_config_to_dict(cfg: G1ResidualConfig) -> dict[str, Any]:
