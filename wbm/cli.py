@@ -3,15 +3,37 @@
 Each command is a dataclass whose fields are its options (field docstrings are
 the help text) and whose `run()` does the work. A command lives next to the
 code it drives (`wbm/<module>/commands.py`); this file only arranges them into
-the command tree. Register only commands that work.
+the command tree and decides how errors and library noise reach the user.
+Register only commands that work.
+
+Errors: a `WbmError` (every room's error type derives from it) or an OSError
+naming a file prints as one line, `wbm <command>: <message>`, on stderr with
+exit status 2, and so does a command's `SystemExit("message")`; Ctrl-C prints
+`wbm <command>: interrupted` (status 130). Anything else is a bug and keeps its
+traceback. `--debug` (anywhere on the line) or `WBM_DEBUG=1` shows every
+traceback and every library message.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import importlib.abc
+import importlib.machinery
+import io
+import os
+import sys
+import warnings
 from typing import Annotated, Any, Union
 
 import tyro
+
+USER_ERROR_STATUS = 2  # as argparse/tyro use for a bad command line
+INTERRUPTED_STATUS = 130  # 128 + SIGINT, what a shell reports for Ctrl-C
+DEBUG_FLAG = "--debug"
+# Lines that `mujoco.mjx.warp` prints to stdout on import when the optional warp backend is
+# not installed; wbm never uses that backend unless asked (and MJX raises then).
+WARP_IMPORT_NOISE = ("Failed to import warp", "Failed to import mujoco_warp")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -19,9 +41,10 @@ class Robots:
     """List the robot configurations with their joint and actuator counts."""
 
     def run(self) -> None:
-        from robots.registry import print_robot_table
+        from robots.registry import robot_table
+        from wbm.terminal import console, print_table
 
-        print_robot_table()
+        print_table(robot_table(), console())
 
 
 def command_tree() -> dict[str, Any]:
@@ -63,9 +86,109 @@ def _as_union(tree: dict[str, Any]) -> Any:
     return Union[tuple(members)]
 
 
+def command_name(argv: list[str], tree: dict[str, Any] | None = None) -> str:
+    """`wbm data stats` for `["data", "stats", "x.npz"]`: the subcommand words that lead argv."""
+    tree = command_tree() if tree is None else tree
+    words = ["wbm"]
+    for arg in argv:
+        entry = tree.get(arg)
+        if entry is None:
+            break
+        words.append(arg)
+        if not isinstance(entry, tuple):
+            break
+        tree = entry[1]
+    return " ".join(words)
+
+
+def is_user_error(err: BaseException) -> bool:
+    """A project error (`WbmError`) or a file-system error naming its file; anything else is a bug."""
+    from wbm.errors import WbmError
+
+    return isinstance(err, WbmError) or (isinstance(err, OSError) and err.filename is not None)
+
+
+def user_message(err: BaseException) -> str:
+    if isinstance(err, OSError) and err.filename is not None and err.strerror:
+        return f"{err.filename}: {err.strerror}"
+    return str(err) or type(err).__name__
+
+
+class _QuietImport(importlib.abc.MetaPathFinder):
+    """Imports `module` with its stdout lines that start with one of `noise` dropped."""
+
+    def __init__(self, module: str, noise: tuple[str, ...]) -> None:
+        self.module, self.noise = module, noise
+
+    def find_spec(self, fullname, path, target=None):
+        if fullname != self.module:
+            return None
+        spec = importlib.machinery.PathFinder.find_spec(fullname, path)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        exec_module, noise = spec.loader.exec_module, self.noise
+
+        def quiet_exec_module(module) -> None:
+            buf = io.StringIO()
+            try:
+                with contextlib.redirect_stdout(buf):
+                    exec_module(module)
+            finally:
+                kept = [line for line in buf.getvalue().splitlines() if not line.startswith(noise)]
+                if kept:
+                    print("\n".join(kept))
+
+        spec.loader.exec_module = quiet_exec_module
+        return spec
+
+
+def quiet_libraries() -> None:
+    """Silence what libraries print that a wbm user cannot act on (the CLI's choice, not the library's):
+    MJX's "Failed to import warp" lines, XLA's C++ log (its "Very slow compile?" banners are
+    errors by XLA's levels; set TF_CPP_MIN_LOG_LEVEL yourself to keep them), and numpy's
+    "smallest subnormal is zero" warning (a library built with flush-to-zero was loaded)."""
+    if not any(isinstance(f, _QuietImport) for f in sys.meta_path):
+        sys.meta_path.insert(0, _QuietImport("mujoco.mjx.warp", WARP_IMPORT_NOISE))
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+    warnings.filterwarnings("ignore", message="The value of the smallest subnormal", category=UserWarning)
+
+
+def _fail(name: str, message: str, status: int) -> None:
+    sys.stdout.flush()
+    print(message if message.startswith("wbm ") or message == "wbm" else f"{name}: {message}", file=sys.stderr, flush=True)
+    raise SystemExit(status)
+
+
 def main(argv: list[str] | None = None) -> None:
-    command = tyro.cli(_as_union(command_tree()), prog="wbm", args=argv, config=(tyro.conf.OmitSubcommandPrefixes,))
-    command.run()
+    """Run one `wbm` command line (default: `sys.argv[1:]`)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = DEBUG_FLAG in args or os.environ.get("WBM_DEBUG", "") not in ("", "0")
+    args = [a for a in args if a != DEBUG_FLAG]
+    if not debug:
+        quiet_libraries()
+    tree = command_tree()
+    name = command_name(args, tree)
+    description = (
+        "wbm: whole-body dexterous manipulation from human hand-object demonstrations. "
+        f"Add {DEBUG_FLAG} (or set WBM_DEBUG=1) to any command to see the traceback of an error."
+    )
+    command = tyro.cli(
+        _as_union(tree), prog="wbm", args=args, description=description, config=(tyro.conf.OmitSubcommandPrefixes,)
+    )
+    try:
+        command.run()
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        _fail(name, "interrupted", INTERRUPTED_STATUS)
+    except SystemExit as exit_:
+        if isinstance(exit_.code, str):  # a command's own one-line message
+            _fail(name, exit_.code, USER_ERROR_STATUS)
+        raise
+    except Exception as err:
+        if debug or not is_user_error(err):
+            raise
+        _fail(name, user_message(err), USER_ERROR_STATUS)
 
 
 if __name__ == "__main__":

@@ -65,3 +65,90 @@ def atomic_savez(path: str | os.PathLike, arrays: dict[str, Any], compressed: bo
             raise TypeError(f"{path}: field '{k}' has dtype object; store strings as str arrays or JSON")
     (np.savez_compressed if compressed else np.savez)(buf, **clean)
     atomic_write_bytes(path, buf.getvalue())
+
+
+# What each wbm file format holds, for messages that name what a file is and what was wanted.
+FILE_KINDS = {
+    "wbm.demo": "a demo",
+    "wbm.motion": "a G1 motion",
+    "wbm.plan": "a plan",
+    "wbm.hand_ref": "a hand reference",
+    "wbm.rollout": "a rollout",
+}
+# Files that are not npz, told apart by their suffix, and what to do with them.
+OTHER_KINDS = {
+    ".csv": "a CSV (a LAFAN1 / BONES-SEED G1 motion converts with `wbm data import-motion`)",
+    ".json": "a JSON file",
+    ".md": "a text file",
+    ".txt": "a text file",
+    ".safetensors": "a weights file (pass its checkpoint folder)",
+    ".onnx": "an ONNX policy",
+}
+
+
+def describe_format(fmt: str) -> str:
+    """`a hand reference (format wbm.hand_ref)` for `wbm.hand_ref`; unknown formats by their name."""
+    kind = FILE_KINDS.get(fmt)
+    return f"{kind} (format {fmt})" if kind else f"a file whose field 'format' is {fmt!r}"
+
+
+def _wanted(expected: tuple[str, ...]) -> str:
+    return " or ".join(describe_format(f) for f in expected)
+
+
+def npz_format(
+    path: str | os.PathLike, expected: str | tuple[str, ...], error: type[Exception] = ValueError, wanted: str | None = None
+) -> str:
+    """The `format` field of a pickle-free npz, which must be one of `expected`.
+
+    Read before anything else, so a file of another kind is named as what it is ("this is
+    a hand reference (format wbm.hand_ref), not a demo (format wbm.demo)") instead of
+    failing on fields it lacks. Raises `error` naming the file; `wanted` words what was
+    expected (default: the kinds of `expected`).
+    """
+    expected = (expected,) if isinstance(expected, str) else tuple(expected)
+    path = pathlib.Path(path)
+    wanted = wanted or _wanted(expected)
+    if path.is_dir():
+        raise error(f"{path}: is a folder, not {wanted}")
+    if not path.is_file():
+        raise error(f"{path}: no such file (expected {wanted})")
+    with open(path, "rb") as f:
+        magic = f.read(4)
+    if magic != b"PK\x03\x04":  # every npz is a zip archive
+        other = OTHER_KINDS.get(path.suffix.lower(), "not an npz file")
+        raise error(f"{path}: {other}, not {wanted}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "format" not in z.files:
+                raise error(f"{path}: an npz whose field 'format' is missing, not {wanted}")
+            fmt = z["format"]
+    except error:
+        raise
+    except ValueError:  # an object array needs pickles; wbm never reads them
+        raise error(f"{path}: its field 'format' is an object array, which wbm does not read") from None
+    except Exception as e:  # zipfile.BadZipFile, EOFError, a cut file ...
+        raise error(f"{path}: not a readable npz file ({type(e).__name__}: {e})") from None
+    fmt = str(fmt[()]) if fmt.shape == () and fmt.dtype.kind == "U" else repr(fmt)
+    if fmt not in expected:
+        raise error(f"{path}: this is {describe_format(fmt)}, not {wanted}")
+    return fmt
+
+
+def read_npz_of_format(
+    path: str | os.PathLike, expected: str | tuple[str, ...], error: type[Exception] = ValueError
+) -> dict[str, np.ndarray]:
+    """The arrays of a pickle-free npz whose `format` field is one of `expected` (checked
+    first, by `npz_format`). Raises `error` naming the file."""
+    npz_format(path, expected, error)
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {}
+        for k in z.files:
+            try:
+                arrays[k] = z[k]
+            except ValueError:  # an object array needs pickles; wbm never reads them
+                raise error(f"{path}: field '{k}' holds object arrays, which wbm does not read") from None
+            except Exception as e:  # a member cut short ...
+                raise error(f"{path}: field '{k}' is not readable ({type(e).__name__}: {e})") from None
+    return arrays
+

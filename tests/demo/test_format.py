@@ -92,7 +92,7 @@ def _mutations():
         "K mismatch": (setk("object_pos", lambda a: a[:, :2]), "object_pos", "K = 2"),
         "empty contacts": (setk("contact_mask", lambda a: np.zeros_like(a)), "contact_mask", "no contact"),
         "mask as float": (setk("contact_mask", lambda a: a.astype(np.float32)), "contact_mask", "expected bool"),
-        "wrong format": (setk("format", lambda a: np.array("mano.demo")), "format", "expected 'wbm.demo'"),
+        "wrong format": (setk("format", lambda a: np.array("mano.demo")), "format", "not a demo (format wbm.demo)"),
         "wrong version": (setk("version", lambda a: np.array(2)), "version", "expected 1"),
         "fps zero": (setk("fps", lambda a: np.array(0.0)), "fps", "> 0"),
         "fps negative": (setk("fps", lambda a: np.array(-30.0)), "fps", "> 0"),
@@ -128,13 +128,13 @@ def test_unreadable_files(tmp_path):
         load_demo(tmp_path / "nope.npz")
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"not a zip")
-    with pytest.raises(DemoFormatError, match="junk.npz: not a readable npz"):
+    with pytest.raises(DemoFormatError, match="junk.npz: not an npz file, not a demo"):
         load_demo(junk)
     pickled = tmp_path / "obj.npz"
     raw = _raw_from_tiny(tmp_path)
     raw["source"] = np.array([{"a": 1}], dtype=object)
     np.savez(pickled, **raw)
-    with pytest.raises(DemoFormatError, match="obj.npz: cannot read the npz without pickles"):
+    with pytest.raises(DemoFormatError, match="obj.npz: field .source. holds object arrays, which wbm does not read"):
         load_demo(pickled)
 
 

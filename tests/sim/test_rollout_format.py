@@ -36,5 +36,5 @@ def test_shape_errors_name_the_field(tmp_path):
     with pytest.raises(RolloutFormatError, match="metric_x"):
         save_rollout(bad, tmp_path / "r.npz")
     np.savez(tmp_path / "other.npz", format=np.asarray("wbm.motion"))
-    with pytest.raises(RolloutFormatError, match="'format' is 'wbm.motion'"):
+    with pytest.raises(RolloutFormatError, match=r"this is a G1 motion \(format wbm.motion\), not a rollout"):
         load_rollout(tmp_path / "other.npz")

@@ -247,14 +247,15 @@ def test_timeline_maps_layers_by_time(tmp_path):
 
 def test_unreadable_files_name_file_and_field(tmp_path):
     np.savez(tmp_path / "nofmt.npz", x=np.zeros(3))
-    with pytest.raises(sg.ViewerInputError, match=r"nofmt.npz: field 'format' is missing"):
+    with pytest.raises(sg.ViewerInputError, match=r"nofmt.npz: an npz whose field 'format' is missing, not a file wbm view shows"):
         sg.build_scene_graph([tmp_path / "nofmt.npz"])
     np.savez(tmp_path / "other.npz", format=np.asarray("wbm.checkpoint"))
-    with pytest.raises(sg.ViewerInputError, match=r"other.npz: field 'format' is .*expected one of"):
+    with pytest.raises(sg.ViewerInputError, match=r"other.npz: this is a file whose field 'format' is 'wbm.checkpoint', not a file wbm view shows"):
         sg.build_scene_graph([tmp_path / "other.npz"])
-    np.savez(tmp_path / "pickled.npz", format=np.array([{"a": 1}], dtype=object))
-    with pytest.raises(sg.ViewerInputError, match="pickle"):
-        sg.build_scene_graph([tmp_path / "pickled.npz"])
+    np.savez(tmp_path / "objects.npz", format=np.array([{"a": 1}], dtype=object))
+    with pytest.raises(sg.ViewerInputError, match="object array") as e:
+        sg.build_scene_graph([tmp_path / "objects.npz"])
+    assert "pickle" not in str(e.value)
     with pytest.raises(sg.ViewerInputError, match="no such file"):
         sg.build_scene_graph([tmp_path / "missing.npz"])
     with pytest.raises(sg.ViewerInputError, match="no files given"):

@@ -32,11 +32,12 @@ import json
 import os
 import pathlib
 import tempfile
-import zipfile
 from typing import Any
 
 import numpy as np
 
+from wbm.errors import WbmError
+from wbm.fileio import read_npz_of_format
 from wbm.geometry.kinematics import flat_parts, num_hinges, object_part_poses, root_part_indices
 from wbm.geometry.spec import GeometryError, ObjectSpec, objects_from_json, objects_to_json
 
@@ -64,7 +65,7 @@ ARTICULATION_TOL_POS = 2e-3  # m: child part pose vs. root pose + hinge angle
 ARTICULATION_TOL_ROT = 2e-2  # rad
 
 
-class DemoFormatError(ValueError):
+class DemoFormatError(WbmError, ValueError):
     """A demo file or Demo object is malformed; the message names the file, field and expectation."""
 
 
@@ -284,17 +285,7 @@ def _scalar_str(where: str, field: str, x: np.ndarray) -> str:
 def load_demo(path) -> Demo:
     """Read and validate a `demo.npz`; raise `DemoFormatError` naming the file, field and expectation."""
     where = str(path)
-    if not os.path.isfile(path):
-        raise DemoFormatError(f"{where}: no such file")
-    if not zipfile.is_zipfile(path):
-        raise DemoFormatError(f"{where}: not a readable npz file (not a zip archive)")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            raw = {k: z[k] for k in z.files}
-    except ValueError as e:  # object arrays need pickles; we never allow them
-        raise DemoFormatError(f"{where}: cannot read the npz without pickles ({e}); object arrays are not allowed") from None
-    except Exception as e:  # zipfile.BadZipFile, OSError, EOFError ...
-        raise DemoFormatError(f"{where}: not a readable npz file ({type(e).__name__}: {e})") from None
+    raw = read_npz_of_format(path, FORMAT, DemoFormatError)  # names another kind of file as what it is
     missing = [k for k in _REQUIRED if k not in raw]
     if missing:
         raise _err(where, missing[0], f"is missing (missing fields: {missing}); a demo needs {list(_REQUIRED)}")

@@ -57,6 +57,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from wbm.demo.format import FINGERTIPS, Demo, atomic_savez
+from wbm.errors import WbmError
+from wbm.fileio import read_npz_of_format
 from wbm.math import matrix_to_quat, quat_mul, quat_rotate, quat_to_matrix
 
 FORMAT = "wbm.hand_ref"
@@ -78,7 +80,7 @@ PENETRATION_RELAX = 0.9  # the push decays per frame once the hand is free
 POSTURE_WEIGHT = 1e-3  # toward the previous frame's joints: redundant joints stay put (no jumps)
 
 
-class HandRefError(ValueError):
+class HandRefError(WbmError, ValueError):
     """A hand reference file is malformed (names the file, the field and the expectation)."""
 
 
@@ -536,13 +538,7 @@ def save_hand_ref(ref: HandRef, path) -> None:
 def load_hand_ref(path) -> HandRef:
     """Read and validate a `<demo>.<robot>_ref.npz`; raises `HandRefError` naming the file and field."""
     where = str(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            raw = {k: z[k] for k in z.files}
-    except FileNotFoundError:
-        raise HandRefError(f"{where}: no such file") from None
-    except Exception as e:
-        raise HandRefError(f"{where}: not a readable npz without pickles ({type(e).__name__}: {e})") from None
+    raw = read_npz_of_format(path, FORMAT, HandRefError)
 
     def need(k):
         if k not in raw:

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 import wbm
+from wbm.errors import WbmError
 from wbm.fileio import atomic_write_bytes
 from wbm.rl.checkpoint import CONFIG_FILE, POLICY_FILE, CheckpointError, read_header, resolve_checkpoint
 from wbm.rl.config import config_from_dict
@@ -54,7 +55,7 @@ _TRACKER_ACTION = (
 _RESIDUAL_ACTION = "command = reference + scale * action, per part of metadata['action_layout'] (see wbm.residual)"
 
 
-class ExportError(RuntimeError):
+class ExportError(WbmError, RuntimeError):
     """The export cannot run (onnx missing) or its result disagrees with the JAX policy."""
 
 

@@ -20,10 +20,12 @@ import json
 import math
 from typing import Any
 
+from wbm.errors import WbmError
+
 SHAPES = {"box": 3, "cylinder": 2, "capsule": 2, "sphere": 1}
 
 
-class GeometryError(ValueError):
+class GeometryError(WbmError, ValueError):
     """An object description is malformed (names the object, field and expectation)."""
 
 

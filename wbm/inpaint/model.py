@@ -24,6 +24,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from wbm.errors import WbmError
 from wbm.fileio import atomic_path, atomic_write_json
 from wbm.inpaint.config import ModelConfig, config_to_dict, model_config_from_dict
 from wbm.inpaint.features import FEATURE_DIM, FEATURE_GROUPS, KEY_BODIES, FeatureStats
@@ -39,7 +40,7 @@ WEIGHTS_FILE = "model.safetensors"
 DEFAULT_CHECKPOINT = pathlib.Path(__file__).resolve().parents[2] / "data" / "checkpoints" / "inpaint"
 
 
-class InpaintCheckpointError(ValueError):
+class InpaintCheckpointError(WbmError, ValueError):
     """A checkpoint directory that is missing, malformed, or does not match the code."""
 
 

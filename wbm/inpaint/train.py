@@ -364,7 +364,6 @@ def train_inpaint(
     keeps the elapsed time and the step counters of the previous one.
     """
     out_dir = pathlib.Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     dev = torch.device(device)
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise RuntimeError("train_inpaint: --device cuda but torch sees no CUDA device (torch.cuda.is_available() is False)")
@@ -374,6 +373,7 @@ def train_inpaint(
     progress_fn = progress_fn or (lambda *a: None)
     if clips is None:
         clips = clips_from_library(motions_dir, cfg.model.fps, cfg.held_out_fraction, min_frames=FRAMES_PER_TOKEN * cfg.model.max_tokens)
+    out_dir.mkdir(parents=True, exist_ok=True)  # only once the inputs are read: a bad input leaves nothing behind
 
     previous = load_training_state(out_dir, dev) if resume else None
     if previous is not None:

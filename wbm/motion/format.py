@@ -33,6 +33,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from robots.g1_dex3.constants import BODY_JOINTS, HAND_JOINTS, NUM_BODY_JOINTS, NUM_HAND_JOINTS
+from wbm.errors import WbmError
+from wbm.fileio import read_npz_of_format
 from wbm.math.interp import resample_linear
 from wbm.math import resample_quat
 
@@ -45,7 +47,7 @@ _MAX_ABS_JOINT_RAD = 2.0 * np.pi
 _QUAT_NORM_TOL = 1e-3
 
 
-class MotionFormatError(ValueError):
+class MotionFormatError(WbmError, ValueError):
     """A motion file or array set that does not follow the motion format."""
 
 
@@ -262,15 +264,7 @@ def load_motion(path: str | os.PathLike) -> Motion:
         MotionFormatError: naming the file, the field and what was expected.
     """
     path = pathlib.Path(path)
-    if not path.is_file():
-        raise MotionFormatError(f"{path}: no such motion file")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            data = {k: npz[k] for k in npz.files}
-    except ValueError as exc:  # object arrays need pickles; refuse them
-        raise MotionFormatError(f"{path}: not a pickle-free npz ({exc})") from None
-    except OSError as exc:
-        raise MotionFormatError(f"{path}: not an npz file ({exc})") from None
+    data = read_npz_of_format(path, (MOTION_FORMAT, "wbm.plan"), MotionFormatError)  # a plan carries a motion
     return motion_from_npz_arrays(data, str(path))
 
 

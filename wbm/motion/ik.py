@@ -42,6 +42,7 @@ from typing import Literal, Sequence
 import numpy as np
 
 from robots.g1_dex3 import constants as c
+from wbm.errors import WbmError
 from wbm.math import matrix_to_quat, quat_angle_between, quat_normalize, quat_to_matrix
 from wbm.motion.format import Motion
 from wbm.motion.support import convex_hull_clockwise, foot_sole_points_local, foot_sole_points_w, signed_distance_to_polygon
@@ -105,7 +106,7 @@ def ik_config(**overrides) -> IKConfig:
     return dataclasses.replace(IKConfig(), **overrides)
 
 
-class UnreachableTargetError(RuntimeError):
+class UnreachableTargetError(WbmError, RuntimeError):
     """Raised in `on_unreachable="raise"` mode; `.report` holds the per-frame errors."""
 
     def __init__(self, message: str, report: "IKReport"):

@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from robots.g1_dex3 import constants as c
+from wbm.fileio import read_npz_of_format
 from wbm.motion.format import (
     MOTION_VERSION,
     Motion,
@@ -300,16 +301,7 @@ def load_plan(path: str | os.PathLike) -> Plan:
     """
     path = pathlib.Path(path)
     where = str(path)
-    if not path.is_file():
-        raise PlanFormatError(f"{where}: no such plan file")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            data = {k: npz[k] for k in npz.files}
-    except (ValueError, OSError) as exc:
-        raise PlanFormatError(f"{where}: not a pickle-free npz ({exc})") from None
-    fmt = str(data.get("format", ""))
-    if fmt != PLAN_FORMAT:
-        raise PlanFormatError(f"{where}: format is '{fmt}', expected '{PLAN_FORMAT}'")
+    data = read_npz_of_format(path, PLAN_FORMAT, PlanFormatError)
     motion = motion_from_npz_arrays(data, where)
     num_frames = motion.num_frames
     required = {

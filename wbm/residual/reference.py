@@ -22,11 +22,12 @@ import pathlib
 
 import numpy as np
 
+from wbm.errors import WbmError
 from wbm.geometry.kinematics import root_part_indices
 from wbm.geometry.spec import ObjectSpec
 
 
-class ReferenceError(ValueError):
+class ReferenceError(WbmError, ValueError):
     """The demo and its hand reference do not fit together (names the files and fields)."""
 
 

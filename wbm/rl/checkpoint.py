@@ -36,6 +36,7 @@ import jax
 import numpy as np
 from safetensors.numpy import load_file, save_file
 
+from wbm.errors import WbmError
 from wbm.rl.config import PPOConfig, config_from_dict, config_to_dict
 from wbm.rl.env import Obs, obs_groups
 from wbm.rl.networks import ActorCriticParams, actor_mean, init_actor_critic
@@ -50,7 +51,7 @@ RUN_CHECKPOINTS = "checkpoints"  # a training run folder keeps its iter_* checkp
 _DIR_RE = re.compile(r"^iter_(\d+)$")
 
 
-class CheckpointError(ValueError):
+class CheckpointError(WbmError, ValueError):
     """A checkpoint is missing, malformed, or does not match what loads it."""
 
 

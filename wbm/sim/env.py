@@ -52,6 +52,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from wbm.errors import WbmError
 from wbm.sim.contacts import (
     ContactLayout,
     ContactReadout,
@@ -73,7 +74,7 @@ INTEGRATORS = {
 }
 
 
-class EnvError(ValueError):
+class EnvError(WbmError, ValueError):
     """An env is misconfigured (names the field and the expectation)."""
 
 

@@ -38,13 +38,14 @@ from typing import Any
 
 import numpy as np
 
-from wbm.fileio import atomic_savez
+from wbm.errors import WbmError
+from wbm.fileio import atomic_savez, read_npz_of_format
 
 FORMAT = "wbm.rollout"
 VERSION = 1
 
 
-class RolloutFormatError(ValueError):
+class RolloutFormatError(WbmError, ValueError):
     """A rollout file is malformed (the message names the file, field and expectation)."""
 
 
@@ -172,35 +173,28 @@ def save_rollout(r: Rollout, path: str | os.PathLike) -> None:
 
 def load_rollout(path: str | os.PathLike) -> Rollout:
     path = pathlib.Path(path)
-    try:
-        z = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as e:
-        raise RolloutFormatError(f"{path}: cannot read as npz ({e})") from None
-    with z:
-        keys = set(z.files)
-        fmt = str(z["format"]) if "format" in keys else None
-        if fmt != FORMAT:
-            raise RolloutFormatError(f"{path}: field 'format' is {fmt!r}, expected '{FORMAT}'")
-        version = int(z["version"]) if "version" in keys else None
-        if version != VERSION:
-            raise RolloutFormatError(f"{path}: field 'version' is {version}, expected {VERSION}")
-        for req in ("robot", "simulator", "fps", "base_names", "base_pos", "base_quat", "joint_names", "joint_pos"):
-            if req not in keys:
-                raise RolloutFormatError(f"{path}: required field '{req}' is missing")
-        r = Rollout(
-            robot=str(z["robot"]),
-            simulator=str(z["simulator"]),
-            fps=float(z["fps"]),
-            base_names=tuple(str(s) for s in z["base_names"]),
-            base_pos=z["base_pos"],
-            base_quat=z["base_quat"],
-            joint_names=tuple(str(s) for s in z["joint_names"]),
-            joint_pos=z["joint_pos"],
-            objects_json=str(z["objects"]) if "objects" in keys else "[]",
-            **{name: (z[name] if name in keys else None) for name in _OPTIONAL},
-            metrics={k[len("metric_") :]: z[k] for k in z.files if k.startswith("metric_")},
-            summary=json.loads(str(z["summary"])) if "summary" in keys else {},
-            metadata=json.loads(str(z["metadata"])) if "metadata" in keys else {},
-        )
+    z = read_npz_of_format(path, FORMAT, RolloutFormatError)
+    keys = set(z)
+    version = int(z["version"]) if "version" in keys else None
+    if version != VERSION:
+        raise RolloutFormatError(f"{path}: field 'version' is {version}, expected {VERSION}")
+    for req in ("robot", "simulator", "fps", "base_names", "base_pos", "base_quat", "joint_names", "joint_pos"):
+        if req not in keys:
+            raise RolloutFormatError(f"{path}: required field '{req}' is missing")
+    r = Rollout(
+        robot=str(z["robot"]),
+        simulator=str(z["simulator"]),
+        fps=float(z["fps"]),
+        base_names=tuple(str(s) for s in z["base_names"]),
+        base_pos=z["base_pos"],
+        base_quat=z["base_quat"],
+        joint_names=tuple(str(s) for s in z["joint_names"]),
+        joint_pos=z["joint_pos"],
+        objects_json=str(z["objects"]) if "objects" in keys else "[]",
+        **{name: (z[name] if name in keys else None) for name in _OPTIONAL},
+        metrics={k[len("metric_") :]: z[k] for k in z if k.startswith("metric_")},
+        summary=json.loads(str(z["summary"])) if "summary" in keys else {},
+        metadata=json.loads(str(z["metadata"])) if "metadata" in keys else {},
+    )
     validate_rollout(r, str(path))
     return r

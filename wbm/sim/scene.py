@@ -29,6 +29,7 @@ import mujoco
 import numpy as np
 
 from robots import collision, registry
+from wbm.errors import WbmError
 from wbm.geometry.distance import hull_vertices
 from wbm.geometry.spec import ObjectSpec, PartSpec
 
@@ -42,7 +43,7 @@ CYLINDER_SEGMENTS = 20  # prism sides of a meshed cylinder (faces 1.2 % inside t
 OBJECT_GEOM_GROUP = 0
 
 
-class SceneError(ValueError):
+class SceneError(WbmError, ValueError):
     """A scene description is malformed (names the field and the expectation)."""
 
 

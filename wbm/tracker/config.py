@@ -21,6 +21,7 @@ import typing
 from typing import Any, Literal
 
 from robots.g1_dex3 import constants as c
+from wbm.errors import WbmError
 from wbm.rl.config import PPOConfig, ppo_config
 
 # BeyondMimic's 14 tracked bodies for the G1 (mjlab `tasks/tracking/config/g1`), anchor included.
@@ -322,7 +323,7 @@ def tracker_config() -> TrackerConfig:
     return TrackerConfig(env=tracker_env_config(), ppo=tracker_ppo_config(), train=TrainOptions())
 
 
-class TrackerConfigError(ValueError):
+class TrackerConfigError(WbmError, ValueError):
     """A tracker config field holds a value the task cannot run with."""
 
 

@@ -22,12 +22,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from wbm.errors import WbmError
 from wbm.motion.format import Motion
 from wbm.motion.kinematics import reference_from_motion
 from wbm.motion.loaders import MotionLibrary
 
 
-class ReferenceError(ValueError):
+class ReferenceError(WbmError, ValueError):
     """The motion library cannot become a tracking reference (names the clip and the problem)."""
 
 

@@ -165,10 +165,10 @@ def train_tracker(
 
     validate_env_config(cfg.env)
     run_dir = pathlib.Path(out)
-    run_dir.mkdir(parents=True, exist_ok=True)
     library = load_motion_library(motions, fps=cfg.env.fps, held_out_fraction=cfg.env.held_out_fraction)
     train_lib = library.train()
     table = table_from_library(train_lib, cfg.env.fps, cfg.env.tracked_bodies)
+    run_dir.mkdir(parents=True, exist_ok=True)  # only once the inputs are read: a bad input leaves nothing behind
     fingerprint = table.fingerprint()
     if resume:
         _check_resume(run_dir, cfg, fingerprint)

@@ -28,6 +28,7 @@ import sys
 import mujoco
 import numpy as np
 
+from wbm.errors import WbmError
 from wbm.math import quat_mul, quat_rotate, quat_to_matrix
 from wbm.viewer.meshes import decimate_mesh
 from wbm.viewer.scene_graph import CONE_HEIGHT, CONTACT_RADIUS, SceneGraph
@@ -44,7 +45,7 @@ _MJ_TYPES = {
 _AXIS_RGBA = np.array([[0.9, 0.1, 0.1, 1.0], [0.1, 0.8, 0.1, 1.0], [0.1, 0.3, 0.95, 1.0]])
 
 
-class RenderError(RuntimeError):
+class RenderError(WbmError, RuntimeError):
     """No GL backend works, or an output cannot be written."""
 
 

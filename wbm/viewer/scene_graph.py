@@ -38,12 +38,19 @@ from typing import Any
 
 import numpy as np
 
+from wbm.errors import WbmError
+from wbm.fileio import npz_format
 from wbm.geometry.spec import ObjectSpec, PartSpec, objects_from_json
 from wbm.math import quat_mul, quat_rotate
 from wbm.viewer.meshes import box_mesh, cone_mesh, primitive_mesh
 from wbm.viewer.robot_geoms import Geometry, geom_poses, robot_geoms, robot_qpos
 
 FORMATS = ("wbm.demo", "wbm.hand_ref", "wbm.motion", "wbm.plan", "wbm.rollout")
+MOTION_CSV = "g1_motion_csv"  # LAFAN1 / BONES-SEED layouts (`wbm.motion.loaders`), shown as a motion
+VIEWABLE = (
+    "a file wbm view shows: a demo, hand reference, motion, plan or rollout .npz "
+    f"(format {', '.join(FORMATS)}) or a G1 motion CSV (LAFAN1 or BONES-SEED layout)"
+)
 # Retargeted hand references (`wbm.demo.retarget`): the robot model drawn and its hand base body per side.
 HAND_REF_MODELS = {
     "sharpa": ("sharpa_bimanual", ("left_hand_C_MC", "right_hand_C_MC")),
@@ -68,7 +75,7 @@ MANO_BONES = tuple(
 )
 
 
-class ViewerInputError(ValueError):
+class ViewerInputError(WbmError, ValueError):
     """A file the viewer cannot show (names the file, the field and the expectation)."""
 
 
@@ -354,22 +361,12 @@ def demo_contacts_w(demo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def read_format(path: str | os.PathLike) -> str:
-    """The `format` field of an npz file; `ViewerInputError` if it has none we show."""
+    """The kind of a file the viewer shows: the `format` field of an npz (one of `FORMATS`), or
+    `MOTION_CSV` for a G1 motion CSV (LAFAN1 or BONES-SEED layout); `ViewerInputError` otherwise."""
     path = pathlib.Path(path)
-    if not path.is_file():
-        raise ViewerInputError(f"{path}: no such file")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if "format" not in z.files:
-                raise ViewerInputError(f"{path}: field 'format' is missing; expected one of {FORMATS}")
-            fmt = z["format"]
-    except ViewerInputError:
-        raise
-    except Exception as e:  # not an npz, or pickled arrays
-        raise ViewerInputError(f"{path}: not a readable pickle-free npz ({type(e).__name__}: {e})") from None
-    if fmt.shape != () or fmt.dtype.kind != "U" or str(fmt) not in FORMATS:
-        raise ViewerInputError(f"{path}: field 'format' is {fmt!r}, expected one of {FORMATS}")
-    return str(fmt)
+    if path.suffix.lower() == ".csv" and path.is_file():
+        return MOTION_CSV
+    return npz_format(path, FORMATS, ViewerInputError, wanted=VIEWABLE)
 
 
 def _table_from(metadata: dict[str, Any]):
@@ -413,11 +410,12 @@ def demo_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str, demo=None
 
 
 def motion_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str) -> list[Layer]:
-    from wbm.motion.format import load_motion
+    """A motion.npz, or a G1 motion CSV in the LAFAN1 or BONES-SEED layout (read as is, at its own fps)."""
     from wbm.motion.kinematics import motion_qpos
+    from wbm.motion.loaders import load_motion_any
     from wbm.viewer.robot_geoms import viewer_model
 
-    motion = load_motion(path)
+    motion = load_motion_any(path)
     qpos = motion_qpos(motion, viewer_model("g1_dex3"))
     return [
         Layer(
@@ -695,7 +693,7 @@ def file_layers(
         return layers
     if fmt == "wbm.hand_ref":
         return hand_ref_layers(path, offset_w, prefix)
-    if fmt == "wbm.motion":
+    if fmt in ("wbm.motion", MOTION_CSV):
         return motion_layers(path, offset_w, prefix)
     if fmt == "wbm.plan":
         return plan_layers(path, offset_w, prefix)
@@ -709,7 +707,7 @@ def build_scene_graph(paths, spacing: float = DEFAULT_SPACING, hand_refs: bool =
     """
     paths = [pathlib.Path(p) for p in paths]
     if not paths:
-        raise ViewerInputError("no files given: expected one or more demo, motion, plan or rollout npz files")
+        raise ViewerInputError(f"no files given: expected one or more of {VIEWABLE.removeprefix('a ')}")
     step = np.array([0.0, float(spacing), 0.0])
     layers: list[Layer] = []
     for path in paths:
