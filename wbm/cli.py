@@ -56,7 +56,7 @@ def command_tree() -> dict[str, Any]:
     from wbm.demo.commands import data_group
     from wbm.export.commands import ExportOnnx
     from wbm.inpaint.commands import EvalPlan, TrainInpaint
-    from wbm.motion.commands import Motions, Plan
+    from wbm.motion.commands import ImportMotion, Motions, Plan
     from wbm.residual.commands import EvalResidual, TrainResidual
     from wbm.tracker.commands import EvalTracker, TrainTracker
     from wbm.viewer.commands import View
@@ -64,7 +64,7 @@ def command_tree() -> dict[str, Any]:
     data_description, data_commands = data_group()
     return {
         "robots": Robots,
-        "data": (data_description, {**data_commands, "motions": Motions}),
+        "data": (data_description, {**data_commands, "motions": Motions, "import-motion": ImportMotion}),
         "plan": Plan,
         "view": View,
         "train": ("Train models", {"inpaint": TrainInpaint, "tracker": TrainTracker, "residual": TrainResidual}),

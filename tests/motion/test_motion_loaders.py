@@ -61,7 +61,7 @@ def test_lafan1_known_pose_through_forward_kinematics(tmp_path):
     [
         (lambda r: [row[:-1] for row in r], ["35 columns", "expected 36"]),
         (lambda r: r[:2] + [r[2][:-1]] + r[3:], ["line 3", "35 columns"]),
-        (lambda r: [r[0], [*r[1][:10], float("nan"), *r[1][11:]], *r[2:]], ["NaN", "line 2"]),
+        (lambda r: [r[0], [*r[1][:10], float("nan"), *r[1][11:]], *r[2:]], ["NaN", "line 2, column 11"]),  # both 1-based
         (lambda r: [[*row[:7], *np.degrees(row[7:])] for row in r], ["degrees", "radians"]),
         (lambda r: [[*row[:3], 0.0, 0.0, 0.0, 2.0, *row[7:]] for row in r], ["quaternion", "xyzw", "norm 2.0000"]),
         (lambda r: [[row[0], row[1], 78.0, *row[3:]] for row in r], ["centimetres"]),
@@ -205,3 +205,19 @@ def test_library_errors_name_the_bad_file(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(MotionFormatError, match="no motion files"):
         load_motion_library(tmp_path / "empty")
+
+
+def test_a_file_cut_inside_its_last_number_is_refused(tmp_path):
+    """`-0.303772` cut to `-0.30` at the end of a file without a final newline would load silently."""
+    text = _write_lafan(tmp_path / "whole.csv", _lafan_rows()).read_text()
+    assert load_lafan1_csv(tmp_path / "whole.csv").num_frames == 4
+    cut = tmp_path / "cut.csv"
+    cut.write_text(text.rstrip("\n")[:-4])  # the last value loses 4 of its 6 decimals
+    with pytest.raises(MotionFormatError, match=r"cut.csv: line 4, column 36 reads .* 2 decimals where every other row prints 6.*cut short"):
+        load_lafan1_csv(cut)
+    cut.write_text(text.rstrip("\n").rsplit(",", 3)[0])  # cut inside the row: 33 columns
+    with pytest.raises(MotionFormatError, match=r"line 4 has 33 columns, expected 36.*cut short"):
+        load_lafan1_csv(cut)
+    whole_no_newline = tmp_path / "no_newline.csv"
+    whole_no_newline.write_text(text.rstrip("\n"))  # whole, just no final newline: still loads
+    np.testing.assert_allclose(load_lafan1_csv(whole_no_newline).joint_pos, load_lafan1_csv(tmp_path / "whole.csv").joint_pos)

@@ -69,24 +69,30 @@ class Retarget:
 
 @dataclasses.dataclass(frozen=True)
 class Stats:
-    """Validate a demo and print its statistics; saves a PNG histogram of the Ferrari–Canny epsilon."""
+    """Validate a demo and print its statistics (saves a PNG histogram of the Ferrari–Canny epsilon), or a
+    motion's quality metrics (motion.npz, plan.npz or a G1 motion CSV)."""
 
     demo: tyro.conf.Positional[pathlib.Path]
-    """The demo.npz to read."""
+    """The demo.npz to read (or a motion.npz, plan.npz, LAFAN1 / BONES-SEED G1 CSV)."""
     png: pathlib.Path | None = None
-    """Histogram output (default: `<demo>.stats.png` beside the demo)."""
+    """Histogram output of a demo (default: `<demo>.stats.png` beside the demo)."""
 
     def run(self) -> None:
         import numpy as np
-        from rich.console import Console
         from rich.table import Table
 
-        from wbm.demo.format import load_demo
+        from wbm.demo.format import FORMAT, DemoFormatError, load_demo
         from wbm.demo.stats import demo_stats, save_epsilon_histogram
+        from wbm.fileio import npz_format
+        from wbm.terminal import console as make_console, print_table
 
+        console = make_console()
+        motion_formats = ("wbm.motion", "wbm.plan")
+        wanted = "a demo (format wbm.demo), a motion or plan .npz, or a G1 motion CSV"
+        if self.demo.suffix.lower() == ".csv" or npz_format(self.demo, (FORMAT, *motion_formats), DemoFormatError, wanted) != FORMAT:
+            return self._motion_stats(console)
         demo = load_demo(self.demo)
         s = demo_stats(demo)
-        console = Console()
         table = Table(title=f"{self.demo} (valid {demo.metadata.get('task', '')})")
         table.add_column("statistic")
         table.add_column("value", justify="right")
@@ -111,10 +117,25 @@ class Stats:
             )
         if demo.interaction is not None:
             table.add_row("interaction frames", f"{int(demo.interaction.sum())}")
-        console.print(table)
+        print_table(table, console)
         png = self.png or self.demo.with_suffix(".stats.png")
         save_epsilon_histogram(s, png, title=str(demo.metadata.get("task", self.demo.name)))
         console.print(f"wrote {png}")
+
+    def _motion_stats(self, console) -> None:
+        from rich.table import Table
+
+        from wbm.motion.loaders import detect_layout, load_motion_any
+        from wbm.motion.metrics import motion_summary_rows
+        from wbm.terminal import print_table
+
+        motion = load_motion_any(self.demo)
+        table = Table(title=f"{self.demo} (valid G1 motion, {detect_layout(self.demo)})")
+        table.add_column("metric")
+        table.add_column("value", justify="right")
+        for label, value in motion_summary_rows(motion):
+            table.add_row(label, value)
+        print_table(table, console)
 
 
 def _import_mano_fn(spec: str | None):
@@ -241,6 +262,6 @@ def _print_import(out: pathlib.Path, demo) -> None:
 def data_group():
     """The `wbm data` command group."""
     return (
-        "Human demonstrations: generate, retarget, validate and summarize demo.npz files.",
+        "Demonstrations and motions: generate, import, retarget, validate and summarize demo and motion files.",
         {"synth": Synth, "retarget": Retarget, "stats": Stats, "import-arctic": ImportArctic, "import-oakink2": ImportOakInk2},
     )

@@ -153,3 +153,33 @@ class Motions:
             f"wrote {index['num_clips']} clips ({index['num_frames']} frames, {size / 1e6:.1f} MB) to {self.out} "
             f"in {index['generation_seconds']:.0f} s with {self.workers} workers"
         )
+
+
+@dataclasses.dataclass(frozen=True)
+class ImportMotion:
+    """Convert G1 motion clips (LAFAN1 or BONES-SEED CSV, or motion.npz) into motion.npz files, one per clip.
+
+    Every input is read and checked before anything is written. Prints a summary per clip
+    (length, root height, foot contact and sliding, joint limits and speeds).
+    """
+
+    files: tyro.conf.Positional[tuple[pathlib.Path, ...]]
+    """Motion files: LAFAN1 G1 CSVs (no header, 36 columns), BONES-SEED G1 CSVs (`Frame,...` header) or motion.npz."""
+    out: pathlib.Path = pathlib.Path("data/motions_imported")
+    """Folder that receives `<file stem>.npz` per input (use it as `--motions` of `wbm eval tracker` or a library)."""
+    format: Literal["auto", "lafan1", "bones_seed", "npz"] = "auto"
+    """Input layout; auto: a `.npz` is a motion, a CSV starting with a `Frame` header is BONES-SEED, else LAFAN1."""
+    fps: float | None = None
+    """Resample the clips to this frame rate (default: keep the source rate)."""
+    source_fps: float | None = None
+    """Frame rate of the CSVs (default: the layout's, LAFAN1 30, BONES-SEED 120)."""
+
+    def run(self) -> None:
+        from wbm.motion.loaders import LAYOUT_NAMES, import_motions
+        from wbm.motion.metrics import motion_summary_rows
+        from wbm.terminal import console
+
+        out = console()
+        for path, motion, layout in import_motions(self.files, self.out, self.format, self.fps, self.source_fps):
+            rows = "; ".join(f"{k} {v}" for k, v in motion_summary_rows(motion))
+            out.print(f"wrote {path} (from the {LAYOUT_NAMES[layout]} {motion.meta['source']}): {rows}", markup=False, highlight=False)

@@ -27,14 +27,13 @@ import dataclasses
 import json
 import os
 import pathlib
-import tempfile
 from typing import Any, Mapping
 
 import numpy as np
 
 from robots.g1_dex3.constants import BODY_JOINTS, HAND_JOINTS, NUM_BODY_JOINTS, NUM_HAND_JOINTS
 from wbm.errors import WbmError
-from wbm.fileio import read_npz_of_format
+from wbm.fileio import atomic_path, read_npz_of_format
 from wbm.math.interp import resample_linear
 from wbm.math import resample_quat
 
@@ -186,17 +185,10 @@ def save_motion(path: str | os.PathLike, motion: Motion) -> pathlib.Path:
 
 
 def write_npz_atomic(path: pathlib.Path, arrays: Mapping[str, np.ndarray], compress: bool = False) -> None:
-    """`np.savez` into a temp file next to `path`, then `os.replace` (never a partial file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            (np.savez_compressed if compress else np.savez)(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """`np.savez` into a temp file next to `path`, then `os.replace` (never a partial file; the
+    file gets the usual permissions, not the temp file's 0600)."""
+    with atomic_path(path, suffix=".npz") as tmp, open(tmp, "wb") as f:
+        (np.savez_compressed if compress else np.savez)(f, **arrays)
 
 
 def _read_str(data: Mapping[str, np.ndarray], key: str, where: str) -> str:

@@ -54,13 +54,25 @@ _RAD_LIMIT = np.pi + 0.2  # no G1 joint range goes past 3.09 rad
 _QUAT_NORM_TOL = 1e-2  # CSVs are printed with few digits
 
 
+def _decimals(cell: str) -> int:
+    """Digits after the decimal point of a printed number (`-0.303772e-01` -> 6)."""
+    mantissa = cell.strip().lower().split("e", 1)[0]
+    return len(mantissa.split(".", 1)[1]) if "." in mantissa else 0
+
+
 def _read_numeric_rows(path: pathlib.Path, skip_header: bool) -> tuple[list[str] | None, np.ndarray]:
     """Rows of a comma-separated file as a float array `(T, C)`; every row must
-    have the same column count (the error names the first offending line)."""
+    have the same column count (the error names the first offending line).
+
+    A file cut short (a copy or download that stopped) ends without a newline; its
+    last row is refused when it has fewer columns, or when its last value has fewer
+    decimals than every other row prints in that column (`-0.30` for `-0.303772`).
+    """
     text = path.read_text(encoding="utf-8-sig")
     lines = [ln for ln in text.splitlines() if ln.strip()]
     if not lines:
         raise MotionFormatError(f"{path}: empty file")
+    cut = not text.endswith(("\n", "\r"))
     header = None
     if skip_header:
         header = [c.strip() for c in lines[0].split(",")]
@@ -70,17 +82,30 @@ def _read_numeric_rows(path: pathlib.Path, skip_header: bool) -> tuple[list[str]
     num_cols = len(header) if header is not None else len(lines[0].split(","))
     rows = np.empty((len(lines), num_cols), dtype=np.float64)
     first_line = 2 if skip_header else 1
+    cut_hint = " (the file does not end with a newline: it looks cut short)"
     for i, ln in enumerate(lines):
         cells = ln.split(",")
+        last = i == len(lines) - 1
         if len(cells) != num_cols:
             raise MotionFormatError(
                 f"{path}: line {i + first_line} has {len(cells)} columns, expected {num_cols}"
                 + (" (as in the header)" if header is not None else " (as in the first line)")
+                + (cut_hint if last and cut else "")
             )
         try:
             rows[i] = [float(c) for c in cells]
         except ValueError:
-            raise MotionFormatError(f"{path}: line {i + first_line} has a non-numeric value: {ln[:80]!r}") from None
+            raise MotionFormatError(
+                f"{path}: line {i + first_line} has a non-numeric value: {ln[:80]!r}" + (cut_hint if last and cut else "")
+            ) from None
+    if cut and len(lines) > 1:
+        end = lines[-1].split(",")[-1]
+        printed = min(_decimals(ln.rsplit(",", 1)[-1]) for ln in lines[:-1])
+        if _decimals(end) < printed:
+            raise MotionFormatError(
+                f"{path}: line {len(lines) - 1 + first_line}, column {num_cols} reads {end.strip()!r} with "
+                f"{_decimals(end)} decimals where every other row prints {printed} or more{cut_hint}"
+            )
     return header, rows
 
 
@@ -89,7 +114,7 @@ def _check_finite(path: pathlib.Path, field: str, arr: np.ndarray, first_line: i
     if bad.any():
         row, col = np.argwhere(bad)[0]
         raise MotionFormatError(
-            f"{path}: {field} has NaN/inf at line {int(row) + first_line} (column {int(col)}), expected finite values"
+            f"{path}: {field} has NaN/inf at line {int(row) + first_line}, column {int(col) + 1}, expected finite values"
         )
 
 
@@ -197,21 +222,42 @@ def load_bones_seed_csv(path: str | os.PathLike, fps: float = BONES_SEED_FPS) ->
     )
 
 
-def load_motion_any(path: str | os.PathLike) -> Motion:
-    """A `motion.npz`, a LAFAN1 G1 CSV or a BONES-SEED G1 CSV (told apart by the
-    suffix and the `Frame` header)."""
+MOTION_LAYOUTS = ("auto", "npz", "lafan1", "bones_seed")
+LAYOUT_NAMES = {"npz": "motion.npz", "lafan1": "LAFAN1 G1 CSV", "bones_seed": "BONES-SEED G1 CSV"}
+
+
+def detect_layout(path: str | os.PathLike) -> str:
+    """`npz`, `lafan1` or `bones_seed` for a motion file (by its suffix, and for a CSV by
+    whether its first row is the BONES-SEED `Frame,...` header)."""
     path = pathlib.Path(path)
-    if path.suffix == ".npz":
+    if path.is_dir():
+        raise MotionFormatError(f"{path}: is a folder, expected a motion file (.npz or a G1 motion .csv)")
+    if not path.is_file():
+        raise MotionFormatError(f"{path}: no such file (expected a motion .npz or a G1 motion .csv)")
+    if path.suffix.lower() == ".npz":
+        return "npz"
+    if path.suffix.lower() == ".csv":
+        first = path.read_text(encoding="utf-8-sig").lstrip().split("\n", 1)[0]
+        return "bones_seed" if first.split(",")[0].strip() == "Frame" else "lafan1"
+    raise MotionFormatError(f"{path}: unknown motion file type '{path.suffix}', expected .npz or .csv")
+
+
+def load_motion_any(path: str | os.PathLike, layout: str = "auto", fps: float | None = None) -> Motion:
+    """A `motion.npz`, a LAFAN1 G1 CSV or a BONES-SEED G1 CSV; `layout="auto"` tells them
+    apart by `detect_layout`. `fps`: the CSV's frame rate (default: its layout's, 30 or 120);
+    a motion.npz carries its own."""
+    path = pathlib.Path(path)
+    if layout not in MOTION_LAYOUTS:
+        raise MotionFormatError(f"{path}: layout {layout!r}, expected one of {MOTION_LAYOUTS}")
+    layout = detect_layout(path) if layout == "auto" else layout
+    if layout == "npz":
         motion = load_motion(path)
         if "name" not in motion.meta:
             motion = dataclasses.replace(motion, meta={**motion.meta, "name": path.stem})
         return motion
-    if path.suffix.lower() == ".csv":
-        first = path.read_text(encoding="utf-8-sig").lstrip().split("\n", 1)[0]
-        if first.split(",")[0].strip() == "Frame":
-            return load_bones_seed_csv(path)
-        return load_lafan1_csv(path)
-    raise MotionFormatError(f"{path}: unknown motion file type '{path.suffix}', expected .npz or .csv")
+    if layout == "bones_seed":
+        return load_bones_seed_csv(path, fps or BONES_SEED_FPS)
+    return load_lafan1_csv(path, fps or LAFAN1_FPS)
 
 
 def is_held_out(name: str, held_out_fraction: float) -> bool:
@@ -299,6 +345,7 @@ def load_motion_library(
     files = sorted({p for pat in patterns for p in directory.rglob(pat) if p.is_file() and not p.name.startswith(".")})
     if not files:
         raise MotionFormatError(f"{directory}: no motion files ({', '.join(patterns)})")
+    index = _read_library_index(directory)
     names, clips = [], []
     for p in files:
         motion = load_motion_any(p)
@@ -306,4 +353,73 @@ def load_motion_library(
             motion = resample_motion(motion, fps)
         names.append(p.relative_to(directory).with_suffix("").as_posix())
         clips.append(motion)
+    generated = [n for n, m in zip(names, clips) if m.meta.get("source") == SYNTH_SOURCE]
+    if generated and index is None:
+        raise MotionFormatError(
+            f"{directory}: holds {len(generated)} clips of `wbm data motions` (e.g. {generated[0]}) but no index.json, "
+            f"which that command writes last: the generation did not finish; rerun `wbm data motions --out {directory}`"
+        )
     return make_motion_library(names, clips, held_out_fraction)
+
+
+SYNTH_SOURCE = "wbm.motion.synth"  # meta["source"] of the clips `wbm data motions` generates
+LIBRARY_INDEX = "index.json"
+
+
+def _read_library_index(directory: pathlib.Path) -> dict | None:
+    """The folder's `index.json` (written last by `wbm data motions`), checked against the files; None if absent."""
+    import json
+
+    path = directory / LIBRARY_INDEX
+    if not path.is_file():
+        return None
+    try:
+        index = json.loads(path.read_text())
+        listed = [str(e["file"]) for e in index["clips"]]
+    except (ValueError, KeyError, TypeError) as e:
+        raise MotionFormatError(f"{path}: not a motion library index ({type(e).__name__}: {e}); expected 'clips' with a 'file' each") from None
+    missing = [f for f in listed if not (directory / f).is_file()]
+    if missing:
+        raise MotionFormatError(f"{path}: lists {len(listed)} clips, {len(missing)} of them missing (e.g. {missing[0]}); the library is incomplete")
+    return index
+
+
+def import_motions(
+    paths: Sequence[str | os.PathLike],
+    out_dir: str | os.PathLike,
+    layout: str = "auto",
+    fps: float | None = None,
+    source_fps: float | None = None,
+) -> list[tuple[pathlib.Path, Motion, str]]:
+    """Convert motion files (LAFAN1 / BONES-SEED G1 CSVs or motion.npz) to `<out_dir>/<stem>.npz`.
+
+    Every file is read and checked first; nothing is written unless all load (and the
+    stems are distinct). `fps` resamples the clips; `source_fps` is the CSVs' own rate
+    (default: their layout's). Returns `(written path, motion, layout)` per input, in order.
+    """
+    from wbm.motion.format import save_motion, validate_motion
+
+    paths = [pathlib.Path(p) for p in paths]
+    if not paths:
+        raise MotionFormatError("no motion files given")
+    stems = [p.stem for p in paths]
+    dup = sorted({s for s in stems if stems.count(s) > 1})
+    if dup:
+        raise MotionFormatError(f"{out_dir}: several inputs would write the same clip {dup} (inputs are named by their stem)")
+    if fps is not None and fps <= 0:
+        raise MotionFormatError(f"--fps {fps}: expected a positive frame rate")
+    out_dir = pathlib.Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise MotionFormatError(f"{out_dir}: exists and is not a folder")
+    loaded = []
+    for p in paths:
+        kind = detect_layout(p) if layout == "auto" else layout
+        motion = load_motion_any(p, kind, source_fps)
+        if fps is not None:
+            motion = resample_motion(motion, fps)
+        meta = {**motion.meta, "name": p.stem, "source": str(p), "layout": kind}
+        validate_motion(motion, str(p))
+        loaded.append((out_dir / f"{p.stem}.npz", dataclasses.replace(motion, meta=meta), kind))
+    for out, motion, _ in loaded:
+        save_motion(out, motion)
+    return loaded

@@ -139,3 +139,30 @@ def motion_metrics(
         out["wrist_rot_err_mean_rad"] = float(rot_err.mean())
         out["wrist_rot_err_max_rad"] = float(rot_err.max())
     return out
+
+
+# (key, label, scale, unit) of the motion metrics a summary shows, in order.
+SUMMARY_METRICS = (
+    ("foot_contact_frac", "foot contact", 100.0, "% of frames"),
+    ("foot_slide_max_cm_per_frame", "foot slide max", 1.0, "cm/frame"),
+    ("com_outside_frac", "COM outside support", 100.0, "% of frames"),
+    ("ground_penetration_max_m", "ground penetration max", 100.0, "cm"),
+    ("joint_limit_violation_frac", "joint limit violations", 100.0, "% of frames"),
+    ("joint_limit_violation_max_rad", "joint limit violation max", 1.0, "rad"),
+    ("joint_vel_max_abs_rad_s", "joint speed max", 1.0, "rad/s"),
+    ("joint_vel_over_limit_frac", "joint speed over limit", 100.0, "% of frames"),
+    ("root_lin_vel_max_m_s", "root speed max", 1.0, "m/s"),
+)
+
+
+def motion_summary_rows(motion: Motion, metrics: dict[str, float] | None = None) -> list[tuple[str, str]]:
+    """`(label, value)` rows describing a motion: length, root height and `SUMMARY_METRICS`."""
+    m = motion_metrics(motion) if metrics is None else metrics
+    z = np.asarray(motion.root_pos)[:, 2]
+    rows = [
+        ("frames / fps / duration", f"{motion.num_frames} / {motion.fps:g} / {motion.duration:.2f} s"),
+        ("root height", f"{z.min():.3f} to {z.max():.3f} m"),
+        ("hand joints", "yes" if motion.hand_joint_pos is not None else "no (open hands)"),
+    ]
+    rows += [(label, f"{scale * m[key]:.3g} {unit}") for key, label, scale, unit in SUMMARY_METRICS]
+    return rows

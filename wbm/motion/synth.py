@@ -841,6 +841,9 @@ def generate_library(
     cfg = cfg or synth_config()
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    # The index is written last and marks the library whole: an earlier one goes first, so an
+    # interrupted run leaves clips without an index, which `load_motion_library` refuses.
+    (out / "index.json").unlink(missing_ok=True)
     start = time.perf_counter()
     jobs = [(i, cfg, str(out)) for i in range(cfg.num_clips + cfg.num_table_clips)]
     entries: list[dict] = []
@@ -880,15 +883,6 @@ def generate_library(
 
 
 def _write_json_atomic(path: pathlib.Path, obj: dict) -> None:
-    import tempfile
+    from wbm.fileio import atomic_write_text
 
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=1)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_text(path, json.dumps(obj, indent=1) + "\n")
