@@ -102,3 +102,35 @@ def test_a_generated_library_without_its_index_is_refused(tmp_path):
     user.mkdir()
     _lafan(user / "walk.csv")
     assert load_motion_library(user).names == ("walk",)
+
+
+def test_a_users_clips_are_a_whole_motion_set(tmp_path):
+    """`wbm eval tracker --motions` on a user's clip: the set keeps every clip (the held-out split alone
+    would be empty for this one, which ended in 'the motion library subset is empty')."""
+    from wbm.motion.loaders import load_motion_set
+
+    clip = _lafan(tmp_path / "my_walk.csv")
+    folder = tmp_path / "lib"
+    folder.mkdir()
+    shutil.copy(MOTIONS / "0000_reach.npz", folder / "0000_reach.npz")
+    lib = load_motion_set([clip, folder], fps=50.0)
+    assert lib.names == ("my_walk", "0000_reach") and all(m.fps == 50.0 for m in lib.clips)
+    assert len(load_motion_set(clip).test()) == 0  # my_walk is not in the held-out split
+    with pytest.raises(MotionFormatError, match=r"several motion files are named \['my_walk'\]"):
+        load_motion_set([clip, clip])
+
+
+def test_eval_tracker_evaluates_given_motions_whole_unless_held_out(tmp_path, monkeypatch):
+    import wbm.tracker.evaluate as ev
+
+    calls = []
+    monkeypatch.setattr(ev, "evaluate_tracker", lambda *a, **k: calls.append((a, k)) or {})
+    monkeypatch.setattr(ev, "markdown_table", lambda *a: "")
+    clip = _lafan(tmp_path / "my_walk.csv")
+    main(["eval", "tracker", "ckpt", "--motions", str(clip), "--out", str(tmp_path / "e"), "--jax-cache", "None"])
+    main(["eval", "tracker", "ckpt", "--motions", str(clip), "--held-out", "--out", str(tmp_path / "e"), "--jax-cache", "None"])
+    main(["eval", "tracker", "ckpt", "--out", str(tmp_path / "e"), "--jax-cache", "None"])
+    (a0, k0), (a1, k1), (a2, k2) = calls
+    assert a0[1] == (clip,) and k0["held_out"] is False
+    assert a1[1] == (clip,) and k1["held_out"] is True
+    assert str(a2[1]) == "data/motions" and k2["held_out"] is True  # the default: the library's held-out split

@@ -362,6 +362,34 @@ def load_motion_library(
     return make_motion_library(names, clips, held_out_fraction)
 
 
+def load_motion_set(
+    paths: str | os.PathLike | Sequence[str | os.PathLike], fps: float | None = None, held_out_fraction: float = 0.1
+) -> MotionLibrary:
+    """A library from motion files and folders of them (each folder by `load_motion_library`, its
+    clips named relative to it; a file by its stem). Every clip is kept; `.test()` gives the
+    held-out split. Raises `MotionFormatError` naming the file, or when two clips share a name."""
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    paths = [pathlib.Path(p) for p in paths]
+    if not paths:
+        raise MotionFormatError("no motion files or folders given")
+    names: list[str] = []
+    clips: list[Motion] = []
+    for p in paths:
+        if p.is_dir():
+            lib = load_motion_library(p, fps=fps, held_out_fraction=held_out_fraction)
+            names += lib.names
+            clips += lib.clips
+        else:
+            motion = load_motion_any(p)
+            names.append(p.stem)
+            clips.append(motion if fps is None else resample_motion(motion, fps))
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise MotionFormatError(f"several motion files are named {dup}; clips are named by their file stem and must differ")
+    return make_motion_library(names, clips, held_out_fraction)
+
+
 SYNTH_SOURCE = "wbm.motion.synth"  # meta["source"] of the clips `wbm data motions` generates
 LIBRARY_INDEX = "index.json"
 

@@ -11,6 +11,8 @@ import tyro
 from wbm.rl.config import PPOConfig
 from wbm.tracker.config import TrackerEnvConfig, TrainOptions, tracker_ppo_config
 
+DEFAULT_MOTIONS = pathlib.Path("data/motions")
+
 
 @dataclasses.dataclass(frozen=True)
 class TrainTracker:
@@ -64,18 +66,22 @@ class TrainTracker:
 
 @dataclasses.dataclass(frozen=True)
 class EvalTracker:
-    """Evaluate a tracker on the held-out clips in MJX and/or MuJoCo C: results.md, results.json, rollouts."""
+    """Evaluate a tracker on motion clips (default: the library's held-out clips) in MJX and/or MuJoCo C:
+    results.md, results.json, rollouts."""
 
     checkpoint: tyro.conf.Positional[pathlib.Path]
     """A checkpoint folder, a run's checkpoints/ folder (its newest), or data/checkpoints/tracker."""
-    motions: pathlib.Path = pathlib.Path("data/motions")
-    """Motion library (its held-out split is evaluated)."""
+    motions: tuple[pathlib.Path, ...] = ()
+    """Motion files (motion.npz, LAFAN1 / BONES-SEED G1 CSV) and folders of them, evaluated whole (see --held-out);
+    default: the held-out split of data/motions."""
+    held_out: bool = False
+    """Evaluate only the held-out split of --motions (the clips training never saw; always so without --motions)."""
     sim: Literal["mjx", "mujoco_c", "both"] = "mujoco_c"
     """Simulator(s). MJX batches `--batch` clips (keep <= 4 on the CPU, where MJX hangs at 16+ G1 envs)."""
     out: pathlib.Path = pathlib.Path("runs/tracker_eval")
     """Output folder (results.md, results.json, rollouts/<sim>/<clip>.npz for `wbm view`)."""
     clips: int | None = None
-    """Evaluate only the first N held-out clips."""
+    """Evaluate only the first N clips."""
     batch: int = 4
     """MJX envs per batch (one compile); on a GPU use the number of held-out clips."""
     seed: int = 0
@@ -92,8 +98,9 @@ class EvalTracker:
         enable_compile_cache(self.jax_cache)
 
         sims = ("mjx", "mujoco_c") if self.sim == "both" else (self.sim,)
+        motions, held_out = (self.motions, self.held_out) if self.motions else (DEFAULT_MOTIONS, True)
         by_sim = evaluate_tracker(
-            self.checkpoint, self.motions, self.out, sims, self.clips, self.batch, self.seed, self.rollouts
+            self.checkpoint, motions, self.out, sims, self.clips, self.batch, self.seed, self.rollouts, held_out=held_out
         )
-        print(markdown_table(by_sim, str(self.checkpoint)).split("\n\n| clip")[0])
+        print(markdown_table(by_sim, str(self.checkpoint), held_out).split("\n\n| clip")[0])
         print(f"wrote {self.out / 'results.md'}")

@@ -201,10 +201,10 @@ def summarize(results: Sequence[ClipResult]) -> dict[str, float]:
     }
 
 
-def markdown_table(by_sim: dict[str, list[ClipResult]], checkpoint: str) -> str:
+def markdown_table(by_sim: dict[str, list[ClipResult]], checkpoint: str, held_out: bool = True) -> str:
     """Summary per simulator, then one row per clip."""
     lines = [
-        "# Tracker evaluation on held-out clips",
+        "# Tracker evaluation on held-out clips" if held_out else "# Tracker evaluation",
         "",
         f"Checkpoint: `{checkpoint}`. Each clip from its first frame, no noise, randomization or pushes.",
         "",
@@ -235,7 +235,7 @@ def markdown_table(by_sim: dict[str, list[ClipResult]], checkpoint: str) -> str:
 
 def evaluate_tracker(
     checkpoint: str | os.PathLike,
-    motions: str | os.PathLike,
+    motions: str | os.PathLike | Sequence[str | os.PathLike],
     out: str | os.PathLike,
     simulators: Sequence[str] = ("mujoco_c",),
     max_clips: int | None = None,
@@ -243,13 +243,16 @@ def evaluate_tracker(
     seed: int = 0,
     write_rollouts: bool = True,
     log: Callable[[str], None] = print,
+    held_out: bool = True,
 ) -> dict[str, list[ClipResult]]:
-    """Evaluate `checkpoint` on the held-out clips of `motions`; writes `out/results.md`,
-    `out/results.json` and `out/rollouts/<simulator>/<clip>.npz`."""
+    """Evaluate `checkpoint` on the clips of `motions` (a library folder, or motion files and
+    folders: `wbm.motion.loaders.load_motion_set`), only their held-out split when `held_out`;
+    writes `out/results.md`, `out/results.json` and `out/rollouts/<simulator>/<clip>.npz`."""
     import jax
 
+    from wbm.errors import UsageError
     from wbm.fileio import atomic_write_json, atomic_write_text
-    from wbm.motion.loaders import load_motion_library
+    from wbm.motion.loaders import load_motion_set
     from wbm.sim.rollout import save_rollout
     from wbm.tracker.config import env_config_from_dict, eval_env_config
     from wbm.tracker.policy import TrackerPolicy
@@ -264,7 +267,13 @@ def evaluate_tracker(
     if "env_config" not in meta:
         raise ValueError(f"{policy.checkpoint.path}: metadata has no 'env_config' (not written by train_tracker)")
     cfg = eval_env_config(env_config_from_dict(meta["env_config"], where=f"{policy.checkpoint.path}/config.json"))
-    library = load_motion_library(motions, fps=cfg.fps, held_out_fraction=cfg.held_out_fraction).test()
+    library = load_motion_set(motions, fps=cfg.fps, held_out_fraction=cfg.held_out_fraction)
+    if held_out:
+        num_all, library = len(library), library.test()
+        if not len(library):
+            raise UsageError(
+                f"{motions}: none of its {num_all} clips is in the held-out split; evaluate them all without --held-out"
+            )
     if max_clips is not None:
         library = dataclasses.replace(
             library, names=library.names[:max_clips], clips=library.clips[:max_clips], held_out=library.held_out[:max_clips]
@@ -277,7 +286,7 @@ def evaluate_tracker(
     clip_ids = list(range(table.num_clips))
     metadata = {"checkpoint": str(policy.checkpoint.path), "iteration": policy.checkpoint.iteration, "seed": seed}
     for sim in simulators:
-        log(f"eval {sim}: {len(clip_ids)} held-out clips")
+        log(f"eval {sim}: {len(clip_ids)} {'held-out ' if held_out else ''}clips")
         if sim == "mjx":
             runs = rollouts_mjx(env, act, clip_ids, batch, seed)
         else:
@@ -296,7 +305,7 @@ def evaluate_tracker(
             if write_rollouts:
                 save_rollout(rollout_file(env, i, sim, qpos, metrics, r, {**metadata, "clip": r.clip}), out / "rollouts" / sim / f"{pathlib.Path(r.clip).name}.npz")
         by_sim[sim] = results
-    atomic_write_text(out / "results.md", markdown_table(by_sim, str(policy.checkpoint.path)))
+    atomic_write_text(out / "results.md", markdown_table(by_sim, str(policy.checkpoint.path), held_out))
     atomic_write_json(
         out / "results.json",
         {"checkpoint": str(policy.checkpoint.path), "summary": {s: summarize(r) for s, r in by_sim.items()},
