@@ -70,9 +70,8 @@ def robot_info(name: str) -> RobotInfo:
     )
 
 
-def print_robot_table(console=None) -> None:
-    """Print every robot configuration with its joint and actuator counts (a rich table)."""
-    from rich.console import Console
+def robot_table():
+    """Every robot configuration with its joint and actuator counts, as a rich `Table`."""
     from rich.table import Table
 
     table = Table(title="wbm robots")
@@ -90,4 +89,11 @@ def print_robot_table(console=None) -> None:
             f"{info.mass:.2f}",
             info.description,
         )
-    (console or Console()).print(table)
+    return table
+
+
+def print_robot_table(console=None) -> None:
+    """Print `robot_table()` with rich."""
+    from rich.console import Console
+
+    (console or Console()).print(robot_table())

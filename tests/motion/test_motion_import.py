@@ -112,9 +112,9 @@ def test_a_users_clips_are_a_whole_motion_set(tmp_path):
     clip = _lafan(tmp_path / "my_walk.csv")
     folder = tmp_path / "lib"
     folder.mkdir()
-    shutil.copy(MOTIONS / "0000_reach.npz", folder / "0000_reach.npz")
+    _bones(folder / "seed.csv")
     lib = load_motion_set([clip, folder], fps=50.0)
-    assert lib.names == ("my_walk", "0000_reach") and all(m.fps == 50.0 for m in lib.clips)
+    assert lib.names == ("my_walk", "seed") and all(m.fps == 50.0 for m in lib.clips)
     assert len(load_motion_set(clip).test()) == 0  # my_walk is not in the held-out split
     with pytest.raises(MotionFormatError, match=r"several motion files are named \['my_walk'\]"):
         load_motion_set([clip, clip])

@@ -23,6 +23,8 @@ import threading
 import time
 import urllib.request
 
+from wbm.errors import WbmError
+
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 # The flags that work headless as root here (see the env notes); SwiftShader
 # gives WebGL without a GPU.
@@ -42,7 +44,7 @@ CHROMIUM_FLAGS = (
 )
 
 
-class BrowserError(RuntimeError):
+class BrowserError(WbmError, RuntimeError):
     """Chromium did not start, or the page did not answer."""
 
 
@@ -200,3 +202,40 @@ def png_to_array(png: bytes):
     from PIL import Image
 
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+
+
+def wait_for_stable_page(browser: HeadlessChromium, timeout: float = 120.0, settle: int = 3, interval: float = 0.5) -> bytes:
+    """The page's PNG once `settle` consecutive screenshots, `interval` s apart, are identical
+    and show more than the blank background (viser streams meshes after the load event, and
+    SwiftShader draws slowly, so a single early screenshot can miss the scene)."""
+    deadline = time.monotonic() + timeout
+    last, same = None, 0
+    while time.monotonic() < deadline:
+        png = browser.screenshot_png()
+        pixels = png_to_array(png)
+        drawn = (pixels.min(axis=-1) < 200).mean() > 0.002  # something darker than viser's near-white
+        same = same + 1 if (last is not None and png == last and drawn) else 0
+        if same >= settle - 1:
+            return png
+        last = png
+        time.sleep(interval)
+    raise BrowserError(f"the page did not settle within {timeout:.0f} s (still changing or blank)")
+
+
+def save_browser_screenshot(viewer, path, frame: int = 0, width: int = 1280, height: int = 800, timeout: float = 120.0):
+    """What a browser shows of `viewer` (a `wbm.viewer.server.ViewerServer`) at timeline `frame`:
+    opens its page in headless Chromium, waits for the scene to settle, writes the PNG
+    atomically and returns its path."""
+    import pathlib
+
+    from wbm.fileio import atomic_write_bytes
+
+    path = pathlib.Path(path)
+    if path.suffix.lower() != ".png":
+        raise BrowserError(f"{path}: --browser-screenshot writes a .png, got '{path.suffix}'")
+    viewer.show_frame(frame)
+    with HeadlessChromium(width, height, timeout=60.0) as browser:
+        browser.navigate(viewer.url)
+        png = wait_for_stable_page(browser, timeout=timeout)
+    atomic_write_bytes(path, png)
+    return path

@@ -18,7 +18,8 @@ class View:
     """
 
     files: tyro.conf.Positional[tuple[pathlib.Path, ...]]
-    """demo.npz, motion.npz, plan.npz or rollout.npz files (recognized by their format field)."""
+    """demo, hand reference, motion, plan or rollout .npz files (told apart by their format field), or G1 motion CSVs
+    in the LAFAN1 or BONES-SEED layout."""
     port: int = 8080
     """Port of the viewer (the next free one if taken)."""
     host: str = "127.0.0.1"
@@ -30,7 +31,8 @@ class View:
     hand_refs: bool = True
     """Also show the retargeted hand references found beside a demo (`<demo>.sharpa_ref.npz`, `<demo>.dex3_ref.npz`)."""
     record: pathlib.Path | None = None
-    """Render the whole timeline to this .gif or .mp4 with MuJoCo's offscreen renderer (no browser)."""
+    """Render the whole timeline to this .gif (needs nothing more) or .mp4 (needs an ffmpeg executable) with MuJoCo's
+    offscreen renderer (no browser)."""
     screenshot: pathlib.Path | None = None
     """Render one frame to this .png with MuJoCo's offscreen renderer (no browser)."""
     frame: int = 0
@@ -49,11 +51,15 @@ class View:
 
         from wbm.viewer.scene_graph import build_scene_graph
 
-        console = Console(stderr=True)
-        try:
-            graph = build_scene_graph(self.files, spacing=self.spacing, hand_refs=self.hand_refs)
-        except (ValueError, OSError) as e:  # every format error is a ValueError naming the file and field
-            raise SystemExit(f"wbm view: {e}") from None
+        from wbm.errors import UsageError
+
+        console = Console(stderr=True, soft_wrap=True)
+        outputs = [p for p in (self.record, self.screenshot, self.browser_screenshot) if p is not None]
+        if len(outputs) > 1:
+            raise UsageError("give one of --record, --screenshot and --browser-screenshot")
+        graph = build_scene_graph(self.files, spacing=self.spacing, hand_refs=self.hand_refs)
+        if not 0 <= self.frame < graph.num_frames:
+            raise UsageError(f"--frame {self.frame}: the timeline has frames 0 to {graph.num_frames - 1}")
         for i, layer in enumerate(graph.layers):
             console.print(f"layer {i}: {layer.label} ({layer.kind}, {layer.num_frames} frames at {layer.fps:g} fps)")
             for why in layer.info.get("skipped hand references", ()):
@@ -74,40 +80,35 @@ class View:
         serve(graph, host=self.host, port=self.port, mesh_cell=self.mesh_cell)
 
     def _browser_screenshot(self, graph, console) -> None:
-        from wbm.viewer.browser import BrowserError, save_browser_screenshot
+        from wbm.viewer.browser import save_browser_screenshot
         from wbm.viewer.server import ViewerServer
 
         viewer = ViewerServer(graph, host="127.0.0.1", port=self.port, mesh_cell=self.mesh_cell)
         try:
             path = save_browser_screenshot(viewer, self.browser_screenshot, frame=self.frame, width=self.width, height=self.height)
-        except BrowserError as e:
-            raise SystemExit(f"wbm view: {e}") from None
         finally:
             viewer.close()
         console.print(f"wrote {path}")
 
     def _render(self, graph, console) -> None:
-        from wbm.viewer.render import RenderError, gl_backend, record, save_screenshot
+        from wbm.viewer.render import gl_backend, record, save_screenshot
 
-        try:
-            console.print(f"offscreen GL backend: {gl_backend()}")
-            if self.screenshot is not None:
-                path = save_screenshot(graph, self.screenshot, frame=self.frame, width=self.width, height=self.height, mesh_cell=self.mesh_cell)
-                console.print(f"wrote {path}")
-            if self.record is not None:
-                from rich.progress import Progress
+        console.print(f"offscreen GL backend: {gl_backend()}")
+        if self.screenshot is not None:
+            path = save_screenshot(graph, self.screenshot, frame=self.frame, width=self.width, height=self.height, mesh_cell=self.mesh_cell)
+            console.print(f"wrote {path}")
+        if self.record is not None:
+            from rich.progress import Progress
 
-                with Progress(console=console, transient=True) as bar:
-                    task = bar.add_task("rendering", total=None)
-                    path = record(
-                        graph,
-                        self.record,
-                        width=self.width,
-                        height=self.height,
-                        fps=self.fps,
-                        mesh_cell=self.mesh_cell,
-                        progress=lambda done, total: bar.update(task, completed=done, total=total),
-                    )
-                console.print(f"wrote {path}")
-        except RenderError as e:
-            raise SystemExit(f"wbm view: {e}") from None
+            with Progress(console=console, transient=True, disable=not console.is_terminal) as bar:
+                task = bar.add_task("rendering", total=None)
+                path = record(
+                    graph,
+                    self.record,
+                    width=self.width,
+                    height=self.height,
+                    fps=self.fps,
+                    mesh_cell=self.mesh_cell,
+                    progress=lambda done, total: bar.update(task, completed=done, total=total),
+                )
+            console.print(f"wrote {path}")
