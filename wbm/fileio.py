@@ -112,7 +112,7 @@ def npz_format(
     if path.is_dir():
         raise error(f"{path}: is a folder, not {wanted}")
     if not path.is_file():
-        raise error(f"{path}: no such file (expected {wanted})")
+        raise error(f"{path}: no such file")
     with open(path, "rb") as f:
         magic = f.read(4)
     if magic != b"PK\x03\x04":  # every npz is a zip archive

@@ -125,3 +125,11 @@ def test_every_project_error_type_is_a_wbm_error():
                 found.append(cls)
                 assert issubclass(cls, WbmError), f"{name}.{cls_name}"
     assert len(found) >= 15
+
+
+def test_the_tracker_has_one_iteration_setting(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["train", "tracker", "--ppo.num-iterations", "10", "--train.iterations", "20", "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "a tracker run's length is --train.iterations (20)" in err, err
+    assert not (tmp_path / "run").exists()

@@ -46,10 +46,14 @@ def test_wbm_plan_uses_the_inpainting_planner_by_default(tmp_path):
     assert np.isfinite(plan.motion.joint_pos).all() and plan.planner_settings["checkpoint"].endswith("inpaint")
 
 
-def test_wbm_eval_plan_writes_the_table(tmp_path):
+def test_wbm_eval_plan_writes_the_table(tmp_path, capsys):
     out = tmp_path / "results.md"
     main(["eval", "plan", "--planners", "inpaint", "--max-clips", "2", "--keyframe-every", "0", "--out", str(out)])
     text = out.read_text()
+    printed = capsys.readouterr().out.splitlines()  # piped (not a terminal): whole markdown rows, no bar leftovers
+    rows = [line for line in text.splitlines() if line.startswith("| inpaint |")]
+    assert rows and all(row in printed for row in rows), printed
+    assert not any("━" in line for line in printed)
     assert "| reference |" in text and "| inpaint |" in text and "| inpaint (raw) |" in text
     raw = json.loads(out.with_suffix(".json").read_text())
     assert len(raw["clips"]) == 2

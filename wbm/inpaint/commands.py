@@ -40,12 +40,12 @@ class TrainInpaint:
         import time
 
         import torch
-        from rich.console import Console
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+        from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
 
         from wbm.inpaint.config import train_config
         from wbm.inpaint.model import save_inpaint_model
         from wbm.inpaint.train import CsvLog, plot_losses, train_inpaint
+        from wbm.terminal import console as make_console, progress as make_progress
 
         torch.set_num_threads(self.threads)
         overrides = {
@@ -59,14 +59,14 @@ class TrainInpaint:
             if v is not None
         }
         cfg = train_config(self.preset, seed=self.seed, **overrides)
-        console = Console()
+        console = make_console()
         if not self.resume and (self.out / "log.csv").is_file():
             (self.out / "log.csv").unlink()  # a fresh run starts a fresh log
         log = CsvLog(self.out / "log.csv")
         last_plot = [0.0]
         t0 = time.monotonic()
-        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                      TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console) as progress:
+        with make_progress(console, TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                           TextColumn("{task.fields[info]}"), TimeElapsedColumn()) as progress:
             tasks = {
                 "tokenizer": progress.add_task("stage 1 tokenizer", total=cfg.tokenizer_steps, info=""),
                 "pose": progress.add_task("stage 2 root+pose", total=cfg.pose_steps, info=""),
@@ -121,14 +121,13 @@ class EvalPlan:
 
     def run(self) -> None:
         import torch
-        from rich.console import Console
-        from rich.progress import Progress
 
         from wbm.inpaint.evaluate import describe, evaluate_planners, write_results
+        from wbm.terminal import console as make_console, progress as make_progress
 
         torch.set_num_threads(self.threads)
-        console = Console()
-        with Progress(console=console) as progress:
+        console = make_console()
+        with make_progress(console) as progress:
             tasks: dict[str, int] = {}
 
             def on_progress(name: str, k: int, n: int) -> None:
@@ -142,5 +141,5 @@ class EvalPlan:
             )
         header = describe(results, names, str(self.checkpoint), str(self.motions))
         table = write_results(self.out, results, names, self.device, header)
-        console.print(table)
+        console.print(table, markup=False, highlight=False)  # markdown: whole lines, even piped
         console.print(f"[green]wrote {self.out} and {self.out.with_suffix('.json')}[/green]")

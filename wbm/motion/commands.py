@@ -40,13 +40,14 @@ class Plan:
 
     def run(self) -> None:
         import numpy as np
-        from rich.console import Console
 
         from wbm.demo.format import load_demo
         from wbm.motion.ik import ik_config
         from wbm.motion.plan import plan_from_wrists, save_plan
 
-        console = Console()
+        from wbm.terminal import console as make_console
+
+        console = make_console()
         demo = load_demo(self.demo)
         hand_path = self.hand_ref or _default_hand_ref(self.demo)
         hand, g1_wrist = None, None
@@ -139,17 +140,16 @@ class Motions:
     """Processes to spread the clips over."""
 
     def run(self) -> None:
-        from rich.console import Console
-        from rich.progress import Progress
-
         from wbm.motion.synth import generate_library, synth_config
+        from wbm.terminal import console, progress as make_progress
 
         cfg = synth_config(num_clips=self.num_clips, num_table_clips=self.num_table_clips, seed=self.seed, fps=self.fps)
-        with Progress() as progress:
+        out = console()
+        with make_progress(out) as progress:
             task = progress.add_task("solving clips", total=self.num_clips + self.num_table_clips)
             index = generate_library(self.out, cfg, workers=self.workers, progress=lambda k, n: progress.update(task, completed=k))
         size = sum(p.stat().st_size for p in self.out.glob("*.npz"))
-        Console().print(
+        out.print(
             f"wrote {index['num_clips']} clips ({index['num_frames']} frames, {size / 1e6:.1f} MB) to {self.out} "
             f"in {index['generation_seconds']:.0f} s with {self.workers} workers"
         )

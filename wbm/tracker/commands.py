@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+import sys
 from typing import Literal
 
 import tyro
@@ -35,30 +36,35 @@ class TrainTracker:
     plot_only: bool = False
     """Do not train: redraw <out>/curves.png from <out>/progress.csv (and export with --ship)."""
     progress_bar: bool = True
-    """Show the rich progress bar (the periodic log lines print either way)."""
+    """Show the rich progress bar on a terminal (never when the output is piped; the periodic log lines print either way)."""
     jax_cache: pathlib.Path | None = pathlib.Path(".cache/jax")
     """Persistent XLA compilation cache: a rerun on the same machine skips the compile; None: off."""
     env: TrackerEnvConfig = dataclasses.field(default_factory=TrackerEnvConfig)
     """The tracking task."""
     ppo: PPOConfig = dataclasses.field(default_factory=tracker_ppo_config)
-    """PPO (`--ppo.num-envs` sets the batch)."""
+    """PPO (`--ppo.num-envs` sets the batch; the run length is `--train.iterations`, not `--ppo.num-iterations`)."""
     train: TrainOptions = dataclasses.field(default_factory=TrainOptions)
-    """Iterations, seed and checkpoints."""
+    """Iterations (the one length setting of a tracker run), seed and checkpoints."""
 
     def run(self) -> None:
-        from wbm.tracker.config import TrackerConfig, TrackerConfigError
+        from wbm.tracker.config import TrackerConfig
         from wbm.tracker.train import enable_compile_cache, export_tracker, replot, train_tracker
 
         if self.plot_only:
             drawn = replot(self.out)
             print(f"{self.out / 'curves.png'}: {'redrawn' if drawn else 'not drawn (matplotlib missing or empty CSV)'}")
         else:
+            if self.ppo.num_iterations != tracker_ppo_config().num_iterations:
+                from wbm.errors import UsageError
+
+                raise UsageError(
+                    f"--ppo.num-iterations {self.ppo.num_iterations}: a tracker run's length is --train.iterations "
+                    f"({self.train.iterations}); leave --ppo.num-iterations out"
+                )
             cfg = TrackerConfig(env=self.env, ppo=self.ppo, train=self.train)
             enable_compile_cache(self.jax_cache)
-            try:
-                train_tracker(self.motions, self.out, cfg, max_minutes=self.max_minutes, resume=self.resume, progress_bar=self.progress_bar)
-            except (TrackerConfigError, ValueError) as err:
-                raise SystemExit(f"wbm train tracker: {err}") from None
+            bar = self.progress_bar and sys.stdout.isatty()
+            train_tracker(self.motions, self.out, cfg, max_minutes=self.max_minutes, resume=self.resume, progress_bar=bar)
         if self.ship is not None:
             path = export_tracker(self.out, self.ship)
             print(f"exported the newest policy to {path}")

@@ -1,0 +1,56 @@
+"""What `wbm` prints when its output is piped or logged: whole lines, no bars, no library noise."""
+
+import os
+import pathlib
+import subprocess
+import sys
+
+from rich.console import Console
+from rich.table import Table
+
+from wbm.terminal import print_table, progress, table_markdown
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+ENV = {k: v for k, v in os.environ.items() if k not in ("TF_CPP_MIN_LOG_LEVEL", "WBM_DEBUG")}
+ENV.update(PYTHONPATH=str(ROOT), COLUMNS="80")
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, *args], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
+
+
+def test_wbm_robots_piped_prints_a_whole_markdown_table():
+    proc = _run("-m", "wbm", "robots")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert "| name | joints | free joints | actuators | bodies | collision geoms | mass (kg) | description |" in lines
+    row = next(line for line in lines if line.startswith("| g1_dex3 |"))
+    assert row.startswith("| g1_dex3 | 43 | 1 | 43 |") and row.endswith("| G1 29-DoF + 2 Dex3 hands |")
+    assert "…" not in proc.stdout and "┃" not in proc.stdout
+
+
+def test_table_markdown_and_progress_off_a_terminal(tmp_path):
+    table = Table(title="t")
+    table.add_column("name")
+    table.add_column("value", justify="right")
+    table.add_row("[bold]a|b[/bold]", "x" * 200)
+    assert table_markdown(table).splitlines() == ["t", "", "| name | value |", "| --- | ---: |", f"| a\\|b | {'x' * 200} |"]
+    with open(tmp_path / "log.txt", "w") as f:
+        console = Console(file=f, soft_wrap=True)
+        assert not console.is_terminal
+        print_table(table, console)
+        with progress(console) as bar:  # draws nothing off a terminal: no leftovers in logs
+            task = bar.add_task("work", total=3)
+            bar.update(task, completed=3)
+    assert (tmp_path / "log.txt").read_text() == table_markdown(table) + "\n"
+
+
+def test_library_noise_is_silenced_unless_debug():
+    script = "import warnings; from wbm.cli import quiet_libraries; quiet_libraries(); import mujoco.mjx, os; " \
+             "warnings.warn('The value of the smallest subnormal for <class numpy.float32> type is zero.', UserWarning); " \
+             "print(os.environ['TF_CPP_MIN_LOG_LEVEL'])"
+    quiet = _run("-c", script)
+    assert quiet.returncode == 0, quiet.stderr
+    assert quiet.stdout == "3\n" and "subnormal" not in quiet.stderr
+    loud = _run("-c", "import mujoco.mjx")  # what the CLI hides: MJX prints this on every import without warp
+    assert "Failed to import warp" in loud.stdout
