@@ -1,7 +1,7 @@
 """Planner throughput on this machine: frames per second of whole-body G1 planning.
 
     python benchmarks/planning.py                      # every planner, 1 process and 2 processes
-    python benchmarks/planning.py --clips 28 --workers 2 --no-record
+    python benchmarks/planning.py --clips 28 --workers 2
 
 The workload is the synthetic wrist-target programs of `wbm.motion.synth`
 (one clip per program, cycling), at 30 fps. "one clip" solves the clips one
@@ -178,7 +178,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--notes", default="", help="extra text under the table (e.g. the machine's load)")
-    ap.add_argument("--no-record", action="store_true", help="print only; do not append to docs/benchmarks.md")
+    ap.add_argument("--record", action="store_true", help="append the table, with the hardware, to docs/benchmarks.md (default: print only)")
     ap.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device of the inpainting planner")
     ap.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 16, 128], help="inpainting: chunks per plan_batch call")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads of the inpainting planner")
@@ -211,7 +211,7 @@ def main() -> None:
         ["planner", "mode", "clips", "frames", "wall s", "frames/s", "ms/frame/process", "max wrist err mm", "max wrist err deg"],
         rows,
         notes=notes,
-        record=not args.no_record,
+        record=args.record,
     )
     if "inpaint" in args.planners:
         append_table(
@@ -225,7 +225,7 @@ def main() -> None:
                 f"Median of 5 calls after a warm-up; torch CPU threads: {args.threads}. Anchor: MotionBricks reports 15,000 frames/s and ~2 ms latency on an "
                 "RTX 5090. " + args.notes
             ),
-            record=not args.no_record,
+            record=args.record,
         )
 
 

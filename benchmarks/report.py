@@ -1,5 +1,8 @@
 """Shared reporting for benchmark scripts: print a table, append it to docs/benchmarks.md.
 
+The scripts print only unless given `--record` (docs/benchmarks.md is tracked: a trial
+run must not change it).
+
     from benchmarks.report import append_table
     append_table("contact_terms", ["envs", "ms/call"], [[4096, 1.23]], notes="...")
 
@@ -83,7 +86,7 @@ def _print(title: str, columns: list[str], rows: list[list], table_md: str) -> N
     Console(width=200).print(t)
 
 
-def append_table(title: str, columns: list[str], rows: list[list], notes: str = "", path: str | Path | None = None, record: bool = True) -> str:
+def append_table(title: str, columns: list[str], rows: list[list], notes: str = "", path: str | Path | None = None, record: bool = False) -> str:
     """Print a table and append it, with provenance, to `docs/benchmarks.md`.
 
     Args:
@@ -92,7 +95,7 @@ def append_table(title: str, columns: list[str], rows: list[list], notes: str = 
         form: >= 1000 prints as a rounded integer).
       notes: free text placed under the table (caveats, what each column means).
       path: the markdown file (default: the repository's docs/benchmarks.md).
-      record: False prints only.
+      record: also append to `path` (default False: print only).
 
     Returns:
       The markdown entry.

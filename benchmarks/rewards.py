@@ -55,7 +55,7 @@ def parse_args(argv=None):
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--memory-only", action="store_true", help="compile and report XLA memory, do not time")
-    ap.add_argument("--no-record", action="store_true", help="print only; do not append to docs/benchmarks.md")
+    ap.add_argument("--record", action="store_true", help="append the table, with the hardware, to docs/benchmarks.md (default: print only)")
     ap.add_argument("--notes", default="", help="extra text for the docs entry")
     return ap.parse_args(argv)
 
@@ -185,7 +185,7 @@ def main(argv=None) -> None:
         ["envs", "M", "impl", "ms/call (median)", "ms (min)", "env-steps/s", "compile s", "XLA temp MiB", "device peak MiB", "RSS peak MiB", "finite"],
         rows,
         notes=notes,
-        record=not args.no_record,
+        record=args.record,
     )
 
 

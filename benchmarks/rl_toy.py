@@ -1,7 +1,8 @@
 """PPO loop throughput on the toy point mass: env steps per second, compile excluded.
 
     python benchmarks/rl_toy.py                                   # 128, 1024, 4096 envs; 64-64 and 512-256-128 MLPs
-    python benchmarks/rl_toy.py --envs 128 1024 --mlp 64-64 --iterations 12 --no-record
+    python benchmarks/rl_toy.py --envs 128 1024 --mlp 64-64 --iterations 12
+    python benchmarks/rl_toy.py --record                          # also append the table to docs/benchmarks.md
 
 The toy env costs next to nothing, so this measures the PPO machinery itself
 (`train_loop` with one jitted iteration per call): the policy and value
@@ -56,7 +57,7 @@ def main(argv=None) -> None:
     ap.add_argument("--envs", type=int, nargs="+", default=[128, 1024, 4096], help="env counts N")
     ap.add_argument("--mlp", nargs="+", default=["64-64", "512-256-128"], help="hidden widths of actor and critic")
     ap.add_argument("--iterations", type=int, default=20, help="iterations per setting (the first one compiles)")
-    ap.add_argument("--no-record", action="store_true", help="print only; do not append to docs/benchmarks.md")
+    ap.add_argument("--record", action="store_true", help="append the table, with the hardware, to docs/benchmarks.md (default: print only)")
     ap.add_argument("--notes", default="", help="extra text for the docs entry")
     args = ap.parse_args(argv)
     rows = []
@@ -65,7 +66,7 @@ def main(argv=None) -> None:
         for num_envs in args.envs:
             first, rate, ms = measure(num_envs, hidden, args.iterations)
             rows.append([num_envs, mlp, round(first, 1), rate, round(ms, 1)])
-            print(rows[-1], flush=True)
+            print(f"envs {num_envs:5d}  mlp {mlp:>11s}  first iteration {first:6.1f} s  {rate:10,.0f} env steps/s  {ms:7.1f} ms/iteration", flush=True)
     notes = (
         "PointMass (2-D double integrator), 24 steps per env per iteration, 5 epochs x 4 minibatches, "
         "`train_loop` with one jitted iteration per call. First iteration = compile + run. "
@@ -76,7 +77,7 @@ def main(argv=None) -> None:
         ["envs", "MLP", "first iteration s", "env steps/s", "ms / iteration"],
         rows,
         notes=notes,
-        record=not args.no_record,
+        record=args.record,
     )
 
 

@@ -3,7 +3,7 @@
     python benchmarks/sim.py                                   # both scenes, 1024..16384 envs, jax (+ warp if importable)
     python benchmarks/sim.py --scenes g1 --num-envs 8192 --iterations 1 2 4 --ls-iterations 2 4 --solver newton cg
     python benchmarks/sim.py --scenes g1 --num-envs 8192 --condim 1 --no-eulerdamp --max-geom-pairs 16
-    python benchmarks/sim.py --num-envs 2 --steps 5 --env-steps 2 --repeats 1 --no-record   # CPU smoke run
+    python benchmarks/sim.py --num-envs 2 --steps 5 --env-steps 2 --repeats 1   # CPU smoke run
 
 Modes (each a separate jitted program, timed after a warm-up call with
 `jax.block_until_ready`):
@@ -88,7 +88,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--cache-dir", default=None, help="JAX persistent compilation cache")
     ap.add_argument("--time-budget", type=float, default=None, help="s: start no new row after this")
     ap.add_argument("--out", default=None, help="JSON file of all rows (rewritten after each row)")
-    ap.add_argument("--no-record", action="store_true", help="print only; do not append to docs/benchmarks.md")
+    ap.add_argument("--record", action="store_true", help="append the table, with the hardware, to docs/benchmarks.md (default: print only)")
     ap.add_argument("--notes", default="", help="extra text for the docs entry")
     ap.add_argument("--seed", type=int, default=0)
     return ap.parse_args(argv)
@@ -459,7 +459,7 @@ def main(argv=None) -> int:
         )
         if rows:
             append_table("MJX scenes: physics and env steps/s", COLUMNS, [_row_cells(r) for r in rows], notes=notes,
-                         record=not args.no_record)
+                         record=args.record)
 
     def on_term(signum, frame):
         record()

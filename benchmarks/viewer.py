@@ -1,7 +1,7 @@
 """Viewer costs on this machine: building the scene graph, drawing a frame in viser, offscreen rendering.
 
     python benchmarks/viewer.py                 # appends a table to docs/benchmarks.md
-    python benchmarks/viewer.py --no-record --no-browser
+    python benchmarks/viewer.py --no-browser
 
 Scenes (synthetic files written to a temp folder with the format modules):
 one G1 motion; a G1 rollout with 4 episodes and a reference robot (8 G1s);
@@ -45,7 +45,7 @@ def _frame_ms(viewer, frames: int = 100) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--no-record", action="store_true", help="print only, do not append to docs/benchmarks.md")
+    parser.add_argument("--record", action="store_true", help="append the table, with the hardware, to docs/benchmarks.md (default: print only)")
     parser.add_argument("--no-browser", action="store_true", help="skip the runs with headless Chromium connected")
     parser.add_argument("--notes", default="", help="extra notes for the table")
     args = parser.parse_args()
@@ -113,7 +113,7 @@ def main() -> None:
         ["scene", "layers", "nodes", "graph build s", "server start s", "frame ms (no browser)", "frame ms (Chromium connected)"],
         rows,
         notes=notes,
-        record=not args.no_record,
+        record=args.record,
     )
 
 

@@ -133,3 +133,22 @@ def test_the_tracker_has_one_iteration_setting(tmp_path, capsys):
     err = capsys.readouterr().err
     assert e.value.code == 2 and "a tracker run's length is --train.iterations (20)" in err, err
     assert not (tmp_path / "run").exists()
+
+
+def test_residual_training_has_a_jax_cache_and_names_the_device_minutes():
+    import tyro
+
+    from wbm.residual.train import device_minutes
+
+    cmd = tyro.cli(cli._as_union(cli.command_tree()), args=["train", "residual", "--demo", "d.npz"], config=(tyro.conf.OmitSubcommandPrefixes,))
+    assert str(cmd.jax_cache) == ".cache/jax"
+    cmd = tyro.cli(cli._as_union(cli.command_tree()), args=["train", "residual", "--jax-cache", "None"], config=(tyro.conf.OmitSubcommandPrefixes,))
+    assert cmd.jax_cache is None
+    assert device_minutes("cpu") == "CPU-minutes" and device_minutes("NVIDIA H100 80GB HBM3") == "GPU-minutes"
+
+
+def test_no_help_text_speaks_of_a_gpu_machines_out(capsys):
+    for words in (["train", "residual"], ["train", "tracker"], ["eval", "tracker"]):
+        with pytest.raises(SystemExit):
+            cli.main([*words, "--help"])
+        assert "$OUT" not in capsys.readouterr().out

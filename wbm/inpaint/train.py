@@ -509,6 +509,31 @@ class CsvLog:
         atomic_write_text(self.path, buf.getvalue())
 
 
+def loss_figure(rows: list[dict[str, str]]):
+    """The matplotlib figure of `plot_losses` from the CSV log's rows (one panel per stage)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [("tokenizer", ["recon", "ee_pos_m", "commit"]), ("pose", ["pose_ce", "root_l1", "duration_ce", "pose_acc"])]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, (stage, keys) in zip(axes, panels):
+        sub = [r for r in rows if r["stage"] == stage]
+        for k in keys:
+            pts = [(int(r["step"]), float(r[k])) for r in sub if r.get(k) not in (None, "")]
+            if pts:  # markers while the points are few: a line through one point draws nothing
+                ax.plot(*zip(*pts), label=k, marker="o" if len(pts) < 20 else None, markersize=4)
+        ax.set_title(f"stage {'1: tokenizer' if stage == 'tokenizer' else '2: root + pose'}")
+        ax.set_xlabel("step")
+        ax.set_yscale("log")
+        if ax.lines:
+            ax.legend()
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
 def plot_losses(csv_path: str | os.PathLike, png_path: str | os.PathLike) -> bool:
     """Loss curves of both stages from the CSV log (matplotlib Agg).
 
@@ -518,30 +543,13 @@ def plot_losses(csv_path: str | os.PathLike, png_path: str | os.PathLike) -> boo
     import csv
 
     try:
-        import matplotlib
+        import matplotlib.pyplot as plt
     except ImportError:
         return False
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     with open(csv_path, newline="") as f:
         rows = list(csv.DictReader(f))
-    panels = [("tokenizer", ["recon", "ee_pos_m", "commit"]), ("pose", ["pose_ce", "root_l1", "duration_ce", "pose_acc"])]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for ax, (stage, keys) in zip(axes, panels):
-        sub = [r for r in rows if r["stage"] == stage]
-        for k in keys:
-            pts = [(int(r["step"]), float(r[k])) for r in sub if r.get(k) not in (None, "")]
-            if pts:
-                ax.plot(*zip(*pts), label=k)
-        ax.set_title(f"stage {'1: tokenizer' if stage == 'tokenizer' else '2: root + pose'}")
-        ax.set_xlabel("step")
-        ax.set_yscale("log")
-        if ax.lines:
-            ax.legend()
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
+    fig = loss_figure(rows)
     with atomic_path(png_path, suffix=".png") as tmp:
         fig.savefig(tmp, dpi=100)
     plt.close(fig)

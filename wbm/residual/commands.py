@@ -93,8 +93,11 @@ class TrainResidual:
     plot_only: bool = False
     """Only redraw curves.png of every run under --out from its progress.csv, then exit."""
     bundle_dir: pathlib.Path | None = None
-    """Also pack the results, logs and final policies into a few flat files here (a GPU machine's $OUT):
+    """Also pack the results, logs and final policies into a few flat files here, to copy off a remote machine:
     `<out name>_results.json/.md` and `<out name>_partN.tar` (< 15 MiB each)."""
+    jax_cache: pathlib.Path | None = pathlib.Path(".cache/jax")
+    """Persistent XLA compilation cache: a resumed run on the same machine loads its programs instead of
+    compiling them again; None: off."""
 
     def run(self) -> None:
         if self.plot_only:
@@ -113,6 +116,10 @@ class TrainResidual:
         if self.seeds < 1:
             raise SystemExit(f"wbm train residual: --seeds {self.seeds}, expected >= 1")
         import jax  # noqa: F401  (after argument checks: keeps `--help` fast)
+
+        from wbm.tracker.train import enable_compile_cache
+
+        enable_compile_cache(self.jax_cache)
 
         from wbm.residual.config import CONTACT_VARIANTS, sharpa_residual_config
         from wbm.residual.train import RunConfig, residual_ppo_config, train_variants, variant_grid

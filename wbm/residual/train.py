@@ -27,7 +27,7 @@ Either way `train_variants` drives it from the host:
   episodes per variant in MJX from frame 0 with VOC 0
   (`wbm.residual.evaluate`), summarized by `wbm.residual.metrics`; the final
   one goes to `<out>/results.json` and `<out>/results.md` with the env count,
-  env steps and GPU-minutes per run.
+  env steps and device-minutes (GPU or CPU) per run.
 """
 
 from __future__ import annotations
@@ -638,6 +638,12 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
     return results
 
 
+def device_minutes(device_kind: str) -> str:
+    """`CPU-minutes` for JAX's `cpu` device kind, `TPU-minutes` for a TPU, else `GPU-minutes`."""
+    kind = device_kind.lower()
+    return "CPU-minutes" if kind == "cpu" else "TPU-minutes" if "tpu" in kind else "GPU-minutes"
+
+
 def write_results(out: pathlib.Path, results: dict[str, Any]) -> None:
     """`results.json` and `results.md` (a table for docs/results.md) of a training run."""
     from wbm.fileio import atomic_write_text
@@ -650,7 +656,7 @@ def write_results(out: pathlib.Path, results: dict[str, Any]) -> None:
         f"- device: {results['device']}; {results['num_envs_per_run']} envs per run x {results['num_steps']} steps per iteration, "
         f"{results['iterations']} iterations = {results['env_steps_per_run']:,} env steps per run",
         f"- wall {results['wall_minutes']:.1f} min for all runs (compile {results['compile_s']:.0f} s, evaluation "
-        f"{results['eval_s']:.0f} s) = {results['gpu_minutes_per_run']:.1f} GPU-minutes per run",
+        f"{results['eval_s']:.0f} s) = {results['gpu_minutes_per_run']:.1f} {device_minutes(results['device'])} per run",
         f"- evaluation: {results['eval_episodes']} episodes per run in MJX from frame 0, VOC 0, deterministic policy",
         "",
         "| run | contact reward | seed | success | completion | ADD-AUC | SP-SR | MP-SR | JPE deg | RPE cm | MPPE cm | final VOC |",
