@@ -301,7 +301,7 @@ def save_eval_rollout(
         contact_mask=None if traj.contact_mask is None else np.asarray(traj.contact_mask, bool),
         metrics={k: clean(v) for k, v in frame_metrics.items()},
         summary=summary,
-        metadata=metadata,
+        metadata=metadata if env.reference.table_height is None else {"table_height": float(env.reference.table_height), **metadata},
     )
     # The base quaternion of a non-finite frame became 0: keep the file valid (unit quaternions).
     for q in (r.base_quat, r.object_quat):

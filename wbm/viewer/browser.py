@@ -204,6 +204,14 @@ def png_to_array(png: bytes):
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
 
 
+# viser warns in a notification (role "alert") when WebGL runs in software, as it does here.
+HIDE_SOFTWARE_GL_NOTICE = """
+document.querySelectorAll('[role="alert"]').forEach(e => {
+  if (e.textContent.includes('Software WebGL')) e.style.display = 'none';
+});
+"""
+
+
 def wait_for_stable_page(browser: HeadlessChromium, timeout: float = 120.0, settle: int = 3, interval: float = 0.5) -> bytes:
     """The page's PNG once `settle` consecutive screenshots, `interval` s apart, are identical
     and show more than the blank background (viser streams meshes after the load event, and
@@ -236,6 +244,8 @@ def save_browser_screenshot(viewer, path, frame: int = 0, width: int = 1280, hei
     viewer.show_frame(frame)
     with HeadlessChromium(width, height, timeout=60.0) as browser:
         browser.navigate(viewer.url)
+        wait_for_stable_page(browser, timeout=timeout)
+        browser.evaluate(HIDE_SOFTWARE_GL_NOTICE)  # a notice about the headless browser, not about the scene
         png = wait_for_stable_page(browser, timeout=timeout)
     atomic_write_bytes(path, png)
     return path

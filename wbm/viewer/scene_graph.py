@@ -499,6 +499,19 @@ def plan_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str) -> list[L
     ]
 
 
+def _rollout_table(path: pathlib.Path, metadata: dict[str, Any]):
+    """The table of a rollout: from its metadata, else from the demo it names (residual rollouts
+    written before they recorded the table), else None."""
+    table = _table_from(metadata)
+    if table is None and isinstance(metadata.get("demo"), str):
+        demo_path = _find_demo(path, metadata["demo"])
+        if demo_path is not None:
+            from wbm.demo.format import load_demo
+
+            table = _table_from(load_demo(demo_path).metadata)
+    return table
+
+
 def rollout_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str, spacing_w: np.ndarray) -> list[Layer]:
     """One layer per episode, each `spacing_w` further along."""
     from wbm.sim.rollout import load_rollout
@@ -506,7 +519,7 @@ def rollout_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str, spacin
     r = load_rollout(path)
     objects: tuple[ObjectSpec, ...] = objects_from_json(r.objects_json, where=f"{path}: field 'objects'")
     parts = tuple(p for o in objects for p in o.parts)
-    table = _table_from(r.metadata)
+    table = _rollout_table(path, r.metadata)
     layers = []
     for e in range(r.num_episodes):
         off = offset_w + e * spacing_w

@@ -51,7 +51,38 @@ ROLE_LABELS = {
     "wrist_target": "wrist targets",
     "wrist": "achieved wrists",
     "human_wrist": "human wrists",
+    "label": "layer labels",
 }
+CAMERA_FOV_DEG = 45.0  # vertical (viser: 75): a farther, narrower view keeps a row of layers at one scale
+CAMERA_DIRECTION = np.array([1.0, -0.1, 0.4])  # from the front (+x, where the robots face), a little left and above
+PANEL_FRACTION = 0.3  # of the page width covered by viser's control panel (right edge) at 1280 px
+FRAME_MARGIN = 0.35  # m around the content
+LABEL_CLEARANCE = 0.15  # m from a layer's top to its label
+
+
+def layer_bounds(layer) -> tuple[np.ndarray, np.ndarray]:
+    """`(lo (3,), hi (3,))` of one layer's node origins over all frames (tables left out), its offset included."""
+    pts = [m.pos_w.reshape(-1, 3) for m in layer.meshes if m.role != "table"]
+    pts += [s.points_w.reshape(-1, 3) for s in layer.skeletons] + [f.pos_w.reshape(-1, 3) for f in layer.frames]
+    allp = np.concatenate(pts + [layer.offset_w[None]])
+    return allp.min(axis=0), allp.max(axis=0)
+
+
+def camera_pose(graph: SceneGraph, aspect: float = 1.6) -> tuple[np.ndarray, np.ndarray]:
+    """`(position (3,), look_at (3,))` of the initial camera: from the front, as close as lets the
+    whole content (with `FRAME_MARGIN`) fit the part of a `aspect` (width / height) page left of
+    viser's panel. The layers stand side by side along y, so the row spans the picture's width."""
+    lo, hi = graph.bounds()
+    lo, hi = lo - FRAME_MARGIN, hi + FRAME_MARGIN
+    center = (lo + hi) / 2.0
+    tan_v = np.tan(np.radians(CAMERA_FOV_DEG) / 2.0)
+    tan_h = tan_v * aspect * (1.0 - PANEL_FRACTION)  # the visible part of the page
+    direction = CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION)
+    half_w, half_h, half_d = (hi - lo) / 2.0
+    dist = max(half_w / tan_h, half_h / tan_v) + half_d
+    # Aim right of the content by the panel's half share, so that the content centres in the visible part.
+    look_at = center + np.array([0.0, PANEL_FRACTION * dist * tan_v * aspect, 0.0])
+    return look_at + dist * direction, look_at
 
 
 @dataclasses.dataclass
@@ -161,6 +192,19 @@ class ViewerServer:
         self._build_contacts()
         self._build_skeletons()
         self._build_frames()
+        self._build_labels()
+
+    def _build_labels(self) -> None:
+        """Each layer's number and label floating above it (the Metrics and Layers panels use the numbers)."""
+        self.layer_labels: list[tuple[str, np.ndarray]] = []
+        handles = []
+        for i, layer in enumerate(self.graph.layers):
+            text = f"{i}: {layer.label}"
+            lo, hi = layer_bounds(layer)
+            pos = np.array([(lo[0] + hi[0]) / 2.0, layer.offset_w[1], hi[2] + LABEL_CLEARANCE])
+            self.layer_labels.append((text, pos))
+            handles.append(self.server.scene.add_label(f"/labels/{i}", text, position=tuple(pos), anchor="bottom-center"))
+        self._role_nodes["label"] = handles
 
     def _build_contacts(self) -> None:
         """One cone batch and one sphere batch per role (human / robot)."""
@@ -271,14 +315,10 @@ class ViewerServer:
             gui.add_markdown("\n\n".join(lines) + f"\n\nFriction cones drawn with display mu = {DISPLAY_MU}.")
 
     def _place_camera(self) -> None:
-        lo, hi = self.graph.bounds()
-        center = (lo + hi) / 2.0
-        extent = float(np.max(hi - lo))
-        dist = max(1.6, 1.1 * extent)
-        direction = np.array([1.0, -0.55, 0.5])
-        direction /= np.linalg.norm(direction)
-        self.server.initial_camera.look_at = tuple(center)
-        self.server.initial_camera.position = tuple(center + dist * direction)
+        position, look_at = camera_pose(self.graph)
+        self.server.initial_camera.fov = np.radians(CAMERA_FOV_DEG)
+        self.server.initial_camera.look_at = tuple(look_at)
+        self.server.initial_camera.position = tuple(position)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
 
     # ---------------------------------------------------------------- drawing
