@@ -825,6 +825,12 @@ def _generate_and_save(args: tuple[int, SynthConfig, str]) -> dict:
     return entry
 
 
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def generate_library(
     out_dir: str | os.PathLike,
     cfg: SynthConfig | None = None,
@@ -857,11 +863,18 @@ def generate_library(
         import multiprocessing
 
         ctx = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        # Ctrl-C reaches the whole process group: the workers ignore it and the parent alone
+        # stops (one message, no traceback per worker), dropping the clips not yet started.
+        pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_sigint)
+        try:
             for k, entry in enumerate(pool.map(_generate_and_save, jobs, chunksize=4)):
                 entries.append(entry)
                 if progress:
                     progress(k + 1, len(jobs))
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
     for e in entries:
         e["held_out"] = is_held_out(e["name"], cfg.held_out_fraction)
     elapsed = time.perf_counter() - start
