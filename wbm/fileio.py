@@ -7,6 +7,7 @@ Each writer fills a temp file in the destination's folder (same filesystem, so
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import json
 import os
@@ -23,7 +24,7 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[pathlib.P
 
     `suffix` keeps an extension for writers that insist on one (e.g. `savefig`).
     """
-    path = pathlib.Path(path)
+    path = check_file_target(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or ".tmp", dir=path.parent)
     os.close(fd)
@@ -35,6 +36,20 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[pathlib.P
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def check_file_target(path: str | os.PathLike) -> pathlib.Path:
+    """`path`, unless it names an existing folder (or lies under a file): the OSError names `path`
+    itself, not the temp file the rename would have failed on."""
+    path = pathlib.Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a folder; give the path of a file to write", str(path))
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise NotADirectoryError(errno.ENOTDIR, f"{parent} is a file, not a folder", str(path))
+            break
+    return path
 
 
 def _umask() -> int:
@@ -74,6 +89,9 @@ FILE_KINDS = {
     "wbm.plan": "a plan",
     "wbm.hand_ref": "a hand reference",
     "wbm.rollout": "a rollout",
+    "wbm.rl.checkpoint": "a policy checkpoint",
+    "wbm.inpaint": "an inpainting-planner checkpoint",
+    "wbm.motion_library": "a motion library index",
 }
 # Files that are not npz, told apart by their suffix, and what to do with them.
 OTHER_KINDS = {

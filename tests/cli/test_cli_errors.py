@@ -75,7 +75,16 @@ def test_an_existing_folder_as_output_is_a_clean_error(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         cli.main(["data", "stats", str(demo), "--png", str(tmp_path / "taken")])
     err = capsys.readouterr().err
-    assert e.value.code == 2 and err.startswith("wbm data stats: ") and "taken" in err and "Traceback" not in err, err
+    assert e.value.code == 2 and err == f"wbm data stats: {tmp_path / 'taken'}: is a folder; give the path of a file to write\n", err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["box_lift.npz", "taken"] and not any((tmp_path / "taken").iterdir())
+
+
+def test_a_checkpoint_of_another_kind_is_named(capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["export", "onnx", cli.__file__.replace("wbm/cli.py", "data/checkpoints/inpaint")])
+    err = capsys.readouterr().err
+    assert e.value.code == 2
+    assert "config.json: this is an inpainting-planner checkpoint (format wbm.inpaint), not a policy checkpoint" in err, err
 
 
 def test_a_bug_keeps_its_traceback(monkeypatch):

@@ -68,5 +68,5 @@ def test_bad_checkpoints_are_refused_with_the_reason(tiny_run, tmp_path):
     cfg = json.loads(cfg_path.read_text())
     cfg["format"] = "wbm.rl.checkpoint"
     cfg_path.write_text(json.dumps(cfg))
-    with pytest.raises(InpaintCheckpointError, match="format is 'wbm.rl.checkpoint', expected 'wbm.inpaint'"):
+    with pytest.raises(InpaintCheckpointError, match=r"this is a policy checkpoint \(format wbm.rl.checkpoint\), not an inpainting-planner checkpoint \(format wbm.inpaint\)"):
         load_inpaint_model(tmp_path / "other")

@@ -27,3 +27,15 @@ def test_failed_write_leaves_old_file_untouched(tmp_path):
 def test_object_arrays_are_refused(tmp_path):
     with pytest.raises(TypeError, match="dtype object"):
         atomic_savez(tmp_path / "b.npz", {"bad": np.array([{"a": 1}], dtype=object)})
+
+
+def test_a_folder_or_a_path_under_a_file_is_refused_naming_the_target(tmp_path):
+    (tmp_path / "dir").mkdir()
+    with pytest.raises(IsADirectoryError) as e:
+        atomic_write_json(tmp_path / "dir", {"v": 1})
+    assert e.value.filename == str(tmp_path / "dir")
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(NotADirectoryError) as e:
+        atomic_write_json(tmp_path / "file" / "a.json", {"v": 1})
+    assert e.value.filename == str(tmp_path / "file" / "a.json")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dir", "file"]

@@ -77,6 +77,7 @@ def test_wbm_plan_with_and_without_a_dex3_reference(tmp_path):
     demo = _write_demo(demo_path)
     main(["plan", str(demo_path), "--planner", "ik"])
     plan = load_plan(tmp_path / "cup.plan.npz")
+    assert (tmp_path / "cup.plan.npz").stat().st_mode & 0o777 == 0o666 & ~_umask()  # not mkstemp's 0600
     assert plan.hand_reference == "open" and plan.planner == "ik"
     assert not plan.unreachable.any() and plan.wrist_pos_err.max() < 0.01
     assert plan.demo_path == str(demo_path) and plan.motion.num_frames == demo.num_frames
@@ -109,3 +110,11 @@ def test_wbm_data_motions(tmp_path):
     assert (tmp_path / "lib" / "index.json").is_file()
     assert (tmp_path / "lib" / "0000_reach.npz").is_file()
     assert (tmp_path / "lib" / "0001_table_lift.npz").is_file()  # table-top clips are numbered on
+
+
+def _umask() -> int:
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

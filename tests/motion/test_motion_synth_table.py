@@ -155,7 +155,7 @@ def test_table_programs_cover_the_shipped_demos_wrist_poses():
     # Measured: means 1.2-5.0 cm, maxima 2.4-10.7 cm; the 280 standing clips (44k frames) leave
     # the bowl, mug and lid demos 6.7-17.3 cm away on average for one hand, 14-23 cm at worst.
     from wbm.demo.format import load_demo
-    from wbm.motion.commands import load_dex3_hand_reference
+    from wbm.demo.retarget import load_dex3_hand_reference
     from wbm.motion.plan import robot_frame_from_demo, world_to_robot
 
     def embed(p, q):  # (N, 3), (N, 4) -> (N, 9)

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from wbm.errors import WbmError
-from wbm.fileio import read_npz_of_format
+from wbm.fileio import check_file_target, read_npz_of_format
 from wbm.geometry.kinematics import flat_parts, num_hinges, object_part_poses, root_part_indices
 from wbm.geometry.spec import GeometryError, ObjectSpec, objects_from_json, objects_to_json
 
@@ -349,7 +349,7 @@ def load_demo(path) -> Demo:
 
 def atomic_savez(path, arrays: dict[str, np.ndarray]) -> None:
     """Write a compressed npz atomically (temp file in the same folder, then `os.replace`)."""
-    path = pathlib.Path(path)
+    path = check_file_target(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     for k, v in arrays.items():
         if v.dtype == object:

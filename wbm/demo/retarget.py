@@ -593,3 +593,33 @@ def load_hand_ref(path) -> HandRef:
         canon_in_base=raw["canon_in_base"],
         demo=str(need("demo")),
     )
+
+
+def default_dex3_ref(demo_path: str | pathlib.Path) -> pathlib.Path | None:
+    """`<demo>.dex3_ref.npz` beside the demo (what `wbm data retarget --robot dex3` writes), or None."""
+    path = ref_path(demo_path, "dex3")
+    return path if path.is_file() else None
+
+
+def load_dex3_hand_reference(path: str | pathlib.Path, num_frames: int):
+    """From a `<demo>.dex3_ref.npz` (`wbm data retarget --robot dex3`): the Dex3 joints
+    `(T, 14)` in `robots.g1_dex3.constants.HAND_JOINTS` order and the retargeted wrist poses
+    (`*_wrist_yaw_link`, world) `((T, 2, 3), (T, 2, 4))`, for the G1 planners.
+
+    Raises:
+        HandRefError: another robot's reference, other joints, or a frame count unlike the demo's.
+    """
+    from robots.g1_dex3.constants import HAND_JOINTS
+
+    ref = load_hand_ref(path)
+    if ref.robot != "dex3":
+        raise HandRefError(f"{path}: robot is '{ref.robot}', expected 'dex3' (the G1's hands)")
+    names = tuple(ref.joint_names[0]) + tuple(ref.joint_names[1])
+    if sorted(names) != sorted(HAND_JOINTS):
+        raise HandRefError(f"{path}: joint_names are {names}, expected the 14 Dex3 joints of constants.HAND_JOINTS")
+    num_ref = ref.joint_pos.shape[0]
+    if num_ref != num_frames:
+        raise HandRefError(f"{path}: joint_pos has {num_ref} frames, expected {num_frames} (the demo's)")
+    flat = np.asarray(ref.joint_pos, dtype=np.float64).reshape(num_ref, -1)  # (T, 2 * 7), left then right
+    joint_pos = flat[:, [names.index(j) for j in HAND_JOINTS]]
+    return joint_pos, (np.asarray(ref.wrist_pos, dtype=np.float64), np.asarray(ref.wrist_quat, dtype=np.float64))

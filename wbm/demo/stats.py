@@ -106,7 +106,9 @@ def save_epsilon_histogram(stats: DemoStats, path, title: str = "") -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    path = pathlib.Path(path)
+    from wbm.fileio import check_file_target
+
+    path = check_file_target(path)  # before drawing: a folder named as output is an error naming it
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(6, 3.5))
     top = max(float(stats.epsilon.max()), 1e-3)

@@ -25,7 +25,7 @@ import torch
 from torch import nn
 
 from wbm.errors import WbmError
-from wbm.fileio import atomic_path, atomic_write_json
+from wbm.fileio import atomic_path, atomic_write_json, describe_format
 from wbm.inpaint.config import ModelConfig, config_to_dict, model_config_from_dict
 from wbm.inpaint.features import FEATURE_DIM, FEATURE_GROUPS, KEY_BODIES, FeatureStats
 from wbm.inpaint.fk import TorchFK
@@ -122,7 +122,7 @@ def read_checkpoint_config(directory: str | os.PathLike) -> dict[str, Any]:
     except json.JSONDecodeError as exc:
         raise InpaintCheckpointError(f"{path}: not JSON ({exc})") from None
     if config.get("format") != FORMAT:
-        raise InpaintCheckpointError(f"{path}: format is {config.get('format')!r}, expected {FORMAT!r}")
+        raise InpaintCheckpointError(f"{path}: this is {describe_format(str(config.get('format')))}, not {describe_format(FORMAT)}")
     if config.get("version") != VERSION:
         raise InpaintCheckpointError(f"{path}: version is {config.get('version')!r}, expected {VERSION}")
     groups = [tuple(g) for g in config.get("features", {}).get("groups", [])]

@@ -664,7 +664,7 @@ def plan_from_demo(
     The demo is resampled to the model's fps for planning and the motion back to the demo's.
     """
     from wbm.demo.format import load_demo
-    from wbm.motion.commands import load_dex3_hand_reference
+    from wbm.demo.retarget import default_dex3_ref, load_dex3_hand_reference
     from wbm.motion.ik import ik_config
     from wbm.motion.plan import (
         DEFAULT_STANDOFF,
@@ -683,8 +683,7 @@ def plan_from_demo(
     demo = load_demo(demo_path)
     T = demo.num_frames
     if hand_ref is None:
-        beside = demo_path.with_suffix(".dex3_ref.npz")
-        hand_ref = beside if beside.is_file() else None
+        hand_ref = default_dex3_ref(demo_path)
     hand, g1_wrist, hand_reference = None, None, "open"
     if hand_ref is not None:
         hand, g1_wrist = load_dex3_hand_reference(pathlib.Path(hand_ref), T)

@@ -42,6 +42,7 @@ class Plan:
         import numpy as np
 
         from wbm.demo.format import load_demo
+        from wbm.demo.retarget import default_dex3_ref, load_dex3_hand_reference
         from wbm.motion.ik import ik_config
         from wbm.motion.plan import plan_from_wrists, save_plan
 
@@ -49,7 +50,7 @@ class Plan:
 
         console = make_console()
         demo = load_demo(self.demo)
-        hand_path = self.hand_ref or _default_hand_ref(self.demo)
+        hand_path = self.hand_ref or default_dex3_ref(self.demo)
         hand, g1_wrist = None, None
         if hand_path is not None:
             hand, g1_wrist = load_dex3_hand_reference(hand_path, demo.num_frames)
@@ -91,35 +92,6 @@ class Plan:
         save_plan(out, plan)
         colour = "yellow" if bad else "green"
         console.print(f"[{colour}]wrote {out}: {summary}[/{colour}]")
-
-
-def _default_hand_ref(demo: pathlib.Path) -> pathlib.Path | None:
-    path = demo.with_suffix(".dex3_ref.npz")
-    return path if path.is_file() else None
-
-
-def load_dex3_hand_reference(path: pathlib.Path, num_frames: int):
-    """From a `<demo>.dex3_ref.npz` (`wbm data retarget --robot dex3`): the Dex3 joints
-    `(T, 14)` in `constants.HAND_JOINTS` order and the retargeted wrist poses
-    (`*_wrist_yaw_link`, world) `((T, 2, 3), (T, 2, 4))`."""
-    import numpy as np
-
-    from robots.g1_dex3.constants import HAND_JOINTS
-    from wbm.demo.retarget import load_hand_ref
-    from wbm.motion.format import MotionFormatError
-
-    ref = load_hand_ref(path)
-    if ref.robot != "dex3":
-        raise MotionFormatError(f"{path}: robot is '{ref.robot}', expected 'dex3' (the G1's hands)")
-    names = tuple(ref.joint_names[0]) + tuple(ref.joint_names[1])
-    if sorted(names) != sorted(HAND_JOINTS):
-        raise MotionFormatError(f"{path}: joint_names are {names}, expected the 14 Dex3 joints of constants.HAND_JOINTS")
-    num_ref = ref.joint_pos.shape[0]
-    if num_ref != num_frames:
-        raise MotionFormatError(f"{path}: joint_pos has {num_ref} frames, expected {num_frames} (the demo's)")
-    flat = np.asarray(ref.joint_pos, dtype=np.float64).reshape(num_ref, -1)  # (T, 2 * 7), left then right
-    joint_pos = flat[:, [names.index(j) for j in HAND_JOINTS]]
-    return joint_pos, (np.asarray(ref.wrist_pos, dtype=np.float64), np.asarray(ref.wrist_quat, dtype=np.float64))
 
 
 @dataclasses.dataclass(frozen=True)

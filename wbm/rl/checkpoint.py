@@ -37,6 +37,7 @@ import numpy as np
 from safetensors.numpy import load_file, save_file
 
 from wbm.errors import WbmError
+from wbm.fileio import describe_format
 from wbm.rl.config import PPOConfig, config_from_dict, config_to_dict
 from wbm.rl.env import Obs, obs_groups
 from wbm.rl.networks import ActorCriticParams, actor_mean, init_actor_critic
@@ -277,7 +278,7 @@ def read_header(path: str | os.PathLike) -> dict[str, Any]:
     except json.JSONDecodeError as err:
         raise CheckpointError(f"{file}: not valid JSON ({err})") from err
     if header.get("format") != FORMAT:
-        raise CheckpointError(f"{file}: format is {header.get('format')!r}; expected {FORMAT!r}")
+        raise CheckpointError(f"{file}: this is {describe_format(str(header.get('format')))}, not {describe_format(FORMAT)}")
     if header.get("version") != VERSION:
         raise CheckpointError(f"{file}: version is {header.get('version')!r}; this code reads version {VERSION}")
     for field in ("ppo_config", "obs_sizes", "action_size", "iteration", "env_steps"):
