@@ -37,6 +37,7 @@ import functools
 import math
 import os
 import pathlib
+import sys
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -284,7 +285,7 @@ class Bar:
 
             self._p = Progress(
                 TextColumn(f"[bold]{description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                TextColumn("{task.fields[info]}"),
+                TextColumn("{task.fields[info]}"), disable=not sys.stdout.isatty(),  # no bar leftovers in logs
             )
             self._p.start()
             self._t = self._p.add_task(description, total=total, info="")
