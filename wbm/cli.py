@@ -30,6 +30,7 @@ import tyro
 
 USER_ERROR_STATUS = 2  # as argparse/tyro use for a bad command line
 INTERRUPTED_STATUS = 130  # 128 + SIGINT, what a shell reports for Ctrl-C
+BROKEN_PIPE_STATUS = 141  # 128 + SIGPIPE
 DEBUG_FLAG = "--debug"
 # Lines that `mujoco.mjx.warp` prints to stdout on import when the optional warp backend is
 # not installed; wbm never uses that backend unless asked (and MJX raises then).
@@ -155,12 +156,21 @@ def quiet_libraries() -> None:
 
 def _fail(name: str, message: str, status: int) -> None:
     sys.stdout.flush()
-    print(message if message.startswith("wbm ") or message == "wbm" else f"{name}: {message}", file=sys.stderr, flush=True)
+    print(message if message.startswith("wbm ") else f"{name}: {message}", file=sys.stderr, flush=True)
     raise SystemExit(status)
 
 
 def main(argv: list[str] | None = None) -> None:
     """Run one `wbm` command line (default: `sys.argv[1:]`)."""
+    try:
+        _main(argv)
+    except BrokenPipeError:  # `wbm ... | head` closed the pipe: stop quietly, as other commands do
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's final flush must not fail again
+        raise SystemExit(BROKEN_PIPE_STATUS) from None
+
+
+def _main(argv: list[str] | None) -> None:
     args = list(sys.argv[1:] if argv is None else argv)
     debug = DEBUG_FLAG in args or os.environ.get("WBM_DEBUG", "") not in ("", "0")
     args = [a for a in args if a != DEBUG_FLAG]
@@ -186,7 +196,7 @@ def main(argv: list[str] | None = None) -> None:
             _fail(name, exit_.code, USER_ERROR_STATUS)
         raise
     except Exception as err:
-        if debug or not is_user_error(err):
+        if debug or isinstance(err, BrokenPipeError) or not is_user_error(err):
             raise
         _fail(name, user_message(err), USER_ERROR_STATUS)
 

@@ -54,3 +54,11 @@ def test_library_noise_is_silenced_unless_debug():
     assert quiet.stdout == "3\n" and "subnormal" not in quiet.stderr
     loud = _run("-c", "import mujoco.mjx")  # what the CLI hides: MJX prints this on every import without warp
     assert "Failed to import warp" in loud.stdout
+
+
+def test_a_closed_pipe_ends_quietly():
+    """`wbm robots | head -0`: the reader is gone before wbm prints; no BrokenPipeError traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "wbm", "robots"], cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc.stdout.close()  # before the interpreter has even started: every write fails with EPIPE
+    err = proc.stderr.read()
+    assert proc.wait(timeout=120) == 141 and err == "", err
