@@ -78,3 +78,21 @@ def test_browser_screenshot_shows_the_robot(tmp_path):
     scene = pixels[100:, :380]
     grey = ((scene.max(axis=-1) - scene.min(axis=-1)) < 20) & (scene.mean(axis=-1) > 120) & (scene.mean(axis=-1) < 225)
     assert grey.sum() > 1500, f"only {grey.sum()} robot-grey pixels"
+
+
+def test_mp4_record_works_or_says_what_it_needs(tmp_path, backend, capsys):
+    """`--record out.mp4` needs an ffmpeg executable: with one it writes the file, without one the
+    command ends with one line naming the fix and the GIF alternative (and writes nothing)."""
+    motion = write_motion(tmp_path / "wave.npz", 6)
+    out = tmp_path / "clip.mp4"
+    args = ["view", str(motion), "--record", str(out), "--width", "64", "--height", "48", "--mesh-cell", "0.01"]
+    if render._ffmpeg() is not None:
+        main(args)
+        assert out.stat().st_size > 0
+        return
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len([line for line in err if line.startswith("wbm view: ")]) == 1
+    assert "needs an ffmpeg executable" in err[-1] and "--record" in err[-1] and str(out.with_suffix(".gif")) in err[-1]
+    assert not out.exists()
