@@ -30,7 +30,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import pathlib
 import tempfile
 from typing import Any
 
