@@ -161,3 +161,16 @@ def test_no_help_text_speaks_of_a_gpu_machines_out(capsys):
         with pytest.raises(SystemExit):
             cli.main([*words, "--help"])
         assert "$OUT" not in capsys.readouterr().out
+
+
+def test_train_residual_with_a_demo_lacking_its_reference_leaves_nothing(tmp_path, capsys):
+    import shutil
+
+    demo = tmp_path / "in" / "box_lift.npz"
+    demo.parent.mkdir()
+    shutil.copy(cli.__file__.replace("wbm/cli.py", "data/demos/box_lift.npz"), demo)  # no box_lift.sharpa_ref.npz beside it
+    with pytest.raises(SystemExit) as e:
+        cli.main(["train", "residual", "--demo", str(demo), "--out", str(tmp_path / "run"), "--iterations", "1", "--jax-cache", "None"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.startswith("wbm train residual: ") and "no Sharpa hand reference" in err, err
+    assert not (tmp_path / "run").exists()

@@ -429,10 +429,10 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
     t0 = time.monotonic()
     console = console or Console()
     out = pathlib.Path(run.out)
-    out.mkdir(parents=True, exist_ok=True)
     if not run.variants:
         raise ValueError("train_variants: no variants")
     env = SharpaResidualEnv(run.task) if env is None else env
+    out.mkdir(parents=True, exist_ok=True)  # once the demo and its reference load: a bad input leaves nothing behind
     V = len(run.variants)
     cfg = run.ppo
     steps_per_iter = cfg.num_envs * cfg.num_steps
