@@ -35,5 +35,5 @@ def test_ctrl_c_during_data_motions(tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130 and err == "wbm data motions: interrupted\n", err
     assert not (lib / "index.json").exists()
-    with pytest.raises(MotionFormatError, match="no index.json"):
+    with pytest.raises(MotionFormatError, match="run that did not finish"):
         load_motion_library(lib)

@@ -83,13 +83,20 @@ def test_data_stats_reports_motion_metrics_for_motion_files(tmp_path, capsys):
     assert "(valid G1 motion, npz)" in capsys.readouterr().out
 
 
-def test_a_generated_library_without_its_index_is_refused(tmp_path):
+def test_an_unfinished_library_is_refused(tmp_path):
+    """What an interrupted `wbm data motions` leaves (its marker, no index) is refused; an index that lists
+    missing clips too; clips copied into a folder of one's own are a library."""
+    from wbm.motion.loaders import INCOMPLETE_MARKER
+
     lib = tmp_path / "lib"
     lib.mkdir()
     for name in ("0000_reach.npz", "0001_lift.npz"):
         shutil.copy(MOTIONS / name, lib / name)
-    with pytest.raises(MotionFormatError, match=r"holds 2 clips of `wbm data motions`.*no index.json.*did not finish"):
+    assert len(load_motion_library(lib)) == 2
+    (lib / INCOMPLETE_MARKER).write_text("")
+    with pytest.raises(MotionFormatError, match=r"a `wbm data motions` run that did not finish"):
         load_motion_library(lib)
+    (lib / INCOMPLETE_MARKER).unlink()
     index = {"format": "wbm.motion_library", "clips": [{"file": "0000_reach.npz"}, {"file": "0001_lift.npz"}, {"file": "0002_carry.npz"}]}
     (lib / "index.json").write_text(json.dumps(index))
     with pytest.raises(MotionFormatError, match=r"lists 3 clips, 1 of them missing \(e.g. 0002_carry.npz\)"):
@@ -97,11 +104,6 @@ def test_a_generated_library_without_its_index_is_refused(tmp_path):
     index["clips"] = index["clips"][:2]
     (lib / "index.json").write_text(json.dumps(index))
     assert len(load_motion_library(lib)) == 2
-    # A user's own clips (not generated) need no index.
-    user = tmp_path / "mine"
-    user.mkdir()
-    _lafan(user / "walk.csv")
-    assert load_motion_library(user).names == ("walk",)
 
 
 def test_a_users_clips_are_a_whole_motion_set(tmp_path):

@@ -345,7 +345,12 @@ def load_motion_library(
     files = sorted({p for pat in patterns for p in directory.rglob(pat) if p.is_file() and not p.name.startswith(".")})
     if not files:
         raise MotionFormatError(f"{directory}: no motion files ({', '.join(patterns)})")
-    index = _read_library_index(directory)
+    if (directory / INCOMPLETE_MARKER).exists():
+        raise MotionFormatError(
+            f"{directory}: a `wbm data motions` run that did not finish ({INCOMPLETE_MARKER} is there, index.json is not); "
+            f"rerun `wbm data motions --out {directory}`"
+        )
+    _read_library_index(directory)
     names, clips = [], []
     for p in files:
         motion = load_motion_any(p)
@@ -353,12 +358,6 @@ def load_motion_library(
             motion = resample_motion(motion, fps)
         names.append(p.relative_to(directory).with_suffix("").as_posix())
         clips.append(motion)
-    generated = [n for n, m in zip(names, clips) if m.meta.get("source") == SYNTH_SOURCE]
-    if generated and index is None:
-        raise MotionFormatError(
-            f"{directory}: holds {len(generated)} clips of `wbm data motions` (e.g. {generated[0]}) but no index.json, "
-            f"which that command writes last: the generation did not finish; rerun `wbm data motions --out {directory}`"
-        )
     return make_motion_library(names, clips, held_out_fraction)
 
 
@@ -390,8 +389,10 @@ def load_motion_set(
     return make_motion_library(names, clips, held_out_fraction)
 
 
-SYNTH_SOURCE = "wbm.motion.synth"  # meta["source"] of the clips `wbm data motions` generates
 LIBRARY_INDEX = "index.json"
+# `wbm data motions` (`wbm.motion.synth.generate_library`) writes this file first and removes it
+# after index.json: a folder holding it is a library whose generation was interrupted.
+INCOMPLETE_MARKER = ".incomplete"
 
 
 def _read_library_index(directory: pathlib.Path) -> dict | None:

@@ -847,8 +847,12 @@ def generate_library(
     cfg = cfg or synth_config()
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    # The index is written last and marks the library whole: an earlier one goes first, so an
-    # interrupted run leaves clips without an index, which `load_motion_library` refuses.
+    # Until index.json is written the folder carries the INCOMPLETE_MARKER, which
+    # `load_motion_library` refuses: an interrupted run cannot pass for a whole library.
+    from wbm.fileio import atomic_write_text
+    from wbm.motion.loaders import INCOMPLETE_MARKER
+
+    atomic_write_text(out / INCOMPLETE_MARKER, "wbm data motions is writing this library; index.json comes last\n")
     (out / "index.json").unlink(missing_ok=True)
     start = time.perf_counter()
     jobs = [(i, cfg, str(out)) for i in range(cfg.num_clips + cfg.num_table_clips)]
@@ -892,6 +896,7 @@ def generate_library(
     }
     index = json.loads(json.dumps(index))  # exactly what the file holds (tuples -> lists)
     _write_json_atomic(out / "index.json", index)
+    (out / INCOMPLETE_MARKER).unlink()
     return index
 
 
