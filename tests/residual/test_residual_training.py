@@ -104,6 +104,9 @@ def test_eval_command_in_mujoco_c_writes_a_rollout(trained, tmp_path):
     assert r.robot == "sharpa_bimanual" and r.num_episodes == 1 and r.num_frames == 5
     assert r.ref_object_pos is not None and r.ref_base_pos is not None and r.contact_mask is not None
     assert "add" in r.metrics and "object_pos_err" in r.metrics
+    from wbm.demo.format import load_demo
+
+    assert r.metadata["table_height"] == pytest.approx(load_demo(BOX_LIFT).metadata["table_height"])  # `wbm view` draws it
     # From frame 0 the objects start on their reference (no offset beyond --object-noise).
     assert np.abs(r.object_pos[:, 0] - r.ref_object_pos[:, 0]).max() <= 0.01 * np.sqrt(2) + 1e-4
 
