@@ -80,3 +80,25 @@ def test_the_trained_tracker_exports_to_onnx_with_its_joint_metadata(trained, tm
     meta = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
     assert int(meta["obs_size"]) == 245 and int(meta["action_size"]) == 29
     assert len(json.loads(meta["joint_names"])) == 29
+
+
+@pytest.mark.slow  # reads the `trained` fixture (see test_tracker_training.py)
+def test_eval_of_a_users_own_csv_clip_evaluates_it_whole(trained, tmp_path):
+    """`wbm eval tracker --motions my_clip.csv`: the clip is evaluated (it ended in 'the motion library
+    subset is empty' when only the held-out split was kept)."""
+    from robots.g1_dex3 import constants as c
+    from wbm.motion.format import load_motion
+    from wbm.motion.loaders import is_held_out
+    from tracker_helpers import MOTIONS
+
+    m = load_motion(MOTIONS / "0004_torso_turn.npz")
+    quat_xyzw = np.concatenate([m.root_quat[:, 1:], m.root_quat[:, :1]], axis=1)
+    rows = np.concatenate([m.root_pos, quat_xyzw, m.joint_pos], axis=1)[:40]  # LAFAN1 layout, 40 frames at 30 fps
+    csv = tmp_path / "my_turn.csv"
+    csv.write_text("\n".join(",".join(f"{v:.6f}" for v in r) for r in rows) + "\n")
+    assert not is_held_out("my_turn", 0.5) and rows.shape[1] == 7 + c.NUM_BODY_JOINTS
+    run, _, _ = trained
+    by_sim = evaluate_tracker(run / CHECKPOINTS, [csv], tmp_path / "eval", ("mujoco_c",), log=lambda s: None, held_out=False)
+    (result,) = by_sim["mujoco_c"]
+    assert result.clip == "my_turn" and result.steps == 65  # 40 frames at 30 fps = 1.3 s -> 66 frames at 50 Hz
+    assert "# Tracker evaluation\n" in (tmp_path / "eval" / "results.md").read_text()
