@@ -40,15 +40,17 @@ class Plan:
 
     def run(self) -> None:
         import numpy as np
-        from rich.console import Console
 
         from wbm.demo.format import load_demo
+        from wbm.demo.retarget import default_dex3_ref, load_dex3_hand_reference
         from wbm.motion.ik import ik_config
         from wbm.motion.plan import plan_from_wrists, save_plan
 
-        console = Console()
+        from wbm.terminal import console as make_console
+
+        console = make_console()
         demo = load_demo(self.demo)
-        hand_path = self.hand_ref or _default_hand_ref(self.demo)
+        hand_path = self.hand_ref or default_dex3_ref(self.demo)
         hand, g1_wrist = None, None
         if hand_path is not None:
             hand, g1_wrist = load_dex3_hand_reference(hand_path, demo.num_frames)
@@ -92,35 +94,6 @@ class Plan:
         console.print(f"[{colour}]wrote {out}: {summary}[/{colour}]")
 
 
-def _default_hand_ref(demo: pathlib.Path) -> pathlib.Path | None:
-    path = demo.with_suffix(".dex3_ref.npz")
-    return path if path.is_file() else None
-
-
-def load_dex3_hand_reference(path: pathlib.Path, num_frames: int):
-    """From a `<demo>.dex3_ref.npz` (`wbm data retarget --robot dex3`): the Dex3 joints
-    `(T, 14)` in `constants.HAND_JOINTS` order and the retargeted wrist poses
-    (`*_wrist_yaw_link`, world) `((T, 2, 3), (T, 2, 4))`."""
-    import numpy as np
-
-    from robots.g1_dex3.constants import HAND_JOINTS
-    from wbm.demo.retarget import load_hand_ref
-    from wbm.motion.format import MotionFormatError
-
-    ref = load_hand_ref(path)
-    if ref.robot != "dex3":
-        raise MotionFormatError(f"{path}: robot is '{ref.robot}', expected 'dex3' (the G1's hands)")
-    names = tuple(ref.joint_names[0]) + tuple(ref.joint_names[1])
-    if sorted(names) != sorted(HAND_JOINTS):
-        raise MotionFormatError(f"{path}: joint_names are {names}, expected the 14 Dex3 joints of constants.HAND_JOINTS")
-    num_ref = ref.joint_pos.shape[0]
-    if num_ref != num_frames:
-        raise MotionFormatError(f"{path}: joint_pos has {num_ref} frames, expected {num_frames} (the demo's)")
-    flat = np.asarray(ref.joint_pos, dtype=np.float64).reshape(num_ref, -1)  # (T, 2 * 7), left then right
-    joint_pos = flat[:, [names.index(j) for j in HAND_JOINTS]]
-    return joint_pos, (np.asarray(ref.wrist_pos, dtype=np.float64), np.asarray(ref.wrist_quat, dtype=np.float64))
-
-
 @dataclasses.dataclass(frozen=True)
 class Motions:
     """Generate the synthetic G1 motion library (IK-solved standing manipulation programs)."""
@@ -139,17 +112,46 @@ class Motions:
     """Processes to spread the clips over."""
 
     def run(self) -> None:
-        from rich.console import Console
-        from rich.progress import Progress
-
         from wbm.motion.synth import generate_library, synth_config
+        from wbm.terminal import console, progress as make_progress
 
         cfg = synth_config(num_clips=self.num_clips, num_table_clips=self.num_table_clips, seed=self.seed, fps=self.fps)
-        with Progress() as progress:
+        out = console()
+        with make_progress(out) as progress:
             task = progress.add_task("solving clips", total=self.num_clips + self.num_table_clips)
             index = generate_library(self.out, cfg, workers=self.workers, progress=lambda k, n: progress.update(task, completed=k))
         size = sum(p.stat().st_size for p in self.out.glob("*.npz"))
-        Console().print(
+        out.print(
             f"wrote {index['num_clips']} clips ({index['num_frames']} frames, {size / 1e6:.1f} MB) to {self.out} "
             f"in {index['generation_seconds']:.0f} s with {self.workers} workers"
         )
+
+
+@dataclasses.dataclass(frozen=True)
+class ImportMotion:
+    """Convert G1 motion clips (LAFAN1 or BONES-SEED CSV, or motion.npz) into motion.npz files, one per clip.
+
+    Every input is read and checked before anything is written. Prints a summary per clip
+    (length, root height, foot contact and sliding, joint limits and speeds).
+    """
+
+    files: tyro.conf.Positional[tuple[pathlib.Path, ...]]
+    """Motion files: LAFAN1 G1 CSVs (no header, 36 columns), BONES-SEED G1 CSVs (`Frame,...` header) or motion.npz."""
+    out: pathlib.Path = pathlib.Path("data/motions_imported")
+    """Folder that receives `<file stem>.npz` per input (use it as `--motions` of `wbm eval tracker` or a library)."""
+    format: Literal["auto", "lafan1", "bones_seed", "npz"] = "auto"
+    """Input layout; auto: a `.npz` is a motion, a CSV starting with a `Frame` header is BONES-SEED, else LAFAN1."""
+    fps: float | None = None
+    """Resample the clips to this frame rate (default: keep the source rate)."""
+    source_fps: float | None = None
+    """Frame rate of the CSVs (default: the layout's, LAFAN1 30, BONES-SEED 120)."""
+
+    def run(self) -> None:
+        from wbm.motion.loaders import LAYOUT_NAMES, import_motions
+        from wbm.motion.metrics import motion_summary_rows
+        from wbm.terminal import console
+
+        out = console()
+        for path, motion, layout in import_motions(self.files, self.out, self.format, self.fps, self.source_fps):
+            rows = "; ".join(f"{k} {v}" for k, v in motion_summary_rows(motion))
+            out.print(f"wrote {path} (from the {LAYOUT_NAMES[layout]} {motion.meta['source']}): {rows}", markup=False, highlight=False)

@@ -825,6 +825,12 @@ def _generate_and_save(args: tuple[int, SynthConfig, str]) -> dict:
     return entry
 
 
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def generate_library(
     out_dir: str | os.PathLike,
     cfg: SynthConfig | None = None,
@@ -841,6 +847,13 @@ def generate_library(
     cfg = cfg or synth_config()
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    # Until index.json is written the folder carries the INCOMPLETE_MARKER, which
+    # `load_motion_library` refuses: an interrupted run cannot pass for a whole library.
+    from wbm.fileio import atomic_write_text
+    from wbm.motion.loaders import INCOMPLETE_MARKER
+
+    atomic_write_text(out / INCOMPLETE_MARKER, "wbm data motions is writing this library; index.json comes last\n")
+    (out / "index.json").unlink(missing_ok=True)
     start = time.perf_counter()
     jobs = [(i, cfg, str(out)) for i in range(cfg.num_clips + cfg.num_table_clips)]
     entries: list[dict] = []
@@ -854,11 +867,18 @@ def generate_library(
         import multiprocessing
 
         ctx = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        # Ctrl-C reaches the whole process group: the workers ignore it and the parent alone
+        # stops (one message, no traceback per worker), dropping the clips not yet started.
+        pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_sigint)
+        try:
             for k, entry in enumerate(pool.map(_generate_and_save, jobs, chunksize=4)):
                 entries.append(entry)
                 if progress:
                     progress(k + 1, len(jobs))
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
     for e in entries:
         e["held_out"] = is_held_out(e["name"], cfg.held_out_fraction)
     elapsed = time.perf_counter() - start
@@ -876,19 +896,11 @@ def generate_library(
     }
     index = json.loads(json.dumps(index))  # exactly what the file holds (tuples -> lists)
     _write_json_atomic(out / "index.json", index)
+    (out / INCOMPLETE_MARKER).unlink()
     return index
 
 
 def _write_json_atomic(path: pathlib.Path, obj: dict) -> None:
-    import tempfile
+    from wbm.fileio import atomic_write_text
 
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=1)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_text(path, json.dumps(obj, indent=1) + "\n")

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+import sys
 from typing import Literal
 
 import tyro
 
 from wbm.rl.config import PPOConfig
 from wbm.tracker.config import TrackerEnvConfig, TrainOptions, tracker_ppo_config
+
+DEFAULT_MOTIONS = pathlib.Path("data/motions")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,30 +36,35 @@ class TrainTracker:
     plot_only: bool = False
     """Do not train: redraw <out>/curves.png from <out>/progress.csv (and export with --ship)."""
     progress_bar: bool = True
-    """Show the rich progress bar (the periodic log lines print either way)."""
+    """Show the rich progress bar on a terminal (never when the output is piped; the periodic log lines print either way)."""
     jax_cache: pathlib.Path | None = pathlib.Path(".cache/jax")
     """Persistent XLA compilation cache: a rerun on the same machine skips the compile; None: off."""
     env: TrackerEnvConfig = dataclasses.field(default_factory=TrackerEnvConfig)
     """The tracking task."""
     ppo: PPOConfig = dataclasses.field(default_factory=tracker_ppo_config)
-    """PPO (`--ppo.num-envs` sets the batch)."""
+    """PPO (`--ppo.num-envs` sets the batch; the run length is `--train.iterations`, not `--ppo.num-iterations`)."""
     train: TrainOptions = dataclasses.field(default_factory=TrainOptions)
-    """Iterations, seed and checkpoints."""
+    """Iterations (the one length setting of a tracker run), seed and checkpoints."""
 
     def run(self) -> None:
-        from wbm.tracker.config import TrackerConfig, TrackerConfigError
+        from wbm.tracker.config import TrackerConfig
         from wbm.tracker.train import enable_compile_cache, export_tracker, replot, train_tracker
 
         if self.plot_only:
             drawn = replot(self.out)
             print(f"{self.out / 'curves.png'}: {'redrawn' if drawn else 'not drawn (matplotlib missing or empty CSV)'}")
         else:
+            if self.ppo.num_iterations != tracker_ppo_config().num_iterations:
+                from wbm.errors import UsageError
+
+                raise UsageError(
+                    f"--ppo.num-iterations {self.ppo.num_iterations}: a tracker run's length is --train.iterations "
+                    f"({self.train.iterations}); leave --ppo.num-iterations out"
+                )
             cfg = TrackerConfig(env=self.env, ppo=self.ppo, train=self.train)
             enable_compile_cache(self.jax_cache)
-            try:
-                train_tracker(self.motions, self.out, cfg, max_minutes=self.max_minutes, resume=self.resume, progress_bar=self.progress_bar)
-            except (TrackerConfigError, ValueError) as err:
-                raise SystemExit(f"wbm train tracker: {err}") from None
+            bar = self.progress_bar and sys.stdout.isatty()
+            train_tracker(self.motions, self.out, cfg, max_minutes=self.max_minutes, resume=self.resume, progress_bar=bar)
         if self.ship is not None:
             path = export_tracker(self.out, self.ship)
             print(f"exported the newest policy to {path}")
@@ -64,18 +72,22 @@ class TrainTracker:
 
 @dataclasses.dataclass(frozen=True)
 class EvalTracker:
-    """Evaluate a tracker on the held-out clips in MJX and/or MuJoCo C: results.md, results.json, rollouts."""
+    """Evaluate a tracker on motion clips (default: the library's held-out clips) in MJX and/or MuJoCo C:
+    results.md, results.json, rollouts."""
 
     checkpoint: tyro.conf.Positional[pathlib.Path]
     """A checkpoint folder, a run's checkpoints/ folder (its newest), or data/checkpoints/tracker."""
-    motions: pathlib.Path = pathlib.Path("data/motions")
-    """Motion library (its held-out split is evaluated)."""
+    motions: tuple[pathlib.Path, ...] = ()
+    """Motion files (motion.npz, LAFAN1 / BONES-SEED G1 CSV) and folders of them, evaluated whole (see --held-out);
+    default: the held-out split of data/motions."""
+    held_out: bool = False
+    """Evaluate only the held-out split of --motions (the clips training never saw; always so without --motions)."""
     sim: Literal["mjx", "mujoco_c", "both"] = "mujoco_c"
     """Simulator(s). MJX batches `--batch` clips (keep <= 4 on the CPU, where MJX hangs at 16+ G1 envs)."""
     out: pathlib.Path = pathlib.Path("runs/tracker_eval")
     """Output folder (results.md, results.json, rollouts/<sim>/<clip>.npz for `wbm view`)."""
     clips: int | None = None
-    """Evaluate only the first N held-out clips."""
+    """Evaluate only the first N clips."""
     batch: int = 4
     """MJX envs per batch (one compile); on a GPU use the number of held-out clips."""
     seed: int = 0
@@ -92,8 +104,9 @@ class EvalTracker:
         enable_compile_cache(self.jax_cache)
 
         sims = ("mjx", "mujoco_c") if self.sim == "both" else (self.sim,)
+        motions, held_out = (self.motions, self.held_out) if self.motions else (DEFAULT_MOTIONS, True)
         by_sim = evaluate_tracker(
-            self.checkpoint, self.motions, self.out, sims, self.clips, self.batch, self.seed, self.rollouts
+            self.checkpoint, motions, self.out, sims, self.clips, self.batch, self.seed, self.rollouts, held_out=held_out
         )
-        print(markdown_table(by_sim, str(self.checkpoint)).split("\n\n| clip")[0])
+        print(markdown_table(by_sim, str(self.checkpoint), held_out).split("\n\n| clip")[0])
         print(f"wrote {self.out / 'results.md'}")
