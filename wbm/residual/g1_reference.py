@@ -73,7 +73,7 @@ def load_g1_reference(
     from wbm.demo.format import load_demo, resample_demo
     from wbm.demo.retarget import ref_path
     from wbm.math.interp import resample_linear
-    from wbm.motion.commands import load_dex3_hand_reference
+    from wbm.demo.retarget import load_dex3_hand_reference
     from wbm.motion.kinematics import reference_from_motion
     from wbm.motion.plan import file_sha256, load_plan, robot_to_world
 

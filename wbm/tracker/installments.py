@@ -22,6 +22,7 @@ import shutil
 import tarfile
 import tempfile
 
+from wbm.errors import WbmError
 from wbm.fileio import atomic_write_text
 from wbm.rl.checkpoint import RUN_CHECKPOINTS, STATE_FILE, latest_checkpoint
 from wbm.rl.progress import read_csv_rows
@@ -37,7 +38,7 @@ TABLE_HEADER = (
 RUN_FILES = ("run.json", "progress.csv")
 
 
-class InstallmentError(ValueError):
+class InstallmentError(WbmError, ValueError):
     """A device run's files are not what an installment hands back."""
 
 
