@@ -8,10 +8,11 @@ from residual_data import BOX_LIFT
 
 @pytest.fixture(scope="session")
 def box_reference():
+    from wbm.residual.config import sharpa_residual_config
     from wbm.residual.reference import load_sharpa_reference
     from wbm.residual.sharpa_task import CONTROL_HZ
 
-    return load_sharpa_reference(BOX_LIFT, CONTROL_HZ)
+    return load_sharpa_reference(BOX_LIFT, CONTROL_HZ, playback_speed=sharpa_residual_config(str(BOX_LIFT)).playback_speed)
 
 
 @pytest.fixture(scope="session")

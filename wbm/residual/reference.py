@@ -1,18 +1,26 @@
 """The reference a residual policy tracks: a demo and its retargeted Sharpa hands on the control grid.
 
-`load_sharpa_reference(demo_path, control_hz)` reads `demo.npz` and
-`<demo>.sharpa_ref.npz`, resamples both to the control rate (positions and
-joint angles linearly, rotations by slerp, contacts and the interaction mask
-from the nearest frame: `wbm.demo.format.resample_demo`) and precomputes, once
-per demo, what the reward needs from the human side:
+`load_sharpa_reference(demo_path, control_hz, playback_speed=...)` reads
+`demo.npz` and `<demo>.sharpa_ref.npz`, resamples both to the control grid
+(positions and joint angles linearly, rotations by slerp, contacts and the
+interaction mask from the nearest frame: `wbm.demo.format.resample_demo`) and
+precomputes, once per demo, what the reward needs from the human side:
 
-* the per-part basis `(K, B, 6)` (512 directions, torque half scaled by the
-  part's bounding radius `rc`, fixed seed: human and robot share it);
+* the per-part basis `(K, B, 6)` (512 plain normalized standard normal
+  directions, fixed seed: human and robot share it). As in the release, the
+  part's bounding radius `rc` enters only through the wrench columns
+  `[f ; p x f / rc]`, never the basis (its sampler is called with rc = 1): a
+  basis whose torque half is also divided by rc is mostly torque (mean force
+  share of |b|^2 0.06 on box_lift instead of 0.5) and scores the human's own
+  contacts with every normal flipped at CWS 0.72 (this basis: < 0.4, pinned by
+  `tests/residual/test_residual_contact_reward.py`);
 * the human support `(T, H, K, B)`: the friction-cone wrenches of every human
   contact (mu 0.1, 8 edges + the normal, `[f ; p x f / rc]`) projected on the
   basis (the env keeps it as one device array).
 
-Frame `t` of the reference is at time `t / control_hz` of the demo.
+Frame `t` of the reference is at time `t * playback_speed / control_hz` of the
+demo: at the release's 0.5x speed each control step advances the demo by half
+a control period (the demo is resampled at `control_hz / playback_speed`).
 """
 
 from __future__ import annotations
@@ -37,6 +45,7 @@ class SharpaReference:
     Attributes:
       demo_path: the demo file.
       fps: the control rate (frames per second of every array here).
+      playback_speed: demo seconds per reference second (0.5: the demo is played at half speed).
       objects: the demo's objects; `part_rc (K,)` their parts' bounding radii (m), `part_mass (K,)` kg.
       part_pos_w, part_quat_w: `(T, K, 3)`, `(T, K, 4)` object part poses.
       root_parts: `(O,)` flat part index of each object's root.
@@ -52,6 +61,7 @@ class SharpaReference:
 
     demo_path: str
     fps: float
+    playback_speed: float
     objects: tuple[ObjectSpec, ...]
     part_rc: np.ndarray
     part_mass: np.ndarray
@@ -115,6 +125,7 @@ def load_sharpa_reference(
     demo_path: str | pathlib.Path,
     control_hz: float,
     *,
+    playback_speed: float = 1.0,
     num_directions: int = 512,
     mu: float = 0.1,
     num_edges: int = 8,
@@ -130,6 +141,8 @@ def load_sharpa_reference(
     from robots.sharpa import constants as sc
 
     demo_path = pathlib.Path(demo_path)
+    if not (np.isfinite(playback_speed) and playback_speed > 0):
+        raise ReferenceError(f"{demo_path}: playback_speed is {playback_speed!r}, expected a finite number > 0")
     demo = load_demo(demo_path)
     rpath = ref_path(demo_path, "sharpa")
     if not rpath.is_file():
@@ -150,23 +163,28 @@ def load_sharpa_reference(
                 f"{rpath}: field 'joint_names' of the {side} hand is not robots.sharpa JOINT_NAMES[{side!r}] in order"
             )
     fps_in = demo.fps
-    d = resample_demo(demo, control_hz)
+    grid_hz = control_hz / playback_speed  # demo frames per demo second on the control grid
+    d = resample_demo(demo, grid_hz)
     T = d.num_frames
     if T < 3:
-        raise ReferenceError(f"{demo_path}: {demo.duration:.2f} s gives {T} frames at {control_hz} Hz; expected at least 3")
-    wrist_pos = resample_linear(np.asarray(ref.wrist_pos, np.float64), fps_in, control_hz)
-    wrist_quat = resample_quat(np.asarray(ref.wrist_quat, np.float64), fps_in, control_hz)
-    joint_pos = resample_linear(np.asarray(ref.joint_pos, np.float64), fps_in, control_hz)
+        raise ReferenceError(
+            f"{demo_path}: {demo.duration:.2f} s gives {T} frames at {control_hz} Hz and {playback_speed}x speed; expected at least 3"
+        )
+    wrist_pos = resample_linear(np.asarray(ref.wrist_pos, np.float64), fps_in, grid_hz)
+    wrist_quat = resample_quat(np.asarray(ref.wrist_quat, np.float64), fps_in, grid_hz)
+    joint_pos = resample_linear(np.asarray(ref.joint_pos, np.float64), fps_in, grid_hz)
     if wrist_pos.shape[0] != T:
         raise ReferenceError(f"{rpath}: resampled to {wrist_pos.shape[0]} frames, the demo to {T}")
     parts = d.parts()
     rc = np.array([p.bounding_radius() for p in parts], np.float32)
-    basis = np.asarray(sample_basis(jax.random.PRNGKey(basis_seed), num_directions, rc))  # (K, B, 6)
+    # rc = 1 in the sampler (the release's call): rc scales the wrench columns only (module docstring).
+    basis = np.asarray(sample_basis(jax.random.PRNGKey(basis_seed), num_directions, np.ones_like(rc)))  # (K, B, 6)
     sigma_h = human_support(d.contact_pos, d.contact_normal, d.contact_mask, basis, rc, mu, num_edges)  # (T, H, K, B)
     A = 0 if d.articulation is None else d.articulation.shape[1]
     return SharpaReference(
         demo_path=str(demo_path),
         fps=float(control_hz),
+        playback_speed=float(playback_speed),
         objects=d.objects,
         part_rc=rc,
         part_mass=np.array([p.mass for p in parts], np.float32),

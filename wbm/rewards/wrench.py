@@ -149,7 +149,12 @@ def sample_basis(key, num_directions: int, torque_scale) -> Array:
     """Unit 6-D directions for the support function, shared by human and robot.
 
     Standard normal samples, the torque half divided by `torque_scale`, then
-    normalized (facts: the public release's construction; b = 512 per part).
+    normalized; b = 512 per part. The public release's sampler has this
+    argument but every caller passes 1.0 (plain normalized standard normal,
+    mean force share of |b|^2 about 0.5): pass 1.0 to build the release's
+    basis, and let the part's rc enter through the wrench columns only
+    (`primitive_wrenches(..., torque_scale=rc)`). A torque_scale of rc here as
+    well makes the directions mostly torque (facts: "Contact wrench space").
 
     Args:
       key: a `jax.random` key.
