@@ -95,7 +95,7 @@ def test_unintended_contact_is_penalized(box_reference):
     pts, nrm, mask = ref.contact_pos_p[f], ref.contact_normal_p[f], ref.contact_mask[f]
     sigma_r = robot_support(pts, nrm, mask, ref.basis, ref.part_rc, cfg.cone_mu, cfg.cone_edges)
     t = contact_reward_terms(cfg, sigma_h, sigma_r, ref.contact_pos_p[f], human_mask, pts, mask)
-    # Per (hand, part) pair: 1 + mean squared support for the one untouched pair, averaged over H * K = 2.
-    expected = (1.0 + float(np.mean(np.asarray(sigma_r)[0, 0] ** 2))) / 2
+    # The left hand's one part (K = 1): 1 + its mean squared support, summed over hands (the release's).
+    expected = (1.0 + float(np.mean(np.asarray(sigma_r)[0, 0] ** 2))) / ref.num_parts
     assert float(t["unintended"]) == pytest.approx(expected, rel=1e-5)
-    assert float(t["unintended"]) > 0.5
+    assert float(t["unintended"]) > 1.0

@@ -70,13 +70,13 @@ def test_contact_terms_reduction_hand_computed():
     cws11 = math.exp(-0.1) / 2
     assert float(terms["cws"]) == pytest.approx((cws00 + cws11) / 2, rel=1e-5)
     assert float(terms["missed"]) == pytest.approx(0.25)
-    assert float(terms["unintended"]) == pytest.approx(1.05 / 4)
+    assert float(terms["unintended"]) == pytest.approx(1.05 / 2)  # right hand: 1.05 over its K = 2 parts
     # Force closure of the union over hands, per part the human touches:
     # part 0 union = max(SR, [0.2, 0, 0.4, 0]) = [0.8, 0.6, 0.4, 0.2] -> 4/4
     # (neither hand alone holds all four); part 1 -> 2/4.
     assert float(terms["force_closure"]) == pytest.approx((1.0 + 0.5) / 2)
     total = float(Cn.weighted_contact_reward(terms, cfg))
-    assert total == pytest.approx(10 * (cws00 + cws11) / 2 - 0.25 - 10 * 1.05 / 4, rel=1e-5)
+    assert total == pytest.approx(10 * (cws00 + cws11) / 2 - 0.25 - 10 * 1.05 / 2, rel=1e-5)
     # Paper mode swaps only the kernel.
     paper = Cn.contact_terms(sh, sr, Cn.ContactRewardConfig(mode="paper"))
     expected = (float(Cn.cws_reward(SH, SR)) + float(Cn.cws_reward(SH, sr[1, 1]))) / 2
@@ -87,6 +87,24 @@ def test_contact_terms_reduction_hand_computed():
     assert float(none["unintended"]) > 0.0
     fc_cfg = Cn.force_closure_contact_config()
     assert fc_cfg.weight_cws == 0.0 and fc_cfg.weight_force_closure > 0.0
+
+
+def test_unintended_contact_sums_over_hands_as_the_release():
+    # The release: per hand, wrongly touched parts / parts + mean squared support, summed over hands.
+    # Human: nothing on part 1; the robot's two hands both touch it (and part 0, which the human holds).
+    K, B = 2, 4
+    sh = np.zeros((2, K, B))
+    sh[:, 0] = SH
+    sr = np.zeros((2, K, B))
+    sr[:, 0] = SH
+    sr[0, 1] = [0.2, 0.0, 0.4, 0.0]  # mean square 0.05
+    sr[1, 1] = [0.0, 0.6, 0.0, 0.0]  # mean square 0.09
+    terms = Cn.contact_terms(sh, sr, Cn.chord_contact_config())
+    per_hand = [(1 + 0.05) / K, (1 + 0.09) / K]
+    assert float(terms["unintended"]) == pytest.approx(sum(per_hand), rel=1e-5)  # the pair mean gave half: 0.535
+    # One hand alone costs that hand's share, so the second hand doubles the penalty.
+    sr[1, 1] = 0.0
+    assert float(Cn.contact_terms(sh, sr, Cn.chord_contact_config())["unintended"]) == pytest.approx(per_hand[0], rel=1e-5)
 
 
 def test_contact_terms_batched_jit_vmap_and_numpy():

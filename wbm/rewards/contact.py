@@ -89,8 +89,9 @@ def unintended_contact(sigma_h, sigma_r, active: float = 1e-3) -> Array:
     """Penalty `(...)` for touching a part the human does not touch.
 
     Per part: `1 + mean_b(sr_b^2)` when the human is inactive in every
-    direction and the robot is active in some, else 0. Averaged over parts this
-    is the release's "count / parts + mean squared support" (weight -10).
+    direction and the robot is active in some, else 0. Averaged over one
+    hand's parts this is the release's per-hand "count / parts + mean squared
+    support"; `contact_terms` sums that over hands (weight -10).
     """
     sh, sr = jnp.asarray(sigma_h), jnp.asarray(sigma_r)
     untouched_h = ~jnp.any(sh > active, -1)
@@ -202,9 +203,11 @@ def contact_terms(sigma_h, sigma_r, config: ContactRewardConfig) -> dict[str, Ar
         touches; 0 when the human touches nothing (no contact phase: no
         reward to earn, and the policy is not paid for staying away).
       * "missed": mean of `missed_contact` over the same pairs; 0 when none.
-      * "unintended": mean of `unintended_contact` over all H*K pairs
-        (a pair counts when the robot's hand touches a part the human's same
-        hand does not).
+      * "unintended": per hand, the mean of `unintended_contact` over the K
+        parts (wrongly touched parts / K + their mean squared support / K),
+        **summed** over the H hands as the release does (a pair counts when
+        the robot's hand touches a part the human's same hand does not). The
+        mean over all H*K pairs would be 1/H of the release's strength.
       * "force_closure": for each part, the robot's two hands together (the
         union of their wrenches, whose support is the max over hands), mean of
         `force_closure_reward` over the parts the human touches with any hand;
@@ -218,7 +221,7 @@ def contact_terms(sigma_h, sigma_r, config: ContactRewardConfig) -> dict[str, Ar
     pair_axes = (-2, -1)
     cws = _masked_mean(cws_reward(sh, sr, c.beta, c.var, c.mode, c.active), h_touch, pair_axes, 0.0)
     missed = _masked_mean(missed_contact(sh, sr, c.active), h_touch, pair_axes, 0.0)
-    unintended = jnp.mean(unintended_contact(sh, sr, c.active), pair_axes)
+    unintended = jnp.sum(jnp.mean(unintended_contact(sh, sr, c.active), -1), -1)  # mean over parts, sum over hands
     sr_union = jnp.max(sr, axis=-3)  # (..., K, B): support of the union over hands
     part_touch = jnp.any(h_touch, -2)  # (..., K)
     fc = _masked_mean(force_closure_reward(sr_union, c.force_closure_eps), part_touch, -1, 0.0)
