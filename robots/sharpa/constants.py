@@ -182,3 +182,33 @@ JOINT_VELOCITY_LIMITS = {
     "PIP_joint": 11.61831603,
     "DIP_joint": 14.66594768,
 }
+
+# ---------------------------------------------------------------------------------------
+# Self-collision (hand-hand and inter-finger) as explicit MuJoCo <pair>s.
+# The release keeps hand self-collision on. MJX (impl="jax") has no broadphase: it
+# evaluates every candidate pair every step, and all-pairs would be 529 hand-hand plus
+# 2 x 160 inter-finger pairs (x11 the 48 robot-object/table pairs of box_lift). We keep
+# the pairs that can meet: each hand's palm capsules and fingertips against the other
+# hand's (7 x 7 = 49), and within a hand the two distal links of neighbouring fingers
+# (thumb-index, index-middle, middle-ring, ring-pinky) and of the thumb against the
+# middle finger (5 x 4 = 20 per hand). Cost measured in docs/benchmarks.md
+# ("Sharpa hand self-collision").
+
+HAND_HAND_GEOMS = {
+    side: (f"{side}_palm_radial_collision", f"{side}_palm_ulnar_collision")
+    + tuple(f"{side}_{f}_fingertip_collision" for f in FINGERS)
+    for side in SIDES
+}
+"""Per hand, the geoms that collide with the other hand's."""
+
+FINGER_DISTAL_GEOMS = {
+    side: {
+        f: ((f"{side}_thumb_PP_fit" if f == "thumb" else f"{side}_{f}_MP_fit"), f"{side}_{f}_fingertip_collision")
+        for f in FINGERS
+    }
+    for side in SIDES
+}
+"""Per hand and finger, the two distal link geoms (thumb: proximal and tip; others: middle and tip)."""
+
+INTER_FINGER_PAIRS = (("thumb", "index"), ("index", "middle"), ("middle", "ring"), ("ring", "pinky"), ("thumb", "middle"))
+"""Finger pairs of one hand whose distal geoms collide."""

@@ -20,7 +20,9 @@ gains (kp, dampratio 0.9, ctrlrange = joint range). What is ours (`constants.py`
   the MJCF) get capsules (`PALM_CAPSULES`) with the meshes' resolved solref; the
   knuckle cylinder fits become spheres of the same radius (MJX has no box-cylinder
   collision). All robot geoms use `robots.collision.ROBOT`: they touch the world and
-  objects, never another robot geom (so no self or hand-hand pairs), group 3.
+  objects, never another robot geom through contype/conaffinity, group 3. Hand-hand and
+  inter-finger contacts are explicit `<pair>`s that a scene adds on purpose
+  (`add_self_collision_pairs`; the Sharpa residual task does by default).
 * Inertials of the three bodies the MJCF leaves to mesh-derived inertia: palm and
   pinky metacarpal take their declared mass spread uniformly over our capsules; the
   80 mg thumb MCP link is a small uniform sphere.
@@ -397,6 +399,44 @@ def build_bimanual_spec(variant: Variant = "mjx") -> mujoco.MjSpec:
 
 # ---------------------------------------------------------------------------------------
 # Index helpers for compiled models (names are the contract, not positions).
+
+
+def self_collision_pairs(hand_hand: bool = True, inter_finger: bool = True) -> tuple[tuple[str, str], ...]:
+    """Geom name pairs of the bimanual model that collide with each other (`constants.HAND_HAND_GEOMS`,
+    `FINGER_DISTAL_GEOMS`, `INTER_FINGER_PAIRS`): 49 hand-hand + 2 x 20 inter-finger = 89."""
+    pairs: list[tuple[str, str]] = []
+    if hand_hand:
+        left, right = c.HAND_HAND_GEOMS["left"], c.HAND_HAND_GEOMS["right"]
+        pairs += [(a, b) for a in left for b in right]
+    if inter_finger:
+        for side in c.SIDES:
+            distal = c.FINGER_DISTAL_GEOMS[side]
+            pairs += [(a, b) for f1, f2 in c.INTER_FINGER_PAIRS for a in distal[f1] for b in distal[f2]]
+    return tuple(pairs)
+
+
+def add_self_collision_pairs(spec: mujoco.MjSpec, hand_hand: bool = True, inter_finger: bool = True) -> int:
+    """Add `self_collision_pairs` as explicit `<pair>`s to a spec holding both hands; returns how many.
+
+    Robot geoms never collide through contype/conaffinity (`robots.collision.ROBOT`), so the pairs
+    are the only robot-robot contacts. Each pair mixes its geoms' parameters as MuJoCo does for
+    equal `solmix`: the larger friction and condim, the mean solref and solimp.
+    """
+    n = 0
+    for a, b in self_collision_pairs(hand_hand, inter_finger):
+        ga, gb = spec.geom(a), spec.geom(b)
+        if ga is None or gb is None:
+            raise ValueError(f"self-collision pair ({a!r}, {b!r}): geom {a if ga is None else b!r} is not in the spec")
+        pair = spec.add_pair()
+        pair.name = f"self_{a}__{b}"
+        pair.geomname1, pair.geomname2 = a, b
+        pair.condim = max(int(ga.condim), int(gb.condim))
+        fa = np.maximum(np.asarray(ga.friction), np.asarray(gb.friction))  # (slide, spin, roll)
+        pair.friction = [fa[0], fa[0], fa[1], fa[2], fa[2]]
+        pair.solref = 0.5 * (np.asarray(ga.solref) + np.asarray(gb.solref))
+        pair.solimp = 0.5 * (np.asarray(ga.solimp) + np.asarray(gb.solimp))
+        n += 1
+    return n
 
 
 def _ids(model: mujoco.MjModel, obj: mujoco.mjtObj, names: Sequence[str], what: str) -> np.ndarray:

@@ -31,11 +31,11 @@ def test_initial_states(box_env):
     ref_q = np.asarray(env.ref_joint_pos)[f0]  # (N, 2, 22)
     q = np.asarray(s.qpos)[:, env.finger_qpos]
     open_q = env.open_pose[None]
-    denom = open_q - ref_q
+    denom = ref_q - open_q
     big = np.abs(denom) > 0.05
-    frac = ((q - ref_q) / np.where(big, denom, 1.0))[big]
-    assert frac.min() >= -1e-5 and frac.max() <= 0.7 + 1e-5  # opened by a factor in [0, 0.7] toward open
-    assert frac.max() > 0.5  # and the factor is random
+    frac = ((q - open_q) / np.where(big, denom, 1.0))[big]
+    assert frac.min() >= -1e-5 and frac.max() <= 0.7 + 1e-5  # closed by a factor in [0, 0.7) from open toward the reference
+    assert frac.max() > 0.5 and frac.min() < 0.2  # and the factor is random
     qa = env.wrist_layout.qpos_adr[0]
     np.testing.assert_allclose(np.asarray(s.qpos)[:, qa : qa + 3], np.asarray(env.ref_wrist_pos)[f0, 0], atol=1e-6)
     # Late training: every reset at frame 0; evaluation: frame 0 with the reference fingers, no VOC.
@@ -60,13 +60,13 @@ def test_residual_scales_clips_and_ema(box_env):
     np.testing.assert_allclose(np.asarray(pos), 0.2)  # 0.2 m per axis
     np.testing.assert_allclose(np.linalg.norm(np.asarray(rot), axis=-1), 1.0, rtol=1e-6)  # 1 rad rotation
     np.testing.assert_allclose(np.asarray(fingers), 1.0)
-    # One control step from a reset: smoothed = 0.3 a, targets = reference at frame f0 + 1 plus the residual.
+    # One control step from a reset: smoothed = 0.7 a (0.3 x the previous 0), targets = reference at frame f0 + 1 plus the residual.
     cur, _, info0 = jax.jit(env.begin_reset)(jax.random.PRNGKey(3), env.eval_curriculum())  # no physics: no MJX compile
     action = jnp.asarray(a)
     ctrl, info = jax.jit(env.control)(info0, action, cur, jax.random.PRNGKey(4))
-    np.testing.assert_allclose(np.asarray(info.task.smoothed), 0.3 * a, atol=1e-7)
-    np.testing.assert_allclose(np.asarray(info.task.wrist_target[0, :3]), np.asarray(env.ref_wrist_pos[1, 0]) + [0.015, 0, 0], atol=1e-6)
-    expect = np.asarray(env.ref_joint_pos[1, 0, 0]) - 0.3 * 0.15
+    np.testing.assert_allclose(np.asarray(info.task.smoothed), 0.7 * a, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(info.task.wrist_target[0, :3]), np.asarray(env.ref_wrist_pos[1, 0]) + [0.035, 0, 0], atol=1e-6)
+    expect = np.asarray(env.ref_joint_pos[1, 0, 0]) - 0.7 * 0.15
     assert float(ctrl[env.finger_act[0, 0]]) == pytest.approx(expect, abs=1e-6)
 
 
@@ -99,17 +99,32 @@ def test_object_tracks_reference_with_voc_and_not_without(box_env, box_backend):
     assert no_voc["metrics/err/object_rot"].max() > 3 * with_voc["metrics/err/object_rot"].max()
 
 
+def _ramp(index: int, rate: float, top: float):
+    """A policy whose raw action `index` grows by `rate` per step up to `top` (restarts with each rollout)."""
+    step = [0]
+
+    def policy(obs):
+        step[0] += 1
+        a = np.zeros(ACTION_SIZE, np.float32)
+        a[index] = min(top, rate * step[0])
+        return a
+
+    return policy
+
+
 def test_wrist_deviation_terminates_training_but_not_evaluation(box_env, box_backend):
     env = box_env
-    push = np.zeros(ACTION_SIZE, np.float32)
-    push[2] = 6.0  # left wrist up: the residual ramps to 0.2 m (smoothed 0.3 * 6 * 0.05 = 9 cm after one step)
-    train = _rollout(box_backend, _curriculum(env, frame0_prob=1.0), lambda o: push, 10)
+    # Left wrist up, the raw action ramping by 1 per step to 6 (the residual reaches its 0.2 m clip). A
+    # one-step jump of the target by >= 10 cm makes the wrist controller diverge in MuJoCo C (its torque
+    # term follows the unclipped commanded acceleration), so the push ramps.
+    train = _rollout(box_backend, _curriculum(env, frame0_prob=1.0), _ramp(2, 1.0, 6.0), 10)
     done = np.flatnonzero(train["terminated"])
     assert done.size and done[0] <= 6
     assert train["metrics/reward/termination"][done[0]] == pytest.approx(-100.0)
     assert train["metrics/err/wrist_pos"][done[0]] > 0.15 / 2  # mean of the two wrists: the left one > 0.15 m
-    ev = _rollout(box_backend, env.eval_curriculum(), lambda o: push, 10)
+    ev = _rollout(box_backend, env.eval_curriculum(), _ramp(2, 1.0, 6.0), 10)
     assert not ev["terminated"].any() and ev["metrics/deviated"].max() == 1.0
+    assert ev["metrics/nan_resets"].max() == 0
 
 
 def test_observation_layout(box_env, box_backend):

@@ -26,24 +26,31 @@ class RewardWeights:
     """Weight of every reward term (the env logs each weighted term as `reward/<name>`).
 
     Release weights (facts, "Contact wrench space"): CWS 10, missed -1,
-    unintended -10, termination -100, action rate -0.005, action -0.002. The
-    tracking weights are not published; ours make the object task (10 in
-    total) as large as the CWS term and imitation (3 in total) a weaker prior
-    that keeps the residual near the retargeted reference.
+    unintended -10, termination -100, action rate -0.005, action -0.002; the
+    release's Sharpa task and imitation terms: object keypoints 20 (Laplacian
+    kernel), imitation of the retargeted hand 0.25 + 0.25 (read here as the
+    wrist pose, split evenly into position and orientation, and the fingers),
+    so the object task dominates imitation 40x. The Gaussian object
+    position/orientation and relative-pose kernels stay available at weight 0:
+    they have almost no gradient beyond ~10 cm (`exp(-d^2 / 0.05^2)` is 0.018
+    at 10 cm) where the Laplacian kernel still pulls (`exp(-d / 0.1)`: 0.37).
     """
 
-    object_pos: float = 5.0
-    """Object part position tracking, exp kernel (ours)."""
-    object_rot: float = 5.0
-    """Object part orientation tracking, exp kernel (ours)."""
-    relative: float = 5.0
-    """Relative pose of object pairs, gated by the demo's interaction phases (ours)."""
-    wrist_pos: float = 1.0
-    """Imitation: wrist positions vs the retargeted reference (ours)."""
-    wrist_rot: float = 1.0
-    """Imitation: wrist orientations (ours)."""
-    fingers: float = 1.0
-    """Imitation: finger joints (ours)."""
+    object_keypoints: float = 20.0
+    """Object task: 6 body-local keypoints at +-1 m per part, `exp(-mean distance / 0.1)` (release: 20)."""
+    object_pos: float = 0.0
+    """Object part position, Gaussian kernel (ours; off: the keypoint term is the release's task)."""
+    object_rot: float = 0.0
+    """Object part orientation, Gaussian kernel (ours; off, as object_pos)."""
+    relative: float = 0.0
+    """Relative pose of object pairs, gated by the demo's interaction phases (ours; not in the release's
+    Sharpa reward: the per-part keypoint term already tracks every part)."""
+    wrist_pos: float = 0.125
+    """Imitation: wrist positions vs the retargeted reference (release: wrist 0.25, split with wrist_rot)."""
+    wrist_rot: float = 0.125
+    """Imitation: wrist orientations."""
+    fingers: float = 0.25
+    """Imitation: finger joints (release: 0.25)."""
     cws: float = 10.0
     """Contact wrench space matching (release: 10)."""
     missed: float = -1.0
@@ -121,10 +128,19 @@ class SharpaResidualConfig:
     """Clip of the wrist orientation residual (rad, norm of the rotation vector)."""
     finger_clip: float = 1.0
     """Clip of each finger residual (rad)."""
-    action_ema: float = 0.3
-    """EMA factor: `smoothed = 0.3 action + 0.7 smoothed_prev` (release: 0.3)."""
+    action_smoothing: float = 0.3
+    """Weight of the previous applied action: `applied = 0.3 previous + 0.7 new` (release `filter_residual`:
+    under one step of lag)."""
+    playback_speed: float = 0.5
+    """Demo seconds per reference second: the release plays the reference at 0.5x (each 20 Hz control step
+    advances the demo by 25 ms)."""
 
-    # --- reward kernels (ours; the facts give no sigmas) ---
+    # --- reward kernels ---
+    object_keypoint_offset: float = 1.0
+    """m: the 6 body-local keypoints of the object task sit at +-1 m along each part axis (release)."""
+    object_keypoint_scale: float = 0.1
+    """m: Laplacian kernel `exp(-mean keypoint distance / 0.1)` of the object task (release)."""
+    # The sigmas below are ours (the facts give none).
     object_pos_sigma: float = 0.05
     """m: the object reward falls to 1/e at 5 cm (the termination is at 10 cm)."""
     object_rot_sigma: float = 0.3
@@ -165,8 +181,9 @@ class SharpaResidualConfig:
     """rad, any object part vs its reference."""
 
     # --- resets (facts: "Virtual object controller and curriculum") ---
-    max_open_factor: float = 0.7
-    """Fingers start at `ref + u (open - ref)`, u uniform in [0, max_open_factor]."""
+    max_close_factor: float = 0.7
+    """Fingers start at `open + u (ref - open)` = `u ref` (the open pose is 0), u ~ U[0, 0.7): 0-70 % closed
+    toward the reference, never fully closed (release)."""
     late_frame0_prob: float = 0.5
     """Late in training, this fraction of episodes starts at frame 0..."""
     late_fraction: float = 0.2
@@ -202,6 +219,9 @@ class SharpaResidualConfig:
     6/6, 6/8, 8/4 and 8/8 stay stable and track like 100/50 (object within 1.6 cm); 8/8 also ran 48
     random-action episodes on box_lift, lid_open_close and pour without a non-finite state."""
     ls_iterations: int = 8
+    hand_self_collision: bool = True
+    """Hand-hand and inter-finger collision pairs (`robots.sharpa.model.self_collision_pairs`); the release
+    keeps hand self-collision on. Off: the hands and fingers pass through each other."""
     hand_table_collision: bool = False
     """Collide the hands with the table. Off: the retargeted references penetrate the table
     (up to 2.8 cm in lid_open_close) and the pairs double MJX's candidate pairs (48 -> 94)."""

@@ -5,10 +5,15 @@ and a table at the demo's `table_height` (`wbm.sim.scene`). Hand-floor pairs
 are excluded (the hands never reach the floor), and so are hand-table pairs
 unless `hand_table_collision` (the retargeted references press the hands
 into the table by up to 2.8 cm, lid_open_close; the pairs would double MJX's
-candidate pairs, 48 -> 94 for box_lift).
+candidate pairs, 48 -> 94 for box_lift). With `hand_self_collision` (the
+default, as the release) the hands collide with each other and neighbouring
+fingers with each other through 89 explicit pairs
+(`robots.sharpa.model.add_self_collision_pairs`). The reference is played at
+`playback_speed` (release 0.5x: `wbm.residual.reference`).
 
 Control (20 Hz, 5 substeps of 10 ms; facts "Actions, control, termination"):
-the raw action `a (56,)` is smoothed (`s = 0.3 a + 0.7 s_prev`), scaled and
+the raw action `a (56,)` is smoothed (`s = 0.3 s_prev + 0.7 a`, the release's
+`filter_residual`: under one step of lag), scaled and
 clipped into residuals over the reference at the frame being approached,
 `f = start + step + 1`:
 
@@ -44,9 +49,11 @@ hands, K parts, A hinges, L = 22 contact links):
 "critic" adds the VOC scale actually applied, the warm-up fraction, the
 normal contact force per link and the unweighted contact terms.
 
-Rewards (weights in the curriculum, `config.RewardWeights`): object part
-position and orientation (exp kernels), relative pose of object pairs gated by
-the demo's interaction mask, imitation of the wrists and fingers, the contact
+Rewards (weights in the curriculum, `config.RewardWeights`): the object task
+(6 keypoints at +-1 m per part, Laplacian kernel, weight 20 as the release),
+object part position and orientation (Gaussian kernels) and the relative pose
+of object pairs gated by the demo's interaction mask (both weight 0 by
+default), imitation of the wrists and fingers (0.25 + 0.25), the contact
 terms (`cws`, `missed`, `unintended`, `force_closure`, `position`, all
 computed for every variant), action rate, action, termination. Terminations:
 a wrist > 0.15 m from its reference, a part > 0.10 m or > 0.5 rad; the end of
@@ -81,6 +88,7 @@ from wbm.rewards.tracking import (
     action_l2,
     action_rate_l2,
     joint_pos_exp,
+    object_keypoint_laplace,
     object_pos_exp,
     object_rot_exp,
     pos_error,
@@ -241,14 +249,17 @@ def robot_body_regex() -> str:
     return "^(" + "|".join(re.escape(n) for n in names) + ")$"
 
 
-def build_model(scene: SceneSpec, hand_table_collision: bool) -> mujoco.MjModel:
-    """The MJX model of the scene with hand-floor (and unless asked, hand-table) pairs excluded."""
+def build_model(scene: SceneSpec, hand_table_collision: bool, hand_self_collision: bool = True) -> mujoco.MjModel:
+    """The MJX model of the scene with hand-floor (and unless asked, hand-table) pairs excluded and, if asked,
+    the hand-hand and inter-finger pairs of `robots.sharpa.model.add_self_collision_pairs`."""
     mspec = build_scene(scene, "mjx")
     robot = robot_body_regex()
     rules = [(robot, r"^world$")]
     if not hand_table_collision:
         rules.append((robot, r"^table$"))
     exclude_body_pairs(mspec, tuple(rules))
+    if hand_self_collision:
+        sharpa_model.add_self_collision_pairs(mspec)
     return mspec.compile()
 
 
@@ -278,6 +289,7 @@ class SharpaResidualEnv(MjxEnv):
             reference = load_sharpa_reference(
                 cfg.demo,
                 CONTROL_HZ,
+                playback_speed=cfg.playback_speed,
                 num_directions=cfg.num_directions,
                 mu=cfg.cone_mu,
                 num_edges=cfg.cone_edges,
@@ -285,8 +297,13 @@ class SharpaResidualEnv(MjxEnv):
             )
         if abs(reference.fps - CONTROL_HZ) > 1e-6:
             raise ValueError(f"SharpaResidualEnv: the reference is at {reference.fps} fps, expected the control rate {CONTROL_HZ}")
+        if abs(reference.playback_speed - cfg.playback_speed) > 1e-9:
+            raise ValueError(
+                f"SharpaResidualEnv: the reference of {cfg.demo} plays at {reference.playback_speed}x, the config asks for "
+                f"playback_speed {cfg.playback_speed}"
+            )
         scene = scene_spec(reference)
-        model = build_model(scene, cfg.hand_table_collision)
+        model = build_model(scene, cfg.hand_table_collision, cfg.hand_self_collision)
         physics = physics_config(cfg) if physics is None else physics
         layout = scene_contact_layout(model, scene)
         T = reference.num_frames
@@ -391,15 +408,17 @@ class SharpaResidualEnv(MjxEnv):
     # ---- hooks -------------------------------------------------------------------------
 
     def initial_state(self, key: Array, curriculum: Any) -> InitialState:
-        k_frame, k_late, k_open, k_noise = jax.random.split(key, 4)
+        k_frame, k_late, k_close, k_noise = jax.random.split(key, 4)
         T = self.num_frames
         evaluating = curriculum["eval_mode"] > 0.5
         f_rand = jax.random.randint(k_frame, (), 0, T - 1)  # [0, T - 2]: at least one step to go
         late = jax.random.uniform(k_late) < curriculum["frame0_prob"]
         f0 = jnp.where(evaluating | late, 0, f_rand).astype(jnp.int32)
-        open_u = jax.random.uniform(k_open, (NUM_HANDS, 1), maxval=self.cfg.max_open_factor)
-        open_u = jnp.where(evaluating, 0.0, open_u)
-        fingers = self.ref_joint_pos[f0] + open_u * (jnp.asarray(self.open_pose) - self.ref_joint_pos[f0])  # (2, 22)
+        # Release: q = u q_ref, u ~ U[0, 0.7) (0 = the open pose, which is q = 0); evaluation: the reference (u = 1).
+        close_u = jax.random.uniform(k_close, (NUM_HANDS, 1), maxval=self.cfg.max_close_factor)
+        close_u = jnp.where(evaluating, 1.0, close_u)
+        open_q = jnp.asarray(self.open_pose)
+        fingers = open_q + close_u * (self.ref_joint_pos[f0] - open_q)  # (2, 22)
         wrist_pose = jnp.concatenate([self.ref_wrist_pos[f0], self.ref_wrist_quat[f0]], axis=-1)  # (2, 7)
         qpos = jnp.asarray(self.qpos0)
         qa = self.wrist_layout.qpos_adr[:, None] + np.arange(7)
@@ -426,7 +445,7 @@ class SharpaResidualEnv(MjxEnv):
         t: SharpaTaskInfo = info.task
         cfg = self.cfg
         evaluating = curriculum["eval_mode"] > 0.5
-        smoothed = cfg.action_ema * action + (1.0 - cfg.action_ema) * t.smoothed
+        smoothed = cfg.action_smoothing * t.smoothed + (1.0 - cfg.action_smoothing) * action  # release filter_residual
         d_pos, d_rot, d_fingers = residual_targets(cfg, smoothed)
         f = self._frame(t.start_frame, info.step, 1)  # the frame this control step heads for
         target_pos = self.ref_wrist_pos[f] + d_pos
@@ -565,6 +584,9 @@ class SharpaResidualEnv(MjxEnv):
         )
         terminated = deviated & ~evaluating
         unweighted = {
+            "object_keypoints": jnp.mean(
+                object_keypoint_laplace(part_pos, part_quat, ref_pos, ref_quat, cfg.object_keypoint_offset, cfg.object_keypoint_scale)
+            ),
             "object_pos": jnp.mean(object_pos_exp(part_pos, ref_pos, cfg.object_pos_sigma)),
             "object_rot": jnp.mean(object_rot_exp(part_quat, ref_quat, cfg.object_rot_sigma)),
             "relative": relative_pose_exp(

@@ -1,7 +1,8 @@
 """Tracking rewards and penalties as pure kernels.
 
 Every `*_exp` term is a Gaussian-type kernel `exp(-e / sigma^2)` of a squared
-error `e`, in (0, 1], 1 at perfect tracking; `sigma` is the error (m, rad,
+error `e`, in (0, 1], 1 at perfect tracking (`*_laplace`: `exp(-d / scale)` of
+an unsquared distance); `sigma` is the error (m, rad,
 m/s, rad/s) at which the reward falls to 1/e. `*_l2` / `*_l1` terms are
 non-negative penalties (the task gives them negative weights). Leading axes
 broadcast; the last axes are the ones named in each docstring. Positions in
@@ -58,6 +59,31 @@ def object_rot_exp(quat_w, quat_ref_w, sigma: float) -> Array:
 def object_pose_exp(pos_w, quat_w, pos_ref_w, quat_ref_w, sigma_pos: float, sigma_rot: float) -> Array:
     """Product of `object_pos_exp` and `object_rot_exp`: high only when both match."""
     return object_pos_exp(pos_w, pos_ref_w, sigma_pos) * object_rot_exp(quat_w, quat_ref_w, sigma_rot)
+
+
+def body_keypoints(offset: float) -> Array:
+    """`(6, 3)` body-local keypoints at +-offset along x, y and z."""
+    eye = jnp.eye(3, dtype=jnp.float32)
+    return offset * jnp.concatenate([eye, -eye], axis=0)
+
+
+@jax.jit
+def object_keypoint_laplace(pos_w, quat_w, pos_ref_w, quat_ref_w, offset: float, scale: float) -> Array:
+    """Object task of the CHORD release: `exp(-d / scale)`, d = mean keypoint distance; `(..., 3/4) -> (...)`.
+
+    The 6 keypoints `body_keypoints(offset)` (release: +-1 m) are placed by the
+    simulated and by the reference pose of each part; `d` is the mean of their
+    6 distances (m), so position and rotation errors share one unit (a
+    rotation by a small angle `a` about a part axis moves 4 of the 6 keypoints
+    by `offset * a`). A Laplacian kernel (release scale 0.1 m) keeps a
+    gradient `1 / scale` per metre at any error, where a Gaussian kernel's
+    vanishes beyond a few sigmas.
+    """
+    kp = body_keypoints(offset)  # (6, 3)
+    p, q = jnp.asarray(pos_w)[..., None, :], jnp.asarray(quat_w)[..., None, :]
+    pr, qr = jnp.asarray(pos_ref_w)[..., None, :], jnp.asarray(quat_ref_w)[..., None, :]
+    d = pos_error(p + quat_rotate(q, kp), pr + quat_rotate(qr, kp))  # (..., 6)
+    return jnp.exp(-jnp.mean(d, -1) / scale)
 
 
 @jax.jit
