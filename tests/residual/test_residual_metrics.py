@@ -32,21 +32,34 @@ def test_object_errors_hand_computed():
     assert r[0] == pytest.approx(0.0, abs=1e-6)
 
 
-def test_completion_and_success():
+def test_completion_ratio_is_the_fraction_of_rollouts_that_succeed():
+    # Paper sec. 5: a rollout succeeds if it reaches the end with no object-centric failure; a task's
+    # completion ratio is the fraction of its rollouts that succeed; the task succeeds above 0.7.
     E, T = 3, 10
     pos_err = np.zeros((E, T, 1))
     rot_err = np.zeros((E, T, 1))
-    pos_err[1, 6:] = 0.2  # fails (> 15 cm) from frame 6: 6 / 10 completed
-    rot_err[2, 8] = math.radians(41.0)  # one frame beyond 40 deg at frame 8: 8 / 10
-    completion = M.completion_ratio(pos_err, rot_err)
-    np.testing.assert_allclose(completion, [1.0, 0.6, 0.8])
-    assert M.success_rate(completion) == pytest.approx(2 / 3)  # > 0.7: episodes 0 and 2
+    pos_err[1, 6:] = 0.2  # fails (> 15 cm) from frame 6
+    rot_err[2, 8] = math.radians(41.0)  # one frame beyond 40 deg, at frame 8 (then recovers: still a failure)
+    ok = M.rollout_success(pos_err, rot_err)
+    np.testing.assert_array_equal(ok, [True, False, False])
+    ratio = M.completion_ratio(ok)
+    assert ratio == pytest.approx(1 / 3)  # the old per-episode frame fraction averaged 0.8 and "passed" 2 of 3
+    assert not M.task_success(ratio)
+    assert M.task_success(M.completion_ratio([True] * 8 + [False] * 2))  # 0.8 > 0.7
+    assert not M.task_success(M.completion_ratio([True] * 7 + [False] * 3))  # 0.7 is not > 0.7
+    # The frame fraction is kept under its own name.
+    np.testing.assert_allclose(M.frames_before_failure(pos_err, rot_err), [1.0, 0.6, 0.8])
     # Just below the thresholds never fails.
-    assert M.completion_ratio(np.full((1, T, 1), 0.149), np.full((1, T, 1), math.radians(39.9)))[0] == 1.0
+    assert M.rollout_success(np.full((1, T, 1), 0.149), np.full((1, T, 1), math.radians(39.9)))[0]
     # A non-finite frame fails like an error beyond the threshold.
     valid = np.ones((1, T), bool)
     valid[0, 5:] = False
-    assert M.completion_ratio(np.zeros((1, T, 1)), np.zeros((1, T, 1)), valid)[0] == pytest.approx(0.5)
+    assert not M.rollout_success(np.zeros((1, T, 1)), np.zeros((1, T, 1)), valid)[0]
+    assert M.frames_before_failure(np.zeros((1, T, 1)), np.zeros((1, T, 1)), valid)[0] == pytest.approx(0.5)
+    # A rollout cut before the end of the reference has not succeeded.
+    assert not M.rollout_success(np.zeros((1, T, 1)), np.zeros((1, T, 1)), reached_end=False)[0]
+    s = M.summarize(*_still(2, T, 1), *_still(2, T, 1), np.zeros((1, 1, 3)), root_parts=[0], reference_frames=T + 5)
+    assert s["completion_ratio"] == 0.0 and s["task_success"] == 0.0 and not s["reached_end"]
 
 
 def test_add_translation_and_rotation():
@@ -126,8 +139,9 @@ def test_summarize_perfect_and_failed_episode():
     pos[1, 3:] = [0.5, 0.0, 0.0]  # episode 1 drops the object at frame 3
     pts = np.array([[[0.05, 0.0, 0.0], [0.0, 0.05, 0.0]]])
     s = M.summarize(pos, quat, ref_pos, ref_quat, pts, root_parts=[0])
-    assert s["completion"] == pytest.approx((1.0 + 0.5) / 2)
-    assert s["success"] == pytest.approx(0.5)
+    assert s["completion_ratio"] == pytest.approx(0.5) and s["rollout_successes"] == 1 and s["reached_end"]
+    assert s["task_success"] == 0.0  # 0.5 is not > 0.7
+    assert s["frames_before_failure"] == pytest.approx((1.0 + 0.5) / 2)
     assert s["add_auc"] == pytest.approx(0.75)  # 9 of 12 (episode, frame) pairs exact, 3 far off
     assert s["mp_sr"] == pytest.approx(0.5) and s["sp_sr"] == pytest.approx(0.5)
     assert s["rpe_cm"] is None and s["jpe_deg"] is None

@@ -97,7 +97,7 @@ def test_eval_command_in_mujoco_c_writes_a_rollout(trained, tmp_path):
     dest = tmp_path / "eval"
     EvalResidual(checkpoint=out / "cws_s0", episodes=2, steps=4, out=dest, rollout_episodes=1).run()
     summary = json.loads((dest / "summary.json").read_text())
-    for k in ("completion", "success", "add_auc", "sp_sr", "mp_sr", "jpe_deg", "rpe_cm", "mppe_cm"):
+    for k in ("completion_ratio", "task_success", "frames_before_failure", "add_auc", "sp_sr", "mp_sr", "jpe_deg", "rpe_cm", "mppe_cm"):
         assert k in summary
     assert summary["episodes"] == 2 and summary["frames"] == 5 and summary["simulator"] == "mujoco_c"
     r = load_rollout(dest / "rollout.npz")

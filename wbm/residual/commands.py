@@ -23,11 +23,15 @@ class EnvOptions:
     """Line-search iterations per solver iteration."""
     hand_table_collision: bool = False
     """Collide the hands with the table (off: the references press into it; +46 candidate pairs)."""
+    hand_self_collision: bool = True
+    """Hand-hand and inter-finger collision pairs (the release keeps hand self-collision on; +89 pairs)."""
+    playback_speed: float = 0.5
+    """Demo seconds per reference second (the release plays the reference at 0.5x)."""
 
 
 @dataclasses.dataclass(frozen=True)
 class PpoOptions:
-    """PPO options (defaults: wbm.rl's BeyondMimic/rsl_rl settings, initial std 0.5)."""
+    """PPO options (defaults: wbm.rl's BeyondMimic/rsl_rl settings, initial std 0.1 as the release's FlashSAC)."""
 
     num_steps: int = 24
     """Env steps per env per iteration."""
@@ -41,8 +45,8 @@ class PpoOptions:
     """Entropy bonus."""
     hidden: tuple[int, ...] = (512, 256, 128)
     """Hidden widths of the actor and of the critic."""
-    init_std: float = 0.5
-    """Initial policy standard deviation (raw action units)."""
+    init_std: float = 0.1
+    """Initial policy standard deviation (raw action units; the release starts at 0.1)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,7 +89,10 @@ class TrainResidual:
     eval_episodes: int = 16
     """Evaluation episodes per run."""
     eval_steps: int | None = None
-    """Cap on evaluation episode length (control steps); default: the whole reference."""
+    """Cap on evaluation episode length (control steps); default: the whole reference (a capped rollout
+    has not reached the end, so it cannot count as a success)."""
+    eval_object_noise: float = 0.0
+    """m: uniform x/y offset of the objects at the start of each evaluation episode (0: the release's protocol)."""
     final_eval: bool = True
     """Evaluate at the end (results.json)."""
     resume: bool = True
@@ -128,6 +135,8 @@ class TrainResidual:
             iterations=self.env.solver_iterations,
             ls_iterations=self.env.ls_iterations,
             hand_table_collision=self.env.hand_table_collision,
+            hand_self_collision=self.env.hand_self_collision,
+            playback_speed=self.env.playback_speed,
         )
         p = self.ppo
         ppo = residual_ppo_config(
@@ -154,6 +163,7 @@ class TrainResidual:
             eval_minutes=self.eval_minutes,
             eval_episodes=self.eval_episodes,
             eval_steps=self.eval_steps,
+            eval_object_noise=self.eval_object_noise,
             final_eval=self.final_eval,
             resume=self.resume,
         )
@@ -170,7 +180,7 @@ class TrainResidual:
 
 @dataclasses.dataclass(frozen=True)
 class EvalResidual:
-    """Evaluate a residual checkpoint: completion, success, ADD-AUC, SP-SR, MP-SR, JPE, RPE, MPPE, and a rollout file.
+    """Evaluate a residual checkpoint: completion ratio, task success (paper sec. 5), ADD-AUC, SP-SR, MP-SR, JPE, RPE, MPPE, and a rollout file.
 
     Writes `<out>/rollout.npz` (play it with `wbm view`: the robot and objects beside their reference),
     `<out>/summary.json` and `<out>/summary.md`.
@@ -184,8 +194,8 @@ class EvalResidual:
     """Evaluation episodes."""
     steps: int | None = None
     """Cap on the episode length (control steps); default: the whole reference."""
-    object_noise: float = 0.01
-    """Uniform x/y offset of the objects at the start (m); 0 makes the episodes identical."""
+    object_noise: float = 0.0
+    """Uniform x/y offset of the objects at the start (m); 0 (the release's protocol) makes the episodes identical."""
     seed: int = 0
     """Seed of the episodes' initial offsets."""
     demo: pathlib.Path | None = None

@@ -1,11 +1,15 @@
 """Evaluation episodes of a residual policy in MJX or MuJoCo C, their metrics and rollout files.
 
-An evaluation episode starts at frame 0 of the reference with the reference
-fingers (optionally the objects shifted by up to `init_object_noise` in x and
-y), runs the deterministic policy (the Gaussian mean) with the VOC and the
-perturbations off and no deviation termination, to the end of the reference;
-`wbm.residual.metrics` then decides failure, success, ADD-AUC and the rest
-from the recorded trajectories. Both simulators run the same task code (the
+An evaluation episode follows the release's protocol: it starts at frame 0 of
+the reference with the reference fingers, runs the deterministic policy (the
+Gaussian mean, no observation noise) with the VOC at 0 and the perturbations
+off and no deviation termination, to the end of the reference. By default the
+objects start exactly at the reference (`init_object_noise` 0: a deterministic
+policy in a deterministic simulator then repeats one rollout; a nonzero value
+shifts them by up to that much in x and y). `wbm.residual.metrics` then decides
+rollout success (paper sec. 5), the completion ratio, task success, ADD-AUC
+and the rest from the recorded trajectories; summaries state the number of
+episodes. Both simulators run the same task code (the
 MuJoCo C backend jits the env's hooks, `wbm.sim.mujoco_c`).
 """
 
@@ -246,6 +250,7 @@ def summarize_trajectory(env: SharpaResidualEnv, traj: EvalTrajectory, points: n
         ref_joint_pos=tile(ref["hinge"]) if env.num_hinges else None,
         valid=traj.valid,
         interaction=ref["interaction"],
+        reference_frames=env.num_frames,
     )
     steps = traj.valid[:, 1:]
     for k, v in traj.step_metrics.items():
@@ -312,7 +317,10 @@ def save_eval_rollout(
 
 def summary_markdown(title: str, summaries: dict[str, dict[str, Any]], extra: dict[str, Any] | None = None) -> str:
     """A markdown table of the main metrics, one row per run."""
-    cols = ("success", "completion", "add_auc", "sp_sr", "mp_sr", "jpe_deg", "rpe_cm", "mppe_cm", "episodes")
+    cols = (
+        "task_success", "completion_ratio", "frames_before_failure", "add_auc", "sp_sr", "mp_sr", "jpe_deg", "rpe_cm",
+        "mppe_cm", "episodes",
+    )
     fmt = lambda v: "–" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))  # noqa: E731
     lines = [f"# {title}", ""]
     for k, v in (extra or {}).items():
@@ -414,7 +422,8 @@ def evaluate_checkpoint(opts) -> dict[str, Any]:
     title = f"{ckpt.metadata.get('variant', ckpt.path.name)} on {pathlib.Path(env.cfg.demo).stem} ({opts.sim})"
     atomic_write_text(out / "summary.md", summary_markdown(title, {summary.get("variant") or "run": summary}))
     print(
-        f"{title}: success {summary['success']:.3f}, completion {summary['completion']:.3f}, ADD-AUC {summary['add_auc']:.3f}, "
+        f"{title}: completion ratio {summary['completion_ratio']:.3f} ({summary['rollout_successes']}/{summary['episodes']} rollouts "
+        f"succeed; task success {summary['task_success']:.0f}), ADD-AUC {summary['add_auc']:.3f}, "
         f"MP-SR {summary['mp_sr']:.3f} over {traj.num_episodes} episodes -> {out}/rollout.npz, summary.json",
         flush=True,
     )

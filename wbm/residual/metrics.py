@@ -9,8 +9,10 @@ errors JPE, RPE and MPPE average over valid frames only).
 
 | metric | definition here |
 |---|---|
-| completion | per episode, frames before the first failing frame / T; a frame fails when any part is > 15 cm or > 40 deg from its reference (or is not valid) |
-| success | completion > 0.7 (fraction of episodes) |
+| rollout success | an episode succeeds when it runs to the end of the reference with no failing frame; a frame fails when any part is > 15 cm or > 40 deg from its reference (or is not valid) (paper sec. 5) |
+| completion ratio | the fraction of a task's rollouts that succeed (paper sec. 5) |
+| task success | completion ratio > 0.7 (paper sec. 5; the headline success rate is the fraction of tasks that succeed) |
+| frames before failure | per episode, frames before the first failing frame / T, mean over episodes (not a paper metric: a diagnostic of how far failed rollouts get) |
 | ADD-AUC | ADD per (episode, frame, part) = mean over P surface points of the distance between the point under the achieved and the reference pose; accuracy(t) = fraction of (episode, frame) with ADD < t, t = 0.01 ... 0.09 m; AUC = trapezoid of accuracy over the thresholds mapped onto [0, 1]; mean over parts |
 | SP-SR | per episode, the trajectory-mean position error <= 0.1 m and rotation error <= 0.5 rad, for every part |
 | MP-SR | per episode, the frame-averaged position error < 3 cm and rotation error < 30 deg, for every part |
@@ -66,17 +68,40 @@ def frame_failed(pos_err, rot_err, valid=None, pos_thresh: float = FAIL_POS, rot
     return bad | ~_valid(valid, bad.shape)
 
 
-def completion_ratio(pos_err, rot_err, valid=None, pos_thresh: float = FAIL_POS, rot_thresh: float = FAIL_ROT) -> np.ndarray:
-    """`(E,)` frames before the first failing frame, divided by T (1 when none fails). Inputs `(E, T, K)`."""
+def frames_before_failure(pos_err, rot_err, valid=None, pos_thresh: float = FAIL_POS, rot_thresh: float = FAIL_ROT) -> np.ndarray:
+    """`(E,)` frames before the first failing frame, divided by T (1 when none fails). Inputs `(E, T, K)`.
+
+    Not the paper's completion ratio (`completion_ratio`): a diagnostic of how far each rollout gets.
+    """
     failed = frame_failed(pos_err, rot_err, valid, pos_thresh, rot_thresh)  # (E, T)
     T = failed.shape[1]
     first = np.where(np.any(failed, axis=1), np.argmax(failed, axis=1), T)
     return first / T
 
 
-def success_rate(completion, threshold: float = SUCCESS_COMPLETION) -> float:
-    """Fraction of episodes whose completion ratio is > `threshold`."""
-    return float(np.mean(np.asarray(completion) > threshold))
+def rollout_success(
+    pos_err, rot_err, valid=None, reached_end: bool = True, pos_thresh: float = FAIL_POS, rot_thresh: float = FAIL_ROT
+) -> np.ndarray:
+    """`(E,)` bool: the rollout reached the end of the reference (`reached_end`) with no failing frame (paper sec. 5).
+
+    Inputs `(E, T, K)`; `reached_end` is False when the rollouts stop before the reference's last frame
+    (a capped evaluation cannot show that a rollout succeeds).
+    """
+    failed = frame_failed(pos_err, rot_err, valid, pos_thresh, rot_thresh)  # (E, T)
+    return ~np.any(failed, axis=1) & bool(reached_end)
+
+
+def completion_ratio(succeeded) -> float:
+    """The paper's completion ratio of a task: the fraction of its rollouts `(E,)` bool that succeed."""
+    s = np.asarray(succeeded, bool)
+    if s.size == 0:
+        raise ValueError("completion_ratio: no rollouts")
+    return float(np.mean(s))
+
+
+def task_success(ratio: float, threshold: float = SUCCESS_COMPLETION) -> bool:
+    """A task succeeds when its completion ratio is > `threshold` (0.7, paper sec. 5)."""
+    return bool(ratio > threshold)
 
 
 def add_per_frame(points_p, pos, quat, ref_pos, ref_quat) -> np.ndarray:
@@ -180,6 +205,7 @@ def summarize(
     ref_joint_pos=None,
     valid=None,
     interaction=None,
+    reference_frames: int | None = None,
 ) -> dict[str, float | None]:
     """Every metric of a batch of episodes (the table of the module docstring).
 
@@ -189,17 +215,24 @@ def summarize(
       root_parts: `(O,)` part index of each object's root, for RPE.
       joint_pos, ref_joint_pos: `(E, T, A)` hinge angles, or None.
       valid: `(E, T)`; interaction: `(T,)` the demo's interaction frames, or None.
+      reference_frames: frames of the whole reference; rollouts shorter than it did not reach its end
+        and cannot succeed (None: the rollouts span the reference).
     """
     pos_err, rot_err = object_errors(pos, quat, ref_pos, ref_quat)
     v = _valid(valid, pos_err.shape[:2])
-    completion = completion_ratio(pos_err, rot_err, v)
+    reached_end = reference_frames is None or pos_err.shape[1] >= reference_frames
+    succeeded = rollout_success(pos_err, rot_err, v, reached_end)
+    ratio = completion_ratio(succeeded)
     auc, _ = add_auc(add_per_frame(surface_points, pos, quat, ref_pos, ref_quat), v)
     roots = np.asarray(root_parts, np.int64)
     out: dict[str, float | None] = {
         "episodes": int(pos_err.shape[0]),
         "frames": int(pos_err.shape[1]),
-        "completion": float(np.mean(completion)),
-        "success": success_rate(completion),
+        "reached_end": bool(reached_end),
+        "rollout_successes": int(np.sum(succeeded)),
+        "completion_ratio": ratio,
+        "task_success": float(task_success(ratio)),
+        "frames_before_failure": float(np.mean(frames_before_failure(pos_err, rot_err, v))),
         "add_auc": auc,
         "sp_sr": sp_success(pos_err, rot_err, v),
         "mp_sr": mp_success(pos_err, rot_err, v),

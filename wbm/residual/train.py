@@ -96,8 +96,8 @@ PLOT_KEYS = (
     "curriculum/progress",
     "policy/std",
     "loss/value",
-    "eval/success",
-    "eval/completion",
+    "eval/task_success",
+    "eval/completion_ratio",
     "eval/add_auc",
     "eval/mp_sr",
 )
@@ -126,16 +126,17 @@ def variant_grid(contact_rewards: Sequence[str], seeds: Sequence[int]) -> tuple[
 
 
 def residual_ppo_config(num_envs: int, num_steps: int = 24, **overrides: Any) -> PPOConfig:
-    """PPO for the residual task: the `wbm.rl` defaults (BeyondMimic/rsl_rl) with initial std 0.5.
+    """PPO for the residual task: the `wbm.rl` defaults (BeyondMimic/rsl_rl) with initial std 0.1.
 
-    Std 0.5 rather than 1: the policy starts near the reference; in MuJoCo C with
-    VOC 1, raw-action noise of std 1 ends most box_lift episodes within ~10 steps
-    (a wrist pushed > 0.15 m off), std 0.3-0.5 lets most run to the end.
+    Std 0.1 as the release's learner starts (facts, FlashSAC "Sharpa recipe"):
+    the policy starts near the reference; in MuJoCo C with VOC 1, raw-action
+    noise of std 1 ends most box_lift episodes within ~10 steps (a wrist pushed
+    > 0.15 m off).
     `num_iterations` is not used by the adaptive learning rate; the run length is
     the trainer's plan. `reset_pool`: one batch of fresh resets per iteration
     instead of one per step (a reset is an MJX forward pass, ~1/6 of a control step).
     """
-    network = overrides.pop("network", NetworkConfig(init_std=0.5))
+    network = overrides.pop("network", NetworkConfig(init_std=0.1))
     overrides.setdefault("reset_pool", True)
     return PPOConfig(num_envs=num_envs, num_steps=num_steps, num_iterations=100_000, network=network, **overrides)
 
@@ -327,8 +328,9 @@ class RunConfig:
     eval_episodes: int = 16
     eval_steps: int | None = None
     """Cap on the evaluation episode length (control steps); None: the whole reference."""
-    eval_object_noise: float = 0.01
-    """m: uniform x/y offset of the objects at the start of each evaluation episode (0: identical episodes)."""
+    eval_object_noise: float = 0.0
+    """m: uniform x/y offset of the objects at the start of each evaluation episode (0, the release's protocol:
+    the objects start at the reference and the deterministic episodes repeat one rollout)."""
     final_eval: bool = True
     resume: bool = True
     keep_checkpoints: int = 2
@@ -509,7 +511,7 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
             summaries.append(summarize_trajectory(env, traj, points))
         console.print(
             f"eval ({label}, {dt:.0f} s): "
-            + "  ".join(f"{rv.name} success {s['success']:.2f} add-auc {s['add_auc']:.3f}" for rv, s in zip(run.variants, summaries))
+            + "  ".join(f"{rv.name} completion ratio {s['completion_ratio']:.2f} add-auc {s['add_auc']:.3f}" for rv, s in zip(run.variants, summaries))
         )
         return summaries
 
@@ -612,6 +614,7 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
         "gpu_minutes_per_run": wall / 60.0 / V,
         "env_steps_per_s_total": (V * steps_per_iter / iter_time) if iter_time else None,
         "eval_episodes": run.eval_episodes if run.final_eval else 0,
+        "eval_object_noise_m": run.eval_object_noise,
         "resumed": resumed,
         **timing,
         "physics": {
@@ -651,16 +654,20 @@ def write_results(out: pathlib.Path, results: dict[str, Any]) -> None:
         f"{results['iterations']} iterations = {results['env_steps_per_run']:,} env steps per run",
         f"- wall {results['wall_minutes']:.1f} min for all runs (compile {results['compile_s']:.0f} s, evaluation "
         f"{results['eval_s']:.0f} s) = {results['gpu_minutes_per_run']:.1f} GPU-minutes per run",
-        f"- evaluation: {results['eval_episodes']} episodes per run in MJX from frame 0, VOC 0, deterministic policy",
+        f"- evaluation: {results['eval_episodes']} episodes per run in MJX from frame 0, VOC 0, deterministic policy, "
+        f"objects shifted by up to {results.get('eval_object_noise_m', 0.0):g} m; completion ratio = fraction of rollouts "
+        "that reach the end with no object error > 15 cm / 40 deg, task success = ratio > 0.7 (paper sec. 5)",
         "",
-        "| run | contact reward | seed | success | completion | ADD-AUC | SP-SR | MP-SR | JPE deg | RPE cm | MPPE cm | final VOC |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| run | contact reward | seed | episodes | task success | completion ratio | frames before failure | ADD-AUC | SP-SR | "
+        "MP-SR | JPE deg | RPE cm | MPPE cm | final VOC |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     fmt = lambda x: "–" if x is None else f"{x:.3f}"  # noqa: E731
     for name, r in results["runs"].items():
         e = r["eval"] or {}
         lines.append(
-            f"| {name} | {r['contact_reward']} | {r['seed']} | {fmt(e.get('success'))} | {fmt(e.get('completion'))} | "
+            f"| {name} | {r['contact_reward']} | {r['seed']} | {e.get('episodes', '–')} | {fmt(e.get('task_success'))} | "
+            f"{fmt(e.get('completion_ratio'))} | {fmt(e.get('frames_before_failure'))} | "
             f"{fmt(e.get('add_auc'))} | {fmt(e.get('sp_sr'))} | {fmt(e.get('mp_sr'))} | {fmt(e.get('jpe_deg'))} | "
             f"{fmt(e.get('rpe_cm'))} | {fmt(e.get('mppe_cm'))} | {r['final_voc_scale']:.3g} |"
         )
