@@ -18,7 +18,8 @@ class EnvOptions:
     num_envs: int = 2048
     """Parallel envs per run (one run = one contact-reward variant and seed)."""
     solver_iterations: int = 8
-    """Newton iterations of the constraint solver (4 or fewer let the palms' squeeze on a box blow up in MuJoCo C)."""
+    """Newton iterations of the constraint solver (release: 100 / 50; 8 / 8 moves the shipped demos' objects within
+    1.1 cm of 100 / 50 at VOC 1, docs/benchmarks.md; 4 or fewer let the palms' squeeze on a box blow up in MuJoCo C)."""
     ls_iterations: int = 8
     """Line-search iterations per solver iteration."""
     hand_table_collision: bool = False

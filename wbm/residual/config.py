@@ -214,9 +214,13 @@ class SharpaResidualConfig:
     substeps: int = 5
     solver: str = "newton"
     iterations: int = 8
-    """Newton iterations. MuJoCo's default 100/50 costs ~10x on MJX. Measured in MuJoCo C on the box_lift
-    reference with the VOC at 1: 2/4 and 4/8 (and 4/16) diverge within 2 s (the palms squeeze the box);
-    6/6, 6/8, 8/4 and 8/8 stay stable and track like 100/50 (object within 1.6 cm); 8/8 also ran 48
+    """Newton iterations (release: 100 with 50 line-search steps; MJX pays for every one, ~10x). Measured in
+    MuJoCo C (`benchmarks/sharpa_solver.py`, docs/benchmarks.md): replaying all 5 shipped demos at 0.5x with
+    zero residual, 8/8 and 100/50 move the objects within 1.1 cm of each other at VOC 1 (mean gap <= 0.11 cm;
+    error to the reference 0.77-1.86 cm under both). At VOC 0 the open-loop replays drop the objects under
+    both budgets (10-32 cm off the reference) and the falling objects part by up to 9 cm, but the two
+    budgets' largest errors to the reference differ by <= 0.75 cm; no replay diverged. Earlier, on box_lift
+    at VOC 1: 2/4 and 4/8 (and 4/16) diverge within 2 s (the palms squeeze the box); 8/8 also ran 48
     random-action episodes on box_lift, lid_open_close and pour without a non-finite state."""
     ls_iterations: int = 8
     hand_self_collision: bool = True
