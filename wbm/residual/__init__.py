@@ -11,6 +11,6 @@ Modules (imported on use; this file imports nothing heavy):
 * `train` — variants x seeds trained side by side in one compiled program; small checkpoints,
   a wall-clock budget, periodic evaluation.
 * `evaluate` — evaluation rollouts in MJX or MuJoCo C, rollout files, summaries.
-* `metrics` — completion, success, ADD-AUC, SP-SR, MP-SR, JPE, RPE, MPPE as pure functions.
+* `metrics` — rollout success, completion ratio, task success (paper sec. 5), ADD-AUC, SP-SR, MP-SR, JPE, RPE, MPPE as pure functions.
 * `commands` — `wbm train residual`, `wbm eval residual`.
 """
