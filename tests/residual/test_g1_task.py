@@ -201,7 +201,7 @@ def test_force_closure_needs_no_human_contacts(g1_env, g1_reference):
     sigma_r = robot_support(pts, nrm, mask, r.basis, r.part_rc, cfg.cone_mu, cfg.cone_edges)  # (2, K, B)
     none_h = np.zeros_like(r.sigma_h[fg])
     no_mask = np.zeros_like(mask)
-    per_hand = contact_reward_terms(cfg, none_h, sigma_r, pts, no_mask, pts, mask, "sum_hands", "per_hand")
+    per_hand = contact_reward_terms(cfg, none_h, sigma_r, pts, no_mask, pts, mask, "per_hand")
     union = contact_reward_terms(cfg, none_h, sigma_r, pts, no_mask, pts, mask)
     fc = np.mean(np.asarray(sigma_r) > cfg.force_closure_eps, -1)  # (2, K): fraction of resisted directions
     assert float(per_hand["force_closure"]) == pytest.approx(float(fc.max(-1).sum()), abs=1e-6)

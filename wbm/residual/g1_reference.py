@@ -110,7 +110,7 @@ def load_g1_reference(
         raise ReferenceError(f"{plan_path}: resampled to {mref.joint_pos.shape[0]} frames, the demo to {T}")
     hand_r = resample_linear(np.asarray(hand, np.float64), demo.fps, control_hz)
     objects = object_reference_fields(
-        d, control_hz, num_directions=num_directions, mu=mu, num_edges=num_edges, basis_seed=basis_seed, basis_rc=False
+        d, control_hz, num_directions=num_directions, mu=mu, num_edges=num_edges, basis_seed=basis_seed
     )
     f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
     return G1Reference(

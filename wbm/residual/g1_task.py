@@ -83,7 +83,7 @@ from wbm.rewards.tracking import (
     anchor_ori_exp,
     anchor_pos_exp,
     joint_pos_exp,
-    object_keypoint_laplacian,
+    object_keypoint_laplace,
     pos_error,
     rot_error,
 )
@@ -463,7 +463,7 @@ class G1ResidualEnv(MjxEnv):
         sigma_r = robot_support(c_.points_p, c_.normals_p, c_.mask, self.basis, self.part_rc, cfg.cone_mu, cfg.cone_edges)
         return contact_reward_terms(
             cfg, self.sigma_h[f], sigma_r, self.human_points[f], self.human_mask[f], c_.points_p, c_.mask,
-            unintended="sum_hands", force_closure="per_hand",
+            force_closure="per_hand",
         )
 
     def evaluate(self, view: SimView, info: EnvInfo, action: Array, curriculum: Any) -> Evaluation:
@@ -487,7 +487,7 @@ class G1ResidualEnv(MjxEnv):
         )
         terminated = deviated & ~evaluating
         unweighted = {
-            "object": jnp.mean(object_keypoint_laplacian(part_pos, part_quat, ref_pos, ref_quat, cfg.keypoint_offset, cfg.keypoint_scale)),
+            "object": jnp.mean(object_keypoint_laplace(part_pos, part_quat, ref_pos, ref_quat, cfg.keypoint_offset, cfg.keypoint_scale)),
             "body": joint_pos_exp(rs["q"], self.ref_body_joints(t.start_frame, info.step), cfg.body_sigma),
             "fingers": joint_pos_exp(rs["q_hand"], self.ref_hand[f], cfg.finger_sigma),
             "anchor_pos": anchor_pos_exp(rs["anchor_pos_w"], self.ref_anchor_pos[f], cfg.anchor_pos_sigma),

@@ -7,12 +7,10 @@ support with the same `wbm.rewards` kernels (`contact_reward_terms`); the
 weights come from the curriculum (`weighted_terms`), so the contact-reward
 variants differ only in numbers.
 
-Two reductions differ between the release's tasks and are options here:
+Unintended contact is the release's in both (`wbm.rewards.contact.contact_terms`:
+mean over parts, summed over hands). One reduction differs between the
+release's tasks and is an option here:
 
-* `unintended`: `"mean"` averages the per-(hand, part) penalty over all
-  pairs (`wbm.rewards.contact.contact_terms`); `"sum_hands"` averages over
-  parts and sums over hands (the release: "count / bodies + mean squared
-  support, summed over hands").
 * `force_closure`: `"union"` scores the two hands' wrenches together on the
   parts the human touches (`contact_terms`); `"per_hand"` scores each hand's
   own grasp, the best part per hand, summed over hands (the release's G1:
@@ -33,14 +31,12 @@ from wbm.rewards.contact import (
     contact_position_reward,
     contact_terms,
     force_closure_reward,
-    unintended_contact,
 )
 from wbm.rewards.wrench import primitive_wrenches, support
 from wbm.sim.contacts import ContactReadout, contacts_to_world
 
 Array = jax.Array
 
-UNINTENDED_MODES = ("mean", "sum_hands")
 FORCE_CLOSURE_MODES = ("union", "per_hand")
 
 
@@ -58,7 +54,6 @@ def contact_reward_terms(
     human_mask,
     robot_points_p,
     robot_mask,
-    unintended: str = "mean",
     force_closure: str = "union",
 ) -> dict[str, Array]:
     """Unweighted contact terms of one env and frame.
@@ -69,23 +64,19 @@ def contact_reward_terms(
       sigma_h, sigma_r: `(H, K, B)` human and robot supports (same basis).
       human_points_p, human_mask: `(H, K, Ch, 3)`, `(H, K, Ch)` the demo's contacts.
       robot_points_p, robot_mask: `(H, K, Cr, 3)`, `(H, K, Cr)` the readout.
-      unintended, force_closure: the reductions of the module docstring.
+      force_closure: the reduction of the module docstring.
 
     Returns:
       `cws`, `missed`, `unintended`, `force_closure` (`wbm.rewards.contact.contact_terms`
-      and the reductions above) and `position`: `contact_position_reward` averaged over the
+      and the reduction above) and `position`: `contact_position_reward` averaged over the
       (hand, part) pairs the human touches (0 when the human touches nothing).
     """
-    if unintended not in UNINTENDED_MODES:
-        raise ValueError(f"contact_reward_terms: unintended={unintended!r}, expected one of {UNINTENDED_MODES}")
     if force_closure not in FORCE_CLOSURE_MODES:
         raise ValueError(f"contact_reward_terms: force_closure={force_closure!r}, expected one of {FORCE_CLOSURE_MODES}")
     ccfg = ContactRewardConfig(
         beta=cfg.cws_beta, var=cfg.cws_var, mode=cfg.cws_mode, active=cfg.active, force_closure_eps=cfg.force_closure_eps
     )
     terms = dict(contact_terms(sigma_h, sigma_r, ccfg))
-    if unintended == "sum_hands":
-        terms["unintended"] = jnp.sum(jnp.mean(unintended_contact(sigma_h, sigma_r, cfg.active), -1), -1)
     if force_closure == "per_hand":
         fc = force_closure_reward(sigma_r, cfg.force_closure_eps)  # (H, K)
         terms["force_closure"] = jnp.sum(jnp.max(fc, -1), -1)

@@ -1,7 +1,8 @@
 """Tracking rewards and penalties as pure kernels.
 
 Every `*_exp` term is a Gaussian-type kernel `exp(-e / sigma^2)` of a squared
-error `e`, in (0, 1], 1 at perfect tracking; `sigma` is the error (m, rad,
+error `e`, in (0, 1], 1 at perfect tracking (`*_laplace`: `exp(-d / scale)` of
+an unsquared distance); `sigma` is the error (m, rad,
 m/s, rad/s) at which the reward falls to 1/e. `*_l2` / `*_l1` terms are
 non-negative penalties (the task gives them negative weights). Leading axes
 broadcast; the last axes are the ones named in each docstring. Positions in
@@ -58,6 +59,31 @@ def object_rot_exp(quat_w, quat_ref_w, sigma: float) -> Array:
 def object_pose_exp(pos_w, quat_w, pos_ref_w, quat_ref_w, sigma_pos: float, sigma_rot: float) -> Array:
     """Product of `object_pos_exp` and `object_rot_exp`: high only when both match."""
     return object_pos_exp(pos_w, pos_ref_w, sigma_pos) * object_rot_exp(quat_w, quat_ref_w, sigma_rot)
+
+
+def body_keypoints(offset: float) -> Array:
+    """`(6, 3)` body-local keypoints at +-offset along x, y and z."""
+    eye = jnp.eye(3, dtype=jnp.float32)
+    return offset * jnp.concatenate([eye, -eye], axis=0)
+
+
+@jax.jit
+def object_keypoint_laplace(pos_w, quat_w, pos_ref_w, quat_ref_w, offset: float = 1.0, scale: float = 0.1) -> Array:
+    """Object task of the CHORD release: `exp(-d / scale)`, d = mean keypoint distance; `(..., 3/4) -> (...)`.
+
+    The 6 keypoints `body_keypoints(offset)` (release: +-1 m) are placed by the
+    simulated and by the reference pose of each part; `d` is the mean of their
+    6 distances (m), so position and rotation errors share one unit (a
+    rotation by a small angle `a` about a part axis moves 4 of the 6 keypoints
+    by `offset * a`). A Laplacian kernel (release scale 0.1 m) keeps a
+    gradient `1 / scale` per metre at any error, where a Gaussian kernel's
+    vanishes beyond a few sigmas.
+    """
+    kp = body_keypoints(offset)  # (6, 3)
+    p, q = jnp.asarray(pos_w)[..., None, :], jnp.asarray(quat_w)[..., None, :]
+    pr, qr = jnp.asarray(pos_ref_w)[..., None, :], jnp.asarray(quat_ref_w)[..., None, :]
+    d = pos_error(p + quat_rotate(q, kp), pr + quat_rotate(qr, kp))  # (..., 6)
+    return jnp.exp(-jnp.mean(d, -1) / scale)
 
 
 @jax.jit
@@ -228,24 +254,3 @@ def joint_limit_l1(joint_pos, lower, upper) -> Array:
     """
     q = jnp.asarray(joint_pos)
     return jnp.sum(jnp.maximum(0.0, jnp.asarray(lower) - q) + jnp.maximum(0.0, q - jnp.asarray(upper)), -1)
-
-
-# --- object keypoints (the release's object term) ---------------------------------
-
-
-@jax.jit
-def object_keypoint_laplacian(pos_w, quat_w, pos_ref_w, quat_ref_w, offset: float = 1.0, scale: float = 0.1) -> Array:
-    """`exp(-d / scale)` per part `(..., K)`, d = mean distance of 6 keypoints at `+-offset` along the part's axes.
-
-    pos `(..., K, 3)`, quat `(..., K, 4)` and their references. The release's
-    object reward (keypoints at +-1 m, Laplacian kernel with scale 0.1, weight
-    20): with a 1 m lever a rotation error of `a` rad moves a keypoint by about
-    `a` m, so position and orientation errors weigh alike.
-    """
-    axes = offset * jnp.concatenate([jnp.eye(3), -jnp.eye(3)], 0)  # (6, 3), part frame
-    p, q = jnp.asarray(pos_w)[..., None, :], jnp.asarray(quat_w)[..., None, :]
-    pr, qr = jnp.asarray(pos_ref_w)[..., None, :], jnp.asarray(quat_ref_w)[..., None, :]
-    kp = p + quat_rotate(jnp.broadcast_to(q, (*q.shape[:-2], 6, 4)), axes)  # (..., K, 6, 3)
-    kp_ref = pr + quat_rotate(jnp.broadcast_to(qr, (*qr.shape[:-2], 6, 4)), axes)
-    d = jnp.mean(jnp.sqrt(jnp.maximum(_sq_norm(kp - kp_ref), 0.0)), -1)  # (..., K)
-    return jnp.exp(-d / scale)
