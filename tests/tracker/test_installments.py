@@ -1,0 +1,53 @@
+"""Tracker installments: counters across resumed runs, the results table, the committed state without envs."""
+
+import pytest
+
+from wbm.tracker import installments as inst
+
+
+def _csv(path, rows):
+    keys = ["iteration", "time/elapsed_s"]
+    path.write_text(",".join(keys) + "\n" + "".join(f"{i},{t}\n" for i, t in rows))
+
+
+def test_progress_sums_the_wall_time_of_each_installment(tmp_path):
+    # Three installments: the clock restarts at each resume (60 + 90 + 30 s).
+    _csv(tmp_path / "p.csv", [(1, 20.0), (2, 60.0), (3, 10.0), (4, 90.0), (5, 30.0)])
+    p = inst.read_progress(tmp_path / "p.csv", steps_per_iteration=4096 * 24)
+    assert (p.iterations, p.env_steps, p.installments) == (5, 5 * 4096 * 24, 3)
+    assert p.train_minutes == pytest.approx((60 + 90 + 30) / 60)
+
+
+def test_rows_go_under_the_markers_and_are_counted(tmp_path):
+    md = tmp_path / "results.md"
+    md.write_text("# Results\n\nSome text.\n")
+    progress = inst.Progress(iterations=10, env_steps=983_040, train_minutes=7.25, installments=1)
+    summary = {"clips": 35, "success_rate": 0.5, "mpjpe_local_mm": 51.23, "mpjpe_global_mm": 120.0}
+    assert inst.installments_so_far(md) == 0
+    assert inst.append_installment_row(md, inst.installment_row(1, "2026-12-21", "H100", progress, summary)) == 1
+    assert inst.append_installment_row(md, inst.installment_row(2, "2026-12-22", "H200", progress, None)) == 2
+    text = md.read_text()
+    assert text.startswith("# Results\n\nSome text.\n") and inst.installments_so_far(md) == 2
+    rows = [line for line in text.splitlines() if line.startswith("| 1 ") or line.startswith("| 2 ")]
+    assert rows[0] == "| 1 | 2026-12-21 | H100 | 983,040 | 7.2 | 35 | 0.500 | 51.2 | 120.0 |"
+    assert rows[1].endswith("| – | – | – | – |")
+    assert text.index(inst.INSTALLMENTS_BEGIN) < text.index(rows[0]) < text.index(inst.INSTALLMENTS_END)
+
+
+def test_the_committed_state_refuses_a_checkpoint_with_the_env_batch(tmp_path):
+    import numpy as np
+    from safetensors.numpy import save_file
+
+    run = tmp_path / "run"
+    ckpt = run / "checkpoints" / "iter_00000007"
+    ckpt.mkdir(parents=True)
+    for name in inst.RUN_FILES:
+        (run / name).write_text("x\n")
+    (ckpt / "config.json").write_text("{}")
+    save_file({"params/w": np.zeros(2, np.float32)}, str(ckpt / "train_state.safetensors"))
+    state = inst.save_training_state(run, tmp_path / "state")
+    assert sorted(p.name for p in (state / "checkpoints" / "iter_00000007").iterdir()) == ["config.json", "train_state.safetensors"]
+    save_file({"envs/qpos": np.zeros(2, np.float32)}, str(ckpt / "train_state.safetensors"))
+    with pytest.raises(inst.InstallmentError, match="env batch"):
+        inst.save_training_state(run, tmp_path / "state")
+    assert (tmp_path / "state" / "checkpoints" / "iter_00000007").is_dir()  # the earlier state is untouched
