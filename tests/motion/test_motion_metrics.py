@@ -100,3 +100,57 @@ def test_polygon_helpers_hand_computed():
     assert signed_distance_to_polygon(np.array([0.5, 0.5]), square) == pytest.approx(0.5)
     assert signed_distance_to_polygon(np.array([0.5, 0.9]), square) == pytest.approx(0.1)
     assert signed_distance_to_polygon(np.array([1.3, 0.5]), square) == pytest.approx(-0.3)
+
+
+def test_standing_with_soles_1_to_3_cm_up_is_supported():
+    """Real retargeted clips stand with their soles 1-3 cm above z = 0: the COM is inside its support."""
+    s = standing_motion(9)
+    root = s.root_pos.copy()
+    root[:, 2] += np.linspace(0.01, 0.03, 9)
+    m = motion_metrics(dataclasses.replace(s, root_pos=root))
+    assert m["com_outside_frac"] == 0.0 and m["com_margin_min_m"] > 0.02
+
+
+def test_a_sole_2_cm_below_the_floor_is_2_cm_of_penetration():
+    s = standing_motion(5)
+    root = s.root_pos.copy()
+    root[3, 2] -= 0.02
+    m = motion_metrics(dataclasses.replace(s, root_pos=root))
+    assert m["ground_penetration_max_m"] == pytest.approx(0.02, abs=1e-5)
+    assert m["ground_penetration_frac"] == pytest.approx(0.2)
+
+
+def test_a_joint_at_twice_its_velocity_limit_for_k_steps_is_k_violations():
+    from wbm.motion.metrics import body_joint_velocity_limits
+
+    fps, k = 30.0, 4
+    s = standing_motion(20, fps)
+    j = c.BODY_JOINTS.index("left_elbow_joint")
+    v = 2.0 * body_joint_velocity_limits()[j]
+    q = s.joint_pos.copy()
+    q[6 : 6 + k + 1, j] += v / fps * np.arange(k + 1)  # k steps at 2x the limit from frame 6 ...
+    q[6 + k + 1 :, j] = q[6 + k, j]  # ... then it holds
+    m = motion_metrics(dataclasses.replace(s, joint_pos=q))
+    assert m["joint_vel_violations"] == k
+    assert m["joint_vel_violation_frac"] == pytest.approx(k / 19)
+
+
+def test_motion_errors_hand_computed():
+    from wbm.motion.metrics import motion_errors
+
+    s = standing_motion(6)
+    root = s.root_pos.copy()
+    root[:, 0] += 0.05  # the whole body 5 cm forward: global error 5 cm, root-relative 0
+    q = s.joint_pos.copy()
+    w = c.BODY_JOINTS.index("waist_yaw_joint")
+    k = c.BODY_JOINTS.index("left_knee_joint")
+    q[:, w] += 0.3
+    q[:3, k] += 0.12
+    moved = dataclasses.replace(s, root_pos=root)
+    e = motion_errors(moved, s)
+    assert e["mpjpe_global_m"] == pytest.approx(0.05, abs=1e-9) and e["mpjpe_root_rel_m"] == pytest.approx(0.0, abs=1e-9)
+    e = motion_errors(dataclasses.replace(s, joint_pos=q), s)
+    assert e["joint_err_waist_rad"] == pytest.approx(0.1)  # 0.3 on one of 3 waist joints
+    assert e["joint_err_legs_rad"] == pytest.approx(0.12 / 2 / 12)  # half the frames, one of 12 leg joints
+    assert e["joint_err_arms_rad"] == 0.0
+    assert e["mpjpe_root_rel_m"] > 0.01  # the waist turn moves the upper body

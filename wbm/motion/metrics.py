@@ -8,16 +8,28 @@ carries its unit. Definitions:
 * `foot_slide_*_cm_per_frame`: horizontal displacement of a foot frame origin
   between consecutive frames in which that foot is in contact on both frames.
 * `com_outside_frac`: fraction of frames whose COM ground projection lies
-  outside the convex hull of the touching sole points (a frame with fewer than
-  three touching points has no polygon and counts as outside).
+  outside the convex hull of the supporting sole points: those below
+  `support_height` (4 cm; real retargeted soles rest 1-3 cm up and sink up to
+  3.5 cm, `shared/facts/measurements.md`). A frame with fewer than three
+  supporting points has no polygon and counts as outside.
 * `joint_limit_violation_*`: body joints beyond the model's ranges by more than
   `limit_tol` rad.
 * velocities by central differences, jerk by third differences (`np.diff`,
   exact for cubic trajectories), both on the body joints.
+* `joint_vel_violations`: frame steps (`np.diff` of consecutive frames) in which
+  some body joint moves faster than its URDF velocity limit
+  (`constants.JOINT_GAINS[j].velocity_limit`); `joint_vel_violation_frac` the
+  fraction of the T-1 steps.
 * `ground_penetration_max_m`: depth of the lowest sole point or hand site below
   z = 0 (0 when nothing is below the floor).
 * wrist errors (with targets): distance and geodesic angle between the target
   frames (`*_wrist_yaw_link` by default) and their targets.
+
+`motion_errors(motion, reference)` compares two motions frame by frame:
+MPJPE over the pelvis and the 29 links the body joints move (`global`: in the
+shared frame; `root_rel`: after subtracting each motion's own pelvis position)
+and the mean absolute joint-angle error per group (`constants.JOINT_GROUPS`
+legs, waist, arms).
 """
 
 from __future__ import annotations
@@ -48,12 +60,19 @@ def body_joint_velocity_limits() -> np.ndarray:
     return np.array([c.JOINT_GAINS[j].velocity_limit for j in c.BODY_JOINTS])
 
 
-def com_margins(com_xy: np.ndarray, sole_points_w: np.ndarray, contact_height: float) -> np.ndarray:
+# m: a sole point below this height supports the body. Real retargeted clips rest their soles 1-3 cm above
+# z = 0 when standing (issue 19) and sink up to 3.5 cm (`shared/facts/measurements.md`); a 1 cm test made a
+# real standing frame "outside" its support.
+SUPPORT_HEIGHT = 0.04
+
+
+def com_margins(com_xy: np.ndarray, sole_points_w: np.ndarray, support_height: float = SUPPORT_HEIGHT) -> np.ndarray:
     """Signed COM distance to the support polygon per frame `(T,)`, m (positive inside,
-    -inf without a polygon). com_xy (T, 2), sole_points_w (T, 2, 4, 3)."""
+    -inf without a polygon). com_xy (T, 2), sole_points_w (T, 2, 4, 3); the polygon is
+    the convex hull of the sole points below `support_height`."""
     margins = np.empty(len(com_xy))
     for t, (p, soles) in enumerate(zip(com_xy, sole_points_w)):
-        poly = support_polygon_w(soles, soles[..., 2] < contact_height)
+        poly = support_polygon_w(soles, soles[..., 2] < support_height)
         margins[t] = -np.inf if poly is None else float(signed_distance_to_polygon(p, poly))
     return margins
 
@@ -66,13 +85,15 @@ def motion_metrics(
     contact_height: float = 0.01,
     limit_tol: float = 1e-3,
     model=None,
+    support_height: float = SUPPORT_HEIGHT,
 ) -> dict[str, float]:
     """Named quality metrics of `motion` (see the module docstring).
 
     Args:
         motion: the motion (T frames).
         target_pos, target_quat: optional (T, 2, 3), (T, 2, 4) targets of `target_frames`.
-        contact_height: m, sole points below this height touch the ground.
+        contact_height: m, sole points below this height touch the ground (foot slide, contact fraction).
+        support_height: m, sole points below this height make the COM support polygon.
         limit_tol: rad of slack before a joint counts as past its limit.
     """
     model = g1_mj_model() if model is None else model
@@ -94,7 +115,7 @@ def motion_metrics(
     out["foot_slide_max_cm_per_frame"] = float(slide.max()) if slide.size else 0.0
 
     # Balance.
-    margins = com_margins(fk["com"][:, :2], soles, contact_height)
+    margins = com_margins(fk["com"][:, :2], soles, support_height)
     out["com_outside_frac"] = float((margins < 0.0).mean())
     out["com_margin_min_m"] = float(margins.min())
 
@@ -114,6 +135,9 @@ def motion_metrics(
         out["joint_vel_mean_abs_rad_s"] = float(np.abs(vel).mean())
         out["joint_vel_max_abs_rad_s"] = float(np.abs(vel).max())
         out["joint_vel_over_limit_frac"] = float((np.abs(vel) > body_joint_velocity_limits()).any(axis=1).mean())
+        step_over = (np.abs(np.diff(q, axis=0)) / dt > body_joint_velocity_limits()).any(axis=1)  # (T-1,)
+        out["joint_vel_violations"] = float(step_over.sum())
+        out["joint_vel_violation_frac"] = float(step_over.mean())
         root_vel = np.gradient(np.asarray(motion.root_pos, dtype=np.float64), dt, axis=0)
         out["root_lin_vel_max_m_s"] = float(np.linalg.norm(root_vel, axis=-1).max())
     if motion.num_frames >= 4:
@@ -138,6 +162,38 @@ def motion_metrics(
         rot_err = np.asarray(quat_angle_between(fk["quat"][:, 2:], target_quat))
         out["wrist_rot_err_mean_rad"] = float(rot_err.mean())
         out["wrist_rot_err_max_rad"] = float(rot_err.max())
+    return out
+
+
+def _body_link_ids(model) -> np.ndarray:
+    """Body ids `(30,)`: the pelvis, then the child body of each of the 29 body joints."""
+    ids = [model.body(c.ROOT_BODY).id] + [int(model.jnt_bodyid[model.joint(j).id]) for j in c.BODY_JOINTS]
+    return np.array(ids, dtype=np.int64)
+
+
+ERROR_GROUPS = ("legs", "waist", "arms")
+
+
+def motion_errors(motion: Motion, reference: Motion, model=None) -> dict[str, float]:
+    """Errors of `motion` against `reference` (same frame count, same frame of reference); see the module docstring.
+
+    Returns mpjpe_global_m, mpjpe_root_rel_m (means over frames and the 30 links) and
+    joint_err_<group>_rad for `ERROR_GROUPS` (mean absolute angle error).
+    """
+    if motion.num_frames != reference.num_frames:
+        raise ValueError(f"motion_errors: motion has {motion.num_frames} frames, reference {reference.num_frames}")
+    model = g1_mj_model() if model is None else model
+    ids = _body_link_ids(model)
+    pos = _forward(model, motion_qpos(motion, model), None, ids)["pos"]  # (T, 30, 3), pelvis first
+    ref = _forward(model, motion_qpos(reference, model), None, ids)["pos"]
+    out = {
+        "mpjpe_global_m": float(np.linalg.norm(pos - ref, axis=-1).mean()),
+        "mpjpe_root_rel_m": float(np.linalg.norm((pos - pos[:, :1]) - (ref - ref[:, :1]), axis=-1).mean()),
+    }
+    dq = np.abs(np.asarray(motion.joint_pos, dtype=np.float64) - np.asarray(reference.joint_pos, dtype=np.float64))
+    for group in ERROR_GROUPS:
+        cols = [c.BODY_JOINTS.index(j) for j in c.JOINT_GROUPS[group]]
+        out[f"joint_err_{group}_rad"] = float(dq[:, cols].mean())
     return out
 
 
