@@ -98,10 +98,14 @@ class TrainInpaint:
 
 @dataclasses.dataclass(frozen=True)
 class EvalPlan:
-    """Compare planners (inpaint vs ik) on the held-out clips of a motion library; writes a markdown table."""
+    """Compare planners (inpaint vs ik) on motion clips: the shipped library's held-out clips, or your own
+    (`--motions`); writes markdown tables (accuracy, motion quality, planning speed)."""
 
-    motions: pathlib.Path = pathlib.Path("data/motions")
-    """Motion library; its held-out split (the one training never sees) gives the targets."""
+    motions: tuple[pathlib.Path, ...] = ()
+    """Motion files and folders (motion.npz, LAFAN1 / BONES-SEED G1 CSVs): every clip is evaluated. Default: the
+    held-out clips of data/motions (the split training never sees)."""
+    held_out: bool = False
+    """With --motions: evaluate only their held-out split (`held_out_fraction`)."""
     planners: tuple[Literal["inpaint", "ik"], ...] = ("inpaint", "ik")
     """Planners to compare."""
     checkpoint: pathlib.Path = pathlib.Path("data/checkpoints/inpaint")
@@ -109,9 +113,11 @@ class EvalPlan:
     device: Literal["cpu", "cuda"] = "cpu"
     """Torch device of the inpainting planner."""
     out: pathlib.Path = pathlib.Path("runs/eval_plan/results.md")
-    """Markdown table (a .json with the raw numbers is written beside it)."""
+    """Markdown tables (a .json with the raw numbers, per window too, is written beside it)."""
     max_clips: int | None = None
-    """Evaluate only the first N held-out clips."""
+    """Evaluate only the first N clips."""
+    window_s: float = 10.0
+    """Seconds per evaluation window; each window is planned in its own robot frame (the shipped clips fit one)."""
     keyframe_every: int = 10
     """Also evaluate inpainting with only every k-th frame known (0 or 1: skip)."""
     held_out_fraction: float = 0.1
@@ -122,7 +128,7 @@ class EvalPlan:
     def run(self) -> None:
         import torch
 
-        from wbm.inpaint.evaluate import describe, evaluate_planners, write_results
+        from wbm.inpaint.evaluate import DEFAULT_MOTIONS, EVAL_FPS, describe, evaluate_planners, write_results
         from wbm.terminal import console as make_console, progress as make_progress
 
         torch.set_num_threads(self.threads)
@@ -135,11 +141,17 @@ class EvalPlan:
                     tasks[name] = progress.add_task(name, total=n)
                 progress.update(tasks[name], completed=k)
 
-            results, names = evaluate_planners(
-                self.motions, self.planners, self.checkpoint, self.device, self.held_out_fraction, self.max_clips,
-                self.keyframe_every, on_progress,
+            results, windows = evaluate_planners(
+                list(self.motions) or None, self.planners, self.checkpoint, self.device, self.held_out_fraction,
+                self.max_clips, self.keyframe_every, on_progress, held_out=self.held_out,
+                window_frames=max(1, round(self.window_s * EVAL_FPS)),
             )
-        header = describe(results, names, str(self.checkpoint), str(self.motions))
-        table = write_results(self.out, results, names, self.device, header)
+        if self.motions:
+            given = ", ".join(f"`{m}`" for m in self.motions)
+            source = f"{'Held-out clips' if self.held_out else 'Clips'} of {given}"
+        else:
+            source = f"Held-out clips of `{DEFAULT_MOTIONS}`"
+        header = describe(results, windows, str(self.checkpoint), source)
+        table = write_results(self.out, results, windows, self.device, header)
         console.print(table, markup=False, highlight=False)  # markdown: whole lines, even piped
         console.print(f"[green]wrote {self.out} and {self.out.with_suffix('.json')}[/green]")

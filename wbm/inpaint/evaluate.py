@@ -1,12 +1,21 @@
-"""`wbm eval plan`: planners side by side on the held-out clips of a motion library.
+"""`wbm eval plan`: planners side by side on motion clips (the shipped library's held-out split, or yours).
 
-Each held-out clip (`wbm.motion.loaders.is_held_out`, the split training never
-sees) gives the targets: its `*_wrist_yaw_link` poses (MuJoCo FK), all known,
-in the robot frame the library is stored in. Every planner plans the clip from
-those targets alone, and `wbm.motion.metrics.motion_metrics` scores the result.
-Rows:
+Clips. Without `motions`, the held-out clips of `data/motions`
+(`wbm.motion.loaders.is_held_out`, the split training never sees). With
+`motions` (files and folders of motion.npz / LAFAN1 G1 CSV / BONES-SEED G1 CSV,
+read by `wbm.motion.loaders.load_motion_set`, resampled to 30 fps) every clip,
+unless `held_out` asks for the held-out split.
 
-* `reference`: the clip itself (the motion quality of the data);
+Windows. Each clip is cut into consecutive windows of `window_frames` frames (a
+shorter last window is kept when it has at least `MIN_WINDOW_FRAMES`). A window
+is moved into the robot frame a planner works in (`wbm.motion.plan`: the pelvis
+above the origin, facing +x, floor at z = 0): the frame is the window's own
+pelvis at its first frame, projected to the floor, heading (yaw) only
+(`robot_frame_from_motion`). The targets are the moved window's
+`*_wrist_yaw_link` poses (MuJoCo FK), all known. Every planner plans the window
+from those targets alone. Rows:
+
+* `reference`: the window itself (the motion quality of the data);
 * `ik`: the placo whole-body IK (`wbm.motion.ik`, the library's generator: on its
   own clips it is the accuracy ceiling);
 * `inpaint`: the inpainting planner with its post-processing (arm refinement on);
@@ -14,8 +23,12 @@ Rows:
 * `inpaint (keyframes)`: only every `keyframe_every`-th frame known (errors on all
   frames against the full trajectory: in-betweening).
 
-Aggregates are frame-weighted means over clips (maxima are over all frames);
-planning speed is total frames / total planning wall time at batch 1 on the given device.
+Scores: `wbm.motion.metrics.motion_metrics` (wrist error, foot slide, ground
+penetration, COM outside support, joint-limit and joint-velocity-limit
+violations, jerk) and `motion_errors` against the moved window (MPJPE global
+and root-relative, joint error by group). Aggregates are frame-weighted means
+over windows (max columns: over all frames; violation counts: summed); planning
+speed is total frames / total planning wall time at batch 1 on the given device.
 """
 
 from __future__ import annotations
@@ -29,20 +42,56 @@ from typing import Callable, Sequence
 import numpy as np
 
 from robots.g1_dex3 import constants as c
+from wbm.motion.format import Motion
 
-METRIC_COLUMNS: tuple[tuple[str, str, str], ...] = (
-    # (metric key, column title, how to aggregate over clips)
-    ("wrist_pos_err_mean_m", "wrist err mean (cm)", "mean"),
-    ("wrist_pos_err_max_m", "wrist err max (cm)", "max"),
-    ("wrist_rot_err_mean_rad", "wrist rot err (deg)", "mean"),
-    ("foot_slide_mean_cm_per_frame", "foot slide (cm/frame)", "mean"),
-    ("com_outside_frac", "COM outside support", "mean"),
-    ("joint_limit_violation_frac", "joint-limit violations", "mean"),
-    ("ground_penetration_max_m", "ground penetration max (cm)", "max"),
-    ("joint_jerk_mean_abs_rad_s3", "jerk (rad/s^3)", "mean"),
+EVAL_FPS = 30.0  # the inpainting model's rate; clips are resampled to it
+MIN_WINDOW_FRAMES = 8
+DEFAULT_MOTIONS = pathlib.Path("data/motions")
+
+# (metric key, column title, how to aggregate over windows, scale to the column's unit)
+ACCURACY_COLUMNS: tuple[tuple[str, str, str, float], ...] = (
+    ("wrist_pos_err_mean_m", "wrist err mean (cm)", "mean", 100.0),
+    ("wrist_pos_err_max_m", "wrist err max (cm)", "max", 100.0),
+    ("wrist_rot_err_mean_rad", "wrist rot err (deg)", "mean", 180.0 / np.pi),
+    ("mpjpe_root_rel_m", "MPJPE root-rel (cm)", "mean", 100.0),
+    ("mpjpe_global_m", "MPJPE global (cm)", "mean", 100.0),
+    ("joint_err_legs_rad", "legs err (deg)", "mean", 180.0 / np.pi),
+    ("joint_err_waist_rad", "waist err (deg)", "mean", 180.0 / np.pi),
+    ("joint_err_arms_rad", "arms err (deg)", "mean", 180.0 / np.pi),
 )
-_SCALE = {"wrist_pos_err_mean_m": 100.0, "wrist_pos_err_max_m": 100.0, "wrist_rot_err_mean_rad": 180.0 / np.pi,
-          "ground_penetration_max_m": 100.0}
+QUALITY_COLUMNS: tuple[tuple[str, str, str, float], ...] = (
+    ("foot_slide_mean_cm_per_frame", "foot slide (cm/frame)", "mean", 1.0),
+    ("ground_penetration_max_m", "ground penetration max (cm)", "max", 100.0),
+    ("com_outside_frac", "COM outside support", "mean", 1.0),
+    ("joint_limit_violation_frac", "joint-limit violations", "mean", 1.0),
+    ("joint_vel_violations", "joint-velocity-limit violations (frame steps)", "sum", 1.0),
+    ("joint_jerk_mean_abs_rad_s3", "jerk (rad/s^3)", "mean", 1.0),
+)
+METRIC_COLUMNS = ACCURACY_COLUMNS + QUALITY_COLUMNS
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalWindow:
+    """One evaluation window: frames [start, stop) of clip `name`, in its robot frame.
+
+    Attributes:
+        reference: the window moved into the robot frame (T frames, 30 fps).
+        target_pos, target_quat: (T, 2, 3), (T, 2, 4) its `*_wrist_yaw_link` poses, robot frame.
+        world_from_robot_pos, world_from_robot_quat: (3,), (4,) the robot frame in the clip's world.
+    """
+
+    name: str
+    start: int
+    stop: int
+    reference: Motion
+    target_pos: np.ndarray
+    target_quat: np.ndarray
+    world_from_robot_pos: np.ndarray
+    world_from_robot_quat: np.ndarray
+
+    @property
+    def num_frames(self) -> int:
+        return self.stop - self.start
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,22 +100,29 @@ class PlannerResult:
     metrics: dict[str, float]  # aggregated, raw units (see METRIC_COLUMNS)
     frames: int
     seconds: float
+    per_window: tuple[dict[str, float], ...] = ()  # raw metrics of each window, in window order
 
     @property
     def frames_per_second(self) -> float:
         return self.frames / self.seconds if self.seconds > 0 else float("inf")
 
 
-def _aggregate(per_clip: list[dict[str, float]]) -> dict[str, float]:
-    weights = np.array([m["num_frames"] for m in per_clip])
+def _aggregate(per_window: list[dict[str, float]]) -> dict[str, float]:
+    weights = np.array([m["num_frames"] for m in per_window])
     out = {}
-    for key, _, how in METRIC_COLUMNS:
-        vals = np.array([m.get(key, np.nan) for m in per_clip])
-        out[key] = float(np.nanmax(vals)) if how == "max" else float(np.nansum(vals * weights) / weights.sum())
+    for key, _, how, _ in METRIC_COLUMNS:
+        vals = np.array([m.get(key, np.nan) for m in per_window])
+        if how == "max":
+            out[key] = float(np.nanmax(vals))
+        elif how == "sum":
+            out[key] = float(np.nansum(vals))
+        else:
+            out[key] = float(np.nansum(vals * weights) / weights.sum())
     return out
 
 
 def held_out_clips(motions_dir: str | os.PathLike, fps: float, held_out_fraction: float, max_clips: int | None):
+    """Names and clips of the held-out split of a library folder (the default evaluation)."""
     from wbm.motion.loaders import load_motion_library
 
     lib = load_motion_library(motions_dir, fps=fps, held_out_fraction=held_out_fraction).test()
@@ -78,43 +134,93 @@ def held_out_clips(motions_dir: str | os.PathLike, fps: float, held_out_fraction
     return names, clips
 
 
-def evaluate_planners(
-    motions_dir: str | os.PathLike,
+def evaluation_clips(
+    motions: str | os.PathLike | Sequence[str | os.PathLike] | None = None,
+    held_out: bool = False,
+    held_out_fraction: float = 0.1,
+    max_clips: int | None = None,
+) -> tuple[list[str], list[Motion]]:
+    """The clips `wbm eval plan` scores, at 30 fps: without `motions`, the held-out clips of
+    `data/motions`; with `motions` (files / folders), all of them, or their held-out split
+    when `held_out`."""
+    from wbm.motion.loaders import load_motion_set
+
+    if motions is None or (not isinstance(motions, (str, os.PathLike)) and len(motions) == 0):
+        return held_out_clips(DEFAULT_MOTIONS, EVAL_FPS, held_out_fraction, max_clips)
+    lib = load_motion_set(motions, fps=EVAL_FPS, held_out_fraction=held_out_fraction)
+    if held_out:
+        lib = lib.test()
+        if len(lib) == 0:
+            raise ValueError(f"{motions}: no held-out clips at held_out_fraction={held_out_fraction} (leave out --held-out "
+                             f"to evaluate every clip)")
+    names, clips = list(lib.names), list(lib.clips)
+    if max_clips is not None:
+        names, clips = names[:max_clips], clips[:max_clips]
+    return names, clips
+
+
+def evaluation_windows(names: Sequence[str], clips: Sequence[Motion], window_frames: int = 300) -> list[EvalWindow]:
+    """Cut each clip into windows of `window_frames` frames, each moved into its own robot frame (module docstring)."""
+    from wbm.motion.format import slice_motion
+    from wbm.motion.kinematics import body_poses
+    from wbm.motion.plan import motion_to_robot_frame, robot_frame_from_motion
+
+    if window_frames < MIN_WINDOW_FRAMES:
+        raise ValueError(f"window_frames {window_frames}: expected at least {MIN_WINDOW_FRAMES}")
+    windows = []
+    for name, clip in zip(names, clips):
+        if clip.num_frames < MIN_WINDOW_FRAMES:
+            raise ValueError(f"clip {name}: {clip.num_frames} frames at {clip.fps:g} fps, expected at least {MIN_WINDOW_FRAMES}")
+        for start in range(0, clip.num_frames, window_frames):
+            stop = min(start + window_frames, clip.num_frames)
+            if stop - start < MIN_WINDOW_FRAMES:
+                continue
+            piece = slice_motion(clip, start, stop)
+            robot_pos, robot_quat = robot_frame_from_motion(piece)
+            ref = motion_to_robot_frame(piece, robot_pos, robot_quat)
+            tp, tq = body_poses(ref, c.WRIST_BODIES)  # (T, 2, 3), (T, 2, 4)
+            windows.append(EvalWindow(name, start, stop, ref, tp, tq, robot_pos, robot_quat))
+    return windows
+
+
+def evaluate_windows(
+    windows: Sequence[EvalWindow],
     planners: Sequence[str] = ("inpaint", "ik"),
     checkpoint: str | os.PathLike | None = None,
     device: str = "cpu",
-    held_out_fraction: float = 0.1,
-    max_clips: int | None = None,
     keyframe_every: int = 10,
     progress: Callable[[str, int, int], None] | None = None,
-) -> tuple[list[PlannerResult], list[str]]:
-    """Plan every held-out clip with each planner; returns the results and the clip names."""
-    from wbm.motion.kinematics import body_poses
-    from wbm.motion.metrics import motion_metrics
+) -> list[PlannerResult]:
+    """Plan every window with each planner and score it (module docstring)."""
+    from wbm.motion.metrics import motion_errors, motion_metrics
 
     unknown = [p for p in planners if p not in ("inpaint", "ik")]
     if unknown:
         raise ValueError(f"evaluate_planners: unknown planners {unknown}; expected 'inpaint' and/or 'ik'")
+    if not windows:
+        raise ValueError("evaluate_planners: no windows to evaluate")
     progress = progress or (lambda *a: None)
-    names, clips = held_out_clips(motions_dir, 30.0, held_out_fraction, max_clips)
-    targets = [body_poses(m, c.WRIST_BODIES) for m in clips]  # (T, 2, 3), (T, 2, 4)
     results: list[PlannerResult] = []
 
-    def score(name: str, motions, seconds: float) -> None:
-        per_clip = [motion_metrics(m, tp, tq) for m, (tp, tq) in zip(motions, targets)]
-        results.append(PlannerResult(name, _aggregate(per_clip), sum(m.num_frames for m in motions), seconds))
+    def score(name: str, motions: Sequence[Motion], seconds: float) -> None:
+        per_window = [
+            {**motion_metrics(m, w.target_pos, w.target_quat), **motion_errors(m, w.reference)}
+            for m, w in zip(motions, windows)
+        ]
+        results.append(PlannerResult(name, _aggregate(per_window), sum(m.num_frames for m in motions), seconds,
+                                     tuple(per_window)))
 
-    score("reference", clips, 0.0)
+    score("reference", [w.reference for w in windows], 0.0)
     if "ik" in planners:
         from wbm.motion.ik import WholeBodyIK, ik_config
 
         solver = WholeBodyIK(ik_config(on_unreachable="report"))
         out, secs = [], 0.0
-        for k, (clip, (tp, tq)) in enumerate(zip(clips, targets)):
+        for k, w in enumerate(windows):
             t0 = time.perf_counter()
-            out.append(solver.plan(tp, tq, clip.fps, hand_joint_pos=clip.hand_joint_pos).motion)
+            out.append(solver.plan(w.target_pos, w.target_quat, w.reference.fps, hand_joint_pos=w.reference.hand_joint_pos).motion)
             secs += time.perf_counter() - t0
-            progress("ik", k + 1, len(clips))
+            progress("ik", k + 1, len(windows))
         score("ik", out, secs)
     if "inpaint" in planners:
         from wbm.inpaint.model import DEFAULT_CHECKPOINT
@@ -127,40 +233,67 @@ def evaluate_planners(
         base = InpaintPlanner.load(ckpt, device=device)
         for name, cfg, every in variants:
             planner = InpaintPlanner(base.model, cfg, device, checkpoint=str(ckpt))
-            planner.plan_batch(targets[0][0][None, :8], targets[0][1][None, :8])  # warm-up (allocations)
+            planner.plan_batch(windows[0].target_pos[None, :8], windows[0].target_quat[None, :8])  # warm-up (allocations)
             out, secs = [], 0.0
-            for k, (clip, (tp, tq)) in enumerate(zip(clips, targets)):
-                known = np.ones((clip.num_frames, 2), dtype=bool)
+            for k, w in enumerate(windows):
+                known = np.ones((w.num_frames, 2), dtype=bool)
                 if every:
                     known[:] = False
                     known[::every] = True
                     known[-1] = True
+                hand = w.reference.hand_joint_pos
                 t0 = time.perf_counter()
-                out.append(planner.plan_batch(tp[None], tq[None], known[None], clip.hand_joint_pos[None]
-                                              if clip.hand_joint_pos is not None else None)[0])
+                out.append(planner.plan_batch(w.target_pos[None], w.target_quat[None], known[None],
+                                              None if hand is None else hand[None])[0])
                 secs += time.perf_counter() - t0
-                progress(name, k + 1, len(clips))
+                progress(name, k + 1, len(windows))
             score(name, out, secs)
-    return results, names
+    return results
+
+
+def evaluate_planners(
+    motions: str | os.PathLike | Sequence[str | os.PathLike] | None = None,
+    planners: Sequence[str] = ("inpaint", "ik"),
+    checkpoint: str | os.PathLike | None = None,
+    device: str = "cpu",
+    held_out_fraction: float = 0.1,
+    max_clips: int | None = None,
+    keyframe_every: int = 10,
+    progress: Callable[[str, int, int], None] | None = None,
+    held_out: bool = False,
+    window_frames: int = 300,
+) -> tuple[list[PlannerResult], list[EvalWindow]]:
+    """`evaluation_clips` -> `evaluation_windows` -> `evaluate_windows`; returns the results and the windows."""
+    names, clips = evaluation_clips(motions, held_out, held_out_fraction, max_clips)
+    windows = evaluation_windows(names, clips, window_frames)
+    return evaluate_windows(windows, planners, checkpoint, device, keyframe_every, progress), windows
+
+
+def _cell(v: float) -> str:
+    return f"{v:.3g}" if abs(v) < 1000 else f"{v:,.0f}"
 
 
 def results_table(results: Sequence[PlannerResult], device: str) -> str:
-    """Markdown table of `results` (one row per planner)."""
-    cols = ["planner"] + [title for _, title, _ in METRIC_COLUMNS] + [f"planning speed (frames/s, {device}, batch 1)"]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    for r in results:
-        cells = [r.name]
-        for key, _, _ in METRIC_COLUMNS:
-            v = r.metrics[key] * _SCALE.get(key, 1.0)
-            cells.append(f"{v:.3g}" if abs(v) < 1000 else f"{v:,.0f}")
-        cells.append("—" if r.seconds == 0 else f"{r.frames_per_second:,.0f}")
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    """Two markdown tables of `results` (one row per planner): accuracy against the clips, then motion quality
+    with the planning speed."""
+    out = []
+    for columns, speed in ((ACCURACY_COLUMNS, False), (QUALITY_COLUMNS, True)):
+        cols = ["planner"] + [title for _, title, _, _ in columns]
+        if speed:
+            cols.append(f"planning speed (frames/s, {device}, batch 1)")
+        lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+        for r in results:
+            cells = [r.name] + [_cell(r.metrics[key] * scale) for key, _, _, scale in columns]
+            if speed:
+                cells.append("—" if r.seconds == 0 else f"{r.frames_per_second:,.0f}")
+            lines.append("| " + " | ".join(cells) + " |")
+        out.append("\n".join(lines))
+    return "\n\n".join(out)
 
 
-def write_results(path: str | os.PathLike, results: Sequence[PlannerResult], names: Sequence[str], device: str,
+def write_results(path: str | os.PathLike, results: Sequence[PlannerResult], windows: Sequence[EvalWindow], device: str,
                   header: str = "") -> str:
-    """Write the markdown table (and a JSON beside it with the raw numbers) atomically."""
+    """Write the markdown tables (and a JSON beside them with the raw numbers, per window too) atomically."""
     from wbm.fileio import atomic_write_json, atomic_write_text
 
     path = pathlib.Path(path)
@@ -168,19 +301,23 @@ def write_results(path: str | os.PathLike, results: Sequence[PlannerResult], nam
     text = (header.strip() + "\n\n" if header else "") + table + "\n"
     atomic_write_text(path, text)
     atomic_write_json(path.with_suffix(".json"), {
-        "clips": list(names),
+        "clips": list(dict.fromkeys(w.name for w in windows)),
+        "windows": [{"clip": w.name, "start": w.start, "stop": w.stop,
+                     "world_from_robot_pos": w.world_from_robot_pos.tolist(),
+                     "world_from_robot_quat": w.world_from_robot_quat.tolist()} for w in windows],
         "device": device,
         "results": [dict(dataclasses.asdict(r), frames_per_second=r.frames_per_second) for r in results],
     })
     return table
 
 
-def describe(results: Sequence[PlannerResult], names: Sequence[str], checkpoint: str, motions_dir: str) -> str:
-    frames = results[0].frames
+def describe(results: Sequence[PlannerResult], windows: Sequence[EvalWindow], checkpoint: str, source: str) -> str:
+    """The paragraph above the tables: what was evaluated and how."""
+    clips = len(dict.fromkeys(w.name for w in windows))
     return (
-        f"Held-out clips of `{motions_dir}`: {len(names)} clips, {frames} frames at 30 fps; targets = the clips' own "
+        f"{source}: {clips} clips, {len(windows)} windows, {results[0].frames} frames at 30 fps. Each window is moved "
+        f"into the robot frame of its first frame (pelvis on the floor origin, heading only); targets = its own "
         f"`*_wrist_yaw_link` poses, all known (keyframe row: every k-th frame and the last). Inpainting checkpoint: "
-        f"`{checkpoint}`. `ik` generated the library, so on these clips it is the accuracy ceiling. "
-        f"Aggregates are frame-weighted means over clips (max columns: over all frames)."
+        f"`{checkpoint}`. Aggregates are frame-weighted means over windows (max columns: over all frames; "
+        f"velocity-limit violations: frame steps with a body joint over its URDF limit, summed)."
     )
-

@@ -155,6 +155,22 @@ def robot_frame_from_demo(
     return pos, quat
 
 
+def robot_frame_from_motion(motion: Motion, frame: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """World pose of the robot frame a planner sees for a G1 motion starting at `frame`:
+    pos (3,) = the pelvis's ground projection (z = 0), quat (4,) = its heading (yaw only, wxyz)."""
+    from wbm.math import quat_yaw
+
+    root = np.asarray(motion.root_pos[frame], dtype=np.float64)
+    yaw = float(quat_yaw(np.asarray(motion.root_quat[frame], dtype=np.float64)))
+    return np.array([root[0], root[1], 0.0]), np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+def motion_to_robot_frame(motion: Motion, robot_pos_w: np.ndarray, robot_quat_w: np.ndarray) -> Motion:
+    """`motion` (world) with its root moved into the robot frame at `robot_pos_w`, `robot_quat_w`."""
+    pos, quat = world_to_robot(motion.root_pos, motion.root_quat, robot_pos_w, robot_quat_w)
+    return dataclasses.replace(motion, root_pos=np.asarray(pos, dtype=np.float64), root_quat=np.asarray(quat, dtype=np.float64))
+
+
 def world_to_robot(pos_w: np.ndarray, quat_w: np.ndarray, robot_pos_w: np.ndarray, robot_quat_w: np.ndarray):
     """Poses `(..., 3)`, `(..., 4)` in the world -> in the robot frame."""
     return quat_rotate_inv(robot_quat_w, np.asarray(pos_w) - robot_pos_w), quat_mul(quat_conj(robot_quat_w), quat_w)
