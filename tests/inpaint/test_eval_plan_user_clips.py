@@ -106,3 +106,22 @@ def test_wbm_eval_plan_motions_writes_markdown_tables(user_folder, tmp_path, cap
     raw = json.loads(out.with_suffix(".json").read_text())
     assert raw["clips"] == ["reach_moved", "lift"]
     assert [w["stop"] - w["start"] for w in raw["windows"] if w["clip"] == "reach_moved"] == [90, 41]
+
+
+def test_a_foot_resting_2_cm_up_and_sliding_counts_as_slide():
+    """A user's clip stands with its soles ~2 cm up: its feet are in contact, so their drift is foot slide."""
+    import dataclasses
+
+    from wbm.inpaint.evaluate import evaluation_windows, score_window
+    from wbm.motion.format import standing_motion
+
+    s = standing_motion(11)
+    root = s.root_pos.copy()
+    root[:, 2] += 0.02
+    root[:, 0] += 0.01 * np.arange(11)  # 1 cm per frame
+    clip = dataclasses.replace(s, root_pos=root)
+    (window,) = evaluation_windows(["stand"], [clip], 300)
+    m = score_window(window.reference, window)
+    assert m["foot_slide_mean_cm_per_frame"] == pytest.approx(1.0, abs=1e-9)
+    assert m["foot_contact_frac"] == 1.0 and m["com_outside_frac"] == 0.0
+    assert m["wrist_pos_err_max_m"] == 0.0 and m["mpjpe_global_m"] == 0.0

@@ -23,9 +23,10 @@ from those targets alone. Rows:
 * `inpaint (keyframes)`: only every `keyframe_every`-th frame known (errors on all
   frames against the full trajectory: in-betweening).
 
-Scores: `wbm.motion.metrics.motion_metrics` (wrist error, foot slide, ground
-penetration, COM outside support, joint-limit and joint-velocity-limit
-violations, jerk) and `motion_errors` against the moved window (MPJPE global
+Scores (`score_window`): `wbm.motion.metrics.motion_metrics` (wrist error, foot
+slide, ground penetration, COM outside support, joint-limit and
+joint-velocity-limit violations, jerk; feet touch below `SUPPORT_HEIGHT`, 4 cm,
+for both the support and the slide) and `motion_errors` against the moved window (MPJPE global
 and root-relative, joint error by group). Aggregates are frame-weighted means
 over windows (max columns: over all frames; violation counts: summed); planning
 speed is total frames / total planning wall time at batch 1 on the given device.
@@ -183,6 +184,16 @@ def evaluation_windows(names: Sequence[str], clips: Sequence[Motion], window_fra
     return windows
 
 
+def score_window(motion: Motion, window: EvalWindow) -> dict[str, float]:
+    """`motion_metrics` (against the window's wrist targets) and `motion_errors` (against its reference) of a
+    planned `motion`. A foot counts as in contact (foot slide) by the same test as the support polygon,
+    `SUPPORT_HEIGHT`: a user's clip stands with its soles 1-3 cm up, and a 1 cm test would measure no slide there."""
+    from wbm.motion.metrics import SUPPORT_HEIGHT, motion_errors, motion_metrics
+
+    return {**motion_metrics(motion, window.target_pos, window.target_quat, contact_height=SUPPORT_HEIGHT),
+            **motion_errors(motion, window.reference)}
+
+
 def evaluate_windows(
     windows: Sequence[EvalWindow],
     planners: Sequence[str] = ("inpaint", "ik"),
@@ -192,8 +203,6 @@ def evaluate_windows(
     progress: Callable[[str, int, int], None] | None = None,
 ) -> list[PlannerResult]:
     """Plan every window with each planner and score it (module docstring)."""
-    from wbm.motion.metrics import motion_errors, motion_metrics
-
     unknown = [p for p in planners if p not in ("inpaint", "ik")]
     if unknown:
         raise ValueError(f"evaluate_planners: unknown planners {unknown}; expected 'inpaint' and/or 'ik'")
@@ -203,10 +212,7 @@ def evaluate_windows(
     results: list[PlannerResult] = []
 
     def score(name: str, motions: Sequence[Motion], seconds: float) -> None:
-        per_window = [
-            {**motion_metrics(m, w.target_pos, w.target_quat), **motion_errors(m, w.reference)}
-            for m, w in zip(motions, windows)
-        ]
+        per_window = [score_window(m, w) for m, w in zip(motions, windows)]
         results.append(PlannerResult(name, _aggregate(per_window), sum(m.num_frames for m in motions), seconds,
                                      tuple(per_window)))
 
