@@ -102,8 +102,7 @@ class EvalPlan:
     (`--motions`); writes markdown tables (accuracy, motion quality, planning speed)."""
 
     motions: tuple[pathlib.Path, ...] = ()
-    """Motion files and folders (motion.npz, LAFAN1 / BONES-SEED G1 CSVs): every clip is evaluated. Default: the
-    held-out clips of data/motions (the split training never sees)."""
+    """Motion files and folders (motion.npz, LAFAN1 / BONES-SEED G1 CSVs), every clip evaluated (default: the held-out clips of data/motions, the split training never sees)."""
     held_out: bool = False
     """With --motions: evaluate only their held-out split (`held_out_fraction`)."""
     planners: tuple[Literal["inpaint", "ik"], ...] = ("inpaint", "ik")

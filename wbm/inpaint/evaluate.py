@@ -43,6 +43,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from robots.g1_dex3 import constants as c
+from wbm.errors import UsageError
 from wbm.motion.format import Motion
 
 EVAL_FPS = 30.0  # the inpainting model's rate; clips are resampled to it
@@ -128,7 +129,7 @@ def held_out_clips(motions_dir: str | os.PathLike, fps: float, held_out_fraction
 
     lib = load_motion_library(motions_dir, fps=fps, held_out_fraction=held_out_fraction).test()
     if len(lib) == 0:
-        raise ValueError(f"{motions_dir}: no held-out clips at held_out_fraction={held_out_fraction}")
+        raise UsageError(f"{motions_dir}: no held-out clips at held_out_fraction={held_out_fraction}")
     names, clips = list(lib.names), list(lib.clips)
     if max_clips is not None:
         names, clips = names[:max_clips], clips[:max_clips]
@@ -152,7 +153,8 @@ def evaluation_clips(
     if held_out:
         lib = lib.test()
         if len(lib) == 0:
-            raise ValueError(f"{motions}: no held-out clips at held_out_fraction={held_out_fraction} (leave out --held-out "
+            given = str(motions) if isinstance(motions, (str, os.PathLike)) else ", ".join(str(m) for m in motions)
+            raise UsageError(f"{given}: no held-out clips at held_out_fraction={held_out_fraction} (leave out --held-out "
                              f"to evaluate every clip)")
     names, clips = list(lib.names), list(lib.clips)
     if max_clips is not None:
@@ -167,11 +169,11 @@ def evaluation_windows(names: Sequence[str], clips: Sequence[Motion], window_fra
     from wbm.motion.plan import motion_to_robot_frame, robot_frame_from_motion
 
     if window_frames < MIN_WINDOW_FRAMES:
-        raise ValueError(f"window_frames {window_frames}: expected at least {MIN_WINDOW_FRAMES}")
+        raise UsageError(f"window_frames {window_frames}: expected at least {MIN_WINDOW_FRAMES}")
     windows = []
     for name, clip in zip(names, clips):
         if clip.num_frames < MIN_WINDOW_FRAMES:
-            raise ValueError(f"clip {name}: {clip.num_frames} frames at {clip.fps:g} fps, expected at least {MIN_WINDOW_FRAMES}")
+            raise UsageError(f"clip {name}: {clip.num_frames} frames at {clip.fps:g} fps, expected at least {MIN_WINDOW_FRAMES}")
         for start in range(0, clip.num_frames, window_frames):
             stop = min(start + window_frames, clip.num_frames)
             if stop - start < MIN_WINDOW_FRAMES:
@@ -205,9 +207,9 @@ def evaluate_windows(
     """Plan every window with each planner and score it (module docstring)."""
     unknown = [p for p in planners if p not in ("inpaint", "ik")]
     if unknown:
-        raise ValueError(f"evaluate_planners: unknown planners {unknown}; expected 'inpaint' and/or 'ik'")
+        raise UsageError(f"evaluate_planners: unknown planners {unknown}; expected 'inpaint' and/or 'ik'")
     if not windows:
-        raise ValueError("evaluate_planners: no windows to evaluate")
+        raise UsageError("evaluate_planners: no windows to evaluate")
     progress = progress or (lambda *a: None)
     results: list[PlannerResult] = []
 
