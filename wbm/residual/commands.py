@@ -25,9 +25,9 @@ class EnvOptions:
     hand_table_collision: bool = False
     """Collide the hands with the table (off: the references press into it; +46 candidate pairs)."""
     hand_self_collision: bool = True
-    """Hand-hand and inter-finger collision pairs (the release keeps hand self-collision on; +89 pairs)."""
+    """Sharpa: hand-hand and inter-finger collision pairs (the release keeps hand self-collision on; +89 pairs)."""
     playback_speed: float = 0.5
-    """Demo seconds per reference second (the release plays the reference at 0.5x)."""
+    """Sharpa: demo seconds per reference second (the release plays the reference at 0.5x; the G1 plays its plan at 1x)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -179,8 +179,6 @@ class TrainResidual:
             iterations=self.env.solver_iterations,
             ls_iterations=self.env.ls_iterations,
             hand_table_collision=self.env.hand_table_collision,
-            hand_self_collision=self.env.hand_self_collision,
-            playback_speed=self.env.playback_speed,
         )
         if self.robot == "g1_dex3":
             from wbm.residual.g1_config import g1_residual_config
@@ -188,7 +186,10 @@ class TrainResidual:
             tracker = self._g1_tracker()  # before planning: a missing tracker fails at once
             task = g1_residual_config(str(self.demo), str(self._g1_plan()), names[0], tracker=str(tracker), **physics)
         else:
-            task = sharpa_residual_config(str(self.demo), names[0], **physics)
+            task = sharpa_residual_config(
+                str(self.demo), names[0], hand_self_collision=self.env.hand_self_collision,
+                playback_speed=self.env.playback_speed, **physics,
+            )
         p = self.ppo
         ppo = residual_ppo_config(
             self.env.num_envs,
