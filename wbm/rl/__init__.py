@@ -1,12 +1,16 @@
-"""PPO in pure JAX (no flax): MLP actor-critic pytrees, observation normalization,
-GAE, sharding over local devices, checkpoints (safetensors + config.json).
+"""Learners in pure JAX (no flax): FlashSAC (off-policy, replay on the device) and PPO; network
+pytrees, observation normalization, sharding over local devices, checkpoints (safetensors + config.json).
 
 Modules:
   env         the env interface (`State`, `autoreset_step`, `check_env`)
   config      `PPOConfig`, `NetworkConfig`, `ppo_config()`
+  flashsac_config  `FlashSACConfig`, `flashsac_config()` (the release's recipe)
   networks    MLP pytrees, Gaussian policy helpers
+  flashsac_networks  inverted-residual BatchNorm/RMSNorm trunks, categorical critics
   normalizer  running mean/var
   ppo         `rollout`, `compute_gae`, `ppo_update`, `train_iteration`, `make_train`
+  flashsac    replay buffer, n-step categorical critics, `collect_step`, `train_iteration`
+  learner     one interface over both (init, iteration, env steps per iteration)
   curriculum  `CurriculumInfo`, `StagedSchedule`
   loop        `train_loop` (host loop: chunks, progress, checkpoints, resume)
   checkpoint  `save_checkpoint`, `load_checkpoint`, `load_policy`
@@ -27,6 +31,9 @@ _EXPORTS = {
     "PPOConfig": "config",
     "network_config": "config",
     "ppo_config": "config",
+    "FlashSACConfig": "flashsac_config",
+    "flashsac_config": "flashsac_config",
+    "FlashSACState": "flashsac",
     "CurriculumInfo": "curriculum",
     "StagedSchedule": "curriculum",
     "Env": "env",
@@ -60,6 +67,8 @@ __all__ = [
     "Checkpoint",
     "CurriculumInfo",
     "Env",
+    "FlashSACConfig",
+    "FlashSACState",
     "NetworkConfig",
     "PPOConfig",
     "Policy",
@@ -70,6 +79,7 @@ __all__ = [
     "check_env",
     "compute_gae",
     "env_mesh",
+    "flashsac_config",
     "load_checkpoint",
     "load_policy",
     "make_train",

@@ -4,7 +4,8 @@ A checkpoint is a directory, written atomically (a hidden temp directory in
 the same parent, then `os.replace`):
 
     <root>/iter_00000100/
-        config.json               format, version, PPO config, obs/action sizes,
+        config.json               format, version, algo ("ppo" or "flashsac") and its
+                                  config (`ppo_config` / `flashsac_config`), obs/action sizes,
                                   iteration, env steps, lr, normalizer (for
                                   reading; the tensors are authoritative), metadata
         policy.safetensors        params/... and normalizer/...: what inference needs
@@ -12,7 +13,10 @@ the same parent, then `os.replace`):
                                   counters, lr, curriculum): what exact resume needs;
                                   with `include_env_state=False` everything but the
                                   envs (`config.json` says `"env_state": false`), and
-                                  a resume starts them from fresh resets
+                                  a resume starts them from fresh resets. A FlashSAC
+                                  state's replay buffer is left out unless
+                                  `include_replay` (`"replay": false`): a resumed run
+                                  refills it through the warm-up
 
 Tensor names are the pytree paths joined by "/" (`params/actor/0/w`,
 `normalizer/policy/mean`, `opt_state/1/0/mu/actor/0/w`, `envs/state/info/...`).
@@ -38,6 +42,8 @@ from safetensors.numpy import load_file, save_file
 
 from wbm.rl.config import PPOConfig, config_from_dict, config_to_dict
 from wbm.rl.env import Obs, obs_groups
+from wbm.rl.flashsac_config import FlashSACConfig, flashsac_config_from_dict, flashsac_config_to_dict
+from wbm.rl.flashsac_networks import init_sac
 from wbm.rl.networks import ActorCriticParams, actor_mean, init_actor_critic
 from wbm.rl.normalizer import RunningStats, init_running_stats, normalize
 
@@ -112,17 +118,17 @@ class Checkpoint:
 
     Attributes:
       path: the checkpoint directory.
-      config: the PPO config it was trained with.
+      config: the learner config it was trained with (PPOConfig or FlashSACConfig).
       obs_sizes: `{"policy": D}` and optional `"critic": Dc`.
       action_size: A.
       iteration: iterations completed; env_steps: env steps completed.
-      params: actor-critic parameters (numpy leaves).
-      normalizer: running stats per obs group (numpy leaves).
+      params: actor-critic parameters (numpy leaves; FlashSAC: `SACParams`).
+      normalizer: running stats per obs group (numpy leaves; FlashSAC: the BatchNorm `SACStats`).
       metadata: the JSON metadata the trainer stored (task, joint names, ...).
     """
 
     path: pathlib.Path
-    config: PPOConfig
+    config: PPOConfig | FlashSACConfig
     obs_sizes: dict[str, int]
     action_size: int
     iteration: int
@@ -132,11 +138,45 @@ class Checkpoint:
     metadata: dict[str, Any]
 
 
-def _params_template(config: PPOConfig, obs_sizes: Mapping[str, int], action_size: int) -> ActorCriticParams:
+CONFIG_KEYS = {"ppo": "ppo_config", "flashsac": "flashsac_config"}
+
+
+def header_algo(header: Mapping[str, Any], source: str = CONFIG_FILE) -> str:
+    """The learner of a checkpoint header ("ppo" when the field predates FlashSAC)."""
+    algo = header.get("algo", "ppo")
+    if algo not in CONFIG_KEYS:
+        raise CheckpointError(f"{source}: algo is {algo!r}; expected one of {sorted(CONFIG_KEYS)}")
+    return algo
+
+
+def learner_config_to_dict(config: Any) -> dict[str, Any]:
+    if isinstance(config, FlashSACConfig):
+        return flashsac_config_to_dict(config)
+    return config_to_dict(config)
+
+
+def header_config(header: Mapping[str, Any], source: str = CONFIG_FILE) -> PPOConfig | FlashSACConfig:
+    """The learner config stored in a checkpoint header."""
+    algo = header_algo(header, source)
+    data = header[CONFIG_KEYS[algo]]
+    return flashsac_config_from_dict(data, source) if algo == "flashsac" else config_from_dict(data, source)
+
+
+def _params_template(config: Any, obs_sizes: Mapping[str, int], action_size: int) -> Any:
+    if isinstance(config, FlashSACConfig):
+        d = obs_sizes["policy"]
+        return jax.eval_shape(
+            lambda: init_sac(jax.random.PRNGKey(0), config.network, d, obs_sizes.get("critic", d), action_size)[0]
+        )
     return jax.eval_shape(lambda: init_actor_critic(jax.random.PRNGKey(0), config.network, obs_sizes, action_size))
 
 
-def _normalizer_template(obs_sizes: Mapping[str, int]) -> dict[str, RunningStats]:
+def _normalizer_template(obs_sizes: Mapping[str, int], config: Any = None) -> Any:
+    if isinstance(config, FlashSACConfig):
+        d = obs_sizes["policy"]
+        return jax.eval_shape(
+            lambda: init_sac(jax.random.PRNGKey(0), config.network, d, obs_sizes.get("critic", d), 1)[1]
+        )
     return jax.eval_shape(lambda: {g: init_running_stats(d) for g, d in obs_sizes.items()})
 
 
@@ -165,22 +205,27 @@ def _write_dir_atomically(final: pathlib.Path, files: Mapping[str, Any]) -> None
 
 def save_checkpoint(
     path: str | os.PathLike,
-    config: PPOConfig,
+    config: PPOConfig | FlashSACConfig,
     train_state: Any,
     *,
     obs_sizes: Mapping[str, int],
     action_size: int,
     metadata: Mapping[str, Any] | None = None,
     include_env_state: bool = True,
+    include_replay: bool = False,
 ) -> pathlib.Path:
-    """Writes `train_state` (a `wbm.rl.ppo.TrainState`) to the directory `path`, atomically.
+    """Writes `train_state` (a `wbm.rl.ppo.TrainState` or `wbm.rl.flashsac.FlashSACState`) to `path`, atomically.
 
     `metadata` must be JSON-serializable (task name, joint names, action scales...).
     `include_env_state=False` leaves the env batch out of `train_state.safetensors`
     (an MJX batch of thousands of envs is hundreds of MB); resuming from such a
-    checkpoint restarts the envs from fresh resets, so it is not bit-exact.
+    checkpoint restarts the envs from fresh resets, so it is not bit-exact. A FlashSAC state's
+    replay buffer is left out unless `include_replay` (large; exact-resume tests use it).
     """
     path = pathlib.Path(path)
+    flash = isinstance(config, FlashSACConfig)
+    if flash and not include_replay:
+        train_state = dataclasses.replace(train_state, buffer=None)
     ts = jax.device_get(train_state)
     iteration = int(ts.iteration)
     metadata = dict(metadata or {})
@@ -190,22 +235,25 @@ def save_checkpoint(
         raise CheckpointError(f"save_checkpoint({path}): metadata is not JSON-serializable: {err}") from err
     policy_tensors = {**flatten_tree(ts.params, "params"), **flatten_tree(ts.normalizer, "normalizer")}
     state_tensors = flatten_tree(ts if include_env_state else dataclasses.replace(ts, envs=None), "")
+    algo = "flashsac" if flash else "ppo"
     header = {
         "format": FORMAT,
         "version": VERSION,
-        "ppo_config": config_to_dict(config),
+        "algo": algo,
+        CONFIG_KEYS[algo]: learner_config_to_dict(config),
         "obs_sizes": {k: int(v) for k, v in obs_sizes.items()},
         "action_size": int(action_size),
         "iteration": iteration,
         "env_steps": iteration * config.num_envs * config.num_steps,
         "lr": float(ts.lr),
         "curriculum": {k: np.asarray(v).tolist() for k, v in flatten_tree(ts.curriculum, "").items()},
-        "normalizer": {
+        "normalizer": {} if flash else {
             group: {"count": float(s.count), "mean": np.asarray(s.mean).tolist(), "var": np.asarray(s.var).tolist()}
             for group, s in ts.normalizer.items()
         },
         "metadata": metadata,
         "env_state": bool(include_env_state),
+        "replay": bool(flash and include_replay),
         "files": {"policy": POLICY_FILE, "train_state": STATE_FILE},
     }
 
@@ -279,7 +327,7 @@ def read_header(path: str | os.PathLike) -> dict[str, Any]:
         raise CheckpointError(f"{file}: format is {header.get('format')!r}; expected {FORMAT!r}")
     if header.get("version") != VERSION:
         raise CheckpointError(f"{file}: version is {header.get('version')!r}; this code reads version {VERSION}")
-    for field in ("ppo_config", "obs_sizes", "action_size", "iteration", "env_steps"):
+    for field in (CONFIG_KEYS[header_algo(header, str(file))], "obs_sizes", "action_size", "iteration", "env_steps"):
         if field not in header:
             raise CheckpointError(f"{file}: field {field!r} is missing")
     return header
@@ -289,13 +337,13 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     """Loads the policy part of a checkpoint (a directory, or a root: its latest checkpoint)."""
     path = resolve_checkpoint(path)
     header = read_header(path)
-    config = config_from_dict(header["ppo_config"], source=str(path / CONFIG_FILE))
+    config = header_config(header, str(path / CONFIG_FILE))
     obs_sizes = {str(k): int(v) for k, v in header["obs_sizes"].items()}
     action_size = int(header["action_size"])
     tensors = load_file(str(path / POLICY_FILE))
     source = str(path / POLICY_FILE)
     params = unflatten_tree(_params_template(config, obs_sizes, action_size), tensors, "params", source)
-    normalizer = unflatten_tree(_normalizer_template(obs_sizes), tensors, "normalizer", source)
+    normalizer = unflatten_tree(_normalizer_template(obs_sizes, config), tensors, "normalizer", source)
     return Checkpoint(
         path=path,
         config=config,
@@ -319,15 +367,23 @@ def load_train_state(path: str | os.PathLike, template: Any) -> Any:
     file = path / STATE_FILE
     if not file.is_file():
         raise CheckpointError(f"{file}: not found (a policy-only checkpoint cannot be resumed)")
-    if not read_header(path).get("env_state", True):
+    header = read_header(path)
+    if not header.get("env_state", True):
         template = dataclasses.replace(template, envs=None)
+    if hasattr(template, "buffer") and not header.get("replay", False):
+        template = dataclasses.replace(template, buffer=None)
     return unflatten_tree(template, load_file(str(file)), "", str(file))
 
 
-def mean_action(
-    config: PPOConfig, params: ActorCriticParams, normalizer: Mapping[str, RunningStats], obs: Obs
-) -> jax.Array:
-    """Deterministic action (the Gaussian mean) for `obs` `(..., D)` or a dict with a "policy" group."""
+def mean_action(config: PPOConfig | FlashSACConfig, params: Any, normalizer: Any, obs: Obs) -> jax.Array:
+    """Deterministic action for `obs` `(..., D)` or a dict with a "policy" group.
+
+    PPO: the Gaussian mean. FlashSAC: `action_scale x tanh(mean)` (eval-mode BatchNorm).
+    """
+    if isinstance(config, FlashSACConfig):
+        from wbm.rl.flashsac import deterministic_action
+
+        return deterministic_action(config, params, normalizer, obs)
     x = obs_groups(obs)["policy"]
     if config.normalize_obs:
         x = normalize(normalizer["policy"], x, config.obs_clip)

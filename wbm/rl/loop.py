@@ -20,11 +20,14 @@ from wbm.rl.checkpoint import (
     read_header,
     save_checkpoint,
 )
-from wbm.rl.config import PPOConfig, config_from_dict, config_to_dict, validate_config
+from wbm.rl.checkpoint import header_algo, header_config, learner_config_to_dict
 from wbm.rl.curriculum import CurriculumFn
 from wbm.rl.env import Env, check_env
-from wbm.rl.ppo import TrainState, init_env_batch, init_train_state, train_iteration
+from wbm.rl.learner import LearnerConfig, algo_name, env_steps_per_iteration, init_train_state, train_iteration, validate
+from wbm.rl.ppo import init_env_batch
 from wbm.rl.sharding import batch_sharding, env_mesh, replicated
+
+TrainState = Any  # wbm.rl.ppo.TrainState or wbm.rl.flashsac.FlashSACState
 
 ProgressFn = Callable[[int, dict[str, float]], None]
 
@@ -36,8 +39,10 @@ def train_state_shardings(template: TrainState, mesh: Mesh) -> TrainState:
     return dataclasses.replace(everything, envs=envs)
 
 
-def _config_differences(saved: PPOConfig, current: PPOConfig) -> list[str]:
-    a, b = config_to_dict(saved), config_to_dict(current)
+def _config_differences(saved: LearnerConfig, current: LearnerConfig) -> list[str]:
+    if algo_name(saved) != algo_name(current):
+        return [f"algo: checkpoint {algo_name(saved)!r}, now {algo_name(current)!r}"]
+    a, b = learner_config_to_dict(saved), learner_config_to_dict(current)
     out = []
     for key in sorted(set(a) | set(b)):
         if key == "network":
@@ -50,7 +55,7 @@ def _config_differences(saved: PPOConfig, current: PPOConfig) -> list[str]:
 
 
 def train_loop(
-    config: PPOConfig,
+    config: LearnerConfig,
     env: Env,
     key: jax.Array,
     num_iterations: int | None = None,
@@ -68,6 +73,10 @@ def train_loop(
     should_stop: Callable[[], bool] | None = None,
 ) -> TrainState:
     """Trains until `num_iterations` iterations are done (default `config.num_iterations`).
+
+    `config` is a `PPOConfig` or a `FlashSACConfig` (`wbm.rl.learner`): the loop is the same. A
+    FlashSAC checkpoint leaves the replay buffer out, so its resume refills the buffer through the
+    warm-up (everything else continues exactly).
 
     Each jitted call runs `iterations_per_call` iterations (a `lax.scan`); the
     next call is dispatched before the previous one's metrics are read, so the
@@ -100,7 +109,7 @@ def train_loop(
     Returns the final TrainState.
     """
     mesh = env_mesh() if mesh is None else mesh
-    validate_config(config, mesh.size)
+    validate(config, mesh.size)
     num_iterations = config.num_iterations if num_iterations is None else int(num_iterations)
     if iterations_per_call <= 0:
         raise ValueError(f"train_loop: iterations_per_call is {iterations_per_call}; expected a positive int")
@@ -110,7 +119,8 @@ def train_loop(
             f"iterations_per_call ({iterations_per_call}) so that resumed chunks line up"
         )
     obs_sizes, action_size = check_env(env)
-    steps_per_iteration = config.num_envs * config.num_steps
+    steps_per_iteration = env_steps_per_iteration(config)
+    flash = algo_name(config) == "flashsac"
 
     init_fn = jax.jit(lambda k: init_train_state(config, env, k, mesh))
     ts = None
@@ -118,7 +128,8 @@ def train_loop(
         latest = latest_checkpoint(checkpoint_dir)
         if latest is not None:
             header = read_header(latest)
-            saved = config_from_dict(header["ppo_config"], source=str(latest / "config.json"))
+            header_algo(header, str(latest / "config.json"))
+            saved = header_config(header, str(latest / "config.json"))
             differences = _config_differences(saved, config)
             if differences:
                 raise CheckpointError(
@@ -133,13 +144,16 @@ def train_loop(
             template = jax.eval_shape(init_fn, key)
             host_state = load_train_state(latest, template)
             shardings = train_state_shardings(template, mesh)
+            missing = {f: None for f in ("envs", "buffer") if hasattr(host_state, f) and getattr(host_state, f) is None}
+            ts = jax.device_put(host_state, dataclasses.replace(shardings, **missing))
             if host_state.envs is None:  # saved without env state: fresh resets
-                ts = jax.device_put(host_state, dataclasses.replace(shardings, envs=None))
                 env_key = jax.random.fold_in(ts.key, ts.iteration)
                 envs = jax.jit(lambda k: init_env_batch(config, env, k, mesh))(env_key)
                 ts = dataclasses.replace(ts, envs=envs)
-            else:
-                ts = jax.device_put(host_state, shardings)
+            if flash and ts.buffer is None:  # the replay buffer is never saved by default: refill it
+                from wbm.rl.flashsac import empty_buffer_like
+
+                ts = dataclasses.replace(ts, buffer=jax.jit(lambda: empty_buffer_like(config, env))())
     resumed_at = None if ts is None else int(ts.iteration)
     if ts is None:
         ts = init_fn(key)
@@ -154,19 +168,28 @@ def train_loop(
     t_start = time.perf_counter()
     t_ready = t_start
     iteration = int(ts.iteration)
+    last_updates = [float(ts.updates) if flash else None]
 
     def report(pending) -> None:
         nonlocal t_ready
         metrics, first, length = pending
         host = jax.device_get(metrics)
         now = time.perf_counter()
+        t_prev = t_ready
         rate = length * steps_per_iteration / max(now - t_ready, 1e-9)
         t_ready = now
+        updates = host.get("sac/updates")
+        update_rate = None
+        if updates is not None:
+            update_rate = (float(updates[-1]) - last_updates[0]) / max(now - t_prev, 1e-9)
+            last_updates[0] = float(updates[-1])
         for i in range(length):
             row = {name: float(value[i]) for name, value in host.items()}
             row["iteration"] = float(first + i + 1)
             row["time/elapsed_s"] = now - t_start
             row["time/env_steps_per_s"] = rate
+            if update_rate is not None:
+                row["time/updates_per_s"] = update_rate
             if progress_fn is not None:
                 progress_fn((first + i + 1) * steps_per_iteration, row)
 

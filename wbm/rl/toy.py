@@ -2,8 +2,14 @@
 
 The smallest env that exercises the whole interface: dict observations with a
 privileged critic group, terminations (leaving the arena) and truncations
-(time limit), per-term reward metrics, and a curriculum entry (`goal_scale`,
-the radius of the goal disk as a fraction of `goal_radius`).
+(time limit), per-term reward metrics, and curriculum entries (`goal_scale`,
+the radius of the goal disk as a fraction of `goal_radius`, and the reward
+weights `w/reach`, `w/effort`, `w/exit`).
+
+Reward terms (`reward_terms`, see `wbm.rl.flashsac`): the reward is
+`sum_k w_k term_k` with the unweighted terms in `metrics["term/<k>"]` and
+the weighted ones in `metrics["reward/<k>"]`: reach `exp(-(d / sigma)^2)`,
+effort `-|clip(action)|^2`, exit `1` on the terminating step.
 
 Dynamics: double integrator, `vel += accel dt`, `pos += vel dt` (semi-implicit
 Euler), `accel = max_accel * clip(action, -1, 1)`.
@@ -18,6 +24,7 @@ import jax.numpy as jnp
 
 from wbm.rl.config import NetworkConfig, PPOConfig
 from wbm.rl.env import State
+from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig
 
 
 @jax.tree_util.register_dataclass
@@ -50,10 +57,12 @@ class PointMass:
     reach_sigma: float = 0.3
     """Reach reward exp(-(d / sigma)^2), d the distance to the goal (m)."""
     effort_weight: float = 0.01
-    """Penalty weight on |clip(action)|^2."""
+    """Default curriculum weight `w/effort` of the penalty |clip(action)|^2."""
     exit_penalty: float = 10.0
-    """Reward on the terminating step."""
+    """Default penalty on the terminating step (curriculum weight `w/exit` = -exit_penalty)."""
     action_size: int = 2
+    reward_terms: tuple[str, ...] = ("reach", "effort", "exit")
+    """The reward terms, each weighted by `curriculum["w/<term>"]`."""
 
     def _obs(self, info: PointMassInfo, goal_scale: jax.Array) -> dict[str, jax.Array]:
         to_goal_w = info.goal_w - info.pos_w
@@ -63,7 +72,12 @@ class PointMass:
         return {"policy": policy, "critic": critic}
 
     def default_curriculum(self) -> dict[str, jax.Array]:
-        return {"goal_scale": jnp.asarray(1.0, jnp.float32)}
+        return {
+            "goal_scale": jnp.asarray(1.0, jnp.float32),
+            "w/reach": jnp.asarray(1.0, jnp.float32),
+            "w/effort": jnp.asarray(self.effort_weight, jnp.float32),
+            "w/exit": jnp.asarray(-self.exit_penalty, jnp.float32),
+        }
 
     def reset(self, key: jax.Array, curriculum: dict[str, jax.Array] | None = None) -> State:
         curriculum = self.default_curriculum() if curriculum is None else curriculum
@@ -79,7 +93,11 @@ class PointMass:
             reward=zero,
             terminated=jnp.zeros((), bool),
             truncated=jnp.zeros((), bool),
-            metrics={"reward/reach": zero, "reward/effort": zero, "distance": zero, "goal_scale": zero},
+            metrics={
+                **{f"{p}/{k}": zero for p in ("reward", "term") for k in self.reward_terms},
+                "distance": zero,
+                "goal_scale": zero,
+            },
             info=info,
             curriculum=curriculum,
         )
@@ -91,19 +109,28 @@ class PointMass:
         pos_w = info.pos_w + vel_w * self.dt
         step = info.step + 1
         distance = jnp.linalg.norm(info.goal_w - pos_w)
-        reach = jnp.exp(-((distance / self.reach_sigma) ** 2))
-        effort = -self.effort_weight * jnp.sum(a**2)
         terminated = jnp.any(jnp.abs(pos_w) > self.arena_half_width)
         truncated = (step >= self.episode_steps) & ~terminated
-        reward = jnp.where(terminated, -self.exit_penalty, reach + effort)
+        terms = {
+            "reach": jnp.exp(-((distance / self.reach_sigma) ** 2)),
+            "effort": -jnp.sum(a**2),
+            "exit": terminated.astype(jnp.float32),
+        }
+        defaults = self.default_curriculum()  # a curriculum without weights (e.g. only goal_scale) uses the defaults
+        weighted = {
+            k: jnp.asarray(state.curriculum.get(f"w/{k}", defaults[f"w/{k}"]), jnp.float32) * v for k, v in terms.items()
+        }
+        reward = sum(weighted.values())
         info = PointMassInfo(pos_w=pos_w, vel_w=vel_w, goal_w=info.goal_w, step=step)
         goal_scale = state.curriculum["goal_scale"]
+        metrics = {f"reward/{k}": v for k, v in weighted.items()}
+        metrics.update({f"term/{k}": v for k, v in terms.items()})
         return State(
             obs=self._obs(info, goal_scale),
             reward=reward,
             terminated=terminated,
             truncated=truncated,
-            metrics={"reward/reach": reach, "reward/effort": effort, "distance": distance, "goal_scale": goal_scale},
+            metrics={**metrics, "distance": distance, "goal_scale": goal_scale},
             info=info,
             curriculum=state.curriculum,
         )
@@ -122,4 +149,25 @@ def point_mass_ppo_config() -> PPOConfig:
         num_steps=24,
         num_iterations=60,
         network=NetworkConfig(actor_hidden=(64, 64), critic_hidden=(64, 64), activation="elu", init_std=1.0),
+    )
+
+
+def point_mass_flashsac_config() -> FlashSACConfig:
+    """FlashSAC sized for the toy task on a CPU: 16 envs, narrow trunks, a small buffer and warm-up.
+
+    Release values kept: 2 blocks x4, 101 atoms on [-5, 5], n-step 3, gamma 0.99, tau 0.01, lr 3e-4
+    cosine to 1.5e-4, alpha 0.01, target sigma 0.1, held noise. Sized down (a CPU toy): envs, widths,
+    batch, buffer, warm-up, and 4 updates per collection (replay ratio 4 x 128 / 16 = 32: env steps,
+    not updates, are what the toy test counts).
+    """
+    return FlashSACConfig(
+        num_envs=16,
+        num_steps=25,
+        num_iterations=100,
+        updates_per_collection=4,
+        batch_size=128,
+        buffer_capacity=16 * 2500,
+        learning_starts=1600,
+        precision="fp32",
+        network=FlashSACNetworkConfig(actor_width=32, critic_width=64),
     )

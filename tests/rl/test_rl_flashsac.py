@@ -1,0 +1,358 @@
+"""FlashSAC: categorical projection by hand, weight projection, BatchNorm modes, reward relabeling,
+n-step windows, held noise, checkpoint resume, and the toy task solved with fewer env steps than PPO."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from wbm.rl import flashsac
+from wbm.rl.checkpoint import load_checkpoint, load_policy, load_train_state, mean_action, save_checkpoint
+from wbm.rl.env import episode_returns
+from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig, validate_flashsac_config
+from wbm.rl.flashsac_networks import (
+    apply_trunk,
+    batch_norm,
+    init_bn_stats,
+    init_sac,
+    init_trunk,
+    project_distribution,
+    project_weights,
+    squashed_sample,
+)
+from wbm.rl.learner import fill_fresh
+from wbm.rl.toy import PointMass, point_mass_flashsac_config
+
+
+def _tiny(**changes) -> FlashSACConfig:
+    base = FlashSACConfig(
+        num_envs=4,
+        num_steps=5,
+        num_iterations=10,
+        updates_per_collection=2,
+        batch_size=8,
+        buffer_capacity=4 * 40,
+        learning_starts=4 * 6,
+        precision="fp32",
+        network=FlashSACNetworkConfig(actor_width=8, critic_width=8, num_atoms=11),
+    )
+    return dataclasses.replace(base, **changes)
+
+
+# ---------------------------------------------------------------------------
+# Networks
+# ---------------------------------------------------------------------------
+
+
+def test_categorical_projection_hand_computed():
+    support = jnp.asarray([-1.0, 0.0, 1.0])
+    probs = jnp.asarray([0.2, 0.3, 0.5])
+    # r = 0.5, discount 0.5: targets 0.5 + 0.5 z = [0, 0.5, 1.0]
+    # mass 0.2 at 0 -> atom 0; 0.3 at 0.5 -> half to atoms 0 and 1; 0.5 at 1 -> atom 1 (index 2)
+    out = project_distribution(probs, 0.5 + 0.5 * support, support)
+    np.testing.assert_allclose(np.asarray(out), [0.0, 0.2 + 0.15, 0.15 + 0.5], atol=1e-6)
+    # targets beyond the support are clipped onto its ends: r = 3 puts everything on the top atom
+    np.testing.assert_allclose(np.asarray(project_distribution(probs, 3.0 + support, support)), [0, 0, 1], atol=1e-6)
+    # r = -0.25, discount 1: [-1.25, -0.25, 0.75] -> [0.2 + 0.075, 0.225 + 0.125, 0.375]
+    out = project_distribution(probs, -0.25 + support, support)
+    np.testing.assert_allclose(np.asarray(out), [0.275, 0.35, 0.375], atol=1e-6)
+    assert abs(float(out.sum()) - 1.0) < 1e-6
+
+
+def test_weight_projection_keeps_unit_columns():
+    net = FlashSACNetworkConfig(actor_width=8, critic_width=8)
+    params, _ = init_sac(jax.random.PRNGKey(0), net, 5, 7, 3)
+    # an "Adam step" that scales and perturbs every leaf
+    bumped = jax.tree_util.tree_map(lambda x: 3.0 * x + 0.1, params)
+    actor = project_weights(bumped.actor)
+    critic = jax.vmap(project_weights)(bumped.critic)
+    for t in (actor.trunk, jax.tree_util.tree_map(lambda x: x[1], critic.trunk)):
+        for w in (t.embed, *(b["up"] for b in t.blocks), *(b["down"] for b in t.blocks)):
+            np.testing.assert_allclose(np.linalg.norm(np.asarray(w), axis=0), 1.0, rtol=1e-5)
+        for s in (t.in_scale, t.out_scale, *(b["bn_scale"] for b in t.blocks)):
+            np.testing.assert_allclose(np.linalg.norm(np.asarray(s)), math.sqrt(s.shape[-1]), rtol=1e-5)
+    # heads are left alone
+    np.testing.assert_array_equal(np.asarray(actor.head["w"]), np.asarray(bumped.actor.head["w"]))
+    assert not np.allclose(np.linalg.norm(np.asarray(bumped.actor.trunk.embed), axis=0), 1.0)
+
+
+def test_batch_norm_train_and_eval_modes():
+    x = jax.random.normal(jax.random.PRNGKey(0), (64, 3)) * jnp.asarray([2.0, 0.5, 1.0]) + jnp.asarray([1.0, -3.0, 0.0])
+    stats = init_bn_stats(3)
+    one, zero = jnp.ones(3), jnp.zeros(3)
+    y, new = batch_norm(x, one, zero, stats, True, 0.01)
+    np.testing.assert_allclose(np.asarray(y.mean(0)), 0.0, atol=1e-5)  # batch moments
+    np.testing.assert_allclose(np.asarray(y.std(0)), 1.0, atol=1e-3)
+    np.testing.assert_allclose(np.asarray(new["mean"]), 0.01 * np.asarray(x.mean(0)), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(new["var"]), 0.99 + 0.01 * np.asarray(x.var(0)), rtol=1e-5)
+    y_eval, same = batch_norm(x, one, zero, new, False, 0.01)  # running moments, unchanged
+    expect = (np.asarray(x) - np.asarray(new["mean"])) / np.sqrt(np.asarray(new["var"]) + 1e-5)
+    np.testing.assert_allclose(np.asarray(y_eval), expect, rtol=1e-5, atol=1e-6)
+    assert same is new
+    # eval mode is per-sample: the output of one row does not depend on the others
+    params, tstats = init_trunk(jax.random.PRNGKey(1), 3, 8, FlashSACNetworkConfig())
+    full, _ = apply_trunk(params, tstats, x, False, 0.01)
+    single, _ = apply_trunk(params, tstats, x[:1], False, 0.01)
+    np.testing.assert_allclose(np.asarray(full[:1]), np.asarray(single), rtol=1e-5, atol=1e-6)
+    train_full, _ = apply_trunk(params, tstats, x, True, 0.01)
+    train_half, _ = apply_trunk(params, tstats, x[:32], True, 0.01)
+    assert not np.allclose(np.asarray(train_full[:1]), np.asarray(train_half[:1]), atol=1e-4)
+
+
+def test_squashed_log_prob_matches_a_change_of_variables():
+    mean, log_std = jnp.asarray([[0.3, -0.2]]), jnp.log(jnp.asarray([[0.5, 0.2]]))
+    noise = jnp.asarray([[0.7, -1.1]])
+    action, log_prob = squashed_sample(mean, log_std, noise, 2.0)
+    u = mean + jnp.exp(log_std) * noise
+    gauss = jax.scipy.stats.norm.logpdf(u, mean, jnp.exp(log_std)).sum()
+    jac = jnp.log(2.0 * (1.0 - jnp.tanh(u) ** 2)).sum()  # d action / d u = 2 (1 - tanh^2)
+    np.testing.assert_allclose(float(log_prob[0]), float(gauss - jac), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(action), 2.0 * np.tanh(np.asarray(u)), rtol=1e-6)
+
+
+def test_target_entropy_formula():
+    cfg = FlashSACConfig(target_sigma=0.1, action_scale=10.0)
+    expect = 0.5 * 56 * math.log(2 * math.pi * math.e * 0.01) + 56 * math.log(10.0)
+    assert abs(flashsac.target_entropy(cfg, 56) - expect) < 1e-9
+
+
+def test_hold_lengths_follow_the_truncated_zeta():
+    cfg = FlashSACConfig(noise_max_hold=16, noise_zeta=2.0)
+    lengths = np.asarray(flashsac.sample_hold(jax.random.PRNGKey(0), cfg, (200_000,)))
+    assert lengths.min() == 1 and lengths.max() == 16
+    p = 1.0 / np.arange(1, 17) ** 2
+    p /= p.sum()
+    freq = np.bincount(lengths, minlength=17)[1:] / lengths.size
+    np.testing.assert_allclose(freq, p, atol=3e-3)
+
+
+def test_loss_scale_grows_and_halves():
+    cfg = FlashSACConfig(loss_scale_period=3)
+    ls = flashsac.LossScale(scale=jnp.asarray(8.0), good_steps=jnp.asarray(0, jnp.int32))
+    for _ in range(3):
+        ls = flashsac.next_loss_scale(cfg, ls, jnp.asarray(True), True)
+    assert float(ls.scale) == 16.0 and int(ls.good_steps) == 0
+    ls = flashsac.next_loss_scale(cfg, ls, jnp.asarray(False), True)
+    assert float(ls.scale) == 8.0 and int(ls.good_steps) == 0
+    # a skipped step keeps the parameters and the optimizer state
+    import optax
+
+    adam = optax.scale_by_adam()
+    p = jnp.ones(3)
+    state = adam.init(p)
+    new_p, new_state = flashsac.adam_step(adam, jnp.full(3, jnp.nan), state, p, 0.1, jnp.asarray(False))
+    np.testing.assert_array_equal(np.asarray(new_p), 1.0)
+    assert int(new_state.count) == 0
+
+
+# ---------------------------------------------------------------------------
+# Replay
+# ---------------------------------------------------------------------------
+
+
+def _collect(cfg, env, steps, key=0):
+    init = jax.jit(lambda k: flashsac.init_train_state(cfg, env, k))
+    step = jax.jit(lambda s: flashsac.collect_step(cfg, env, s)[0])
+    ts = init(jax.random.PRNGKey(key))
+    for _ in range(steps):
+        ts = step(ts)
+    return ts
+
+
+def test_relabeling_equals_recomputing_the_rewards_with_new_weights():
+    env = PointMass(episode_steps=7)
+    cfg = _tiny(learning_starts=10**9)  # collect only
+    ts = _collect(cfg, env, 12)
+    buf = ts.buffer
+    new_cur = dict(env.default_curriculum(), **{"w/reach": jnp.asarray(3.0), "w/effort": jnp.asarray(0.5), "w/exit": jnp.asarray(-2.0)})
+    weights = flashsac.term_weights(new_cur, env.reward_terms)
+    relabeled = flashsac.relabel(buf.base_reward, buf.terms, weights)  # (C, N)
+
+    # Recompute: re-collect with the same key and the new weights in the curriculum (the weights
+    # change neither the resets nor the actions of an actor that is not updated): the env's own rewards.
+    def with_weights(ts0):
+        cur = dict(ts0.curriculum, **{k: new_cur[k] for k in ("w/reach", "w/effort", "w/exit")})
+        return dataclasses.replace(ts0, curriculum=cur, envs=dataclasses.replace(ts0.envs, state=dataclasses.replace(
+            ts0.envs.state, curriculum=jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (cfg.num_envs,)), cur)
+        )))
+
+    ts2 = with_weights(jax.jit(lambda k: flashsac.init_train_state(cfg, env, k))(jax.random.PRNGKey(0)))
+    step = jax.jit(lambda s: flashsac.collect_step(cfg, env, s))
+    rewards = []
+    for _ in range(12):
+        ts2, (steps, _) = step(ts2)
+        rewards.append(np.asarray(steps.reward))
+    rewards = np.stack(rewards)  # (12, N)
+    np.testing.assert_array_equal(np.asarray(ts2.buffer.action[:12]), np.asarray(buf.action[:12]))  # same actions
+    np.testing.assert_allclose(np.asarray(relabeled[:12]), rewards, rtol=1e-5, atol=1e-6)
+    # and the old weights give back the collected rewards, which differ from the new ones
+    old = flashsac.relabel(buf.base_reward, buf.terms, flashsac.term_weights(ts.curriculum, env.reward_terms))
+    assert not np.allclose(np.asarray(old[:12]), rewards, atol=1e-3)
+
+
+def test_n_step_window_stops_at_episode_end():
+    cfg = _tiny(n_step=3, gamma=0.5, batch_size=64)
+    C, N = 6, 1
+    buf = flashsac.init_buffer(dataclasses.replace(cfg, num_envs=1, buffer_capacity=C), {"policy": 1}, 1, 0)
+    rewards = [1.0, 2.0, 4.0, 8.0, 16.0]
+    done = [False, True, False, False, False]
+    term = [False, True, False, False, False]
+    for t in range(5):
+        o = jnp.full((N, 1), float(t))
+        buf = flashsac.buffer_insert(
+            buf, {"policy": o}, {"policy": o + 0.5}, jnp.zeros((N, 1)), jnp.full((N,), rewards[t]), jnp.zeros((N, 0)),
+            jnp.full((N,), term[t]), jnp.full((N,), done[t]),
+        )
+    batch = flashsac.sample_batch(dataclasses.replace(cfg, num_envs=1), buf, jax.random.PRNGKey(0), jnp.zeros(0), jnp.asarray(2.0))
+    obs = np.asarray(batch.obs["policy"][:, 0]).astype(int)
+    assert set(obs) == {0, 1, 2}  # complete windows only: starts 0..size - n
+    expect = {
+        0: (0.5 * (1 + 0.5 * 2), 1.5, 0.0),  # ends at step 1 (terminated): no bootstrap
+        1: (0.5 * 2, 1.5, 0.0),
+        2: (0.5 * (4 + 0.5 * 8 + 0.25 * 16), 4.5, 0.125),  # full window, discount 0.5^3
+    }
+    for i, o in enumerate(obs):
+        r, nxt, disc = expect[o]
+        assert abs(float(batch.reward[i]) - r) < 1e-6
+        assert float(batch.next_obs["policy"][i, 0]) == nxt
+        assert abs(float(batch.discount[i]) - disc) < 1e-7
+
+
+def test_exploration_noise_is_held():
+    cfg = _tiny(learning_starts=10**9)
+    env = PointMass()
+    ts = jax.jit(lambda k: flashsac.init_train_state(cfg, env, k))(jax.random.PRNGKey(0))
+    step = jax.jit(lambda s: flashsac.collect_step(cfg, env, s)[0])
+    noises, holds = [np.asarray(ts.noise)], [np.asarray(ts.hold)]
+    for _ in range(20):
+        ts = step(ts)
+        noises.append(np.asarray(ts.noise))
+        holds.append(np.asarray(ts.hold))
+    for t in range(1, 21):
+        kept = holds[t - 1] > 0  # a hold still running keeps its draw
+        np.testing.assert_array_equal(noises[t][kept], noises[t - 1][kept])
+        redrawn = ~kept
+        assert np.all(np.any(noises[t][redrawn] != noises[t - 1][redrawn], axis=-1))
+
+
+# ---------------------------------------------------------------------------
+# Checkpoints and resume
+# ---------------------------------------------------------------------------
+
+
+def _iterate(cfg, env):
+    return jax.jit(lambda s: flashsac.train_iteration(cfg, env, s))
+
+
+def test_resume_equals_an_uninterrupted_run(tmp_path):
+    env = PointMass(episode_steps=9)
+    cfg = _tiny()
+    init = jax.jit(lambda k: flashsac.init_train_state(cfg, env, k))
+    it = _iterate(cfg, env)
+    ts = init(jax.random.PRNGKey(3))
+    for _ in range(3):  # past the warm-up: updates are running
+        ts, _ = it(ts)
+    assert int(ts.updates) > 0
+    sizes, A = {"policy": 4, "critic": 6}, 2
+    save_checkpoint(tmp_path / "full", cfg, ts, obs_sizes=sizes, action_size=A, include_replay=True)
+    save_checkpoint(tmp_path / "small", cfg, ts, obs_sizes=sizes, action_size=A)
+    uninterrupted = [ts]
+    for _ in range(3):
+        uninterrupted.append(it(uninterrupted[-1])[0])
+
+    template = jax.eval_shape(init, jax.random.PRNGKey(3))
+    resumed = jax.device_put(load_train_state(tmp_path / "full", template))
+    for k in range(3):
+        resumed, _ = it(resumed)
+        for a, b in zip(jax.tree_util.tree_leaves(resumed), jax.tree_util.tree_leaves(uninterrupted[k + 1])):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+    # Without the buffer (the default): everything else restored exactly, an empty buffer refills
+    # through the warm-up, during which nothing is updated.
+    small = load_train_state(tmp_path / "small", template)
+    assert small.buffer is None
+    small = fill_fresh(jax.device_put(small), init(jax.random.PRNGKey(99)))
+    assert int(small.buffer.size) == 0
+    for a, b in zip(jax.tree_util.tree_leaves(small.params), jax.tree_util.tree_leaves(ts.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    after, _ = it(small)
+    assert int(after.updates) == int(ts.updates)  # 5 x 4 = 20 transitions < warm-up 24: still refilling
+    after, _ = it(after)
+    assert int(after.updates) > int(ts.updates)
+
+
+def test_checkpoint_policy_round_trip(tmp_path):
+    env = PointMass()
+    cfg = _tiny()
+    ts = _collect(cfg, env, 2)
+    path = save_checkpoint(tmp_path / "c", cfg, ts, obs_sizes={"policy": 4, "critic": 6}, action_size=2, metadata={"x": 1})
+    ckpt = load_checkpoint(path)
+    assert ckpt.config == cfg and ckpt.metadata == {"x": 1}
+    obs = jax.random.normal(jax.random.PRNGKey(0), (5, 4))
+    policy = load_policy(path)
+    expect = mean_action(cfg, ts.params, ts.normalizer, obs)
+    np.testing.assert_allclose(np.asarray(policy(obs)), np.asarray(expect), rtol=1e-6)
+    assert np.all(np.abs(np.asarray(expect)) <= cfg.action_scale)
+
+
+def test_config_validation_names_the_field():
+    with pytest.raises(ValueError, match="buffer_capacity"):
+        validate_flashsac_config(FlashSACConfig(num_envs=4096, buffer_capacity=4096 * 3, n_step=3))
+    with pytest.raises(ValueError, match="precision"):
+        validate_flashsac_config(FlashSACConfig(precision="bf16"))
+
+
+# ---------------------------------------------------------------------------
+# Learning: the toy task with at least 4x fewer env steps than PPO
+# ---------------------------------------------------------------------------
+
+# Deterministic return over one 100-step episode of the point mass, 256 envs (as the PPO test).
+RETURN_THRESHOLD = 65.0
+EVAL_ENVS = 256
+
+
+def _steps_to_threshold(init, iterate, act, steps_per_iteration: int, max_iterations: int, every: int):
+    env = PointMass()
+    evaluate = jax.jit(lambda ts, k: episode_returns(env, lambda o: act(ts, o), k, EVAL_ENVS, env.episode_steps)[0].mean())
+    ts = init(jax.random.PRNGKey(0))
+    history = []
+    for i in range(1, max_iterations + 1):
+        ts, _ = iterate(ts)
+        if i % every == 0:
+            ret = float(evaluate(ts, jax.random.PRNGKey(1)))
+            history.append((i * steps_per_iteration, ret))
+            if ret > RETURN_THRESHOLD:
+                return i * steps_per_iteration, history
+    return None, history
+
+
+@pytest.mark.slow  # ~40 s on a busy 2-core CPU (both learners compile and train)
+def test_flashsac_solves_the_point_mass_with_4x_fewer_env_steps_than_ppo():
+    from wbm.rl import ppo
+    from wbm.rl.toy import point_mass_ppo_config
+
+    env = PointMass()
+    pcfg = point_mass_ppo_config()
+    ppo_steps, ppo_hist = _steps_to_threshold(
+        jax.jit(lambda k: ppo.init_train_state(pcfg, env, k)),
+        jax.jit(lambda s: ppo.train_iteration(pcfg, env, s)),
+        lambda ts, o: mean_action(pcfg, ts.params, ts.normalizer, o),
+        pcfg.num_envs * pcfg.num_steps, 2 * pcfg.num_iterations, 2,
+    )
+    scfg = point_mass_flashsac_config()
+    sac_steps, sac_hist = _steps_to_threshold(
+        jax.jit(lambda k: flashsac.init_train_state(scfg, env, k)),
+        jax.jit(lambda s: flashsac.train_iteration(scfg, env, s)),
+        lambda ts, o: mean_action(scfg, ts.params, ts.normalizer, o),
+        scfg.num_envs * scfg.num_steps, scfg.num_iterations, 4,
+    )
+    print(f"\nenv steps to a deterministic return of {RETURN_THRESHOLD}: PPO {ppo_steps}, FlashSAC {sac_steps}")
+    print(f"PPO {ppo_hist[-3:]}\nFlashSAC {sac_hist}")
+    assert ppo_steps is not None, f"PPO never reached {RETURN_THRESHOLD}: {ppo_hist}"
+    assert sac_steps is not None, f"FlashSAC never reached {RETURN_THRESHOLD}: {sac_hist}"
+    assert ppo_steps >= 4 * sac_steps
