@@ -27,7 +27,7 @@ STEPS = CONFIG.num_envs * CONFIG.num_steps
 
 def shrink_goals(curriculum, info):
     """A curriculum that depends on the iteration and a metric, so resume must restore both paths."""
-    return {"goal_scale": curriculum["goal_scale"] * 0.9 + 0.01 * jnp.tanh(info.metrics["env/distance"])}
+    return dict(curriculum, goal_scale=curriculum["goal_scale"] * 0.9 + 0.01 * jnp.tanh(info.metrics["env/distance"]))
 
 
 @pytest.fixture(scope="module")

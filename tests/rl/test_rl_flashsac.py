@@ -356,3 +356,48 @@ def test_flashsac_solves_the_point_mass_with_4x_fewer_env_steps_than_ppo():
     assert ppo_steps is not None, f"PPO never reached {RETURN_THRESHOLD}: {ppo_hist}"
     assert sac_steps is not None, f"FlashSAC never reached {RETURN_THRESHOLD}: {sac_hist}"
     assert ppo_steps >= 4 * sac_steps
+
+
+def test_train_loop_runs_either_learner_with_the_same_columns_and_resumes(tmp_path):
+    """`wbm.rl.loop.train_loop` (the tracker's loop) takes a FlashSACConfig as it takes a PPOConfig."""
+    from wbm.rl.config import NetworkConfig, PPOConfig
+    from wbm.rl.loop import train_loop
+
+    env = PointMass(episode_steps=9)
+    cfg = _tiny()
+    rows = []
+    ts = train_loop(cfg, env, jax.random.PRNGKey(0), 2, lambda step, row: rows.append((step, row)), tmp_path / "sac", checkpoint_every=1)
+    assert [s for s, _ in rows] == [20, 40] and int(ts.iteration) == 2
+    more = []
+    ts2 = train_loop(cfg, env, jax.random.PRNGKey(0), 3, lambda step, row: more.append(row), tmp_path / "sac", checkpoint_every=1)
+    assert int(ts2.iteration) == 3 and len(more) == 1
+    assert more[0]["replay/size"] == 20.0  # resumed without the buffer: refilling
+    for a, b in zip(jax.tree_util.tree_leaves(ts.params), jax.tree_util.tree_leaves(load_checkpoint(tmp_path / "sac" / "iter_00000002").params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    sac_row = rows[-1][1]
+    for key in ("loss/critic", "sac/alpha", "policy/entropy", "value/q_mean", "replay/size", "time/updates_per_s"):
+        assert key in sac_row, key
+    assert np.isfinite(sac_row["loss/critic"]) and sac_row["time/updates_per_s"] > 0
+    ppo_rows = []
+    pcfg = PPOConfig(num_envs=4, num_steps=4, num_minibatches=2, num_epochs=1, network=NetworkConfig(actor_hidden=(8,), critic_hidden=(8,)))
+    train_loop(pcfg, env, jax.random.PRNGKey(0), 1, lambda step, row: ppo_rows.append(row))
+    shared = {k for k in ppo_rows[0] if k.startswith(("episode/", "env/", "reward/", "curriculum/", "time/env"))}
+    assert shared and shared <= set(sac_row)  # the curves of the two learners compare column by column
+    with pytest.raises(Exception, match="algo"):
+        train_loop(pcfg, env, jax.random.PRNGKey(0), 4, None, tmp_path / "sac", checkpoint_every=1)
+
+
+def test_fp16_matmuls_with_the_dynamic_loss_scale_train_finite():
+    env = PointMass(episode_steps=9)
+    cfg = _tiny(precision="fp16", loss_scale_init=2.0**15, loss_scale_period=4)
+    assert flashsac.compute_dtype(cfg) == jnp.float16
+    it = _iterate(cfg, env)
+    ts = jax.jit(lambda k: flashsac.init_train_state(cfg, env, k))(jax.random.PRNGKey(0))
+    assert float(ts.loss_scale["critic"].scale) == 2.0**15
+    for _ in range(4):
+        ts, m = it(ts)
+    assert int(ts.updates) > 8
+    assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(ts.params))
+    # finite steps double the scale every 4 good steps (or halve it after an overflow): it moved
+    assert float(ts.loss_scale["critic"].scale) != 2.0**15
+    assert np.isfinite(float(m["loss/critic"]))

@@ -171,11 +171,11 @@ def _params_template(config: Any, obs_sizes: Mapping[str, int], action_size: int
     return jax.eval_shape(lambda: init_actor_critic(jax.random.PRNGKey(0), config.network, obs_sizes, action_size))
 
 
-def _normalizer_template(obs_sizes: Mapping[str, int], config: Any = None) -> Any:
-    if isinstance(config, FlashSACConfig):
+def _normalizer_template(obs_sizes: Mapping[str, int], config: Any = None, action_size: int = 0) -> Any:
+    if isinstance(config, FlashSACConfig):  # BatchNorm statistics; the critics' input holds the action
         d = obs_sizes["policy"]
         return jax.eval_shape(
-            lambda: init_sac(jax.random.PRNGKey(0), config.network, d, obs_sizes.get("critic", d), 1)[1]
+            lambda: init_sac(jax.random.PRNGKey(0), config.network, d, obs_sizes.get("critic", d), action_size)[1]
         )
     return jax.eval_shape(lambda: {g: init_running_stats(d) for g, d in obs_sizes.items()})
 
@@ -343,7 +343,7 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     tensors = load_file(str(path / POLICY_FILE))
     source = str(path / POLICY_FILE)
     params = unflatten_tree(_params_template(config, obs_sizes, action_size), tensors, "params", source)
-    normalizer = unflatten_tree(_normalizer_template(obs_sizes, config), tensors, "normalizer", source)
+    normalizer = unflatten_tree(_normalizer_template(obs_sizes, config, action_size), tensors, "normalizer", source)
     return Checkpoint(
         path=path,
         config=config,

@@ -71,13 +71,16 @@ class PointMass:
         critic = jnp.concatenate([policy, time_left[None], goal_scale[None]])  # (6,) privileged: time, curriculum
         return {"policy": policy, "critic": critic}
 
-    def default_curriculum(self) -> dict[str, jax.Array]:
+    def default_weights(self) -> dict[str, jax.Array]:
+        """`{"w/<term>": weight}`: the reward weights a curriculum without them gets."""
         return {
-            "goal_scale": jnp.asarray(1.0, jnp.float32),
             "w/reach": jnp.asarray(1.0, jnp.float32),
             "w/effort": jnp.asarray(self.effort_weight, jnp.float32),
             "w/exit": jnp.asarray(-self.exit_penalty, jnp.float32),
         }
+
+    def default_curriculum(self) -> dict[str, jax.Array]:
+        return {"goal_scale": jnp.asarray(1.0, jnp.float32), **self.default_weights()}
 
     def reset(self, key: jax.Array, curriculum: dict[str, jax.Array] | None = None) -> State:
         curriculum = self.default_curriculum() if curriculum is None else curriculum
@@ -116,7 +119,7 @@ class PointMass:
             "effort": -jnp.sum(a**2),
             "exit": terminated.astype(jnp.float32),
         }
-        defaults = self.default_curriculum()  # a curriculum without weights (e.g. only goal_scale) uses the defaults
+        defaults = self.default_weights()  # a curriculum without weights (e.g. only goal_scale) uses these
         weighted = {
             k: jnp.asarray(state.curriculum.get(f"w/{k}", defaults[f"w/{k}"]), jnp.float32) * v for k, v in terms.items()
         }
