@@ -1,7 +1,9 @@
-"""PPO loop throughput on the toy point mass: env steps per second, compile excluded.
+"""PPO loop throughput on the toy point mass: env steps per second, compile excluded; and FlashSAC vs PPO
+sample efficiency (env steps to a deterministic return threshold) with FlashSAC's updates per second.
 
     python benchmarks/rl_toy.py                                   # 128, 1024, 4096 envs; 64-64 and 512-256-128 MLPs
     python benchmarks/rl_toy.py --envs 128 1024 --mlp 64-64 --iterations 12 --no-record
+    python benchmarks/rl_toy.py --sample-efficiency               # FlashSAC and PPO rows only
 
 The toy env costs next to nothing, so this measures the PPO machinery itself
 (`train_loop` with one jitted iteration per call): the policy and value
@@ -27,7 +29,9 @@ import jax
 from benchmarks.report import append_table
 from wbm.rl.config import NetworkConfig
 from wbm.rl.loop import train_loop
-from wbm.rl.toy import PointMass, point_mass_ppo_config
+from wbm.rl.toy import PointMass, point_mass_flashsac_config, point_mass_ppo_config
+
+RETURN_THRESHOLD = 65.0  # as tests/rl/test_rl_flashsac.py: deterministic return of one episode, 256 envs
 
 
 def measure(num_envs: int, hidden: tuple[int, ...], iterations: int) -> tuple[float, float, float]:
@@ -51,6 +55,74 @@ def measure(num_envs: int, hidden: tuple[int, ...], iterations: int) -> tuple[fl
     return first[0], rate, 1000.0 * steps_per_iteration / rate
 
 
+def steps_to_threshold(config, max_env_steps: int, eval_every_steps: int) -> dict:
+    """Train `config` (PPO or FlashSAC) on the point mass until its deterministic return passes the threshold.
+
+    Returns env steps to the threshold (None if never), the return reached, the median env steps/s
+    and, for FlashSAC, the median gradient updates/s once learning has started (compile excluded).
+    """
+    import jax.numpy as jnp  # noqa: F401
+
+    from wbm.rl.checkpoint import mean_action
+    from wbm.rl.env import episode_returns
+    from wbm.rl.learner import env_steps_per_iteration, init_train_state, train_iteration
+
+    env = PointMass()
+    per_iter = env_steps_per_iteration(config)
+    every = max(1, eval_every_steps // per_iter)
+    init = jax.jit(lambda k: init_train_state(config, env, k))
+    step = jax.jit(lambda s: train_iteration(config, env, s))
+    evaluate = jax.jit(lambda ts, k: episode_returns(env, lambda o: mean_action(config, ts.params, ts.normalizer, o), k, 256, env.episode_steps)[0].mean())
+    ts = init(jax.random.PRNGKey(0))
+    rates, update_rates, ret, reached = [], [], float("nan"), None
+    for i in range(1, max_env_steps // per_iter + 1):
+        t = time.perf_counter()
+        before = int(getattr(ts, "updates", 0))
+        ts, metrics = step(ts)
+        jax.block_until_ready(metrics)
+        dt = time.perf_counter() - t
+        if i > 1:
+            rates.append(per_iter / dt)
+            done = int(getattr(ts, "updates", 0)) - before
+            if done > 0 and before > 0:
+                update_rates.append(done / dt)
+        if i % every == 0:
+            ret = float(evaluate(ts, jax.random.PRNGKey(1)))
+            if ret > RETURN_THRESHOLD:
+                reached = i * per_iter
+                break
+    return {
+        "steps": reached,
+        "return": ret,
+        "env_steps_per_s": statistics.median(rates) if rates else float("nan"),
+        "updates_per_s": statistics.median(update_rates) if update_rates else None,
+    }
+
+
+def sample_efficiency(record: bool, notes: str) -> None:
+    ppo = point_mass_ppo_config()
+    sac = point_mass_flashsac_config()
+    rows = []
+    for name, config, cap, every in (("PPO", ppo, 2 * ppo.num_iterations * ppo.num_envs * ppo.num_steps, 6144), ("FlashSAC", sac, 60_000, 2000)):
+        r = steps_to_threshold(config, cap, every)
+        rows.append([
+            name, config.num_envs, r["steps"] if r["steps"] is not None else f"> {cap}", round(r["return"], 1),
+            round(r["env_steps_per_s"]), "–" if r["updates_per_s"] is None else round(r["updates_per_s"]),
+        ])
+        print(rows[-1], flush=True)
+    append_table(
+        "FlashSAC vs PPO on the toy point mass: env steps to a deterministic return of 65 (wbm.rl)",
+        ["learner", "envs", "env steps to 65", "return reached", "env steps/s", "updates/s"],
+        rows,
+        notes=(
+            "`point_mass_ppo_config` (128 envs x 24 steps, evaluated every 2 iterations) and "
+            "`point_mass_flashsac_config` (evaluated every 2000 env steps); deterministic return of one "
+            "100-step episode over 256 envs, seed 0. Rates: medians per jitted iteration, compile excluded. " + notes
+        ),
+        record=record,
+    )
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--envs", type=int, nargs="+", default=[128, 1024, 4096], help="env counts N")
@@ -58,7 +130,13 @@ def main(argv=None) -> None:
     ap.add_argument("--iterations", type=int, default=20, help="iterations per setting (the first one compiles)")
     ap.add_argument("--no-record", action="store_true", help="print only; do not append to docs/benchmarks.md")
     ap.add_argument("--notes", default="", help="extra text for the docs entry")
+    ap.add_argument("--sample-efficiency", action="store_true", help="only the FlashSAC vs PPO env-steps-to-threshold rows")
+    ap.add_argument("--no-sample-efficiency", action="store_true", help="only the PPO throughput rows")
     args = ap.parse_args(argv)
+    if not args.no_sample_efficiency:
+        sample_efficiency(not args.no_record, args.notes)
+    if args.sample_efficiency:
+        return
     rows = []
     for mlp in args.mlp:
         hidden = tuple(int(w) for w in mlp.split("-"))

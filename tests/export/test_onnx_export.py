@@ -241,3 +241,56 @@ def test_package_imports_without_onnx_or_jax():
         "assert not bad, bad"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def make_flashsac_checkpoint(path, seed=0):
+    """A PointMass FlashSAC checkpoint whose BatchNorm statistics and norm affines are far from the identity."""
+    from wbm.rl.flashsac import init_train_state as sac_init
+    from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig
+
+    config = FlashSACConfig(
+        num_envs=2, num_steps=1, buffer_capacity=16, learning_starts=8, batch_size=4, precision="fp32", action_scale=2.5,
+        network=FlashSACNetworkConfig(actor_width=8, critic_width=8, num_atoms=11),
+    )
+    ts = sac_init(config, PointMass(), jax.random.PRNGKey(seed))
+    rng = np.random.default_rng(seed)
+
+    def skew(tree, scale):
+        return jax.tree_util.tree_map(lambda x: (np.asarray(x) + rng.normal(0, scale, x.shape)).astype(np.float32), tree)
+
+    actor = ts.params.actor
+    trunk = dataclasses.replace(actor.trunk, in_scale=skew(actor.trunk.in_scale, 0.5), in_bias=skew(actor.trunk.in_bias, 0.5),
+                                out_scale=skew(actor.trunk.out_scale, 0.3),
+                                blocks=tuple(dict(b, bn_scale=skew(b["bn_scale"], 0.3), bn_bias=skew(b["bn_bias"], 0.3)) for b in actor.trunk.blocks))
+    head = {"w": rng.normal(0, 0.4, actor.head["w"].shape).astype(np.float32), "b": rng.normal(0, 0.3, actor.head["b"].shape).astype(np.float32)}
+    stats = ts.normalizer.actor
+    new_stats = dataclasses.replace(
+        stats,
+        inputs={"mean": rng.normal(0, 2.0, 4).astype(np.float32), "var": rng.uniform(0.05, 9.0, 4).astype(np.float32)},
+        blocks=tuple({"mean": rng.normal(0, 0.5, s["mean"].shape).astype(np.float32),
+                      "var": rng.uniform(0.2, 3.0, s["var"].shape).astype(np.float32)} for s in stats.blocks),
+    )
+    ts = dataclasses.replace(
+        ts,
+        params=dataclasses.replace(ts.params, actor=dataclasses.replace(actor, trunk=trunk, head=head)),
+        normalizer=dataclasses.replace(ts.normalizer, actor=new_stats),
+    )
+    return save_checkpoint(path, config, ts, obs_sizes={"policy": 4, "critic": 6}, action_size=2, metadata=TRACKER_META,
+                           include_env_state=False)
+
+
+def test_flashsac_onnx_matches_the_jax_deterministic_actor(tmp_path):
+    ckpt = make_flashsac_checkpoint(tmp_path / checkpoint_name(5))
+    out = export_onnx(ckpt)
+    ops = {n.op_type for n in onnx.load(out).graph.node}
+    assert "BatchNormalization" not in ops and {"Tanh", "ReduceMean", "Relu"} <= ops  # BatchNorm folded
+    obs = check_observations(ckpt, 64, seed=3)
+    expected = np.asarray(load_policy(ckpt)(obs))
+    got = run_onnx(out, obs)
+    assert np.abs(expected).max() > 0.5 and np.abs(expected).max() <= 2.5
+    np.testing.assert_allclose(got, expected, atol=1e-5, rtol=0)
+    assert compare_with_jax(out, ckpt, obs) < 1e-5
+    meta = onnx.load(out).metadata_props
+    props = {p.key: p.value for p in meta}
+    assert props["algo"] == "flashsac" and props["action_scale"] == "2.5"
+    assert json.loads(props["joint_names"]) == ["a_joint", "b_joint"]

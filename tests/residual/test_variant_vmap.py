@@ -63,3 +63,31 @@ def test_vmapped_variants_equal_separate_runs():
     # The weight is data: the variant with w = 0 earns no reach reward, the other does.
     assert float(metrics["reward/step"][0]) > float(metrics["reward/step"][1])
     assert not np.allclose(np.asarray(ts.params.log_std[0]), np.asarray(ts.params.log_std[1]))
+
+
+def test_vmapped_flashsac_variants_equal_separate_runs():
+    """The same for FlashSAC: the trainer takes either learner's config."""
+    from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig
+
+    env = PointMass(episode_steps=20)  # reads its reward weights w/* from the curriculum
+    config = FlashSACConfig(
+        num_envs=4, num_steps=4, num_iterations=10, updates_per_collection=2, batch_size=8,
+        buffer_capacity=4 * 20, learning_starts=4 * 4, precision="fp32",
+        network=FlashSACNetworkConfig(actor_width=8, critic_width=8, num_atoms=11),
+    )
+    base = env.default_curriculum()
+    curricula = [dict(base, **{"w/reach": jnp.asarray(w, jnp.float32)}) for w in (1.0, 0.0)]
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in (0, 1)])
+    both = VariantTrainer(config, env, None, 2)
+    ts = both.init(keys, _stack(curricula))
+    for _ in range(2):
+        ts, metrics = both.iterate(ts)
+    assert float(np.asarray(ts.updates)[0]) > 0  # past the warm-up
+    single = VariantTrainer(config, env, None, 1)
+    for v in range(2):
+        ts1 = single.init(keys[v : v + 1], _stack([curricula[v]]))
+        for _ in range(2):
+            ts1, m1 = single.iterate(ts1)
+        for a, b in zip(jax.tree_util.tree_leaves(_index(ts.params, v)), jax.tree_util.tree_leaves(_index(ts1.params, 0))):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-4, atol=2e-5)
+    assert float(metrics["env/reward/reach"][0]) > 0.0 and float(metrics["env/reward/reach"][1]) == 0.0

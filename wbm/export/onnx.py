@@ -13,7 +13,19 @@ onnxruntime >= 1.12):
     action  float32 [batch, A]        the raw Gaussian mean
 
 This is `wbm.rl.checkpoint.mean_action` (the JAX code multiplies by `rsqrt`
-instead of dividing by `sqrt`: equal up to float32 rounding). The output is the
+instead of dividing by `sqrt`: equal up to float32 rounding).
+
+A FlashSAC checkpoint (`"algo": "flashsac"`) exports its deterministic actor,
+`action_scale x tanh(mean)`, with every eval-mode BatchNorm folded into the
+matrix it precedes or follows (no separate normalizer: the input BatchNorm's
+statistics are the normalization):
+
+    obs     float32 [batch, D]
+      MatMul embed', Add c               input BatchNorm folded into the embedding
+      per block: MatMul up', Add b', Relu, MatMul down, Add (residual)   BatchNorm folded into up
+      RMSNorm: x / Sqrt(ReduceMean(x^2) + eps) x scale
+      MatMul head[:, :A], Add head_b[:A], Tanh, Mul action_scale
+    action  float32 [batch, A] The output is the
 policy's *raw* action: scaling it (a tracker's `action_scale` around its
 reference, a residual's per-part scales) is the deployment's job, and the
 model's metadata says how (see `metadata_props`).
@@ -24,6 +36,7 @@ imported inside the functions, never at module import.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pathlib
@@ -34,7 +47,7 @@ import numpy as np
 
 import wbm
 from wbm.fileio import atomic_write_bytes
-from wbm.rl.checkpoint import CONFIG_FILE, POLICY_FILE, CheckpointError, read_header, resolve_checkpoint
+from wbm.rl.checkpoint import CONFIG_FILE, POLICY_FILE, CheckpointError, header_algo, read_header, resolve_checkpoint
 from wbm.rl.config import config_from_dict
 from wbm.rl.normalizer import VAR_EPS
 
@@ -102,6 +115,8 @@ def read_policy(checkpoint: str | os.PathLike) -> dict[str, Any]:
     path = pathlib.Path(checkpoint)
     header = read_header(path)
     source = str(path / CONFIG_FILE)
+    if header_algo(header, source) == "flashsac":
+        return _read_flashsac_policy(path, header)
     config = config_from_dict(header["ppo_config"], source=source)
     obs_sizes = header["obs_sizes"]
     if "policy" not in obs_sizes:
@@ -134,6 +149,7 @@ def read_policy(checkpoint: str | os.PathLike) -> dict[str, Any]:
         mean = _tensor(tensors, "normalizer/policy/mean", (obs_size,), source)
         var = _tensor(tensors, "normalizer/policy/var", (obs_size,), source)
     return {
+        "algo": "ppo",
         "path": path,
         "header": header,
         "config": config,
@@ -143,6 +159,59 @@ def read_policy(checkpoint: str | os.PathLike) -> dict[str, Any]:
         "mean": mean,
         "var": var,
     }
+
+
+def _read_flashsac_policy(path: pathlib.Path, header: Mapping[str, Any]) -> dict[str, Any]:
+    """A FlashSAC actor with its eval-mode BatchNorms folded (module docstring), as float32 numpy.
+
+    Returns `read_policy`'s dict with `embed (D, H)`, `embed_bias (H,)`, `blocks` (list of
+    `(up (H, eH), up_bias (eH,), down (eH, H))`), `out_scale (H,)`, `head (H, A)`, `head_bias (A,)`,
+    and `mean`, `var` `(D,)` the input BatchNorm's statistics.
+    """
+    from wbm.rl.checkpoint import load_checkpoint
+    from wbm.rl.flashsac_networks import BN_EPS
+
+    ckpt = load_checkpoint(path)  # checks every tensor's name, shape and dtype
+    config, A = ckpt.config, ckpt.action_size
+    actor = jax_free(ckpt.params.actor)
+    stats = jax_free(ckpt.normalizer.actor)
+    t = actor.trunk
+
+    def fold(scale, bias, st):
+        k = scale / np.sqrt(st["var"] + BN_EPS)
+        return k, bias - st["mean"] * k
+
+    k_in, c_in = fold(t.in_scale, t.in_bias, stats.inputs)
+    embed = k_in[:, None] * t.embed
+    embed_bias = c_in @ t.embed
+    blocks = []
+    for block, st in zip(t.blocks, stats.blocks):
+        k, c = fold(block["bn_scale"], block["bn_bias"], st)
+        blocks.append((block["up"] * k[None, :], c, block["down"]))
+    f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
+    return {
+        "algo": "flashsac",
+        "path": path,
+        "header": header,
+        "config": config,
+        "obs_size": ckpt.obs_sizes["policy"],
+        "action_size": A,
+        "embed": f32(embed),
+        "embed_bias": f32(embed_bias),
+        "blocks": [tuple(f32(x) for x in b) for b in blocks],
+        "out_scale": f32(t.out_scale),
+        "head": f32(actor.head["w"][:, :A]),
+        "head_bias": f32(actor.head["b"][:A]),
+        "mean": f32(stats.inputs["mean"]),
+        "var": f32(stats.inputs["var"]),
+    }
+
+
+def jax_free(tree: Any) -> Any:
+    """The pytree with float64 numpy leaves (folding in double precision, stored as float32)."""
+    import jax
+
+    return jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), tree)
 
 
 class _Graph:
@@ -192,6 +261,25 @@ def _metadata_props(policy: Mapping[str, Any], source: str) -> dict[str, str]:
     """String key/values a deployment reads (`onnxruntime` `get_modelmeta().custom_metadata_map`)."""
     config, header = policy["config"], policy["header"]
     metadata = dict(header.get("metadata", {}))
+    if policy["algo"] == "flashsac":
+        props = {
+            "format": FORMAT,
+            "version": str(VERSION),
+            "wbm_version": wbm.__version__,
+            "algo": "flashsac",
+            "checkpoint": source,
+            "iteration": str(header["iteration"]),
+            "env_steps": str(header["env_steps"]),
+            "obs_size": str(policy["obs_size"]),
+            "action_size": str(policy["action_size"]),
+            "action_scale": repr(float(config.action_scale)),
+            "network": json.dumps(dataclasses.asdict(config.network)),
+            "input": f"{INPUT}: float32 [batch, {policy['obs_size']}], the un-normalized 'policy' observation group",
+            "output": f"{OUTPUT}: float32 [batch, {policy['action_size']}], the deterministic action action_scale x tanh(mean)",
+            "metadata": json.dumps(metadata, sort_keys=True),
+        }
+        _action_props(props, metadata)
+        return props
     props = {
         "format": FORMAT,
         "version": str(VERSION),
@@ -210,6 +298,12 @@ def _metadata_props(policy: Mapping[str, Any], source: str) -> dict[str, str]:
         "output": f"{OUTPUT}: float32 [batch, {policy['action_size']}], the raw deterministic action (Gaussian mean)",
         "metadata": json.dumps(metadata, sort_keys=True),
     }
+    _action_props(props, metadata)
+    return props
+
+
+def _action_props(props: dict[str, str], metadata: Mapping[str, Any]) -> None:
+    """How a tracker's or a residual policy's action becomes a command."""
     tracker = metadata.get("tracker")
     if isinstance(tracker, Mapping):
         for key in ("joint_names", "default_joint_pos", "action_scale", "future_steps", "ctrl_dt"):
@@ -219,7 +313,28 @@ def _metadata_props(policy: Mapping[str, Any], source: str) -> dict[str, str]:
     elif "action_layout" in metadata:
         props["action_layout"] = json.dumps(metadata["action_layout"])
         props["action_meaning"] = _RESIDUAL_ACTION
-    return props
+
+
+def _flashsac_graph(g: _Graph, policy: Mapping[str, Any]) -> None:
+    """The folded FlashSAC actor (module docstring), `INPUT -> OUTPUT`."""
+    from wbm.rl.flashsac_networks import RMS_EPS
+
+    h = g.op("MatMul", [INPUT, g.const("actor/embed", policy["embed"])], "actor/embed/matmul")
+    h = g.op("Add", [h, g.const("actor/embed_bias", policy["embed_bias"])], "actor/embed/out")
+    for i, (up, up_bias, down) in enumerate(policy["blocks"]):
+        z = g.op("MatMul", [h, g.const(f"actor/block{i}/up", up)], f"actor/block{i}/up/matmul")
+        z = g.op("Add", [z, g.const(f"actor/block{i}/up_bias", up_bias)], f"actor/block{i}/bn")
+        z = g.op("Relu", [z], f"actor/block{i}/relu")
+        z = g.op("MatMul", [z, g.const(f"actor/block{i}/down", down)], f"actor/block{i}/down/matmul")
+        h = g.op("Add", [h, z], f"actor/block{i}/out")
+    sq = g.op("Mul", [h, h], "actor/rms/sq")
+    ms = g.op("ReduceMean", [sq], "actor/rms/mean", axes=[-1], keepdims=1)
+    rms = g.op("Sqrt", [g.op("Add", [ms, g.const("actor/rms/eps", RMS_EPS)], "actor/rms/plus_eps")], "actor/rms/rms")
+    h = g.op("Mul", [g.op("Div", [h, rms], "actor/rms/unit"), g.const("actor/rms/scale", policy["out_scale"])], "actor/rms/out")
+    m = g.op("MatMul", [h, g.const("actor/head", policy["head"])], "actor/head/matmul")
+    m = g.op("Add", [m, g.const("actor/head_bias", policy["head_bias"])], "actor/mean")
+    t = g.op("Tanh", [m], "actor/tanh")
+    g.op("Mul", [t, g.const("actor/action_scale", policy["config"].action_scale)], OUTPUT)
 
 
 def build_model(checkpoint: str | os.PathLike):
@@ -231,7 +346,9 @@ def build_model(checkpoint: str | os.PathLike):
     g = _Graph(onnx)
 
     x = INPUT
-    if config.normalize_obs:
+    if policy["algo"] == "flashsac":
+        _flashsac_graph(g, policy)
+    elif config.normalize_obs:
         x = g.op("Sub", [x, g.const("normalizer/policy/mean", policy["mean"])], "normalizer/centered")
         var = g.const("normalizer/policy/var", policy["var"])
         var_eps = g.op("Add", [var, g.const("normalizer/var_eps", VAR_EPS)], "normalizer/var_plus_eps")
@@ -240,8 +357,8 @@ def build_model(checkpoint: str | os.PathLike):
         if config.obs_clip > 0.0:
             lo, hi = g.const("normalizer/clip_min", -config.obs_clip), g.const("normalizer/clip_max", config.obs_clip)
             x = g.op("Clip", [x, lo, hi], "normalizer/clipped")
-    last = len(policy["layers"]) - 1
-    for i, (w, b) in enumerate(policy["layers"]):
+    last = len(policy.get("layers", ())) - 1
+    for i, (w, b) in enumerate(policy.get("layers", ())):
         y = g.op("MatMul", [x, g.const(f"actor/{i}/w", w)], f"actor/{i}/matmul")
         x = g.op("Add", [y, g.const(f"actor/{i}/b", b)], OUTPUT if i == last else f"actor/{i}/linear")
         if i < last:
@@ -300,7 +417,8 @@ def check_observations(checkpoint: str | os.PathLike, count: int = 64, seed: int
     policy = read_policy(checkpoint)
     config = policy["config"]
     d = policy["obs_size"]
-    wide = 1.5 * config.obs_clip if config.normalize_obs and config.obs_clip > 0.0 else 4.0
+    clip = getattr(config, "obs_clip", 0.0) if getattr(config, "normalize_obs", False) else 0.0
+    wide = 1.5 * clip if clip > 0.0 else 4.0
     rng = np.random.default_rng(seed)
     z = rng.standard_normal((count, d)) * np.resize([0.5, 2.0, wide], count)[:, None]
     if policy["mean"] is None:

@@ -46,6 +46,36 @@ class PpoOptions:
 
 
 @dataclasses.dataclass(frozen=True)
+class FlashSacOptions:
+    """FlashSAC options (defaults: the release's Sharpa recipe, wbm.rl.flashsac_config)."""
+
+    num_steps: int = 10
+    """Collection steps per iteration (one env step of all envs + updates each); one CSV row per iteration."""
+    updates_per_collection: int = 8
+    """Gradient updates after each env step of all envs (release Sharpa: 8)."""
+    batch_size: int = 2048
+    """Transitions per update."""
+    buffer_capacity: int = 4_194_304
+    """Replay transitions in total (GPU memory: ~2 x 4 B x obs size each; use a few thousand on a CPU)."""
+    learning_starts: int = 409_600
+    """Transitions collected before the first update."""
+    n_step: int = 3
+    """n of the n-step return."""
+    lr: float = 3e-4
+    """Initial learning rate (cosine to half of it)."""
+    actor_width: int = 256
+    """Width of the actor's residual stream."""
+    critic_width: int = 512
+    """Width of each critic's residual stream."""
+    init_std: float = 0.1
+    """Initial policy std (before the tanh)."""
+    target_sigma: float = 0.1
+    """Per-dimension std of the target entropy."""
+    precision: Literal["auto", "fp32", "fp16"] = "auto"
+    """fp16 matmuls with a dynamic loss scale on GPUs (auto), fp32 on CPUs."""
+
+
+@dataclasses.dataclass(frozen=True)
 class TrainResidual:
     """Train residual policies on a demo; several contact-reward variants x seeds train side by side in one program.
 
@@ -68,6 +98,9 @@ class TrainResidual:
     seed: int = 0
     """First seed."""
     env: EnvOptions = dataclasses.field(default_factory=EnvOptions)
+    algo: Literal["flashsac", "ppo"] = "flashsac"
+    """Learner: FlashSAC (the release's) or PPO (the baseline)."""
+    flashsac: FlashSacOptions = dataclasses.field(default_factory=FlashSacOptions)
     ppo: PpoOptions = dataclasses.field(default_factory=PpoOptions)
     max_minutes: float | None = None
     """Wall-clock budget of this invocation, compile and final evaluation included; the VOC schedule is scaled
@@ -75,7 +108,7 @@ class TrainResidual:
     total_env_steps: int | None = None
     """Fixed length: env steps per run (instead of a budget)."""
     iterations: int | None = None
-    """Fixed length in PPO iterations (instead of a budget)."""
+    """Fixed length in learner iterations (instead of a budget)."""
     reserve_seconds: float = 60.0
     """Seconds of the budget kept for the final evaluation and checkpoint."""
     checkpoint_minutes: float = 2.0
@@ -115,8 +148,9 @@ class TrainResidual:
         import jax  # noqa: F401  (after argument checks: keeps `--help` fast)
 
         from wbm.residual.config import CONTACT_VARIANTS, sharpa_residual_config
-        from wbm.residual.train import RunConfig, residual_ppo_config, train_variants, variant_grid
+        from wbm.residual.train import RunConfig, residual_flashsac_config, residual_ppo_config, train_variants, variant_grid
         from wbm.rl.config import NetworkConfig
+        from wbm.rl.flashsac_config import FlashSACNetworkConfig
 
         names = [self.contact_reward] if self.variants is None else [v.strip() for v in self.variants.split(",") if v.strip()]
         bad = [n for n in names if n not in CONTACT_VARIANTS]
@@ -129,21 +163,38 @@ class TrainResidual:
             ls_iterations=self.env.ls_iterations,
             hand_table_collision=self.env.hand_table_collision,
         )
-        p = self.ppo
-        ppo = residual_ppo_config(
-            self.env.num_envs,
-            p.num_steps,
-            num_minibatches=p.num_minibatches,
-            num_epochs=p.num_epochs,
-            lr=p.lr,
-            entropy_coef=p.entropy_coef,
-            network=NetworkConfig(actor_hidden=tuple(p.hidden), critic_hidden=tuple(p.hidden), init_std=p.init_std),
-        )
+        if self.algo == "ppo":
+            p = self.ppo
+            learner = residual_ppo_config(
+                self.env.num_envs,
+                p.num_steps,
+                num_minibatches=p.num_minibatches,
+                num_epochs=p.num_epochs,
+                lr=p.lr,
+                entropy_coef=p.entropy_coef,
+                network=NetworkConfig(actor_hidden=tuple(p.hidden), critic_hidden=tuple(p.hidden), init_std=p.init_std),
+            )
+        else:
+            f = self.flashsac
+            learner = residual_flashsac_config(
+                self.env.num_envs,
+                num_steps=f.num_steps,
+                updates_per_collection=f.updates_per_collection,
+                batch_size=f.batch_size,
+                buffer_capacity=f.buffer_capacity,
+                learning_starts=f.learning_starts,
+                n_step=f.n_step,
+                lr=f.lr,
+                lr_min=0.5 * f.lr,
+                target_sigma=f.target_sigma,
+                precision=f.precision,
+                network=FlashSACNetworkConfig(actor_width=f.actor_width, critic_width=f.critic_width, init_std=f.init_std),
+            )
         if self.max_minutes is None and self.total_env_steps is None and self.iterations is None:
             raise SystemExit("wbm train residual: give --max-minutes, --total-env-steps or --iterations")
         run = RunConfig(
             task=task,
-            ppo=ppo,
+            ppo=learner,
             variants=variant_grid(names, range(self.seed, self.seed + self.seeds)),
             out=str(self.out),
             max_minutes=self.max_minutes,

@@ -48,7 +48,9 @@ Rewards (weights in the curriculum, `config.RewardWeights`): object part
 position and orientation (exp kernels), relative pose of object pairs gated by
 the demo's interaction mask, imitation of the wrists and fingers, the contact
 terms (`cws`, `missed`, `unintended`, `force_closure`, `position`, all
-computed for every variant), action rate, action, termination. Terminations:
+computed for every variant), action rate, action, termination; each is
+logged weighted (`reward/<term>`) and raw (`term/<term>`, what an off-policy
+replay re-weights). Terminations:
 a wrist > 0.15 m from its reference, a part > 0.10 m or > 0.5 rad; the end of
 the reference truncates. With the curriculum's `eval_mode` set, episodes
 start at frame 0 with the reference fingers, the VOC and perturbations are
@@ -272,6 +274,9 @@ class SharpaResidualEnv(MjxEnv):
       reference: the demo on the control grid (default: loaded from `cfg.demo`).
       physics: overrides `physics_config(cfg)` (benchmarks, tests).
     """
+
+    reward_terms = TERM_NAMES
+    """reward = sum_k curriculum["w/<k>"] x metrics["term/<k>"] (FlashSAC's replay stores the raw terms)."""
 
     def __init__(self, cfg: SharpaResidualConfig, reference: SharpaReference | None = None, physics: PhysicsConfig | None = None):
         if reference is None:
@@ -584,6 +589,7 @@ class SharpaResidualEnv(MjxEnv):
         contact_reward = sum(terms[k] for k in CONTACT_TERMS)
         hinge_err = jnp.abs(self.hinge_angles(view.qpos) - self.ref_articulation[f])
         metrics = {f"contact/{k}": v for k, v in contact.items()}
+        metrics.update({f"term/{k}": jnp.asarray(unweighted[k], jnp.float32) for k in TERM_NAMES})  # raw, for replay
         metrics.update(
             {
                 "contact_reward": contact_reward,  # the VOC gate's metric: the variant's own contact objective

@@ -4,8 +4,11 @@ A *variant* is a contact-reward choice and a seed (`Variant("cws", 0)` is run
 `cws_s0`). All variants of a run share one env (one demo, one compiled
 physics step); they differ only in data: the reward weights in their
 curriculum (`wbm.residual.config.weights_to_dict`) and their PRNG key. With
-several variants the PPO iteration of `wbm.rl.ppo` is `jax.vmap`ped over
+several variants the learner's iteration is `jax.vmap`ped over
 (train state); with one, it runs unbatched (the plain single-variant path).
+The learner is the config's (`wbm.rl.learner`): FlashSAC (`residual_flashsac_config`,
+the default of `wbm train residual`) or PPO (`residual_ppo_config`, the baseline);
+everything below is the same for both.
 Either way `train_variants` drives it from the host:
 
 * **Wall-clock budget.** With `max_minutes`, the run measures one iteration
@@ -17,8 +20,9 @@ Either way `train_variants` drives it from the host:
 * **Small checkpoints.** One `wbm.rl` checkpoint per variant
   (`<out>/<run>/checkpoints/iter_*`: policy, optimizer, normalizer, key,
   counters, curriculum) **without the env states** (thousands of MJX states
-  are hundreds of MB). A resumed run restarts its envs from fresh resets (a
-  new episode for every env) and continues the same plan; the policy,
+  are hundreds of MB) and without FlashSAC's replay buffer. A resumed run
+  restarts its envs from fresh resets (a new episode for every env), refills
+  the buffer through the warm-up and continues the same plan; the policy,
   optimizer and curriculum continue exactly.
 * **Logs.** `<out>/<run>/progress.csv` (one row per iteration; `eval/*`
   rows after each evaluation) and `curves.png` (drawn at checkpoints; a
@@ -58,16 +62,21 @@ from wbm.rl.checkpoint import (
     RUN_CHECKPOINTS,
     CheckpointError,
     checkpoint_name,
+    header_config,
     latest_checkpoint,
+    learner_config_to_dict,
     load_train_state,
     mean_action,
     prune_checkpoints,
     read_header,
     save_checkpoint,
 )
-from wbm.rl.config import NetworkConfig, PPOConfig, config_from_dict, config_to_dict as ppo_to_dict, validate_config
+from wbm.rl.config import NetworkConfig, PPOConfig
 from wbm.rl.env import check_env
-from wbm.rl.ppo import TrainState, init_train_state, train_iteration
+from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig
+from wbm.rl.learner import LearnerConfig, algo_name, fill_fresh, init_train_state, train_iteration, unsaved_fields, validate
+
+TrainState = Any  # wbm.rl.ppo.TrainState or wbm.rl.flashsac.FlashSACState
 from wbm.rl.progress import TrainingLogger, plot_rows, read_csv_rows
 
 PROVISIONAL_PLAN = 1e12  # env steps: progress ~0 until the trainer has measured the throughput
@@ -96,6 +105,12 @@ PLOT_KEYS = (
     "curriculum/progress",
     "policy/std",
     "loss/value",
+    "loss/critic",
+    "value/q_mean",
+    "policy/entropy",
+    "sac/alpha",
+    "replay/size",
+    "time/updates_per_s",
     "eval/success",
     "eval/completion",
     "eval/add_auc",
@@ -140,6 +155,19 @@ def residual_ppo_config(num_envs: int, num_steps: int = 24, **overrides: Any) ->
     return PPOConfig(num_envs=num_envs, num_steps=num_steps, num_iterations=100_000, network=network, **overrides)
 
 
+def residual_flashsac_config(num_envs: int, **overrides: Any) -> FlashSACConfig:
+    """FlashSAC for the residual task: the release's Sharpa recipe (`wbm.rl.flashsac_config`).
+
+    `action_scale` 1: the env already maps one action unit to the release's residual scales
+    (0.05 m, 0.15 rad, 0.15 rad). `num_iterations` (the cosine lr horizon) is long: the run length
+    is the trainer's plan. `reset_pool` as in `residual_ppo_config`.
+    """
+    overrides.setdefault("network", FlashSACNetworkConfig())
+    overrides.setdefault("reset_pool", True)
+    overrides.setdefault("num_iterations", 100_000)
+    return FlashSACConfig(num_envs=num_envs, **overrides)
+
+
 def variant_task(task: SharpaResidualConfig, variant: Variant) -> SharpaResidualConfig:
     """The task config of one variant (its contact reward and weights)."""
     return dataclasses.replace(
@@ -176,8 +204,8 @@ class VariantTrainer:
     and removes the axis); with V > 1 they are `jax.vmap`ped over variants.
     """
 
-    def __init__(self, config: PPOConfig, env: SharpaResidualEnv, curriculum_fn: Callable, num_variants: int):
-        validate_config(config)
+    def __init__(self, config: LearnerConfig, env: SharpaResidualEnv, curriculum_fn: Callable, num_variants: int):
+        validate(config)
         self.config = config
         self.env = env
         self.num_variants = int(num_variants)
@@ -215,20 +243,20 @@ class VariantTrainer:
         self._iterate_aot = self._iterate.lower(shapes).compile()
 
     def iterate(self, ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
-        """One PPO iteration of every variant; metrics `(V,)` each."""
+        """One learner iteration of every variant; metrics `(V,)` each."""
         fn = self._iterate if self._iterate_aot is None else self._iterate_aot
         return fn(ts)
 
 
 @functools.lru_cache(maxsize=4)
-def variant_trainer(config: PPOConfig, env: SharpaResidualEnv, curriculum_fn: Callable, num_variants: int) -> VariantTrainer:
+def variant_trainer(config: LearnerConfig, env: SharpaResidualEnv, curriculum_fn: Callable, num_variants: int) -> VariantTrainer:
     """A `VariantTrainer`, reused for the same (config, env, curriculum, V): a resume in the same process
     (or a second run on the same env) does not compile again."""
     return VariantTrainer(config, env, curriculum_fn, num_variants)
 
 
 @functools.lru_cache(maxsize=4)
-def make_eval_fn(env: SharpaResidualEnv, config: PPOConfig, num_episodes: int, num_steps: int | None, num_variants: int):
+def make_eval_fn(env: SharpaResidualEnv, config: LearnerConfig, num_episodes: int, num_steps: int | None, num_variants: int):
     """Jitted MJX evaluation of V variants: `(params, normalizer, keys, curricula) -> arrays (V, E, T, ...)`."""
     from wbm.residual.evaluate import make_mjx_eval
 
@@ -310,7 +338,8 @@ class RunConfig:
     """What `train_variants` runs."""
 
     task: SharpaResidualConfig
-    ppo: PPOConfig
+    ppo: LearnerConfig
+    """The learner's config: `PPOConfig` or `FlashSACConfig` (the field's name predates FlashSAC)."""
     variants: tuple[Variant, ...]
     out: str
     max_minutes: float | None = None
@@ -360,7 +389,7 @@ def _eval_inputs(env: SharpaResidualEnv, run: RunConfig, curriculum: dict[str, A
     return keys, ecur
 
 
-def _compile_eval(env: SharpaResidualEnv, config: PPOConfig, run: RunConfig, shapes: TrainState, num_variants: int):
+def _compile_eval(env: SharpaResidualEnv, config: LearnerConfig, run: RunConfig, shapes: TrainState, num_variants: int):
     """(AOT-compiled evaluation, compile seconds) for train states of `shapes`."""
     t = time.monotonic()
     fn = make_eval_fn(env, config, run.eval_episodes, run.eval_steps, num_variants)
@@ -370,7 +399,8 @@ def _compile_eval(env: SharpaResidualEnv, config: PPOConfig, run: RunConfig, sha
 
 
 def _ts_without_envs(ts: TrainState) -> TrainState:
-    return dataclasses.replace(ts, envs=None)
+    """The state without what checkpoints leave out (the envs, FlashSAC's replay buffer)."""
+    return dataclasses.replace(ts, **{f: None for f in unsaved_fields(ts)})
 
 
 def _save_variants(run: RunConfig, trainer: VariantTrainer, ts: TrainState, obs_sizes, metas) -> list[pathlib.Path]:
@@ -401,9 +431,12 @@ def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs
     states, iterations = [], set()
     for name, path in found.items():
         header = read_header(path)
-        saved = config_from_dict(header["ppo_config"], source=str(path / "config.json"))
-        if ppo_to_dict(saved) != ppo_to_dict(run.ppo):
-            raise CheckpointError(f"{path}: the PPO config differs from this run's; pass --no-resume or another --out")
+        saved = header_config(header, str(path / "config.json"))
+        if algo_name(saved) != algo_name(run.ppo) or learner_config_to_dict(saved) != learner_config_to_dict(run.ppo):
+            raise CheckpointError(
+                f"{path}: the {algo_name(saved)} config differs from this run's {algo_name(run.ppo)} config; "
+                f"pass --no-resume or another --out"
+            )
         if header["obs_sizes"] != obs_sizes or header["action_size"] != ACTION_SIZE:
             raise CheckpointError(f"{path}: obs sizes {header['obs_sizes']} differ from the env's {obs_sizes}")
         states.append(load_train_state(path, template))
@@ -412,7 +445,7 @@ def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs
         raise CheckpointError(f"{run.out}: the runs' latest checkpoints are at different iterations {sorted(iterations)}")
     loaded = _stack(states)
     fresh = trainer.init(jax.vmap(lambda k: jax.random.fold_in(k, 1))(loaded.key), curricula)
-    return dataclasses.replace(jax.device_put(loaded), envs=fresh.envs)
+    return fill_fresh(jax.device_put(loaded), fresh)
 
 
 def _set_plan(ts: TrainState, plan: float) -> TrainState:
@@ -453,12 +486,14 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
             "demo": run.task.demo,
             "action_layout": {k: list(s) for k, s in action_layout().items()},
             "obs_sizes": obs_sizes,
-            "note": "env states are not checkpointed: a resumed run restarts its envs from fresh resets",
+            "algo": algo_name(cfg),
+            "note": "env states (and FlashSAC's replay buffer) are not checkpointed: a resumed run restarts its "
+            "envs from fresh resets and refills the buffer",
         }
         for v in run.variants
     ]
     console.print(
-        f"[bold]residual[/bold] {run.task.demo}: {V} run(s) {[v.name for v in run.variants]} x {cfg.num_envs} envs, "
+        f"[bold]residual[/bold] {run.task.demo}: {algo_name(cfg)}, {V} run(s) {[v.name for v in run.variants]} x {cfg.num_envs} envs, "
         f"obs {obs_sizes}, actions {ACTION_SIZE}, {env.num_frames} reference frames, device {jax.devices()[0].device_kind}"
     )
 
@@ -517,14 +552,25 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
     iter_time = None
     pending = None  # (metrics, iteration) of the call whose metrics are not logged yet
 
+    last_updates = {"t": time.monotonic(), "n": None}
+
     def log(pending_item) -> None:
         metrics, it = pending_item
         host = jax.device_get(metrics)
         now = time.monotonic()
+        updates = host.get("sac/updates")
+        update_rate = None
+        if updates is not None:  # FlashSAC: gradient updates per second of one run
+            n = float(np.asarray(updates)[0])
+            if last_updates["n"] is not None:
+                update_rate = (n - last_updates["n"]) / max(now - last_updates["t"], 1e-9)
+            last_updates.update(t=now, n=n)
         for v in range(V):
             row = {k: float(np.asarray(x)[v]) for k, x in host.items()}
             row["iteration"] = float(it)
             row["time/elapsed_s"] = now - t0
+            if update_rate is not None:
+                row["time/updates_per_s"] = update_rate
             loggers[v](it * steps_per_iter, row)
 
     try:
@@ -602,6 +648,7 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
         "demo": run.task.demo,
         "robot": "sharpa_bimanual",
         "device": jax.devices()[0].device_kind,
+        "algo": algo_name(cfg),
         "runs_side_by_side": V,
         "num_envs_per_run": cfg.num_envs,
         "num_steps": cfg.num_steps,

@@ -9,12 +9,13 @@ from typing import Literal
 import tyro
 
 from wbm.rl.config import PPOConfig
-from wbm.tracker.config import TrackerEnvConfig, TrainOptions, tracker_ppo_config
+from wbm.rl.flashsac_config import FlashSACConfig
+from wbm.tracker.config import TrackerEnvConfig, TrainOptions, tracker_flashsac_config, tracker_ppo_config
 
 
 @dataclasses.dataclass(frozen=True)
 class TrainTracker:
-    """Train the G1 whole-body tracker with PPO in MJX (resumable; rerun the same command to continue).
+    """Train the G1 whole-body tracker with PPO (default) or FlashSAC in MJX (resumable; rerun the same command).
 
     Prints env steps/s from the first iterations; writes <out>/progress.csv, <out>/curves.png
     (when matplotlib is installed) and checkpoints under <out>/checkpoints.
@@ -38,8 +39,12 @@ class TrainTracker:
     """Persistent XLA compilation cache: a rerun on the same machine skips the compile; None: off."""
     env: TrackerEnvConfig = dataclasses.field(default_factory=TrackerEnvConfig)
     """The tracking task."""
+    algo: Literal["ppo", "flashsac"] = "ppo"
+    """Learner: PPO (BeyondMimic, the tracker's default) or FlashSAC (the release's G1 recipe)."""
     ppo: PPOConfig = dataclasses.field(default_factory=tracker_ppo_config)
     """PPO (`--ppo.num-envs` sets the batch)."""
+    flashsac: FlashSACConfig = dataclasses.field(default_factory=tracker_flashsac_config)
+    """FlashSAC (`--flashsac.num-envs` sets the batch), used with `--algo flashsac`."""
     train: TrainOptions = dataclasses.field(default_factory=TrainOptions)
     """Iterations, seed and checkpoints."""
 
@@ -51,7 +56,7 @@ class TrainTracker:
             drawn = replot(self.out)
             print(f"{self.out / 'curves.png'}: {'redrawn' if drawn else 'not drawn (matplotlib missing or empty CSV)'}")
         else:
-            cfg = TrackerConfig(env=self.env, ppo=self.ppo, train=self.train)
+            cfg = TrackerConfig(env=self.env, ppo=self.ppo, train=self.train, algo=self.algo, flashsac=self.flashsac)
             enable_compile_cache(self.jax_cache)
             try:
                 train_tracker(self.motions, self.out, cfg, max_minutes=self.max_minutes, resume=self.resume, progress_bar=self.progress_bar)

@@ -22,6 +22,7 @@ from typing import Any, Literal
 
 from robots.g1_dex3 import constants as c
 from wbm.rl.config import PPOConfig, ppo_config
+from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig
 
 # BeyondMimic's 14 tracked bodies for the G1 (mjlab `tasks/tracking/config/g1`), anchor included.
 TRACKED_BODIES: tuple[str, ...] = (
@@ -262,7 +263,7 @@ class TrainOptions:
     """The host loop of `wbm train tracker`."""
 
     iterations: int = 3000
-    """PPO iterations to reach (a resumed run continues toward it)."""
+    """Learner iterations to reach (a resumed run continues toward it)."""
     seed: int = 0
     """Seed of parameters, envs and sampling."""
     checkpoint_every: int = 50
@@ -270,7 +271,7 @@ class TrainOptions:
     keep_checkpoints: int = 3
     """Newest checkpoints kept (0 keeps all)."""
     iterations_per_call: int = 1
-    """PPO iterations per jitted call (the host reports between calls)."""
+    """Learner iterations per jitted call (the host reports between calls)."""
     save_env_state: bool = False
     """Store the env batch in checkpoints (exact resume, ~100s of MB); off: a resume
     restarts the envs from fresh resets."""
@@ -283,6 +284,19 @@ class TrackerConfig:
     env: TrackerEnvConfig = dataclasses.field(default_factory=TrackerEnvConfig)
     ppo: PPOConfig = dataclasses.field(default_factory=ppo_config)
     train: TrainOptions = dataclasses.field(default_factory=TrainOptions)
+    algo: str = "ppo"
+    """The learner: "ppo" (the tracker's default, BeyondMimic) or "flashsac"."""
+    flashsac: FlashSACConfig = dataclasses.field(default_factory=lambda: tracker_flashsac_config())
+    """FlashSAC's config, used when algo is "flashsac"."""
+
+    @property
+    def learner(self) -> PPOConfig | FlashSACConfig:
+        """The config of the learner `algo` names."""
+        if self.algo == "ppo":
+            return self.ppo
+        if self.algo == "flashsac":
+            return self.flashsac
+        raise TrackerConfigError(f"TrackerConfig.algo is {self.algo!r}; expected 'ppo' or 'flashsac'")
 
 
 def tracker_env_config() -> TrackerEnvConfig:
@@ -315,6 +329,21 @@ def tracker_ppo_config() -> PPOConfig:
     (`reset_pool`): measured on the CPU (4 envs, 24 steps, best of 6) plain stepping ran
     394 env steps/s, a reset computed every step 308, the pool 360."""
     return dataclasses.replace(ppo_config(), reset_pool=True)
+
+
+def tracker_flashsac_config() -> FlashSACConfig:
+    """FlashSAC with the release's G1 recipe (facts, "FlashSAC": 2,048 envs, 4 updates per collection,
+    initial std 0.05, action scale 10, target sigma 0.07, n-step 7). Capacity: the Sharpa recipe's
+    4.19M, not G1's 10M (the release stores G1 observations in fp16; ours are fp32)."""
+    return FlashSACConfig(
+        num_envs=2048,
+        updates_per_collection=4,
+        action_scale=10.0,
+        target_sigma=0.07,
+        n_step=7,
+        reset_pool=True,
+        network=FlashSACNetworkConfig(init_std=0.05),
+    )
 
 
 def tracker_config() -> TrackerConfig:

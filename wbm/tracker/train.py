@@ -66,6 +66,13 @@ CURVE_KEYS: tuple[str, ...] = (
     "value/explained_variance",
     "optim/lr",
     "time/env_steps_per_s",
+    # FlashSAC (empty for PPO runs)
+    "loss/critic",
+    "value/q_mean",
+    "policy/entropy",
+    "sac/alpha",
+    "replay/size",
+    "time/updates_per_s",
 )
 
 
@@ -151,7 +158,9 @@ def train_tracker(
 ):
     """Train (or resume) the tracker on the train split of the motion library in `motions`.
 
-    Returns the final `wbm.rl.ppo.TrainState`. The CSV/PNG/checkpoints go under `out`.
+    Trains with `cfg.learner` (`cfg.algo`: PPO by default, or FlashSAC; both log the same
+    episode, reward-term and curriculum columns). Returns the final train state.
+    The CSV/PNG/checkpoints go under `out`.
     """
     t_start = time.monotonic()
     import jax
@@ -164,6 +173,7 @@ def train_tracker(
     from wbm.tracker.task import TrackingEnv
 
     validate_env_config(cfg.env)
+    learner = cfg.learner
     run_dir = pathlib.Path(out)
     run_dir.mkdir(parents=True, exist_ok=True)
     library = load_motion_library(motions, fps=cfg.env.fps, held_out_fraction=cfg.env.held_out_fraction)
@@ -181,10 +191,10 @@ def train_tracker(
     log(
         f"tracker: {table.num_clips} train clips ({len(library) - len(train_lib)} held out), {table.num_frames} frames "
         f"at {cfg.env.fps:g} Hz, {env.bins.num_bins} sampling bins; obs {env.policy_obs_size} (critic "
-        f"{env.critic_obs_size}), {cfg.ppo.num_envs} envs x {cfg.ppo.num_steps} steps per iteration; "
+        f"{env.critic_obs_size}), {cfg.algo}, {learner.num_envs} envs x {learner.num_steps} steps per iteration; "
         f"JAX {jax.__version__} on {jax.default_backend()} ({len(jax.devices())} device(s))"
     )
-    steps_per_iter = cfg.ppo.num_envs * cfg.ppo.num_steps
+    steps_per_iter = learner.num_envs * learner.num_steps
     metadata = {
         METADATA_KEY: tracker_spec(env).to_json(),
         "task": "g1_whole_body_tracking",
@@ -220,7 +230,7 @@ def train_tracker(
 
     try:
         ts = train_loop(
-            cfg.ppo,
+            learner,
             env,
             jax.random.PRNGKey(cfg.train.seed),
             num_iterations=cfg.train.iterations,

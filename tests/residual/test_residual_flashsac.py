@@ -1,0 +1,71 @@
+"""The real task in MJX on the CPU with FlashSAC: a few iterations of one variant, then a resume.
+
+2 envs x 4 collection steps per iteration with a warm-up of 8 transitions: the
+first iteration only collects, the second updates. The resume (a third
+iteration) starts from the checkpoint without the replay buffer and refills it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from wbm.residual.config import TERM_NAMES, sharpa_residual_config
+from wbm.residual.train import RunConfig, read_csv_rows, residual_flashsac_config, train_variants, variant_grid
+from wbm.rl.flashsac_config import FlashSACNetworkConfig
+
+from residual_data import BOX_LIFT
+
+
+def _run(out, iterations: int) -> RunConfig:
+    return RunConfig(
+        task=sharpa_residual_config(str(BOX_LIFT)),
+        ppo=residual_flashsac_config(
+            2, num_steps=4, updates_per_collection=2, batch_size=8, buffer_capacity=2 * 32, learning_starts=8,
+            precision="fp32", network=FlashSACNetworkConfig(actor_width=16, critic_width=16, num_atoms=21),
+        ),
+        variants=variant_grid(["cws"], [0]),
+        out=str(out),
+        max_iterations=iterations,
+        final_eval=False,
+        checkpoint_minutes=1e9,
+    )
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory, box_env):
+    out = tmp_path_factory.mktemp("residual_flashsac")
+    first = train_variants(_run(out, 2), env=box_env)
+    resumed = train_variants(_run(out, 3), env=box_env)
+    return out, first, resumed
+
+
+@pytest.mark.slow  # the Sharpa MJX step compiles for minutes on a 2-core CPU
+def test_flashsac_residual_trains_logs_and_resumes(trained):
+    from safetensors.numpy import load_file
+
+    from wbm.rl.checkpoint import latest_checkpoint, load_policy
+
+    out, first, resumed = trained
+    assert first["algo"] == "flashsac" and first["iterations"] == 2 and resumed["resumed"]
+    rows = read_csv_rows(out / "cws_s0" / "progress.csv")
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
+    for r in rows:
+        for term in TERM_NAMES:
+            # the raw terms the replay stores, times the curriculum weights, are the logged weighted terms
+            assert r[f"env/reward/{term}"] == pytest.approx(r[f"curriculum/w/{term}"] * r[f"env/term/{term}"], rel=1e-4, abs=1e-6)
+    assert rows[0]["sac/learning"] == 0.0 and rows[1]["sac/learning"] > 0.0
+    assert math.isfinite(rows[1]["loss/critic"]) and math.isfinite(rows[1]["sac/alpha"])
+    assert [r["replay/size"] for r in rows] == [8.0, 16.0, 8.0]  # the resume refilled an empty buffer
+    ckpt = latest_checkpoint(out / "cws_s0" / "checkpoints")
+    tensors = load_file(str(ckpt / "train_state.safetensors"))
+    assert not any(k.startswith(("envs/", "buffer/")) for k in tensors)
+    assert any(k.startswith("target_critic/") for k in tensors) and "log_alpha" in tensors
+    header = json.loads((ckpt / "config.json").read_text())
+    assert header["algo"] == "flashsac" and header["metadata"]["algo"] == "flashsac"
+    policy = load_policy(ckpt)
+    action = np.asarray(policy(np.zeros(policy.obs_size, np.float32)))
+    assert action.shape == (56,) and np.all(np.abs(action) <= 1.0)
