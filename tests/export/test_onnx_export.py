@@ -292,5 +292,5 @@ def test_flashsac_onnx_matches_the_jax_deterministic_actor(tmp_path):
     assert compare_with_jax(out, ckpt, obs) < 1e-5
     meta = onnx.load(out).metadata_props
     props = {p.key: p.value for p in meta}
-    assert props["algo"] == "flashsac" and props["action_scale"] == "2.5"
+    assert props["algo"] == "flashsac" and props["tanh_scale"] == "2.5"
     assert json.loads(props["joint_names"]) == ["a_joint", "b_joint"]

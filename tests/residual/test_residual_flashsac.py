@@ -1,8 +1,9 @@
 """The real task in MJX on the CPU with FlashSAC: a few iterations of one variant, then a resume.
 
-2 envs x 4 collection steps per iteration with a warm-up of 8 transitions: the
+2 envs x 4 collection steps per iteration with a warm-up of 9 transitions: the
 first iteration only collects, the second updates. The resume (a third
-iteration) starts from the checkpoint without the replay buffer and refills it.
+iteration) starts from the checkpoint without the replay buffer and refills it
+(8 transitions: no update).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ def _run(out, iterations: int) -> RunConfig:
     return RunConfig(
         task=sharpa_residual_config(str(BOX_LIFT)),
         ppo=residual_flashsac_config(
-            2, num_steps=4, updates_per_collection=2, batch_size=8, buffer_capacity=2 * 32, learning_starts=8,
+            2, num_steps=4, updates_per_collection=2, batch_size=8, buffer_capacity=2 * 32, learning_starts=9,
             precision="fp32", network=FlashSACNetworkConfig(actor_width=16, critic_width=16, num_atoms=21),
         ),
         variants=variant_grid(["cws"], [0]),
@@ -57,7 +58,7 @@ def test_flashsac_residual_trains_logs_and_resumes(trained):
         for term in TERM_NAMES:
             # the raw terms the replay stores, times the curriculum weights, are the logged weighted terms
             assert r[f"env/reward/{term}"] == pytest.approx(r[f"curriculum/w/{term}"] * r[f"env/term/{term}"], rel=1e-4, abs=1e-6)
-    assert rows[0]["sac/learning"] == 0.0 and rows[1]["sac/learning"] > 0.0
+    assert [r["sac/learning"] for r in rows] == [0.0, 1.0, 0.0]
     assert math.isfinite(rows[1]["loss/critic"]) and math.isfinite(rows[1]["sac/alpha"])
     assert [r["replay/size"] for r in rows] == [8.0, 16.0, 8.0]  # the resume refilled an empty buffer
     ckpt = latest_checkpoint(out / "cws_s0" / "checkpoints")

@@ -272,10 +272,10 @@ def _metadata_props(policy: Mapping[str, Any], source: str) -> dict[str, str]:
             "env_steps": str(header["env_steps"]),
             "obs_size": str(policy["obs_size"]),
             "action_size": str(policy["action_size"]),
-            "action_scale": repr(float(config.action_scale)),
+            "tanh_scale": repr(float(config.action_scale)),  # "action_scale" is the tracker's joint scales
             "network": json.dumps(dataclasses.asdict(config.network)),
             "input": f"{INPUT}: float32 [batch, {policy['obs_size']}], the un-normalized 'policy' observation group",
-            "output": f"{OUTPUT}: float32 [batch, {policy['action_size']}], the deterministic action action_scale x tanh(mean)",
+            "output": f"{OUTPUT}: float32 [batch, {policy['action_size']}], the deterministic action tanh_scale x tanh(mean)",
             "metadata": json.dumps(metadata, sort_keys=True),
         }
         _action_props(props, metadata)

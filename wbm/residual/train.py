@@ -520,7 +520,8 @@ def train_variants(run: RunConfig, env: SharpaResidualEnv | None = None, console
         ts = _set_plan(ts, plan)
     iteration = int(np.asarray(ts.iteration)[0])
     if resumed:
-        console.print(f"resumed at iteration {iteration} (plan {plan:.3g} env steps per run; envs restart from fresh resets)")
+        refill = "; the replay buffer refills through the warm-up" if algo_name(cfg) == "flashsac" else ""
+        console.print(f"resumed at iteration {iteration} (plan {plan:.3g} env steps per run; envs restart from fresh resets{refill})")
     loggers = [run_logger(out / v.name, int(max(plan, steps_per_iter))) for v in run.variants]
     deadline = None if run.max_minutes is None else t0 + 60.0 * run.max_minutes - run.reserve_s
     planned_iters = None if plan >= PROVISIONAL_PLAN else int(math.ceil(plan / steps_per_iter))
