@@ -204,6 +204,8 @@ class G1ResidualEnv(MjxEnv):
     """
 
     robot_name = "g1_dex3"
+    reward_terms = G1_TERM_NAMES
+    """reward = sum_k curriculum["w/<k>"] x metrics["term/<k>"] (FlashSAC's replay stores the raw terms)."""
 
     def __init__(
         self,
@@ -501,6 +503,7 @@ class G1ResidualEnv(MjxEnv):
         reward = sum(terms.values())
         hinge_err = jnp.abs(self.hinge_angles(view.qpos) - self.ref_articulation[f])
         metrics = {f"contact/{k}": v for k, v in contact.items()}
+        metrics.update({f"term/{k}": jnp.asarray(unweighted[k], jnp.float32) for k in G1_TERM_NAMES})  # raw, for replay
         metrics.update(
             {
                 "contact_reward": sum(terms[k] for k in CONTACT_TERMS),  # the VOC gate's metric
