@@ -66,7 +66,7 @@ def test_demo_to_plan_to_tracker_to_residual_to_eval_to_view(tmp_path):
     steps = 30  # 25 held frames + 5 frames of the plan
     EvalResidual(checkpoint=out / "cws_s0", episodes=1, steps=steps, out=dest, rollout_episodes=1).run()
     summary = json.loads((dest / "summary.json").read_text())
-    for k in ("completion", "success", "add_auc", "sp_sr", "mp_sr", "mppe_cm"):
+    for k in ("completion_ratio", "task_success", "add_auc", "sp_sr", "mp_sr", "mppe_cm"):
         assert k in summary
     assert summary["episodes"] == 1 and summary["frames"] == steps + 1 and summary["simulator"] == "mujoco_c"
     roll = load_rollout(dest / "rollout.npz")
