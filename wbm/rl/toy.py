@@ -156,21 +156,25 @@ def point_mass_ppo_config() -> PPOConfig:
 
 
 def point_mass_flashsac_config() -> FlashSACConfig:
-    """FlashSAC sized for the toy task on a CPU: 16 envs, narrow trunks, a small buffer and warm-up.
+    """FlashSAC sized for the toy task on a CPU: 8 envs, narrow trunks, a small buffer and warm-up.
 
     Release values kept: 2 blocks x4, 101 atoms on [-5, 5], n-step 3, gamma 0.99, tau 0.01, lr 3e-4
-    cosine to 1.5e-4, alpha 0.01, target sigma 0.1, held noise. Sized down (a CPU toy): envs, widths,
-    batch, buffer, warm-up, and 4 updates per collection (replay ratio 4 x 128 / 16 = 32: env steps,
-    not updates, are what the toy test counts).
+    cosine to 1.5e-4, alpha 0.01, target sigma 0.1, held noise, actor every 2nd update. Sized down
+    (a CPU toy): envs, widths, batch, buffer, warm-up; 8 updates per collection (one update per env
+    step: env steps, not updates, are what the toy test counts). Initial std 1 (PPO's) instead of
+    the release's 0.1: the release's std is for residual policies that start on a good reference;
+    here the reward (exp(-(d / 0.3)^2)) is ~0 until the goal is found. Measured (seed 0, 2-core CPU):
+    a deterministic return of 65 after 19,000 env steps with std 1; 54 after 13,000 where std 0.1
+    had 18 after 10,000.
     """
     return FlashSACConfig(
-        num_envs=16,
+        num_envs=8,
         num_steps=25,
-        num_iterations=100,
-        updates_per_collection=4,
+        num_iterations=200,
+        updates_per_collection=8,
         batch_size=128,
-        buffer_capacity=16 * 2500,
-        learning_starts=1600,
+        buffer_capacity=8 * 2500,
+        learning_starts=800,
         precision="fp32",
-        network=FlashSACNetworkConfig(actor_width=32, critic_width=64),
+        network=FlashSACNetworkConfig(actor_width=32, critic_width=64, init_std=1.0),
     )
