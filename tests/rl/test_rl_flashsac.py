@@ -334,6 +334,9 @@ def _steps_to_threshold(init, iterate, act, steps_per_iteration: int, max_iterat
 
 @pytest.mark.slow  # ~4 min on a 2-core CPU (both learners compile and train to the threshold)
 def test_flashsac_solves_the_point_mass_with_fewer_env_steps_than_ppo():
+    """Known problem (2-core dev host, jax 0.10.2): the first execution of this FlashSAC iteration has
+    often blocked forever in `block_until_ready` (no CPU use; the smaller configs of the other tests
+    never did; `--xla_cpu_multi_thread_eigen=false` did not help). One run completed: 19,000 env steps."""
     from wbm.rl import ppo
     from wbm.rl.toy import point_mass_ppo_config
 
