@@ -47,3 +47,16 @@ def test_vmapped_init_of_wide_layers_finishes_on_two_cores():
         env=dict(os.environ, JAX_PLATFORMS="cpu"), preexec_fn=lambda: os.sched_setaffinity(0, cpus),
     )
     assert done.returncode == 0 and "done (2, 551, 512)" in done.stdout, done.stderr[-2000:]
+
+
+def test_every_orthogonal_init_in_the_package_goes_through_the_vmap_safe_one():
+    """A raw `jax.nn.initializers.orthogonal` under a vmap (twin critics, variants) brings the deadlock back."""
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[2] / "wbm"
+    raw = [
+        str(p.relative_to(root.parent))
+        for p in root.rglob("*.py")
+        if "initializers.orthogonal" in p.read_text() and p.name != "networks.py"
+    ]
+    assert raw == []

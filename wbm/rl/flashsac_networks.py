@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 
 from wbm.rl.flashsac_config import FlashSACNetworkConfig
+from wbm.rl.networks import orthogonal_init  # vmap-safe: the twin critics' init is vmapped (see its docstring)
 
 BN_EPS = 1e-5
 RMS_EPS = 1e-6
@@ -124,23 +125,22 @@ def init_bn_stats(size: int) -> dict[str, jax.Array]:
 def init_trunk(key: jax.Array, in_size: int, width: int, config: FlashSACNetworkConfig) -> tuple[TrunkParams, TrunkStats]:
     """Orthogonal matrices projected to unit columns, unit norm scales, zero biases; stats mean 0, var 1."""
     keys = jax.random.split(key, 1 + 2 * config.num_blocks)
-    ortho = jax.nn.initializers.orthogonal()
     wide = config.expansion * width
     blocks, block_stats = [], []
     for i in range(config.num_blocks):
         blocks.append(
             {
-                "up": _unit_columns(ortho(keys[1 + 2 * i], (width, wide), jnp.float32)),
+                "up": _unit_columns(orthogonal_init((width, wide), 1.0)(keys[1 + 2 * i])),
                 "bn_scale": jnp.ones((wide,), jnp.float32),
                 "bn_bias": jnp.zeros((wide,), jnp.float32),
-                "down": _unit_columns(ortho(keys[2 + 2 * i], (wide, width), jnp.float32)),
+                "down": _unit_columns(orthogonal_init((wide, width), 1.0)(keys[2 + 2 * i])),
             }
         )
         block_stats.append(init_bn_stats(wide))
     params = TrunkParams(
         in_scale=jnp.ones((in_size,), jnp.float32),
         in_bias=jnp.zeros((in_size,), jnp.float32),
-        embed=_unit_columns(ortho(keys[0], (in_size, width), jnp.float32)),
+        embed=_unit_columns(orthogonal_init((in_size, width), 1.0)(keys[0])),
         blocks=tuple(blocks),
         out_scale=jnp.ones((width,), jnp.float32),
     )
@@ -196,7 +196,7 @@ def apply_net(net: Net, stats: TrunkStats, x: jax.Array, train: bool, rate: floa
 
 
 def _init_head(key: jax.Array, width: int, out: int) -> dict[str, jax.Array]:
-    w = jax.nn.initializers.orthogonal(scale=HEAD_GAIN)(key, (width, out), jnp.float32)
+    w = orthogonal_init((width, out), HEAD_GAIN)(key)
     return {"w": w, "b": jnp.zeros((out,), jnp.float32)}
 
 

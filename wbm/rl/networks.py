@@ -62,7 +62,7 @@ def activation_fn(name: str) -> Callable[[jax.Array], jax.Array]:
 
 
 @functools.lru_cache(maxsize=None)
-def _orthogonal_init(shape: tuple[int, int], scale: float) -> Callable[[jax.Array], jax.Array]:
+def orthogonal_init(shape: tuple[int, int], scale: float) -> Callable[[jax.Array], jax.Array]:
     """`key -> (fan_in, fan_out)` orthogonal matrix (QR of a Gaussian), whose batched form (under `jax.vmap`)
     runs one QR after another instead of one batched QR.
 
@@ -98,7 +98,7 @@ def init_mlp(key: jax.Array, sizes: Sequence[int], output_gain: float, hidden_ga
     layers = []
     for i, (k, fan_in, fan_out) in enumerate(zip(keys, sizes[:-1], sizes[1:])):
         gain = output_gain if i == len(sizes) - 2 else hidden_gain
-        w = _orthogonal_init((int(fan_in), int(fan_out)), float(gain))(k)
+        w = orthogonal_init((int(fan_in), int(fan_out)), float(gain))(k)
         layers.append({"w": w, "b": jnp.zeros((fan_out,), jnp.float32)})
     return tuple(layers)
 
