@@ -10,9 +10,9 @@
 set -u
 . tools/device/setup.sh
 DEMO=${DEMO:-box_lift}; MIN=${MIN:-7.4}; ENVS=${ENVS:-2048}; VARIANTS=${VARIANTS:-cws,position,none}
-# 2,048 envs and a 2M-transition buffer per variant: three variants' buffers of fp32 observations
-# (551 + 602 floats) at the recipe's 4,096 envs / 4.19M would need ~58 GB of the card's 80.
-EXTRA=(--flashsac.buffer-capacity 2000000 --eval-episodes 32)
+# 2,048 envs and a 1.5M-transition buffer per variant (13.3 GiB each: fp32 observations and next
+# observations, 551 + 602 floats): three at the recipe's 4.19M would need 111 GiB, over an 80 GB card.
+EXTRA=(--flashsac.buffer-capacity 1500000 --eval-episodes 32)
 if [ -n "${DRY_RUN:-}" ]; then
   MIN=20; ENVS=2
   EXTRA=(--iterations 2 --flashsac.buffer-capacity 2000 --flashsac.learning-starts 16 --flashsac.batch-size 32

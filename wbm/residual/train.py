@@ -403,6 +403,26 @@ def _compile_eval(env: ResidualTask, config: LearnerConfig, run: RunConfig, shap
     return compiled, time.monotonic() - t
 
 
+REPLAY_MEMORY_FRACTION = 0.6  # of the device's memory for the V replay buffers; the rest: envs, networks, XLA
+
+
+def _check_replay_fits(cfg: LearnerConfig, obs_sizes, env: ResidualTask, num_variants: int) -> None:
+    """A FlashSAC run whose buffers cannot fit fails here, naming the option, not minutes later in an allocation."""
+    if algo_name(cfg) != "flashsac":
+        return
+    from wbm.rl.flashsac import buffer_bytes, device_memory_bytes
+
+    need = num_variants * buffer_bytes(cfg, obs_sizes, env.action_size, len(getattr(env, "reward_terms", ())))
+    have = device_memory_bytes()
+    if have is not None and need > REPLAY_MEMORY_FRACTION * have:
+        per_transition = need / (num_variants * cfg.buffer_capacity)
+        fits = int(REPLAY_MEMORY_FRACTION * have / (num_variants * per_transition))
+        raise ValueError(
+            f"--flashsac.buffer-capacity {cfg.buffer_capacity:,}: {num_variants} replay buffer(s) need {need / 2**30:.1f} GiB, "
+            f"over {REPLAY_MEMORY_FRACTION:.0%} of this device's {have / 2**30:.1f} GiB; at most {fits:,} transitions per run fit"
+        )
+
+
 @contextlib.contextmanager
 def _interrupts_as_keyboard_interrupt():
     """SIGTERM (a scheduler's or `timeout`'s stop) behaves as Ctrl-C inside the block (main thread only)."""
@@ -503,6 +523,7 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
     cfg = run.ppo
     steps_per_iter = cfg.num_envs * cfg.num_steps
     obs_sizes, _ = check_env(env)
+    _check_replay_fits(cfg, obs_sizes, env, V)
     trainer = variant_trainer(cfg, env, residual_curriculum(run.task), V)
     fixed_plan = run.total_env_steps or (None if run.max_iterations is None else run.max_iterations * steps_per_iter)
     if fixed_plan is None and run.max_minutes is None:

@@ -289,6 +289,26 @@ def init_buffer(config: FlashSACConfig, obs_sizes: Mapping[str, int], action_siz
     )
 
 
+def buffer_bytes(config: FlashSACConfig, obs_sizes: Mapping[str, int], action_size: int, num_terms: int) -> int:
+    """Device bytes of the replay buffer `init_buffer` would allocate (its shapes, nothing allocated)."""
+    shapes = jax.eval_shape(lambda: init_buffer(config, obs_sizes, action_size, num_terms))
+    return int(sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(shapes)))
+
+
+def device_memory_bytes(device=None) -> int | None:
+    """What the device can hold: the GPU allocator's limit, or the host's physical memory for the CPU."""
+    import os
+
+    device = device or jax.devices()[0]
+    stats = device.memory_stats() if hasattr(device, "memory_stats") else None
+    if stats and stats.get("bytes_limit"):
+        return int(stats["bytes_limit"])
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
 def buffer_insert(buf: ReplayBuffer, obs, next_obs, action, base_reward, terms, terminated, done) -> ReplayBuffer:
     """Writes one step of all envs (leaves `(N, ...)`) at `ptr`."""
     C = buf.action.shape[0]
