@@ -37,6 +37,7 @@ def test_demo_to_plan_to_tracker_to_residual_to_eval_to_view(tmp_path):
         out=out,
         tracker=tracker,
         env=EnvOptions(num_envs=2),
+        algo="ppo",  # the cheaper compile (FlashSAC on the Sharpa task: tests/residual/test_residual_flashsac.py)
         ppo=PpoOptions(num_steps=4, num_minibatches=2, num_epochs=1, hidden=(32,)),
         iterations=2,
         final_eval=False,  # one more MJX compile; the MuJoCo C evaluation below covers it
