@@ -89,7 +89,7 @@ from wbm.rewards.tracking import (
 )
 from wbm.sim.contacts import scene_contact_layout
 from wbm.sim.env import Applied, EnvError, EnvInfo, Evaluation, InitialState, MjxEnv, PhysicsConfig, SimView, SubstepView
-from wbm.sim.scene import TABLE_BODY, SceneSpec, TableSpec, build_scene, exclude_body_pairs, part_body_name
+from wbm.sim.scene import TABLE_BODY, SceneSpec, build_scene, exclude_body_pairs, part_body_name
 from wbm.sim.voc import VocTarget, effective_scale, g1_voc_config, scene_voc_layout, voc_forces
 from wbm.tracker.config import TerminationOptions
 from wbm.tracker.observations import frame_deltas
@@ -158,14 +158,6 @@ class G1TaskInfo:
 # ---------------------------------------------------------------------------
 
 
-def scene_spec(reference: G1Reference) -> SceneSpec:
-    """The G1 + Dex3, the demo's objects at frame 0 and the demo's table (the demo's world)."""
-    poses = []
-    for r in reference.root_parts:
-        p, q = reference.part_pos_w[0, r], reference.part_quat_w[0, r]
-        poses.append(tuple(float(x) for x in np.concatenate([p, q])))
-    table = None if reference.table_height is None else TableSpec(height=float(reference.table_height))
-    return SceneSpec(robot="g1_dex3", objects=reference.objects, table=table, object_poses=tuple(poses))
 
 
 def build_model(scene: SceneSpec, hand_table_collision: bool, body_object_collision: bool) -> mujoco.MjModel:
@@ -224,7 +216,7 @@ class G1ResidualEnv(MjxEnv):
             raise EnvError(f"G1ResidualEnv: the reference is at {reference.fps} fps, expected the control rate {CONTROL_HZ}")
         if cfg.hold_steps < 0:
             raise EnvError(f"G1ResidualConfig.hold_steps={cfg.hold_steps}, expected >= 0")
-        scene = scene_spec(reference)
+        scene = reference.scene_spec("g1_dex3")
         model = build_model(scene, cfg.hand_table_collision, cfg.body_object_collision)
         physics = physics_config(cfg) if physics is None else physics
         layout = scene_contact_layout(model, scene)

@@ -94,6 +94,16 @@ class ObjectReference:
     def num_hinges(self) -> int:
         return int(self.articulation.shape[1])
 
+    def scene_spec(self, robot: str):
+        """The scene of this reference: `robot` (a `wbm.sim.scene` robot name), the objects at frame 0, the table."""
+        from wbm.sim.scene import SceneSpec, TableSpec
+
+        poses = tuple(
+            tuple(float(x) for x in np.concatenate([self.part_pos_w[0, r], self.part_quat_w[0, r]])) for r in self.root_parts
+        )
+        table = None if self.table_height is None else TableSpec(height=float(self.table_height))
+        return SceneSpec(robot=robot, objects=self.objects, table=table, object_poses=poses)
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class SharpaReference(ObjectReference):

@@ -102,7 +102,7 @@ from wbm.rewards.wrench import primitive_wrenches
 from wbm.sim.contacts import ContactReadout, scene_contact_layout
 from wbm.sim.env import Applied, EnvInfo, Evaluation, InitialState, MjxEnv, PhysicsConfig, SimView, SubstepView
 from wbm.sim.perturb import PerturbConfig, PerturbState, perturb_init, perturb_update, perturb_xfrc, wrench_matrix_sampler
-from wbm.sim.scene import SceneSpec, TableSpec, build_scene, exclude_body_pairs
+from wbm.sim.scene import SceneSpec, build_scene, exclude_body_pairs
 from wbm.sim.voc import VocTarget, effective_scale, scene_voc_layout, sharpa_voc_config, voc_forces
 from wbm.sim.wrist import build_wrist_layout, wrist_ctrl
 
@@ -183,14 +183,6 @@ class SharpaTaskInfo:
 # ---------------------------------------------------------------------------
 
 
-def scene_spec(reference: SharpaReference) -> SceneSpec:
-    """The scene of a reference: the bimanual Sharpa, its objects at frame 0, the demo's table."""
-    poses = []
-    for r in reference.root_parts:
-        p, q = reference.part_pos_w[0, r], reference.part_quat_w[0, r]
-        poses.append(tuple(float(x) for x in np.concatenate([p, q])))
-    table = None if reference.table_height is None else TableSpec(height=float(reference.table_height))
-    return SceneSpec(robot="sharpa_bimanual", objects=reference.objects, table=table, object_poses=tuple(poses))
 
 
 def robot_body_regex() -> str:
@@ -257,7 +249,7 @@ class SharpaResidualEnv(MjxEnv):
                 f"SharpaResidualEnv: the reference of {cfg.demo} plays at {reference.playback_speed}x, the config asks for "
                 f"playback_speed {cfg.playback_speed}"
             )
-        scene = scene_spec(reference)
+        scene = reference.scene_spec("sharpa_bimanual")
         model = build_model(scene, cfg.hand_table_collision, cfg.hand_self_collision)
         physics = physics_config(cfg) if physics is None else physics
         layout = scene_contact_layout(model, scene)
