@@ -110,7 +110,7 @@ def sample_efficiency(record: bool, notes: str) -> None:
             name, config.num_envs, r["steps"] if r["steps"] is not None else f"> {cap}", round(r["return"], 1),
             round(r["env_steps_per_s"]), "–" if r["updates_per_s"] is None else round(r["updates_per_s"]),
         ])
-        print(rows[-1], flush=True)
+        print(f"{name}: {rows[-1][2]} env steps to 65 (return {rows[-1][3]}), {rows[-1][4]} env steps/s", flush=True)
     append_table(
         "FlashSAC vs PPO on the toy point mass: env steps to a deterministic return of 65 (wbm.rl)",
         ["learner", "envs", "env steps to 65", "return reached", "env steps/s", "updates/s"],
