@@ -298,6 +298,13 @@ def test_checkpoint_policy_round_trip(tmp_path):
     expect = mean_action(cfg, ts.params, ts.normalizer, obs)
     np.testing.assert_allclose(np.asarray(policy(obs)), np.asarray(expect), rtol=1e-6)
     assert np.all(np.abs(np.asarray(expect)) <= cfg.action_scale)
+    # The policy file is the actor: at the recipe's widths the twin critics are 4x its size, and a GPU run's
+    # bundle of policies must fit what a call hands back (the critics stay in the train state).
+    from safetensors.numpy import load_file
+
+    names = load_file(str(path / "policy.safetensors")).keys()
+    assert names and all(n.startswith(("params/actor/", "normalizer/actor/")) for n in names)
+    assert any(k.startswith("params/critic/") for k in load_file(str(path / "train_state.safetensors")))
 
 
 def test_config_validation_names_the_field():

@@ -8,7 +8,8 @@ the same parent, then `os.replace`):
                                   config (`ppo_config` / `flashsac_config`), obs/action sizes,
                                   iteration, env steps, lr, normalizer (for
                                   reading; the tensors are authoritative), metadata
-        policy.safetensors        params/... and normalizer/...: what inference needs
+        policy.safetensors        params/... and normalizer/...: what inference needs (for
+                                  FlashSAC the actor and its BatchNorm statistics only)
         train_state.safetensors   the whole TrainState (optimizer, envs, key,
                                   counters, lr, curriculum): what exact resume needs;
                                   with `include_env_state=False` everything but the
@@ -167,18 +168,20 @@ def header_config(header: Mapping[str, Any], source: str = CONFIG_FILE) -> PPOCo
 def _params_template(config: Any, obs_sizes: Mapping[str, int], action_size: int) -> Any:
     if isinstance(config, FlashSACConfig):
         d = obs_sizes["policy"]
-        return jax.eval_shape(
+        params = jax.eval_shape(
             lambda: init_sac(jax.random.PRNGKey(0), config.network, d, obs_sizes.get("critic", d), action_size)[0]
         )
+        return dataclasses.replace(params, critic=None)  # a policy file holds the actor only
     return jax.eval_shape(lambda: init_actor_critic(jax.random.PRNGKey(0), config.network, obs_sizes, action_size))
 
 
 def _normalizer_template(obs_sizes: Mapping[str, int], config: Any = None, action_size: int = 0) -> Any:
     if isinstance(config, FlashSACConfig):  # BatchNorm statistics; the critics' input holds the action
         d = obs_sizes["policy"]
-        return jax.eval_shape(
+        stats = jax.eval_shape(
             lambda: init_sac(jax.random.PRNGKey(0), config.network, d, obs_sizes.get("critic", d), action_size)[1]
         )
+        return dataclasses.replace(stats, critic=None)
     return jax.eval_shape(lambda: {g: init_running_stats(d) for g, d in obs_sizes.items()})
 
 
@@ -235,7 +238,10 @@ def save_checkpoint(
         json.dumps(metadata)
     except TypeError as err:
         raise CheckpointError(f"save_checkpoint({path}): metadata is not JSON-serializable: {err}") from err
-    policy_tensors = {**flatten_tree(ts.params, "params"), **flatten_tree(ts.normalizer, "normalizer")}
+    params, normalizer = ts.params, ts.normalizer
+    if flash:  # the policy is the actor: the critics (4x its size at the recipe's widths) live in the train state
+        params, normalizer = dataclasses.replace(params, critic=None), dataclasses.replace(normalizer, critic=None)
+    policy_tensors = {**flatten_tree(params, "params"), **flatten_tree(normalizer, "normalizer")}
     state_tensors = flatten_tree(ts if include_env_state else dataclasses.replace(ts, envs=None), "")
     algo = "flashsac" if flash else "ppo"
     header = {
