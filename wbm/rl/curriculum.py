@@ -56,6 +56,32 @@ class CurriculumInfo:
 CurriculumFn = Callable[[Any, CurriculumInfo], Any]
 
 
+def end_of_iteration(
+    curriculum: Any,
+    curriculum_fn: CurriculumFn | None,
+    iteration: jax.Array,
+    steps_per_iteration: int,
+    metrics: dict[str, jax.Array],
+    rollout_metrics: dict[str, jax.Array],
+) -> Any:
+    """What every learner does with the curriculum after an iteration (`iteration` counts it).
+
+    Logs each scalar entry as `metrics["curriculum/<name>"]` (in place; array entries such as per-segment
+    sampling tables are not logged) and returns the next curriculum: `curriculum_fn`'s, cast to the
+    current dtypes, or the same one without a function.
+    """
+    from wbm.rl.checkpoint import tree_path_name
+
+    for path, value in jax.tree_util.tree_flatten_with_path(curriculum)[0]:
+        if jnp.ndim(value) == 0:
+            metrics[f"curriculum/{tree_path_name(path)}"] = jnp.asarray(value, jnp.float32)
+    if curriculum_fn is None:
+        return curriculum
+    env_steps = iteration.astype(jnp.float32) * float(steps_per_iteration)
+    nxt = curriculum_fn(curriculum, CurriculumInfo(iteration, env_steps, metrics, rollout_metrics=rollout_metrics))
+    return jax.tree_util.tree_map(lambda n, o: jnp.asarray(n, o.dtype), nxt, curriculum)
+
+
 @dataclasses.dataclass(frozen=True)
 class StagedSchedule:
     """A value stepped through `values`, gated by env steps and optionally a metric.

@@ -60,8 +60,7 @@ import jax.numpy as jnp
 import optax
 from jax.sharding import Mesh
 
-from wbm.rl.checkpoint import tree_path_name
-from wbm.rl.curriculum import CurriculumFn, CurriculumInfo
+from wbm.rl.curriculum import CurriculumFn, end_of_iteration
 from wbm.rl.env import POLICY, Env, autoreset_step, check_env, critic_group, obs_groups
 from wbm.rl.flashsac_config import FlashSACConfig, validate_flashsac_config
 from wbm.rl.flashsac_networks import (
@@ -713,17 +712,10 @@ def train_iteration(
     metrics["replay/size"] = buffer_transitions(ts.buffer).astype(jnp.float32)
     metrics["optim/lr"] = ts.lr
     metrics["optim/loss_scale"] = ts.loss_scale["critic"].scale
-    for path, value in jax.tree_util.tree_flatten_with_path(ts.curriculum)[0]:
-        if jnp.ndim(value) == 0:
-            metrics[f"curriculum/{tree_path_name(path)}"] = jnp.asarray(value, jnp.float32)
-
     iteration = ts.iteration + 1
-    next_curriculum = ts.curriculum
-    if curriculum_fn is not None:
-        env_steps = iteration.astype(jnp.float32) * float(config.num_envs * config.num_steps)
-        info = CurriculumInfo(iteration, env_steps, metrics, rollout_metrics=steps.metrics)
-        next_curriculum = curriculum_fn(ts.curriculum, info)
-        next_curriculum = jax.tree_util.tree_map(lambda n, o: jnp.asarray(n, o.dtype), next_curriculum, ts.curriculum)
+    next_curriculum = end_of_iteration(
+        ts.curriculum, curriculum_fn, iteration, config.num_envs * config.num_steps, metrics, steps.metrics
+    )
     ts = dataclasses.replace(
         ts,
         iteration=iteration,

@@ -25,9 +25,8 @@ import jax.numpy as jnp
 import optax
 from jax.sharding import Mesh
 
-from wbm.rl.checkpoint import tree_path_name
 from wbm.rl.config import PPOConfig, validate_config
-from wbm.rl.curriculum import CurriculumFn, CurriculumInfo
+from wbm.rl.curriculum import CurriculumFn, end_of_iteration
 from wbm.rl.env import POLICY, Env, State, autoreset_step, check_env, critic_group, obs_groups
 from wbm.rl.networks import (
     ActorCriticParams,
@@ -492,17 +491,10 @@ def train_iteration(
     metrics["policy/std"] = jnp.mean(jnp.exp(params.log_std))
     residual_var = jnp.var(returns - transitions.value)
     metrics["value/explained_variance"] = 1.0 - residual_var / jnp.maximum(jnp.var(returns), 1e-8)
-    for path, value in jax.tree_util.tree_flatten_with_path(ts.curriculum)[0]:
-        if jnp.ndim(value) == 0:  # array entries (e.g. per-segment sampling tables) are not logged
-            metrics[f"curriculum/{tree_path_name(path)}"] = jnp.asarray(value, jnp.float32)
-
     iteration = ts.iteration + 1
-    next_curriculum = ts.curriculum
-    if curriculum_fn is not None:
-        env_steps = iteration.astype(jnp.float32) * float(config.num_envs * config.num_steps)
-        info = CurriculumInfo(iteration, env_steps, metrics, rollout_metrics=transitions.metrics)
-        next_curriculum = curriculum_fn(ts.curriculum, info)
-        next_curriculum = jax.tree_util.tree_map(lambda n, o: jnp.asarray(n, o.dtype), next_curriculum, ts.curriculum)
+    next_curriculum = end_of_iteration(
+        ts.curriculum, curriculum_fn, iteration, config.num_envs * config.num_steps, metrics, transitions.metrics
+    )
 
     ts = TrainState(
         params=params,
