@@ -7,13 +7,14 @@ The CHORD release drives each wrist with "force/torque tracking, kp 25, torque l
     velocity command    v_cmd = v_ref + kp * (p_ref - p)                  (world)
                         w_cmd = w_ref + kp * log(q_ref * conj(q))         (world rotation vector)
     one-step tracking   a     = (v_cmd - v) / tau,   alpha = (w_cmd - w) / tau,   tau = dt
-    wrench at the wrist F     = m (a + alpha x c + w x (w x c))
-    origin (world)      T     = I_o alpha + w x (I_o w) + m c x a
-    clamp               each component of F and T to [-45, 45] (N, N m)
+    wrench at the wrist F     = m (a + alpha x c) + m w x (w x c)         = A_F s + b_F
+    origin (world)      T     = I_o alpha + m c x a + w x (I_o w)         = A_T s + b_T
+    saturation          s in [0, 1] the largest scale of (a, alpha) that keeps every
+                        component of F and T within [-45, 45] (N, N m); then clamp
 
 with m, c (COM offset from the wrist origin) and I_o (inertia about the wrist origin)
 the whole hand's, taken rigid at the open pose (`wrist_inertia`) and rotated into the
-world with the palm's orientation. Without the clamp and for a rigid hand this is the
+world with the palm's orientation. Below the limits (s = 1) and for a rigid hand this is the
 Newton-Euler wrench that removes the velocity error in one step; the position loop
 then closes with continuous-time poles at s^2 + s/tau + kp/tau = 0, i.e.
 omega_n = sqrt(kp / tau) = 50 rad/s and damping ratio 1 / (2 sqrt(kp tau)) = 1 for
@@ -21,8 +22,19 @@ kp = 25 1/s and tau = 0.01 s (discretely: the pose error shrinks by 1 - kp dt = 
 per substep). The stiffness this presents to a wrench at the wrist origin is m kp / tau
 (3.3 kN/m for the 1.315 kg hand) and I_o kp / tau in rotation (4-23 N m/rad): stiff
 enough to carry a held object (5 N pressed on a fingertip 0.2 m out moves the wrist
-7 mm), while the clamp bounds what the wrist can push with. The release's code is not
+7 mm), while the limit bounds what the wrist can push with. The release's code is not
 public; this reading is ours, and every number is a field of `WristGains`.
+
+Saturation scales the commanded accelerations (a, alpha) together instead of clipping
+each wrench component on its own: F and T couple a and alpha through the hand's COM
+offset c (m c x a is the torque that keeps a translating hand from tipping about its
+off-centre COM). Clipping F alone lets the hand accelerate at the 45 N limit while T
+still carries m c x a for the full, unreachable a: a torque of ~m |c| |a| with no
+rotation error behind it. Measured in MuJoCo C (left hand, 1.315 kg, |c| = 6.7 cm,
+target stepped along x, 3 s): per-component clipping spins the hand to 11.6 rad/s for a
+10 cm step (0.12 rad of orientation error appears from none) and diverges for 30 cm
+(angular velocity ~1e8 rad/s, NaN in MuJoCo); scaling keeps the commanded direction of
+the spatial acceleration, the hand does not turn, and it settles (`tests/robots/test_sharpa.py`).
 
 Two things the env must do for this to hold: evaluate it every substep (holding one
 wrench for five substeps with tau = dt is unstable; if it must run at 20 Hz, set tau to
@@ -186,7 +198,8 @@ def wrist_wrench_np(
     """World-frame wrench [force (3), torque (3)] at the wrist origin; see the module docstring.
 
     Shapes broadcast over leading axes: positions/velocities `(..., 3)`, quaternions
-    `(..., 4)` wxyz; returns `(..., 6)`, each component clamped to the gains' limits.
+    `(..., 4)` wxyz; returns `(..., 6)`, within the gains' per-component limits (the
+    commanded accelerations scaled together to fit, then clamped).
     Velocities are of the wrist origin (linear) and of the palm (angular), world frame.
     """
     rot_w = quat_to_matrix(quat_w)  # (..., 3, 3)
@@ -199,9 +212,25 @@ def wrist_wrench_np(
     com_w = np.einsum("...ij,j->...i", rot_w, inertia.com_b)  # (..., 3)
     inertia_w = rot_w @ inertia.inertia_b @ np.swapaxes(rot_w, -1, -2)  # (..., 3, 3)
     w = np.asarray(angvel_w, float)
-    force = inertia.mass * (acc + np.cross(alpha, com_w) + np.cross(w, np.cross(w, com_w)))
-    iw = np.einsum("...ij,...j->...i", inertia_w, w)
-    torque = np.einsum("...ij,...j->...i", inertia_w, alpha) + np.cross(w, iw) + inertia.mass * np.cross(com_w, acc)
-    force = np.clip(force, -gains.force_limit, gains.force_limit)
-    torque = np.clip(torque, -gains.torque_limit, gains.torque_limit)
-    return np.concatenate([force, torque], axis=-1)
+    # Wrench = A s + b: A from the commanded accelerations, b from the velocity products.
+    a_force = inertia.mass * (acc + np.cross(alpha, com_w))
+    a_torque = np.einsum("...ij,...j->...i", inertia_w, alpha) + inertia.mass * np.cross(com_w, acc)
+    b_force = inertia.mass * np.cross(w, np.cross(w, com_w))
+    b_torque = np.cross(w, np.einsum("...ij,...j->...i", inertia_w, w))
+    A = np.concatenate([a_force, a_torque], axis=-1)  # (..., 6)
+    b = np.concatenate([b_force, b_torque], axis=-1)
+    limit = np.repeat([gains.force_limit, gains.torque_limit], 3)
+    scale = acceleration_scale_np(A, b, limit)[..., None]
+    return np.clip(A * scale + b, -limit, limit)
+
+
+def acceleration_scale_np(A: np.ndarray, b: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """Largest s in [0, 1] with |A_i s + b_i| <= limit_i for every component i of `(..., 6)`.
+
+    For A_i != 0 the bound is s <= (limit_i - sign(A_i) b_i) / |A_i|; a component whose bias
+    alone is past the limit (in A's direction) gives s = 0 (the final clamp then holds it).
+    """
+    mag = np.abs(A)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = np.where(mag > 1e-12, (limit - np.sign(A) * b) / np.where(mag > 1e-12, mag, 1.0), np.inf)
+    return np.clip(bound.min(axis=-1), 0.0, 1.0)

@@ -378,6 +378,45 @@ def test_wrist_controller_tracks_moving_target(bimanual):
     assert worst[0] < 1e-3 and worst[1] < 5e-3, worst
 
 
+@pytest.mark.parametrize("step_m, turn_rad", [(0.3, 0.0), (1.0, 0.0), (0.5, 1.5)])
+def test_wrist_controller_settles_after_large_target_steps(bimanual, step_m, turn_rad):
+    """A target stepped 30 cm-1 m (and turned 1.5 rad): the wrench saturates, the hand settles
+    within 1 mm / 0.01 rad in 2 s and never spins. Clipping each wrench component on its own
+    (the controller before the coupled saturation) spun the hand to 11.6 rad/s for a 10 cm step
+    and diverged to NaN for 30 cm: the torque kept m c x a for an acceleration the clipped force
+    could not give."""
+    m = bimanual
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    targets = {s: (np.asarray(c.DEFAULT_WRIST_POS_W[s]), np.asarray(c.DEFAULT_WRIST_QUAT_W[s])) for s in c.SIDES}
+    axis = np.array([0.0, 0.6, 0.8])
+    turn = np.concatenate([[np.cos(turn_rad / 2)], np.sin(turn_rad / 2) * axis])
+    targets["left"] = (targets["left"][0] + step_m * np.array([0.6, 0.0, 0.8]), wc.quat_mul(turn, targets["left"][1]))
+    inertias = {s: wc.wrist_inertia(m, s) for s in c.SIDES}
+    gains = wc.wrist_gains()
+    max_spin = 0.0
+    for _ in range(200):  # 2 s
+        _hold_wrists(m, d, inertias, gains, targets)
+        mujoco.mj_step(m, d)
+        max_spin = max(max_spin, float(np.linalg.norm(wc.wrist_state(m, d, "left")[3])))
+    assert np.isfinite(d.qpos).all()
+    pos_err, rot_err = _wrist_errors(m, d, "left", targets["left"])
+    assert pos_err < 1e-3 and rot_err < 0.01, (pos_err, rot_err)
+    # Turning 1.5 rad at kp = 25/s starts at ~kp * angle; a step without a turn must not spin at all.
+    assert max_spin < (0.5 if turn_rad == 0 else 2 * gains.kp * turn_rad), max_spin
+
+
+def test_wrist_saturation_scales_the_accelerations_together():
+    """Hand-computed: 2 kg at a COM 0.1 m along z, target 1 m along x, at rest. Unclamped the law
+    asks F_x = m kp e / tau = 5,000 N and T_y = m c_z a_x = 500 N m; the scale s = 45 / 5,000 brings
+    both down by the same factor (F_x 45 N, T_y 4.5 N m), where per-component clipping gave T_y 45."""
+    gains = wc.WristGains(kp=25.0, velocity_time_constant=0.01, force_limit=45.0, torque_limit=45.0)
+    inertia = wc.WristInertia(mass=2.0, com_b=np.array([0.0, 0.0, 0.1]), inertia_b=np.diag([0.03, 0.03, 0.01]))
+    identity, zero = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3)
+    w = wc.wrist_wrench_np(zero, identity, zero, zero, np.array([1.0, 0.0, 0.0]), identity, inertia, gains)
+    np.testing.assert_allclose(w, [45.0, 0.0, 0.0, 0.0, 4.5, 0.0], atol=1e-9)
+
+
 # ---------------------------------------------------------------------------------------
 # URDF / placo.
 

@@ -2,7 +2,8 @@
 
 Same inputs, same formula as the numpy reference (its module docstring derives
 it: a pose error -> velocity command with gain kp, tracked in one step `tau`
-by the Newton-Euler wrench of the rigid hand, each component clamped). It must
+by the Newton-Euler wrench of the rigid hand, the accelerations scaled together
+to fit the per-component limits). It must
 run at every physics substep, so a Sharpa task calls `wrist_ctrl` from its
 `substep_control` hook; `tests/sim/test_sim_wrist.py` checks it against the
 reference.
@@ -58,12 +59,18 @@ def wrist_wrench(
     inertia_w = rot_w @ jnp.asarray(inertia_b) @ jnp.swapaxes(rot_w, -1, -2)
     w = jnp.asarray(angvel_w)
     m = jnp.asarray(mass)[..., None]
-    force = m * (acc + jnp.cross(alpha, com_w) + jnp.cross(w, jnp.cross(w, com_w)))
-    iw = jnp.einsum("...ij,...j->...i", inertia_w, w)
-    torque = jnp.einsum("...ij,...j->...i", inertia_w, alpha) + jnp.cross(w, iw) + m * jnp.cross(com_w, acc)
-    force = jnp.clip(force, -gains.force_limit, gains.force_limit)
-    torque = jnp.clip(torque, -gains.torque_limit, gains.torque_limit)
-    return jnp.concatenate([force, torque], axis=-1)
+    # Wrench = A s + b (A: commanded accelerations, b: velocity products); s scales the
+    # accelerations together to fit the limits (the reference's docstring says why).
+    A = jnp.concatenate([m * (acc + jnp.cross(alpha, com_w)),
+                         jnp.einsum("...ij,...j->...i", inertia_w, alpha) + m * jnp.cross(com_w, acc)], axis=-1)
+    b = jnp.concatenate([m * jnp.cross(w, jnp.cross(w, com_w)),
+                         jnp.cross(w, jnp.einsum("...ij,...j->...i", inertia_w, w))], axis=-1)
+    limit = jnp.asarray([gains.force_limit] * 3 + [gains.torque_limit] * 3, A.dtype)
+    mag = jnp.abs(A)
+    safe = jnp.where(mag > 1e-12, mag, 1.0)
+    bound = jnp.where(mag > 1e-12, (limit - jnp.sign(A) * b) / safe, jnp.inf)  # s <= bound per component
+    scale = jnp.clip(bound.min(axis=-1), 0.0, 1.0)[..., None]
+    return jnp.clip(A * scale + b, -limit, limit)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
