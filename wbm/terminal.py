@@ -7,21 +7,66 @@ print markdown tables and no bars instead.
 
 from __future__ import annotations
 
+import importlib.util
+import re
+import sys
 from typing import Any
 
 
+def rich_available() -> bool:
+    """rich is a dependency here, but the GPU machines' image lacks it (tools/device): commands that
+    run there print through `PlainConsole` / `NullProgress` instead."""
+    return importlib.util.find_spec("rich") is not None
+
+
 def console(stderr: bool = False):
-    """A rich `Console` that never wraps a printed line off a terminal."""
+    """A rich `Console` that never wraps a printed line off a terminal (a `PlainConsole` without rich)."""
+    if not rich_available():
+        return PlainConsole(stderr=stderr)
     from rich.console import Console
 
     return Console(stderr=stderr, soft_wrap=True)
 
 
 def progress(console, *columns: Any, **kwargs: Any):
-    """A rich `Progress` on `console`, disabled (draws nothing) off a terminal."""
+    """A rich `Progress` on `console`, disabled (draws nothing) off a terminal (a `NullProgress` without rich)."""
+    if isinstance(console, PlainConsole):
+        return NullProgress()
     from rich.progress import Progress
 
     return Progress(*columns, console=console, disable=not console.is_terminal, **kwargs)
+
+
+_MARKUP = re.compile(r"\[/?[a-z0-9 #_.,=-]*\]")
+
+
+class PlainConsole:
+    """What the commands use of a rich Console, for a Python without rich: whole lines, markup removed."""
+
+    is_terminal = False
+
+    def __init__(self, stderr: bool = False):
+        self.file = sys.stderr if stderr else sys.stdout
+
+    def print(self, *objects: Any, **_: Any) -> None:
+        self.file.write(" ".join(_MARKUP.sub("", str(o)) for o in objects) + "\n")
+        self.file.flush()
+
+
+class NullProgress:
+    """A progress bar that draws nothing (what a disabled rich Progress does off a terminal)."""
+
+    def __enter__(self) -> "NullProgress":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        return None
+
+    def add_task(self, *_: Any, **__: Any) -> int:
+        return 0
+
+    def update(self, *_: Any, **__: Any) -> None:
+        return None
 
 
 def table_markdown(table) -> str:

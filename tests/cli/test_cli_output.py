@@ -62,3 +62,18 @@ def test_a_closed_pipe_ends_quietly():
     proc.stdout.close()  # before the interpreter has even started: every write fails with EPIPE
     err = proc.stderr.read()
     assert proc.wait(timeout=120) == 141 and err == "", err
+
+
+def test_without_rich_commands_print_plain_lines(monkeypatch, capsys):
+    """The GPU image has no rich (tools/device): `console()` and `progress()` fall back to plain lines and a
+    progress that draws nothing, so `wbm train inpaint` runs there."""
+    import wbm.terminal as terminal
+
+    monkeypatch.setattr(terminal, "rich_available", lambda: False)
+    out = terminal.console()
+    assert isinstance(out, terminal.PlainConsole) and not out.is_terminal
+    with terminal.progress(out) as bar:
+        task = bar.add_task("stage 1", total=3, info="")
+        bar.update(task, completed=2, info="x")
+    out.print("[green]trained in 3 s:[/green] runs/x [0.5 M]")
+    assert capsys.readouterr().out == "trained in 3 s: runs/x [0.5 M]\n"

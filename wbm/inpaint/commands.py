@@ -40,12 +40,18 @@ class TrainInpaint:
         import time
 
         import torch
-        from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
 
         from wbm.inpaint.config import train_config
         from wbm.inpaint.model import save_inpaint_model
         from wbm.inpaint.train import CsvLog, plot_losses, train_inpaint
-        from wbm.terminal import console as make_console, progress as make_progress
+        from wbm.terminal import console as make_console, progress as make_progress, rich_available
+
+        columns: tuple = ()
+        if rich_available():  # the GPU image has no rich: the run then logs to log.csv and prints the summary only
+            from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
+
+            columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                       TextColumn("{task.fields[info]}"), TimeElapsedColumn())
 
         torch.set_num_threads(self.threads)
         overrides = {
@@ -65,8 +71,7 @@ class TrainInpaint:
         log = CsvLog(self.out / "log.csv")
         last_plot = [0.0]
         t0 = time.monotonic()
-        with make_progress(console, TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                           TextColumn("{task.fields[info]}"), TimeElapsedColumn()) as progress:
+        with make_progress(console, *columns) as progress:
             tasks = {
                 "tokenizer": progress.add_task("stage 1 tokenizer", total=cfg.tokenizer_steps, info=""),
                 "pose": progress.add_task("stage 2 root+pose", total=cfg.pose_steps, info=""),
