@@ -106,9 +106,50 @@ def weights_to_dict(w) -> dict[str, float]:
     return {WEIGHT_PREFIX + f.name: float(getattr(w, f.name)) for f in dataclasses.fields(w)}
 
 
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class ContactWrenchSettings:
+    """The contact-wrench-space and force-closure settings both residual tasks share (facts: "Contact
+    wrench space"); a task config inherits them (keyword-only fields, after the task's own)."""
+
+    num_directions: int = 512
+    """Basis directions per part (b = 512)."""
+    cone_mu: float = 0.1
+    """Friction coefficient of the polyhedral cone (release: 0.1)."""
+    cone_edges: int = 8
+    """Edges of the cone (d = 8), plus the normal."""
+    basis_seed: int = 0
+    """Seed of the per-part basis shared by human and robot."""
+    cws_beta: float = 0.1
+    cws_var: float = 0.1
+    cws_mode: str = "per_direction"
+    """CWS kernel: "per_direction" (release) or "paper" (eq. 3)."""
+    active: float = 1e-3
+    """Support above which a direction is active."""
+    force_closure_eps: float = 0.01
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class VocCurriculumSettings:
+    """The gate of the virtual-object-controller curriculum both residual tasks share (`wbm.sim.voc`:
+    release gains; the schedule scaled to the run)."""
+
+    voc_min_updates: int = 10
+    """Iterations before the contact reward can count as converged. wbm.sim.voc's default (50) is
+    tuned for 2500-iteration runs; our GPU runs are ~100 iterations."""
+    voc_fast_rate: float = 0.3
+    voc_slow_rate: float = 0.1
+    voc_rel_tol: float = 0.05
+    voc_abs_tol: float = 0.05
+    """Converged when the fast and slow averages of the gate metric agree within 5 % (or 0.05 reward)."""
+    voc_max_hold: float = 2.0
+    """A stage is held for convergence at most this multiple of its scheduled length, so that a
+    short run still reaches VOC 0 (ours; `inf` = hold forever, the paper's rule)."""
+
+
 @dataclasses.dataclass(frozen=True)
-class SharpaResidualConfig:
-    """Everything that defines the bimanual Sharpa residual task of one demo."""
+class SharpaResidualConfig(ContactWrenchSettings, VocCurriculumSettings):
+    """Everything that defines the bimanual Sharpa residual task of one demo (the contact-wrench and VOC
+    gate fields come from `ContactWrenchSettings` and `VocCurriculumSettings`)."""
 
     demo: str
     """Path of the demo.npz; its retargeted hands are `<demo>.sharpa_ref.npz` beside it."""
@@ -159,23 +200,6 @@ class SharpaResidualConfig:
     position_sigma: float = 0.03
     """m: contact-location reward `exp(-mean nearest distance / sigma)` (DexMachina-style; ours)."""
 
-    # --- contact wrench space (facts: "Contact wrench space") ---
-    num_directions: int = 512
-    """Basis directions per part (b = 512)."""
-    cone_mu: float = 0.1
-    """Friction coefficient of the polyhedral cone (release: 0.1)."""
-    cone_edges: int = 8
-    """Edges of the cone (d = 8), plus the normal."""
-    basis_seed: int = 0
-    """Seed of the per-part basis shared by human and robot."""
-    cws_beta: float = 0.1
-    cws_var: float = 0.1
-    cws_mode: str = "per_direction"
-    """CWS kernel: "per_direction" (release) or "paper" (eq. 3)."""
-    active: float = 1e-3
-    """Support above which a direction is active."""
-    force_closure_eps: float = 0.01
-
     # --- terminations (facts) ---
     max_wrist_pos_err: float = 0.15
     """m, either wrist vs its reference."""
@@ -200,19 +224,6 @@ class SharpaResidualConfig:
     perturb_max_steps: int = 10
     perturb_force_frac: tuple[float, float] = (0.05, 0.3)
     """Magnitude of a perturbation force as a fraction of the part's weight, uniform (ours: up to 30 %)."""
-
-    # --- VOC curriculum (wbm.sim.voc: release gains; the schedule scaled to the run) ---
-    voc_min_updates: int = 10
-    """Iterations before the contact reward can count as converged. wbm.sim.voc's default (50) is
-    tuned for 2500-iteration runs; our GPU runs are ~100 iterations."""
-    voc_fast_rate: float = 0.3
-    voc_slow_rate: float = 0.1
-    voc_rel_tol: float = 0.05
-    voc_abs_tol: float = 0.05
-    """Converged when the fast and slow averages of the gate metric agree within 5 % (or 0.05 reward)."""
-    voc_max_hold: float = 2.0
-    """A stage is held for convergence at most this multiple of its scheduled length, so that a
-    short run still reaches VOC 0 (ours; `inf` = hold forever, the paper's rule)."""
 
     # --- physics (facts: 20 Hz, 5 substeps, implicitfast, pyramidal, impratio 20) ---
     substeps: int = 5

@@ -13,7 +13,7 @@ import dataclasses
 import json
 from typing import Any, ClassVar
 
-from wbm.residual.config import CONTACT_VARIANTS, contact_reward_weights
+from wbm.residual.config import CONTACT_VARIANTS, ContactWrenchSettings, VocCurriculumSettings, contact_reward_weights
 
 DEFAULT_TRACKER = "data/checkpoints/tracker"
 
@@ -56,8 +56,9 @@ G1_TERM_NAMES = tuple(f.name for f in dataclasses.fields(G1RewardWeights))
 
 
 @dataclasses.dataclass(frozen=True)
-class G1ResidualConfig:
-    """Everything that defines the G1 + Dex3 residual task of one demo."""
+class G1ResidualConfig(ContactWrenchSettings, VocCurriculumSettings):
+    """Everything that defines the G1 + Dex3 residual task of one demo (the contact-wrench fields and the
+    VOC gate are Sharpa's, `wbm.residual.config`; the VOC gains themselves are the G1's, `wbm.sim.voc`)."""
 
     demo: str
     """The demo.npz; its Dex3 fingers are `<demo>.dex3_ref.npz` beside it (`wbm data retarget --robot dex3`)."""
@@ -92,17 +93,6 @@ class G1ResidualConfig:
     position_sigma: float = 0.03
     """m: contact-location reward (as Sharpa's)."""
 
-    # --- contact wrench space (facts) ---
-    num_directions: int = 512
-    cone_mu: float = 0.1
-    cone_edges: int = 8
-    basis_seed: int = 0
-    cws_beta: float = 0.1
-    cws_var: float = 0.1
-    cws_mode: str = "per_direction"
-    active: float = 1e-3
-    force_closure_eps: float = 0.01
-
     # --- terminations ---
     max_anchor_z_err: float = 0.25
     """m, |z - z_ref| of the torso anchor (BeyondMimic's anchor termination)."""
@@ -125,14 +115,6 @@ class G1ResidualConfig:
     """Fingers start at u x q_ref, u ~ U[0, 0.7) per hand (release; 0 = the open Dex3 hand)."""
     late_frame0_prob: float = 0.5
     late_fraction: float = 0.2
-
-    # --- VOC curriculum (wbm.sim.voc G1 gains; the same gate as Sharpa's) ---
-    voc_min_updates: int = 10
-    voc_fast_rate: float = 0.3
-    voc_slow_rate: float = 0.1
-    voc_rel_tol: float = 0.05
-    voc_abs_tol: float = 0.05
-    voc_max_hold: float = 2.0
 
     # --- physics (facts, G1 recipe: 50 Hz x 4 substeps of 5 ms, 1x speed) ---
     substeps: int = 4
