@@ -106,10 +106,11 @@ def test_wbm_plan_strict_refuses_unreachable_demos(tmp_path):
 
 
 def test_wbm_data_motions(tmp_path):
-    main(["data", "motions", "--out", str(tmp_path / "lib"), "--num-clips", "1", "--num-table-clips", "1", "--seed", "4", "--workers", "1"])
+    main(["data", "motions", "--out", str(tmp_path / "lib"), "--num-clips", "1", "--num-table-clips", "1", "--num-coverage-clips", "1", "--seed", "4", "--workers", "1"])
     assert (tmp_path / "lib" / "index.json").is_file()
     assert (tmp_path / "lib" / "0000_reach.npz").is_file()
     assert (tmp_path / "lib" / "0001_table_lift.npz").is_file()  # table-top clips are numbered on
+    assert (tmp_path / "lib" / "0002_arms_spread.npz").is_file()  # then the coverage clips
 
 
 def _umask() -> int:

@@ -46,20 +46,27 @@ def test_g1_wrist_quat_axes():
 
 
 def test_generate_library_writes_clips_and_index(tmp_path):
-    cfg = synth_config(num_clips=2, seed=3, programs=("reach", "wave"), num_table_clips=1, table_programs=("table_pick_place",))
+    cfg = synth_config(
+        num_clips=2, seed=3, programs=("reach", "wave"), num_table_clips=1, table_programs=("table_pick_place",),
+        num_coverage_clips=1, coverage_programs=("turn",),
+    )
     index = generate_library(tmp_path, cfg, workers=1)
     on_disk = json.loads((tmp_path / "index.json").read_text())
     assert on_disk == index
-    assert index["format"] == "wbm.motion_library" and index["num_clips"] == 3
-    assert [e["program"] for e in index["clips"]] == ["reach", "wave", "table_pick_place"]
+    assert index["format"] == "wbm.motion_library" and index["num_clips"] == 4
+    assert [e["program"] for e in index["clips"]] == ["reach", "wave", "table_pick_place", "turn"]
     for e in index["clips"]:
         assert e["wrist_pos_err_max_m"] < 0.01 and e["wrist_rot_err_max_rad"] < math.radians(5)
         assert e["com_margin_min_m"] > 0.0
     lib = load_motion_library(tmp_path)
-    assert lib.names == ("0000_reach", "0001_wave", "0002_table_pick_place")
+    assert lib.names == ("0000_reach", "0001_wave", "0002_table_pick_place", "0003_turn")
+    steps = lib.clips[3].meta["footsteps"]  # a stepping clip lists its footsteps
+    assert len(steps) == index["clips"][3]["num_footsteps"] and {s["side"] for s in steps} == {"left", "right"}
     assert lib.clips[1].meta["program"] == "wave" and lib.clips[1].hand_joint_pos is not None
     assert sum(e["num_frames"] for e in index["clips"]) == lib.num_frames
     # Same seed, same clip.
-    again = generate_library(tmp_path / "again", synth_config(num_clips=1, seed=3, programs=("reach",), num_table_clips=0), workers=1)
+    again = generate_library(
+        tmp_path / "again", synth_config(num_clips=1, seed=3, programs=("reach",), num_table_clips=0, num_coverage_clips=0), workers=1
+    )
     assert again["clips"][0]["num_frames"] == index["clips"][0]["num_frames"]
     np.testing.assert_array_equal(load_motion_library(tmp_path / "again").clips[0].joint_pos, lib.clips[0].joint_pos)

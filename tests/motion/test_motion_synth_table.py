@@ -41,7 +41,7 @@ def test_table_clips_are_numbered_after_the_standing_ones():
     tail = [clip_program(cfg.num_clips + i, cfg) for i in range(len(TABLE_PROGRAMS) + 1)]
     assert tail == list(TABLE_PROGRAMS) + [TABLE_PROGRAMS[0]]
     with pytest.raises(IndexError):
-        clip_program(cfg.num_clips + cfg.num_table_clips, cfg)
+        clip_program(cfg.num_clips + cfg.num_table_clips + cfg.num_coverage_clips, cfg)
     assert set(ALL_PROGRAMS) == set(PROGRAM_FUNCS)
 
 

@@ -104,6 +104,8 @@ class Motions:
     """Clips of the standing programs (they cycle: reach, lift, carry, squat_reach, torso_turn, wave, handover)."""
     num_table_clips: int = 140
     """Clips of the table-top programs, numbered on after them (they cycle: table_lift, table_pick_place, table_pour, table_handover, table_lid)."""
+    num_coverage_clips: int = 180
+    """Clips of the coverage programs, numbered on after the table-top ones (they cycle: arms_spread, side_reach, overhead, behind_reach, cross_reach, full_reach, crouch_reach, lunge_reach, step, turn)."""
     seed: int = 0
     """Seed of the program randomization (same seed, same library)."""
     fps: float = 30.0
@@ -112,13 +114,19 @@ class Motions:
     """Processes to spread the clips over."""
 
     def run(self) -> None:
-        from wbm.motion.synth import generate_library, synth_config
+        from wbm.motion.synth import generate_library, num_library_clips, synth_config
         from wbm.terminal import console, progress as make_progress
 
-        cfg = synth_config(num_clips=self.num_clips, num_table_clips=self.num_table_clips, seed=self.seed, fps=self.fps)
+        cfg = synth_config(
+            num_clips=self.num_clips,
+            num_table_clips=self.num_table_clips,
+            num_coverage_clips=self.num_coverage_clips,
+            seed=self.seed,
+            fps=self.fps,
+        )
         out = console()
         with make_progress(out) as progress:
-            task = progress.add_task("solving clips", total=self.num_clips + self.num_table_clips)
+            task = progress.add_task("solving clips", total=num_library_clips(cfg))
             index = generate_library(self.out, cfg, workers=self.workers, progress=lambda k, n: progress.update(task, completed=k))
         size = sum(p.stat().st_size for p in self.out.glob("*.npz"))
         out.print(

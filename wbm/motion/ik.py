@@ -5,7 +5,8 @@ over the floating base and the 29 body joints:
 
 * hard: both feet at their poses (fixed standing feet, or given foot targets);
   the centre of mass inside the support polygon of the grounded feet (shrunk by
-  `com_margin`); joint position limits; joint velocity limits (URDF, over the
+  `com_margin`; by default a frame whose QP that makes infeasible is solved again
+  with it soft and reported, `IKConfig.com_constraint`); joint position limits; joint velocity limits (URDF, over the
   frame's dt); self-collision avoidance between the hands, forearms, torso,
   pelvis and legs (primitive shapes, `IK_COLLISION_PRIMITIVES`, and the pair
   list `ik_collision_pairs()`: the URDF's own meshes collide in 24 parent-child
@@ -13,7 +14,9 @@ over the floating base and the 29 body joints:
 * soft: the two wrist (or palm) frames at their targets; the torso's z axis
   kept vertical (without it low reaches stoop at the hips; with it they squat,
   see `facts/measurements.md`); a posture regularizer toward the standing
-  keyframe (its weight sets the residual wrist error: 0.3 mm at 1e-4).
+  keyframe (its weight sets the residual wrist error: 0.3 mm at 1e-4); with
+  given `com_xy` targets (stepping, `wbm.motion.stepping`), the COM's ground
+  projection.
 
 Each QP step is damped (`step_damping_weight`) and each wrist target is
 clamped to a few cm / 0.3 rad from the current wrist per iteration: without
@@ -80,7 +83,21 @@ class IKConfig:
     max_target_step_rad: float = 0.3
     """... and turned at most this much (rad)."""
     com_margin: float = 0.02
-    """m: the COM stays this far inside the support polygon (hard)."""
+    """m: the COM stays this far inside the support polygon (hard, see `com_constraint`)."""
+    com_constraint: Literal["hard", "soft", "hard_then_soft"] = "hard_then_soft"
+    """How the COM-in-support constraint enters the QP: `hard` (a frame whose QP is
+    infeasible keeps the previous configuration: the pose freezes), `soft` (a weighted
+    task on every frame, `com_soft_weight`), or `hard_then_soft` (hard; a frame whose hard
+    QP is infeasible is solved again with it soft, and reported in `IKReport.com_soft`).
+    The synthetic library uses `hard` (its clips have the COM inside on every frame)."""
+    com_soft_weight: float = 10.0
+    """Weight of the soft COM-in-support constraint (violation in m; 10: 1 cm outside costs as
+    much as 3.2 cm of wrist error). Measured on a 30 cm side step without a COM shift first
+    (tests/motion/test_motion_ik_degrade.py): 1 -> COM out by up to 12 cm; 10 -> 10 cm with
+    the wrists no worse than the hard frames' (16 cm); 100 -> 4.7 cm but 72 cm wrist spikes."""
+    com_target_weight: float = 10.0
+    """Weight of the COM ground-projection task when `plan` is given `com_xy` targets
+    (stepping: the COM moves over the stance foot before the swing foot lifts)."""
     iterations: int = 4
     """QP iterations per frame (warm-started from the previous frame)."""
     first_frame_iterations: int = 60
@@ -247,9 +264,11 @@ class IKReport:
         com_margin: (T,) signed distance of the COM's ground projection to the
             support polygon edge, m (positive inside).
         unreachable: (T,) bool, frames whose error exceeds the config's thresholds.
-        qp_failed: (T,) bool, frames whose QP was infeasible (the previous
-            configuration is kept there).
+        qp_failed: (T,) bool, frames whose QP was infeasible even with the COM
+            soft (the previous configuration is kept there: the pose freezes).
         thresholds: (unreachable_pos_m, unreachable_rot_rad).
+        com_soft: (T,) bool, frames solved with the COM-in-support constraint soft
+            (`IKConfig.com_constraint`); `com_margin` says how far the COM went out.
     """
 
     pos_err: np.ndarray
@@ -258,14 +277,21 @@ class IKReport:
     unreachable: np.ndarray
     qp_failed: np.ndarray
     thresholds: tuple[float, float]
+    com_soft: np.ndarray
+
+    @property
+    def com_outside(self) -> np.ndarray:
+        """(T,) bool: frames whose COM ground projection is outside the support polygon."""
+        return self.com_margin < 0.0
 
     @property
     def ok(self) -> bool:
-        return not (self.unreachable.any() or self.qp_failed.any())
+        return not (self.unreachable.any() or self.qp_failed.any() or self.com_outside.any())
 
     def summary(self) -> dict[str, float | int | list[int]]:
-        """JSON-ready numbers: max/mean errors, unreachable frame count and ranges."""
-        frames = np.flatnonzero(self.unreachable | self.qp_failed)
+        """JSON-ready numbers: max/mean errors, unreachable, infeasible and soft-COM frame
+        counts, the largest COM violation and the first bad frames."""
+        frames = np.flatnonzero(self.unreachable | self.qp_failed | self.com_outside)
         return {
             "num_frames": int(self.pos_err.shape[0]),
             "pos_err_max_m": float(self.pos_err.max()),
@@ -275,30 +301,41 @@ class IKReport:
             "com_margin_min_m": float(self.com_margin.min()),
             "num_unreachable": int(self.unreachable.sum()),
             "num_qp_failed": int(self.qp_failed.sum()),
+            "num_com_soft": int(self.com_soft.sum()),
+            "num_com_outside": int(self.com_outside.sum()),
+            "com_violation_max_m": float(max(0.0, -float(self.com_margin.min()))),
             "first_bad_frames": [int(f) for f in frames[:20]],
         }
 
     def describe(self) -> str:
         s = self.summary()
+        soft = (
+            f"; {s['num_com_soft']} frames solved with the COM soft ({s['num_com_outside']} with the COM outside "
+            f"the support polygon, by up to {100 * s['com_violation_max_m']:.1f} cm)"
+            if s["num_com_soft"] or s["num_com_outside"]
+            else ""
+        )
         if self.ok:
             return (
                 f"all {s['num_frames']} frames reached (max wrist error {1e3 * s['pos_err_max_m']:.1f} mm, "
-                f"{math.degrees(s['rot_err_max_rad']):.1f} deg)"
+                f"{math.degrees(s['rot_err_max_rad']):.1f} deg){soft}"
             )
         return (
             f"{s['num_unreachable']} of {s['num_frames']} frames unreachable "
             f"(wrist error > {100 * self.thresholds[0]:.1f} cm or > {math.degrees(self.thresholds[1]):.0f} deg; "
             f"max {100 * s['pos_err_max_m']:.1f} cm, {math.degrees(s['rot_err_max_rad']):.0f} deg), "
-            f"{s['num_qp_failed']} infeasible QPs; first frames {s['first_bad_frames']}"
+            f"{s['num_qp_failed']} infeasible QPs (pose frozen){soft}; first frames {s['first_bad_frames']}"
         )
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class IKResult:
-    """A planned motion and its report."""
+    """A planned motion and its report (and, when planned with stepping, its footsteps:
+    `wbm.motion.stepping.Footstep`s, also in `motion.meta["footsteps"]`)."""
 
     motion: Motion
     report: IKReport
+    footsteps: tuple = ()
 
 
 # ---------------------------------------------------------------------------
@@ -370,7 +407,7 @@ class WholeBodyIK:
         self.com_constraint = solver.add_com_polygon_constraint(
             [np.asarray(p) for p in self.support_polygon(self.stand_foot_poses)], config.com_margin
         )
-        self.com_constraint.configure("com_in_support", "hard", 1.0)
+        self._configure_com(soft=config.com_constraint == "soft")
         self.wrist_tasks = []
         for frame in config.target_frames:
             task = solver.add_frame_task(frame, robot.get_T_world_frame(frame))
@@ -392,6 +429,12 @@ class WholeBodyIK:
             col.self_collisions_margin = config.collision_margin
             col.self_collisions_trigger = config.collision_trigger
         self.solver = solver
+
+    def _configure_com(self, soft: bool) -> None:
+        if soft:
+            self.com_constraint.configure("com_in_support", "soft", self.config.com_soft_weight)
+        else:
+            self.com_constraint.configure("com_in_support", "hard", 1.0)
 
     # -- geometry -----------------------------------------------------------
 
@@ -462,6 +505,22 @@ class WholeBodyIK:
             return False
         return True
 
+    def _solve_frame(self, n: int, targets: np.ndarray) -> tuple[bool, bool]:
+        """`_iterate` under the config's COM mode: (solved, solved with the COM soft).
+        In `hard_then_soft` an infeasible hard QP is re-solved from the same start with
+        the COM-in-support constraint soft; the constraint is hard again afterwards."""
+        mode = self.config.com_constraint
+        if self._iterate(n, targets):
+            return True, mode == "soft"
+        if mode != "hard_then_soft":
+            return False, mode == "soft"
+        self._configure_com(soft=True)
+        try:
+            solved = self._iterate(n, targets)
+        finally:
+            self._configure_com(soft=False)
+        return solved, solved
+
     def plan(
         self,
         target_pos: np.ndarray,
@@ -472,6 +531,7 @@ class WholeBodyIK:
         foot_quat: np.ndarray | None = None,
         ground_height: float = 0.01,
         meta: dict | None = None,
+        com_xy: np.ndarray | None = None,
     ) -> IKResult:
         """Solve every frame of a wrist target trajectory.
 
@@ -485,6 +545,9 @@ class WholeBodyIK:
                 standing keyframe's feet. A foot whose sole is above `ground_height` is
                 left out of the support polygon.
             meta: stored as the motion's metadata (the planner settings are added).
+            com_xy: (T, 2) optional targets of the COM's ground projection, a soft task of
+                weight `config.com_target_weight` (stepping: over the stance foot before
+                and while the other foot swings); None adds no COM task.
 
         Returns:
             the motion (T frames at `fps`, with `hand_joint_pos`) and its `IKReport`.
@@ -513,6 +576,10 @@ class WholeBodyIK:
             if foot_pos.shape != (num_frames, 2, 3) or foot_quat.shape != (num_frames, 2, 4):
                 raise ValueError(f"plan: foot targets must be (T, 2, 3) and (T, 2, 4), got {foot_pos.shape} and {foot_quat.shape}")
             sole_z = foot_sole_points_w(foot_pos, foot_quat)[..., 2].min(axis=-1)  # (T, 2)
+        if com_xy is not None:
+            com_xy_target = np.asarray(com_xy, dtype=np.float64)
+            if com_xy_target.shape != (num_frames, 2) or not np.isfinite(com_xy_target).all():
+                raise ValueError(f"plan: com_xy must be finite ({num_frames}, 2), got {com_xy_target.shape}")
 
         self.reset()
         for task, T_w in zip(self.foot_tasks, self.stand_foot_poses):
@@ -524,43 +591,58 @@ class WholeBodyIK:
         foot_T = _pose_matrices(foot_pos, foot_quat) if moving_feet else None
         qs = np.empty((num_frames, self.robot.model.nq))
         reached_T = np.empty((num_frames, 2, 4, 4))
-        com_xy = np.empty((num_frames, 2))
+        com_xy_reached = np.empty((num_frames, 2))
         polygons = []
         qp_failed = np.zeros(num_frames, dtype=bool)
-        for t in range(num_frames):
-            q = self.robot.state.q.copy()
-            q[self._hand_idx] = hand_joint_pos[t]
-            self.robot.state.q = q
-            if moving_feet:
-                poses = [foot_T[t, 0], foot_T[t, 1]]
-                for task, T_w in zip(self.foot_tasks, poses):
-                    task.T_world_frame = T_w
-                grounded = tuple(bool(z < ground_height) for z in sole_z[t])
-                if any(grounded):
-                    self.com_constraint.polygon = [np.asarray(p) for p in self.support_polygon(poses, grounded)]
-            self.robot.update_kinematics()
-            R_torso = self.robot.get_T_world_frame(c.ANCHOR_BODY)[:3, :3]
-            self.torso_task.R_world_frame = _yaw_matrix(math.atan2(R_torso[1, 0], R_torso[0, 0]))
-            if t == 0:
-                # From the keyframe to the first target: many steps, no velocity limit.
-                self.solver.enable_velocity_limits(False)
-                self.solver.dt = 1.0 / fps
-                qp_failed[t] = not self._iterate(cfg.first_frame_iterations, target_T[t])
-                self.solver.enable_velocity_limits(cfg.velocity_limits)
-                self.solver.dt = 1.0 / (fps * cfg.iterations)  # velocity limits then hold per frame
-            else:
-                qp_failed[t] = not self._iterate(cfg.iterations, target_T[t])
-            qs[t] = self.robot.state.q
-            for k, frame in enumerate(self.config.target_frames):
-                reached_T[t, k] = self.robot.get_T_world_frame(frame)
-            com_xy[t] = self.robot.com_world()[:2]
-            if moving_feet or t == 0:
-                polygon = np.array(self.com_constraint.polygon)
-            polygons.append(polygon)
+        com_soft = np.zeros(num_frames, dtype=bool)
+        # The COM task exists only while a plan is given COM targets: plans without them
+        # solve exactly the QP they solved before it existed.
+        com_task = None
+        if com_xy is not None:
+            com_task = self.solver.add_com_task(np.array([*com_xy_target[0], self.robot.com_world()[2]]))
+            com_task.configure("com_target", "soft", cfg.com_target_weight)
+            com_task.mask.set_axises("xy")
+        try:
+            for t in range(num_frames):
+                q = self.robot.state.q.copy()
+                q[self._hand_idx] = hand_joint_pos[t]
+                self.robot.state.q = q
+                if moving_feet:
+                    poses = [foot_T[t, 0], foot_T[t, 1]]
+                    for task, T_w in zip(self.foot_tasks, poses):
+                        task.T_world_frame = T_w
+                    grounded = tuple(bool(z < ground_height) for z in sole_z[t])
+                    if any(grounded):
+                        self.com_constraint.polygon = [np.asarray(p) for p in self.support_polygon(poses, grounded)]
+                if com_task is not None:
+                    com_task.target_world = np.array([*com_xy_target[t], 0.0])
+                self.robot.update_kinematics()
+                R_torso = self.robot.get_T_world_frame(c.ANCHOR_BODY)[:3, :3]
+                self.torso_task.R_world_frame = _yaw_matrix(math.atan2(R_torso[1, 0], R_torso[0, 0]))
+                if t == 0:
+                    # From the keyframe to the first target: many steps, no velocity limit.
+                    self.solver.enable_velocity_limits(False)
+                    self.solver.dt = 1.0 / fps
+                    solved, com_soft[t] = self._solve_frame(cfg.first_frame_iterations, target_T[t])
+                    self.solver.enable_velocity_limits(cfg.velocity_limits)
+                    self.solver.dt = 1.0 / (fps * cfg.iterations)  # velocity limits then hold per frame
+                else:
+                    solved, com_soft[t] = self._solve_frame(cfg.iterations, target_T[t])
+                qp_failed[t] = not solved
+                qs[t] = self.robot.state.q
+                for k, frame in enumerate(self.config.target_frames):
+                    reached_T[t, k] = self.robot.get_T_world_frame(frame)
+                com_xy_reached[t] = self.robot.com_world()[:2]
+                if moving_feet or t == 0:
+                    polygon = np.array(self.com_constraint.polygon)
+                polygons.append(polygon)
+        finally:
+            if com_task is not None:
+                self.solver.remove_task(com_task)
 
         pos_err = np.linalg.norm(reached_T[..., :3, 3] - target_pos, axis=-1)
         rot_err = np.asarray(quat_angle_between(np.asarray(matrix_to_quat(reached_T[..., :3, :3])), target_quat))
-        com_margin = np.array([signed_distance_to_polygon(p, poly) for p, poly in zip(com_xy, polygons)])
+        com_margin = np.array([signed_distance_to_polygon(p, poly) for p, poly in zip(com_xy_reached, polygons)])
         unreachable = (pos_err > cfg.unreachable_pos_m).any(axis=1) | (rot_err > cfg.unreachable_rot_rad).any(axis=1)
         report = IKReport(
             pos_err=pos_err,
@@ -569,6 +651,7 @@ class WholeBodyIK:
             unreachable=unreachable,
             qp_failed=qp_failed,
             thresholds=(cfg.unreachable_pos_m, cfg.unreachable_rot_rad),
+            com_soft=com_soft,
         )
         motion = self._motion_from_q(qs, fps, {**(meta or {}), "planner": "ik", "ik_config": dataclasses.asdict(cfg)})
         if not report.ok:
@@ -609,9 +692,24 @@ def plan_wrist_trajectory(
     foot_quat: np.ndarray | None = None,
     config: IKConfig | None = None,
     meta: dict | None = None,
+    stepping: bool = False,
+    stepping_config=None,
 ) -> IKResult:
-    """`WholeBodyIK(config).plan(...)` with the solver cached per config (see `WholeBodyIK.plan`)."""
-    return _cached_solver(config or ik_config()).plan(
+    """`WholeBodyIK(config).plan(...)` with the solver cached per config (see `WholeBodyIK.plan`).
+
+    `stepping=True` (no foot targets given): footsteps are planned where the wrist targets
+    leave the reach of planted feet (`wbm.motion.stepping.plan_with_stepping`, settings
+    `stepping_config`, a `SteppingConfig`) and returned in `IKResult.footsteps`.
+    """
+    solver = _cached_solver(config or ik_config())
+    if stepping:
+        if foot_pos is not None or foot_quat is not None:
+            raise ValueError("plan_wrist_trajectory: stepping=True plans the feet; do not pass foot_pos/foot_quat")
+        from wbm.motion.stepping import plan_with_stepping
+
+        sp = plan_with_stepping(solver, target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos, config=stepping_config, meta=meta)
+        return dataclasses.replace(sp.result, footsteps=sp.footsteps)
+    return solver.plan(
         target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos, foot_pos=foot_pos, foot_quat=foot_quat, meta=meta
     )
 

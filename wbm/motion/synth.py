@@ -31,10 +31,36 @@ off to one side, a pitcher's roll, a lid's arc):
 | `table_handover` | one hand lifts an object to the middle, the other takes it over and sets it down on its side |
 | `table_lid` | one hand steadies a box side-on; the other, palm down on the lid's front edge, opens it 0.8-1.35 rad about the hinge, closes it |
 
+Then the coverage programs (`COVERAGE_PROGRAMS`), numbered on after the
+table-top ones: the rest of the reachable wrist workspace, which the two blocks
+above miss (T-pose wrists sat ~22 cm from the nearest frame of the first 420
+clips, issue 19). Arm directions are drawn about the shoulder at a fraction of
+the arm's reach (`ARM_REACH_M`), palms rolled about the fingers up to
+120-180 deg either way; the feet stay planted except in `step` and `turn`:
+
+| program | what the wrists (and feet) do |
+|---|---|
+| `arms_spread` | both arms out to the sides (a T-pose a third of the time, palms down), raised -35..50 deg, held; 1-2 poses |
+| `side_reach` | one or both hands out to the side, hip to above-shoulder height, 75-97 % of full reach; 1-3 poses |
+| `overhead` | one or both hands above the head (elevation 55-88 deg), palms any way |
+| `behind_reach` | a hand (or both) beside and behind the hip, low to mid height |
+| `cross_reach` | one hand across the midline, 5-32 cm to the other side, 0.6-1.35 m high (the waist turns) |
+| `full_reach` | one hand at 90-100 % of full reach, 1-3 directions from low in front to high behind |
+| `crouch_reach` | one or both hands 0.1-0.45 m above the floor, in front or to the side (squat) |
+| `lunge_reach` | one hand low (0.2-0.65 m) and far (0.45-0.62 m out), in front or to the side |
+| `step` | 2-4 alternating steps of 10-30 cm forward, back or diagonally (the feet pass), wrists carried with the body |
+| `turn` | a turn in place of 20-90 deg in 2 or 4 steps, wrists carried with the body |
+
+The stepping programs (`wbm.motion.stepping`) give the IK foot targets (min-jerk
+swing, 3-6 cm clearance, double support in which the COM moves over the coming
+stance foot, tracked as a soft COM task) and the clip's meta lists the
+footsteps (the feet's trajectory itself is in the motion's root and joints).
+
 Keyframes are joined by minimum-jerk segments (zero velocity and acceleration
 at every keyframe), orientations by slerp on the same time scaling, so targets
-are smooth; the IK then keeps the feet fixed and the COM inside the support
-polygon (hard constraints). A clip is kept only if the IK tracks every frame
+are smooth; the IK then keeps the feet on their targets (planted, or the
+footsteps) and the COM inside the support polygon (hard constraints: the
+library's IK uses `com_constraint="hard"`, so no frame is solved with a soft COM). A clip is kept only if the IK tracks every frame
 within `accept_pos_m` / `accept_rot_rad` (1 cm / 5 deg) with no infeasible QP;
 otherwise its program is re-drawn (attempt k of clip i uses the generator
 seeded with `(seed, i, k)`, so the library does not depend on the worker count).
@@ -47,6 +73,7 @@ costs 40 % less than at 50 fps).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -116,6 +143,9 @@ class _Track:
     hand: list[np.ndarray]  # (14,) each
     arcs: list[tuple[np.ndarray, np.ndarray, tuple[int, ...]] | None] = dataclasses.field(default_factory=list)
     """Per segment (len(times) - 1 entries; `add` keeps them aligned): None, or (pivot (3,), rotation vector (3,), sides)."""
+    steps: tuple | None = None
+    """Stepping programs: (footsteps, `stepping.StepTiming`); the wrist keyframes are then in the
+    body frame that the steps move (`stepping.FootTrajectory.body`), relative to the start."""
 
     def add(self, dt: float, pos=None, quat=None, hand=None) -> None:
         """A keyframe `dt` seconds after the last; None keeps the last value."""
@@ -673,6 +703,264 @@ def program_table_lid(rng, rest_pos, rest_quat) -> _Track:
     return _place_scene(tr, [base, lid], rest_pos, rest_quat, rng, p_return=0.3)
 
 
+# ---------------------------------------------------------------------------
+# Coverage programs: the rest of the reachable wrist workspace (arms raised, out
+# to the side, overhead, behind the torso, across the midline, full extension,
+# crouches and lunges) and stepping/turning in place, with the palms turned
+# every way the wrist allows. Feet stay planted except in `step` and `turn`.
+#
+# Arm directions are drawn about the shoulder (`SHOULDER_POS`, the
+# `*_shoulder_roll_link` at the standing keyframe) as an azimuth from +x toward
+# the arm's own side (90 deg = straight out sideways, > 90 behind) and an
+# elevation above horizontal, at a fraction of `ARM_REACH_M` (shoulder roll link
+# to `*_wrist_yaw_link` with the elbow straight, measured by FK: 0.37 m); the
+# waist and legs carry the rest of a reach.
+
+COVERAGE_PROGRAMS = (
+    "arms_spread",
+    "side_reach",
+    "overhead",
+    "behind_reach",
+    "cross_reach",
+    "full_reach",
+    "crouch_reach",
+    "lunge_reach",
+    "step",
+    "turn",
+)
+SHOULDER_POS = np.array([0.0, 0.141, 1.046])  # m, left; the right is the mirror in y
+ARM_REACH_M = 0.37
+
+
+def _shoulder(side: int) -> np.ndarray:
+    return SHOULDER_POS if side == LEFT else _mirror(SHOULDER_POS)
+
+
+def _arm_dir(side: int, azimuth_deg: float, elevation_deg: float) -> np.ndarray:
+    """Unit direction (3,): `azimuth_deg` from +x toward the arm's side, `elevation_deg` up."""
+    sign = 1.0 if side == LEFT else -1.0
+    a, e = math.radians(azimuth_deg), math.radians(elevation_deg)
+    return np.array([math.cos(e) * math.cos(a), sign * math.cos(e) * math.sin(a), math.sin(e)])
+
+
+def _palm_about(fingers: np.ndarray, side: int, roll_deg: float) -> np.ndarray:
+    """Wrist quat with fingers along `fingers`, the palm turned `roll_deg` about them
+    from facing down (or, for fingers near vertical, from facing forward)."""
+    f = np.asarray(fingers, dtype=np.float64) / np.linalg.norm(fingers)
+    ref = np.array([0.0, 0.0, -1.0]) if abs(f[2]) < 0.8 else np.array([1.0, 0.0, 0.0])
+    n = ref - np.dot(ref, f) * f
+    n = Rotation.from_rotvec(math.radians(roll_deg) * f).apply(n / np.linalg.norm(n))
+    return g1_wrist_quat(f, n, side)
+
+
+def _arm_pose(rng, side: int, azimuth_deg: float, elevation_deg: float, frac: float, roll_range=(-150.0, 150.0)):
+    """Wrist pose (3,), (4,) at `frac` of the arm's reach in a direction, fingers roughly along
+    the arm (perturbed 15 deg), the palm rolled uniformly in `roll_range`."""
+    d = _arm_dir(side, azimuth_deg, elevation_deg)
+    pos = _shoulder(side) + frac * ARM_REACH_M * d
+    fingers = Rotation.from_rotvec(math.radians(15.0) * rng.uniform(-1, 1, 3)).apply(d)
+    return pos, _palm_about(fingers, side, _u(rng, *roll_range))
+
+
+MAX_MEAN_SPEED_M_S = 0.7
+"""Coverage moves last at least distance / this (a min-jerk peak is 1.875 x the mean: 1.3 m/s)."""
+MAX_MEAN_TURN_RAD_S = 2.5
+"""... and at least angle / this (peak 4.7 rad/s = 9 deg per frame at 30 fps)."""
+
+
+def _move_time(rng, tr: _Track, pos: np.ndarray, quat: np.ndarray, lo: float, hi: float) -> float:
+    """A duration drawn in [lo, hi] s, stretched so that no wrist moves from the track's last
+    keyframe to (pos (2, 3), quat (2, 4)) faster than the mean speed limits above."""
+    dist = float(np.linalg.norm(pos - tr.pos[-1], axis=-1).max())
+    angle = max(float((_from_wxyz(tr.quat[-1][k]).inv() * _from_wxyz(quat[k])).magnitude()) for k in range(2))
+    return max(_u(rng, lo, hi), dist / MAX_MEAN_SPEED_M_S, angle / MAX_MEAN_TURN_RAD_S)
+
+
+def _sides(rng, p_both: float = 0.4) -> list[int]:
+    if rng.uniform() < p_both:
+        return [LEFT, RIGHT]
+    return [int(rng.integers(0, 2))]
+
+
+def _pose_sequence(rng, tr: _Track, rest_pos, rest_quat, poses_fn, num_poses: int, p_return: float) -> _Track:
+    """Move through `num_poses` poses {side: (pos, quat)} from `poses_fn(k)`, holding each."""
+    pos, quat = rest_pos.copy(), rest_quat.copy()
+    for k in range(num_poses):
+        for side, (p, q) in poses_fn(k).items():
+            pos[side], quat[side] = p, q
+        tr.add(_move_time(rng, tr, pos, quat, 0.9, 1.5), pos.copy(), quat.copy(), _hands(tr.hand[-1], {s: _u(rng, 0.0, 0.6) for s in (LEFT, RIGHT)}))
+        tr.add(_u(rng, 0.3, 1.2))  # hold
+    if rng.uniform() < p_return:
+        tr.add(_move_time(rng, tr, rest_pos, rest_quat, 0.9, 1.5), rest_pos, rest_quat, _relaxed_hand())
+        tr.add(_u(rng, 0.2, 0.5))
+    return tr
+
+
+def program_arms_spread(rng, rest_pos, rest_quat) -> _Track:
+    """Both arms out to the sides (a T-pose a third of the time), raised or lowered, held."""
+    tr = _start(rest_pos, rest_quat, rng)
+
+    def poses(k):
+        if k == 0 and rng.uniform() < 0.35:  # the T-pose: arms straight out, palms down
+            return {s: (_shoulder(s) + 0.97 * ARM_REACH_M * _arm_dir(s, 90.0, 0.0), _palm_about(_arm_dir(s, 90.0, 0.0), s, 0.0)) for s in (LEFT, RIGHT)}
+        az, el, frac = _u(rng, 55, 100), _u(rng, -35, 50), _u(rng, 0.8, 0.97)
+        return {s: _arm_pose(rng, s, az + _u(rng, -10, 10), el + _u(rng, -10, 10), frac, (-120.0, 120.0)) for s in (LEFT, RIGHT)}
+
+    return _pose_sequence(rng, tr, rest_pos, rest_quat, poses, int(rng.integers(1, 3)), p_return=0.7)
+
+
+def program_side_reach(rng, rest_pos, rest_quat) -> _Track:
+    """One or both hands out to the side, from hip to above-shoulder height."""
+    tr = _start(rest_pos, rest_quat, rng)
+    sides = _sides(rng, 0.3)
+
+    def poses(k):
+        return {s: _arm_pose(rng, s, _u(rng, 60, 115), _u(rng, -55, 45), _u(rng, 0.75, 0.97)) for s in sides}
+
+    return _pose_sequence(rng, tr, rest_pos, rest_quat, poses, int(rng.integers(1, 4)), p_return=0.7)
+
+
+def program_overhead(rng, rest_pos, rest_quat) -> _Track:
+    """One or both hands above the head, palms forward, inward, up or back."""
+    tr = _start(rest_pos, rest_quat, rng)
+    sides = _sides(rng, 0.5)
+
+    def poses(k):
+        return {s: _arm_pose(rng, s, _u(rng, -10, 100), _u(rng, 55, 88), _u(rng, 0.75, 0.97), (-180.0, 180.0)) for s in sides}
+
+    return _pose_sequence(rng, tr, rest_pos, rest_quat, poses, int(rng.integers(1, 3)), p_return=0.7)
+
+
+def program_behind_reach(rng, rest_pos, rest_quat) -> _Track:
+    """A hand (or both) behind the torso: beside and behind the hip, low to mid height."""
+    tr = _start(rest_pos, rest_quat, rng)
+    sides = _sides(rng, 0.3)
+
+    def poses(k):
+        return {s: _arm_pose(rng, s, _u(rng, 105, 150), _u(rng, -75, 10), _u(rng, 0.7, 0.95)) for s in sides}
+
+    return _pose_sequence(rng, tr, rest_pos, rest_quat, poses, int(rng.integers(1, 3)), p_return=0.8)
+
+
+def program_cross_reach(rng, rest_pos, rest_quat) -> _Track:
+    """One hand reaches across the midline to the other side (the waist turns with it)."""
+    tr = _start(rest_pos, rest_quat, rng)
+    side = int(rng.integers(0, 2))
+    sign = 1.0 if side == LEFT else -1.0
+
+    def poses(k):
+        p = np.array([_u(rng, 0.2, 0.42), -sign * _u(rng, 0.05, 0.32), _u(rng, 0.6, 1.35)])
+        fingers = p - _shoulder(side)
+        fingers = Rotation.from_rotvec(math.radians(15.0) * rng.uniform(-1, 1, 3)).apply(fingers)
+        return {side: (p, _palm_about(fingers, side, _u(rng, -150, 150)))}
+
+    return _pose_sequence(rng, tr, rest_pos, rest_quat, poses, int(rng.integers(1, 3)), p_return=0.8)
+
+
+def program_full_reach(rng, rest_pos, rest_quat) -> _Track:
+    """One hand at (nearly) full extension, 1-3 directions from low in front to high behind."""
+    tr = _start(rest_pos, rest_quat, rng)
+    side = int(rng.integers(0, 2))
+
+    def poses(k):
+        return {side: _arm_pose(rng, side, _u(rng, -40, 135), _u(rng, -60, 80), _u(rng, 0.9, 1.0))}
+
+    return _pose_sequence(rng, tr, rest_pos, rest_quat, poses, int(rng.integers(1, 4)), p_return=0.7)
+
+
+def program_crouch_reach(rng, rest_pos, rest_quat) -> _Track:
+    """Crouch: one or both hands 0.1-0.45 m above the floor, in front or to the side."""
+    tr = _start(rest_pos, rest_quat, rng)
+    sides = _sides(rng, 0.5)
+    pos, quat = rest_pos.copy(), rest_quat.copy()
+    x, z = _u(rng, 0.25, 0.5), _u(rng, 0.1, 0.45)
+    for s in sides:
+        sign = 1.0 if s == LEFT else -1.0
+        pos[s] = [x + _u(rng, -0.04, 0.04), sign * _u(rng, 0.12, 0.4) if len(sides) == 2 else sign * _u(rng, -0.1, 0.4), z + _u(rng, -0.03, 0.03)]
+        pitch = math.radians(_u(rng, 20, 80))
+        fingers = _rz(_u(rng, -30, 30) * sign).apply([math.cos(pitch), 0.0, -math.sin(pitch)])
+        quat[s] = _palm_about(fingers, s, _u(rng, -120, 120))
+    tr.add(_move_time(rng, tr, pos, quat, 1.4, 2.0), pos, quat, _hands(tr.hand[-1], {s: _u(rng, 0.0, 0.8) for s in sides}))
+    tr.add(_u(rng, 0.3, 1.0))
+    tr.add(_move_time(rng, tr, rest_pos, rest_quat, 1.4, 2.0), rest_pos, rest_quat, _relaxed_hand())
+    tr.add(_u(rng, 0.2, 0.5))
+    return tr
+
+
+def program_lunge_reach(rng, rest_pos, rest_quat) -> _Track:
+    """One hand low and far, in front or out to the side (feet planted: the hips drop and lean)."""
+    tr = _start(rest_pos, rest_quat, rng)
+    side = int(rng.integers(0, 2))
+    sign = 1.0 if side == LEFT else -1.0
+    pos, quat = rest_pos.copy(), rest_quat.copy()
+    az = math.radians(_u(rng, -20, 80))  # from straight ahead toward the hand's side
+    r, z = _u(rng, 0.45, 0.62), _u(rng, 0.2, 0.65)
+    pos[side] = [r * math.cos(az), sign * r * math.sin(az), z]
+    fingers = pos[side] - _shoulder(side)
+    quat[side] = _palm_about(fingers, side, _u(rng, -120, 120))
+    tr.add(_move_time(rng, tr, pos, quat, 1.3, 2.0), pos, quat, _hands(tr.hand[-1], {side: _u(rng, 0.0, 0.8)}))
+    tr.add(_u(rng, 0.3, 1.0))
+    tr.add(_move_time(rng, tr, rest_pos, rest_quat, 1.3, 2.0), rest_pos, rest_quat, _relaxed_hand())
+    tr.add(_u(rng, 0.2, 0.5))
+    return tr
+
+
+def _carried_pose(rng, rest_pos, rest_quat):
+    """Wrists (2, 3), (2, 4) held while stepping: at rest, a box in front, or a hand raised."""
+    kind = rng.choice(["rest", "box", "raised"], p=[0.4, 0.35, 0.25])
+    if kind == "box":
+        center = np.array([_u(rng, 0.28, 0.38), 0.0, _u(rng, 0.8, 1.0)])
+        return _box_grasp(center, _u(rng, 0.1, 0.16), _u(rng, -0.3, 0.3))
+    pos, quat = rest_pos.copy(), np.stack([_perturb(rest_quat[k], rng, 10) for k in range(2)])
+    if kind == "raised":
+        s = int(rng.integers(0, 2))
+        pos[s], quat[s] = _arm_pose(rng, s, _u(rng, 0, 90), _u(rng, -20, 60), _u(rng, 0.75, 0.9), (-90.0, 90.0))
+    return pos, quat
+
+
+def _stepping_track(rng, rest_pos, rest_quat, goal_centre, num_steps: int, lead: int, gait: str) -> _Track:
+    """Wrists (in the body frame that `stepping.render_footsteps` moves) take a carried pose,
+    then the feet take `num_steps` steps to `goal_centre` (x, y, yaw relative to the start)."""
+    from wbm.motion import stepping
+
+    tr = _start(rest_pos, rest_quat, rng)
+    pos, quat = _carried_pose(rng, rest_pos, rest_quat)
+    tr.add(_move_time(rng, tr, pos, quat, 0.8, 1.2), pos, quat, _hands(tr.hand[-1], {s: _u(rng, 0.0, 0.7) for s in (LEFT, RIGHT)}))
+    feet, _ = stepping.stand_feet()
+    timing = stepping.StepTiming(
+        shift_s=_u(rng, 0.5, 0.7), swing_s=_u(rng, 0.45, 0.7), settle_s=_u(rng, 0.5, 0.8), clearance_m=_u(rng, 0.03, 0.06)
+    )
+    goal = stepping.feet_centre(feet) + np.asarray(goal_centre)
+    targets = stepping.step_targets(feet, goal, num_steps, lead, gait)
+    steps = stepping.schedule_footsteps(targets, feet, tr.times[-1], timing)
+    end = stepping.steps_end_time(steps, timing)
+    tr.add(end - tr.times[-1])  # the carried pose holds (in the body frame) while stepping
+    if rng.uniform() < 0.6:
+        tr.add(_move_time(rng, tr, rest_pos, rest_quat, 0.9, 1.3), rest_pos, rest_quat, _relaxed_hand())
+    tr.add(_u(rng, 0.2, 0.5))
+    tr.steps = (tuple(steps), timing)
+    return tr
+
+
+def program_step(rng, rest_pos, rest_quat) -> _Track:
+    """2-4 alternating steps of 10-30 cm forward, back or diagonally (walking: the feet pass)."""
+    num_steps = int(rng.integers(2, 5))
+    step_len = _u(rng, 0.1, 0.3)
+    distance = step_len if num_steps == 2 else step_len * (num_steps - 1) / 2.0
+    heading = math.radians(rng.choice([0.0, 180.0, 30.0, -30.0, 150.0, -150.0]) + _u(rng, -15, 15))
+    goal = [distance * math.cos(heading), distance * math.sin(heading), math.radians(_u(rng, -10, 10))]
+    lead = LEFT if math.sin(heading) > 0 else RIGHT if math.sin(heading) < 0 else int(rng.integers(0, 2))
+    return _stepping_track(rng, rest_pos, rest_quat, goal, num_steps, lead, "walk")
+
+
+def program_turn(rng, rest_pos, rest_quat) -> _Track:
+    """Turn in place by 20-90 deg in 2 or 4 steps (the foot on the turn's side opens first)."""
+    angle = _u(rng, 20, 90) * rng.choice([-1.0, 1.0])
+    num_steps = 2 if abs(angle) < 45 and rng.uniform() < 0.6 else 4
+    goal = [_u(rng, -0.03, 0.03), _u(rng, -0.03, 0.03), math.radians(angle)]
+    return _stepping_track(rng, rest_pos, rest_quat, goal, num_steps, LEFT if angle > 0 else RIGHT, "shuffle")
+
+
 PROGRAM_FUNCS: dict[str, Callable[..., _Track]] = {
     "reach": program_reach,
     "lift": program_lift,
@@ -686,8 +974,9 @@ PROGRAM_FUNCS: dict[str, Callable[..., _Track]] = {
     "table_pour": program_table_pour,
     "table_handover": program_table_handover,
     "table_lid": program_table_lid,
+    **{name: globals()[f"program_{name}"] for name in COVERAGE_PROGRAMS},
 }
-ALL_PROGRAMS = PROGRAMS + TABLE_PROGRAMS
+ALL_PROGRAMS = PROGRAMS + TABLE_PROGRAMS + COVERAGE_PROGRAMS
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -700,6 +989,10 @@ class WristProgram:
         target_pos: (T, 2, 3) left/right `*_wrist_yaw_link` positions.
         target_quat: (T, 2, 4) their orientations, wxyz.
         hand_joint_pos: (T, 14) Dex3 joint references.
+        foot_pos, foot_quat: (T, 2, 3), (T, 2, 4) `*_ankle_roll_link` targets of the stepping
+            programs (`step`, `turn`), else None (the feet stay at the standing keyframe's).
+        com_xy: (T, 2) COM ground-projection targets that go with them, else None.
+        footsteps: the stepping programs' `stepping.Footstep`s (empty otherwise).
     """
 
     program: str
@@ -707,6 +1000,18 @@ class WristProgram:
     target_pos: np.ndarray
     target_quat: np.ndarray
     hand_joint_pos: np.ndarray
+    foot_pos: np.ndarray | None = None
+    foot_quat: np.ndarray | None = None
+    com_xy: np.ndarray | None = None
+    footsteps: tuple = ()
+
+
+@functools.lru_cache(maxsize=1)
+def _stand_com_xy() -> np.ndarray:
+    from wbm.motion.format import standing_motion
+    from wbm.motion.kinematics import com_positions
+
+    return com_positions(standing_motion(1))[0, :2].copy()
 
 
 def make_program(program: str, rng: np.random.Generator, fps: float = SYNTH_FPS) -> WristProgram:
@@ -722,7 +1027,25 @@ def make_program(program: str, rng: np.random.Generator, fps: float = SYNTH_FPS)
     scale = min(max(span, MIN_DURATION), MAX_DURATION) / span
     tr.times = [t * scale for t in tr.times]
     pos, quat, hand = tr.render(fps)
-    return WristProgram(program, float(fps), pos, quat, hand)
+    if tr.steps is None:
+        return WristProgram(program, float(fps), pos, quat, hand)
+    from wbm.motion import stepping
+
+    steps, timing = tr.steps
+    t0 = tr.times[0]
+    steps = tuple(dataclasses.replace(s, t_lift=(s.t_lift - t0) * scale, t_land=(s.t_land - t0) * scale) for s in steps)
+    timing = dataclasses.replace(timing, shift_s=timing.shift_s * scale, swing_s=timing.swing_s * scale, settle_s=timing.settle_s * scale)
+    feet, ankle_z = stepping.stand_feet()
+    foot = stepping.render_footsteps(steps, feet, ankle_z, _stand_com_xy(), len(pos), fps, timing)
+    # Carry the wrists with the body frame: x -> R(yaw_t - yaw_0) (x - c_0) + c_t (horizontal).
+    b0 = foot.body[0]
+    rot = Rotation.from_euler("z", (foot.body[:, 2] - b0[2])[:, None])  # (T,)
+    offset = np.concatenate([foot.body[:, :2], np.zeros((len(pos), 1))], axis=-1)  # (T, 3)
+    origin = np.array([b0[0], b0[1], 0.0])
+    for k in range(2):
+        pos[:, k] = rot.apply(pos[:, k] - origin) + offset
+        quat[:, k] = _to_wxyz(rot * _from_wxyz(quat[:, k]))
+    return WristProgram(program, float(fps), pos, quat, hand, foot.foot_pos, foot.foot_quat, foot.com_xy, steps)
 
 
 # ---------------------------------------------------------------------------
@@ -741,6 +1064,10 @@ class SynthConfig:
     num_table_clips: int = 140
     """Clips num_clips .. num_clips + num_table_clips - 1 (numbered on) cycle over `table_programs`."""
     table_programs: tuple[str, ...] = TABLE_PROGRAMS
+    num_coverage_clips: int = 180
+    """Clips num_clips + num_table_clips .. (+ num_coverage_clips - 1), numbered on, cycle over
+    `coverage_programs` (18 of each: 8 MB, against 20 MB for the 420 clips before them)."""
+    coverage_programs: tuple[str, ...] = COVERAGE_PROGRAMS
     accept_pos_m: float = 0.01
     """Keep a clip only if every frame's wrist position error is below this (m)."""
     accept_rot_rad: float = math.radians(5.0)
@@ -762,18 +1089,30 @@ def _worker_ik():
     if _WORKER_IK is None:
         from wbm.motion.ik import WholeBodyIK, ik_config
 
-        _WORKER_IK = WholeBodyIK(ik_config(on_unreachable="report"))
+        # Hard COM: a clip is kept only if balance holds on every frame without softening.
+        _WORKER_IK = WholeBodyIK(ik_config(on_unreachable="report", com_constraint="hard"))
     return _WORKER_IK
+
+
+def num_library_clips(cfg: SynthConfig) -> int:
+    """Clips in the library of `cfg`: the three blocks together."""
+    return cfg.num_clips + cfg.num_table_clips + cfg.num_coverage_clips
 
 
 def clip_program(index: int, cfg: SynthConfig) -> str:
     """Program of clip `index`: `programs` cycle over the first `num_clips` clips, then
-    `table_programs` over the next `num_table_clips` (appending a block never renames a clip)."""
-    if not 0 <= index < cfg.num_clips + cfg.num_table_clips:
-        raise IndexError(f"clip {index} is outside the library's {cfg.num_clips} + {cfg.num_table_clips} clips")
+    `table_programs` over the next `num_table_clips`, then `coverage_programs` over the next
+    `num_coverage_clips` (appending a block never renames a clip)."""
+    if not 0 <= index < num_library_clips(cfg):
+        raise IndexError(
+            f"clip {index} is outside the library's {cfg.num_clips} + {cfg.num_table_clips} + {cfg.num_coverage_clips} clips"
+        )
     if index < cfg.num_clips:
         return cfg.programs[index % len(cfg.programs)]
-    return cfg.table_programs[(index - cfg.num_clips) % len(cfg.table_programs)]
+    index -= cfg.num_clips
+    if index < cfg.num_table_clips:
+        return cfg.table_programs[index % len(cfg.table_programs)]
+    return cfg.coverage_programs[(index - cfg.num_table_clips) % len(cfg.coverage_programs)]
 
 
 def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
@@ -784,22 +1123,30 @@ def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
     for attempt in range(cfg.max_attempts):
         rng = np.random.default_rng([cfg.seed, index, attempt])
         prog = make_program(program, rng, cfg.fps)
-        res = ik.plan(prog.target_pos, prog.target_quat, cfg.fps, hand_joint_pos=prog.hand_joint_pos)
+        res = ik.plan(
+            prog.target_pos,
+            prog.target_quat,
+            cfg.fps,
+            hand_joint_pos=prog.hand_joint_pos,
+            foot_pos=prog.foot_pos,
+            foot_quat=prog.foot_quat,
+            com_xy=prog.com_xy,
+        )
         rep = res.report
-        if rep.qp_failed.any() or rep.pos_err.max() > cfg.accept_pos_m or rep.rot_err.max() > cfg.accept_rot_rad:
+        if rep.qp_failed.any() or rep.com_soft.any() or rep.pos_err.max() > cfg.accept_pos_m or rep.rot_err.max() > cfg.accept_rot_rad:
             continue
         name = f"{index:04d}_{program}"
-        motion = dataclasses.replace(
-            res.motion,
-            meta={
-                "name": name,
-                "program": program,
-                "source": "wbm.motion.synth",
-                "seed": [cfg.seed, index, attempt],
-                "license": "generated (same license as wbm)",
-                "ik_config": res.motion.meta["ik_config"],
-            },
-        )
+        meta = {
+            "name": name,
+            "program": program,
+            "source": "wbm.motion.synth",
+            "seed": [cfg.seed, index, attempt],
+            "license": "generated (same license as wbm)",
+            "ik_config": res.motion.meta["ik_config"],
+        }
+        if prog.footsteps:  # the feet's trajectory is in the motion (root + joints); the plan behind it here
+            meta["footsteps"] = [s.to_json() for s in prog.footsteps]
+        motion = dataclasses.replace(res.motion, meta=meta)
         entry = {
             "name": name,
             "file": f"{name}.npz",
@@ -811,6 +1158,8 @@ def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
             "wrist_rot_err_max_rad": float(rep.rot_err.max()),
             "com_margin_min_m": float(rep.com_margin.min()),
         }
+        if prog.footsteps:
+            entry["num_footsteps"] = len(prog.footsteps)
         return motion, entry
     raise RuntimeError(
         f"synthetic clip {index} ({program}): no draw out of {cfg.max_attempts} met the IK acceptance "
@@ -837,7 +1186,7 @@ def generate_library(
     workers: int = 1,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict:
-    """Generate `cfg.num_clips + cfg.num_table_clips` clips into `out_dir` (one
+    """Generate the `num_library_clips(cfg)` clips into `out_dir` (one
     `motion.npz` each) and write `out_dir/index.json`. Returns the index (also with timing).
 
     `workers > 1` spreads clips over processes (spawned: placo and JAX are not fork-safe).
@@ -855,7 +1204,7 @@ def generate_library(
     atomic_write_text(out / INCOMPLETE_MARKER, "wbm data motions is writing this library; index.json comes last\n")
     (out / "index.json").unlink(missing_ok=True)
     start = time.perf_counter()
-    jobs = [(i, cfg, str(out)) for i in range(cfg.num_clips + cfg.num_table_clips)]
+    jobs = [(i, cfg, str(out)) for i in range(num_library_clips(cfg))]
     entries: list[dict] = []
     if workers <= 1:
         for k, job in enumerate(jobs):

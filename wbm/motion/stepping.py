@@ -1,0 +1,455 @@
+"""Footsteps for the whole-body IK: step sequences, foot and COM trajectories, and
+planning with stepping when wrist targets leave the reach of planted feet.
+
+A foot is its `*_ankle_roll_link` frame, flat on the ground: a position (x, y)
+and a heading (yaw) at the standing keyframe's ankle height. A `Footstep` moves
+one foot from one such pose to another:
+
+* swing: the foot rises on a minimum-jerk profile to `clearance` over the first
+  30 % of the swing, travels and turns (minimum jerk) over the middle 60 %
+  (u = 0.2-0.8: it is then at least 79 % of the clearance up, so it never
+  drags on the ground) and comes down over the last 30 %; the foot stays flat.
+* double support before each swing: the COM's ground projection moves
+  (minimum jerk) over the centre of the coming stance foot's sole and stays
+  there until the swing foot lands; after the last step it goes back between the
+  feet. The IK tracks it as a soft task (`WholeBodyIK.plan(com_xy=...)`) while
+  its hard COM-in-support constraint switches to the stance foot's polygon as
+  soon as the swing foot's sole leaves the ground (`ground_height`).
+
+Frames: the plan's world = the robot frame of the standing keyframe (pelvis
+above the origin facing +x, floor z = 0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Sequence
+
+import numpy as np
+
+LEFT, RIGHT = 0, 1
+SOLE_CENTRE_X = 0.0375
+"""m: centre of the sole in the ankle frame along x (heel spheres at -0.05, toes at 0.125: `wbm.motion.support`)."""
+
+
+def min_jerk(u: np.ndarray) -> np.ndarray:
+    """Minimum-jerk time scaling on [0, 1]: 10u^3 - 15u^4 + 6u^5 (clipped outside)."""
+    u = np.clip(u, 0.0, 1.0)
+    return u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
+
+
+def yaw_quat(yaw: np.ndarray) -> np.ndarray:
+    """wxyz quaternions `(..., 4)` of rotations by `yaw (...)` about z."""
+    yaw = np.asarray(yaw, dtype=np.float64)
+    return np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2)], axis=-1)
+
+
+def _rot2(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def sole_centre_xy(foot_xy_yaw: np.ndarray) -> np.ndarray:
+    """(2,) ground point under the middle of a foot's sole, foot pose (x, y, yaw)."""
+    x, y, yaw = foot_xy_yaw
+    return np.array([x, y]) + SOLE_CENTRE_X * np.array([math.cos(yaw), math.sin(yaw)])
+
+
+@dataclasses.dataclass(frozen=True)
+class Footstep:
+    """One swing of one foot.
+
+    Attributes:
+        side: LEFT (0) or RIGHT (1).
+        t_lift, t_land: s from the start of the clip.
+        start, end: (3,) foot poses (x, y, yaw) of the `*_ankle_roll_link`, robot frame.
+        clearance: m the foot rises during the swing.
+    """
+
+    side: int
+    t_lift: float
+    t_land: float
+    start: tuple[float, float, float]
+    end: tuple[float, float, float]
+    clearance: float
+
+    @property
+    def length(self) -> float:
+        """Horizontal distance the foot travels, m."""
+        return float(math.hypot(self.end[0] - self.start[0], self.end[1] - self.start[1]))
+
+    @property
+    def turn(self) -> float:
+        """Heading change of the foot, rad (wrapped to (-pi, pi])."""
+        return float(_wrap(self.end[2] - self.start[2]))
+
+    def to_json(self) -> dict:
+        return {
+            "side": ("left", "right")[self.side],
+            "t_lift": round(self.t_lift, 4),
+            "t_land": round(self.t_land, 4),
+            "start": [round(float(v), 5) for v in self.start],
+            "end": [round(float(v), 5) for v in self.end],
+            "clearance": round(self.clearance, 4),
+        }
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def nominal_feet(centre: Sequence[float], half_width: float) -> np.ndarray:
+    """(2, 3) left/right foot poses (x, y, yaw) standing `half_width` either side of
+    a support centre pose `centre` (x, y, yaw) (the ankles' midpoint and heading)."""
+    x, y, yaw = centre
+    side = np.array([-math.sin(yaw), math.cos(yaw)])
+    return np.array([[x + half_width * side[0], y + half_width * side[1], yaw], [x - half_width * side[0], y - half_width * side[1], yaw]])
+
+
+def feet_centre(feet: np.ndarray) -> np.ndarray:
+    """(3,) support centre pose (x, y, yaw) of feet (2, 3): the ankles' midpoint, the mean heading."""
+    feet = np.asarray(feet, dtype=np.float64)
+    yaw = feet[0, 2] + 0.5 * _wrap(feet[1, 2] - feet[0, 2])
+    return np.array([0.5 * (feet[0, 0] + feet[1, 0]), 0.5 * (feet[0, 1] + feet[1, 1]), yaw])
+
+
+def step_targets(start_feet: np.ndarray, goal_centre: Sequence[float], num_steps: int, lead: int, gait: str = "shuffle") -> list[tuple[int, np.ndarray]]:
+    """Where each of `num_steps` alternating steps puts its foot, `lead` foot first.
+
+    The support centre goes from the start feet's to `goal_centre` (x, y, yaw); step i
+    puts its foot at its nominal place about the centre at fraction u_i of the way:
+    `shuffle` (side steps and turns: the lead foot opens, the other closes up; even
+    `num_steps`) u = 1/m, 1/m, 2/m, 2/m, ..., 1 with m = num_steps / 2; `walk` (forward and
+    back: the feet pass each other) u = 1/(n-1), 2/(n-1), ..., 1, 1. Returns [(side, pose (3,))].
+    """
+    start_feet = np.asarray(start_feet, dtype=np.float64)
+    c0 = feet_centre(start_feet)
+    goal = np.asarray(goal_centre, dtype=np.float64)
+    half_width = 0.5 * float(np.linalg.norm(start_feet[0, :2] - start_feet[1, :2]))
+    if num_steps < 1:
+        raise ValueError(f"step_targets: num_steps must be >= 1, got {num_steps}")
+    if gait == "shuffle":
+        if num_steps % 2:
+            raise ValueError(f"step_targets: a shuffle takes an even number of steps, got {num_steps}")
+        m = num_steps // 2
+        fractions = [math.ceil((i + 1) / 2) / m for i in range(num_steps)]
+    elif gait == "walk":
+        fractions = [min(1.0, (i + 1) / max(num_steps - 1, 1)) for i in range(num_steps)]
+    else:
+        raise ValueError(f"step_targets: gait must be 'shuffle' or 'walk', got {gait!r}")
+    dyaw = _wrap(goal[2] - c0[2])
+    out = []
+    for i, u in enumerate(fractions):
+        side = lead if i % 2 == 0 else 1 - lead
+        centre = np.array([c0[0] + u * (goal[0] - c0[0]), c0[1] + u * (goal[1] - c0[1]), c0[2] + u * dyaw])
+        out.append((side, nominal_feet(centre, half_width)[side]))
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class StepTiming:
+    """Phase durations of a step sequence, s."""
+
+    shift_s: float = 0.5
+    """Double support before each swing: the COM moves over the stance foot."""
+    swing_s: float = 0.55
+    """One swing, lift to landing."""
+    settle_s: float = 0.6
+    """After the last landing: the COM goes back between the feet."""
+    clearance_m: float = 0.04
+    """Swing height (3-6 cm in the synthetic programs)."""
+
+
+def schedule_footsteps(targets: Sequence[tuple[int, np.ndarray]], start_feet: np.ndarray, t_start: float, timing: StepTiming) -> list[Footstep]:
+    """Footsteps through `targets` [(side, pose (3,))] (from `step_targets`), the first
+    double support starting at `t_start` s; each foot starts at `start_feet` (2, 3)."""
+    feet = np.asarray(start_feet, dtype=np.float64).copy()
+    t = t_start
+    steps = []
+    for side, pose in targets:
+        t += timing.shift_s
+        steps.append(Footstep(int(side), t, t + timing.swing_s, tuple(float(v) for v in feet[side]), tuple(float(v) for v in pose), timing.clearance_m))
+        feet[side] = pose
+        t += timing.swing_s
+    return steps
+
+
+def steps_end_time(steps: Sequence[Footstep], timing: StepTiming) -> float:
+    """s at which the COM is back between the feet after the last step."""
+    return steps[-1].t_land + timing.settle_s if steps else 0.0
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FootTrajectory:
+    """Per-frame foot and COM targets of a step sequence.
+
+    Attributes:
+        foot_pos: (T, 2, 3) `*_ankle_roll_link` positions, robot frame.
+        foot_quat: (T, 2, 4) their orientations (yaw only), wxyz.
+        com_xy: (T, 2) targets of the COM's ground projection.
+        swing: (T, 2) bool, frames in which each foot is in a swing (between lift and landing).
+        centre: (T, 3) support centre pose (x, y, yaw) of the feet's targets (see `feet_centre`).
+        body: (T, 3) the frame that carries the upper body (x, y, yaw): the COM target less its
+            standing offset from the feet, with the feet's mean heading; wrist targets that move
+            with the robot move with it (the feet's centre jumps with each swing, the COM does not).
+    """
+
+    foot_pos: np.ndarray
+    foot_quat: np.ndarray
+    com_xy: np.ndarray
+    swing: np.ndarray
+    centre: np.ndarray
+    body: np.ndarray
+
+
+def _keyframes(times: Sequence[float], values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Minimum-jerk interpolation of keyframes `values (K, D)` at `times (K,)` onto `t (T,)`
+    (held before the first and after the last)."""
+    tk = np.asarray(times, dtype=np.float64)
+    values = np.asarray(values, dtype=np.float64)
+    if len(tk) == 1:
+        return np.repeat(values[:1], len(t), axis=0)
+    i1 = np.clip(np.searchsorted(tk, t, side="right"), 1, len(tk) - 1)
+    i0 = i1 - 1
+    s = min_jerk((t - tk[i0]) / np.maximum(tk[i1] - tk[i0], 1e-9))
+    return values[i0] + s[:, None] * (values[i1] - values[i0])
+
+
+def render_footsteps(
+    steps: Sequence[Footstep],
+    start_feet: np.ndarray,
+    ankle_z: float,
+    com_start_xy: np.ndarray,
+    num_frames: int,
+    fps: float,
+    timing: StepTiming,
+) -> FootTrajectory:
+    """Foot and COM targets of `steps` at `fps` over `num_frames` frames.
+
+    Args:
+        steps: footsteps in time order, alternating or not, never overlapping in time.
+        start_feet: (2, 3) left/right foot poses (x, y, yaw) before the first step.
+        ankle_z: height of the ankle frames of feet flat on the ground (m).
+        com_start_xy: (2,) the COM's ground projection before the first step; it returns
+            to the same place relative to the feet after the last.
+    """
+    t = np.arange(num_frames) / fps
+    feet = np.asarray(start_feet, dtype=np.float64).copy()
+    pose = np.repeat(feet[None], num_frames, axis=0)  # (T, 2, 3) x, y, yaw
+    z = np.full((num_frames, 2), float(ankle_z))
+    swing = np.zeros((num_frames, 2), dtype=bool)
+    c0 = feet_centre(feet)
+    com_offset = _rot2(c0[2]).T @ (np.asarray(com_start_xy, dtype=np.float64) - c0[:2])  # in the centre's frame
+    com_times, com_vals = [0.0], [np.asarray(com_start_xy, dtype=np.float64)]
+    for step in steps:
+        k = step.side
+        start, end = np.array(step.start), np.array(step.end)
+        end[2] = start[2] + _wrap(end[2] - start[2])
+        u = (t - step.t_lift) / (step.t_land - step.t_lift)
+        during = (u > 0.0) & (u < 1.0)
+        after = u >= 1.0
+        s_xy = min_jerk((u[during] - 0.2) / 0.6)
+        pose[during, k] = start + s_xy[:, None] * (end - start)
+        pose[after, k] = end
+        lift = np.minimum(min_jerk(u[during] / 0.3), min_jerk((1.0 - u[during]) / 0.3))
+        z[during, k] = ankle_z + step.clearance * lift
+        swing[during, k] = True
+        # COM: over the stance foot's sole from shift start to landing.
+        stance = sole_centre_xy(feet[1 - k])
+        t_shift = max(step.t_lift - timing.shift_s, com_times[-1])
+        com_times += [t_shift, step.t_lift]
+        com_vals += [com_vals[-1], stance]
+        com_times.append(step.t_land)
+        com_vals.append(stance)
+        feet[k] = end
+    if steps:
+        c1 = feet_centre(feet)
+        com_times.append(steps[-1].t_land + timing.settle_s)
+        com_vals.append(c1[:2] + _rot2(c1[2]) @ com_offset)
+    # Drop repeated times (a shift that starts at the previous landing).
+    times, vals = [com_times[0]], [com_vals[0]]
+    for tk, v in zip(com_times[1:], com_vals[1:]):
+        if tk <= times[-1] + 1e-9:
+            vals[-1] = v
+        else:
+            times.append(tk)
+            vals.append(v)
+    com_xy = _keyframes(times, np.stack(vals), t)
+    foot_pos = np.concatenate([pose[..., :2], z[..., None]], axis=-1)
+    centre = np.stack([feet_centre(p) for p in pose])
+    offset_w = np.einsum("tij,j->ti", np.stack([_rot2(a) for a in centre[:, 2]]), com_offset)
+    body = np.concatenate([com_xy - offset_w, centre[:, 2:]], axis=-1)
+    return FootTrajectory(foot_pos=foot_pos, foot_quat=yaw_quat(pose[..., 2]), com_xy=com_xy, swing=swing, centre=centre, body=body)
+
+
+def stand_feet() -> tuple[np.ndarray, float]:
+    """Foot poses (2, 3) (x, y, yaw) of the standing keyframe and its ankle height (m)."""
+    from robots.g1_dex3 import constants as c
+    from wbm.math import quat_yaw
+    from wbm.motion.format import standing_motion
+    from wbm.motion.kinematics import body_poses
+
+    pos, quat = body_poses(standing_motion(1), c.FOOT_BODIES)
+    yaw = np.asarray(quat_yaw(quat[0]), dtype=np.float64)
+    return np.concatenate([pos[0, :, :2], yaw[:, None]], axis=-1), float(pos[0, :, 2].mean())
+
+
+# ---------------------------------------------------------------------------
+# Planning with stepping: footsteps when the wrist targets leave the reach of planted feet
+
+
+@dataclasses.dataclass(frozen=True)
+class SteppingConfig:
+    """When and how `plan_with_stepping` steps (build with `stepping_config()`)."""
+
+    reach_radius_m: float = 0.55
+    """Step when the targets' midpoint or either target is farther than this, horizontally,
+    from the support centre (the ankles' midpoint). Measured with planted feet at chest
+    height (z = 1.0 m, both hands 0.4 m apart, straight ahead): the IK tracks within 1 cm
+    out to a midpoint 0.55 m ahead (0.9 mm; 3.9 cm at 0.6 m, 33 cm at 0.9 m)."""
+    comfort_m: float = 0.35
+    """After stepping, the targets' midpoint is this far from the new support centre."""
+    heading_tol_rad: float = math.radians(60.0)
+    """Also step (turn toward the targets) when their direction from the support centre is
+    farther than this from the feet's heading and at least `min_turn_distance_m` away."""
+    min_turn_distance_m: float = 0.2
+    max_step_m: float = 0.25
+    """Largest horizontal move of one foot in one step."""
+    max_turn_rad: float = math.radians(45.0)
+    """Largest heading change of one foot in one step."""
+    lookahead_s: float = 1.5
+    """A new stance is chosen for the farthest targets within this window."""
+    timing: StepTiming = StepTiming()
+
+
+def stepping_config(**overrides) -> SteppingConfig:
+    return dataclasses.replace(SteppingConfig(), **overrides)
+
+
+def _out_of_reach(target_xy: np.ndarray, centre: np.ndarray, cfg: SteppingConfig) -> bool:
+    """target_xy (2, 2) left/right wrist targets; centre (3,) support centre pose."""
+    mid = target_xy.mean(axis=0)
+    rel = mid - centre[:2]
+    dist = float(np.linalg.norm(rel))
+    far = dist > cfg.reach_radius_m or float(np.linalg.norm(target_xy - centre[:2], axis=-1).max()) > cfg.reach_radius_m
+    turned = dist > cfg.min_turn_distance_m and abs(_wrap(math.atan2(rel[1], rel[0]) - centre[2])) > cfg.heading_tol_rad
+    return far or turned
+
+
+def _goal_centre(target_xy: np.ndarray, centre: np.ndarray, cfg: SteppingConfig) -> np.ndarray:
+    """Support centre (3,) that puts the targets' midpoint `comfort_m` ahead, facing it
+    when it is off the heading by more than the tolerance."""
+    mid = target_xy.mean(axis=0)
+    rel = mid - centre[:2]
+    dist = max(float(np.linalg.norm(rel)), 1e-9)
+    direction = math.atan2(rel[1], rel[0])
+    yaw = centre[2] + _wrap(direction - centre[2]) if abs(_wrap(direction - centre[2])) > cfg.heading_tol_rad else centre[2]
+    xy = mid - cfg.comfort_m * rel / dist if dist > cfg.comfort_m else centre[:2]
+    return np.array([xy[0], xy[1], yaw])
+
+
+def _num_steps(feet: np.ndarray, goal: np.ndarray, cfg: SteppingConfig) -> int:
+    """Fewest (even) shuffle steps that keep each foot's move within the step limits."""
+    for n in range(2, 41, 2):
+        prev = np.asarray(feet, dtype=np.float64).copy()
+        ok = True
+        for side, pose in step_targets(feet, goal, n, LEFT):
+            if math.hypot(*(pose[:2] - prev[side, :2])) > cfg.max_step_m + 1e-9 or abs(_wrap(pose[2] - prev[side, 2])) > cfg.max_turn_rad + 1e-9:
+                ok = False
+                break
+            prev[side] = pose
+        if ok:
+            return n
+    raise ValueError(f"plan_with_stepping: a goal {goal} is more than 20 steps away")
+
+
+def plan_footsteps(target_pos: np.ndarray, fps: float, start_feet: np.ndarray, cfg: SteppingConfig) -> list[Footstep]:
+    """Footsteps that keep the wrist targets (T, 2, 3) within reach of the support.
+
+    Walks the trajectory; at the first frame whose targets are out of reach of the current
+    stance (`SteppingConfig.reach_radius_m`, `heading_tol_rad`), a new stance is chosen for the
+    farthest targets within `lookahead_s`, and shuffle steps (alternating, the foot toward the
+    goal first) are scheduled to end at that frame (earlier if the clip ends first; never
+    before the previous steps end or the clip starts). Raises ValueError when the steps
+    cannot fit in the clip.
+    """
+    timing = cfg.timing
+    num_frames = target_pos.shape[0]
+    duration = (num_frames - 1) / fps
+    xy = np.asarray(target_pos, dtype=np.float64)[..., :2]
+    feet = np.asarray(start_feet, dtype=np.float64).copy()
+    steps: list[Footstep] = []
+    t_free = 0.0
+    t = 0
+    window = max(1, int(round(cfg.lookahead_s * fps)))
+    while t < num_frames:
+        centre = feet_centre(feet)
+        if not _out_of_reach(xy[t], centre, cfg):
+            t += 1
+            continue
+        ahead = xy[t : t + window]
+        far = int(np.argmax(np.linalg.norm(ahead.mean(axis=1) - centre[:2], axis=-1)))
+        goal = _goal_centre(ahead[far], centre, cfg)
+        n = _num_steps(feet, goal, cfg)
+        rel_local = _rot2(centre[2]).T @ (goal[:2] - centre[:2])
+        turn = _wrap(goal[2] - centre[2])
+        lead = LEFT if (rel_local[1] > 0.02 or (abs(rel_local[1]) <= 0.02 and turn >= 0)) else RIGHT
+        targets = step_targets(feet, goal, n, lead, "shuffle")
+        span = n * (timing.shift_s + timing.swing_s)
+        t_start = min(max(t_free, t / fps - span), duration - span - timing.settle_s)
+        if t_start < t_free - 1e-9:
+            raise ValueError(
+                f"plan_with_stepping: {n} steps ({span + timing.settle_s:.1f} s) toward the targets of frame {t} do not fit "
+                f"in the clip ({duration:.1f} s); give the targets more time"
+            )
+        new = schedule_footsteps(targets, feet, t_start, timing)
+        steps += new
+        for s in new:
+            feet[s.side] = s.end
+        t_free = new[-1].t_land + timing.settle_s
+        t = max(t + 1, int(math.ceil(new[-1].t_land * fps)))
+    return steps
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SteppingPlan:
+    """A plan with stepping: the IK's result, the footsteps and the foot/COM targets it tracked."""
+
+    result: object  # wbm.motion.ik.IKResult
+    footsteps: tuple[Footstep, ...]
+    feet: FootTrajectory | None
+
+
+def plan_with_stepping(
+    ik,
+    target_pos: np.ndarray,
+    target_quat: np.ndarray,
+    fps: float,
+    hand_joint_pos: np.ndarray | None = None,
+    config: SteppingConfig | None = None,
+    meta: dict | None = None,
+) -> SteppingPlan:
+    """`ik.plan` (a `WholeBodyIK`) with footsteps planned by `plan_footsteps` and handed to
+    it as foot and COM targets (the swing foot leaves the support polygon). Without any
+    out-of-reach target this is `ik.plan` with the feet planted. The footsteps are in the
+    result's motion meta (`footsteps`) and in `SteppingPlan.footsteps`.
+    """
+    cfg = config or stepping_config()
+    target_pos = np.asarray(target_pos, dtype=np.float64)
+    feet0, ankle_z = stand_feet()
+    steps = plan_footsteps(target_pos, fps, feet0, cfg)
+    meta = dict(meta or {})
+    if not steps:
+        return SteppingPlan(ik.plan(target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos, meta=meta), (), None)
+    from wbm.motion.format import standing_motion
+    from wbm.motion.kinematics import com_positions
+
+    com0 = com_positions(standing_motion(1))[0, :2]
+    feet = render_footsteps(steps, feet0, ankle_z, com0, target_pos.shape[0], fps, cfg.timing)
+    meta["footsteps"] = [s.to_json() for s in steps]
+    result = ik.plan(
+        target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos,
+        foot_pos=feet.foot_pos, foot_quat=feet.foot_quat, com_xy=feet.com_xy, meta=meta,
+    )
+    return SteppingPlan(result, tuple(steps), feet)
