@@ -57,7 +57,7 @@ def test_a_user_folder_is_evaluated_whole(user_folder, evaluated):
     lift = load_motion(MOTIONS / "0001_lift.npz")
     assert sum(w.num_frames for w in windows) == 2 * 131 + lift.num_frames
     assert [(w.start, w.stop) for w in windows if w.name == "reach"] == [(0, 60), (60, 120), (120, 131)]
-    assert [r.name for r in results] == ["reference", "ik", "inpaint", "inpaint (raw)"]
+    assert [r.name for r in results] == ["reference", "ik", "inpaint", "inpaint (raw)", "inpaint (arms)"]
     for r in results:
         assert len(r.per_window) == len(windows) and np.isfinite(list(r.metrics.values())).all()
     ref = results[0].metrics

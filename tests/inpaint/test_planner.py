@@ -155,7 +155,7 @@ def test_shipped_model_tracks_fully_known_wrists(shipped_planner):
     metric's 1 cm contact height: 14 % of its frames were unsupported before the planner levelled
     the feet. Both clips keep both feet planted throughout. Measured with the levelling: tilt
     < 1e-4 deg and no frame outside on both clips.)"""
-    raw = InpaintPlanner(shipped_planner.model, planner_config(refine_iters=0))
+    raw = InpaintPlanner(shipped_planner.model, planner_config(refine="none"))
     for name in HELD_OUT:
         motion, pos, quat = _clip_targets(name)
         out = shipped_planner.plan_batch(pos[None], quat[None], None, motion.hand_joint_pos[None])[0]
@@ -180,7 +180,7 @@ def test_shipped_model_chunks_join_without_a_jump(shipped_planner):
     boundary is below 0.1 rad and below 3x the largest change inside the chunks."""
     motion, pos, quat = _clip_targets("0148_lift")
     cfg = shipped_planner.config
-    out = InpaintPlanner(shipped_planner.model, dataclasses.replace(cfg, refine_iters=0)).plan_batch(pos[None], quat[None])[0]
+    out = InpaintPlanner(shipped_planner.model, dataclasses.replace(cfg, refine="none")).plan_batch(pos[None], quat[None])[0]
     step = np.abs(np.diff(out.joint_pos, axis=0)).max(axis=1)  # (T-1,) largest joint change per frame
     stride = 4 * (cfg.chunk_tokens - cfg.overlap_tokens)
     bounds = set()

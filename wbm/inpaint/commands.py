@@ -121,13 +121,23 @@ class EvalPlan:
     """Also evaluate inpainting with only every k-th frame known (0 or 1: skip)."""
     held_out_fraction: float = 0.1
     """Must match training's (`wbm train inpaint` uses 0.1)."""
+    probes: tuple[Literal["tpose", "overhead", "side_reach"], ...] = ("tpose", "overhead", "side_reach")
+    """Out-of-workspace wrist target probes (`wbm.motion.probes`) scored beside the clips, a row per probe and
+    planner (`--probes` with no name: none)."""
     threads: int = 1
     """CPU threads for torch (on a shared CPU, more threads than free cores make torch many times slower)."""
 
     def run(self) -> None:
         import torch
 
-        from wbm.inpaint.evaluate import DEFAULT_MOTIONS, EVAL_FPS, describe, evaluate_planners, write_results
+        from wbm.inpaint.evaluate import (
+            DEFAULT_MOTIONS,
+            EVAL_FPS,
+            describe,
+            evaluate_planners,
+            evaluate_probes,
+            write_results,
+        )
         from wbm.terminal import console as make_console, progress as make_progress
 
         torch.set_num_threads(self.threads)
@@ -145,12 +155,16 @@ class EvalPlan:
                 self.max_clips, self.keyframe_every, on_progress, held_out=self.held_out,
                 window_frames=max(1, round(self.window_s * EVAL_FPS)),
             )
+            probe_results = None
+            if self.probes:
+                probe_results = evaluate_probes(self.probes, self.planners, self.checkpoint, self.device,
+                                                lambda name, k, n: on_progress(f"probes: {name}", k, n))
         if self.motions:
             given = ", ".join(f"`{m}`" for m in self.motions)
             source = f"{'Held-out clips' if self.held_out else 'Clips'} of {given}"
         else:
             source = f"Held-out clips of `{DEFAULT_MOTIONS}`"
         header = describe(results, windows, str(self.checkpoint), source)
-        table = write_results(self.out, results, windows, self.device, header)
+        table = write_results(self.out, results, windows, self.device, header, probe_results)
         console.print(table, markup=False, highlight=False)  # markdown: whole lines, even piped
         console.print(f"[green]wrote {self.out} and {self.out.with_suffix('.json')}[/green]")

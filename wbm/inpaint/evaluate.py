@@ -18,10 +18,22 @@ from those targets alone. Rows:
 * `reference`: the window itself (the motion quality of the data);
 * `ik`: the placo whole-body IK (`wbm.motion.ik`, the library's generator: on its
   own clips it is the accuracy ceiling);
-* `inpaint`: the inpainting planner with its post-processing (arm refinement on);
-* `inpaint (raw)`: the same without the arm refinement (the model's own accuracy);
+* `inpaint`: the hybrid planner, the default of `wbm plan` (the network, then the
+  whole-body placo refinement `wbm.motion.refine`);
+* `inpaint (raw)`: the network's output without a refinement (the model's own accuracy);
+* `inpaint (arms)`: the network with the damped-least-squares arm refinement that was
+  the default before issue 19 (no step or velocity limit);
 * `inpaint (keyframes)`: only every `keyframe_every`-th frame known (errors on all
   frames against the full trajectory: in-betweening).
+
+Probes (`probes`, `wbm.motion.probes`): wrist target trajectories out of the
+table-top workspace (T-pose, overhead, side reach), built in the robot frame. They
+have no reference motion (MPJPE and joint errors: n/a) and are scored per probe.
+
+Where the IK is evaluated, the frames it reaches (wrist error within its
+unreachable thresholds, `IKConfig`: 2 cm, 10 deg) are counted and every planner's
+wrist error is also given on those frames alone (`IK-reached` columns): a target the
+IK cannot reach with its feet fixed is no fair test of the others' accuracy.
 
 Scores (`score_window`): `wbm.motion.metrics.motion_metrics` (wrist error, foot
 slide, ground penetration, COM outside support, joint-limit and
@@ -54,6 +66,9 @@ DEFAULT_MOTIONS = pathlib.Path("data/motions")
 ACCURACY_COLUMNS: tuple[tuple[str, str, str, float], ...] = (
     ("wrist_pos_err_mean_m", "wrist err mean (cm)", "mean", 100.0),
     ("wrist_pos_err_max_m", "wrist err max (cm)", "max", 100.0),
+    ("ik_reached_frames", "IK-reached frames", "sum", 1.0),
+    ("wrist_pos_err_ik_reached_mean_m", "wrist err mean, IK-reached (cm)", "mean_reached", 100.0),
+    ("wrist_pos_err_ik_reached_max_m", "wrist err max, IK-reached (cm)", "max", 100.0),
     ("wrist_rot_err_mean_rad", "wrist rot err (deg)", "mean", 180.0 / np.pi),
     ("mpjpe_root_rel_m", "MPJPE root-rel (cm)", "mean", 100.0),
     ("mpjpe_global_m", "MPJPE global (cm)", "mean", 100.0),
@@ -77,7 +92,7 @@ class EvalWindow:
     """One evaluation window: frames [start, stop) of clip `name`, in its robot frame.
 
     Attributes:
-        reference: the window moved into the robot frame (T frames, 30 fps).
+        reference: the window moved into the robot frame (T frames, 30 fps); None for a probe (no reference).
         target_pos, target_quat: (T, 2, 3), (T, 2, 4) its `*_wrist_yaw_link` poses, robot frame.
         world_from_robot_pos, world_from_robot_quat: (3,), (4,) the robot frame in the clip's world.
     """
@@ -85,7 +100,7 @@ class EvalWindow:
     name: str
     start: int
     stop: int
-    reference: Motion
+    reference: Motion | None
     target_pos: np.ndarray
     target_quat: np.ndarray
     world_from_robot_pos: np.ndarray
@@ -94,6 +109,14 @@ class EvalWindow:
     @property
     def num_frames(self) -> int:
         return self.stop - self.start
+
+    @property
+    def fps(self) -> float:
+        return EVAL_FPS if self.reference is None else float(self.reference.fps)
+
+    @property
+    def hand_joint_pos(self) -> np.ndarray | None:
+        return None if self.reference is None else self.reference.hand_joint_pos
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,17 +132,23 @@ class PlannerResult:
         return self.frames / self.seconds if self.seconds > 0 else float("inf")
 
 
-def _aggregate(per_window: list[dict[str, float]]) -> dict[str, float]:
-    weights = np.array([m["num_frames"] for m in per_window])
+def _aggregate(per_window: Sequence[dict[str, float]]) -> dict[str, float]:
+    """Frame-weighted means (`mean_reached`: weighted by the IK-reached frames), max, sums over windows; NaN
+    where no window has the metric (probes have no MPJPE)."""
     out = {}
     for key, _, how, _ in METRIC_COLUMNS:
-        vals = np.array([m.get(key, np.nan) for m in per_window])
-        if how == "max":
-            out[key] = float(np.nanmax(vals))
+        vals = np.array([m.get(key, np.nan) for m in per_window], dtype=np.float64)
+        weight_key = "ik_reached_frames" if how == "mean_reached" else "num_frames"
+        weights = np.array([m.get(weight_key, np.nan) for m in per_window], dtype=np.float64)
+        has = np.isfinite(vals) & np.isfinite(weights)
+        if not has.any():
+            out[key] = float("nan")
+        elif how == "max":
+            out[key] = float(vals[has].max())
         elif how == "sum":
-            out[key] = float(np.nansum(vals))
+            out[key] = float(vals[has].sum())
         else:
-            out[key] = float(np.nansum(vals * weights) / weights.sum())
+            out[key] = float((vals[has] * weights[has]).sum() / weights[has].sum()) if weights[has].sum() > 0 else float("nan")
     return out
 
 
@@ -186,14 +215,25 @@ def evaluation_windows(names: Sequence[str], clips: Sequence[Motion], window_fra
     return windows
 
 
-def score_window(motion: Motion, window: EvalWindow) -> dict[str, float]:
-    """`motion_metrics` (against the window's wrist targets) and `motion_errors` (against its reference) of a
-    planned `motion`. A foot counts as in contact (foot slide) by the same test as the support polygon,
-    `SUPPORT_HEIGHT`: a user's clip stands with its soles 1-3 cm up, and a 1 cm test would measure no slide there."""
+def score_window(motion: Motion, window: EvalWindow, ik_reached: np.ndarray | None = None) -> dict[str, float]:
+    """`motion_metrics` (against the window's wrist targets) and `motion_errors` (against its reference, when it
+    has one) of a planned `motion`. A foot counts as in contact (foot slide) by the same test as the support
+    polygon, `SUPPORT_HEIGHT`: a user's clip stands with its soles 1-3 cm up, and a 1 cm test would measure no
+    slide there. With `ik_reached (T,)` bool, the frames the IK reaches: their count and the wrist position
+    error on them (`*_ik_reached_*`, NaN when there are none)."""
+    from wbm.motion.kinematics import body_poses
     from wbm.motion.metrics import SUPPORT_HEIGHT, motion_errors, motion_metrics
 
-    return {**motion_metrics(motion, window.target_pos, window.target_quat, contact_height=SUPPORT_HEIGHT),
-            **motion_errors(motion, window.reference)}
+    out = motion_metrics(motion, window.target_pos, window.target_quat, contact_height=SUPPORT_HEIGHT)
+    if window.reference is not None:
+        out.update(motion_errors(motion, window.reference))
+    if ik_reached is not None:
+        pos, _ = body_poses(motion, c.WRIST_BODIES)
+        err = np.linalg.norm(pos - window.target_pos, axis=-1)[np.asarray(ik_reached, dtype=bool)]  # (R, 2)
+        out["ik_reached_frames"] = float(err.shape[0])
+        out["wrist_pos_err_ik_reached_mean_m"] = float(err.mean()) if err.size else float("nan")
+        out["wrist_pos_err_ik_reached_max_m"] = float(err.max()) if err.size else float("nan")
+    return out
 
 
 def evaluate_windows(
@@ -212,48 +252,57 @@ def evaluate_windows(
         raise UsageError("evaluate_planners: no windows to evaluate")
     progress = progress or (lambda *a: None)
     results: list[PlannerResult] = []
+    reached: list[np.ndarray] | None = None  # per window (T,) bool: frames the IK reaches
 
-    def score(name: str, motions: Sequence[Motion], seconds: float) -> None:
-        per_window = [score_window(m, w) for m, w in zip(motions, windows)]
-        results.append(PlannerResult(name, _aggregate(per_window), sum(m.num_frames for m in motions), seconds,
+    def score(name: str, motions: Sequence[Motion], seconds: Sequence[float]) -> None:
+        per_window = []
+        for k, (m, w) in enumerate(zip(motions, windows)):
+            per_window.append({**score_window(m, w, None if reached is None else reached[k]), "plan_seconds": seconds[k]})
+        results.append(PlannerResult(name, _aggregate(per_window), sum(m.num_frames for m in motions), float(sum(seconds)),
                                      tuple(per_window)))
 
-    score("reference", [w.reference for w in windows], 0.0)
-    if "ik" in planners:
+    ik_motions = None
+    if "ik" in planners:  # first: its reached frames score everyone
         from wbm.motion.ik import WholeBodyIK, ik_config
 
         solver = WholeBodyIK(ik_config(on_unreachable="report"))
-        out, secs = [], 0.0
+        ik_motions, secs, reached = [], [], []
         for k, w in enumerate(windows):
             t0 = time.perf_counter()
-            out.append(solver.plan(w.target_pos, w.target_quat, w.reference.fps, hand_joint_pos=w.reference.hand_joint_pos).motion)
-            secs += time.perf_counter() - t0
+            res = solver.plan(w.target_pos, w.target_quat, w.fps, hand_joint_pos=w.hand_joint_pos)
+            secs.append(time.perf_counter() - t0)
+            ik_motions.append(res.motion)
+            reached.append(~(res.report.unreachable | res.report.qp_failed))
             progress("ik", k + 1, len(windows))
-        score("ik", out, secs)
+    if all(w.reference is not None for w in windows):
+        score("reference", [w.reference for w in windows], [0.0] * len(windows))
+    if ik_motions is not None:
+        score("ik", ik_motions, secs)
     if "inpaint" in planners:
         from wbm.inpaint.model import DEFAULT_CHECKPOINT
         from wbm.inpaint.planner import InpaintPlanner, planner_config
 
         ckpt = checkpoint or DEFAULT_CHECKPOINT
-        variants = [("inpaint", planner_config(), None), ("inpaint (raw)", planner_config(refine_iters=0), None)]
+        variants = [("inpaint", planner_config(), None), ("inpaint (raw)", planner_config(refine="none"), None),
+                    ("inpaint (arms)", planner_config(refine="arms"), None)]
         if keyframe_every > 1:
             variants.append((f"inpaint (keyframes every {keyframe_every})", planner_config(), keyframe_every))
         base = InpaintPlanner.load(ckpt, device=device)
         for name, cfg, every in variants:
             planner = InpaintPlanner(base.model, cfg, device, checkpoint=str(ckpt))
             planner.plan_batch(windows[0].target_pos[None, :8], windows[0].target_quat[None, :8])  # warm-up (allocations)
-            out, secs = [], 0.0
+            out, secs = [], []
             for k, w in enumerate(windows):
                 known = np.ones((w.num_frames, 2), dtype=bool)
                 if every:
                     known[:] = False
                     known[::every] = True
                     known[-1] = True
-                hand = w.reference.hand_joint_pos
+                hand = w.hand_joint_pos
                 t0 = time.perf_counter()
                 out.append(planner.plan_batch(w.target_pos[None], w.target_quat[None], known[None],
                                               None if hand is None else hand[None])[0])
-                secs += time.perf_counter() - t0
+                secs.append(time.perf_counter() - t0)
                 progress(name, k + 1, len(windows))
             score(name, out, secs)
     return results
@@ -277,8 +326,57 @@ def evaluate_planners(
     return evaluate_windows(windows, planners, checkpoint, device, keyframe_every, progress), windows
 
 
+def probe_windows(probes: Sequence[str]) -> list[EvalWindow]:
+    """One window per probe (`wbm.motion.probes`): its targets in the robot frame (= the world), no reference."""
+    from wbm.motion.probes import probe_targets
+
+    windows = []
+    for name in probes:
+        tp, tq = probe_targets(name, EVAL_FPS)
+        windows.append(EvalWindow(name, 0, len(tp), None, tp, tq, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))
+    return windows
+
+
+def evaluate_probes(
+    probes: Sequence[str],
+    planners: Sequence[str] = ("inpaint", "ik"),
+    checkpoint: str | os.PathLike | None = None,
+    device: str = "cpu",
+    progress: Callable[[str, int, int], None] | None = None,
+) -> dict[str, list[PlannerResult]]:
+    """Every planner on every probe (no keyframe row); -> the results of each probe, by probe name."""
+    windows = probe_windows(probes)
+    results = evaluate_windows(windows, planners, checkpoint, device, 0, progress)
+    out: dict[str, list[PlannerResult]] = {}
+    for k, w in enumerate(windows):
+        out[w.name] = [PlannerResult(r.name, _aggregate([r.per_window[k]]), w.num_frames, r.per_window[k]["plan_seconds"],
+                                     (r.per_window[k],)) for r in results]
+    return out
+
+
 def _cell(v: float) -> str:
+    if not np.isfinite(v):
+        return "n/a"
     return f"{v:.3g}" if abs(v) < 1000 else f"{v:,.0f}"
+
+
+# Columns of the probe table (keys of METRIC_COLUMNS).
+PROBE_COLUMNS = ("wrist_pos_err_mean_m", "wrist_pos_err_max_m", "ik_reached_frames", "wrist_pos_err_ik_reached_mean_m",
+                 "wrist_pos_err_ik_reached_max_m", "wrist_rot_err_mean_rad", "mpjpe_root_rel_m",
+                 "joint_jerk_mean_abs_rad_s3", "joint_vel_violations", "foot_slide_mean_cm_per_frame", "com_outside_frac")
+
+
+def probe_table(probe_results: dict[str, Sequence[PlannerResult]], device: str) -> str:
+    """One markdown table, a row per (probe, planner), with `PROBE_COLUMNS` and the planning speed."""
+    columns = {key: (title, scale) for key, title, _, scale in METRIC_COLUMNS}
+    cols = ["probe (frames)", "planner"] + [columns[k][0] for k in PROBE_COLUMNS] + [f"frames/s ({device}, batch 1)"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    for probe, results in probe_results.items():
+        for r in results:
+            cells = [f"{probe} ({r.frames})", r.name] + [_cell(r.metrics[k] * columns[k][1]) for k in PROBE_COLUMNS]
+            cells.append("—" if r.seconds == 0 else f"{r.frames_per_second:,.0f}")
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def results_table(results: Sequence[PlannerResult], device: str) -> str:
@@ -299,23 +397,39 @@ def results_table(results: Sequence[PlannerResult], device: str) -> str:
     return "\n\n".join(out)
 
 
+def _finite_or_none(obj):
+    """`obj` with every NaN/inf float replaced by None (strict JSON: n/a metrics)."""
+    if isinstance(obj, dict):
+        return {k: _finite_or_none(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_or_none(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
 def write_results(path: str | os.PathLike, results: Sequence[PlannerResult], windows: Sequence[EvalWindow], device: str,
-                  header: str = "") -> str:
+                  header: str = "", probe_results: dict[str, Sequence[PlannerResult]] | None = None) -> str:
     """Write the markdown tables (and a JSON beside them with the raw numbers, per window too) atomically."""
     from wbm.fileio import atomic_write_json, atomic_write_text
 
     path = pathlib.Path(path)
     table = results_table(results, device)
+    if probe_results:
+        table += ("\n\nProbes (`wbm.motion.probes`: out-of-workspace wrist targets in the robot frame, no reference "
+                  "motion; IK-reached = frames the IK brings within 2 cm and 10 deg):\n\n" + probe_table(probe_results, device))
     text = (header.strip() + "\n\n" if header else "") + table + "\n"
     atomic_write_text(path, text)
-    atomic_write_json(path.with_suffix(".json"), {
+    atomic_write_json(path.with_suffix(".json"), _finite_or_none({
         "clips": list(dict.fromkeys(w.name for w in windows)),
         "windows": [{"clip": w.name, "start": w.start, "stop": w.stop,
                      "world_from_robot_pos": w.world_from_robot_pos.tolist(),
                      "world_from_robot_quat": w.world_from_robot_quat.tolist()} for w in windows],
         "device": device,
         "results": [dict(dataclasses.asdict(r), frames_per_second=r.frames_per_second) for r in results],
-    })
+        "probes": {probe: [dict(dataclasses.asdict(r), frames_per_second=r.frames_per_second) for r in rs]
+                   for probe, rs in (probe_results or {}).items()},
+    }))
     return table
 
 

@@ -64,7 +64,7 @@ import dataclasses
 import math
 import os
 import pathlib
-from typing import Any, Sequence
+from typing import Any, Literal, Sequence
 
 import numpy as np
 import torch
@@ -94,6 +94,7 @@ from wbm.inpaint.geometry import (
 )
 from wbm.inpaint.model import DEFAULT_CHECKPOINT, InpaintModel, load_inpaint_model
 from wbm.motion.format import Motion, resample_motion, standing_motion
+from wbm.motion.refine import RefineConfig, RefineReport
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,8 +131,14 @@ class PlannerConfig:
     """Gauss-Newton steps of the foot levelling (0 = off)."""
     level_blend_frames: float = 8.0
     """Frames over which the levelling fades in after a foot lands and out before it lifts (minimum jerk)."""
+    refine: Literal["wholebody", "arms", "none"] = "wholebody"
+    """Post-processing toward the known wrists: `wholebody` = the limited whole-body placo refinement
+    (`wbm.motion.refine`, the hybrid planner), `arms` = damped least squares on the arm joints (`refine_iters`
+    steps, no step or velocity limit: the planner before issue 19), `none` = the model's output."""
+    wholebody: RefineConfig = RefineConfig()
+    """Settings of the `wholebody` refinement."""
     refine_iters: int = 2
-    """Damped-least-squares iterations on the arms toward known wrists (0 = raw model output)."""
+    """`arms`: damped-least-squares iterations on the arms toward known wrists (0 = none)."""
     refine_damping: float = 1e-3
     """Damping lambda of (J^T J + lambda I) dq = J^T e."""
     refine_rot_weight: float = 0.2
@@ -342,6 +349,9 @@ class InpaintPlanner:
                            for b, arm in zip(c.WRIST_BODIES, arms)]
         self._arm_joints = [[int(fk.tree.joint_index[k]) for k in chain] for chain in self._arm_chain]
         self._leveller = FootLeveller(fk, self._lo, self._hi, cfg.level_iters, blend_frames=cfg.level_blend_frames)
+        if cfg.refine not in ("wholebody", "arms", "none"):
+            raise ValueError(f"PlannerConfig.refine must be 'wholebody', 'arms' or 'none', got {cfg.refine!r}")
+        self._refiner = None  # the placo problem of the `wholebody` refinement, built on first use
 
     @classmethod
     def load(cls, checkpoint: str | os.PathLike = DEFAULT_CHECKPOINT, config: PlannerConfig | None = None,
@@ -478,9 +488,37 @@ class InpaintPlanner:
             mean_step = (step * planted[..., None]).sum(-2) / planted.sum(-1, keepdim=True).clamp(min=1.0)
             shift = torch.cat([torch.zeros_like(mean_step[:, :1]), -torch.cumsum(mean_step, 1)], 1)  # (N, T, 2)
             root_pos[..., :2] += shift
-        for _ in range(cfg.refine_iters):
-            q = self._refine_arms(root_pos, root_rot, q, wrist_pos_w, wrist_rot_w, known)
+        if cfg.refine == "arms":
+            for _ in range(cfg.refine_iters):
+                q = self._refine_arms(root_pos, root_rot, q, wrist_pos_w, wrist_rot_w, known)
         return root_pos, root_rot, q
+
+    def refine_wholebody(self, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor, contact: torch.Tensor,
+                         wrist_pos_w: torch.Tensor, wrist_rot_w: torch.Tensor, known: torch.Tensor,
+                         hand_joint_pos: np.ndarray | None = None
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[RefineReport]]:
+        """The `wholebody` refinement (`wbm.motion.refine.WholeBodyRefiner`) of post-processed sequences, one per
+        batch entry: root_pos (N, T, 3), root_rot (N, T, 3, 3), q (N, T, 29), contact (N, T, 2) the model's foot
+        contact flags, wrist targets (N, T, 2, 3) / (N, T, 2, 3, 3), known (N, T, 2), hand_joint_pos optional
+        (N, T, 14). -> root_pos (N, T, 3), root_quat (N, T, 4) wxyz, q (N, T, 29) float64 and a report per
+        sequence."""
+        if self._refiner is None:
+            from wbm.motion.refine import WholeBodyRefiner
+
+            self._refiner = WholeBodyRefiner(self.config.wholebody)
+        rp, rq, qq = (x.double().cpu().numpy() for x in (root_pos, matrix_to_quat(root_rot), q))
+        tp = wrist_pos_w.double().cpu().numpy()
+        tq = matrix_to_quat(wrist_rot_w).double().cpu().numpy()
+        kn, ct = known.cpu().numpy(), contact.cpu().numpy()
+        N, T = rp.shape[:2]
+        out_p, out_q, out_j, reports = np.empty_like(rp), np.empty_like(rq), np.empty_like(qq), []
+        for n in range(N):
+            hand = None if hand_joint_pos is None else np.asarray(hand_joint_pos[n], dtype=np.float64)
+            motion = Motion(fps=self.fps, root_pos=rp[n], root_quat=rq[n], joint_pos=qq[n], hand_joint_pos=hand)
+            refined, report = self._refiner.refine(motion, tp[n], tq[n], kn[n], ct[n])
+            out_p[n], out_q[n], out_j[n] = refined.root_pos, refined.root_quat, refined.joint_pos
+            reports.append(report)
+        return out_p, out_q, out_j, reports
 
     def _refine_arms(self, root_pos, root_rot, q, target_pos, target_rot, known) -> torch.Tensor:
         """One damped-least-squares step of both arms toward the known wrist targets."""
@@ -540,6 +578,18 @@ class InpaintPlanner:
                 Unknown targets' values are ignored (they may be anything finite).
             hand_joint_pos: optional (N, T, 14) Dex3 joints carried into the motions.
         """
+        return self.plan_batch_with_reports(wrist_pos, wrist_quat, known_mask, hand_joint_pos, meta)[0]
+
+    def plan_batch_with_reports(
+        self,
+        wrist_pos: np.ndarray,
+        wrist_quat: np.ndarray,
+        known_mask: np.ndarray | None = None,
+        hand_joint_pos: np.ndarray | None = None,
+        meta: dict | None = None,
+    ) -> tuple[list[Motion], list[RefineReport | None]]:
+        """`plan_batch` and, per sequence, the `wholebody` refinement's per-frame report (None with the
+        other `refine` settings)."""
         wp = np.asarray(wrist_pos, dtype=np.float32)
         wq = np.asarray(wrist_quat, dtype=np.float32)
         if wp.ndim != 4 or wp.shape[2:] != (2, 3):
@@ -566,9 +616,21 @@ class InpaintPlanner:
             pos_t, rot_t, known_t, n_lead = self._lead_in(pos_t, rot_t, known_t)
             feats, root_w = self.generate(pos_t, rot_t, known_t)
             root_pos, root_rot, q = self.postprocess(feats, root_w, pos_t, rot_t, known_t)
-            root_pos, root_rot, q = root_pos[:, n_lead:], root_rot[:, n_lead:], q[:, n_lead:]
-            quat = matrix_to_quat(root_rot)
-        root_pos, quat, q = (x.double().cpu().numpy() for x in (root_pos, quat, q))
+            if self.config.refine == "wholebody":  # over the lead-in too: the refinement starts where the model does
+                hand = None
+                if hand_joint_pos is not None:
+                    hand = np.asarray(hand_joint_pos, dtype=np.float64)
+                    hand = np.concatenate([np.repeat(hand[:, :1], n_lead, 1), hand], 1)
+                contact = feats[..., feature_slice("foot_contact")] > 0.5  # (N, T', 2), as `postprocess`
+                root_pos, quat, q, reports = self.refine_wholebody(root_pos, root_rot, q, contact, pos_t, rot_t,
+                                                                   known_t, hand)
+                root_pos, quat, q = root_pos[:, n_lead:], quat[:, n_lead:], q[:, n_lead:]
+                reports = [r.sliced(n_lead) for r in reports]
+            else:
+                root_pos, root_rot, q = root_pos[:, n_lead:], root_rot[:, n_lead:], q[:, n_lead:]
+                quat = matrix_to_quat(root_rot)
+                root_pos, quat, q = (x.double().cpu().numpy() for x in (root_pos, quat, q))
+                reports = [None] * N
         motions = []
         for n in range(N):
             qn = quat[n]
@@ -577,7 +639,7 @@ class InpaintPlanner:
             hand = np.tile(self._stand_hand, (T, 1)) if hand_joint_pos is None else np.asarray(hand_joint_pos[n], dtype=np.float64)
             motions.append(Motion(fps=self.fps, root_pos=root_pos[n], root_quat=qn, joint_pos=q[n], hand_joint_pos=hand,
                                   meta={"planner": "inpaint", **(meta or {})}))
-        return motions
+        return motions, reports
 
     def inbetween(self, context: Motion, target_pos: np.ndarray, target_quat: np.ndarray,
                   target_known: Sequence[bool] = (True, True)) -> tuple[Motion, int]:
@@ -605,10 +667,15 @@ class InpaintPlanner:
             gen = torch.Generator().manual_seed(self.config.seed)
             feats, root_w = self.generate_chunk(ctx_f, ctx_r, pos, rot, known, gen)
             root_pos, root_rot, q = self.postprocess(feats, root_w, pos, rot, known)
-            quat = matrix_to_quat(root_rot)[0].double().cpu().numpy()
         hand = np.tile(self._stand_hand if context.hand_joint_pos is None else context.hand_joint_pos[-1], (Tc, 1))
-        motion = Motion(fps=self.fps, root_pos=root_pos[0].double().cpu().numpy(), root_quat=quat,
-                        joint_pos=q[0].double().cpu().numpy(), hand_joint_pos=hand, meta={"planner": "inpaint.inbetween"})
+        if self.config.refine == "wholebody":
+            contact = feats[..., feature_slice("foot_contact")] > 0.5
+            rp, quat, qj, _ = self.refine_wholebody(root_pos, root_rot, q, contact, pos, rot, known, hand[None])
+            rp, quat, qj = rp[0], quat[0], qj[0]
+        else:
+            rp, quat, qj = (x[0].double().cpu().numpy() for x in (root_pos, matrix_to_quat(root_rot), q))
+        motion = Motion(fps=self.fps, root_pos=rp, root_quat=quat, joint_pos=qj, hand_joint_pos=hand,
+                        meta={"planner": "inpaint.inbetween"})
         return motion, L
 
     def wrist_errors(self, motion: Motion, target_pos: np.ndarray, target_quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -21,6 +21,10 @@ class Plan:
     """Inpaint: model checkpoint folder (`wbm train inpaint`)."""
     decode_steps: int = 1
     """Inpaint: iterative decoding steps with cosine re-masking (1 = one argmax pass)."""
+    refine: Literal["wholebody", "arms", "none"] = "wholebody"
+    """Inpaint: post-processing toward the wrists: `wholebody` = the hybrid planner (a limited, smooth whole-body
+    placo refinement of the network's output, `wbm.motion.refine`), `arms` = the older damped-least-squares arm
+    steps, `none` = the network's raw output."""
     out: pathlib.Path | None = None
     """Output plan (default: `<demo>.plan.npz` beside the demo)."""
     hand_ref: pathlib.Path | None = None
@@ -34,7 +38,7 @@ class Plan:
     torso_upright_weight: float = 1e-3
     """IK: weight keeping the torso upright (squat rather than stoop)."""
     self_collisions: bool = True
-    """IK: avoid self-collisions between arms, trunk and legs."""
+    """IK and the inpaint `wholebody` refinement: avoid self-collisions between arms, trunk and legs."""
     strict: bool = False
     """Fail (exit status 1, nothing written) when any frame is unreachable."""
 
@@ -64,7 +68,11 @@ class Plan:
         if self.planner == "inpaint":  # same targets and hand reference as the IK path; the model plans
             from wbm.inpaint.planner import InpaintPlanner, plan_from_demo, planner_config
 
-            planner = InpaintPlanner.load(self.checkpoint, planner_config(decode_steps=self.decode_steps))
+            from wbm.motion.refine import refine_config
+
+            pcfg = planner_config(decode_steps=self.decode_steps, refine=self.refine,
+                                  wholebody=refine_config(self_collisions=self.self_collisions))
+            planner = InpaintPlanner.load(self.checkpoint, pcfg)
             plan = plan_from_demo(self.demo, planner, hand_ref=hand_path, standoff=self.standoff)
         else:
             plan = plan_from_wrists(
@@ -79,7 +87,11 @@ class Plan:
                 standoff=self.standoff,
                 demo_path=str(self.demo),
             )
+        from wbm.motion.refine import describe_residuals
+
         bad = int(plan.unreachable.sum())
+        residuals = describe_residuals(plan.wrist_pos_err, plan.wrist_rot_err, None, cfg.unreachable_pos_m,
+                                       cfg.unreachable_rot_rad)
         summary = (
             f"{plan.motion.num_frames} frames at {plan.motion.fps:g} fps, wrist error max "
             f"{1e3 * plan.wrist_pos_err.max():.1f} mm / {np.degrees(plan.wrist_rot_err.max()):.1f} deg, "
@@ -92,6 +104,8 @@ class Plan:
         save_plan(out, plan)
         colour = "yellow" if bad else "green"
         console.print(f"[{colour}]wrote {out}: {summary}[/{colour}]")
+        console.print(f"[{colour}]{plan.planner} ({self.refine if self.planner == 'inpaint' else 'placo IK'}): "
+                      f"{residuals}[/{colour}]", highlight=False)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,0 +1,455 @@
+"""Whole-body refinement of a planned G1 motion toward wrist targets: the hybrid planner's second stage.
+
+A planner that gives a whole-body posture prior (the inpainting network) is
+followed by a limited, smooth whole-body IK that closes the gap to the wrist
+targets. Per frame one small placo QP (`RefineConfig.iterations`, 1 by
+default), warm-started from the previous refined frame, over the floating base
+and the 29 body joints:
+
+* soft, posture prior: the body joints toward the input motion's (`posture_weight`)
+  and the pelvis toward its pose (`root_*_weight`);
+* soft, targets: the `*_wrist_yaw_link` frames toward the known wrist targets; the
+  weight of each wrist is a minimum-jerk ramp of its distance (frames) to the nearest
+  unknown frame over `known_ramp_frames`, so a constraint starting or ending gives no
+  step (the clip ends are no transition); per iteration a target is clamped to a few
+  cm / a fraction of a radian from the current wrist (as `wbm.motion.ik`: far
+  targets otherwise drive the arms at the velocity limit into oscillation);
+* soft, feet (from the input's contact flags): a foot marked in contact is held at the
+  input's pose of the contact's first frame with a strong weight (`planted_foot_weight`;
+  soft rather than hard: a hard equality next to the velocity limits makes the QP
+  infeasible where the input's root moves faster than the legs may follow); a swing
+  foot follows the input's foot pose with a moderate weight;
+* hard: joint position limits and joint velocity limits (URDF, over the frame's dt,
+  scaled by `velocity_limit_scale`); optionally self-collision avoidance between the
+  arms, trunk and legs (the IK's primitives, `wbm.motion.ik.IK_COLLISION_PRIMITIVES`);
+* a small damping of every step (`step_damping_weight`).
+
+The COM is not constrained: the posture prior and the held feet keep it where the
+input had it (see `RefineConfig.com_weight`).
+
+The hand (Dex3) joints are copied from the input and masked out of the QP. The first
+frame is solved from the input's first frame with `first_frame_iterations` steps
+and no velocity limit.
+
+Outputs: the refined motion and a `RefineReport` with the per-frame wrist errors;
+frames whose error stays above the IK's unreachable thresholds (`IKConfig`,
+2 cm / 10 deg) are reported, never hidden.
+
+Frames: everything in the motion's world frame (the robot frame of `wbm plan`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from robots.g1_dex3 import constants as c
+from wbm.math import matrix_to_quat, quat_angle_between, quat_normalize
+from wbm.motion.format import Motion
+
+
+@dataclasses.dataclass(frozen=True)
+class RefineConfig:
+    """Weights and iteration counts of the whole-body refinement (build with `refine_config()`)."""
+
+    iterations: int = 1
+    """QP iterations per frame, warm-started from the previous refined frame."""
+    first_frame_iterations: int = 20
+    """QP iterations on the first frame (from the input's first frame, no velocity limit)."""
+    wrist_position_weight: float = 1.0
+    """Soft weight of each known wrist position (error in m)."""
+    wrist_orientation_weight: float = 0.1
+    """Soft weight of each known wrist orientation (error in rad; as the IK's: 1 cm on par with ~1.8 deg)."""
+    posture_weight: float = 1e-4
+    """Weight of the body joints' pull toward the input motion's (error in rad). It sets the residual wrist
+    error where the input is far off: T-pose probe (input 34 cm off) 0.42 cm mean at 1e-4, 0.77 cm at 3e-4,
+    1.46 cm at 1e-3 (shipped model, one iteration per frame)."""
+    root_position_weight: float = 1e-2
+    """Weight of the pelvis position's pull toward the input's (m)."""
+    root_orientation_weight: float = 1e-3
+    """Weight of the pelvis orientation's pull toward the input's (rad)."""
+    planted_foot_weight: float = 100.0
+    """Weight holding a foot in contact at its pose of the contact's first frame (m; orientation the same per rad)."""
+    swing_foot_weight: float = 1.0
+    """Weight pulling a swing foot toward the input's foot pose."""
+    step_damping_weight: float = 3e-3
+    """Weight on each QP step's |dq|^2 (damped least squares near arm singularities). With 1e-3 the straight
+    arms of the overhead probe set the waist pitch into a two-frame oscillation (jerk 3,600 rad/s^3); 3e-3
+    (the IK's value) gives 2-3 rad/s^3 there and a lag that costs < 0.1 mm on the held-out clips."""
+    max_target_step_m: float = 0.05
+    """Per QP iteration a wrist target is moved at most this far from the wrist (m)."""
+    max_target_step_rad: float = 0.3
+    """... and turned at most this much (rad)."""
+    known_ramp_frames: float = 8.0
+    """Frames over which a wrist target's weight ramps in after it becomes known and out before it ends."""
+    velocity_limits: bool = True
+    """Enforce the URDF joint velocity limits over each frame's dt."""
+    velocity_limit_scale: float = 0.98
+    """Fraction of the URDF velocity limits the QP allows (a margin for the QP's tolerance)."""
+    self_collisions: bool = True
+    """Avoid collisions between the pairs of `wbm.motion.ik.ik_collision_pairs()`. Affordable: it takes the
+    refinement from ~5,600 to ~3,100 frames/s on this 2-core CPU (the network alone plans ~5,000)."""
+    collision_margin: float = 0.01
+    """m: minimum distance kept between colliding primitives."""
+    collision_trigger: float = 0.04
+    """m: pairs closer than this enter the QP as constraints."""
+    com_weight: float = 1.0
+    """Weight of a soft task keeping the COM's ground projection at the input's (0 = no COM task). Reaching the
+    last centimetres moves the arms' mass: without it the COM left the support polygon on 4-11 % of the frames
+    of the five shipped demos (by up to 4.7 cm on box_lift; the network's own output: 0 %); weight 0.1 left
+    2-4 %, 1.0 leaves none, at a cost of < 0.1 cm mean wrist error (box_lift max 0.35 -> 0.81 cm)."""
+    unreachable_pos_m: float = 0.02
+    """A frame whose known wrist position error exceeds this is reported (the IK's threshold)."""
+    unreachable_rot_rad: float = math.radians(10.0)
+    """... or whose known wrist orientation error exceeds this."""
+
+
+def refine_config(**overrides: Any) -> RefineConfig:
+    """The default refinement config, with any field overridden by keyword."""
+    return dataclasses.replace(RefineConfig(), **overrides)
+
+
+# ---------------------------------------------------------------------------
+# Report
+
+
+def frame_ranges(frames: np.ndarray, limit: int = 8) -> str:
+    """'3-7, 12, 40-52' of sorted frame indices (at most `limit` ranges, then '...')."""
+    frames = np.asarray(frames, dtype=np.int64)
+    if frames.size == 0:
+        return "none"
+    breaks = np.flatnonzero(np.diff(frames) > 1)
+    starts = np.concatenate([[frames[0]], frames[breaks + 1]])
+    stops = np.concatenate([frames[breaks], [frames[-1]]])
+    parts = [f"{a}" if a == b else f"{a}-{b}" for a, b in zip(starts, stops)]
+    return ", ".join(parts[:limit]) + (", ..." if len(parts) > limit else "")
+
+
+def describe_residuals(pos_err: np.ndarray, rot_err: np.ndarray, known: np.ndarray | None,
+                       pos_threshold: float, rot_threshold: float, what: str = "wrist") -> str:
+    """One line about the frames whose known `what` error `(T, 2)` exceeds the thresholds (m, rad)."""
+    pos_err, rot_err = np.asarray(pos_err), np.asarray(rot_err)
+    known = np.ones(pos_err.shape, dtype=bool) if known is None else np.asarray(known, dtype=bool)
+    bad = (((pos_err > pos_threshold) | (rot_err > rot_threshold)) & known).any(axis=1)
+    pe, re = np.where(known, pos_err, 0.0), np.where(known, rot_err, 0.0)
+    head = (f"{what} error above {100 * pos_threshold:.1f} cm or {math.degrees(rot_threshold):.0f} deg on "
+            f"{int(bad.sum())} of {len(bad)} frames")
+    if not bad.any():
+        return f"{head} (max {100 * pe.max():.2f} cm, {math.degrees(re.max()):.1f} deg)"
+    return (f"{head}: max {100 * pe.max():.1f} cm, {math.degrees(re.max()):.0f} deg; "
+            f"frames {frame_ranges(np.flatnonzero(bad))}")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RefineReport:
+    """Per-frame outcome of a refinement.
+
+    Attributes:
+        pos_err: (T, 2) wrist position error to the targets, m (left, right; unknown targets included as given).
+        rot_err: (T, 2) wrist orientation error, rad.
+        known: (T, 2) bool, the targets that were known.
+        unreachable: (T,) bool, frames with a known error above the thresholds.
+        qp_failed: (T,) bool, frames whose QP failed (the previous configuration is kept there).
+        foot_err: (T, 2) distance of each planted foot to its held pose, m (0 for swing feet).
+        thresholds: (unreachable_pos_m, unreachable_rot_rad).
+    """
+
+    pos_err: np.ndarray
+    rot_err: np.ndarray
+    known: np.ndarray
+    unreachable: np.ndarray
+    qp_failed: np.ndarray
+    foot_err: np.ndarray
+    thresholds: tuple[float, float]
+
+    def sliced(self, start: int, stop: int | None = None) -> "RefineReport":
+        """The report of frames [start, stop)."""
+        sl = slice(start, stop)
+        return dataclasses.replace(self, pos_err=self.pos_err[sl], rot_err=self.rot_err[sl], known=self.known[sl],
+                                   unreachable=self.unreachable[sl], qp_failed=self.qp_failed[sl],
+                                   foot_err=self.foot_err[sl])
+
+    def describe(self) -> str:
+        line = describe_residuals(self.pos_err, self.rot_err, self.known, *self.thresholds)
+        if self.qp_failed.any():
+            line += f"; {int(self.qp_failed.sum())} failed QPs (frames {frame_ranges(np.flatnonzero(self.qp_failed))})"
+        return line
+
+
+# ---------------------------------------------------------------------------
+# Weights
+
+
+def known_ramp_weights(known: np.ndarray, ramp_frames: float) -> np.ndarray:
+    """Weights `(T, K)` in [0, 1] of known flags `(T, K)`: 0 where unknown, a minimum-jerk ramp
+    10u^3 - 15u^4 + 6u^5 of u = (distance in frames to the nearest unknown frame) / `ramp_frames`, 1 deeper
+    inside a known stretch; a stretch touching a clip end is taken as known before / after it. Consecutive
+    weights differ by at most 1.875 / ramp_frames."""
+    known = np.asarray(known, dtype=bool)
+    T = known.shape[0]
+    if ramp_frames <= 0:
+        return known.astype(np.float64)
+    t = np.arange(T)[:, None]
+    big = 10 * T + int(ramp_frames) + 1
+    unknown_t = np.where(~known, t, -big)
+    prev = np.maximum.accumulate(unknown_t, axis=0)
+    nxt = np.flip(np.minimum.accumulate(np.flip(np.where(~known, t, 2 * big), 0), axis=0), 0)
+    dist = np.minimum(t - prev, nxt - t).astype(np.float64)  # 0 on unknown frames
+    u = np.clip(dist / ramp_frames, 0.0, 1.0)
+    return u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+
+
+def contact_hold_poses(foot_T: np.ndarray, contact: np.ndarray) -> np.ndarray:
+    """Held foot poses `(T, 2, 4, 4)`: on a contact frame the pose `foot_T (T, 2, 4, 4)` of that contact
+    phase's first frame, elsewhere the frame's own pose."""
+    contact = np.asarray(contact, dtype=bool)
+    T = contact.shape[0]
+    start = np.where(contact & ~np.concatenate([np.zeros((1, 2), dtype=bool), contact[:-1]], 0), np.arange(T)[:, None], -1)
+    first = np.maximum.accumulate(start, axis=0)  # (T, 2) first frame of the current phase (-1 before any)
+    idx = np.where(contact, first, np.arange(T)[:, None])
+    return foot_T[idx, np.arange(2)[None, :]]
+
+
+# ---------------------------------------------------------------------------
+# Solver
+
+
+def _pose_matrix(pos: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
+    from wbm.math import quat_to_matrix
+
+    T = np.zeros(pos.shape[:-1] + (4, 4))
+    T[..., :3, :3] = np.asarray(quat_to_matrix(np.asarray(quat_wxyz, dtype=np.float64)))
+    T[..., :3, 3] = pos
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def _clamp_rotation(R_c: np.ndarray, R_t: np.ndarray, max_rad: float) -> np.ndarray:
+    """R_t, or the rotation `max_rad` from R_c toward it when farther (Rodrigues, no scipy)."""
+    R_rel = R_c.T @ R_t
+    cos_a = 0.5 * (R_rel[0, 0] + R_rel[1, 1] + R_rel[2, 2] - 1.0)
+    if cos_a >= math.cos(max_rad):
+        return R_t
+    angle = math.acos(max(-1.0, min(1.0, cos_a)))
+    axis = np.array([R_rel[2, 1] - R_rel[1, 2], R_rel[0, 2] - R_rel[2, 0], R_rel[1, 0] - R_rel[0, 1]])
+    n = np.linalg.norm(axis)
+    if n < 1e-9:  # a half turn: any perpendicular axis
+        w, v = np.linalg.eigh(R_rel + R_rel.T)
+        axis = v[:, -1]
+    else:
+        axis = axis / n
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    s, cth = math.sin(max_rad), math.cos(max_rad)
+    return R_c @ (np.eye(3) + s * K + (1.0 - cth) * (K @ K))
+
+
+class WholeBodyRefiner:
+    """The placo problem of the refinement, built once and reused for many motions (see the module docstring)."""
+
+    def __init__(self, config: RefineConfig | None = None):
+        import placo
+
+        from robots.g1_dex3.placo_model import placo_q_indices
+        from wbm.motion.ik import load_ik_robot
+
+        self.config = cfg = config or refine_config()
+        if cfg.iterations < 1 or cfg.first_frame_iterations < 1:
+            raise ValueError(f"RefineConfig: iterations ({cfg.iterations}) and first_frame_iterations "
+                             f"({cfg.first_frame_iterations}) must be >= 1")
+        self.robot = robot = load_ik_robot(cfg.self_collisions)
+        self._body_idx = placo_q_indices(robot, c.BODY_JOINTS)
+        self._hand_idx = placo_q_indices(robot, c.HAND_JOINTS)
+        limits = np.array([robot.get_joint_limits(j) for j in c.HAND_JOINTS])  # (14, 2)
+        self._hand_lo, self._hand_hi = limits[:, 0], limits[:, 1]
+        body_limits = np.array([robot.get_joint_limits(j) for j in c.BODY_JOINTS])  # (29, 2)
+        self._body_lo, self._body_hi = body_limits[:, 0], body_limits[:, 1]
+        robot.update_kinematics()
+        solver = placo.KinematicsSolver(robot)
+        solver.enable_joint_limits(True)
+        solver.enable_velocity_limits(cfg.velocity_limits)
+        for j in c.HAND_JOINTS:
+            solver.mask_dof(j)
+        eye = np.eye(4)
+        self.root_task = solver.add_frame_task(c.ROOT_BODY, eye)
+        self.root_task.configure("root_prior", "soft", cfg.root_position_weight, cfg.root_orientation_weight)
+        self.foot_tasks = []
+        for frame in c.FOOT_BODIES:
+            task = solver.add_frame_task(frame, eye)
+            task.configure(f"{frame}_contact", "soft", cfg.swing_foot_weight, cfg.swing_foot_weight)
+            self.foot_tasks.append(task)
+        self.wrist_tasks = []
+        for frame in c.WRIST_BODIES:
+            task = solver.add_frame_task(frame, eye)
+            task.configure(f"{frame}_target", "soft", cfg.wrist_position_weight, cfg.wrist_orientation_weight)
+            self.wrist_tasks.append(task)
+        self.posture_task = solver.add_joints_task()
+        self.posture_task.configure("posture_prior", "soft", cfg.posture_weight)
+        self.com_task = None
+        if cfg.com_weight > 0:
+            self.com_task = solver.add_com_task(np.zeros(3))
+            self.com_task.configure("com_prior", "soft", cfg.com_weight)
+            self.com_task.mask.set_axises("xy")
+        solver.add_regularization_task(cfg.step_damping_weight)
+        if cfg.self_collisions:
+            col = solver.add_avoid_self_collisions_constraint()
+            col.configure("self_collisions", "hard", 1.0)
+            col.self_collisions_margin = cfg.collision_margin
+            col.self_collisions_trigger = cfg.collision_trigger
+        self.solver = solver
+        for j in c.BODY_JOINTS:  # the limits the metrics check (`wbm.motion.metrics.body_joint_velocity_limits`)
+            robot.set_velocity_limit(j, cfg.velocity_limit_scale * c.JOINT_GAINS[j].velocity_limit)
+
+    def _set_wrist_targets(self, targets: np.ndarray) -> None:
+        """Point each wrist task at its target `(2, 4, 4)`, clamped to `max_target_step_*` from the wrist."""
+        cfg = self.config
+        for task, frame, T_t in zip(self.wrist_tasks, c.WRIST_BODIES, targets):
+            T_c = self.robot.get_T_world_frame(frame)
+            dp = T_t[:3, 3] - T_c[:3, 3]
+            n = float(np.sqrt(dp @ dp))
+            T = T_t.copy()
+            if n > cfg.max_target_step_m:
+                T[:3, 3] = T_c[:3, 3] + dp * (cfg.max_target_step_m / n)
+            T[:3, :3] = _clamp_rotation(T_c[:3, :3], T_t[:3, :3], cfg.max_target_step_rad)
+            task.T_world_frame = T
+
+    def refine(
+        self,
+        motion: Motion,
+        target_pos: np.ndarray,
+        target_quat: np.ndarray,
+        known: np.ndarray | None = None,
+        foot_contact: np.ndarray | None = None,
+    ) -> tuple[Motion, RefineReport]:
+        """Refine `motion` toward the wrist targets (module docstring).
+
+        Args:
+            motion: the posture prior (T frames; its fps sets dt of the velocity limits).
+            target_pos: (T, 2, 3) left/right `*_wrist_yaw_link` targets, motion's world frame.
+            target_quat: (T, 2, 4) wxyz.
+            known: (T, 2) bool, True = the target is given (default all); unknown targets' values are ignored.
+            foot_contact: (T, 2) bool, left/right foot in contact in `motion` (default: a sole point of the foot
+                below 1 cm, the metrics' contact height).
+
+        Returns:
+            the refined motion (same fps, hands and meta) and its `RefineReport`.
+        """
+        from robots.g1_dex3.placo_model import placo_q_from_pose
+        from wbm.motion.kinematics import _body_ids, _forward, g1_mj_model, motion_qpos
+
+        cfg, robot, solver = self.config, self.robot, self.solver
+        T = motion.num_frames
+        target_pos = np.asarray(target_pos, dtype=np.float64)
+        target_quat = np.asarray(target_quat, dtype=np.float64)
+        if target_pos.shape != (T, 2, 3) or target_quat.shape != (T, 2, 4):
+            raise ValueError(f"refine: targets must be ({T}, 2, 3) and ({T}, 2, 4) for a {T}-frame motion, "
+                             f"got {target_pos.shape} and {target_quat.shape}")
+        known = np.ones((T, 2), dtype=bool) if known is None else np.asarray(known, dtype=bool)
+        if known.shape != (T, 2):
+            raise ValueError(f"refine: known has shape {known.shape}, expected ({T}, 2)")
+        target_pos = np.where(known[..., None], target_pos, 0.0)
+        target_quat = np.where(known[..., None], target_quat, np.array([1.0, 0.0, 0.0, 0.0]))
+        if not (np.isfinite(target_pos).all() and np.isfinite(target_quat).all()):
+            raise ValueError("refine: known wrist targets contain NaN/inf")
+        target_quat = np.asarray(quat_normalize(target_quat))
+        model = g1_mj_model()
+        fk = _forward(model, motion_qpos(motion, model), None, _body_ids(model, c.FOOT_BODIES))  # one pass
+        foot_pos, foot_quat, com_in = fk["pos"], fk["quat"], fk["com"]  # (T, 2, 3), (T, 2, 4), (T, 3) of the input
+        if foot_contact is None:
+            from wbm.motion.support import foot_sole_points_w
+
+            foot_contact = (foot_sole_points_w(foot_pos, foot_quat)[..., 2] < 0.01).any(-1)
+        foot_contact = np.asarray(foot_contact, dtype=bool)
+        if foot_contact.shape != (T, 2):
+            raise ValueError(f"refine: foot_contact has shape {foot_contact.shape}, expected ({T}, 2)")
+        foot_T = _pose_matrix(foot_pos, foot_quat)  # (T, 2, 4, 4)
+        held_T = contact_hold_poses(foot_T, foot_contact)
+        target_T = _pose_matrix(target_pos, target_quat)  # (T, 2, 4, 4)
+        root_T = _pose_matrix(np.asarray(motion.root_pos, dtype=np.float64), np.asarray(motion.root_quat, dtype=np.float64))
+        w_wrist = known_ramp_weights(known, cfg.known_ramp_frames)  # (T, 2)
+        hand = motion.hand_joint_pos
+        if hand is None:
+            hand = np.broadcast_to(np.array([c.STAND_JOINT_POS.get(j, 0.0) for j in c.HAND_JOINTS]), (T, c.NUM_HAND_JOINTS))
+        hand = np.clip(np.asarray(hand, dtype=np.float64), self._hand_lo, self._hand_hi)
+        joints = np.clip(np.asarray(motion.joint_pos, dtype=np.float64), self._body_lo, self._body_hi)
+
+        q0 = placo_q_from_pose(robot, motion.root_pos[0], motion.root_quat[0],
+                               np.concatenate([joints[0], hand[0]]))
+        robot.state.q = q0
+        robot.state.qd = np.zeros(robot.model.nv)
+        robot.update_kinematics()
+        qs = np.empty((T, robot.model.nq))
+        reached = np.empty((T, 2, 4, 4))
+        feet_now = np.empty((T, 2, 4, 4))
+        qp_failed = np.zeros(T, dtype=bool)
+        weights_now = [None, None, None, None]  # last (wrist L, wrist R, foot L, foot R) weight set
+        for t in range(T):
+            q = robot.state.q
+            q[self._hand_idx] = hand[t]
+            robot.state.q = q
+            self.posture_task.set_joints(dict(zip(c.BODY_JOINTS, joints[t].tolist())))
+            self.root_task.T_world_frame = root_T[t]
+            for k in range(2):
+                wf = cfg.planted_foot_weight if foot_contact[t, k] else cfg.swing_foot_weight
+                if weights_now[2 + k] != wf:
+                    self.foot_tasks[k].configure(f"{c.FOOT_BODIES[k]}_contact", "soft", wf, wf)
+                    weights_now[2 + k] = wf
+                self.foot_tasks[k].T_world_frame = held_T[t, k]
+                ww = float(w_wrist[t, k])
+                if weights_now[k] != ww:
+                    self.wrist_tasks[k].configure(f"{c.WRIST_BODIES[k]}_target", "soft",
+                                                  ww * cfg.wrist_position_weight, ww * cfg.wrist_orientation_weight)
+                    weights_now[k] = ww
+            if self.com_task is not None:
+                self.com_task.target_world = com_in[t]
+            first = t == 0
+            n_iter = cfg.first_frame_iterations if first else cfg.iterations
+            solver.enable_velocity_limits(cfg.velocity_limits and not first)
+            solver.dt = 1.0 / (motion.fps * (1 if first else cfg.iterations))
+            q_before = robot.state.q.copy()
+            try:
+                for _ in range(n_iter):
+                    self._set_wrist_targets(target_T[t])
+                    solver.solve(True)
+                    robot.update_kinematics()
+            except RuntimeError:  # placo raises QPError (a RuntimeError) on an infeasible problem
+                robot.state.q = q_before
+                robot.update_kinematics()
+                qp_failed[t] = True
+            qs[t] = robot.state.q
+            for k in range(2):
+                reached[t, k] = robot.get_T_world_frame(c.WRIST_BODIES[k])
+                feet_now[t, k] = robot.get_T_world_frame(c.FOOT_BODIES[k])
+
+        # One QP step per frame leaves the held feet a second-order ~0.1-0.3 mm off their poses (measured on the
+        # probes; the foot weight does not change it). Vertically that lifts or sinks a planted sole: shift the
+        # pelvis per frame so the lowest sole point of the feet in contact is as high as in the input (exact, and
+        # no joint moves).
+        from wbm.motion.support import foot_sole_points_w
+
+        def lowest_contact_sole(pos, quat):  # (T,) lowest sole point of the feet in contact (inf: none)
+            z = foot_sole_points_w(pos, quat)[..., 2].min(-1)  # (T, 2)
+            return np.where(foot_contact, z, np.inf).min(-1)
+
+        z_in = lowest_contact_sole(foot_pos, foot_quat)
+        z_out = lowest_contact_sole(feet_now[..., :3, 3], np.asarray(matrix_to_quat(feet_now[..., :3, :3])))
+        dz = np.where(np.isfinite(z_in), z_in - z_out, 0.0)  # (T,)
+        qs[:, 2] += dz
+        reached[..., 2, 3] += dz[:, None]
+        feet_now[..., 2, 3] += dz[:, None]
+        pos_err = np.linalg.norm(reached[..., :3, 3] - target_pos, axis=-1)
+        rot_err = np.asarray(quat_angle_between(np.asarray(matrix_to_quat(reached[..., :3, :3])), target_quat))
+        bad = ((pos_err > cfg.unreachable_pos_m) | (rot_err > cfg.unreachable_rot_rad)) & known
+        foot_err = np.where(foot_contact, np.linalg.norm(feet_now[..., :3, 3] - held_T[..., :3, 3], axis=-1), 0.0)
+        report = RefineReport(pos_err=pos_err, rot_err=rot_err, known=known, unreachable=bad.any(axis=1),
+                              qp_failed=qp_failed, foot_err=foot_err,
+                              thresholds=(cfg.unreachable_pos_m, cfg.unreachable_rot_rad))
+        quat_xyzw = qs[:, 3:7] / np.linalg.norm(qs[:, 3:7], axis=1, keepdims=True)
+        root_quat = quat_xyzw[:, [3, 0, 1, 2]]
+        flip = np.cumsum(np.concatenate([[0], (np.sum(root_quat[1:] * root_quat[:-1], -1) < 0).astype(int)])) % 2 == 1
+        root_quat[flip] *= -1.0
+        out = dataclasses.replace(motion, root_pos=qs[:, 0:3].copy(), root_quat=root_quat,
+                                  joint_pos=qs[:, self._body_idx].copy(), hand_joint_pos=qs[:, self._hand_idx].copy())
+        return out, report
