@@ -2,37 +2,44 @@
 
 A planner that gives a whole-body posture prior (the inpainting network) is
 followed by a limited, smooth whole-body IK that closes the gap to the wrist
-targets. Per frame one small placo QP (`RefineConfig.iterations`, 1 by
-default), warm-started from the previous refined frame, over the floating base
-and the 29 body joints:
+targets. The prior is first smoothed in time (`prior_smooth_sigma_frames`). Per
+frame one small placo QP (`RefineConfig.iterations`, 1 by default) over the
+floating base and the 29 body joints, warm-started from the previous refined
+frame moved by the prior's own step (`prior_step_fraction`: without it the
+step damping holds back every motion of the prior the wrists do not ask for):
 
-* soft, posture prior: the body joints toward the input motion's (`posture_weight`)
-  and the pelvis toward its pose (`root_*_weight`);
+* soft, posture prior: the body joints toward the prior's (`posture_weight`) and
+  the pelvis toward its pose (`root_*_weight`);
 * soft, targets: the `*_wrist_yaw_link` frames toward the known wrist targets; the
   weight of each wrist is a minimum-jerk ramp of its distance (frames) to the nearest
   unknown frame over `known_ramp_frames`, so a constraint starting or ending gives no
   step (the clip ends are no transition); per iteration a target is clamped to a few
   cm / a fraction of a radian from the current wrist (as `wbm.motion.ik`: far
   targets otherwise drive the arms at the velocity limit into oscillation);
-* soft, feet (from the input's contact flags): a foot marked in contact is held at the
-  input's pose of the contact's first frame with a strong weight (`planted_foot_weight`;
-  soft rather than hard: a hard equality next to the velocity limits makes the QP
-  infeasible where the input's root moves faster than the legs may follow); a swing
-  foot follows the input's foot pose with a moderate weight;
+* soft, feet (from the prior's contact flags): a foot marked in contact is held at the
+  prior's pose of the contact's first frame with a strong weight (`planted_foot_weight`,
+  100x the wrists'; soft, so the QP is never infeasible: measured within 0.05 mm of the
+  held pose on the probes and held-out clips), a swing foot follows the prior's foot pose
+  with the wrists' weight;
+* soft, balance: the COM `com_margin` inside the support polygon of the held feet
+  (`com_weight`; without it reaching the last centimetres moved the COM out of support
+  on 4-11 % of the shipped demos' frames);
 * hard: joint position limits and joint velocity limits (URDF, over the frame's dt,
-  scaled by `velocity_limit_scale`); optionally self-collision avoidance between the
-  arms, trunk and legs (the IK's primitives, `wbm.motion.ik.IK_COLLISION_PRIMITIVES`);
+  scaled by `velocity_limit_scale`; the prior's step takes `prior_step_fraction` of
+  them, the QP the rest), and self-collision avoidance between the arms, trunk and legs
+  (the IK's primitives and pairs, `wbm.motion.ik`; `self_collisions`);
 * a small damping of every step (`step_damping_weight`).
 
-The COM is not constrained: the posture prior and the held feet keep it where the
-input had it (see `RefineConfig.com_weight`).
+After the loop the pelvis is shifted vertically per frame so the lowest sole point of
+the feet in contact is exactly as high as in the prior (one QP step leaves them a
+second-order ~0.1-0.3 mm off).
 
 The hand (Dex3) joints are copied from the input and masked out of the QP. The first
-frame is solved from the input's first frame with `first_frame_iterations` steps
-and no velocity limit.
+frame is solved from the prior's first frame with `first_frame_iterations` steps and
+no velocity limit.
 
 Outputs: the refined motion and a `RefineReport` with the per-frame wrist errors;
-frames whose error stays above the IK's unreachable thresholds (`IKConfig`,
+frames whose known error stays above the IK's unreachable thresholds (`IKConfig`,
 2 cm / 10 deg) are reported, never hidden.
 
 Frames: everything in the motion's world frame (the robot frame of `wbm plan`).
@@ -49,6 +56,7 @@ import numpy as np
 from robots.g1_dex3 import constants as c
 from wbm.math import matrix_to_quat, quat_angle_between, quat_normalize
 from wbm.motion.format import Motion
+from wbm.motion.support import convex_hull_clockwise, foot_sole_points_w
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,13 +64,24 @@ class RefineConfig:
     """Weights and iteration counts of the whole-body refinement (build with `refine_config()`)."""
 
     iterations: int = 1
-    """QP iterations per frame, warm-started from the previous refined frame."""
+    """QP iterations per frame, warm-started from the previous refined frame plus the prior's step."""
+    prior_step_fraction: float = 0.5
+    """Each frame starts from the previous refined frame moved by the prior's own step (its joint change clipped to
+    this fraction of the velocity limits, its pelvis displacement), and the QP may move the joints by the rest of
+    the limits. Without it the step damping holds back every motion of the prior that the wrists do not ask for
+    (a 30-frame lag at posture 1e-4 / damping 3e-3): refined toward its own wrists, a library clip drifted
+    0.15 rad (right shoulder pitch) and 2.4 cm (pelvis) from itself."""
     first_frame_iterations: int = 20
     """QP iterations on the first frame (from the input's first frame, no velocity limit)."""
     wrist_position_weight: float = 1.0
     """Soft weight of each known wrist position (error in m)."""
     wrist_orientation_weight: float = 0.1
     """Soft weight of each known wrist orientation (error in rad; as the IK's: 1 cm on par with ~1.8 deg)."""
+    prior_smooth_sigma_frames: float = 3.0
+    """Std (frames) of a Gaussian over the prior's joints and pelvis before it is used (0 = off). The refinement
+    carries the prior's frame-to-frame motion (`prior_step_fraction`), decoder noise included: on the probes
+    the hybrid's jerk was 9-11 rad/s^3 with the network's output as it is (the planner already smooths it at
+    1.5 frames), 3-4 at 3 frames; root-relative MPJPE on five held-out clips unchanged (0.45-1.20 cm)."""
     posture_weight: float = 1e-4
     """Weight of the body joints' pull toward the input motion's (error in rad). It sets the residual wrist
     error where the input is far off: T-pose probe (input 34 cm off) 0.42 cm mean at 1e-4, 0.77 cm at 3e-4,
@@ -97,10 +116,12 @@ class RefineConfig:
     collision_trigger: float = 0.04
     """m: pairs closer than this enter the QP as constraints."""
     com_weight: float = 1.0
-    """Weight of a soft task keeping the COM's ground projection at the input's (0 = no COM task). Reaching the
-    last centimetres moves the arms' mass: without it the COM left the support polygon on 4-11 % of the frames
-    of the five shipped demos (by up to 4.7 cm on box_lift; the network's own output: 0 %); weight 0.1 left
-    2-4 %, 1.0 leaves none, at a cost of < 0.1 cm mean wrist error (box_lift max 0.35 -> 0.81 cm)."""
+    """Weight of the soft constraint keeping the COM's ground projection `com_margin` inside the support polygon
+    of the held feet (0 = none). Reaching the last centimetres moves the arms' mass: without it the COM left the
+    support polygon on 4-11 % of the frames of the five shipped demos (by up to 4.7 cm on box_lift; the
+    network's own output: 0 %)."""
+    com_margin: float = 0.02
+    """m: the COM is kept this far inside the support polygon (the IK's margin)."""
     unreachable_pos_m: float = 0.02
     """A frame whose known wrist position error exceeds this is reported (the IK's threshold)."""
     unreachable_rot_rad: float = math.radians(10.0)
@@ -202,15 +223,21 @@ def known_ramp_weights(known: np.ndarray, ramp_frames: float) -> np.ndarray:
     return u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
 
 
+def contact_phase_starts(contact: np.ndarray) -> np.ndarray:
+    """(T, K) int: on a contact frame of `contact (T, K)` bool, the first frame of its contact phase; elsewhere
+    the frame itself."""
+    contact = np.asarray(contact, dtype=bool)
+    T = contact.shape[0]
+    t = np.arange(T)[:, None]
+    start = np.where(contact & ~np.concatenate([np.zeros_like(contact[:1]), contact[:-1]], 0), t, -1)
+    first = np.maximum.accumulate(start, axis=0)  # first frame of the current phase (-1 before any)
+    return np.where(contact, first, t)
+
+
 def contact_hold_poses(foot_T: np.ndarray, contact: np.ndarray) -> np.ndarray:
     """Held foot poses `(T, 2, 4, 4)`: on a contact frame the pose `foot_T (T, 2, 4, 4)` of that contact
     phase's first frame, elsewhere the frame's own pose."""
-    contact = np.asarray(contact, dtype=bool)
-    T = contact.shape[0]
-    start = np.where(contact & ~np.concatenate([np.zeros((1, 2), dtype=bool), contact[:-1]], 0), np.arange(T)[:, None], -1)
-    first = np.maximum.accumulate(start, axis=0)  # (T, 2) first frame of the current phase (-1 before any)
-    idx = np.where(contact, first, np.arange(T)[:, None])
-    return foot_T[idx, np.arange(2)[None, :]]
+    return foot_T[contact_phase_starts(contact), np.arange(2)[None, :]]
 
 
 # ---------------------------------------------------------------------------
@@ -246,6 +273,31 @@ def _clamp_rotation(R_c: np.ndarray, R_t: np.ndarray, max_rad: float) -> np.ndar
     return R_c @ (np.eye(3) + s * K + (1.0 - cth) * (K @ K))
 
 
+def gaussian_smooth_np(x: np.ndarray, sigma: float) -> np.ndarray:
+    """`x (T, ...)` smoothed along time by a Gaussian of std `sigma` frames (reflected at the ends); a convex
+    combination of frames, so it keeps any bound on values and on frame-to-frame steps."""
+    x = np.asarray(x, dtype=np.float64)
+    T = x.shape[0]
+    if sigma <= 0 or T < 2:
+        return x
+    radius = min(int(math.ceil(3.0 * sigma)), T - 1)
+    k = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    k /= k.sum()
+    idx = np.arange(-radius, T + radius)
+    idx = np.abs(idx)  # reflect at 0
+    idx = np.where(idx > T - 1, 2 * (T - 1) - idx, idx)  # reflect at T-1
+    padded = x[idx]  # (T + 2r, ...)
+    return sum(w * padded[j : j + T] for j, w in enumerate(k))
+
+
+def _quat_mul_wxyz(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products `a b` of wxyz quaternions `(..., 4)` (plain numpy: called per frame)."""
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
+
+
 class WholeBodyRefiner:
     """The placo problem of the refinement, built once and reused for many motions (see the module docstring)."""
 
@@ -265,6 +317,7 @@ class WholeBodyRefiner:
         limits = np.array([robot.get_joint_limits(j) for j in c.HAND_JOINTS])  # (14, 2)
         self._hand_lo, self._hand_hi = limits[:, 0], limits[:, 1]
         body_limits = np.array([robot.get_joint_limits(j) for j in c.BODY_JOINTS])  # (29, 2)
+        self._body_vel_lim = np.array([c.JOINT_GAINS[j].velocity_limit for j in c.BODY_JOINTS])  # (29,) rad/s
         self._body_lo, self._body_hi = body_limits[:, 0], body_limits[:, 1]
         robot.update_kinematics()
         solver = placo.KinematicsSolver(robot)
@@ -287,11 +340,11 @@ class WholeBodyRefiner:
             self.wrist_tasks.append(task)
         self.posture_task = solver.add_joints_task()
         self.posture_task.configure("posture_prior", "soft", cfg.posture_weight)
-        self.com_task = None
-        if cfg.com_weight > 0:
-            self.com_task = solver.add_com_task(np.zeros(3))
-            self.com_task.configure("com_prior", "soft", cfg.com_weight)
-            self.com_task.mask.set_axises("xy")
+        self.com_constraint = None
+        if cfg.com_weight > 0:  # soft: never infeasible; it acts only where the COM nears the polygon's edge
+            square = [np.array(p) for p in ((0.1, 0.1), (0.1, -0.1), (-0.1, -0.1), (-0.1, 0.1))]  # clockwise
+            self.com_constraint = solver.add_com_polygon_constraint(square, cfg.com_margin)
+            self.com_constraint.configure("com_in_support", "soft", cfg.com_weight)
         solver.add_regularization_task(cfg.step_damping_weight)
         if cfg.self_collisions:
             col = solver.add_avoid_self_collisions_constraint()
@@ -358,8 +411,6 @@ class WholeBodyRefiner:
         fk = _forward(model, motion_qpos(motion, model), None, _body_ids(model, c.FOOT_BODIES))  # one pass
         foot_pos, foot_quat, com_in = fk["pos"], fk["quat"], fk["com"]  # (T, 2, 3), (T, 2, 4), (T, 3) of the input
         if foot_contact is None:
-            from wbm.motion.support import foot_sole_points_w
-
             foot_contact = (foot_sole_points_w(foot_pos, foot_quat)[..., 2] < 0.01).any(-1)
         foot_contact = np.asarray(foot_contact, dtype=bool)
         if foot_contact.shape != (T, 2):
@@ -367,15 +418,22 @@ class WholeBodyRefiner:
         foot_T = _pose_matrix(foot_pos, foot_quat)  # (T, 2, 4, 4)
         held_T = contact_hold_poses(foot_T, foot_contact)
         target_T = _pose_matrix(target_pos, target_quat)  # (T, 2, 4, 4)
-        root_T = _pose_matrix(np.asarray(motion.root_pos, dtype=np.float64), np.asarray(motion.root_quat, dtype=np.float64))
         w_wrist = known_ramp_weights(known, cfg.known_ramp_frames)  # (T, 2)
         hand = motion.hand_joint_pos
         if hand is None:
             hand = np.broadcast_to(np.array([c.STAND_JOINT_POS.get(j, 0.0) for j in c.HAND_JOINTS]), (T, c.NUM_HAND_JOINTS))
         hand = np.clip(np.asarray(hand, dtype=np.float64), self._hand_lo, self._hand_hi)
         joints = np.clip(np.asarray(motion.joint_pos, dtype=np.float64), self._body_lo, self._body_hi)
+        prior_root_pos = np.asarray(motion.root_pos, dtype=np.float64)
+        rq = np.asarray(quat_normalize(np.asarray(motion.root_quat, dtype=np.float64)))
+        rq = rq * np.where(np.cumsum(np.concatenate([[0], (np.sum(rq[1:] * rq[:-1], -1) < 0)])) % 2 == 1, -1.0, 1.0)[:, None]
+        if cfg.prior_smooth_sigma_frames > 0:
+            joints = gaussian_smooth_np(joints, cfg.prior_smooth_sigma_frames)
+            prior_root_pos = gaussian_smooth_np(prior_root_pos, cfg.prior_smooth_sigma_frames)
+            rq = np.asarray(quat_normalize(gaussian_smooth_np(rq, cfg.prior_smooth_sigma_frames)))
+        root_T = _pose_matrix(prior_root_pos, rq)
 
-        q0 = placo_q_from_pose(robot, motion.root_pos[0], motion.root_quat[0],
+        q0 = placo_q_from_pose(robot, prior_root_pos[0], rq[0],
                                np.concatenate([joints[0], hand[0]]))
         robot.state.q = q0
         robot.state.qd = np.zeros(robot.model.nv)
@@ -385,10 +443,25 @@ class WholeBodyRefiner:
         feet_now = np.empty((T, 2, 4, 4))
         qp_failed = np.zeros(T, dtype=bool)
         weights_now = [None, None, None, None]  # last (wrist L, wrist R, foot L, foot R) weight set
+        polygon_key = None
+        phase_start = contact_phase_starts(foot_contact)  # (T, 2)
+        held_soles = foot_sole_points_w(held_T[..., :3, 3], np.asarray(matrix_to_quat(held_T[..., :3, :3])))  # (T, 2, 4, 3)
+        frac = cfg.prior_step_fraction if cfg.velocity_limits else 1.0
+        step_lim = frac * cfg.velocity_limit_scale * self._body_vel_lim / motion.fps  # (29,) rad per frame
+        root_dpos = np.diff(prior_root_pos, axis=0)  # (T-1, 3)
+        root_dquat = _quat_mul_wxyz(rq[1:], rq[:-1] * np.array([1.0, -1.0, -1.0, -1.0]))  # (T-1, 4) world-frame turn
+        joint_step = np.clip(np.diff(joints, axis=0), -step_lim, step_lim)  # (T-1, 29)
         for t in range(T):
-            q = robot.state.q
-            q[self._hand_idx] = hand[t]
+            q_prev = robot.state.q.copy()
+            q_prev[self._hand_idx] = hand[t]
+            q = q_prev.copy()
+            if t > 0:  # the prior's step (module docstring); then the QP corrects within the rest of the limits
+                q[self._body_idx] = np.clip(q[self._body_idx] + joint_step[t - 1], self._body_lo, self._body_hi)
+                q[0:3] += root_dpos[t - 1]
+                turned = _quat_mul_wxyz(root_dquat[t - 1], q[[6, 3, 4, 5]])  # placo stores xyzw
+                q[3:7] = turned[[1, 2, 3, 0]] / np.linalg.norm(turned)
             robot.state.q = q
+            robot.update_kinematics()
             self.posture_task.set_joints(dict(zip(c.BODY_JOINTS, joints[t].tolist())))
             self.root_task.T_world_frame = root_T[t]
             for k in range(2):
@@ -402,20 +475,26 @@ class WholeBodyRefiner:
                     self.wrist_tasks[k].configure(f"{c.WRIST_BODIES[k]}_target", "soft",
                                                   ww * cfg.wrist_position_weight, ww * cfg.wrist_orientation_weight)
                     weights_now[k] = ww
-            if self.com_task is not None:
-                self.com_task.target_world = com_in[t]
+            if self.com_constraint is not None:
+                key = (bool(foot_contact[t, 0]), bool(foot_contact[t, 1]), int(phase_start[t, 0]), int(phase_start[t, 1]))
+                if key != polygon_key:  # the held feet changed: a new support polygon
+                    polygon_key = key
+                    grounded = foot_contact[t]
+                    if grounded.any():
+                        pts = held_soles[t][grounded].reshape(-1, 3)[:, :2]
+                        self.com_constraint.polygon = [np.asarray(p) for p in convex_hull_clockwise(pts)]
+                    self.com_constraint.configure("com_in_support", "soft", cfg.com_weight if grounded.any() else 0.0)
             first = t == 0
             n_iter = cfg.first_frame_iterations if first else cfg.iterations
             solver.enable_velocity_limits(cfg.velocity_limits and not first)
-            solver.dt = 1.0 / (motion.fps * (1 if first else cfg.iterations))
-            q_before = robot.state.q.copy()
+            solver.dt = 1.0 / motion.fps if first else (1.0 - frac) / (motion.fps * cfg.iterations)
             try:
                 for _ in range(n_iter):
                     self._set_wrist_targets(target_T[t])
                     solver.solve(True)
                     robot.update_kinematics()
             except RuntimeError:  # placo raises QPError (a RuntimeError) on an infeasible problem
-                robot.state.q = q_before
+                robot.state.q = q_prev
                 robot.update_kinematics()
                 qp_failed[t] = True
             qs[t] = robot.state.q
@@ -427,8 +506,6 @@ class WholeBodyRefiner:
         # probes; the foot weight does not change it). Vertically that lifts or sinks a planted sole: shift the
         # pelvis per frame so the lowest sole point of the feet in contact is as high as in the input (exact, and
         # no joint moves).
-        from wbm.motion.support import foot_sole_points_w
-
         def lowest_contact_sole(pos, quat):  # (T,) lowest sole point of the feet in contact (inf: none)
             z = foot_sole_points_w(pos, quat)[..., 2].min(-1)  # (T, 2)
             return np.where(foot_contact, z, np.inf).min(-1)

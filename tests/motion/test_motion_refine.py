@@ -1,0 +1,156 @@
+"""The whole-body refinement (`wbm.motion.refine`): limits, held feet, ramps, reports, and a no-op on met targets."""
+
+import dataclasses
+import pathlib
+
+import numpy as np
+import pytest
+
+from robots.g1_dex3 import constants as c
+from wbm.motion.format import load_motion, standing_motion
+from wbm.motion.kinematics import body_poses
+from wbm.motion.metrics import body_joint_velocity_limits, motion_metrics
+from wbm.motion.probes import probe_targets
+from wbm.motion.refine import (
+    WholeBodyRefiner,
+    contact_hold_poses,
+    describe_residuals,
+    frame_ranges,
+    known_ramp_weights,
+    refine_config,
+)
+
+MOTIONS = pathlib.Path(__file__).resolve().parents[2] / "data" / "motions"
+
+
+@pytest.fixture(scope="module")
+def refiner():
+    return WholeBodyRefiner()
+
+
+def test_known_ramp_weights_are_a_minimum_jerk_ramp_of_the_distance_to_unknown_frames():
+    known = np.zeros((30, 2), dtype=bool)
+    known[10:30, 0] = True  # starts at 10, runs to the clip's end (no ramp out there)
+    known[:, 1] = True  # all known: weight 1 everywhere
+    w = known_ramp_weights(known, 4.0)
+    assert np.all(w[:10, 0] == 0.0) and np.all(w[:, 1] == 1.0)
+    u = np.array([1, 2, 3]) / 4.0  # frames 10, 11, 12 are 1, 2, 3 frames from the unknown frame 9
+    np.testing.assert_allclose(w[10:13, 0], u**3 * (10 - 15 * u + 6 * u**2), atol=1e-12)
+    assert np.all(w[14:, 0] == 1.0)
+    assert np.abs(np.diff(w, axis=0)).max() <= 1.875 / 4.0 + 1e-12
+
+
+def test_contact_hold_poses_hold_the_first_frame_of_each_contact_phase():
+    T = 7
+    foot_T = np.tile(np.eye(4), (T, 2, 1, 1))
+    foot_T[:, :, 0, 3] = np.arange(T)[:, None] + np.array([0.0, 100.0])  # x = frame (+100 on the right foot)
+    contact = np.array([[0, 1], [1, 1], [1, 1], [0, 0], [1, 0], [1, 1], [1, 1]], dtype=bool)
+    held = contact_hold_poses(foot_T, contact)[..., 0, 3]
+    np.testing.assert_array_equal(held[:, 0], [0, 1, 1, 3, 4, 4, 4])
+    np.testing.assert_array_equal(held[:, 1], [100, 100, 100, 103, 104, 105, 105])
+
+
+def test_frame_ranges_and_the_residual_line():
+    assert frame_ranges(np.array([3, 4, 5, 9, 12, 13])) == "3-5, 9, 12-13"
+    err = np.zeros((10, 2))
+    err[4:7, 1] = 0.05
+    line = describe_residuals(err, np.zeros((10, 2)), None, 0.02, np.radians(10))
+    assert "on 3 of 10 frames" in line and "frames 4-6" in line and "max 5.0 cm" in line
+
+
+def test_a_prior_that_meets_its_targets_is_left_as_it_is(refiner):
+    """No-op: a library clip (IK-solved, feet planted) refined toward its own wrists. Measured: joints within 0.011 rad
+    (pelvis 3 mm) of the clip's with the default prior smoothing (3 frames), 3e-6 rad without it; wrists within 0.5 mm. (Before the
+    refinement carried the prior's own step, the step damping made it lag the clip by 0.15 rad and 2.4 cm.)"""
+    clip = load_motion(MOTIONS / "0000_reach.npz")
+    pos, quat = body_poses(clip, c.WRIST_BODIES)
+    out, report = refiner.refine(clip, pos, quat)
+    assert np.abs(out.joint_pos - clip.joint_pos).max() < 0.02
+    assert np.abs(out.root_pos - clip.root_pos).max() < 5e-3
+    assert report.pos_err.max() < 1e-3 and not report.unreachable.any() and not report.qp_failed.any()
+    exact, _ = WholeBodyRefiner(refine_config(prior_smooth_sigma_frames=0.0)).refine(clip, pos, quat)
+    assert np.abs(exact.joint_pos - clip.joint_pos).max() < 1e-4
+    assert np.abs(exact.root_pos - clip.root_pos).max() < 1e-5
+
+
+def test_a_standing_prior_reaches_the_tpose_probe_with_its_feet_held(refiner):
+    """The prior never raises its arms (a standing motion, 36 cm off at the T-pose); the refinement reaches every frame
+    (measured: < 0.5 cm), within the velocity limits, with the feet where they stood."""
+    pos, quat = probe_targets("tpose")
+    prior = standing_motion(len(pos))
+    raw = motion_metrics(prior, pos, quat)
+    out, report = refiner.refine(prior, pos, quat)
+    m = motion_metrics(out, pos, quat)
+    assert raw["wrist_pos_err_mean_m"] > 0.10
+    assert m["wrist_pos_err_mean_m"] < 0.01 and m["wrist_pos_err_max_m"] < 0.02 and not report.unreachable.any()
+    assert m["joint_vel_violations"] == 0 and m["joint_limit_violation_frac"] == 0.0
+    feet, _ = body_poses(out, c.FOOT_BODIES)
+    feet0, _ = body_poses(prior, c.FOOT_BODIES)
+    assert np.abs(feet - feet0).max() < 1e-3 and m["foot_slide_max_cm_per_frame"] < 0.01
+    assert m["com_outside_frac"] == 0.0
+
+
+def test_a_target_step_is_followed_at_the_velocity_limits_only(refiner):
+    """Targets that jump to the T-pose on frame 1: the refined joints never exceed the URDF velocity limits (the
+    metric of `wbm eval plan`); without the limits the same problem exceeds them."""
+    final_pos, final_quat = probe_targets("tpose")
+    T = 40
+    pos = np.repeat(final_pos[-1:], T, 0)
+    quat = np.repeat(final_quat[-1:], T, 0)
+    stand_pos, stand_quat = body_poses(standing_motion(1), c.WRIST_BODIES)
+    pos[0], quat[0] = stand_pos[0], stand_quat[0]
+    prior = standing_motion(T)
+    unclamped = dict(max_target_step_m=1.0, max_target_step_rad=3.0, self_collisions=False)  # the wrists may leap
+    out, _ = WholeBodyRefiner(refine_config(**unclamped)).refine(prior, pos, quat)
+    assert motion_metrics(out)["joint_vel_violations"] == 0
+    speed = np.abs(np.diff(out.joint_pos, axis=0)) * out.fps / body_joint_velocity_limits()
+    # It is a test of the limit: some joint runs at the QP's share of it (the prior's step may take the other half,
+    # `prior_step_fraction`; this prior stands still).
+    assert speed.max() > 0.45
+    free = WholeBodyRefiner(refine_config(velocity_limits=False, **unclamped))
+    assert motion_metrics(free.refine(prior, pos, quat)[0])["joint_vel_violations"] > 0
+    # The default (wrist targets clamped to 5 cm / 0.3 rad per step) is within the limits too.
+    assert motion_metrics(refiner.refine(prior, pos, quat)[0])["joint_vel_violations"] == 0
+
+
+def test_planted_feet_of_a_sliding_prior_are_held(refiner):
+    """A prior whose planted feet slide 3 mm per frame: the refined feet stay at the contact's first pose."""
+    T = 45
+    prior = standing_motion(T)
+    root = prior.root_pos.copy()
+    root[:, 0] += 0.003 * np.arange(T)
+    prior = dataclasses.replace(prior, root_pos=root)
+    pos, quat = body_poses(prior, c.WRIST_BODIES)
+    out, report = refiner.refine(prior, pos, quat, foot_contact=np.ones((T, 2), dtype=bool))
+    assert motion_metrics(prior)["foot_slide_mean_cm_per_frame"] == pytest.approx(0.3, abs=1e-6)
+    assert motion_metrics(out)["foot_slide_max_cm_per_frame"] < 0.01
+    assert report.foot_err.max() < 1e-3
+
+
+def test_a_target_starting_and_ending_midway_gives_no_step(refiner):
+    """Known wrists only on frames 20-39 (the T-pose, far from the standing prior): with the ramped weights the
+    largest frame-to-frame joint change is a fraction of the move; the unknown frames go back to the prior."""
+    pos, quat = probe_targets("tpose")
+    T = 80
+    hold_p, hold_q = np.repeat(pos[-1:], T, 0), np.repeat(quat[-1:], T, 0)
+    known = np.zeros((T, 2), dtype=bool)
+    known[20:40] = True
+    prior = standing_motion(T)
+    out, report = refiner.refine(prior, hold_p, hold_q, known)
+    step = np.abs(np.diff(out.joint_pos, axis=0)).max()
+    move = np.abs(out.joint_pos[30] - prior.joint_pos[30]).max()
+    assert move > 1.0 and step < 0.35 * move, (step, move)
+    assert np.abs(out.joint_pos[:5] - prior.joint_pos[:5]).max() < 1e-3  # before the ramp: the prior
+    assert not report.unreachable[~known.any(1)].any()  # unknown frames are never reported
+
+
+def test_an_unreachable_target_is_reported_on_every_frame(refiner):
+    """Wrist targets 1.5 m in front of the robot: each frame is reported (none hidden), the motion stays valid."""
+    motion = standing_motion(20)
+    pos, quat = body_poses(motion, c.WRIST_BODIES)
+    pos = pos + np.array([1.5, 0.0, 0.0])
+    out, report = refiner.refine(motion, pos, quat)
+    assert report.unreachable.all() and report.pos_err.min() > 0.5
+    assert "on 20 of 20 frames" in report.describe()
+    m = motion_metrics(out)
+    assert m["joint_vel_violations"] == 0 and m["joint_limit_violation_frac"] == 0.0
