@@ -34,7 +34,8 @@ def test_wbm_train_inpaint_writes_a_loadable_run_and_resumes(tmp_path):
     load_inpaint_model(tmp_path / "ship")
 
 
-def test_wbm_plan_uses_the_inpainting_planner_by_default(tmp_path):
+def test_wbm_plan_uses_the_hybrid_inpainting_planner_by_default(tmp_path, capsys):
+    from wbm.motion.metrics import motion_metrics
     from wbm.motion.plan import load_plan
 
     demo = tmp_path / "pour.npz"
@@ -44,6 +45,12 @@ def test_wbm_plan_uses_the_inpainting_planner_by_default(tmp_path):
     plan = load_plan(tmp_path / "pour.plan.npz")
     assert plan.planner == "inpaint" and plan.hand_reference == "dex3_ref"
     assert np.isfinite(plan.motion.joint_pos).all() and plan.planner_settings["checkpoint"].endswith("inpaint")
+    assert plan.planner_settings["refine"] == "wholebody" and plan.planner_settings["wholebody"]["self_collisions"]
+    printed = capsys.readouterr().out
+    assert "inpaint (wholebody): wrist error above 2.0 cm or 10 deg on" in printed, printed
+    # Measured: 0.03 cm mean, 0.5 cm max on pour (the raw network: 3.3 / 6.7 cm), no velocity-limit violation.
+    m = motion_metrics(plan.motion, plan.target_pos, plan.target_quat)
+    assert m["wrist_pos_err_mean_m"] < 0.01 and m["joint_vel_violations"] == 0
 
 
 def test_wbm_eval_plan_writes_the_table(tmp_path, capsys):
@@ -54,7 +61,8 @@ def test_wbm_eval_plan_writes_the_table(tmp_path, capsys):
     rows = [line for line in text.splitlines() if line.startswith("| inpaint |")]
     assert rows and all(row in printed for row in rows), printed
     assert not any("━" in line for line in printed)
-    assert "| reference |" in text and "| inpaint |" in text and "| inpaint (raw) |" in text
+    assert "| reference |" in text and "| inpaint |" in text and "| inpaint (raw) |" in text and "| inpaint (arms) |" in text
+    assert "| tpose (196) | inpaint |" in text and "| side_reach (166) | inpaint (raw) |" in text  # the default probes
     raw = json.loads(out.with_suffix(".json").read_text())
     assert len(raw["clips"]) == 2
     inpaint = next(r for r in raw["results"] if r["name"] == "inpaint")

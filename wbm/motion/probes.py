@@ -15,7 +15,7 @@ the same wrists), so the probes have no reference motion and no MPJPE.
 |---|---|---|
 | `tpose` | arms spread out to the sides at shoulder height, elbows almost straight | held 5 s |
 | `overhead` | both arms straight up, hands ~9 cm above the head's top | held 4 s |
-| `side_reach` | the right hand far out to the right (waist rolled 0.35 rad toward it) | the arm swept up and down (0.25 Hz) for 4 s |
+| `side_reach` | the right hand far out to the right (waist rolled 0.35 rad toward it) | the arm swept up and down (shoulder roll +-0.35 rad, 0.25 Hz) for 4 s |
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from wbm.motion.format import Motion, standing_motion
 class ProbeSpec:
     """A probe: body joints (`constants.BODY_JOINTS` names, others as standing) reached in `move_s`
     (minimum jerk from the standing keyframe), then `hold_s` more seconds; with `sweep = (joint, amplitude_rad,
-    frequency_hz)` that joint oscillates about the pose during the hold (a sine, ramped in over its first period)."""
+    frequency_hz)` that joint oscillates about the pose during the hold (a sine, ramped in over its first quarter period)."""
 
     name: str
     pose: tuple[tuple[str, float], ...]
@@ -55,7 +55,7 @@ PROBES: dict[str, ProbeSpec] = {
     "side_reach": ProbeSpec("side_reach", (
         ("waist_roll_joint", 0.35), ("right_shoulder_pitch_joint", -0.4), ("right_shoulder_roll_joint", -1.4),
         ("right_elbow_joint", 1.5)),
-        hold_s=4.0, sweep=("right_shoulder_pitch_joint", 0.4, 0.25)),
+        hold_s=4.0, sweep=("right_shoulder_roll_joint", 0.35, 0.25)),
 }
 PROBE_NAMES = tuple(PROBES)
 
@@ -79,7 +79,7 @@ def probe_motion(name: str, fps: float = 30.0) -> Motion:
     if spec.sweep is not None:
         joint, amplitude, freq = spec.sweep
         th = np.clip(np.arange(T) - n_move, 0, None) / fps  # s since the move ended
-        ramp_u = np.clip(th * freq, 0.0, 1.0)
+        ramp_u = np.clip(4.0 * th * freq, 0.0, 1.0)  # ramped in over a quarter period
         ramp = ramp_u**3 * (10.0 - 15.0 * ramp_u + 6.0 * ramp_u**2)
         q[:, c.BODY_JOINTS.index(joint)] += amplitude * ramp * np.sin(2.0 * math.pi * freq * th)
     return dataclasses.replace(motion, joint_pos=q, meta={"name": f"probe_{name}"})

@@ -1,0 +1,91 @@
+"""The hybrid planner (network + `wbm.motion.refine`, the default of `InpaintPlanner`) on the shipped model."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from robots.g1_dex3 import constants as c
+from wbm.inpaint.planner import InpaintPlanner, planner_config
+from wbm.motion.kinematics import body_poses
+from wbm.motion.metrics import motion_metrics
+from wbm.motion.probes import probe_targets
+
+
+@pytest.fixture(scope="module")
+def tpose_plans(shipped_planner):
+    """T-pose probe (196 frames): the IK's reached frames and the plans of the hybrid, the raw network and the
+    old arm refinement."""
+    from wbm.motion.ik import WholeBodyIK, ik_config
+
+    pos, quat = probe_targets("tpose")
+    ik = WholeBodyIK(ik_config(on_unreachable="report")).plan(pos, quat, 30.0)
+    reached = ~(ik.report.unreachable | ik.report.qp_failed)
+    (hybrid,), (report,) = shipped_planner.plan_batch_with_reports(pos[None], quat[None])
+    plans = {"hybrid": hybrid, "ik": ik.motion}
+    for refine in ("none", "arms"):
+        plans[refine] = InpaintPlanner(shipped_planner.model, planner_config(refine=refine)).plan_batch(pos[None], quat[None])[0]
+    return pos, quat, reached, plans, report
+
+
+def _reached_err(motion, pos, reached):
+    wrist, _ = body_poses(motion, c.WRIST_BODIES)
+    return np.linalg.norm(wrist - pos, axis=-1)[reached]  # (R, 2)
+
+
+def test_the_default_is_the_wholebody_refinement(shipped_planner):
+    assert shipped_planner.config.refine == "wholebody" and planner_config().refine == "wholebody"
+
+
+def test_the_hybrid_reaches_the_tpose_where_the_network_and_the_old_arm_steps_do_not(tpose_plans):
+    """Measured on the shipped model: raw network 33.7 cm mean (44 cm max) off the T-pose, the old arm DLS 20.5 cm,
+    the hybrid 0.43 / 0.56 cm on the frames the IK reaches (all 196)."""
+    pos, quat, reached, plans, _ = tpose_plans
+    assert reached.sum() > 150
+    err = {k: _reached_err(m, pos, reached) for k, m in plans.items()}
+    assert err["none"].mean() > 0.10 and err["arms"].mean() > 0.02  # the old default fails the issue's bound
+    assert err["hybrid"].mean() < 0.02 and err["hybrid"].max() < 0.05
+    assert err["hybrid"].mean() < 0.1 * err["none"].mean()
+
+
+def test_the_hybrid_stays_within_the_limits_and_keeps_its_feet(tpose_plans):
+    pos, quat, _, plans, _ = tpose_plans
+    m = motion_metrics(plans["hybrid"], pos, quat)
+    assert m["joint_vel_violations"] == 0 and m["joint_limit_violation_frac"] == 0.0
+    assert m["foot_slide_max_cm_per_frame"] < 0.01 and m["com_outside_frac"] == 0.0
+    raw = motion_metrics(plans["none"], pos, quat)
+    assert m["joint_jerk_mean_abs_rad_s3"] < raw["joint_jerk_mean_abs_rad_s3"]  # no rougher than the network
+
+
+def test_the_report_gives_the_per_frame_errors_of_the_plan(shipped_planner, tpose_plans):
+    pos, quat, _, plans, report = tpose_plans
+    pos_err, rot_err = shipped_planner.wrist_errors(plans["hybrid"], pos, quat)
+    assert report.pos_err.shape == (len(pos), 2)
+    np.testing.assert_allclose(report.pos_err, pos_err, atol=2e-4)
+    np.testing.assert_allclose(report.rot_err, rot_err, atol=2e-3)
+    assert not report.unreachable.any() and "on 0 of 196 frames" in report.describe()
+
+
+def test_unreachable_frames_are_reported_by_the_planner(shipped_planner):
+    """Targets 1 m in front of the standing wrists from frame 45 on: the report flags those frames, none hidden."""
+    pos, quat = probe_targets("tpose")
+    far = pos.copy()
+    far[45:] = pos[0] + np.array([1.0, 0.0, 0.0])
+    quat = np.repeat(quat[:1], len(pos), 0)
+    (motion,), (report,) = shipped_planner.plan_batch_with_reports(far[None], quat[None])
+    assert report.unreachable[60:].all() and report.pos_err[60:].min() > 0.2
+    assert motion_metrics(motion)["joint_vel_violations"] == 0
+    assert "frames" in report.describe() and str(len(pos)) in report.describe()
+
+
+def test_raw_and_arms_are_the_model_without_the_wholebody_refinement(shipped_planner):
+    pos, quat = probe_targets("side_reach")
+    pos, quat = pos[:64], quat[:64]
+    none = InpaintPlanner(shipped_planner.model, planner_config(refine="none"))
+    arms0 = InpaintPlanner(shipped_planner.model, planner_config(refine="arms", refine_iters=0))
+    a, b = none.plan_batch(pos[None], quat[None])[0], arms0.plan_batch(pos[None], quat[None])[0]
+    np.testing.assert_array_equal(a.joint_pos, b.joint_pos)
+    assert none.plan_batch_with_reports(pos[None], quat[None])[1] == [None]
+    hyb = shipped_planner.plan_batch(pos[None], quat[None])[0]
+    assert not np.allclose(hyb.joint_pos, a.joint_pos, atol=1e-3)
+    assert dataclasses.asdict(shipped_planner.config)["wholebody"]["iterations"] == 1
