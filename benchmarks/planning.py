@@ -75,8 +75,8 @@ def bench_inpaint_batched(device: str, batch_sizes: list[int], seed: int, repeat
     from wbm.inpaint.planner import InpaintPlanner, planner_config
 
     rows = []
-    for refine in (2, 0):
-        planner = InpaintPlanner.load(device=device, config=planner_config(refine_iters=refine))
+    for refine in ("wholebody", "none"):
+        planner = InpaintPlanner.load(device=device, config=planner_config(refine=refine))
         prog = program(1, seed)  # a lift: both wrists moving
         T = 4 * planner.config.chunk_tokens
         idx = np.minimum(np.arange(T), prog.target_pos.shape[0] - 1)
@@ -90,7 +90,7 @@ def bench_inpaint_batched(device: str, batch_sizes: list[int], seed: int, repeat
                 planner.plan_batch(wp, wq)  # ends with a device-to-host copy: synchronized
                 times.append(time.perf_counter() - start)
             wall = float(np.median(times))
-            label = "inpaint" if refine else "inpaint (raw, no arm refinement)"
+            label = "inpaint (hybrid: whole-body refinement)" if refine == "wholebody" else "inpaint (raw, no refinement)"
             rows.append([label, device, n, T, 1e3 * wall, n * T / wall])
     return rows
 
@@ -221,7 +221,8 @@ def main() -> None:
             notes=(
                 "One call = `InpaintPlanner.plan_batch` on `batch` sequences of one 64-frame chunk (2.1 s at 30 fps): "
                 "root module, pose module (1 decoding step, argmax), tokenizer decoder, post-processing "
-                "(feet, and the arm refinement unless 'raw'); batch 1 ms per call is the latency of a 2-second chunk. "
+                "(feet, and the whole-body placo refinement unless 'raw'; the refinement runs per sequence on the CPU); "
+                "batch 1 ms per call is the latency of a 2-second chunk. "
                 f"Median of 5 calls after a warm-up; torch CPU threads: {args.threads}. Anchor: MotionBricks reports 15,000 frames/s and ~2 ms latency on an "
                 "RTX 5090. " + args.notes
             ),

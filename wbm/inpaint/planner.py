@@ -21,7 +21,7 @@ facing +x, floor z = 0):
    root position, the tilt and every other feature) with the root orientation
    slerped.
 
-Post-processing (`postprocess`), in this order:
+Post-processing (`postprocess`, then the `wholebody` refinement in `plan_batch`), in this order:
 
 * temporal smoothing: a Gaussian (`smooth_sigma_frames`, reflected at the ends)
   over the joints, the root position and heading and the 6-D tilt (then
@@ -44,14 +44,25 @@ Post-processing (`postprocess`), in this order:
   sum of the mean displacement of the feet that are in contact on consecutive
   frames (this removes the common-mode slide; a difference between the two feet
   would need leg IK and is left as is);
-* optional arm refinement (`refine_iters`, default 2): damped least squares on
-  the 7 arm joints of each side toward the known wrist targets (position and
-  orientation, analytic Jacobians from the torch FK); the correction found on
-  known frames is carried to unknown frames from the nearest known frame with
-  weight exp(-distance / `refine_fade_frames`), so no step appears where a
-  constraint starts or ends; the correction is smoothed in time with the same
-  Gaussian; joints clamped again. `refine_iters = 0` gives the
-  model's raw output (both are reported by `wbm eval plan`).
+* the refinement toward the known wrists (`refine`):
+  - `"wholebody"` (the default: the hybrid planner): `wbm.motion.refine.WholeBodyRefiner`
+    on each post-processed sequence, lead-in included, with the model's foot
+    contact flags: one warm-started placo QP per frame with the network's joints and
+    pelvis as the posture prior, the wrists as ramped soft tasks, planted feet held
+    at their first contact pose, the COM softly in support, joint position and
+    velocity limits and self-collision avoidance; `plan_batch_with_reports` returns
+    its per-frame report (frames above the IK's unreachable thresholds);
+  - `"arms"` (the default before issue 19): `refine_iters` damped-least-squares
+    steps on the 7 arm joints of each side toward the known wrist targets (position
+    and orientation, analytic Jacobians from the torch FK); the correction found on
+    known frames is carried to unknown frames from the nearest known frame with
+    weight exp(-distance / `refine_fade_frames`), smoothed in time with the same
+    Gaussian, joints clamped again; no step or velocity limit (on wrist targets
+    outside the model's programs it closes little of a 30-100 cm gap: T-pose probe
+    33.7 -> 20.5 cm, and raised the jerk of a real dance clip from 83 to 2,700
+    rad/s^3, issue 19);
+  - `"none"`: the model's raw output.
+  `wbm eval plan` reports all three.
 
 Hand joints are carried from a hand reference (the retargeted Dex3 joints) or
 the standing keyframe's. Deterministic for a fixed seed (argmax decoding uses no
