@@ -516,7 +516,11 @@ class InpaintPlanner:
         if self._refiner is None:
             from wbm.motion.refine import WholeBodyRefiner
 
-            self._refiner = WholeBodyRefiner(self.config.wholebody)
+            try:
+                self._refiner = WholeBodyRefiner(self.config.wholebody)
+            except ImportError as e:  # placo is not installed on every machine (the GPU one lacks it)
+                raise ImportError(f"PlannerConfig.refine='wholebody' needs placo ({e}); plan with refine='none' or "
+                                  f"'arms' (`--refine none`) where it is missing") from e
         rp, rq, qq = (x.double().cpu().numpy() for x in (root_pos, matrix_to_quat(root_rot), q))
         tp = wrist_pos_w.double().cpu().numpy()
         tq = matrix_to_quat(wrist_rot_w).double().cpu().numpy()

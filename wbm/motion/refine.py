@@ -298,6 +298,19 @@ def _quat_mul_wxyz(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
 
 
+def _turn_xyzw(d_wxyz: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
+    """The unit xyzw quaternion of d q: world-frame turn `d_wxyz (4,)` applied to `q_xyzw (4,)` (placo's order;
+    plain floats: called per frame, where numpy's per-call cost would dominate)."""
+    aw, ax, ay, az = d_wxyz.tolist()
+    bx, by, bz, bw = q_xyzw.tolist()
+    w = aw * bw - ax * bx - ay * by - az * bz
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return np.array([x / n, y / n, z / n, w / n])
+
+
 class WholeBodyRefiner:
     """The placo problem of the refinement, built once and reused for many motions (see the module docstring)."""
 
@@ -439,8 +452,6 @@ class WholeBodyRefiner:
         robot.state.qd = np.zeros(robot.model.nv)
         robot.update_kinematics()
         qs = np.empty((T, robot.model.nq))
-        reached = np.empty((T, 2, 4, 4))
-        feet_now = np.empty((T, 2, 4, 4))
         qp_failed = np.zeros(T, dtype=bool)
         weights_now = [None, None, None, None]  # last (wrist L, wrist R, foot L, foot R) weight set
         polygon_key = None
@@ -458,8 +469,7 @@ class WholeBodyRefiner:
             if t > 0:  # the prior's step (module docstring); then the QP corrects within the rest of the limits
                 q[self._body_idx] = np.clip(q[self._body_idx] + joint_step[t - 1], self._body_lo, self._body_hi)
                 q[0:3] += root_dpos[t - 1]
-                turned = _quat_mul_wxyz(root_dquat[t - 1], q[[6, 3, 4, 5]])  # placo stores xyzw
-                q[3:7] = turned[[1, 2, 3, 0]] / np.linalg.norm(turned)
+                q[3:7] = _turn_xyzw(root_dquat[t - 1], q[3:7])
             robot.state.q = q
             robot.update_kinematics()
             self.posture_task.set_joints(dict(zip(c.BODY_JOINTS, joints[t].tolist())))
@@ -489,18 +499,15 @@ class WholeBodyRefiner:
             solver.enable_velocity_limits(cfg.velocity_limits and not first)
             solver.dt = 1.0 / motion.fps if first else (1.0 - frac) / (motion.fps * cfg.iterations)
             try:
-                for _ in range(n_iter):
+                for it in range(n_iter):
                     self._set_wrist_targets(target_T[t])
                     solver.solve(True)
-                    robot.update_kinematics()
+                    if it < n_iter - 1:  # the next frame updates after its own warm start (the poses: MuJoCo FK below)
+                        robot.update_kinematics()
             except RuntimeError:  # placo raises QPError (a RuntimeError) on an infeasible problem
                 robot.state.q = q_prev
-                robot.update_kinematics()
                 qp_failed[t] = True
             qs[t] = robot.state.q
-            for k in range(2):
-                reached[t, k] = robot.get_T_world_frame(c.WRIST_BODIES[k])
-                feet_now[t, k] = robot.get_T_world_frame(c.FOOT_BODIES[k])
 
         # One QP step per frame leaves the held feet a second-order ~0.1-0.3 mm off their poses (measured on the
         # probes; the foot weight does not change it). Vertically that lifts or sinks a planted sole: shift the
@@ -510,23 +517,24 @@ class WholeBodyRefiner:
             z = foot_sole_points_w(pos, quat)[..., 2].min(-1)  # (T, 2)
             return np.where(foot_contact, z, np.inf).min(-1)
 
-        z_in = lowest_contact_sole(foot_pos, foot_quat)
-        z_out = lowest_contact_sole(feet_now[..., :3, 3], np.asarray(matrix_to_quat(feet_now[..., :3, :3])))
-        dz = np.where(np.isfinite(z_in), z_in - z_out, 0.0)  # (T,)
-        qs[:, 2] += dz
-        reached[..., 2, 3] += dz[:, None]
-        feet_now[..., 2, 3] += dz[:, None]
-        pos_err = np.linalg.norm(reached[..., :3, 3] - target_pos, axis=-1)
-        rot_err = np.asarray(quat_angle_between(np.asarray(matrix_to_quat(reached[..., :3, :3])), target_quat))
-        bad = ((pos_err > cfg.unreachable_pos_m) | (rot_err > cfg.unreachable_rot_rad)) & known
-        foot_err = np.where(foot_contact, np.linalg.norm(feet_now[..., :3, 3] - held_T[..., :3, 3], axis=-1), 0.0)
-        report = RefineReport(pos_err=pos_err, rot_err=rot_err, known=known, unreachable=bad.any(axis=1),
-                              qp_failed=qp_failed, foot_err=foot_err,
-                              thresholds=(cfg.unreachable_pos_m, cfg.unreachable_rot_rad))
         quat_xyzw = qs[:, 3:7] / np.linalg.norm(qs[:, 3:7], axis=1, keepdims=True)
         root_quat = quat_xyzw[:, [3, 0, 1, 2]]
         flip = np.cumsum(np.concatenate([[0], (np.sum(root_quat[1:] * root_quat[:-1], -1) < 0).astype(int)])) % 2 == 1
         root_quat[flip] *= -1.0
         out = dataclasses.replace(motion, root_pos=qs[:, 0:3].copy(), root_quat=root_quat,
                                   joint_pos=qs[:, self._body_idx].copy(), hand_joint_pos=qs[:, self._hand_idx].copy())
+        fk = _forward(model, motion_qpos(out, model), None, _body_ids(model, c.FOOT_BODIES + c.WRIST_BODIES))
+        feet_p, feet_q, wrist_p, wrist_q = fk["pos"][:, :2], fk["quat"][:, :2], fk["pos"][:, 2:], fk["quat"][:, 2:]
+        z_in = lowest_contact_sole(foot_pos, foot_quat)
+        dz = np.where(np.isfinite(z_in), z_in - lowest_contact_sole(feet_p, feet_q), 0.0)  # (T,)
+        out.root_pos[:, 2] += dz
+        feet_p[..., 2] += dz[:, None]
+        wrist_p[..., 2] += dz[:, None]
+        pos_err = np.linalg.norm(wrist_p - target_pos, axis=-1)
+        rot_err = np.asarray(quat_angle_between(wrist_q, target_quat))
+        bad = ((pos_err > cfg.unreachable_pos_m) | (rot_err > cfg.unreachable_rot_rad)) & known
+        foot_err = np.where(foot_contact, np.linalg.norm(feet_p - held_T[..., :3, 3], axis=-1), 0.0)
+        report = RefineReport(pos_err=pos_err, rot_err=rot_err, known=known, unreachable=bad.any(axis=1),
+                              qp_failed=qp_failed, foot_err=foot_err,
+                              thresholds=(cfg.unreachable_pos_m, cfg.unreachable_rot_rad))
         return out, report
