@@ -15,6 +15,7 @@ from wbm.motion.refine import (
     WholeBodyRefiner,
     contact_hold_poses,
     describe_residuals,
+    fill_unknown_targets,
     frame_ranges,
     known_ramp_weights,
     refine_config,
@@ -28,16 +29,35 @@ def refiner():
     return WholeBodyRefiner()
 
 
-def test_known_ramp_weights_are_a_minimum_jerk_ramp_of_the_distance_to_unknown_frames():
-    known = np.zeros((30, 2), dtype=bool)
-    known[10:30, 0] = True  # starts at 10, runs to the clip's end (no ramp out there)
+def test_known_ramp_weights_fall_off_from_the_known_frames_as_a_minimum_jerk_ramp():
+    known = np.zeros((30, 3), dtype=bool)
+    known[10:30, 0] = True  # starts at 10 and runs to the clip's end
     known[:, 1] = True  # all known: weight 1 everywhere
+    known[::10, 2] = True  # keyframes
     w = known_ramp_weights(known, 4.0)
-    assert np.all(w[:10, 0] == 0.0) and np.all(w[:, 1] == 1.0)
-    u = np.array([1, 2, 3]) / 4.0  # frames 10, 11, 12 are 1, 2, 3 frames from the unknown frame 9
-    np.testing.assert_allclose(w[10:13, 0], u**3 * (10 - 15 * u + 6 * u**2), atol=1e-12)
-    assert np.all(w[14:, 0] == 1.0)
+    assert np.all(w[10:, 0] == 1.0) and np.all(w[:7, 0] == 0.0) and np.all(w[:, 1] == 1.0)
+    u = 1.0 - np.array([3, 2, 1]) / 4.0  # frames 7, 8, 9 are 3, 2, 1 frames before the first known frame
+    np.testing.assert_allclose(w[7:10, 0], u**3 * (10 - 15 * u + 6 * u**2), atol=1e-12)
+    assert np.all(w[::10, 2] == 1.0) and w[5, 2] == 0.0 and w[4, 2] == 0.0 and 0.0 < w[3, 2] < w[2, 2] < 1.0
     assert np.abs(np.diff(w, axis=0)).max() <= 1.875 / 4.0 + 1e-12
+    assert np.all(known_ramp_weights(np.zeros((5, 2), dtype=bool), 4.0) == 0.0)
+
+
+def test_unknown_targets_are_interpolated_between_known_ones():
+    T = 11
+    pos = np.zeros((T, 1, 3))
+    pos[0, 0], pos[10, 0] = [0.0, 0.0, 0.0], [1.0, 2.0, 3.0]
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (T, 1, 1))
+    quat[10, 0] = [np.cos(0.5), 0.0, 0.0, np.sin(0.5)]  # 1 rad about z
+    known = np.zeros((T, 1), dtype=bool)
+    known[[0, 10]] = True
+    p, q = fill_unknown_targets(pos, quat, known)
+    np.testing.assert_allclose(p[4, 0], [0.4, 0.8, 1.2], atol=1e-12)
+    np.testing.assert_allclose(q[4, 0], [np.cos(0.2), 0.0, 0.0, np.sin(0.2)], atol=1e-9)  # 0.4 rad
+    known2 = np.zeros((T, 1), dtype=bool)
+    known2[3] = True
+    p2, _ = fill_unknown_targets(pos + 5.0, quat, known2)
+    np.testing.assert_allclose(p2[:, 0], np.broadcast_to(pos[3, 0] + 5.0, (T, 3)))  # held before and after
 
 
 def test_contact_hold_poses_hold_the_first_frame_of_each_contact_phase():

@@ -11,9 +11,12 @@ step damping holds back every motion of the prior the wrists do not ask for):
 * soft, posture prior: the body joints toward the prior's (`posture_weight`) and
   the pelvis toward its pose (`root_*_weight`);
 * soft, targets: the `*_wrist_yaw_link` frames toward the known wrist targets; the
-  weight of each wrist is a minimum-jerk ramp of its distance (frames) to the nearest
-  unknown frame over `known_ramp_frames`, so a constraint starting or ending gives no
-  step (the clip ends are no transition); per iteration a target is clamped to a few
+  weight of each wrist is 1 on its known frames and falls off as a minimum-jerk ramp
+  of the distance (frames) to the nearest known frame, to 0 at `known_ramp_frames`,
+  so a constraint starting or ending gives no step; the unknown frames within that
+  reach are pulled toward targets interpolated between the known ones (held before
+  the first and after the last), so sparse keyframes are followed between them too;
+  per iteration a target is clamped to a few
   cm / a fraction of a radian from the current wrist (as `wbm.motion.ik`: far
   targets otherwise drive the arms at the velocity limit into oscillation);
 * soft, feet (from the prior's contact flags): a foot marked in contact is held at the
@@ -103,7 +106,7 @@ class RefineConfig:
     max_target_step_rad: float = 0.3
     """... and turned at most this much (rad)."""
     known_ramp_frames: float = 8.0
-    """Frames over which a wrist target's weight ramps in after it becomes known and out before it ends."""
+    """Frames over which a wrist target's weight falls from 1 (known) to 0 away from the known frames."""
     velocity_limits: bool = True
     """Enforce the URDF joint velocity limits over each frame's dt."""
     velocity_limit_scale: float = 0.98
@@ -204,23 +207,53 @@ class RefineReport:
 # Weights
 
 
-def known_ramp_weights(known: np.ndarray, ramp_frames: float) -> np.ndarray:
-    """Weights `(T, K)` in [0, 1] of known flags `(T, K)`: 0 where unknown, a minimum-jerk ramp
-    10u^3 - 15u^4 + 6u^5 of u = (distance in frames to the nearest unknown frame) / `ramp_frames`, 1 deeper
-    inside a known stretch; a stretch touching a clip end is taken as known before / after it. Consecutive
-    weights differ by at most 1.875 / ramp_frames."""
-    known = np.asarray(known, dtype=bool)
+def _nearest_known(known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per column of `known (T, K)` bool: the previous and next known frame of every frame `(T, K)` int (-1 / T
+    where there is none)."""
     T = known.shape[0]
+    t = np.arange(T)[:, None]
+    prev = np.maximum.accumulate(np.where(known, t, -1), axis=0)
+    nxt = np.flip(np.minimum.accumulate(np.flip(np.where(known, t, T), 0), axis=0), 0)
+    return prev, nxt
+
+
+def known_ramp_weights(known: np.ndarray, ramp_frames: float) -> np.ndarray:
+    """Weights `(T, K)` in [0, 1] of known flags `(T, K)`: 1 on known frames, falling off with the distance d
+    (frames) to the nearest known frame as the minimum-jerk ramp s(u) = 10u^3 - 15u^4 + 6u^5 of
+    u = 1 - d / `ramp_frames`, 0 from `ramp_frames` frames away (and where nothing is known). A constraint that
+    starts or ends thus fades in or out over `ramp_frames` frames, and keyframes a few frames apart keep their
+    in-between frames weighted (10 frames apart: >= 0.27). Consecutive weights differ by at most
+    1.875 / ramp_frames."""
+    known = np.asarray(known, dtype=bool)
     if ramp_frames <= 0:
         return known.astype(np.float64)
+    T = known.shape[0]
+    prev, nxt = _nearest_known(known)
     t = np.arange(T)[:, None]
-    big = 10 * T + int(ramp_frames) + 1
-    unknown_t = np.where(~known, t, -big)
-    prev = np.maximum.accumulate(unknown_t, axis=0)
-    nxt = np.flip(np.minimum.accumulate(np.flip(np.where(~known, t, 2 * big), 0), axis=0), 0)
-    dist = np.minimum(t - prev, nxt - t).astype(np.float64)  # 0 on unknown frames
-    u = np.clip(dist / ramp_frames, 0.0, 1.0)
+    d = np.minimum(np.where(prev >= 0, t - prev, np.inf), np.where(nxt < T, nxt - t, np.inf))
+    u = np.clip(1.0 - d / ramp_frames, 0.0, 1.0)
     return u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+
+
+def fill_unknown_targets(pos: np.ndarray, quat: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Targets `pos (T, K, 3)`, `quat (T, K, 4)` wxyz with every unknown frame of `known (T, K)` filled: between two
+    known frames linearly (positions) and by slerp (orientations) in time, before the first / after the last
+    known frame held at it; a column with nothing known is left as given."""
+    from wbm.math import quat_slerp
+
+    known = np.asarray(known, dtype=bool)
+    T = known.shape[0]
+    prev, nxt = _nearest_known(known)
+    t = np.arange(T)[:, None]
+    a = np.where(prev >= 0, prev, np.where(nxt < T, nxt, t))  # (T, K) frame to start from
+    b = np.where(nxt < T, nxt, a)  # frame to end at
+    span = np.maximum(b - a, 1)
+    u = np.where(b > a, (t - a) / span, 0.0)  # (T, K)
+    k = np.arange(known.shape[1])[None, :]
+    out_pos = pos[a, k] + u[..., None] * (pos[b, k] - pos[a, k])
+    out_quat = np.asarray(quat_slerp(quat[a, k], quat[b, k], u))
+    keep = known | ~known.any(0, keepdims=True)
+    return np.where(keep[..., None], pos, out_pos), np.where(keep[..., None], quat, out_quat)
 
 
 def contact_phase_starts(contact: np.ndarray) -> np.ndarray:
@@ -420,9 +453,11 @@ class WholeBodyRefiner:
         if not (np.isfinite(target_pos).all() and np.isfinite(target_quat).all()):
             raise ValueError("refine: known wrist targets contain NaN/inf")
         target_quat = np.asarray(quat_normalize(target_quat))
+        # Near a known frame an unknown one is pulled (with the ramp's weight) toward the interpolated targets.
+        task_pos, task_quat = fill_unknown_targets(target_pos, target_quat, known)
         model = g1_mj_model()
         fk = _forward(model, motion_qpos(motion, model), None, _body_ids(model, c.FOOT_BODIES))  # one pass
-        foot_pos, foot_quat, com_in = fk["pos"], fk["quat"], fk["com"]  # (T, 2, 3), (T, 2, 4), (T, 3) of the input
+        foot_pos, foot_quat = fk["pos"], fk["quat"]  # (T, 2, 3), (T, 2, 4) of the input
         if foot_contact is None:
             foot_contact = (foot_sole_points_w(foot_pos, foot_quat)[..., 2] < 0.01).any(-1)
         foot_contact = np.asarray(foot_contact, dtype=bool)
@@ -430,7 +465,7 @@ class WholeBodyRefiner:
             raise ValueError(f"refine: foot_contact has shape {foot_contact.shape}, expected ({T}, 2)")
         foot_T = _pose_matrix(foot_pos, foot_quat)  # (T, 2, 4, 4)
         held_T = contact_hold_poses(foot_T, foot_contact)
-        target_T = _pose_matrix(target_pos, target_quat)  # (T, 2, 4, 4)
+        target_T = _pose_matrix(task_pos, task_quat)  # (T, 2, 4, 4) the wrist tasks' targets
         w_wrist = known_ramp_weights(known, cfg.known_ramp_frames)  # (T, 2)
         hand = motion.hand_joint_pos
         if hand is None:
@@ -497,7 +532,8 @@ class WholeBodyRefiner:
             first = t == 0
             n_iter = cfg.first_frame_iterations if first else cfg.iterations
             solver.enable_velocity_limits(cfg.velocity_limits and not first)
-            solver.dt = 1.0 / motion.fps if first else (1.0 - frac) / (motion.fps * cfg.iterations)
+            # The velocity limits bound each QP step by dt * limit: the QP's share of the frame, split over its iterations.
+            solver.dt = 1.0 / motion.fps if first or not cfg.velocity_limits else (1.0 - frac) / (motion.fps * cfg.iterations)
             try:
                 for it in range(n_iter):
                     self._set_wrist_targets(target_T[t])
