@@ -26,7 +26,7 @@ step damping holds back every motion of the prior the wrists do not ask for):
   with the wrists' weight;
 * soft, balance: the COM `com_margin` inside the support polygon of the held feet
   (`com_weight`; without it reaching the last centimetres moved the COM out of support
-  on 4-11 % of the shipped demos' frames);
+  on up to 3 % of a shipped demo's frames);
 * hard: joint position limits and joint velocity limits (URDF, over the frame's dt,
   scaled by `velocity_limit_scale`; the prior's step takes `prior_step_fraction` of
   them, the QP the rest), and self-collision avoidance between the arms, trunk and legs
@@ -112,8 +112,10 @@ class RefineConfig:
     velocity_limit_scale: float = 0.98
     """Fraction of the URDF velocity limits the QP allows (a margin for the QP's tolerance)."""
     self_collisions: bool = True
-    """Avoid collisions between the pairs of `wbm.motion.ik.ik_collision_pairs()`. Affordable: it takes the
-    refinement from ~5,600 to ~3,100 frames/s on this 2-core CPU (the network alone plans ~5,000)."""
+    """Avoid collisions between the pairs of `wbm.motion.ik.ik_collision_pairs()`. Affordable: `wbm plan`'s code
+    path on the five shipped demos, interleaved in one process on the shared 2-core CPU (load ~4.8): 1,260-1,470
+    frames/s with it, 1,540-1,780 without, the IK planner 740-980, the raw network 2,870-3,070 (the refinement
+    alone on box_lift: 4,470 vs 6,770 frames/s)."""
     collision_margin: float = 0.01
     """m: minimum distance kept between colliding primitives."""
     collision_trigger: float = 0.04
@@ -121,8 +123,10 @@ class RefineConfig:
     com_weight: float = 1.0
     """Weight of the soft constraint keeping the COM's ground projection `com_margin` inside the support polygon
     of the held feet (0 = none). Reaching the last centimetres moves the arms' mass: without it the COM left the
-    support polygon on 4-11 % of the frames of the five shipped demos (by up to 4.7 cm on box_lift; the
-    network's own output: 0 %)."""
+    support polygon on 0-3 % of the frames of the five shipped demos (by up to 1.7 cm on pour; the network's own
+    output: 0 %); with it none leaves (smallest margin 1.5 cm), the wrist error max going 0.37 -> 0.66 cm on
+    pour and the mean unchanged (0.04 cm). Soft, so it never makes the QP infeasible (the IK's hard one froze
+    up to 259 of 300 frames of a dynamic clip, issue 19)."""
     com_margin: float = 0.02
     """m: the COM is kept this far inside the support polygon (the IK's margin)."""
     unreachable_pos_m: float = 0.02
