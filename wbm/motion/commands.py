@@ -49,7 +49,7 @@ class Plan:
         from wbm.demo.retarget import default_dex3_ref, load_dex3_hand_reference
         from wbm.motion.ik import ik_config
         from wbm.motion.plan import plan_from_wrists, save_plan
-
+        from wbm.motion.refine import describe_residuals, refine_config
         from wbm.terminal import console as make_console
 
         console = make_console()
@@ -68,8 +68,6 @@ class Plan:
         if self.planner == "inpaint":  # same targets and hand reference as the IK path; the model plans
             from wbm.inpaint.planner import InpaintPlanner, plan_from_demo, planner_config
 
-            from wbm.motion.refine import refine_config
-
             pcfg = planner_config(decode_steps=self.decode_steps, refine=self.refine,
                                   wholebody=refine_config(self_collisions=self.self_collisions))
             planner = InpaintPlanner.load(self.checkpoint, pcfg)
@@ -87,8 +85,6 @@ class Plan:
                 standoff=self.standoff,
                 demo_path=str(self.demo),
             )
-        from wbm.motion.refine import describe_residuals
-
         bad = int(plan.unreachable.sum())
         residuals = describe_residuals(plan.wrist_pos_err, plan.wrist_rot_err, None, cfg.unreachable_pos_m,
                                        cfg.unreachable_rot_rad)
