@@ -37,15 +37,17 @@ def test_the_default_is_the_wholebody_refinement(shipped_planner):
     assert shipped_planner.config.refine == "wholebody" and planner_config().refine == "wholebody"
 
 
-def test_the_hybrid_reaches_the_tpose_where_the_network_and_the_old_arm_steps_do_not(tpose_plans):
-    """Measured on the shipped model: raw network 33.7 cm mean (44 cm max) off the T-pose, the old arm DLS 20.5 cm,
-    the hybrid 0.43 / 0.56 cm on the frames the IK reaches (all 196)."""
+def test_the_hybrid_reaches_the_tpose_probe_where_the_ik_does(tpose_plans):
+    """The issue's bounds (mean <= 2 cm, max <= 5 cm on the frames the IK reaches). Measured on the shipped model
+    (trained before the coverage programs): raw network 33.7 cm mean (44 cm max) off the T-pose, the old default
+    (arm DLS) 20.5 cm mean, 42.7 cm max, so it fails them; the hybrid 0.43 / 0.54 cm (the IK reaches all 196
+    frames). The raw network's error is not bounded here: a model retrained on the coverage library may well
+    reach the T-pose itself (`tests/motion/test_motion_refine.py` closes a 36 cm gap from a standing prior)."""
     pos, quat, reached, plans, _ = tpose_plans
     assert reached.sum() > 150
     err = {k: _reached_err(m, pos, reached) for k, m in plans.items()}
-    assert err["none"].mean() > 0.10 and err["arms"].mean() > 0.02  # the old default fails the issue's bound
-    assert err["hybrid"].mean() < 0.02 and err["hybrid"].max() < 0.05
-    assert err["hybrid"].mean() < 0.1 * err["none"].mean()
+    assert err["hybrid"].mean() < 0.02 and err["hybrid"].max() < 0.05, (err["hybrid"].mean(), err["hybrid"].max())
+    assert err["hybrid"].mean() <= err["none"].mean() and err["hybrid"].mean() <= err["arms"].mean()
 
 
 def test_the_hybrid_stays_within_the_limits_and_keeps_its_feet(tpose_plans):
