@@ -315,7 +315,10 @@ def save_training_state(out_dir: pathlib.Path, model: InpaintModel, state: dict[
     the model's SHA-256, so a crash between the files leaves the previous state readable."""
     from safetensors.torch import save_file
 
-    save_inpaint_model(out_dir, model, info={"training": {k: v for k, v in state.items() if k != "config"}})
+    # The model's info: the progress counters only (a resumed `state` also carries the optimizer's
+    # param_groups and the weights' hash of train_state.json, which are not the model's).
+    info = {k: v for k, v in state.items() if k not in ("config", "param_groups", "weights_sha256")}
+    save_inpaint_model(out_dir, model, info={"training": info})
     # Both RNGs: batches come from `gen`, codebook init and dead-code resets from torch's global one.
     tensors: dict[str, torch.Tensor] = {"rng": gen.get_state(), "torch_rng": torch.get_rng_state()}
     groups = {}
