@@ -64,6 +64,20 @@ Post-processing (`postprocess`, then the `wholebody` refinement in `plan_batch`)
   - `"none"`: the model's raw output.
   `wbm eval plan` reports all three.
 
+Stepping (`stepping`, `wholebody` only). The network was trained on a library whose feet almost never step, so
+a sequence whose targets leave the reach of planted feet ends with residual errors. A sequence steps when
+(1) the refined plan with the network's contacts reports frames above the unreachable thresholds, (2) the
+network's own contact flags show no swing over the sequence (where the network steps, its steps are kept), and
+(3) `wbm.motion.stepping.plan_footsteps` (the IK's trigger and `SteppingConfig`) plans steps from the standing
+feet toward the targets. Then the footsteps are rendered (`render_footsteps`, lead-in frames before them), the
+network's pelvis is carried along with the feet (`carry_with_body`: the prior does not pull it back), and the
+refinement runs again with the footsteps as the feet (planted and swing phases and poses, the COM over the
+stance foot; `WholeBodyRefiner.refine(feet=...)`). The footsteps go to the motion's meta (`footsteps`) and the
+report (`RefineReport.footsteps`); why a sequence that could have stepped did not (steps that do not fit in the
+clip, the network stepping itself) goes to `stepping_note` in both. Gate (1) keeps every plan that is reached
+with planted feet as it was: the IK's trigger alone fires on the `side_reach` probe (its right wrist 0.58 m out
+to the side, past `reach_radius_m` 0.55 m), which planted feet reach.
+
 Hand joints are carried from a hand reference (the retargeted Dex3 joints) or
 the standing keyframe's. Deterministic for a fixed seed (argmax decoding uses no
 randomness; sampling with `temperature > 0` draws from a generator seeded with `seed`).
@@ -106,6 +120,7 @@ from wbm.inpaint.geometry import (
 from wbm.inpaint.model import DEFAULT_CHECKPOINT, InpaintModel, load_inpaint_model
 from wbm.motion.format import Motion, resample_motion, standing_motion
 from wbm.motion.refine import RefineConfig, RefineReport
+from wbm.motion.stepping import FootTrajectory, SteppingConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,6 +163,10 @@ class PlannerConfig:
     steps, no step or velocity limit: the planner before issue 19), `none` = the model's output."""
     wholebody: RefineConfig = RefineConfig()
     """Settings of the `wholebody` refinement."""
+    stepping: bool = True
+    """`wholebody`: step where the wrist targets leave the reach of planted feet (module docstring, "Stepping")."""
+    stepping_config: SteppingConfig = SteppingConfig()
+    """When and how to step: the IK's trigger and footstep settings (`wbm.motion.stepping`)."""
     refine_iters: int = 2
     """`arms`: damped-least-squares iterations on the arms toward known wrists (0 = none)."""
     refine_damping: float = 1e-3
@@ -506,13 +525,14 @@ class InpaintPlanner:
 
     def refine_wholebody(self, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor, contact: torch.Tensor,
                          wrist_pos_w: torch.Tensor, wrist_rot_w: torch.Tensor, known: torch.Tensor,
-                         hand_joint_pos: np.ndarray | None = None
+                         hand_joint_pos: np.ndarray | None = None, feet: Sequence[FootTrajectory | None] | None = None
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[RefineReport]]:
         """The `wholebody` refinement (`wbm.motion.refine.WholeBodyRefiner`) of post-processed sequences, one per
         batch entry: root_pos (N, T, 3), root_rot (N, T, 3, 3), q (N, T, 29), contact (N, T, 2) the model's foot
         contact flags, wrist targets (N, T, 2, 3) / (N, T, 2, 3, 3), known (N, T, 2), hand_joint_pos optional
-        (N, T, 14). -> root_pos (N, T, 3), root_quat (N, T, 4) wxyz, q (N, T, 29) float64 and a report per
-        sequence."""
+        (N, T, 14); `feet` optional per sequence: footsteps (T frames) the feet follow instead of the contact flags,
+        with the network's pelvis carried along with them (module docstring, "Stepping"). -> root_pos (N, T, 3),
+        root_quat (N, T, 4) wxyz, q (N, T, 29) float64 and a report per sequence."""
         if self._refiner is None:
             from wbm.motion.refine import WholeBodyRefiner
 
@@ -529,10 +549,64 @@ class InpaintPlanner:
         out_p, out_q, out_j, reports = np.empty_like(rp), np.empty_like(rq), np.empty_like(qq), []
         for n in range(N):
             hand = None if hand_joint_pos is None else np.asarray(hand_joint_pos[n], dtype=np.float64)
-            motion = Motion(fps=self.fps, root_pos=rp[n], root_quat=rq[n], joint_pos=qq[n], hand_joint_pos=hand)
-            refined, report = self._refiner.refine(motion, tp[n], tq[n], kn[n], ct[n])
+            feet_n = None if feet is None else feet[n]
+            prior_pos, prior_quat = rp[n], rq[n]
+            if feet_n is not None:
+                from wbm.motion.stepping import carry_with_body
+
+                prior_pos, prior_quat = carry_with_body(prior_pos, prior_quat, feet_n.body)
+            motion = Motion(fps=self.fps, root_pos=prior_pos, root_quat=prior_quat, joint_pos=qq[n], hand_joint_pos=hand)
+            refined, report = self._refiner.refine(motion, tp[n], tq[n], kn[n], ct[n], feet=feet_n)
             out_p[n], out_q[n], out_j[n] = refined.root_pos, refined.root_quat, refined.joint_pos
             reports.append(report)
+        return out_p, out_q, out_j, reports
+
+    def _step_where_needed(self, refined, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor,
+                           contact: torch.Tensor, wrist_pos_w: torch.Tensor, wrist_rot_w: torch.Tensor,
+                           known: torch.Tensor, hand_joint_pos: np.ndarray | None, n_lead: int):
+        """`refined` (the output of `refine_wholebody` with the network's contacts, lead-in included) with every
+        sequence that must step refined again with footsteps (module docstring, "Stepping"). Inputs as
+        `refine_wholebody`'s, their first `n_lead` frames the lead-in."""
+        from wbm.motion.stepping import (
+            footstep_targets_xy,
+            plan_footsteps,
+            render_footsteps,
+            shift_footsteps,
+            start_feet_and_com,
+        )
+
+        out_p, out_q, out_j, reports = refined
+        cfg = self.config.stepping_config
+        T = root_pos.shape[1]
+        clip_contact = contact[:, n_lead:].cpu().numpy()  # (N, T - n_lead, 2)
+        clip_pos = wrist_pos_w[:, n_lead:].double().cpu().numpy()
+        clip_known = known[:, n_lead:].cpu().numpy()
+        feet0, ankle_z, com0 = start_feet_and_com()
+        for n, report in enumerate(reports):
+            clip = report.sliced(n_lead)
+            if not (clip.unreachable.any() or clip.qp_failed.any()):
+                continue  # reached with the network's feet: nothing to step for
+            xy = footstep_targets_xy(clip_pos[n], clip_known[n])
+            if xy is None:
+                continue
+            try:
+                steps = plan_footsteps(xy, self.fps, feet0, cfg)
+            except ValueError as e:  # the steps do not fit in the clip: the planted plan stays, with its residuals
+                reports[n] = dataclasses.replace(report, stepping_note=f"no footsteps: {e}")
+                continue
+            if not steps:
+                continue  # out of reach by height or orientation, not by distance: stepping does not help
+            if not clip_contact[n].all():
+                reports[n] = dataclasses.replace(report, stepping_note="the network steps itself; its steps are kept")
+                continue
+            feet = render_footsteps(shift_footsteps(steps, n_lead / self.fps), feet0, ankle_z, com0, T, self.fps,
+                                    cfg.timing)
+            sl = slice(n, n + 1)
+            hand = None if hand_joint_pos is None else hand_joint_pos[sl]
+            p, qt, j, (rep,) = self.refine_wholebody(root_pos[sl], root_rot[sl], q[sl], contact[sl], wrist_pos_w[sl],
+                                                     wrist_rot_w[sl], known[sl], hand, feet=[feet])
+            out_p[n], out_q[n], out_j[n] = p[0], qt[0], j[0]
+            reports[n] = dataclasses.replace(rep, footsteps=tuple(steps))
         return out_p, out_q, out_j, reports
 
     def _refine_arms(self, root_pos, root_rot, q, target_pos, target_rot, known) -> torch.Tensor:
@@ -637,8 +711,11 @@ class InpaintPlanner:
                     hand = np.asarray(hand_joint_pos, dtype=np.float64)
                     hand = np.concatenate([np.repeat(hand[:, :1], n_lead, 1), hand], 1)
                 contact = feats[..., feature_slice("foot_contact")] > 0.5  # (N, T', 2), as `postprocess`
-                root_pos, quat, q, reports = self.refine_wholebody(root_pos, root_rot, q, contact, pos_t, rot_t,
-                                                                   known_t, hand)
+                refined = self.refine_wholebody(root_pos, root_rot, q, contact, pos_t, rot_t, known_t, hand)
+                if self.config.stepping:
+                    refined = self._step_where_needed(refined, root_pos, root_rot, q, contact, pos_t, rot_t, known_t,
+                                                      hand, n_lead)
+                root_pos, quat, q, reports = refined
                 root_pos, quat, q = root_pos[:, n_lead:], quat[:, n_lead:], q[:, n_lead:]
                 reports = [r.sliced(n_lead) for r in reports]
             else:
@@ -652,8 +729,13 @@ class InpaintPlanner:
             flip = np.cumsum(np.concatenate([[0], (np.sum(qn[1:] * qn[:-1], -1) < 0).astype(int)])) % 2 == 1
             qn[flip] *= -1.0
             hand = np.tile(self._stand_hand, (T, 1)) if hand_joint_pos is None else np.asarray(hand_joint_pos[n], dtype=np.float64)
+            meta_n = {"planner": "inpaint", **(meta or {})}
+            if reports[n] is not None and reports[n].footsteps:
+                meta_n["footsteps"] = [s.to_json() for s in reports[n].footsteps]
+            if reports[n] is not None and reports[n].stepping_note:
+                meta_n["stepping_note"] = reports[n].stepping_note
             motions.append(Motion(fps=self.fps, root_pos=root_pos[n], root_quat=qn, joint_pos=q[n], hand_joint_pos=hand,
-                                  meta={"planner": "inpaint", **(meta or {})}))
+                                  meta=meta_n))
         return motions, reports
 
     def inbetween(self, context: Motion, target_pos: np.ndarray, target_quat: np.ndarray,

@@ -24,6 +24,10 @@ step damping holds back every motion of the prior the wrists do not ask for):
   100x the wrists'; soft, so the QP is never infeasible: measured within 0.05 mm of the
   held pose on the probes and held-out clips), a swing foot follows the prior's foot pose
   with the wrists' weight;
+* stepping (`feet`, a `wbm.motion.stepping.FootTrajectory`): the footsteps replace the contact flags; a
+  foot is planted outside its swings and held at its footstep pose, a swing foot follows the rendered swing
+  (`footstep_swing_weight`), and the COM's ground projection is pulled toward the footsteps' COM targets (over
+  the stance foot before and during each swing; `com_target_weight`, the IK's task);
 * soft, balance: the COM `com_margin` inside the support polygon of the held feet
   (`com_weight`; without it reaching the last centimetres moved the COM out of support
   on up to 3 % of a shipped demo's frames);
@@ -97,6 +101,17 @@ class RefineConfig:
     """Weight holding a foot in contact at its pose of the contact's first frame (m; orientation the same per rad)."""
     swing_foot_weight: float = 1.0
     """Weight pulling a swing foot toward the input's foot pose."""
+    footstep_iterations: int = 2
+    """With footsteps: QP iterations per frame. On a 0.9 m reach (six steps) one iteration let a planted foot slide
+    up to 1.8 mm in a frame (during double support, where the arms at the edge of their reach jerk the body; two
+    iterations on the swing frames only, or a 10x foot weight, still 1.6-1.8 mm); two on every frame 0.4 mm,
+    hybrid 1,330 -> 1,030 frames/s there."""
+    footstep_swing_weight: float = 100.0
+    """With footsteps (`refine(feet=...)`): weight pulling a swing foot along its rendered swing (the plan's, not a
+    prior's suggestion: as strong as a planted foot's)."""
+    com_target_weight: float = 10.0
+    """With footsteps: weight of the soft task pulling the COM's ground projection toward the footsteps' COM
+    targets (m; the IK's `com_target_weight`)."""
     step_damping_weight: float = 3e-3
     """Weight on each QP step's |dq|^2 (damped least squares near arm singularities). With 1e-3 the straight
     arms of the overhead probe set the waist pitch into a two-frame oscillation (jerk 3,600 rad/s^3); 3e-3
@@ -183,6 +198,8 @@ class RefineReport:
         qp_failed: (T,) bool, frames whose QP failed (the previous configuration is kept there).
         foot_err: (T, 2) distance of each planted foot to its held pose, m (0 for swing feet).
         thresholds: (unreachable_pos_m, unreachable_rot_rad).
+        footsteps: the `wbm.motion.stepping.Footstep`s the feet followed (empty: feet from the prior's contacts).
+        stepping_note: why a plan that could have stepped did not ('' when it stepped or had no reason to).
     """
 
     pos_err: np.ndarray
@@ -192,6 +209,8 @@ class RefineReport:
     qp_failed: np.ndarray
     foot_err: np.ndarray
     thresholds: tuple[float, float]
+    footsteps: tuple = ()
+    stepping_note: str = ""
 
     def sliced(self, start: int, stop: int | None = None) -> "RefineReport":
         """The report of frames [start, stop)."""
@@ -202,6 +221,12 @@ class RefineReport:
 
     def describe(self) -> str:
         line = describe_residuals(self.pos_err, self.rot_err, self.known, *self.thresholds)
+        if self.footsteps:
+            from wbm.motion.stepping import describe_footsteps
+
+            line += f"; {describe_footsteps(self.footsteps)}"
+        if self.stepping_note:
+            line += f"; {self.stepping_note}"
         if self.qp_failed.any():
             line += f"; {int(self.qp_failed.sum())} failed QPs (frames {frame_ranges(np.flatnonzero(self.qp_failed))})"
         return line
@@ -425,6 +450,7 @@ class WholeBodyRefiner:
         target_quat: np.ndarray,
         known: np.ndarray | None = None,
         foot_contact: np.ndarray | None = None,
+        feet=None,
     ) -> tuple[Motion, RefineReport]:
         """Refine `motion` toward the wrist targets (module docstring).
 
@@ -435,6 +461,9 @@ class WholeBodyRefiner:
             known: (T, 2) bool, True = the target is given (default all); unknown targets' values are ignored.
             foot_contact: (T, 2) bool, left/right foot in contact in `motion` (default: a sole point of the foot
                 below 1 cm, the metrics' contact height).
+            feet: a `wbm.motion.stepping.FootTrajectory` of T frames (footsteps, motion's world frame): the feet
+                follow it instead of `foot_contact` and the prior's feet (module docstring); its COM targets
+                become a soft task. The prior should move along with it (`wbm.motion.stepping.carry_with_body`).
 
         Returns:
             the refined motion (same fps, hands and meta) and its `RefineReport`.
@@ -462,6 +491,15 @@ class WholeBodyRefiner:
         model = g1_mj_model()
         fk = _forward(model, motion_qpos(motion, model), None, _body_ids(model, c.FOOT_BODIES))  # one pass
         foot_pos, foot_quat = fk["pos"], fk["quat"]  # (T, 2, 3), (T, 2, 4) of the input
+        if feet is not None:  # footsteps: planted outside the swings, at the footstep poses
+            if feet.foot_pos.shape != (T, 2, 3) or feet.foot_quat.shape != (T, 2, 4) or feet.swing.shape != (T, 2) \
+                    or feet.com_xy.shape != (T, 2):
+                raise ValueError(f"refine: feet must have {T} frames (foot_pos ({T}, 2, 3), foot_quat ({T}, 2, 4), "
+                                 f"swing and com_xy ({T}, 2)), got {feet.foot_pos.shape}, {feet.foot_quat.shape}, "
+                                 f"{feet.swing.shape}, {feet.com_xy.shape}")
+            foot_contact = ~np.asarray(feet.swing, dtype=bool)
+            foot_pos = np.asarray(feet.foot_pos, dtype=np.float64)  # the sole heights below come from the footsteps
+            foot_quat = np.asarray(quat_normalize(np.asarray(feet.foot_quat, dtype=np.float64)))
         if foot_contact is None:
             foot_contact = (foot_sole_points_w(foot_pos, foot_quat)[..., 2] < 0.01).any(-1)
         foot_contact = np.asarray(foot_contact, dtype=bool)
@@ -469,6 +507,7 @@ class WholeBodyRefiner:
             raise ValueError(f"refine: foot_contact has shape {foot_contact.shape}, expected ({T}, 2)")
         foot_T = _pose_matrix(foot_pos, foot_quat)  # (T, 2, 4, 4)
         held_T = contact_hold_poses(foot_T, foot_contact)
+        swing_weight = cfg.swing_foot_weight if feet is None else cfg.footstep_swing_weight
         target_T = _pose_matrix(task_pos, task_quat)  # (T, 2, 4, 4) the wrist tasks' targets
         w_wrist = known_ramp_weights(known, cfg.known_ramp_frames)  # (T, 2)
         hand = motion.hand_joint_pos
@@ -501,53 +540,67 @@ class WholeBodyRefiner:
         root_dpos = np.diff(prior_root_pos, axis=0)  # (T-1, 3)
         root_dquat = _quat_mul_wxyz(rq[1:], rq[:-1] * np.array([1.0, -1.0, -1.0, -1.0]))  # (T-1, 4) world-frame turn
         joint_step = np.clip(np.diff(joints, axis=0), -step_lim, step_lim)  # (T-1, 29)
-        for t in range(T):
-            q_prev = robot.state.q.copy()
-            q_prev[self._hand_idx] = hand[t]
-            q = q_prev.copy()
-            if t > 0:  # the prior's step (module docstring); then the QP corrects within the rest of the limits
-                q[self._body_idx] = np.clip(q[self._body_idx] + joint_step[t - 1], self._body_lo, self._body_hi)
-                q[0:3] += root_dpos[t - 1]
-                q[3:7] = _turn_xyzw(root_dquat[t - 1], q[3:7])
-            robot.state.q = q
-            robot.update_kinematics()
-            self.posture_task.set_joints(dict(zip(c.BODY_JOINTS, joints[t].tolist())))
-            self.root_task.T_world_frame = root_T[t]
-            for k in range(2):
-                wf = cfg.planted_foot_weight if foot_contact[t, k] else cfg.swing_foot_weight
-                if weights_now[2 + k] != wf:
-                    self.foot_tasks[k].configure(f"{c.FOOT_BODIES[k]}_contact", "soft", wf, wf)
-                    weights_now[2 + k] = wf
-                self.foot_tasks[k].T_world_frame = held_T[t, k]
-                ww = float(w_wrist[t, k])
-                if weights_now[k] != ww:
-                    self.wrist_tasks[k].configure(f"{c.WRIST_BODIES[k]}_target", "soft",
-                                                  ww * cfg.wrist_position_weight, ww * cfg.wrist_orientation_weight)
-                    weights_now[k] = ww
-            if self.com_constraint is not None:
-                key = (bool(foot_contact[t, 0]), bool(foot_contact[t, 1]), int(phase_start[t, 0]), int(phase_start[t, 1]))
-                if key != polygon_key:  # the held feet changed: a new support polygon
-                    polygon_key = key
-                    grounded = foot_contact[t]
-                    if grounded.any():
-                        pts = held_soles[t][grounded].reshape(-1, 3)[:, :2]
-                        self.com_constraint.polygon = [np.asarray(p) for p in convex_hull_clockwise(pts)]
-                    self.com_constraint.configure("com_in_support", "soft", cfg.com_weight if grounded.any() else 0.0)
-            first = t == 0
-            n_iter = cfg.first_frame_iterations if first else cfg.iterations
-            solver.enable_velocity_limits(cfg.velocity_limits and not first)
-            # The velocity limits bound each QP step by dt * limit: the QP's share of the frame, split over its iterations.
-            solver.dt = 1.0 / motion.fps if first or not cfg.velocity_limits else (1.0 - frac) / (motion.fps * cfg.iterations)
-            try:
-                for it in range(n_iter):
-                    self._set_wrist_targets(target_T[t])
-                    solver.solve(True)
-                    if it < n_iter - 1:  # the next frame updates after its own warm start (the poses: MuJoCo FK below)
-                        robot.update_kinematics()
-            except RuntimeError:  # placo raises QPError (a RuntimeError) on an infeasible problem
-                robot.state.q = q_prev
-                qp_failed[t] = True
-            qs[t] = robot.state.q
+        iterations = cfg.iterations if feet is None else max(cfg.iterations, cfg.footstep_iterations)
+        # The COM target task exists only while refining with footsteps: without them the QP is the one it was.
+        com_task = None
+        if feet is not None and cfg.com_target_weight > 0:
+            com_xy = np.asarray(feet.com_xy, dtype=np.float64)
+            com_task = solver.add_com_task(np.array([*com_xy[0], 0.0]))
+            com_task.configure("com_target", "soft", cfg.com_target_weight)
+            com_task.mask.set_axises("xy")
+        try:
+            for t in range(T):
+                q_prev = robot.state.q.copy()
+                q_prev[self._hand_idx] = hand[t]
+                q = q_prev.copy()
+                if t > 0:  # the prior's step (module docstring); then the QP corrects within the rest of the limits
+                    q[self._body_idx] = np.clip(q[self._body_idx] + joint_step[t - 1], self._body_lo, self._body_hi)
+                    q[0:3] += root_dpos[t - 1]
+                    q[3:7] = _turn_xyzw(root_dquat[t - 1], q[3:7])
+                robot.state.q = q
+                if com_task is not None:
+                    com_task.target_world = np.array([*com_xy[t], 0.0])
+                robot.update_kinematics()
+                self.posture_task.set_joints(dict(zip(c.BODY_JOINTS, joints[t].tolist())))
+                self.root_task.T_world_frame = root_T[t]
+                for k in range(2):
+                    wf = cfg.planted_foot_weight if foot_contact[t, k] else swing_weight
+                    if weights_now[2 + k] != wf:
+                        self.foot_tasks[k].configure(f"{c.FOOT_BODIES[k]}_contact", "soft", wf, wf)
+                        weights_now[2 + k] = wf
+                    self.foot_tasks[k].T_world_frame = held_T[t, k]
+                    ww = float(w_wrist[t, k])
+                    if weights_now[k] != ww:
+                        self.wrist_tasks[k].configure(f"{c.WRIST_BODIES[k]}_target", "soft",
+                                                      ww * cfg.wrist_position_weight, ww * cfg.wrist_orientation_weight)
+                        weights_now[k] = ww
+                if self.com_constraint is not None:
+                    key = (bool(foot_contact[t, 0]), bool(foot_contact[t, 1]), int(phase_start[t, 0]), int(phase_start[t, 1]))
+                    if key != polygon_key:  # the held feet changed: a new support polygon
+                        polygon_key = key
+                        grounded = foot_contact[t]
+                        if grounded.any():
+                            pts = held_soles[t][grounded].reshape(-1, 3)[:, :2]
+                            self.com_constraint.polygon = [np.asarray(p) for p in convex_hull_clockwise(pts)]
+                        self.com_constraint.configure("com_in_support", "soft", cfg.com_weight if grounded.any() else 0.0)
+                first = t == 0
+                n_iter = cfg.first_frame_iterations if first else iterations
+                solver.enable_velocity_limits(cfg.velocity_limits and not first)
+                # The velocity limits bound each QP step by dt * limit: the QP's share of the frame, split over its iterations.
+                solver.dt = 1.0 / motion.fps if first or not cfg.velocity_limits else (1.0 - frac) / (motion.fps * n_iter)
+                try:
+                    for it in range(n_iter):
+                        self._set_wrist_targets(target_T[t])
+                        solver.solve(True)
+                        if it < n_iter - 1:  # the next frame updates after its own warm start (the poses: MuJoCo FK below)
+                            robot.update_kinematics()
+                except RuntimeError:  # placo raises QPError (a RuntimeError) on an infeasible problem
+                    robot.state.q = q_prev
+                    qp_failed[t] = True
+                qs[t] = robot.state.q
+        finally:
+            if com_task is not None:
+                solver.remove_task(com_task)
 
         # One QP step per frame leaves the held feet a second-order ~0.1-0.3 mm off their poses (measured on the
         # probes; the foot weight does not change it). Vertically that lifts or sinks a planted sole: shift the

@@ -453,3 +453,87 @@ def plan_with_stepping(
         foot_pos=feet.foot_pos, foot_quat=feet.foot_quat, com_xy=feet.com_xy, meta=meta,
     )
     return SteppingPlan(result, tuple(steps), feet)
+
+
+# ---------------------------------------------------------------------------
+# For planners that take a posture prior (the hybrid planner, `wbm.inpaint.planner`)
+
+
+def describe_footsteps(steps: Sequence[Footstep]) -> str:
+    """One line: how many footsteps, each foot's swing (side, lift-landing time, length, turn), and where the
+    support centre went."""
+    if not steps:
+        return "no footsteps"
+    parts = [f"{'LR'[s.side]} {s.t_lift:.2f}-{s.t_land:.2f} s {100 * s.length:.0f} cm"
+             + (f" {math.degrees(s.turn):+.0f} deg" if abs(s.turn) > 1e-6 else "") for s in steps]
+    first = {s.side: s.start for s in reversed(steps)}  # each foot's pose before its first step
+    last = {s.side: s.end for s in steps}
+    move = ""
+    if len(first) == 2:  # both feet stepped: where the support centre went
+        c0 = feet_centre(np.array([first[LEFT], first[RIGHT]]))
+        c1 = feet_centre(np.array([last[LEFT], last[RIGHT]]))
+        move = f"; support centre moved {100 * math.hypot(*(c1[:2] - c0[:2])):.0f} cm, turned {math.degrees(_wrap(c1[2] - c0[2])):+.0f} deg"
+    return f"{len(steps)} footsteps ({', '.join(parts)}){move}"
+
+
+def shift_footsteps(steps: Sequence[Footstep], dt: float) -> list[Footstep]:
+    """`steps` with their lift and landing times moved by `dt` s."""
+    return [dataclasses.replace(s, t_lift=s.t_lift + dt, t_land=s.t_land + dt) for s in steps]
+
+
+def carry_with_body(root_pos: np.ndarray, root_quat: np.ndarray, body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A pelvis trajectory moved along with the feet: frame t is taken by the planar rigid motion (a turn about
+    z and a horizontal shift) that carries `body[0]` to `body[t]` (`FootTrajectory.body`).
+
+    Args:
+        root_pos: (T, 3) pelvis positions, root_quat: (T, 4) wxyz, both in the frame of `body`.
+        body: (T, 3) the frame carrying the upper body (x, y, yaw).
+    Returns:
+        (T, 3), (T, 4): the carried pelvis (heights unchanged).
+    """
+    root_pos = np.asarray(root_pos, dtype=np.float64)
+    body = np.asarray(body, dtype=np.float64)
+    dyaw = body[:, 2] - body[0, 2]  # (T,)
+    cos, sin = np.cos(dyaw), np.sin(dyaw)
+    rel = root_pos[:, :2] - body[0, :2]  # (T, 2)
+    xy = body[:, :2] + np.stack([cos * rel[:, 0] - sin * rel[:, 1], sin * rel[:, 0] + cos * rel[:, 1]], -1)
+    turn = yaw_quat(dyaw)  # (T, 4) wxyz
+    q = np.asarray(root_quat, dtype=np.float64)
+    w1, x1, y1, z1 = np.moveaxis(turn, -1, 0)
+    w2, x2, y2, z2 = np.moveaxis(q, -1, 0)
+    quat = np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], -1)
+    return np.concatenate([xy, root_pos[:, 2:]], -1), quat
+
+
+def footstep_targets_xy(target_pos: np.ndarray, known: np.ndarray | None = None) -> np.ndarray | None:
+    """Wrist targets `(T, 2, 3)` for `plan_footsteps` from targets with a `known (T, 2)` mask: unknown frames are
+    filled between known ones (held before the first and after the last), a wrist never known takes the other's;
+    None when nothing is known."""
+    pos = np.asarray(target_pos, dtype=np.float64)
+    if known is None:
+        return pos
+    known = np.asarray(known, dtype=bool)
+    if not known.any():
+        return None
+    T = known.shape[0]
+    out = pos.copy()
+    t = np.arange(T)
+    for k in range(2):
+        if known[:, k].any():
+            kt = t[known[:, k]]
+            for d in range(3):
+                out[:, k, d] = np.interp(t, kt, pos[kt, k, d])
+    for k in range(2):
+        if not known[:, k].any():
+            out[:, k] = out[:, 1 - k]
+    return out
+
+
+def start_feet_and_com() -> tuple[np.ndarray, float, np.ndarray]:
+    """The standing keyframe's foot poses (2, 3) (x, y, yaw), ankle height (m) and COM ground projection (2,)."""
+    from wbm.motion.format import standing_motion
+    from wbm.motion.kinematics import com_positions
+
+    feet, ankle_z = stand_feet()
+    return feet, ankle_z, com_positions(standing_motion(1))[0, :2]
