@@ -1,0 +1,126 @@
+"""Stepping in the hybrid planner (`PlannerConfig.stepping`, `wbm.motion.refine.WholeBodyRefiner.refine(feet=...)`)
+and `wbm plan --stepping/--no-stepping`, on the shipped model."""
+
+import math
+
+import numpy as np
+import pytest
+
+from robots.g1_dex3 import constants as c
+from wbm import math as rot
+from wbm.inpaint.planner import InpaintPlanner, planner_config
+from wbm.motion import stepping
+from wbm.motion.kinematics import body_poses, stand_target_poses
+from wbm.motion.metrics import motion_metrics
+from wbm.motion.synth import min_jerk
+
+
+def _far_reach(x=0.9, num_frames=300, ramp=120):
+    """Both wrists from rest to `x` m in front at chest height (z = 1.0 m), then held (as the IK's stepping test)."""
+    p0, q0 = stand_target_poses()
+    p1 = np.array([[x, 0.2, 1.0], [x, -0.2, 1.0]])
+    s = min_jerk(np.arange(num_frames) / ramp)
+    return p0[None] + s[:, None, None] * (p1 - p0)[None], np.broadcast_to(q0, (num_frames, 2, 4)).copy()
+
+
+@pytest.fixture(scope="module")
+def far_plans(shipped_planner):
+    pos, quat = _far_reach()
+    planted = InpaintPlanner(shipped_planner.model, planner_config(stepping=False))
+    (m0,), (r0,) = planted.plan_batch_with_reports(pos[None], quat[None])
+    (m1,), (r1,) = shipped_planner.plan_batch_with_reports(pos[None], quat[None])
+    return pos, quat, (m0, r0), (m1, r1)
+
+
+def test_without_stepping_the_far_target_stays_out_of_reach_and_is_reported(far_plans):
+    _, _, (motion, report), _ = far_plans
+    assert report.pos_err[-1].max() > 0.2 and report.unreachable[-30:].all()  # measured 25 cm
+    assert report.footsteps == () and "footsteps" not in motion.meta and "frames" in report.describe()
+
+
+def test_the_hybrid_steps_to_a_far_target_and_reaches_it(far_plans):
+    pos, quat, _, (motion, report) = far_plans
+    assert report.pos_err[-30:].max() < 0.02  # reached once the steps are done (measured 1.2 mm)
+    steps = report.footsteps
+    assert len(steps) >= 2 and [s.side for s in steps[1:]] == [1 - s.side for s in steps[:-1]]
+    assert max(s.length for s in steps) <= stepping.stepping_config().max_step_m + 1e-9
+    assert motion.meta["footsteps"] == [s.to_json() for s in steps] and "footsteps" in report.describe()
+    m = motion_metrics(motion, pos, quat)
+    assert m["joint_vel_violations"] == 0 and m["joint_limit_violation_frac"] == 0.0
+    feet_pos, feet_quat = body_poses(motion, c.FOOT_BODIES)
+    t = np.arange(motion.num_frames) / motion.fps
+    for side in (0, 1):
+        swing = np.zeros(len(t), dtype=bool)
+        for s in steps:
+            if s.side == side:
+                swing |= (t >= s.t_lift) & (t <= s.t_land)
+        stance = ~swing[:-1] & ~swing[1:]
+        slide = np.linalg.norm(np.diff(feet_pos[:, side, :2], axis=0), axis=-1)[stance]
+        assert slide.max() < 1e-3, (side, slide.max())  # no sliding of a stance foot (measured 0.4 mm)
+    # The support (and the pelvis with it) moved toward the targets; the feet end flat on the ground, on the footsteps.
+    assert feet_pos[-1, :, 0].mean() - feet_pos[0, :, 0].mean() > 0.3 and motion.root_pos[-1, 0] > 0.3
+    final = {s.side: s.end for s in steps}  # each foot's last footstep
+    np.testing.assert_allclose(feet_pos[-1, :, :2], [final[0][:2], final[1][:2]], atol=2e-3)
+    _, ankle_z = stepping.stand_feet()
+    np.testing.assert_allclose(feet_pos[-1, :, 2], ankle_z, atol=1e-3)
+    np.testing.assert_allclose(rot.quat_rotate(feet_quat[-1], np.array([0.0, 0, 1.0]))[:, 2], 1.0, atol=1e-4)
+
+
+def test_the_pelvis_prior_is_carried_with_the_feet():
+    """`carry_with_body`: the rigid motion taking body[0] to body[t]; identity for a still body."""
+    T = 4
+    root_pos = np.array([[0.1, 0.0, 0.8]] * T)
+    root_quat = np.tile([1.0, 0.0, 0.0, 0.0], (T, 1))
+    body = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.5, 0.0, math.pi / 2]])
+    p, q = stepping.carry_with_body(root_pos, root_quat, body)
+    np.testing.assert_allclose(p[:2], root_pos[:2], atol=1e-12)
+    np.testing.assert_allclose(p[2], [0.6, 0.0, 0.8], atol=1e-12)
+    np.testing.assert_allclose(p[3], [0.5, 0.1, 0.8], atol=1e-12)  # turned a quarter about the body's origin
+    np.testing.assert_allclose(q[3], [math.cos(math.pi / 4), 0, 0, math.sin(math.pi / 4)], atol=1e-12)
+
+
+def test_a_side_reach_the_planted_feet_reach_takes_no_steps(shipped_planner):
+    """The IK's trigger alone fires on the side-reach probe (right wrist 0.58 m out to the side, past
+    `reach_radius_m`); the planted plan reaches it, so the hybrid plans exactly what it plans without stepping."""
+    from wbm.motion.probes import probe_targets
+
+    pos, quat = probe_targets("side_reach")
+    feet0, _ = stepping.stand_feet()
+    try:
+        fired = bool(stepping.plan_footsteps(pos, 30.0, feet0, stepping.stepping_config()))
+    except ValueError:  # steps that do not fit in the clip: the trigger fired too
+        fired = True
+    assert fired
+    (m1,), (r1,) = shipped_planner.plan_batch_with_reports(pos[None], quat[None])
+    m0 = InpaintPlanner(shipped_planner.model, planner_config(stepping=False)).plan_batch(pos[None], quat[None])[0]
+    assert not r1.unreachable.any() and r1.footsteps == () and r1.stepping_note == ""
+    assert "footsteps" not in m1.meta and "stepping_note" not in m1.meta
+    np.testing.assert_array_equal(m1.joint_pos, m0.joint_pos)
+    np.testing.assert_array_equal(m1.root_pos, m0.root_pos)
+
+
+HELD_OUT = ("0006_handover", "0148_lift", "0449_turn", "0485_full_reach", "0487_lunge_reach")
+
+
+def test_demos_and_held_out_clips_plan_the_same_with_stepping_on(shipped_planner):
+    """No step is needed on the shipped demos and the held-out clips (turns and lunges included): identical plans."""
+    from wbm.inpaint.planner import plan_from_demo
+    from wbm.motion.format import load_motion
+    from wbm.motion.loaders import is_held_out
+
+    from inpaint_data import MOTIONS, REPO
+
+    off = InpaintPlanner(shipped_planner.model, planner_config(stepping=False))
+    for name in ("box_lift", "pour", "lid_open_close"):
+        path = REPO / "data" / "demos" / f"{name}.npz"
+        a, b = plan_from_demo(path, shipped_planner).motion, plan_from_demo(path, off).motion
+        np.testing.assert_array_equal(a.joint_pos, b.joint_pos)
+        np.testing.assert_array_equal(a.root_pos, b.root_pos)
+        assert "footsteps" not in a.meta
+    assert all(is_held_out(n, 0.1) for n in HELD_OUT)
+    for name in HELD_OUT:
+        clip = load_motion(MOTIONS / f"{name}.npz")
+        pos, quat = body_poses(clip, c.WRIST_BODIES)
+        a, b = shipped_planner.plan_batch(pos[None], quat[None])[0], off.plan_batch(pos[None], quat[None])[0]
+        np.testing.assert_array_equal(a.joint_pos, b.joint_pos, err_msg=name)
+        np.testing.assert_array_equal(a.root_pos, b.root_pos, err_msg=name)
