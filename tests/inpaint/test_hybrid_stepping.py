@@ -124,3 +124,48 @@ def test_demos_and_held_out_clips_plan_the_same_with_stepping_on(shipped_planner
         a, b = shipped_planner.plan_batch(pos[None], quat[None])[0], off.plan_batch(pos[None], quat[None])[0]
         np.testing.assert_array_equal(a.joint_pos, b.joint_pos, err_msg=name)
         np.testing.assert_array_equal(a.root_pos, b.root_pos, err_msg=name)
+
+
+def _write_far_demo(path, num_frames=210):
+    """A demo-like input whose wrists reach an object placed so that `--standoff 0.85` puts it out of reach."""
+    from wbm.demo.format import Demo, save_demo
+    from wbm.geometry.spec import ObjectSpec, PartSpec
+
+    rest = np.array([[0.2, 0.2, 0.9], [0.2, -0.2, 0.9]])
+    grasp = np.array([[0.42, 0.16, 0.95], [0.42, -0.16, 0.95]])
+    s = min_jerk(np.arange(num_frames) / 60)
+    wrist_pos = rest[None] + s[:, None, None] * (grasp - rest)[None]
+    q = np.stack([rot.quat_from_rotvec(np.array([-math.pi / 2, 0, 0])), rot.quat_from_rotvec(np.array([math.pi / 2, 0, 0]))])
+    K, C = 1, 2
+    normal = np.zeros((num_frames, 2, K, C, 3))
+    normal[..., 2] = -1.0
+    save_demo(Demo(
+        fps=30.0, wrist_pos=wrist_pos, wrist_quat=np.tile(q, (num_frames, 1, 1)),
+        keypoints=np.repeat(wrist_pos[:, :, None], 21, axis=2) + 0.01 * np.arange(21)[None, None, :, None],
+        object_pos=np.tile([[[0.5, 0.0, 0.95]]], (num_frames, 1, 1)),
+        object_quat=np.tile([[[1.0, 0.0, 0.0, 0.0]]], (num_frames, 1, 1)),
+        objects=(ObjectSpec("cup", (PartSpec("cup", "cylinder", (0.04, 0.05), 0.2),)),),
+        contact_pos=np.zeros((num_frames, 2, K, C, 3)), contact_normal=normal,
+        contact_mask=np.arange(num_frames)[:, None, None, None] >= np.full((1, 2, K, C), 60), source="test", dataset="tiny", license="CC0",
+    ), path)
+
+
+@pytest.mark.parametrize("planner", ["inpaint", "ik"])
+def test_wbm_plan_steps_by_default_and_not_with_no_stepping(tmp_path, capsys, planner):
+    from wbm.cli import main
+    from wbm.motion.plan import load_plan
+
+    demo = tmp_path / "far.npz"
+    _write_far_demo(demo)
+    main(["plan", str(demo), "--planner", planner, "--standoff", "0.85", "--out", str(tmp_path / "on.npz")])
+    out = capsys.readouterr().out
+    on = load_plan(tmp_path / "on.npz")
+    steps = on.motion.meta["footsteps"]
+    assert len(steps) >= 2 and f"stepping: {len(steps)} footsteps" in out
+    assert on.planner_settings["stepping"] is True
+    assert on.wrist_pos_err[-20:].max() < 0.02 and not on.unreachable[-20:].any()
+    main(["plan", str(demo), "--planner", planner, "--standoff", "0.85", "--no-stepping", "--out", str(tmp_path / "off.npz")])
+    out = capsys.readouterr().out
+    off = load_plan(tmp_path / "off.npz")
+    assert "footsteps" not in off.motion.meta and "stepping:" not in out and off.planner_settings["stepping"] is False
+    assert off.unreachable[-20:].all() and off.wrist_pos_err[-1].max() > 0.05
