@@ -39,6 +39,10 @@ class Plan:
     """IK: weight keeping the torso upright (squat rather than stoop)."""
     self_collisions: bool = True
     """IK and the inpaint `wholebody` refinement: avoid self-collisions between arms, trunk and legs."""
+    stepping: bool = True
+    """IK and the inpaint `wholebody` refinement: where the wrist targets leave the reach of planted feet (the plan
+    with planted feet leaves frames above 2 cm / 10 deg and the footstep planner's trigger fires), plan footsteps
+    and move the feet and root (`wbm.motion.stepping`); the footsteps are printed and stored in the plan's meta."""
     strict: bool = False
     """Fail (exit status 1, nothing written) when any frame is unreachable."""
 
@@ -68,7 +72,7 @@ class Plan:
         if self.planner == "inpaint":  # same targets and hand reference as the IK path; the model plans
             from wbm.inpaint.planner import InpaintPlanner, plan_from_demo, planner_config
 
-            pcfg = planner_config(decode_steps=self.decode_steps, refine=self.refine,
+            pcfg = planner_config(decode_steps=self.decode_steps, refine=self.refine, stepping=self.stepping,
                                   wholebody=refine_config(self_collisions=self.self_collisions))
             planner = InpaintPlanner.load(self.checkpoint, pcfg)
             plan = plan_from_demo(self.demo, planner, hand_ref=hand_path, standoff=self.standoff)
@@ -84,6 +88,7 @@ class Plan:
                 ik_config=cfg,
                 standoff=self.standoff,
                 demo_path=str(self.demo),
+                stepping=self.stepping,
             )
         bad = int(plan.unreachable.sum())
         residuals = describe_residuals(plan.wrist_pos_err, plan.wrist_rot_err, None, cfg.unreachable_pos_m,
@@ -102,6 +107,16 @@ class Plan:
         console.print(f"[{colour}]wrote {out}: {summary}[/{colour}]")
         console.print(f"[{colour}]{plan.planner} ({self.refine if self.planner == 'inpaint' else 'placo IK'}): "
                       f"{residuals}[/{colour}]", highlight=False)
+        if self.stepping:
+            console.print(footstep_line(plan.motion.meta), highlight=False, markup=False)
+
+
+def footstep_line(meta: dict) -> str:
+    """The line `wbm plan` prints about a plan's footsteps (from its motion meta)."""
+    from wbm.motion.stepping import Footstep, describe_footsteps
+
+    line = "stepping: " + describe_footsteps([Footstep.from_json(d) for d in meta.get("footsteps", [])])
+    return line + (f" ({meta['stepping_note']})" if meta.get("stepping_note") else "")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -196,6 +196,8 @@ def plan_from_wrists(
     ik_config=None,
     standoff: float = DEFAULT_STANDOFF,
     demo_path: str = "",
+    stepping: bool = False,
+    stepping_config=None,
 ) -> Plan:
     """Plan a G1 motion from human wrist trajectories (a demo's arrays).
 
@@ -212,6 +214,10 @@ def plan_from_wrists(
         ik_config: `wbm.motion.ik.IKConfig` (default `ik_config()`).
         standoff: see `robot_frame_from_demo`.
         demo_path: recorded in the plan (with its SHA-256 when the file exists).
+        stepping: where the plan with planted feet leaves frames unreachable, plan footsteps toward the targets
+            (`wbm.motion.stepping.plan_with_stepping`, settings `stepping_config`) and keep that plan; its
+            footsteps go to the motion's meta (`footsteps`), why none were taken to `stepping_note` (the hybrid
+            planner's gate: `wbm.inpaint.planner`, "Stepping").
     """
     from wbm.motion.ik import WholeBodyIK, ik_config as default_ik_config
 
@@ -233,10 +239,27 @@ def plan_from_wrists(
     cfg = ik_config or default_ik_config()
     if tuple(cfg.target_frames) != c.WRIST_BODIES:
         raise ValueError(f"plan_from_wrists maps human wrists to {c.WRIST_BODIES}; got target_frames {cfg.target_frames}")
-    result = WholeBodyIK(cfg).plan(
-        target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos, meta={"demo": demo_path, "standoff": standoff}
-    )
-    settings = dict(dataclasses.asdict(cfg), standoff=standoff)
+    solver = WholeBodyIK(cfg)
+    meta = {"demo": demo_path, "standoff": standoff}
+    result = solver.plan(target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos, meta=meta)
+    if stepping and not result.report.ok:
+        from wbm.motion.stepping import plan_footsteps, plan_with_stepping, stand_feet, stepping_config as default_step
+
+        step_cfg = stepping_config or default_step()
+        try:
+            steps = plan_footsteps(np.asarray(target_pos), fps, stand_feet()[0], step_cfg)
+        except ValueError as e:  # the steps do not fit in the clip: the planted plan stays, with its residuals
+            steps = None
+            result = dataclasses.replace(result, motion=dataclasses.replace(
+                result.motion, meta={**result.motion.meta, "stepping_note": f"no footsteps: {e}"}))
+        if steps:
+            result = plan_with_stepping(solver, target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos,
+                                        config=step_cfg, meta=meta).result
+    settings = dict(dataclasses.asdict(cfg), standoff=standoff, stepping=stepping)
+    if stepping:
+        from wbm.motion.stepping import stepping_config as default_step
+
+        settings["stepping_config"] = dataclasses.asdict(stepping_config or default_step())
     sha = file_sha256(demo_path) if demo_path and os.path.isfile(demo_path) else ""
     return Plan(
         motion=result.motion,

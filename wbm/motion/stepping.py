@@ -94,6 +94,12 @@ class Footstep:
             "clearance": round(self.clearance, 4),
         }
 
+    @classmethod
+    def from_json(cls, d: dict) -> "Footstep":
+        """The inverse of `to_json` (to its rounding)."""
+        return cls(("left", "right").index(d["side"]), float(d["t_lift"]), float(d["t_land"]),
+                   tuple(float(v) for v in d["start"]), tuple(float(v) for v in d["end"]), float(d["clearance"]))
+
 
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
