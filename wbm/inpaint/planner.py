@@ -581,7 +581,7 @@ class InpaintPlanner:
         clip_contact = contact[:, n_lead:].cpu().numpy()  # (N, T - n_lead, 2)
         clip_pos = wrist_pos_w[:, n_lead:].double().cpu().numpy()
         clip_known = known[:, n_lead:].cpu().numpy()
-        feet0, ankle_z, com0 = start_feet_and_com()
+        start = None  # (feet, ankle height, COM) of the standing keyframe, computed where some sequence may step
         for n, report in enumerate(reports):
             clip = report.sliced(n_lead)
             if not (clip.unreachable.any() or clip.qp_failed.any()):
@@ -589,6 +589,8 @@ class InpaintPlanner:
             xy = footstep_targets_xy(clip_pos[n], clip_known[n])
             if xy is None:
                 continue
+            start = start or start_feet_and_com()
+            feet0, ankle_z, com0 = start
             try:
                 steps = plan_footsteps(xy, self.fps, feet0, cfg)
             except ValueError as e:  # the steps do not fit in the clip: the planted plan stays, with its residuals
