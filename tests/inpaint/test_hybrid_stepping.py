@@ -48,15 +48,8 @@ def test_the_hybrid_steps_to_a_far_target_and_reaches_it(far_plans):
     m = motion_metrics(motion, pos, quat)
     assert m["joint_vel_violations"] == 0 and m["joint_limit_violation_frac"] == 0.0
     feet_pos, feet_quat = body_poses(motion, c.FOOT_BODIES)
-    t = np.arange(motion.num_frames) / motion.fps
-    for side in (0, 1):
-        swing = np.zeros(len(t), dtype=bool)
-        for s in steps:
-            if s.side == side:
-                swing |= (t >= s.t_lift) & (t <= s.t_land)
-        stance = ~swing[:-1] & ~swing[1:]
-        slide = np.linalg.norm(np.diff(feet_pos[:, side, :2], axis=0), axis=-1)[stance]
-        assert slide.max() < 1e-3, (side, slide.max())  # no sliding of a stance foot (measured 0.4 mm)
+    slide = stepping.stance_slide(feet_pos, steps, motion.fps)
+    assert slide.max() < 1e-3, slide  # no sliding of a stance foot (measured 0.4 mm)
     # The support (and the pelvis with it) moved toward the targets; the feet end flat on the ground, on the footsteps.
     assert feet_pos[-1, :, 0].mean() - feet_pos[0, :, 0].mean() > 0.3 and motion.root_pos[-1, 0] > 0.3
     final = {s.side: s.end for s in steps}  # each foot's last footstep

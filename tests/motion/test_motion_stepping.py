@@ -71,16 +71,8 @@ def test_a_far_target_is_reached_by_stepping():
     assert max(s.length for s in steps) <= stepping.stepping_config().max_step_m + 1e-9
     assert res.motion.meta["footsteps"] == [s.to_json() for s in steps]
     feet_pos, feet_quat = body_poses(res.motion, c.FOOT_BODIES)
-    t = np.arange(res.motion.num_frames) / 30.0
     ankle_z = feet_pos[0, 0, 2]
-    for side in (0, 1):
-        swing = np.zeros(len(t), dtype=bool)
-        for s in steps:
-            if s.side == side:
-                swing |= (t >= s.t_lift) & (t <= s.t_land)
-        stance = ~swing[:-1] & ~swing[1:]
-        slide = np.linalg.norm(np.diff(feet_pos[:, side, :2], axis=0), axis=-1)[stance]
-        assert slide.max() < 1e-3  # no sliding of a stance foot
+    assert stepping.stance_slide(feet_pos, steps, 30.0).max() < 1e-3  # no sliding of a stance foot
     # The support moved toward the targets; the feet end flat on the ground.
     assert feet_pos[-1, :, 0].mean() - feet_pos[0, :, 0].mean() > 0.3
     np.testing.assert_allclose(feet_pos[-1, :, 2], ankle_z, atol=1e-3)

@@ -482,6 +482,26 @@ def describe_footsteps(steps: Sequence[Footstep]) -> str:
     return f"{len(steps)} footsteps ({', '.join(parts)}){move}"
 
 
+def stance_slide(foot_pos: np.ndarray, steps: Sequence[Footstep], fps: float) -> np.ndarray:
+    """Largest horizontal displacement between consecutive frames of each foot while it stands `(2,)` (m).
+
+    `foot_pos (T, 2, 3)`: the feet (`*_ankle_roll_link`, left, right) of a motion planned with `steps`;
+    a frame step counts as stance when the foot is on the ground (outside every swing of that foot,
+    `t_lift`..`t_land`) at both of its frames. A planted foot should not slide: this is ~0 for a good plan.
+    """
+    t = np.arange(foot_pos.shape[0]) / fps
+    out = np.zeros(2)
+    for side in (LEFT, RIGHT):
+        swing = np.zeros(len(t), dtype=bool)
+        for s in steps:
+            if s.side == side:
+                swing |= (t >= s.t_lift) & (t <= s.t_land)
+        stance = ~swing[:-1] & ~swing[1:]
+        slide = np.linalg.norm(np.diff(foot_pos[:, side, :2], axis=0), axis=-1)[stance]
+        out[side] = float(slide.max()) if slide.size else 0.0
+    return out
+
+
 def shift_footsteps(steps: Sequence[Footstep], dt: float) -> list[Footstep]:
     """`steps` with their lift and landing times moved by `dt` s."""
     return [dataclasses.replace(s, t_lift=s.t_lift + dt, t_land=s.t_land + dt) for s in steps]
