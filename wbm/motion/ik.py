@@ -532,6 +532,7 @@ class WholeBodyIK:
         ground_height: float = 0.01,
         meta: dict | None = None,
         com_xy: np.ndarray | None = None,
+        com_active: np.ndarray | None = None,
     ) -> IKResult:
         """Solve every frame of a wrist target trajectory.
 
@@ -548,6 +549,8 @@ class WholeBodyIK:
             com_xy: (T, 2) optional targets of the COM's ground projection, a soft task of
                 weight `config.com_target_weight` (stepping: over the stance foot before
                 and while the other foot swings); None adds no COM task.
+            com_active: (T,) bool, frames on which `com_xy` is a target (default all); on the
+                others the task follows the current COM (no pull).
 
         Returns:
             the motion (T frames at `fps`, with `hand_joint_pos`) and its `IKReport`.
@@ -580,6 +583,9 @@ class WholeBodyIK:
             com_xy_target = np.asarray(com_xy, dtype=np.float64)
             if com_xy_target.shape != (num_frames, 2) or not np.isfinite(com_xy_target).all():
                 raise ValueError(f"plan: com_xy must be finite ({num_frames}, 2), got {com_xy_target.shape}")
+            com_on = np.ones(num_frames, dtype=bool) if com_active is None else np.asarray(com_active, dtype=bool)
+            if com_on.shape != (num_frames,):
+                raise ValueError(f"plan: com_active must be ({num_frames},) bool, got {com_on.shape}")
 
         self.reset()
         for task, T_w in zip(self.foot_tasks, self.stand_foot_poses):
@@ -614,9 +620,10 @@ class WholeBodyIK:
                     grounded = tuple(bool(z < ground_height) for z in sole_z[t])
                     if any(grounded):
                         self.com_constraint.polygon = [np.asarray(p) for p in self.support_polygon(poses, grounded)]
-                if com_task is not None:
-                    com_task.target_world = np.array([*com_xy_target[t], 0.0])
                 self.robot.update_kinematics()
+                if com_task is not None:
+                    xy = com_xy_target[t] if com_on[t] else self.robot.com_world()[:2]
+                    com_task.target_world = np.array([*xy, 0.0])
                 R_torso = self.robot.get_T_world_frame(c.ANCHOR_BODY)[:3, :3]
                 self.torso_task.R_world_frame = _yaw_matrix(math.atan2(R_torso[1, 0], R_torso[0, 0]))
                 if t == 0:

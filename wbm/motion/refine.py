@@ -559,9 +559,10 @@ class WholeBodyRefiner:
                     q[0:3] += root_dpos[t - 1]
                     q[3:7] = _turn_xyzw(root_dquat[t - 1], q[3:7])
                 robot.state.q = q
-                if com_task is not None:
-                    com_task.target_world = np.array([*com_xy[t], 0.0])
                 robot.update_kinematics()
+                if com_task is not None:  # off the stepping phase: follow the current COM (no pull)
+                    xy = com_xy[t] if feet.com_active[t] else robot.com_world()[:2]
+                    com_task.target_world = np.array([*xy, 0.0])
                 self.posture_task.set_joints(dict(zip(c.BODY_JOINTS, joints[t].tolist())))
                 self.root_task.T_world_frame = root_T[t]
                 for k in range(2):
