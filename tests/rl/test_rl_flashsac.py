@@ -195,6 +195,34 @@ def test_relabeling_equals_recomputing_the_rewards_with_new_weights():
     assert not np.allclose(np.asarray(old[:12]), rewards, atol=1e-3)
 
 
+def test_fp16_replay_observations_halve_the_buffer_and_sample_float32_within_rounding():
+    sizes = {"policy": 5, "critic": 7}
+    cfg32, cfg16 = _tiny(), _tiny(replay_obs_dtype="float16")
+    b32, b16 = (flashsac.init_buffer(c, sizes, 2, 3) for c in (cfg32, cfg16))
+    assert b16.obs["policy"].dtype == jnp.float16 and b16.next_obs["critic"].dtype == jnp.float16
+    assert b16.action.dtype == jnp.float32 and b32.obs["policy"].dtype == jnp.float32
+    # C x N = 40 x 4 slots; obs and next_obs of 5 + 7 values lose 2 of their 4 bytes each
+    saved = flashsac.buffer_bytes(cfg32, sizes, 2, 3) - flashsac.buffer_bytes(cfg16, sizes, 2, 3)
+    assert saved == 40 * 4 * 2 * (5 + 7) * 2
+    rng = np.random.default_rng(0)
+    for t in range(10):
+        obs = {g: jnp.asarray(rng.normal(0.0, 30.0, (4, d)), jnp.float32) for g, d in sizes.items()}
+        nxt = jax.tree_util.tree_map(lambda x: x + 1.0, obs)
+        args = (obs, nxt, jnp.zeros((4, 2)), jnp.zeros(4), jnp.zeros((4, 3)), jnp.zeros(4, bool), jnp.zeros(4, bool))
+        b32, b16 = flashsac.buffer_insert(b32, *args), flashsac.buffer_insert(b16, *args)
+    key, w, one = jax.random.PRNGKey(3), jnp.zeros(3), jnp.ones(())
+    s32, s16 = flashsac.sample_batch(cfg32, b32, key, w, one), flashsac.sample_batch(cfg16, b16, key, w, one)
+    for g in sizes:
+        for a, b in ((s16.obs[g], s32.obs[g]), (s16.next_obs[g], s32.next_obs[g])):
+            assert a.dtype == jnp.float32
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2.0**-11, atol=0)  # fp16: 11 significant bits
+            assert not np.array_equal(np.asarray(a), np.asarray(b))  # stored rounded, not at full precision
+    with pytest.raises(ValueError, match="replay_obs_dtype"):
+        validate_flashsac_config(_tiny(replay_obs_dtype="bfloat16"))
+    if jax.default_backend() == "cpu":
+        assert flashsac.replay_obs_dtype(_tiny(replay_obs_dtype="auto")) == jnp.float32  # default off on the CPU
+
+
 def test_n_step_window_stops_at_episode_end():
     cfg = _tiny(n_step=3, gamma=0.5, batch_size=64)
     C, N = 6, 1

@@ -91,7 +91,8 @@ class ReplayBuffer:
     """A ring of the last C collection steps of every env (on the device).
 
     Attributes:
-      obs, next_obs: obs groups `{"policy": (C, N, D), "critic": (C, N, Dc)}`; `next_obs` is the
+      obs, next_obs: obs groups `{"policy": (C, N, D), "critic": (C, N, Dc)}` (float32, or float16 under
+        `replay_obs_dtype`); `next_obs` is the
         observation the step reached before any auto-reset (to bootstrap a truncation).
       action: `(C, N, A)` the env action (`scale tanh(u)`).
       base_reward: `(C, N)` the reward minus its weighted terms.
@@ -193,6 +194,13 @@ def compute_dtype(config: FlashSACConfig) -> Any:
     return jnp.float32
 
 
+def replay_obs_dtype(config: FlashSACConfig) -> Any:
+    """float16 when `replay_obs_dtype` is float16, or auto on a GPU; float32 otherwise."""
+    if config.replay_obs_dtype == "float16" or (config.replay_obs_dtype == "auto" and jax.default_backend() == "gpu"):
+        return jnp.float16
+    return jnp.float32
+
+
 def target_entropy(config: FlashSACConfig, action_size: int) -> float:
     """`0.5 dim(A) ln(2 pi e sigma^2) + dim(A) ln(action_scale)` (facts, "FlashSAC": target entropy)."""
     sigma = config.target_sigma
@@ -272,9 +280,9 @@ def update_reward_scaler(config: FlashSACConfig, scaler: RewardScaler, reward: j
 
 
 def init_buffer(config: FlashSACConfig, obs_sizes: Mapping[str, int], action_size: int, num_terms: int) -> ReplayBuffer:
-    """An empty buffer of `buffer_capacity // num_envs` steps per env."""
+    """An empty buffer of `buffer_capacity // num_envs` steps per env (observations in `replay_obs_dtype`)."""
     C, N = config.buffer_capacity // config.num_envs, config.num_envs
-    obs = {g: jnp.zeros((C, N, d), jnp.float32) for g, d in obs_sizes.items()}
+    obs = {g: jnp.zeros((C, N, d), replay_obs_dtype(config)) for g, d in obs_sizes.items()}
     return ReplayBuffer(
         obs=obs,
         next_obs=jax.tree_util.tree_map(jnp.zeros_like, obs),
@@ -348,7 +356,8 @@ def sample_batch(
 ) -> Batch:
     """`batch_size` windows of n consecutive steps of one env, uniform over the complete windows.
 
-    Rewards are recomputed at `weights (K,)` (the current curriculum's) and divided by `scale`.
+    Rewards are recomputed at `weights (K,)` (the current curriculum's) and divided by `scale`;
+    observations come back as float32 whatever their storage.
     The window stops at its first episode end (its `next_obs` and `terminated` bootstrap).
     Needs `buf.size >= n_step`.
     """
@@ -373,8 +382,8 @@ def sample_batch(
     discount = config.gamma ** (last + 1).astype(jnp.float32) * (1.0 - terminated.astype(jnp.float32))
     first = start
     return Batch(
-        obs={g: x[first, env] for g, x in buf.obs.items()},
-        next_obs={g: x[last_step, env] for g, x in buf.next_obs.items()},
+        obs={g: x[first, env].astype(jnp.float32) for g, x in buf.obs.items()},
+        next_obs={g: x[last_step, env].astype(jnp.float32) for g, x in buf.next_obs.items()},
         action=buf.action[first, env],
         reward=n_return,
         discount=discount,

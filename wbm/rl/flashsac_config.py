@@ -20,6 +20,8 @@ from typing import Any, Literal
 
 Precision = Literal["auto", "fp32", "fp16"]
 PRECISIONS = typing.get_args(Precision)
+ReplayObsDtype = Literal["auto", "float32", "float16"]
+REPLAY_OBS_DTYPES = typing.get_args(ReplayObsDtype)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,6 +103,12 @@ class FlashSACConfig:
     """Initial dynamic loss scale under fp16 (release: 65,536)."""
     loss_scale_period: int = 2000
     """Good steps after which the loss scale doubles (release: 2,000); it halves on a non-finite step."""
+    replay_obs_dtype: ReplayObsDtype = "float32"
+    """Storage of the replay buffer's observations (`obs`, `next_obs`); sampling returns float32.
+    float16 halves the buffer (nearly all of it is observations: `buffer_bytes` gives 37 GiB per run
+    for the 4.19M-transition Sharpa recipe, tests/residual/test_replay_memory_check.py) at fp16 rounding (relative 2^-11; |x| > 65,504 overflows);
+    auto: float16 on GPUs, float32 elsewhere (memory is not what limits a CPU run). Default float32:
+    the Sharpa recipe's; the release stores G1 observations in fp16 (facts, "FlashSAC": replay)."""
     reset_pool: bool = False
     """As `PPOConfig.reset_pool`: auto-resets of an iteration come from one batch of fresh resets."""
     network: FlashSACNetworkConfig = dataclasses.field(default_factory=FlashSACNetworkConfig)
@@ -144,6 +152,10 @@ def validate_flashsac_config(config: FlashSACConfig, num_devices: int = 1) -> No
     for field in ("init_alpha", "target_sigma", "action_scale", "reward_max_divisor", "loss_scale_init"):
         if not getattr(config, field) > 0.0:
             raise ValueError(f"FlashSACConfig.{field} is {getattr(config, field)}; expected > 0")
+    if config.replay_obs_dtype not in REPLAY_OBS_DTYPES:
+        raise ValueError(
+            f"FlashSACConfig.replay_obs_dtype is {config.replay_obs_dtype!r}; expected one of {REPLAY_OBS_DTYPES}"
+        )
     if config.precision not in PRECISIONS:
         raise ValueError(f"FlashSACConfig.precision is {config.precision!r}; expected one of {PRECISIONS}")
     net = config.network
