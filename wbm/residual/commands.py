@@ -78,6 +78,8 @@ class FlashSacOptions:
     """Per-dimension std of the target entropy."""
     precision: Literal["auto", "fp32", "fp16"] = "auto"
     """fp16 matmuls with a dynamic loss scale on GPUs (auto), fp32 on CPUs."""
+    replay_obs_dtype: Literal["auto", "float32", "float16"] = "float32"
+    """Storage of the replay's observations: float16 halves the buffer (fp16 rounding); auto: float16 on GPUs."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -249,6 +251,7 @@ class TrainResidual:
                 lr_min=0.5 * f.lr,
                 target_sigma=f.target_sigma,
                 precision=f.precision,
+                replay_obs_dtype=f.replay_obs_dtype,
                 network=FlashSACNetworkConfig(actor_width=f.actor_width, critic_width=f.critic_width, init_std=f.init_std),
             )
         if self.max_minutes is None and self.total_env_steps is None and self.iterations is None:
