@@ -1,0 +1,52 @@
+"""`wbm train residual --robot g1_dex3 --algo flashsac` on the CPU: 2 envs, 2 iterations, then a resume.
+
+The G1 + Dex3 residual task with the release's learner (tests/residual/test_g1_chain.py runs the whole
+chain with PPO): the replay stores the raw per-term rewards and re-weights them at sampling time, so
+every logged weighted term is its curriculum weight times its raw term; the first iteration only
+collects (warm-up of 9 transitions, 8 per iteration), the second updates, and the resumed third
+refills an empty buffer.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from residual_data import BOX_LIFT
+
+
+@pytest.mark.slow  # the G1 + Dex3 MJX step compiles for minutes on a 2-core CPU
+def test_g1_flashsac_residual_trains_relabels_and_resumes(tmp_path):
+    from wbm.residual.commands import EnvOptions, FlashSacOptions, TrainResidual
+    from wbm.residual.g1_config import G1_TERM_NAMES
+    from wbm.residual.train import read_csv_rows
+    from wbm.rl.checkpoint import latest_checkpoint, read_header
+    from wbm.tracker.policy import save_untrained_tracker
+
+    tracker = save_untrained_tracker(tmp_path / "tracker", seed=0, hidden=(32,))
+    out = tmp_path / "job"
+    options = FlashSacOptions(
+        num_steps=4, updates_per_collection=2, batch_size=8, buffer_capacity=2 * 32, learning_starts=9,
+        actor_width=16, critic_width=16, precision="fp32",
+    )
+    for iterations in (2, 3):
+        TrainResidual(
+            demo=BOX_LIFT, robot="g1_dex3", out=out, tracker=tracker, env=EnvOptions(num_envs=2), algo="flashsac",
+            flashsac=options, iterations=iterations, final_eval=False, checkpoint_minutes=1e9,
+        ).run()
+
+    rows = read_csv_rows(out / "cws_s0" / "progress.csv")
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
+    assert [r["sac/learning"] for r in rows] == [0.0, 1.0, 0.0]
+    assert [r["replay/size"] for r in rows] == [8.0, 16.0, 8.0]  # the resume refilled an empty buffer
+    assert math.isfinite(rows[1]["loss/critic"]) and math.isfinite(rows[1]["value/q_mean"])
+    for r in rows:
+        assert r["env/nan_resets"] == 0.0
+        for term in G1_TERM_NAMES:
+            assert r[f"env/reward/{term}"] == pytest.approx(r[f"curriculum/w/{term}"] * r[f"env/term/{term}"], rel=1e-4, abs=1e-6), term
+    results = json.loads((out / "results.json").read_text())
+    assert results["robot"] == "g1_dex3" and results["algo"] == "flashsac"
+    header = read_header(latest_checkpoint(out / "cws_s0" / "checkpoints"))
+    assert header["algo"] == "flashsac" and header["action_size"] == 43
