@@ -1,9 +1,14 @@
-"""A tiny PPO run of the tracker (the one MJX compile), its checkpoints, `TrackerPolicy`, MJX vs MuJoCo C."""
+"""A tiny PPO run of the tracker (the shared MJX compile), its checkpoints, `TrackerPolicy`, MJX vs MuJoCo C;
+a tiny FlashSAC run (one more compile) that resumes and logs PPO's columns."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import pathlib
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -125,3 +130,50 @@ def test_mjx_and_mujoco_c_observe_the_same_state(trained):
         # The critic group holds the clean policy observation (the policy group has observation noise).
         np.testing.assert_allclose(obs["critic"], state.obs["critic"][i], atol=2e-4)
         np.testing.assert_allclose(obs["policy"], state.obs["policy"][i], atol=2e-4)  # same noise key in both
+
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+EPISODE_STEPS, HELD_OUT_FRACTION = 3, 0.5  # as conftest.py's tiny run
+
+
+def _flashsac_cli_args(iterations: int) -> list[str]:
+    """A 2-env FlashSAC tracker run: 3 steps per iteration, learning from the 4th step (8 >= 7 transitions, 4 >= n
+    steps per env: n-step 3, not the G1 recipe's 7), i.e. the second iteration."""
+    return [
+        "--algo", "flashsac", "--flashsac.num-envs", "2", "--flashsac.num-steps", str(EPISODE_STEPS),
+        "--flashsac.updates-per-collection", "1", "--flashsac.batch-size", "4", "--flashsac.buffer-capacity", "64",
+        "--flashsac.learning-starts", "7", "--flashsac.n-step", "3", "--flashsac.precision", "fp32",
+        "--flashsac.network.actor-width", "16", "--flashsac.network.critic-width", "16",
+        "--flashsac.network.num-atoms", "11", "--env.held-out-fraction", str(HELD_OUT_FRACTION),
+        "--env.episode-seconds", str(EPISODE_STEPS * 0.02), "--env.reset.no-lift-to-floor",
+        "--train.iterations", str(iterations), "--train.checkpoint-every", "1",
+    ]
+
+
+def test_flashsac_tracker_trains_resumes_and_writes_the_ppo_columns(trained, motions_dir, tmp_path):
+    """`wbm train tracker --algo flashsac` end to end (one more MJX compile): 2 iterations, then a rerun of the
+    same command with 3 resumes from iteration 2 with an empty buffer; its CSV has every column PPO's has."""
+    ppo_run, _, _ = trained
+    run = tmp_path / "sac"
+    env_vars = dict(os.environ, PYTHONPATH=str(ROOT))
+    env_vars["XLA_FLAGS"] = (env_vars.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+    cmd = [sys.executable, "-m", "wbm.cli", "train", "tracker", "--motions", str(motions_dir), "--out", str(run), "--no-progress-bar"]
+    for iterations in (2, 3):
+        proc = subprocess.run(cmd + _flashsac_cli_args(iterations), cwd=ROOT, env=env_vars, capture_output=True, text=True, timeout=1200)
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert ", flashsac, 2 envs x 3 steps" in proc.stdout
+    rows = read_csv_rows(run / "progress.csv")
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
+    assert [r["replay/size"] for r in rows] == [6.0, 12.0, 6.0]  # the resumed run refills its buffer
+    assert [r["sac/learning"] for r in rows] == [0.0, 1.0, 0.0]
+    assert math.isnan(rows[0]["loss/critic"]) and math.isfinite(rows[1]["loss/critic"])
+    for r in rows:
+        assert r["env/nan_resets"] == 0.0
+        for k in ("sac/alpha", "policy/entropy", "value/q_mean", "time/updates_per_s"):
+            assert k in r, k
+    ppo_columns = set(read_csv_rows(ppo_run / "progress.csv")[0])
+    shared = {k for k in ppo_columns if k.startswith(("episode/", "env/", "reward/", "curriculum/", "time/env"))}
+    assert shared and shared <= set(rows[0]), sorted(shared - set(rows[0]))
+    assert [it for it, _ in checkpoint_dirs(run / CHECKPOINTS)][-1] == 3
+    header = json.loads((checkpoint_dirs(run / CHECKPOINTS)[-1][1] / "config.json").read_text())
+    assert header["algo"] == "flashsac"
