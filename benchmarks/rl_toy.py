@@ -5,6 +5,7 @@ sample efficiency (env steps to a deterministic return threshold) with FlashSAC'
     python benchmarks/rl_toy.py --envs 128 1024 --mlp 64-64 --iterations 12
     python benchmarks/rl_toy.py --record                          # also append the table to docs/benchmarks.md
     python benchmarks/rl_toy.py --sample-efficiency               # FlashSAC and PPO rows only
+    python benchmarks/rl_toy.py --sample-efficiency --seeds 0 1 2 # one row per learner and seed
 
 The toy env costs next to nothing, so this measures the PPO machinery itself
 (`train_loop` with one jitted iteration per call): the policy and value
@@ -56,7 +57,7 @@ def measure(num_envs: int, hidden: tuple[int, ...], iterations: int) -> tuple[fl
     return first[0], rate, 1000.0 * steps_per_iteration / rate
 
 
-def steps_to_threshold(config, max_env_steps: int, eval_every_steps: int) -> dict:
+def steps_to_threshold(config, max_env_steps: int, eval_every_steps: int, seed: int = 0) -> dict:
     """Train `config` (PPO or FlashSAC) on the point mass until its deterministic return passes the threshold.
 
     Returns env steps to the threshold (None if never), the return reached, the median env steps/s
@@ -74,7 +75,7 @@ def steps_to_threshold(config, max_env_steps: int, eval_every_steps: int) -> dic
     init = jax.jit(lambda k: init_train_state(config, env, k))
     step = jax.jit(lambda s: train_iteration(config, env, s))
     evaluate = jax.jit(lambda ts, k: episode_returns(env, lambda o: mean_action(config, ts.params, ts.normalizer, o), k, 256, env.episode_steps)[0].mean())
-    ts = init(jax.random.PRNGKey(0))
+    ts = init(jax.random.PRNGKey(seed))
     rates, update_rates, ret, reached = [], [], float("nan"), None
     for i in range(1, max_env_steps // per_iter + 1):
         t = time.perf_counter()
@@ -100,25 +101,27 @@ def steps_to_threshold(config, max_env_steps: int, eval_every_steps: int) -> dic
     }
 
 
-def sample_efficiency(record: bool, notes: str) -> None:
+def sample_efficiency(record: bool, notes: str, seeds: list[int], sac_cap: int) -> None:
     ppo = point_mass_ppo_config()
     sac = point_mass_flashsac_config()
+    ppo_every, sac_every = ppo.num_envs * ppo.num_steps, 2 * sac.num_envs * sac.num_steps  # as the test
     rows = []
-    for name, config, cap, every in (("PPO", ppo, 2 * ppo.num_iterations * ppo.num_envs * ppo.num_steps, 6144), ("FlashSAC", sac, 60_000, 2000)):
-        r = steps_to_threshold(config, cap, every)
-        rows.append([
-            name, config.num_envs, r["steps"] if r["steps"] is not None else f"> {cap}", round(r["return"], 1),
-            round(r["env_steps_per_s"]), "–" if r["updates_per_s"] is None else round(r["updates_per_s"]),
-        ])
-        print(f"{name}: {rows[-1][2]} env steps to 65 (return {rows[-1][3]}), {rows[-1][4]} env steps/s", flush=True)
+    for seed in seeds:
+        for name, config, cap, every in (("PPO", ppo, 2 * ppo.num_iterations * ppo_every, ppo_every), ("FlashSAC", sac, sac_cap, sac_every)):
+            r = steps_to_threshold(config, cap, every, seed)
+            rows.append([
+                name, seed, config.num_envs, r["steps"] if r["steps"] is not None else f"> {cap}", round(r["return"], 1),
+                round(r["env_steps_per_s"]), "–" if r["updates_per_s"] is None else round(r["updates_per_s"]),
+            ])
+            print(f"{name} seed {seed}: {rows[-1][3]} env steps to 65 (return {rows[-1][4]}), {rows[-1][5]} env steps/s", flush=True)
     append_table(
         "FlashSAC vs PPO on the toy point mass: env steps to a deterministic return of 65 (wbm.rl)",
-        ["learner", "envs", "env steps to 65", "return reached", "env steps/s", "updates/s"],
+        ["learner", "seed", "envs", "env steps to 65", "return reached", "env steps/s", "updates/s"],
         rows,
         notes=(
-            "`point_mass_ppo_config` (128 envs x 24 steps, evaluated every 2 iterations) and "
-            "`point_mass_flashsac_config` (evaluated every 2000 env steps); deterministic return of one "
-            "100-step episode over 256 envs, seed 0. Rates: medians per jitted iteration, compile excluded. " + notes
+            f"`point_mass_ppo_config` (128 envs x 24 steps, evaluated every iteration, {ppo_every} env steps) and "
+            f"`point_mass_flashsac_config` (evaluated every {sac_every} env steps); deterministic return of one "
+            "100-step episode over 256 envs. Rates: medians per jitted iteration, compile excluded. " + notes
         ),
         record=record,
     )
@@ -132,10 +135,12 @@ def main(argv=None) -> None:
     ap.add_argument("--record", action="store_true", help="append the table, with the hardware, to docs/benchmarks.md (default: print only)")
     ap.add_argument("--notes", default="", help="extra text for the docs entry")
     ap.add_argument("--sample-efficiency", action="store_true", help="only the FlashSAC vs PPO env-steps-to-threshold rows")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="seeds of the sample-efficiency rows")
+    ap.add_argument("--sac-max-steps", type=int, default=30_000, help="FlashSAC env steps before a row says '> N'")
     ap.add_argument("--no-sample-efficiency", action="store_true", help="only the PPO throughput rows")
     args = ap.parse_args(argv)
     if not args.no_sample_efficiency:
-        sample_efficiency(args.record, args.notes)
+        sample_efficiency(args.record, args.notes, args.seeds, args.sac_max_steps)
     if args.sample_efficiency:
         return
     rows = []
