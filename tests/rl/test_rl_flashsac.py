@@ -398,7 +398,8 @@ def test_flashsac_solves_the_point_mass_with_fewer_env_steps_than_ppo():
     # evaluated every 400 env steps; 19,000-26,000 in earlier builds, whose init's last bits differed: the run
     # is that sensitive). Seeds 1 / 2: 43,008 / 26,400 (1.63x) and 33,792 / 24,400 (1.38x, docs/benchmarks.md). The assertion guards what the implementation achieves; closing the gap to 4x is open work.
     # Tried toward 4x (2-core CPU, evaluated every 400 env steps, cap 11-12k): 2 updates per env step
-    # (updates_per_collection 16) solved seed 0 in 8,400 but not seeds 1 / 2 (best 49.7 / 46.9 by 12,000);
+    # (updates_per_collection 16) solved seed 0 in 8,400 but not seeds 1 / 2 (best 49.7 / 46.9 by 12,000;
+    # 4 per env step: seed 1 at 36 by 10,800);
     # with it, n-step 7 (47 by 10,400), atoms on [-10, 10] (37 by 10,800), target sigma 0.3 (13 by 8,000)
     # did not solve seed 1; 4 envs x 8 updates: seed 0 unsolved by 12,000. PPO needs 43,008 / 43,008 /
     # 33,792 env steps for seeds 0 / 1 / 2 evaluated every iteration (benchmarks/rl_toy.py --seeds).
