@@ -249,6 +249,16 @@ def load_ik_robot(self_collisions: bool = True):
     return robot
 
 
+def add_self_collision_avoidance(solver, margin: float, trigger: float):
+    """A hard self-collision constraint on a placo `KinematicsSolver` of `load_ik_robot(True)`'s robot:
+    its pairs (`ik_collision_pairs()`) closer than `trigger` (m) enter the QP and are kept `margin` (m) apart."""
+    col = solver.add_avoid_self_collisions_constraint()
+    col.configure("self_collisions", "hard", 1.0)
+    col.self_collisions_margin = margin
+    col.self_collisions_trigger = trigger
+    return col
+
+
 # ---------------------------------------------------------------------------
 # Report
 # ---------------------------------------------------------------------------
@@ -424,10 +434,7 @@ class WholeBodyIK:
         self.posture_task.set_joints({j: float(self._stand_q[i]) for j, i in zip(c.BODY_JOINTS, self._body_idx)})
         self.posture_task.configure("posture", "soft", config.posture_weight)
         if config.self_collisions:
-            col = solver.add_avoid_self_collisions_constraint()
-            col.configure("self_collisions", "hard", 1.0)
-            col.self_collisions_margin = config.collision_margin
-            col.self_collisions_trigger = config.collision_trigger
+            add_self_collision_avoidance(solver, config.collision_margin, config.collision_trigger)
         self.solver = solver
 
     def _configure_com(self, soft: bool) -> None:

@@ -381,7 +381,7 @@ class WholeBodyRefiner:
         import placo
 
         from robots.g1_dex3.placo_model import placo_q_indices
-        from wbm.motion.ik import load_ik_robot
+        from wbm.motion.ik import add_self_collision_avoidance, load_ik_robot
 
         self.config = cfg = config or refine_config()
         if cfg.iterations < 1 or cfg.first_frame_iterations < 1:
@@ -423,10 +423,7 @@ class WholeBodyRefiner:
             self.com_constraint.configure("com_in_support", "soft", cfg.com_weight)
         solver.add_regularization_task(cfg.step_damping_weight)
         if cfg.self_collisions:
-            col = solver.add_avoid_self_collisions_constraint()
-            col.configure("self_collisions", "hard", 1.0)
-            col.self_collisions_margin = cfg.collision_margin
-            col.self_collisions_trigger = cfg.collision_trigger
+            add_self_collision_avoidance(solver, cfg.collision_margin, cfg.collision_trigger)
         self.solver = solver
         for j in c.BODY_JOINTS:  # the limits the metrics check (`wbm.motion.metrics.body_joint_velocity_limits`)
             robot.set_velocity_limit(j, cfg.velocity_limit_scale * c.JOINT_GAINS[j].velocity_limit)
