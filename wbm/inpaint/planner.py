@@ -6,7 +6,8 @@ facing +x, floor z = 0):
 
 0. When the first targets are away from the standing pose, a lead-in
    (`lead_in_frames`) is prepended: the wrist targets move from the standing
-   pose's to the sequence's first ones (dropped from the output).
+   pose's to the sequence's first ones; a lead-out (`lead_out_frames`) holding
+   the last targets is appended (both dropped from the output).
 1. The time axis is cut into chunks of `chunk_tokens` tokens (4 frames each)
    that overlap by `overlap_tokens`; the last chunk is aligned to the end.
 2. Each chunk is seeded by 4 context frames: a nominal standing pose for
@@ -138,6 +139,10 @@ class PlannerConfig:
     known first-frame wrist target is more than `lead_in_threshold_m` from the standing pose's."""
     lead_in_threshold_m: float = 0.05
     """See `lead_in_frames` (library clips start standing and get no lead-in)."""
+    lead_out_frames: int = 16
+    """Frames appended (and dropped after planning) that hold each sequence's last targets: the network's last
+    frames carry an end-of-sequence artifact (the last chunk has no future). Measured on the T-pose probe: the
+    last 10 frames' jerk 5.2 -> 0.3 rad/s^3 (8 frames: 1.3; 24: 0.03), the probe's mean 2.11 -> 1.86. 0 = off."""
     chunk_tokens: int = 16
     """Tokens per chunk (16 = 64 frames, ~2.1 s at 30 fps)."""
     overlap_tokens: int = 2
@@ -563,10 +568,10 @@ class InpaintPlanner:
 
     def _step_where_needed(self, refined, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor,
                            contact: torch.Tensor, wrist_pos_w: torch.Tensor, wrist_rot_w: torch.Tensor,
-                           known: torch.Tensor, hand_joint_pos: np.ndarray | None, n_lead: int):
-        """`refined` (the output of `refine_wholebody` with the network's contacts, lead-in included) with every
-        sequence that must step refined again with footsteps (module docstring, "Stepping"). Inputs as
-        `refine_wholebody`'s, their first `n_lead` frames the lead-in."""
+                           known: torch.Tensor, hand_joint_pos: np.ndarray | None, n_lead: int, stop: int):
+        """`refined` (the output of `refine_wholebody` with the network's contacts, lead-in and lead-out included)
+        with every sequence that must step refined again with footsteps (module docstring, "Stepping"). Inputs as
+        `refine_wholebody`'s; frames [n_lead, stop) are the sequence's own (before: the lead-in, after: the lead-out)."""
         from wbm.motion.stepping import (
             footstep_targets_xy,
             plan_footsteps,
@@ -578,12 +583,12 @@ class InpaintPlanner:
         out_p, out_q, out_j, reports = refined
         cfg = self.config.stepping_config
         T = root_pos.shape[1]
-        clip_contact = contact[:, n_lead:].cpu().numpy()  # (N, T - n_lead, 2)
-        clip_pos = wrist_pos_w[:, n_lead:].double().cpu().numpy()
-        clip_known = known[:, n_lead:].cpu().numpy()
+        clip_contact = contact[:, n_lead:stop].cpu().numpy()  # (N, stop - n_lead, 2)
+        clip_pos = wrist_pos_w[:, n_lead:stop].double().cpu().numpy()
+        clip_known = known[:, n_lead:stop].cpu().numpy()
         start = None  # (feet, ankle height, COM) of the standing keyframe, computed where some sequence may step
         for n, report in enumerate(reports):
-            clip = report.sliced(n_lead)
+            clip = report.sliced(n_lead, stop)
             if not (clip.unreachable.any() or clip.qp_failed.any()):
                 continue  # reached with the network's feet: nothing to step for
             xy = footstep_targets_xy(clip_pos[n], clip_known[n])
@@ -634,6 +639,16 @@ class InpaintPlanner:
             dq = torch.take_along_dim(dq, idx[..., None], 1) * fade[..., None]
             q[..., joints] = q[..., joints] + gaussian_smooth(dq, cfg.smooth_sigma_frames)
         return torch.maximum(torch.minimum(q, self._hi), self._lo)
+
+    def _lead_out(self, pos: torch.Tensor, rot: torch.Tensor, known: torch.Tensor):
+        """Append `lead_out_frames` frames holding the last frame's targets (known where the last frame's are).
+        -> pos, rot, known, frames added."""
+        n = self.config.lead_out_frames
+        if n <= 0:
+            return pos, rot, known, 0
+        N = pos.shape[0]
+        return (torch.cat([pos, pos[:, -1:].expand(N, n, 2, 3)], 1), torch.cat([rot, rot[:, -1:].expand(N, n, 2, 3, 3)], 1),
+                torch.cat([known, known[:, -1:].expand(N, n, 2)], 1), n)
 
     def _lead_in(self, pos: torch.Tensor, rot: torch.Tensor, known: torch.Tensor):
         """Prepend `lead_in_frames` frames of minimum-jerk motion from the standing wrists to the
@@ -705,23 +720,25 @@ class InpaintPlanner:
         known_t = torch.as_tensor(known, device=dev)
         with torch.no_grad():
             pos_t, rot_t, known_t, n_lead = self._lead_in(pos_t, rot_t, known_t)
+            pos_t, rot_t, known_t, n_out = self._lead_out(pos_t, rot_t, known_t)
+            stop = n_lead + T  # frames [n_lead, stop) are the sequence's own
             feats, root_w = self.generate(pos_t, rot_t, known_t)
             root_pos, root_rot, q = self.postprocess(feats, root_w, pos_t, rot_t, known_t)
             if self.config.refine == "wholebody":  # over the lead-in too: the refinement starts where the model does
                 hand = None
                 if hand_joint_pos is not None:
                     hand = np.asarray(hand_joint_pos, dtype=np.float64)
-                    hand = np.concatenate([np.repeat(hand[:, :1], n_lead, 1), hand], 1)
+                    hand = np.concatenate([np.repeat(hand[:, :1], n_lead, 1), hand, np.repeat(hand[:, -1:], n_out, 1)], 1)
                 contact = feats[..., feature_slice("foot_contact")] > 0.5  # (N, T', 2), as `postprocess`
                 refined = self.refine_wholebody(root_pos, root_rot, q, contact, pos_t, rot_t, known_t, hand)
                 if self.config.stepping:
                     refined = self._step_where_needed(refined, root_pos, root_rot, q, contact, pos_t, rot_t, known_t,
-                                                      hand, n_lead)
+                                                      hand, n_lead, stop)
                 root_pos, quat, q, reports = refined
-                root_pos, quat, q = root_pos[:, n_lead:], quat[:, n_lead:], q[:, n_lead:]
-                reports = [r.sliced(n_lead) for r in reports]
+                root_pos, quat, q = root_pos[:, n_lead:stop], quat[:, n_lead:stop], q[:, n_lead:stop]
+                reports = [r.sliced(n_lead, stop) for r in reports]
             else:
-                root_pos, root_rot, q = root_pos[:, n_lead:], root_rot[:, n_lead:], q[:, n_lead:]
+                root_pos, root_rot, q = root_pos[:, n_lead:stop], root_rot[:, n_lead:stop], q[:, n_lead:stop]
                 quat = matrix_to_quat(root_rot)
                 root_pos, quat, q = (x.double().cpu().numpy() for x in (root_pos, quat, q))
                 reports = [None] * N
