@@ -62,7 +62,7 @@ from typing import Any
 import numpy as np
 
 from robots.g1_dex3 import constants as c
-from wbm.math import matrix_to_quat, quat_angle_between, quat_normalize
+from wbm.math import matrix_to_quat, quat_angle_between, quat_conj, quat_mul, quat_normalize
 from wbm.motion.format import Motion
 from wbm.motion.support import convex_hull_clockwise, foot_sole_points_w
 
@@ -353,14 +353,6 @@ def gaussian_smooth_np(x: np.ndarray, sigma: float) -> np.ndarray:
     return sum(w * padded[j : j + T] for j, w in enumerate(k))
 
 
-def _quat_mul_wxyz(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton products `a b` of wxyz quaternions `(..., 4)` (plain numpy: called per frame)."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
-
-
 def _turn_xyzw(d_wxyz: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
     """The unit xyzw quaternion of d q: world-frame turn `d_wxyz (4,)` applied to `q_xyzw (4,)` (placo's order;
     plain floats: called per frame, where numpy's per-call cost would dominate)."""
@@ -536,7 +528,7 @@ class WholeBodyRefiner:
         frac = cfg.prior_step_fraction if cfg.velocity_limits else 1.0
         step_lim = frac * cfg.velocity_limit_scale * self._body_vel_lim / motion.fps  # (29,) rad per frame
         root_dpos = np.diff(prior_root_pos, axis=0)  # (T-1, 3)
-        root_dquat = _quat_mul_wxyz(rq[1:], rq[:-1] * np.array([1.0, -1.0, -1.0, -1.0]))  # (T-1, 4) world-frame turn
+        root_dquat = quat_mul(rq[1:], quat_conj(rq[:-1]))  # (T-1, 4) world-frame turn
         joint_step = np.clip(np.diff(joints, axis=0), -step_lim, step_lim)  # (T-1, 29)
         iterations = cfg.iterations if feet is None else max(cfg.iterations, cfg.footstep_iterations)
         # The COM target task exists only while refining with footsteps: without them the QP is the one it was.

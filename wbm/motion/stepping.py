@@ -28,6 +28,8 @@ from typing import Sequence
 
 import numpy as np
 
+from wbm.math import quat_from_axis_angle, quat_mul
+
 LEFT, RIGHT = 0, 1
 SOLE_CENTRE_X = 0.0375
 """m: centre of the sole in the ankle frame along x (heel spheres at -0.05, toes at 0.125: `wbm.motion.support`)."""
@@ -39,10 +41,10 @@ def min_jerk(u: np.ndarray) -> np.ndarray:
     return u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
 
 
-def yaw_quat(yaw: np.ndarray) -> np.ndarray:
-    """wxyz quaternions `(..., 4)` of rotations by `yaw (...)` about z."""
+def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
+    """wxyz quaternions `(..., 4)` of rotations by `yaw (...)` rad about the world z axis."""
     yaw = np.asarray(yaw, dtype=np.float64)
-    return np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2)], axis=-1)
+    return quat_from_axis_angle(np.broadcast_to([0.0, 0.0, 1.0], yaw.shape + (3,)), yaw)
 
 
 def _rot2(yaw: float) -> np.ndarray:
@@ -298,7 +300,7 @@ def render_footsteps(
     centre = np.stack([feet_centre(p) for p in pose])
     offset_w = np.einsum("tij,j->ti", np.stack([_rot2(a) for a in centre[:, 2]]), com_offset)
     body = np.concatenate([com_xy - offset_w, centre[:, 2:]], axis=-1)
-    return FootTrajectory(foot_pos=foot_pos, foot_quat=yaw_quat(pose[..., 2]), com_xy=com_xy, com_active=com_active,
+    return FootTrajectory(foot_pos=foot_pos, foot_quat=_yaw_quat(pose[..., 2]), com_xy=com_xy, com_active=com_active,
                           swing=swing, centre=centre, body=body)
 
 
@@ -536,12 +538,7 @@ def carry_with_body(root_pos: np.ndarray, root_quat: np.ndarray, body: np.ndarra
     cos, sin = np.cos(dyaw), np.sin(dyaw)
     rel = root_pos[:, :2] - body[0, :2]  # (T, 2)
     xy = body[:, :2] + np.stack([cos * rel[:, 0] - sin * rel[:, 1], sin * rel[:, 0] + cos * rel[:, 1]], -1)
-    turn = yaw_quat(dyaw)  # (T, 4) wxyz
-    q = np.asarray(root_quat, dtype=np.float64)
-    w1, x1, y1, z1 = np.moveaxis(turn, -1, 0)
-    w2, x2, y2, z2 = np.moveaxis(q, -1, 0)
-    quat = np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], -1)
+    quat = quat_mul(_yaw_quat(dyaw), np.asarray(root_quat, dtype=np.float64))  # the turn (T, 4) wxyz, then the pelvis
     return np.concatenate([xy, root_pos[:, 2:]], -1), quat
 
 
