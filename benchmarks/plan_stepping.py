@@ -30,7 +30,7 @@ DEMOS = ("box_lift", "bowl_handover", "mug_pick_place", "pour", "lid_open_close"
 
 def far_reach(x=0.9, num_frames=300, ramp=120):
     from wbm.motion.kinematics import stand_target_poses
-    from wbm.motion.synth import min_jerk
+    from wbm.math import min_jerk
 
     p0, q0 = stand_target_poses()
     p1 = np.array([[x, 0.2, 1.0], [x, -0.2, 1.0]])

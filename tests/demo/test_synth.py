@@ -5,7 +5,8 @@ import pytest
 
 from wbm.demo.format import FINGERTIPS
 from wbm.demo.hand_model import adult_hand, curl_pose, keypoints_local
-from wbm.demo.synth import human_penetration, min_jerk, synth_demo
+from wbm.demo.synth import human_penetration, synth_demo
+from wbm.math import min_jerk
 
 from tests.demo.conftest import DEMO_DIR, TASKS
 

@@ -12,7 +12,7 @@ from wbm.inpaint.planner import InpaintPlanner, planner_config
 from wbm.motion import stepping
 from wbm.motion.kinematics import body_poses, stand_target_poses
 from wbm.motion.metrics import motion_metrics
-from wbm.motion.synth import min_jerk
+from wbm.math import min_jerk
 
 
 def _far_reach(x=0.9, num_frames=300, ramp=120):

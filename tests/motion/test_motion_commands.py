@@ -9,7 +9,7 @@ from robots.g1_dex3 import constants as c
 from wbm.cli import main
 from wbm import math as rot
 from wbm.motion.plan import load_plan
-from wbm.motion.synth import min_jerk
+from wbm.math import min_jerk
 
 
 def _write_demo(path, num_frames=40):

@@ -18,7 +18,8 @@ from wbm.motion.format import standing_motion
 from wbm.motion.kinematics import body_poses
 from wbm.motion.metrics import motion_metrics
 from wbm.motion.support import signed_distance_to_polygon
-from wbm.motion.synth import g1_wrist_quat, make_program, min_jerk
+from wbm.math import min_jerk
+from wbm.motion.synth import g1_wrist_quat, make_program
 
 
 def _ramp(p0, q0, p1, q1, num_frames=60, hold=20):

@@ -19,7 +19,7 @@ from wbm.motion.plan import (
     save_plan,
     world_to_robot,
 )
-from wbm.motion.synth import min_jerk
+from wbm.math import min_jerk
 
 
 def test_robot_frame_faces_the_objects_at_the_standoff():

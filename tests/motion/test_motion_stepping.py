@@ -11,7 +11,7 @@ from wbm import math as rot
 from wbm.motion import stepping
 from wbm.motion.ik import plan_wrist_trajectory
 from wbm.motion.kinematics import body_poses, stand_target_poses
-from wbm.motion.synth import min_jerk
+from wbm.math import min_jerk
 
 
 def test_a_swing_rises_travels_while_up_and_lands_flat():

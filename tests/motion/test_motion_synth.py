@@ -8,7 +8,8 @@ import pytest
 
 from wbm import math as rot
 from wbm.motion.loaders import load_motion_library
-from wbm.motion.synth import ALL_PROGRAMS, g1_wrist_quat, generate_library, make_program, min_jerk, synth_config
+from wbm.math import min_jerk
+from wbm.motion.synth import ALL_PROGRAMS, g1_wrist_quat, generate_library, make_program, synth_config
 
 
 @pytest.mark.parametrize("program", ALL_PROGRAMS)

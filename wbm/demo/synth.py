@@ -37,7 +37,7 @@ from wbm.geometry.distance import part_surface_query
 from wbm.geometry.kinematics import flat_parts, object_part_poses, part_object_index
 from wbm.geometry.spec import HingeSpec, ObjectSpec, PartSpec
 from wbm.math import quat_from_axis_angle, quat_mul, quat_rotate, quat_slerp, transform_point, transform_point_inv
-from wbm.math import matrix_to_quat
+from wbm.math import matrix_to_quat, min_jerk_segments
 
 FPS = 30.0
 TABLE_HEIGHT = 0.75  # m, world z of the table top
@@ -50,12 +50,6 @@ OPEN_CURL = 0.0  # finger curl of the open hand (straight: it must clear a surfa
 OPEN_OPPOSITION = 0.0  # thumb opposition of the open hand (rad)
 RELAXED_CURL = 0.3  # curl of a finger that finds no surface to touch
 PREGRASP_OFFSET = 0.06  # m, the approach ends with a straight move along the palm normal
-
-
-def min_jerk(u) -> np.ndarray:
-    """Minimum-jerk time scaling `s(u)` on [0, 1] (zero velocity and acceleration at both ends)."""
-    u = np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0)
-    return u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
 
 
 def wrist_quat_from(fingers_w, palm_normal_w) -> np.ndarray:
@@ -82,14 +76,7 @@ class Keyframes:
 
     def phase(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Segment start index `(T,)`, end index `(T,)` and min-jerk blend `(T,)`."""
-        tk = np.asarray(self.times)
-        i1 = np.clip(np.searchsorted(tk, t, side="right"), 1, len(tk) - 1)
-        i0 = i1 - 1
-        span = np.maximum(tk[i1] - tk[i0], 1e-9)
-        s = min_jerk((t - tk[i0]) / span)
-        if len(tk) == 1:
-            return np.zeros_like(i0), np.zeros_like(i0), np.zeros_like(s)
-        return i0, i1, s
+        return min_jerk_segments(self.times, t)
 
     def linear(self, t: np.ndarray) -> np.ndarray:
         v = np.stack(self.values)

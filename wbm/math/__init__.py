@@ -26,9 +26,11 @@ from wbm.math.quat import (
     yaw_quat,
 )
 from wbm.math.se3 import pose_compose, pose_inverse, pose_relative, transform_point, transform_point_inv
-from wbm.math.interp import resample_linear, resample_quat
+from wbm.math.interp import min_jerk, min_jerk_segments, resample_linear, resample_quat
 
 __all__ = [
+    "min_jerk",
+    "min_jerk_segments",
     "euler_xyz_to_quat",
     "matrix_to_quat",
     "quat_angle_between",

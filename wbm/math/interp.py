@@ -1,4 +1,4 @@
-"""Resampling time-major trajectories `(T, ...)` to a new frame rate."""
+"""Resampling time-major trajectories `(T, ...)` to a new frame rate; minimum-jerk time scaling of keyframes."""
 
 from __future__ import annotations
 
@@ -37,3 +37,24 @@ def resample_quat(q, fps_in: float, fps_out: float) -> np.ndarray:
     w = np.broadcast_to(w.reshape((-1,) + (1,) * (q.ndim - 2)), (len(w),) + q.shape[1:-1])
     out = quat_slerp(q[i0], q[i1], w)
     return np.asarray(quat_normalize(out)).astype(q.dtype)
+
+
+def min_jerk(u) -> np.ndarray:
+    """Minimum-jerk time scaling `s(u) = 10u^3 - 15u^4 + 6u^5` of `u` clipped to [0, 1]: 0 -> 1 with zero
+    velocity and acceleration at both ends."""
+    u = np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0)
+    return u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
+
+
+def min_jerk_segments(times, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For keyframe times `times (K,)` (ascending) and query times `t (T,)`: the segment's start and end keyframe
+    indices `(T,)` and the minimum-jerk blend `(T,)` between them (held at the first keyframe before it and at the
+    last after it; with a single keyframe both indices are 0 and the blend 0)."""
+    tk = np.asarray(times, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    if len(tk) == 1:
+        zeros = np.zeros(t.shape, dtype=np.int64)
+        return zeros, zeros, np.zeros(t.shape)
+    i1 = np.clip(np.searchsorted(tk, t, side="right"), 1, len(tk) - 1)
+    i0 = i1 - 1
+    return i0, i1, min_jerk((t - tk[i0]) / np.maximum(tk[i1] - tk[i0], 1e-9))

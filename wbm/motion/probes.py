@@ -27,6 +27,7 @@ import numpy as np
 
 from robots.g1_dex3 import constants as c
 from wbm.errors import UsageError
+from wbm.math import min_jerk
 from wbm.motion.format import Motion, standing_motion
 
 
@@ -74,13 +75,12 @@ def probe_motion(name: str, fps: float = 30.0) -> Motion:
     for joint, value in spec.pose:
         q1[c.BODY_JOINTS.index(joint)] = value
     u = np.clip(np.arange(T) / max(n_move, 1), 0.0, 1.0)
-    s = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)  # (T,) minimum-jerk 0 -> 1, then held at 1
+    s = min_jerk(u)  # (T,) 0 -> 1, then held at 1
     q = q0 + s[:, None] * (q1 - q0)  # (T, 29)
     if spec.sweep is not None:
         joint, amplitude, freq = spec.sweep
         th = np.clip(np.arange(T) - n_move, 0, None) / fps  # s since the move ended
-        ramp_u = np.clip(4.0 * th * freq, 0.0, 1.0)  # ramped in over a quarter period
-        ramp = ramp_u**3 * (10.0 - 15.0 * ramp_u + 6.0 * ramp_u**2)
+        ramp = min_jerk(4.0 * th * freq)  # ramped in over a quarter period
         q[:, c.BODY_JOINTS.index(joint)] += amplitude * ramp * np.sin(2.0 * math.pi * freq * th)
     return dataclasses.replace(motion, joint_pos=q, meta={"name": f"probe_{name}"})
 

@@ -62,7 +62,7 @@ from typing import Any
 import numpy as np
 
 from robots.g1_dex3 import constants as c
-from wbm.math import matrix_to_quat, quat_angle_between, quat_conj, quat_mul, quat_normalize
+from wbm.math import matrix_to_quat, min_jerk, quat_angle_between, quat_conj, quat_mul, quat_normalize
 from wbm.motion.format import Motion
 from wbm.motion.support import convex_hull_clockwise, foot_sole_points_w
 
@@ -261,8 +261,7 @@ def known_ramp_weights(known: np.ndarray, ramp_frames: float) -> np.ndarray:
     prev, nxt = _nearest_known(known)
     t = np.arange(T)[:, None]
     d = np.minimum(np.where(prev >= 0, t - prev, np.inf), np.where(nxt < T, nxt - t, np.inf))
-    u = np.clip(1.0 - d / ramp_frames, 0.0, 1.0)
-    return u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+    return min_jerk(1.0 - d / ramp_frames)
 
 
 def fill_unknown_targets(pos: np.ndarray, quat: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

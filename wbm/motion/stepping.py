@@ -28,17 +28,11 @@ from typing import Sequence
 
 import numpy as np
 
-from wbm.math import quat_from_axis_angle, quat_mul
+from wbm.math import min_jerk, min_jerk_segments, quat_from_axis_angle, quat_mul
 
 LEFT, RIGHT = 0, 1
 SOLE_CENTRE_X = 0.0375
 """m: centre of the sole in the ankle frame along x (heel spheres at -0.05, toes at 0.125: `wbm.motion.support`)."""
-
-
-def min_jerk(u: np.ndarray) -> np.ndarray:
-    """Minimum-jerk time scaling on [0, 1]: 10u^3 - 15u^4 + 6u^5 (clipped outside)."""
-    u = np.clip(u, 0.0, 1.0)
-    return u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
 
 
 def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
@@ -222,13 +216,8 @@ class FootTrajectory:
 def _keyframes(times: Sequence[float], values: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Minimum-jerk interpolation of keyframes `values (K, D)` at `times (K,)` onto `t (T,)`
     (held before the first and after the last)."""
-    tk = np.asarray(times, dtype=np.float64)
     values = np.asarray(values, dtype=np.float64)
-    if len(tk) == 1:
-        return np.repeat(values[:1], len(t), axis=0)
-    i1 = np.clip(np.searchsorted(tk, t, side="right"), 1, len(tk) - 1)
-    i0 = i1 - 1
-    s = min_jerk((t - tk[i0]) / np.maximum(tk[i1] - tk[i0], 1e-9))
+    i0, i1, s = min_jerk_segments(times, t)
     return values[i0] + s[:, None] * (values[i1] - values[i0])
 
 

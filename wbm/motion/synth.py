@@ -85,6 +85,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from robots.g1_dex3 import constants as c
+from wbm.math import min_jerk_segments
 from wbm.motion.format import Motion, save_motion
 
 SYNTH_FPS = 30.0
@@ -119,12 +120,6 @@ def g1_wrist_quat(fingers_w: Sequence[float], palm_normal_w: Sequence[float], si
     y = -n if side == LEFT else n
     z = np.cross(x, y)
     return _to_wxyz(Rotation.from_matrix(np.stack([x, y, z], axis=1)))
-
-
-def min_jerk(u: np.ndarray) -> np.ndarray:
-    """Minimum-jerk time scaling on [0, 1]: 10u^3 - 15u^4 + 6u^5."""
-    u = np.clip(u, 0.0, 1.0)
-    return u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
 
 
 @dataclasses.dataclass
@@ -190,9 +185,7 @@ class _Track:
         """pos (T, 2, 3), quat (T, 2, 4), hand (T, 14) at `fps` over the keyframes' span."""
         tk = np.asarray(self.times) - self.times[0]
         t = np.arange(int(math.floor(tk[-1] * fps + 1e-9)) + 1) / fps
-        i1 = np.clip(np.searchsorted(tk, t, side="right"), 1, len(tk) - 1)
-        i0 = i1 - 1
-        s = min_jerk((t - tk[i0]) / np.maximum(tk[i1] - tk[i0], 1e-9))
+        i0, i1, s = min_jerk_segments(tk, t)
         P, Q, H = np.stack(self.pos), np.stack(self.quat), np.stack(self.hand)
         pos = P[i0] + s[:, None, None] * (P[i1] - P[i0])
         hand = H[i0] + s[:, None] * (H[i1] - H[i0])
