@@ -131,3 +131,14 @@ def test_numpy_in_numpy_out_and_jax_in_jax_out():
         b = fn(*[jnp.asarray(x) for x in args])
         assert type(a) is np.ndarray
         np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+def test_quat_sign_continuous_flips_to_the_short_way():
+    """Hand case: q, -q (a sign flip of the same rotation), then a small turn from -q: the second and third come back
+    positive; rotations unchanged."""
+    q0 = np.array([1.0, 0.0, 0.0, 0.0])
+    q2 = np.array([np.cos(0.05), 0.0, 0.0, np.sin(0.05)])
+    q = np.stack([q0, -q0, -q2])
+    out = wm.quat_sign_continuous(q)
+    np.testing.assert_array_equal(out, np.stack([q0, q0, q2]))
+    np.testing.assert_allclose(np.asarray(wm.quat_angle_between(out, q)), 0.0, atol=1e-7)

@@ -51,6 +51,7 @@ from wbm.inpaint.geometry import (
     wrap_angle,
     yaw_of_matrix,
 )
+from wbm.math import quat_sign_continuous
 from wbm.motion.format import Motion
 
 KEY_BODIES: tuple[str, ...] = (
@@ -367,9 +368,7 @@ def features_to_motion(
     else:
         root = torch.as_tensor(np.asarray(root_w), dtype=torch.float64)
     rot = root_rotation(feats_t, root[:, 3])
-    quat = matrix_to_quat(rot).numpy()
-    flip = np.cumsum(np.concatenate([[0], (np.sum(quat[1:] * quat[:-1], -1) < 0).astype(int)])) % 2 == 1
-    quat[flip] *= -1.0  # sign-continuous along time (same rotations)
+    quat = quat_sign_continuous(matrix_to_quat(rot).numpy())
     return Motion(
         fps=float(fps),
         root_pos=root[:, :3].numpy().copy(),

@@ -119,6 +119,7 @@ from wbm.inpaint.geometry import (
     yaw_of_matrix,
 )
 from wbm.inpaint.model import DEFAULT_CHECKPOINT, InpaintModel, load_inpaint_model
+from wbm.math import quat_sign_continuous
 from wbm.motion.format import Motion, resample_motion, standing_motion
 from wbm.motion.refine import RefineConfig, RefineReport
 from wbm.motion.stepping import FootTrajectory, SteppingConfig
@@ -744,9 +745,7 @@ class InpaintPlanner:
                 reports = [None] * N
         motions = []
         for n in range(N):
-            qn = quat[n]
-            flip = np.cumsum(np.concatenate([[0], (np.sum(qn[1:] * qn[:-1], -1) < 0).astype(int)])) % 2 == 1
-            qn[flip] *= -1.0
+            qn = quat_sign_continuous(quat[n])
             hand = np.tile(self._stand_hand, (T, 1)) if hand_joint_pos is None else np.asarray(hand_joint_pos[n], dtype=np.float64)
             meta_n = {"planner": "inpaint", **(meta or {})}
             if reports[n] is not None and reports[n].footsteps:

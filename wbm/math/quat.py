@@ -192,6 +192,16 @@ def quat_slerp(q0, q1, t):
     return quat_normalize(w0 * q0 + w1 * q1)
 
 
+def quat_sign_continuous(q):
+    """Time-major quaternions `q (T, 4)` with signs flipped so that consecutive ones have a non-negative dot
+    product (the same rotations; interpolation and finite differences then take the short way)."""
+    xp = array_namespace(q)
+    q = xp.asarray(q)
+    negative = (xp.sum(q[1:] * q[:-1], axis=-1) < 0).astype(xp.int32)
+    flip = xp.cumsum(xp.concatenate([xp.zeros(1, dtype=xp.int32), negative])) % 2 == 1
+    return xp.where(flip[:, None], -q, q)
+
+
 def quat_xyzw_to_wxyz(q):
     """Reorder a quaternion from (x, y, z, w) to MuJoCo's (w, x, y, z)."""
     xp = array_namespace(q)

@@ -46,7 +46,7 @@ import numpy as np
 
 from robots.g1_dex3 import constants as c
 from wbm.errors import WbmError
-from wbm.math import matrix_to_quat, quat_angle_between, quat_normalize, quat_to_matrix
+from wbm.math import matrix_to_quat, quat_angle_between, quat_normalize, quat_sign_continuous, quat_to_matrix
 from wbm.motion.format import Motion
 from wbm.motion.support import convex_hull_clockwise, foot_sole_points_local, foot_sole_points_w, signed_distance_to_polygon
 
@@ -370,7 +370,7 @@ def _yaw_matrix(yaw: float) -> np.ndarray:
     return np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _pose_matrices(pos: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
+def pose_matrices(pos: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
     """Homogeneous matrices `(..., 4, 4)` of poses `pos (..., 3)`, `quat_wxyz (..., 4)`."""
     T = np.zeros(pos.shape[:-1] + (4, 4))
     T[..., :3, :3] = np.asarray(quat_to_matrix(quat_wxyz))
@@ -600,8 +600,8 @@ class WholeBodyIK:
         self.com_constraint.polygon = [np.asarray(p) for p in self.support_polygon(self.stand_foot_poses)]
 
         # All rotations at once (jnp kernels have a per-call cost; the loop stays in numpy).
-        target_T = _pose_matrices(target_pos, target_quat)  # (T, 2, 4, 4)
-        foot_T = _pose_matrices(foot_pos, foot_quat) if moving_feet else None
+        target_T = pose_matrices(target_pos, target_quat)  # (T, 2, 4, 4)
+        foot_T = pose_matrices(foot_pos, foot_quat) if moving_feet else None
         qs = np.empty((num_frames, self.robot.model.nq))
         reached_T = np.empty((num_frames, 2, 4, 4))
         com_xy_reached = np.empty((num_frames, 2))
@@ -677,11 +677,7 @@ class WholeBodyIK:
 
     def _motion_from_q(self, qs: np.ndarray, fps: float, meta: dict) -> Motion:
         quat_xyzw = qs[:, 3:7] / np.linalg.norm(qs[:, 3:7], axis=1, keepdims=True)
-        root_quat = quat_xyzw[:, [3, 0, 1, 2]]
-        # Keep the quaternion sign continuous (placo may flip it); same rotation.
-        for t in range(1, len(root_quat)):
-            if np.dot(root_quat[t], root_quat[t - 1]) < 0:
-                root_quat[t] = -root_quat[t]
+        root_quat = quat_sign_continuous(quat_xyzw[:, [3, 0, 1, 2]])  # placo may flip the sign; same rotation
         return Motion(
             fps=float(fps),
             root_pos=qs[:, 0:3].copy(),

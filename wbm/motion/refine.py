@@ -62,8 +62,10 @@ from typing import Any
 import numpy as np
 
 from robots.g1_dex3 import constants as c
-from wbm.math import matrix_to_quat, min_jerk, quat_angle_between, quat_conj, quat_mul, quat_normalize
+from wbm.math import (matrix_to_quat, min_jerk, quat_angle_between, quat_conj, quat_mul, quat_normalize,
+                      quat_sign_continuous)
 from wbm.motion.format import Motion
+from wbm.motion.ik import pose_matrices
 from wbm.motion.support import convex_hull_clockwise, foot_sole_points_w
 
 
@@ -306,16 +308,6 @@ def contact_hold_poses(foot_T: np.ndarray, contact: np.ndarray) -> np.ndarray:
 # Solver
 
 
-def _pose_matrix(pos: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
-    from wbm.math import quat_to_matrix
-
-    T = np.zeros(pos.shape[:-1] + (4, 4))
-    T[..., :3, :3] = np.asarray(quat_to_matrix(np.asarray(quat_wxyz, dtype=np.float64)))
-    T[..., :3, 3] = pos
-    T[..., 3, 3] = 1.0
-    return T
-
-
 def _clamp_rotation(R_c: np.ndarray, R_t: np.ndarray, max_rad: float) -> np.ndarray:
     """R_t, or the rotation `max_rad` from R_c toward it when farther (Rodrigues, no scipy)."""
     R_rel = R_c.T @ R_t
@@ -494,10 +486,10 @@ class WholeBodyRefiner:
         foot_contact = np.asarray(foot_contact, dtype=bool)
         if foot_contact.shape != (T, 2):
             raise ValueError(f"refine: foot_contact has shape {foot_contact.shape}, expected ({T}, 2)")
-        foot_T = _pose_matrix(foot_pos, foot_quat)  # (T, 2, 4, 4)
+        foot_T = pose_matrices(foot_pos, foot_quat)  # (T, 2, 4, 4)
         held_T = contact_hold_poses(foot_T, foot_contact)
         swing_weight = cfg.swing_foot_weight if feet is None else cfg.footstep_swing_weight
-        target_T = _pose_matrix(task_pos, task_quat)  # (T, 2, 4, 4) the wrist tasks' targets
+        target_T = pose_matrices(task_pos, task_quat)  # (T, 2, 4, 4) the wrist tasks' targets
         w_wrist = known_ramp_weights(known, cfg.known_ramp_frames)  # (T, 2)
         hand = motion.hand_joint_pos
         if hand is None:
@@ -506,12 +498,12 @@ class WholeBodyRefiner:
         joints = np.clip(np.asarray(motion.joint_pos, dtype=np.float64), self._body_lo, self._body_hi)
         prior_root_pos = np.asarray(motion.root_pos, dtype=np.float64)
         rq = np.asarray(quat_normalize(np.asarray(motion.root_quat, dtype=np.float64)))
-        rq = rq * np.where(np.cumsum(np.concatenate([[0], (np.sum(rq[1:] * rq[:-1], -1) < 0)])) % 2 == 1, -1.0, 1.0)[:, None]
+        rq = quat_sign_continuous(rq)
         if cfg.prior_smooth_sigma_frames > 0:
             joints = gaussian_smooth_np(joints, cfg.prior_smooth_sigma_frames)
             prior_root_pos = gaussian_smooth_np(prior_root_pos, cfg.prior_smooth_sigma_frames)
             rq = np.asarray(quat_normalize(gaussian_smooth_np(rq, cfg.prior_smooth_sigma_frames)))
-        root_T = _pose_matrix(prior_root_pos, rq)
+        root_T = pose_matrices(prior_root_pos, rq)
 
         q0 = placo_q_from_pose(robot, prior_root_pos[0], rq[0],
                                np.concatenate([joints[0], hand[0]]))
@@ -601,9 +593,7 @@ class WholeBodyRefiner:
             return np.where(foot_contact, z, np.inf).min(-1)
 
         quat_xyzw = qs[:, 3:7] / np.linalg.norm(qs[:, 3:7], axis=1, keepdims=True)
-        root_quat = quat_xyzw[:, [3, 0, 1, 2]]
-        flip = np.cumsum(np.concatenate([[0], (np.sum(root_quat[1:] * root_quat[:-1], -1) < 0).astype(int)])) % 2 == 1
-        root_quat[flip] *= -1.0
+        root_quat = quat_sign_continuous(quat_xyzw[:, [3, 0, 1, 2]])
         out = dataclasses.replace(motion, root_pos=qs[:, 0:3].copy(), root_quat=root_quat,
                                   joint_pos=qs[:, self._body_idx].copy(), hand_joint_pos=qs[:, self._hand_idx].copy())
         fk = _forward(model, motion_qpos(out, model), None, _body_ids(model, c.FOOT_BODIES + c.WRIST_BODIES))
