@@ -148,3 +148,28 @@ def test_support_polygon_is_clockwise_and_holds_the_standing_com(wbik):
     assert poly[:, 0].max() - poly[:, 0].min() == pytest.approx(0.175, abs=1e-6)  # heel -0.05 to toe +0.125 spheres
     wbik.reset()
     assert signed_distance_to_polygon(wbik.robot.com_world()[:2], poly) > wbik.config.com_margin
+
+
+def test_clamp_target_turns_and_moves_at_most_the_step():
+    """The per-iteration target clamp shared by the IK and the refinement: against scipy's rotation vectors
+    (what the IK used before), a far target is turned exactly `max_rad` toward along the same axis and moved
+    `max_m` along the same line; a near one is returned as it is."""
+    from scipy.spatial.transform import Rotation
+
+    from wbm.motion.ik import clamp_target
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        T_c, T_t = np.eye(4), np.eye(4)
+        T_c[:3, :3] = Rotation.random(random_state=rng.integers(1 << 30)).as_matrix()
+        T_t[:3, :3] = Rotation.random(random_state=rng.integers(1 << 30)).as_matrix()
+        T_c[:3, 3], T_t[:3, 3] = rng.normal(size=3), rng.normal(size=3)
+        out = clamp_target(T_c, T_t, 0.05, 0.3)
+        rv = Rotation.from_matrix(T_c[:3, :3].T @ T_t[:3, :3]).as_rotvec()
+        expected = T_c[:3, :3] @ Rotation.from_rotvec(rv * min(1.0, 0.3 / np.linalg.norm(rv))).as_matrix()
+        np.testing.assert_allclose(out[:3, :3], expected, atol=1e-9)
+        d = T_t[:3, 3] - T_c[:3, 3]
+        np.testing.assert_allclose(out[:3, 3], T_c[:3, 3] + d * min(1.0, 0.05 / np.linalg.norm(d)), atol=1e-12)
+    near = T_c.copy()
+    near[:3, 3] += 0.01
+    np.testing.assert_array_equal(clamp_target(T_c, near, 0.05, 0.3), near)

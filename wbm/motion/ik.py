@@ -353,16 +353,35 @@ class IKResult:
 # ---------------------------------------------------------------------------
 
 
-def _rotvec_of(R: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
+def clamp_rotation(R_c: np.ndarray, R_t: np.ndarray, max_rad: float) -> np.ndarray:
+    """R_t, or the rotation `max_rad` from R_c toward it when it is farther (Rodrigues; the angle from the trace
+    first: cheap when no clamp is needed, as on most frames)."""
+    R_rel = R_c.T @ R_t
+    cos_a = 0.5 * (R_rel[0, 0] + R_rel[1, 1] + R_rel[2, 2] - 1.0)
+    if cos_a >= math.cos(max_rad):
+        return R_t
+    axis = np.array([R_rel[2, 1] - R_rel[1, 2], R_rel[0, 2] - R_rel[2, 0], R_rel[1, 0] - R_rel[0, 1]])
+    n = np.linalg.norm(axis)
+    if n < 1e-9:  # a half turn: any perpendicular axis
+        _, v = np.linalg.eigh(R_rel + R_rel.T)
+        axis = v[:, -1]
+    else:
+        axis = axis / n
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    s, cth = math.sin(max_rad), math.cos(max_rad)
+    return R_c @ (np.eye(3) + s * K + (1.0 - cth) * (K @ K))
 
-    return Rotation.from_matrix(R).as_rotvec()
 
-
-def _matrix_of(rotvec: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_rotvec(rotvec).as_matrix()
+def clamp_target(T_c: np.ndarray, T_t: np.ndarray, max_m: float, max_rad: float) -> np.ndarray:
+    """The target pose `T_t (4, 4)` moved at most `max_m` (m) and turned at most `max_rad` from the current pose
+    `T_c (4, 4)`: what one QP iteration of the IK and the refinement is asked to reach."""
+    dp = T_t[:3, 3] - T_c[:3, 3]
+    n = float(np.sqrt(dp @ dp))
+    T = T_t.copy()
+    if n > max_m:
+        T[:3, 3] = T_c[:3, 3] + dp * (max_m / n)
+    T[:3, :3] = clamp_rotation(T_c[:3, :3], T_t[:3, :3], max_rad)
+    return T
 
 
 def _yaw_matrix(yaw: float) -> np.ndarray:
@@ -483,19 +502,8 @@ class WholeBodyIK:
         tilted 2.4 deg reaching 1 m out without the clamp)."""
         cfg = self.config
         for task, frame, T_t in zip(self.wrist_tasks, cfg.target_frames, targets):
-            T_c = self.robot.get_T_world_frame(frame)
-            dp = T_t[:3, 3] - T_c[:3, 3]
-            n = np.linalg.norm(dp)
-            T = T_t.copy()
-            if n > cfg.max_target_step_m:
-                T[:3, 3] = T_c[:3, 3] + dp * (cfg.max_target_step_m / n)
-            R_rel = T_c[:3, :3].T @ T_t[:3, :3]
-            # Angle from the trace first (cheap); the rotation vector only when clamping.
-            cos_angle = 0.5 * (R_rel[0, 0] + R_rel[1, 1] + R_rel[2, 2] - 1.0)
-            if cos_angle < math.cos(cfg.max_target_step_rad):
-                rv = _rotvec_of(R_rel)
-                T[:3, :3] = T_c[:3, :3] @ _matrix_of(rv * (cfg.max_target_step_rad / np.linalg.norm(rv)))
-            task.T_world_frame = T
+            task.T_world_frame = clamp_target(self.robot.get_T_world_frame(frame), T_t, cfg.max_target_step_m,
+                                              cfg.max_target_step_rad)
 
     def _iterate(self, n: int, targets: np.ndarray) -> bool:
         """n QP iterations toward wrist `targets (2, 4, 4)`; False if the QP is infeasible

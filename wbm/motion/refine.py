@@ -65,7 +65,7 @@ from robots.g1_dex3 import constants as c
 from wbm.math import (matrix_to_quat, min_jerk, quat_angle_between, quat_conj, quat_mul, quat_normalize,
                       quat_sign_continuous)
 from wbm.motion.format import Motion
-from wbm.motion.ik import pose_matrices
+from wbm.motion.ik import clamp_target, pose_matrices
 from wbm.motion.support import convex_hull_clockwise, foot_sole_points_w
 
 
@@ -308,25 +308,6 @@ def contact_hold_poses(foot_T: np.ndarray, contact: np.ndarray) -> np.ndarray:
 # Solver
 
 
-def _clamp_rotation(R_c: np.ndarray, R_t: np.ndarray, max_rad: float) -> np.ndarray:
-    """R_t, or the rotation `max_rad` from R_c toward it when farther (Rodrigues, no scipy)."""
-    R_rel = R_c.T @ R_t
-    cos_a = 0.5 * (R_rel[0, 0] + R_rel[1, 1] + R_rel[2, 2] - 1.0)
-    if cos_a >= math.cos(max_rad):
-        return R_t
-    angle = math.acos(max(-1.0, min(1.0, cos_a)))
-    axis = np.array([R_rel[2, 1] - R_rel[1, 2], R_rel[0, 2] - R_rel[2, 0], R_rel[1, 0] - R_rel[0, 1]])
-    n = np.linalg.norm(axis)
-    if n < 1e-9:  # a half turn: any perpendicular axis
-        w, v = np.linalg.eigh(R_rel + R_rel.T)
-        axis = v[:, -1]
-    else:
-        axis = axis / n
-    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    s, cth = math.sin(max_rad), math.cos(max_rad)
-    return R_c @ (np.eye(3) + s * K + (1.0 - cth) * (K @ K))
-
-
 def gaussian_smooth_np(x: np.ndarray, sigma: float) -> np.ndarray:
     """`x (T, ...)` smoothed along time by a Gaussian of std `sigma` frames (reflected at the ends); a convex
     combination of frames, so it keeps any bound on values and on frame-to-frame steps."""
@@ -415,14 +396,8 @@ class WholeBodyRefiner:
         """Point each wrist task at its target `(2, 4, 4)`, clamped to `max_target_step_*` from the wrist."""
         cfg = self.config
         for task, frame, T_t in zip(self.wrist_tasks, c.WRIST_BODIES, targets):
-            T_c = self.robot.get_T_world_frame(frame)
-            dp = T_t[:3, 3] - T_c[:3, 3]
-            n = float(np.sqrt(dp @ dp))
-            T = T_t.copy()
-            if n > cfg.max_target_step_m:
-                T[:3, 3] = T_c[:3, 3] + dp * (cfg.max_target_step_m / n)
-            T[:3, :3] = _clamp_rotation(T_c[:3, :3], T_t[:3, :3], cfg.max_target_step_rad)
-            task.T_world_frame = T
+            task.T_world_frame = clamp_target(self.robot.get_T_world_frame(frame), T_t, cfg.max_target_step_m,
+                                              cfg.max_target_step_rad)
 
     def refine(
         self,
