@@ -48,8 +48,8 @@ class PlainConsole:
     def __init__(self, stderr: bool = False):
         self.file = sys.stderr if stderr else sys.stdout
 
-    def print(self, *objects: Any, **_: Any) -> None:
-        self.file.write(" ".join(_MARKUP.sub("", str(o)) for o in objects) + "\n")
+    def print(self, *objects: Any, markup: bool = True, **_: Any) -> None:
+        self.file.write(" ".join(_MARKUP.sub("", str(o)) if markup else str(o) for o in objects) + "\n")
         self.file.flush()
 
 

@@ -76,4 +76,5 @@ def test_without_rich_commands_print_plain_lines(monkeypatch, capsys):
         task = bar.add_task("stage 1", total=3, info="")
         bar.update(task, completed=2, info="x")
     out.print("[green]trained in 3 s:[/green] runs/x [0.5 M]")
-    assert capsys.readouterr().out == "trained in 3 s: runs/x [0.5 M]\n"
+    out.print("stepping: [kept]", markup=False)  # as rich: no markup parsing asked, the text as it is
+    assert capsys.readouterr().out == "trained in 3 s: runs/x [0.5 M]\nstepping: [kept]\n"
