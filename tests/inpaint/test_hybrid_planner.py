@@ -59,6 +59,42 @@ def test_the_hybrid_stays_within_the_limits_and_keeps_its_feet(tpose_plans):
     assert m["joint_jerk_mean_abs_rad_s3"] < raw["joint_jerk_mean_abs_rad_s3"]  # no rougher than the network
 
 
+@pytest.fixture(scope="module")
+def probe_plans(shipped_planner):
+    """Every probe: the hybrid's and the IK's plans (`wbm eval plan --probes`' code paths)."""
+    from wbm.motion.ik import WholeBodyIK, ik_config
+    from wbm.motion.probes import PROBE_NAMES
+
+    ik = WholeBodyIK(ik_config(on_unreachable="report"))
+    out = {}
+    for name in PROBE_NAMES:
+        pos, quat = probe_targets(name)
+        out[name] = (pos, quat, shipped_planner.plan_batch(pos[None], quat[None])[0], ik.plan(pos, quat, 30.0).motion)
+    return out
+
+
+@pytest.mark.parametrize("name", ["tpose", "overhead", "side_reach"])
+def test_the_hybrid_is_no_jerkier_than_the_ik_on_the_probes(probe_plans, name):
+    """Issue 19's bound. Measured: hybrid 0.58 / 1.99 / 0.64 rad/s^3 against the IK's 0.61 / 4.26 / 0.66 (T-pose /
+    overhead / side reach); with the prior smoothed by a fixed 3 frames (before) 1.86 / 4.69 / 1.15. The wrists
+    stay within the bounds (<= 0.25 cm max) and the velocity limits hold."""
+    pos, quat, hybrid, ik = probe_plans[name]
+    m, m_ik = motion_metrics(hybrid, pos, quat), motion_metrics(ik, pos, quat)
+    assert m["joint_jerk_mean_abs_rad_s3"] <= m_ik["joint_jerk_mean_abs_rad_s3"], (m["joint_jerk_mean_abs_rad_s3"],
+                                                                                 m_ik["joint_jerk_mean_abs_rad_s3"])
+    assert m["joint_vel_violations"] == 0 and m["wrist_pos_err_mean_m"] < 0.02 and m["wrist_pos_err_max_m"] < 0.05
+
+
+def test_a_held_posture_holds_without_jerk(probe_plans):
+    """T-pose probe, the hold (frames 60-195, targets still from frame 45): the network's posture drifts
+    (0.5-2 Hz; knees 5 cm, shoulders 0.1 rad peak to peak), which a fixed 3-frame smoothing let through (hold jerk
+    0.87 rad/s^3; the IK 0.003); with the prior's smoothing widened on held targets 0.03 (what is left drifts
+    below ~0.2 Hz: the knees still 0.06 rad over the 4.5 s)."""
+    pos, quat, hybrid, _ = probe_plans["tpose"]
+    jerk = np.abs(np.diff(hybrid.joint_pos[60:], n=3, axis=0)) * hybrid.fps**3
+    assert jerk.mean() < 0.1, jerk.mean()
+
+
 def test_the_report_gives_the_per_frame_errors_of_the_plan(shipped_planner, tpose_plans):
     pos, quat, _, plans, report = tpose_plans
     pos_err, rot_err = shipped_planner.wrist_errors(plans["hybrid"], pos, quat)

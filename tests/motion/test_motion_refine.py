@@ -12,7 +12,13 @@ from wbm.motion.kinematics import body_poses
 from wbm.motion.metrics import body_joint_velocity_limits, motion_metrics
 from wbm.motion.probes import probe_targets
 from wbm.motion.refine import (
+    GAUSSIAN_HALF_POWER,
     WholeBodyRefiner,
+    frames_to_moving,
+    gaussian_smooth_np,
+    prior_smoothing_sigmas,
+    target_frequency,
+    varying_gaussian_smooth_np,
     contact_hold_poses,
     describe_residuals,
     fill_unknown_targets,
@@ -78,17 +84,92 @@ def test_frame_ranges_and_the_residual_line():
     assert "on 3 of 10 frames" in line and "frames 4-6" in line and "max 5.0 cm" in line
 
 
+def test_varying_gaussian_is_the_gaussian_at_a_constant_std_and_a_convex_combination():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(50, 3))
+    np.testing.assert_allclose(varying_gaussian_smooth_np(x, np.full(50, 2.5)), gaussian_smooth_np(x, 2.5), atol=1e-12)
+    sigma = np.linspace(0.0, 6.0, 50)
+    y = varying_gaussian_smooth_np(x, sigma)
+    np.testing.assert_array_equal(y[0], x[0])  # std 0: the frame itself
+    assert (y <= x.max(0) + 1e-12).all() and (y >= x.min(0) - 1e-12).all()
+    # Frame 40 by hand: its own std, cut at 3 std, reflected past the last frame.
+    s, k = sigma[40], np.arange(-int(np.ceil(3 * sigma[40])), int(np.ceil(3 * sigma[40])) + 1)
+    idx = 40 + k
+    idx = np.where(idx > 49, 98 - idx, idx)
+    w = np.exp(-0.5 * (k / s) ** 2)
+    np.testing.assert_allclose(y[40], (w[:, None] * x[idx]).sum(0) / w.sum(), atol=1e-12)
+
+
+def _targets(pos_fn, T=240, fps=30.0):
+    """Targets (T, 2, 3) / (T, 2, 4) with the left wrist at `pos_fn(t (T,)) -> (T, 3)` and the right held."""
+    t = np.arange(T) / fps
+    pos = np.zeros((T, 2, 3))
+    pos[:, 0] = pos_fn(t)
+    pos[:, 1] = [0.3, -0.2, 1.0]
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (T, 2, 1))
+    return pos, quat, np.ones((T, 2), dtype=bool)
+
+
+def test_target_frequency_of_a_sine_a_hold_and_a_turn():
+    pos, quat, known = _targets(lambda t: np.stack([0.1 * np.sin(2 * np.pi * 0.5 * t), 0 * t, 0 * t + 1.0], -1))
+    f = target_frequency(pos, quat, known, 30.0, 30.0, 0.2, 0.02)
+    np.testing.assert_allclose(f[60:180], 0.5, rtol=0.01)  # the window spans the period: the sine's frequency
+    still, quat, known = _targets(lambda t: np.broadcast_to([0.3, 0.2, 1.0], (len(t), 3)))
+    assert np.all(target_frequency(still, quat, known, 30.0, 30.0, 0.2, 0.02) == 0.0)
+    turn = quat.copy()  # a wrist turning in place at 1 Hz about z is moving
+    ang = 0.3 * np.sin(2 * np.pi * np.arange(240) / 30.0)
+    turn[:, 0] = np.stack([np.cos(ang / 2), 0 * ang, 0 * ang, np.sin(ang / 2)], -1)
+    np.testing.assert_allclose(target_frequency(still, turn, known, 30.0, 30.0, 0.2, 0.02)[60:180], 1.0, rtol=0.02)
+    unknown = np.zeros_like(known)
+    assert np.all(target_frequency(pos, quat, unknown, 30.0, 30.0, 0.2, 0.02) == 0.0)
+
+
+def test_frames_to_moving_counts_to_the_nearest_moving_target_frame():
+    T = 20
+    pos, quat, known = _targets(lambda t: np.broadcast_to([0.3, 0.2, 1.0], (len(t), 3)), T)
+    pos[10:, 0, 0] += 0.1  # a 10 cm jump between frames 9 and 10: frames 9 and 10 move (central differences)
+    d = frames_to_moving(pos, quat, known, 30.0, 0.02, 0.1)
+    np.testing.assert_array_equal(d, np.abs(np.arange(T) - np.where(np.arange(T) < 10, 9, 10)))
+    assert np.all(frames_to_moving(pos[:, 1:], quat[:, 1:], known[:, 1:], 30.0, 0.02, 0.1) == T)  # the held wrist
+
+
+def test_the_prior_is_smoothed_widest_on_held_targets_and_narrowest_on_fast_ones_or_a_moving_body():
+    cfg = refine_config()
+    still, quat, known = _targets(lambda t: np.broadcast_to([0.3, 0.2, 1.0], (len(t), 3)))
+    body = np.zeros((240, 29))
+    np.testing.assert_allclose(prior_smoothing_sigmas(still, quat, known, body, 30.0, cfg), cfg.prior_smooth_max_sigma_frames)
+    fast, quat, known = _targets(lambda t: np.stack([0.1 * np.sin(2 * np.pi * 3.0 * t), 0 * t, 0 * t + 1.0], -1))
+    np.testing.assert_allclose(prior_smoothing_sigmas(fast, quat, known, body, 30.0, cfg)[30:210], cfg.prior_smooth_sigma_frames)
+    slow, quat, known = _targets(lambda t: np.stack([0.1 * np.sin(2 * np.pi * 0.25 * t), 0 * t, 0 * t + 1.0], -1))
+    sig = prior_smoothing_sigmas(slow, quat, known, body, 30.0, cfg)
+    # 0.25 Hz targets, a still body: the half-power frequency is the targets' (0.1325 s Hz / 0.25 Hz = 15.9 frames).
+    np.testing.assert_allclose(sig[60:180], GAUSSIAN_HALF_POWER * 30.0 / 0.25, rtol=0.03)
+    crouch = np.zeros((240, 29))
+    crouch[:, [c.BODY_JOINTS.index("left_knee_joint"), c.BODY_JOINTS.index("right_knee_joint")]] = (
+        0.5 * np.sin(2 * np.pi * 0.25 * np.arange(240) / 30.0))[:, None]  # knees at 0.25 Hz, +-0.5 rad
+    narrow = prior_smoothing_sigmas(slow, quat, known, crouch, 30.0, cfg)[60:180]
+    assert (narrow <= sig[60:180] + 1e-9).all() and narrow.mean() < sig[60:180].mean() - 2.0
+    fixed = refine_config(prior_smooth_max_sigma_frames=0.0)
+    np.testing.assert_array_equal(prior_smoothing_sigmas(slow, quat, known, body, 30.0, fixed), 3.0)
+
+
 def test_a_prior_that_meets_its_targets_is_left_as_it_is(refiner):
     """No-op: a library clip (IK-solved, feet planted) refined toward its own wrists. Measured: joints within 0.011 rad
-    (pelvis 3 mm) of the clip's with the default prior smoothing (3 frames), 3e-6 rad without it; wrists within 0.5 mm. (Before the
-    refinement carried the prior's own step, the step damping made it lag the clip by 0.15 rad and 2.4 cm.)"""
+    (pelvis 3 mm) of the clip's with a fixed 3-frame prior smoothing, 0.050 rad (right elbow; pelvis 11 mm) with the
+    default's, which widens where the reach slows (the wrists met either way: 0.3 mm), 3e-6 rad without any; wrists
+    within 0.5 mm. (Before the refinement carried the prior's own step, the step damping made it lag the clip by
+    0.15 rad and 2.4 cm.)"""
     clip = load_motion(MOTIONS / "0000_reach.npz")
     pos, quat = body_poses(clip, c.WRIST_BODIES)
     out, report = refiner.refine(clip, pos, quat)
-    assert np.abs(out.joint_pos - clip.joint_pos).max() < 0.02
-    assert np.abs(out.root_pos - clip.root_pos).max() < 5e-3
+    assert np.abs(out.joint_pos - clip.joint_pos).max() < 0.07
+    assert np.abs(out.root_pos - clip.root_pos).max() < 0.015
+    fixed, _ = WholeBodyRefiner(refine_config(prior_smooth_max_sigma_frames=0.0)).refine(clip, pos, quat)
+    assert np.abs(fixed.joint_pos - clip.joint_pos).max() < 0.02
+    assert np.abs(fixed.root_pos - clip.root_pos).max() < 5e-3
     assert report.pos_err.max() < 1e-3 and not report.unreachable.any() and not report.qp_failed.any()
-    exact, _ = WholeBodyRefiner(refine_config(prior_smooth_sigma_frames=0.0)).refine(clip, pos, quat)
+    exact, _ = WholeBodyRefiner(refine_config(prior_smooth_sigma_frames=0.0, prior_smooth_max_sigma_frames=0.0)).refine(
+        clip, pos, quat)
     assert np.abs(exact.joint_pos - clip.joint_pos).max() < 1e-4
     assert np.abs(exact.root_pos - clip.root_pos).max() < 1e-5
 

@@ -2,7 +2,13 @@
 
 A planner that gives a whole-body posture prior (the inpainting network) is
 followed by a limited, smooth whole-body IK that closes the gap to the wrist
-targets. The prior is first smoothed in time (`prior_smooth_sigma_frames`). Per
+targets. The prior is first smoothed in time by a Gaussian whose width follows the
+targets, as a one-euro filter's cutoff follows its signal (`prior_smoothing_sigmas`):
+narrow (`prior_smooth_sigma_frames`) where the wrist targets move fast or the prior's
+body moves much, up to `prior_smooth_max_sigma_frames` where the targets move slowly
+or hold still. Posture motion faster than the targets ask for is not driven by them
+(the network's drift and wobble out of its workspace), and the refinement would
+carry it as jerk; the wrist motion itself comes from the wrist tasks. Per
 frame one small placo QP (`RefineConfig.iterations`, 1 by default) over the
 floating base and the 29 body joints, warm-started from the previous refined
 frame moved by the prior's own step (`prior_step_fraction`: without it the
@@ -88,10 +94,56 @@ class RefineConfig:
     wrist_orientation_weight: float = 0.1
     """Soft weight of each known wrist orientation (error in rad; as the IK's: 1 cm on par with ~1.8 deg)."""
     prior_smooth_sigma_frames: float = 3.0
-    """Std (frames) of a Gaussian over the prior's joints and pelvis before it is used (0 = off). The refinement
-    carries the prior's frame-to-frame motion (`prior_step_fraction`), decoder noise included: on the probes
-    the hybrid's jerk was 9-11 rad/s^3 with the network's output as it is (the planner already smooths it at
-    1.5 frames), 3-4 at 3 frames; root-relative MPJPE on five held-out clips unchanged (0.45-1.20 cm)."""
+    """Std (frames) of the Gaussian over the prior's joints and pelvis before it is used, where the targets move
+    fast (the narrowest; 0 = off). The refinement carries the prior's frame-to-frame motion
+    (`prior_step_fraction`), decoder noise included: on the probes the hybrid's jerk was 9-11 rad/s^3 with the
+    network's output as it is (the planner already smooths it at 1.5 frames), 3-4 at 3 frames; root-relative
+    MPJPE on five held-out clips unchanged (0.45-1.20 cm)."""
+    prior_smooth_max_sigma_frames: float = 20.0
+    """The widest std (frames), where the targets hold still (<= `prior_smooth_sigma_frames`: a fixed std). Measured
+    (shipped model; `wbm eval plan`: probe jerk T-pose / overhead / side reach in rad/s^3, IK 0.61 / 4.26 / 0.66;
+    the 46 held-out clips' root-relative MPJPE): fixed 3 frames 1.86 / 4.69 / 1.15, MPJPE 1.572 cm; the defaults
+    0.58 / 1.99 / 0.64, 1.603 cm (held-out jerk 12.8 -> 12.1, wrist error 0.031 -> 0.034 cm mean, 0.45 max both);
+    a fixed 10 frames 0.55 / 1.67 / 0.57 but 1.713 cm; only the still rule (`prior_target_band_factor` 0,
+    `prior_body_speed_hz` 0) 1.22 / 3.21 / 1.15, 1.572 cm (the T-pose's move and the side reach's sweep keep the
+    network's wobble)."""
+    prior_target_band_factor: float = 1.0
+    """The cutoff's target term: this times the targets' local frequency (`target_frequency`; 0 = none, the still
+    rule alone). The T-pose probe's 1.5 s minimum-jerk move is a 0.37-0.44 Hz motion; the network wobbles at ~1 Hz
+    during it (its own jerk 30-70 rad/s^3 mid-move against the IK's 2-4). 1.0: the numbers above; 1.41
+    (`prior_body_speed_hz` 0): 0.68 / 2.26 / 0.70, MPJPE 1.587 cm; 1.0 with `prior_body_speed_hz` 0: 0.56 / 1.88 /
+    0.64, 1.620 cm. Real targets' noise raises their measured frequency, so noise narrows the smoothing, never
+    widens it."""
+    prior_body_speed_hz: float = 0.3
+    """The cutoff's body term (Hz per rad/s): this times the RMS speed of the prior's leg and waist joints. A body
+    that moves much (a crouch, a lunge: 0.4-1.1 rad/s in the held-out clips; the probes' prior 0.06-0.36) is meant
+    by the network and passes; the held-out clips that lost most MPJPE to the target term alone were lunge,
+    squat and crouch reaches (+0.4-0.45 cm each). 0.3 -> 0.6 -> 1.0: MPJPE 1.603 -> 1.594 -> 1.587 cm, T-pose jerk
+    0.58 -> 0.62 -> 0.66 (above the IK's from 0.6)."""
+    prior_sigma_smooth_frames: float = 8.0
+    """Std (frames) of a Gaussian over the per-frame std itself: a width that turns abruptly moves the output
+    abruptly (without it, target window 15 frames: T-pose 0.95 against 0.58 with it, the holds' jerk 0.55 against
+    0.03)."""
+    target_band_window_frames: float = 30.0
+    """Std (frames) of the window of `target_frequency`. It should span a motion's period: with 15 frames the
+    side reach's 0.25 Hz sweep read high at its turning points (side reach 0.66-0.69 against 0.64)."""
+    target_band_rot_m: float = 0.2
+    """Metres per unit of the targets' quaternion components in `target_frequency` (0.2: 1 rad/s of turning
+    counts as 0.1 m/s), so a wrist that turns in place is moving."""
+    target_band_floor_m_s: float = 0.02
+    """Target speed (m/s) below which `target_frequency` falls to 0 (still targets: the widest std)."""
+    prior_still_targets: bool = True
+    """Also bound the std by a third of the distance (frames) to the nearest moving target frame
+    (`frames_to_moving`), so a held frame's 3-std window stays (up to the std's own smoothing) out of the targets'
+    motion, and a hold right after
+    a move is not smoothed by the move's frequency (which `target_frequency`'s window keeps for up to ~100
+    frames)."""
+    still_speed_m_s: float = 0.02
+    """A target frame is moving where a wrist target moves faster than this (m/s; central differences). With
+    0.05 m/s and 0.25 rad/s (still rule alone) the probes' jerk moved by < 0.1 rad/s^3 and the held-out clips'
+    MPJPE not at all."""
+    still_speed_rad_s: float = 0.1
+    """... or turns faster than this (rad/s)."""
     posture_weight: float = 1e-4
     """Weight of the body joints' pull toward the input motion's (error in rad). It sets the residual wrist
     error where the input is far off: T-pose probe (input 34 cm off) 0.42 cm mean at 1e-4, 0.77 cm at 3e-4,
@@ -325,6 +377,110 @@ def gaussian_smooth_np(x: np.ndarray, sigma: float) -> np.ndarray:
     return sum(w * padded[j : j + T] for j, w in enumerate(k))
 
 
+def varying_gaussian_smooth_np(x: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """`x (T, ...)` smoothed along time by a Gaussian whose std `sigma (T,)` (frames) is that of each output frame,
+    cut at 3 std and reflected at the ends; a convex combination of frames per frame, so it keeps any bound on
+    values. Equal to `gaussian_smooth_np` (to its 3-std cut) where `sigma` is constant; sigma 0 copies the frame."""
+    x = np.asarray(x, dtype=np.float64)
+    sigma = np.asarray(sigma, dtype=np.float64)
+    T = x.shape[0]
+    if sigma.shape != (T,):
+        raise ValueError(f"varying_gaussian_smooth_np: sigma has shape {sigma.shape}, expected ({T},)")
+    if T < 2 or not (sigma > 0).any():
+        return x.copy()
+    radius = min(int(math.ceil(3.0 * sigma.max())), T - 1)
+    k = np.arange(-radius, radius + 1)  # (K,)
+    s = np.maximum(sigma, 1e-9)[:, None]  # (T, 1)
+    w = np.where(np.abs(k)[None, :] <= np.ceil(3.0 * s), np.exp(-0.5 * (k[None, :] / s) ** 2), 0.0)  # (T, K)
+    w /= w.sum(1, keepdims=True)
+    idx = np.abs(np.arange(T)[:, None] + k[None, :])  # (T, K) reflect at 0
+    idx = np.where(idx > T - 1, 2 * (T - 1) - idx, idx)  # reflect at T-1
+    return np.einsum("tk,tk...->t...", w, x[idx])
+
+
+def frames_to_moving(pos: np.ndarray, quat: np.ndarray, known: np.ndarray, fps: float, speed_m_s: float,
+                     speed_rad_s: float) -> np.ndarray:
+    """Per frame the distance (frames, `(T,)`; T where there is none) to the nearest moving frame: one where some
+    wrist target (`pos (T, K, 3)`, `quat (T, K, 4)` wxyz, the unknown frames of `known (T, K)` filled as the
+    refinement's tasks are) moves faster than `speed_m_s` or turns faster than `speed_rad_s` (central
+    differences). 0 on the moving frames."""
+    known = np.asarray(known, dtype=bool)
+    T = known.shape[0]
+    has = np.flatnonzero(known.any(0))
+    if T < 2 or has.size == 0:
+        return np.full(T, float(T))
+    p, q = fill_unknown_targets(np.asarray(pos, dtype=np.float64), np.asarray(quat, dtype=np.float64), known)
+    q = np.stack([quat_sign_continuous(q[:, k]) for k in has], 1)  # (T, K', 4)
+    v = np.linalg.norm(np.gradient(p[:, has], axis=0), axis=-1) * fps  # (T, K') m/s
+    w = 2.0 * np.linalg.norm(np.gradient(q, axis=0), axis=-1) * fps  # (T, K') rad/s (unit q: |q'| = omega / 2)
+    moving = ((v > speed_m_s) | (w > speed_rad_s)).any(-1)  # (T,)
+    prev, nxt = _nearest_known(moving[:, None])
+    t = np.arange(T)
+    return np.minimum(np.where(prev[:, 0] >= 0, t - prev[:, 0], T),
+                      np.where(nxt[:, 0] < T, nxt[:, 0] - t, T)).astype(np.float64)
+
+
+def target_frequency(pos: np.ndarray, quat: np.ndarray, known: np.ndarray, fps: float, window_frames: float,
+                     rot_m: float, floor_m_s: float) -> np.ndarray:
+    """The wrist targets' local frequency (Hz, `(T,)`): f = sqrt(A / (V + floor^2)) / (2 pi), A and V the
+    Gaussian-weighted (std `window_frames`) means of |x''|^2 and |x'|^2 of the targets x (`pos (T, K, 3)` in m and
+    the sign-continuous `quat (T, K, 4)` wxyz components times `rot_m`; the unknown frames of `known (T, K)` filled
+    as the refinement's tasks are, wrists with nothing known left out). A sine of frequency f gives f (with a
+    window spanning its period), a minimum-jerk move of duration D 0.551 / D, targets that hold still
+    (V << `floor_m_s`^2) 0."""
+    known = np.asarray(known, dtype=bool)
+    T = known.shape[0]
+    has = np.flatnonzero(known.any(0))
+    if T < 3 or has.size == 0:
+        return np.zeros(T)
+    p, q = fill_unknown_targets(np.asarray(pos, dtype=np.float64), np.asarray(quat, dtype=np.float64), known)
+    q = np.stack([quat_sign_continuous(q[:, k]) for k in has], 1)  # (T, K', 4)
+    x = np.concatenate([p[:, has].reshape(T, -1), rot_m * q.reshape(T, -1)], 1)  # (T, F)
+    v = np.gradient(x, axis=0) * fps
+    a = np.gradient(v, axis=0) * fps
+    V = gaussian_smooth_np((v**2).sum(1), window_frames)  # (T,)
+    A = gaussian_smooth_np((a**2).sum(1), window_frames)
+    return np.sqrt(A / (V + floor_m_s**2)) / (2.0 * math.pi)
+
+
+_LEG_WAIST_COLS = np.array([i for i, j in enumerate(c.BODY_JOINTS) if j not in c.ARM_JOINTS])  # (15,) of BODY_JOINTS
+
+# Half power of a Gaussian of std s (seconds), |H(f)|^2 = exp(-4 pi^2 s^2 f^2) = 1/2 at f_c: s = sqrt(ln 2) / (2 pi f_c).
+GAUSSIAN_HALF_POWER = math.sqrt(math.log(2.0)) / (2.0 * math.pi)  # 0.1325 s Hz
+
+
+def prior_smoothing_sigmas(pos: np.ndarray, quat: np.ndarray, known: np.ndarray, body_joint_pos: np.ndarray,
+                           fps: float, config: RefineConfig) -> np.ndarray:
+    """Per frame the std (frames, `(T,)`) of the Gaussian that smooths the prior (`RefineConfig.prior_*`), as a
+    one-euro filter adapts its cutoff: the half-power frequency is f_c = f_T + `prior_body_speed_hz` x the RMS
+    speed (rad/s) of the prior's leg and waist joints (`body_joint_pos (T, 29)`, smoothed by
+    `prior_smooth_sigma_frames` first), where f_T is `prior_target_band_factor` x the wrist targets' local
+    frequency (`target_frequency` of `pos (T, K, 3)`, `quat (T, K, 4)`, `known (T, K)`), at most the cutoff of a
+    std of a third of the distance to the nearest moving target frame (`prior_still_targets`); std =
+    0.1325 s / f_c, clipped to [`prior_smooth_sigma_frames`, `prior_smooth_max_sigma_frames`] and smoothed over
+    `prior_sigma_smooth_frames`. Held targets and a still body: the widest; fast targets or a body that moves
+    much (a crouch): the narrowest."""
+    cfg = config
+    lo = max(cfg.prior_smooth_sigma_frames, 0.0)
+    hi = max(cfg.prior_smooth_max_sigma_frames, lo)
+    T = np.asarray(known).shape[0]
+    if hi <= lo:
+        return np.full(T, lo)
+    f_c = np.full(T, np.inf)  # Hz
+    if cfg.prior_target_band_factor > 0:
+        f_c = cfg.prior_target_band_factor * target_frequency(pos, quat, known, fps, cfg.target_band_window_frames,
+                                                              cfg.target_band_rot_m, cfg.target_band_floor_m_s)
+    if cfg.prior_still_targets:  # a held frame's 3-std window stays out of the targets' motion
+        d = frames_to_moving(pos, quat, known, fps, cfg.still_speed_m_s, cfg.still_speed_rad_s)
+        f_c = np.minimum(f_c, GAUSSIAN_HALF_POWER * fps / np.maximum(d / 3.0, 1e-9))
+    if cfg.prior_body_speed_hz > 0:
+        legs_waist = gaussian_smooth_np(np.asarray(body_joint_pos, dtype=np.float64)[:, _LEG_WAIST_COLS], lo)  # (T, 15)
+        speed = np.sqrt((np.gradient(legs_waist, axis=0) ** 2).mean(1)) * fps  # (T,) rad/s
+        f_c = f_c + cfg.prior_body_speed_hz * speed
+    sig = np.clip(GAUSSIAN_HALF_POWER * fps / np.maximum(f_c, 1e-9), lo, hi)
+    return gaussian_smooth_np(sig, cfg.prior_sigma_smooth_frames) if cfg.prior_sigma_smooth_frames > 0 else sig
+
+
 def _turn_xyzw(d_wxyz: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
     """The unit xyzw quaternion of d q: world-frame turn `d_wxyz (4,)` applied to `q_xyzw (4,)` (placo's order;
     plain floats: called per frame, where numpy's per-call cost would dominate)."""
@@ -474,10 +630,10 @@ class WholeBodyRefiner:
         prior_root_pos = np.asarray(motion.root_pos, dtype=np.float64)
         rq = np.asarray(quat_normalize(np.asarray(motion.root_quat, dtype=np.float64)))
         rq = quat_sign_continuous(rq)
-        if cfg.prior_smooth_sigma_frames > 0:
-            joints = gaussian_smooth_np(joints, cfg.prior_smooth_sigma_frames)
-            prior_root_pos = gaussian_smooth_np(prior_root_pos, cfg.prior_smooth_sigma_frames)
-            rq = np.asarray(quat_normalize(gaussian_smooth_np(rq, cfg.prior_smooth_sigma_frames)))
+        sig = prior_smoothing_sigmas(target_pos, target_quat, known, joints, motion.fps, cfg)  # (T,)
+        joints = varying_gaussian_smooth_np(joints, sig)
+        prior_root_pos = varying_gaussian_smooth_np(prior_root_pos, sig)
+        rq = np.asarray(quat_normalize(varying_gaussian_smooth_np(rq, sig)))
         root_T = pose_matrices(prior_root_pos, rq)
 
         q0 = placo_q_from_pose(robot, prior_root_pos[0], rq[0],
