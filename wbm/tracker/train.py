@@ -225,8 +225,10 @@ def train_tracker(
     def should_stop() -> bool:
         if budget_s is None:
             return False
-        # Leave room for one more iteration and the final checkpoint.
-        return time.monotonic() - t_start + 2.0 * last["dt"] + 15.0 > budget_s
+        # Leave room for one more iteration and the final checkpoint. The first iteration's time is mostly the
+        # compile (185 s of it on an H100 at 4,096 envs): it says nothing of the next one.
+        step_s = last["dt"] if last["reported"] > 1 else 0.0
+        return time.monotonic() - t_start + 2.0 * step_s + 15.0 > budget_s
 
     try:
         ts = train_loop(
