@@ -367,7 +367,7 @@ def _steps_to_threshold(init, iterate, act, steps_per_iteration: int, max_iterat
     return None, history
 
 
-@pytest.mark.slow  # ~4.5 min on a 2-core CPU (both learners compile and train to the threshold)
+@pytest.mark.slow  # ~3.5 min on a 2-core CPU (both learners compile and train to the threshold)
 def test_flashsac_solves_the_point_mass_with_fewer_env_steps_than_ppo():
     """The hang this test used to show on the 2-core host (blocked forever in `block_until_ready`) was the
     twin critics' vmapped orthogonal init (batched CPU QRs waiting on each other); the init is vmap-safe now
@@ -394,16 +394,15 @@ def test_flashsac_solves_the_point_mass_with_fewer_env_steps_than_ppo():
     print(f"PPO {ppo_hist[-3:]}\nFlashSAC {sac_hist}")
     assert ppo_steps is not None, f"PPO never reached {RETURN_THRESHOLD}: {ppo_hist}"
     assert sac_steps is not None, f"FlashSAC never reached {RETURN_THRESHOLD}: {sac_hist}"
-    # The issue asks for 4x; measured here (seed 0, CPU): PPO 43,008 env steps; FlashSAC 24,400 (1.76x;
-    # evaluated every 400 env steps; 19,000-26,000 in earlier builds, whose init's last bits differed: the run
-    # is that sensitive). Seeds 1 / 2: 43,008 / 26,400 (1.63x) and 33,792 / 24,400 (1.38x, docs/benchmarks.md). The assertion guards what the implementation achieves; closing the gap to 4x is open work.
-    # Tried toward 4x (2-core CPU, evaluated every 400 env steps, cap 11-12k): 2 updates per env step
-    # (updates_per_collection 16) solved seed 0 in 8,400 but not seeds 1 / 2 (best 49.7 / 46.9 by 12,000;
-    # 4 per env step: seed 1 at 36 by 10,800);
-    # with it, n-step 7 (47 by 10,400), atoms on [-10, 10] (37 by 10,800), target sigma 0.3 (13 by 8,000)
-    # did not solve seed 1; 4 envs x 8 updates: seed 0 unsolved by 12,000. PPO needs 43,008 / 43,008 /
-    # 33,792 env steps for seeds 0 / 1 / 2 evaluated every iteration (benchmarks/rl_toy.py --seeds).
-    assert ppo_steps >= 1.5 * sac_steps
+    # The issue asks for 4x; measured here (seed 0, 2-core CPU, evaluated every 400 env steps): PPO 43,008 env
+    # steps, FlashSAC 18,800 (2.29x; seeds 1 / 2: 43,008 / 22,400 = 1.92x and 33,792 / 19,200 = 1.76x,
+    # docs/benchmarks.md). The assertion guards what the implementation achieves; closing the gap to 4x is open
+    # work. With the release's tau 0.01, n-step 3 and target sigma 0.1: 24,400 / 26,400 / 24,400 (1.76x /
+    # 1.63x / 1.38x). The variants measured toward 4x are in `point_mass_flashsac_config`'s docstring; earlier
+    # ones (release tau / n-step / sigma): 2 updates per env step solved seed 0 in 8,400 but not seeds 1 / 2
+    # (best 49.7 / 46.9 by 12,000); with it, n-step 7 (47 by 10,400), atoms on [-10, 10] (37 by 10,800),
+    # target sigma 0.3 (13 by 8,000) did not solve seed 1; 4 envs x 8 updates: seed 0 unsolved by 12,000.
+    assert ppo_steps >= 2.0 * sac_steps
 
 
 def test_train_loop_runs_either_learner_with_the_same_columns_and_resumes(tmp_path):
