@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import os
 import time
@@ -30,6 +31,10 @@ from wbm.rl.sharding import batch_sharding, env_mesh, replicated
 TrainState = Any  # wbm.rl.ppo.TrainState or wbm.rl.flashsac.FlashSACState
 
 ProgressFn = Callable[[int, dict[str, float]], None]
+
+
+RATE_WINDOW_READS = 20
+"""Reads of metrics that `time/env_steps_per_s` and `time/updates_per_s` are averaged over."""
 
 
 def train_state_shardings(template: TrainState, mesh: Mesh) -> TrainState:
@@ -84,7 +89,9 @@ def train_loop(
     host's logging overlaps device work. `progress_fn(env_steps, metrics)` is
     called once per iteration, in order, with float metrics plus `iteration`,
     `time/elapsed_s` and `time/env_steps_per_s` (the first call's rate
-    includes compilation).
+    includes compilation; later ones are over the last `RATE_WINDOW_READS`
+    reads: one read's time alone alternates with the dispatch overlap, 145k and
+    4M env steps/s on an H100 for a true 139k).
 
     With `checkpoint_dir`, a checkpoint is written every `checkpoint_every`
     iterations and at the end (the newest `keep_checkpoints` are kept; 0 keeps
@@ -169,23 +176,24 @@ def train_loop(
     step = jax.jit(run_chunk, static_argnums=1, donate_argnums=donate)
 
     t_start = time.perf_counter()
-    t_ready = t_start
     iteration = int(ts.iteration)
-    last_updates = [float(ts.updates) if flash else None]
+    # (time, iteration, gradient updates) at the start and at each read of metrics; the start mark (compile
+    # included) is dropped once a second read exists.
+    marks = collections.deque([(t_start, iteration, float(ts.updates) if flash else 0.0)], maxlen=RATE_WINDOW_READS + 1)
+    started = [True]
 
     def report(pending) -> None:
-        nonlocal t_ready
         metrics, first, length = pending
         host = jax.device_get(metrics)
         now = time.perf_counter()
-        t_prev = t_ready
-        rate = length * steps_per_iteration / max(now - t_ready, 1e-9)
-        t_ready = now
         updates = host.get("sac/updates")
-        update_rate = None
-        if updates is not None:
-            update_rate = (float(updates[-1]) - last_updates[0]) / max(now - t_prev, 1e-9)
-            last_updates[0] = float(updates[-1])
+        marks.append((now, first + length, float(updates[-1]) if updates is not None else 0.0))
+        if started[0] and len(marks) > 2:
+            marks.popleft()
+            started[0] = False
+        t0, i0, u0 = marks[0]
+        rate = (first + length - i0) * steps_per_iteration / max(now - t0, 1e-9)
+        update_rate = None if updates is None else (marks[-1][2] - u0) / max(now - t0, 1e-9)
         for i in range(length):
             row = {name: float(value[i]) for name, value in host.items()}
             row["iteration"] = float(first + i + 1)
