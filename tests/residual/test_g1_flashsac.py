@@ -22,7 +22,7 @@ def test_g1_flashsac_residual_trains_relabels_and_resumes(tmp_path):
     from wbm.residual.commands import EnvOptions, FlashSacOptions, TrainResidual
     from wbm.residual.g1_config import G1_TERM_NAMES
     from wbm.residual.train import read_csv_rows
-    from wbm.rl.checkpoint import latest_checkpoint, read_header
+    from wbm.rl.checkpoint import header_config, latest_checkpoint, read_header
     from wbm.tracker.policy import save_untrained_tracker
 
     tracker = save_untrained_tracker(tmp_path / "tracker", seed=0, hidden=(32,))
@@ -50,3 +50,6 @@ def test_g1_flashsac_residual_trains_relabels_and_resumes(tmp_path):
     assert results["robot"] == "g1_dex3" and results["algo"] == "flashsac"
     header = read_header(latest_checkpoint(out / "cws_s0" / "checkpoints"))
     assert header["algo"] == "flashsac" and header["action_size"] == 43
+    learner = header_config(header)  # options left unset: the release's G1 recipe, not Sharpa's
+    assert (learner.n_step, learner.target_sigma, learner.network.init_std) == (7, 0.07, 0.05)
+    assert learner.updates_per_collection == 2 and learner.buffer_capacity == 2 * 32  # given ones win

@@ -8,6 +8,7 @@ iteration) starts from the checkpoint without the replay buffer and refills it
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -70,3 +71,19 @@ def test_flashsac_residual_trains_logs_and_resumes(trained):
     policy = load_policy(ckpt)
     action = np.asarray(policy(np.zeros(policy.obs_size, np.float32)))
     assert action.shape == (56,) and np.all(np.abs(action) <= 1.0)
+
+
+def test_flashsac_options_take_the_robots_recipe_where_unset():
+    from wbm.residual.commands import FLASHSAC_RECIPES, FlashSacOptions
+
+    g1 = FlashSacOptions().for_robot("g1_dex3")
+    assert (g1.updates_per_collection, g1.n_step, g1.init_std, g1.target_sigma) == (4, 7, 0.05, 0.07)
+    assert (g1.buffer_capacity, g1.replay_obs_dtype) == (10_000_000, "auto")
+    sharpa = FlashSacOptions().for_robot("sharpa")
+    assert (sharpa.updates_per_collection, sharpa.n_step, sharpa.init_std, sharpa.target_sigma) == (8, 3, 0.1, 0.1)
+    assert (sharpa.buffer_capacity, sharpa.replay_obs_dtype) == (4_194_304, "float32")
+    given = FlashSacOptions(n_step=5, replay_obs_dtype="float16").for_robot("g1_dex3")
+    assert (given.n_step, given.replay_obs_dtype, given.updates_per_collection) == (5, "float16", 4)
+    for recipe in FLASHSAC_RECIPES.values():  # every recipe fills every robot-dependent option
+        assert all(getattr(FlashSacOptions(), k) is None for k in recipe)
+        assert not [f for f in dataclasses.fields(FlashSacOptions) if getattr(FlashSacOptions(), f.name) is None and f.name not in recipe]

@@ -50,36 +50,53 @@ class PpoOptions:
     """Initial policy standard deviation (raw action units; the release starts at 0.1)."""
 
 
+# The release's per-robot FlashSAC recipes (facts, "FlashSAC": Sharpa and G1 recipe rows, replay row), for the
+# options left unset. Action scale 1 for both: the envs map one action unit to the release's residual scales.
+FLASHSAC_RECIPES: dict[str, dict[str, object]] = {
+    "sharpa": dict(updates_per_collection=8, n_step=3, init_std=0.1, target_sigma=0.1, buffer_capacity=4_194_304,
+                   replay_obs_dtype="float32"),
+    "g1_dex3": dict(updates_per_collection=4, n_step=7, init_std=0.05, target_sigma=0.07, buffer_capacity=10_000_000,
+                    replay_obs_dtype="auto"),
+}
+
+
 @dataclasses.dataclass(frozen=True)
 class FlashSacOptions:
-    """FlashSAC options (defaults: the release's Sharpa recipe, wbm.rl.flashsac_config)."""
+    """FlashSAC options; unset ones take the release's recipe of the robot (`FLASHSAC_RECIPES`: Sharpa / G1)."""
 
     num_steps: int = 10
     """Collection steps per iteration (one env step of all envs + updates each); one CSV row per iteration."""
-    updates_per_collection: int = 8
-    """Gradient updates after each env step of all envs (release Sharpa: 8)."""
+    updates_per_collection: int | None = None
+    """Gradient updates after each env step of all envs (release: Sharpa 8, G1 4)."""
     batch_size: int = 2048
     """Transitions per update."""
-    buffer_capacity: int = 4_194_304
-    """Replay transitions in total (GPU memory: ~2 x 4 B x obs size each; use a few thousand on a CPU)."""
+    buffer_capacity: int | None = None
+    """Replay transitions per run (release: Sharpa 4.19M, G1 10M; GPU memory: ~2 x obs size x 4 B (2 B in
+    float16) each; use a few thousand on a CPU)."""
     learning_starts: int = 409_600
     """Transitions collected before the first update."""
-    n_step: int = 3
-    """n of the n-step return."""
+    n_step: int | None = None
+    """n of the n-step return (release: Sharpa 3, G1 7)."""
     lr: float = 3e-4
     """Initial learning rate (cosine to half of it)."""
     actor_width: int = 256
     """Width of the actor's residual stream."""
     critic_width: int = 512
     """Width of each critic's residual stream."""
-    init_std: float = 0.1
-    """Initial policy std (before the tanh)."""
-    target_sigma: float = 0.1
-    """Per-dimension std of the target entropy."""
+    init_std: float | None = None
+    """Initial policy std before the tanh (release: Sharpa 0.1, G1 0.05)."""
+    target_sigma: float | None = None
+    """Per-dimension std of the target entropy (release: Sharpa 0.1, G1 0.07)."""
     precision: Literal["auto", "fp32", "fp16"] = "auto"
     """fp16 matmuls with a dynamic loss scale on GPUs (auto), fp32 on CPUs."""
-    replay_obs_dtype: Literal["auto", "float32", "float16"] = "float32"
-    """Storage of the replay's observations: float16 halves the buffer (fp16 rounding); auto: float16 on GPUs."""
+    replay_obs_dtype: Literal["auto", "float32", "float16"] | None = None
+    """Storage of the replay's observations: float16 halves the buffer (fp16 rounding); auto: float16 on GPUs
+    (release: Sharpa float32, G1 float16)."""
+
+    def for_robot(self, robot: str) -> "FlashSacOptions":
+        """These options with every unset field taken from `robot`'s recipe."""
+        recipe = FLASHSAC_RECIPES[robot]
+        return dataclasses.replace(self, **{k: v for k, v in recipe.items() if getattr(self, k) is None})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -238,7 +255,7 @@ class TrainResidual:
                 network=NetworkConfig(actor_hidden=tuple(p.hidden), critic_hidden=tuple(p.hidden), init_std=p.init_std),
             )
         else:
-            f = self.flashsac
+            f = self.flashsac.for_robot(self.robot)
             learner = residual_flashsac_config(
                 self.env.num_envs,
                 num_steps=f.num_steps,
