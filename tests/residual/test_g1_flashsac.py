@@ -28,7 +28,7 @@ def test_g1_flashsac_residual_trains_relabels_and_resumes(tmp_path):
     tracker = save_untrained_tracker(tmp_path / "tracker", seed=0, hidden=(32,))
     out = tmp_path / "job"
     options = FlashSacOptions(
-        num_steps=4, updates_per_collection=2, batch_size=8, buffer_capacity=2 * 32, learning_starts=9,
+        num_steps=4, updates_per_collection=2, batch_size=8, buffer_capacity=2 * 32, learning_starts=9, n_step=3,
         actor_width=16, critic_width=16, precision="fp32",
     )
     for iterations in (2, 3):
@@ -50,6 +50,6 @@ def test_g1_flashsac_residual_trains_relabels_and_resumes(tmp_path):
     assert results["robot"] == "g1_dex3" and results["algo"] == "flashsac"
     header = read_header(latest_checkpoint(out / "cws_s0" / "checkpoints"))
     assert header["algo"] == "flashsac" and header["action_size"] == 43
-    learner = header_config(header)  # options left unset: the release's G1 recipe, not Sharpa's
-    assert (learner.n_step, learner.target_sigma, learner.network.init_std) == (7, 0.07, 0.05)
-    assert learner.updates_per_collection == 2 and learner.buffer_capacity == 2 * 32  # given ones win
+    learner = header_config(header)  # options left unset: the release's G1 recipe, not Sharpa's (0.1 / 0.1)
+    assert (learner.target_sigma, learner.network.init_std) == (0.07, 0.05)
+    assert (learner.n_step, learner.updates_per_collection, learner.buffer_capacity) == (3, 2, 2 * 32)  # given ones win
