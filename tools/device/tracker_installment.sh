@@ -11,7 +11,11 @@ MIN=${MIN:-7.5}; ENVS=${ENVS:-4096}; ITERS=100000; CKPT_MIN=1; SNAP_S=60
 if [ -n "${DRY_RUN:-}" ]; then MIN=2.5; ENVS=2; ITERS=2; CKPT_MIN=0.01; SNAP_S=5; fi
 STATE=data/training/tracker
 rm -rf runs/tracker && mkdir -p runs
-if [ -d "$STATE/checkpoints" ]; then cp -r "$STATE" runs/tracker; echo "resuming from $STATE: $(ls $STATE/checkpoints)"; fi
+# A dry run starts fresh: the committed state is at the GPU's env count, which a resume must keep (2 CPU envs
+# against 4,096 stop it at once: "cannot resume, the config differs").
+if [ -d "$STATE/checkpoints" ] && [ -z "${DRY_RUN:-}" ]; then
+  cp -r "$STATE" runs/tracker; echo "resuming from $STATE: $(ls $STATE/checkpoints)"
+fi
 snapshot() {  # atomic: the tar that comes back is always a whole one
   [ -d runs/tracker/checkpoints ] || return 0
   tar cf "$OUT/tracker_run.tar.tmp" --exclude=curves.png -C runs tracker && mv "$OUT/tracker_run.tar.tmp" "$OUT/tracker_run.tar"
