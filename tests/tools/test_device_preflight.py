@@ -75,3 +75,38 @@ def test_tracker_installment_dry_run_then_ingest(tmp_path):
     assert (tmp_path / "ship" / "policy.safetensors").is_file()
     rows = [line for line in results.read_text().splitlines() if line.startswith("| 1 |")]
     assert len(rows) == 1 and "| CPU preflight |" in rows[0]
+
+
+def test_slim_wheel_drops_test_data_and_its_record_lines(tmp_path):
+    import zipfile
+
+    wheel = tmp_path / "pkg-1.0-py3-none-any.whl"
+    record = "pkg/__init__.py,sha256=a,1\npkg/test_data/mesh.stl,sha256=b,9\npkg/data/table.csv,sha256=c,3\n"
+    with zipfile.ZipFile(wheel, "w") as z:
+        z.writestr("pkg/__init__.py", "x = 1\n")
+        z.writestr("pkg/test_data/mesh.stl", "0" * 100_000)
+        z.writestr("pkg/data/table.csv", "1,2\n")
+        z.writestr("pkg-1.0.dist-info/RECORD", record)
+    assert preflight.slim_wheel(wheel) > 0
+    with zipfile.ZipFile(wheel) as z:
+        assert sorted(z.namelist()) == ["pkg-1.0.dist-info/RECORD", "pkg/__init__.py", "pkg/data/table.csv"]
+        assert z.read("pkg/__init__.py") == b"x = 1\n"
+        assert z.read("pkg-1.0.dist-info/RECORD").decode() == "pkg/__init__.py,sha256=a,1\npkg/data/table.csv,sha256=c,3\n"
+    assert preflight.slim_wheel(wheel) == 0  # nothing left to drop: untouched
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_travel_size_counts_tracked_untracked_and_carried_not_ignored(tmp_path):
+    import subprocess
+
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    (tmp_path / ".gitignore").write_text("/runs/\n/.whl/\n")
+    (tmp_path / "tracked.txt").write_bytes(b"a" * 10)
+    subprocess.run(["git", "-C", str(tmp_path), "add", "tracked.txt", ".gitignore"], check=True)
+    (tmp_path / "untracked.txt").write_bytes(b"b" * 20)
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "big.bin").write_bytes(b"c" * 1000)  # ignored, not carried: does not travel
+    (tmp_path / ".whl").mkdir()
+    (tmp_path / ".whl" / "w.whl").write_bytes(b"d" * 300)  # ignored but carried
+    size = preflight.travel_bytes(tmp_path, carried=(".whl", ".g1site"))
+    assert size == 10 + 20 + len("/runs/\n/.whl/\n") + 300

@@ -16,9 +16,12 @@ a typo wastes it. The preflight runs the same shell script here with
   (`DEVICE_IMAGE_MODULES`) and the wheels' modules: placo, pinocchio, viser, example-robot-data,
   onnxruntime, rich, matplotlib ... are absent here as they are there (an import fails, and
   `importlib.util.find_spec` answers None, so optional imports take their fallback paths);
-* the G1 URDF from `.g1site/` (built here from the installed example-robot-data when missing), as it travels.
+* the G1 URDF from `.g1site/` (built here from the installed example-robot-data when missing), as it travels;
+* the size of what travels (tracked and untracked-not-ignored files plus the carried `.whl` and `.g1site`)
+  against the device tool's 64 MiB, after the wheels' test data is dropped (`slim_wheels`: mujoco-mjx's
+  `test_data/` meshes are 7 of the wheels' 19.5 MB, and the tree with the tracker state is 50 MB).
 
-Exit status 0 when the script exits 0 and every `--expect`ed file is under OUT.
+Exit status 0 when the script exits 0, every `--expect`ed file is under OUT and the tree fits.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+import zipfile
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 WHEEL_DIR = REPO / ".whl"
@@ -50,6 +54,10 @@ DEVICE_IMAGE_MODULES = frozenset(
         "packaging", "setuptools", "pkg_resources", "_distutils_hack", "pip",
     }
 )
+TRAVEL_LIMIT_BYTES = 64 * 2**20  # the device tool's limit on the working tree and carried paths of a call
+CARRIED = (".whl", ".g1site")  # what the device commands carry (tools/device/README.md)
+WHEEL_DROP_DIRS = ("test_data",)  # wheel members below a folder of this name: data of a package's own tests
+
 # Wheel platform tags of the GPU image (as ../shared/tools/device-wheels.sh downloads them).
 PLATFORMS = ("manylinux_2_28_x86_64", "manylinux_2_27_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64")
 
@@ -80,6 +88,40 @@ def wheel_modules_from_wheels(wheel_dir: pathlib.Path, scratch: pathlib.Path) ->
     if done.returncode != 0:
         raise SystemExit(f"preflight: the wheels in {wheel_dir} do not install together:\n{done.stderr.strip()}")
     return _top_level_of_tree(scratch)
+
+
+def slim_wheel(wheel: pathlib.Path) -> int:
+    """Rewrites `wheel` without its members below a `WHEEL_DROP_DIRS` folder (and their RECORD lines), atomically;
+    the bytes saved (0: nothing to drop, file untouched)."""
+    with zipfile.ZipFile(wheel) as src:
+        members = src.infolist()
+        drop = {m.filename for m in members if set(m.filename.split("/")[:-1]) & set(WHEEL_DROP_DIRS)}
+        if not drop:
+            return 0
+        tmp = wheel.with_name(wheel.name + ".tmp")
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+            for m in members:
+                if m.filename in drop:
+                    continue
+                data = src.read(m)
+                if m.filename.endswith(".dist-info/RECORD"):
+                    lines = data.decode().splitlines(keepends=True)
+                    data = "".join(line for line in lines if line.split(",", 1)[0] not in drop).encode()
+                dst.writestr(m, data)
+    before = wheel.stat().st_size
+    os.replace(tmp, wheel)
+    return before - wheel.stat().st_size
+
+
+def travel_bytes(repo: pathlib.Path = REPO, carried: tuple[str, ...] = CARRIED) -> int:
+    """Bytes a device call sends: git's tracked and untracked-not-ignored files plus the carried paths."""
+    listed = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=repo,
+                            capture_output=True, check=True).stdout.decode().split("\0")
+    files = {repo / f for f in listed if f}
+    for c in carried:
+        root = repo / c
+        files |= {root} if root.is_file() else {p for p in root.rglob("*") if p.is_file()}
+    return sum(f.stat().st_size for f in files if f.is_file() and not f.is_symlink())
 
 
 def wheel_package_names(script: pathlib.Path = WHEEL_SCRIPT) -> list[str]:
@@ -162,6 +204,9 @@ def preflight(script: pathlib.Path, expect: list[str], wheel_names: list[str] | 
     out = scratch / "out" if out is None else pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if wheel_names is None and WHEEL_DIR.is_dir() and any(WHEEL_DIR.glob("*.whl")):
+        saved = sum(slim_wheel(w) for w in sorted(WHEEL_DIR.glob("*.whl")))
+        if saved:
+            print(f"preflight: dropped the wheels' test data ({saved / 2**20:.1f} MiB)", flush=True)
         allowed = wheel_modules_from_wheels(WHEEL_DIR, scratch / "site")
         source = f"{len(list(WHEEL_DIR.glob('*.whl')))} wheels in {WHEEL_DIR} (installed together for cp312)"
     else:
@@ -193,7 +238,11 @@ def preflight(script: pathlib.Path, expect: list[str], wheel_names: list[str] | 
     missing = [name for name in expect if not (out / name).is_file()]
     if missing:
         print(f"preflight: OUT lacks {missing}; it holds {sorted(p.name for p in out.iterdir())}", file=sys.stderr)
-    ok = rc == 0 and not missing
+    travel = travel_bytes()
+    fits = travel <= TRAVEL_LIMIT_BYTES
+    print(f"preflight: the call would send {travel / 2**20:.1f} MiB (tree and {', '.join(CARRIED)}; limit "
+          f"{TRAVEL_LIMIT_BYTES / 2**20:.0f} MiB){'' if fits else ': TOO LARGE, the device tool refuses it'}", flush=True)
+    ok = rc == 0 and not missing and fits
     print(f"preflight: {'PASSED' if ok else 'FAILED'} (script exit {rc})")
     if keep:
         print(f"preflight: kept {scratch}")
