@@ -177,10 +177,10 @@ def train_loop(
 
     t_start = time.perf_counter()
     iteration = int(ts.iteration)
-    # (time, iteration, gradient updates) at the start and at each read of metrics; the start mark (compile
-    # included) is dropped once a second read exists.
-    marks = collections.deque([(t_start, iteration, float(ts.updates) if flash else 0.0)], maxlen=RATE_WINDOW_READS + 1)
-    started = [True]
+    # (time, iteration, gradient updates) at each read of metrics; the first read's rate is from the start
+    # (compile included), later ones from the oldest read kept.
+    start_mark = (t_start, iteration, float(ts.updates) if flash else 0.0)
+    marks = collections.deque(maxlen=RATE_WINDOW_READS + 1)
 
     def report(pending) -> None:
         metrics, first, length = pending
@@ -188,10 +188,7 @@ def train_loop(
         now = time.perf_counter()
         updates = host.get("sac/updates")
         marks.append((now, first + length, float(updates[-1]) if updates is not None else 0.0))
-        if started[0] and len(marks) > 2:
-            marks.popleft()
-            started[0] = False
-        t0, i0, u0 = marks[0]
+        t0, i0, u0 = marks[0] if len(marks) > 1 else start_mark
         rate = (first + length - i0) * steps_per_iteration / max(now - t0, 1e-9)
         update_rate = None if updates is None else (marks[-1][2] - u0) / max(now - t0, 1e-9)
         for i in range(length):
