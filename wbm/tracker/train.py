@@ -204,13 +204,18 @@ def train_tracker(
     }
     logger = _make_logger(run_dir, cfg.train.iterations * steps_per_iter, progress_bar, plot_interval_s)
     budget_s = None if max_minutes is None else 60.0 * max_minutes
-    last = {"t": time.monotonic(), "dt": 0.0, "reported": 0}
+    last = {"iter_s": 0.0, "reported": 0, "first_read_s": None}
 
     def progress(env_steps: int, row: dict[str, float]) -> None:
         now = time.monotonic()
-        last["dt"], last["t"] = now - last["t"], now
         logger(env_steps, row)
         it = int(row["iteration"])
+        # The rows of the loop's first read (one `time/elapsed_s`) carry a rate that is mostly the compile (185 s
+        # on an H100 at 4,096 envs): it says nothing of the next iteration.
+        if last["first_read_s"] is None:
+            last["first_read_s"] = row["time/elapsed_s"]
+        elif row["time/elapsed_s"] != last["first_read_s"]:
+            last["iter_s"] = steps_per_iter / max(row["time/env_steps_per_s"], 1e-9)
         last["reported"] += 1
         if last["reported"] <= 5 or it % 25 == 0:
             log(
@@ -225,10 +230,8 @@ def train_tracker(
     def should_stop() -> bool:
         if budget_s is None:
             return False
-        # Leave room for one more iteration and the final checkpoint. The first iteration's time is mostly the
-        # compile (185 s of it on an H100 at 4,096 envs): it says nothing of the next one.
-        step_s = last["dt"] if last["reported"] > 1 else 0.0
-        return time.monotonic() - t_start + 2.0 * step_s + 15.0 > budget_s
+        # Leave room for one more iteration (at the loop's rate over its last reads) and the final checkpoint.
+        return time.monotonic() - t_start + 2.0 * last["iter_s"] + 15.0 > budget_s
 
     try:
         ts = train_loop(
