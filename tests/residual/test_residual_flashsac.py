@@ -74,7 +74,7 @@ def test_flashsac_residual_trains_logs_and_resumes(trained):
 
 
 def test_flashsac_options_take_the_robots_recipe_where_unset():
-    from wbm.residual.commands import FLASHSAC_RECIPES, FlashSacOptions
+    from wbm.residual.commands import RECIPE_OPTIONS, FlashSacOptions
 
     g1 = FlashSacOptions().for_robot("g1_dex3")
     assert (g1.updates_per_collection, g1.n_step, g1.init_std, g1.target_sigma) == (4, 7, 0.05, 0.07)
@@ -84,6 +84,8 @@ def test_flashsac_options_take_the_robots_recipe_where_unset():
     assert (sharpa.buffer_capacity, sharpa.replay_obs_dtype) == (4_194_304, "float32")
     given = FlashSacOptions(n_step=5, replay_obs_dtype="float16").for_robot("g1_dex3")
     assert (given.n_step, given.replay_obs_dtype, given.updates_per_collection) == (5, "float16", 4)
-    for recipe in FLASHSAC_RECIPES.values():  # every recipe fills every robot-dependent option
-        assert all(getattr(FlashSacOptions(), k) is None for k in recipe)
-        assert not [f for f in dataclasses.fields(FlashSacOptions) if getattr(FlashSacOptions(), f.name) is None and f.name not in recipe]
+    # the recipe fills every robot-dependent option, and only those are unset by default
+    assert all(getattr(FlashSacOptions(), k) is None for k in RECIPE_OPTIONS)
+    assert not [f for f in dataclasses.fields(FlashSacOptions) if getattr(FlashSacOptions(), f.name) is None and f.name not in RECIPE_OPTIONS]
+    for robot in ("sharpa", "g1_dex3"):
+        assert all(getattr(FlashSacOptions().for_robot(robot), k) is not None for k in RECIPE_OPTIONS)

@@ -50,19 +50,14 @@ class PpoOptions:
     """Initial policy standard deviation (raw action units; the release starts at 0.1)."""
 
 
-# The release's per-robot FlashSAC recipes (facts, "FlashSAC": Sharpa and G1 recipe rows, replay row), for the
-# options left unset. Action scale 1 for both: the envs map one action unit to the release's residual scales.
-FLASHSAC_RECIPES: dict[str, dict[str, object]] = {
-    "sharpa": dict(updates_per_collection=8, n_step=3, init_std=0.1, target_sigma=0.1, buffer_capacity=4_194_304,
-                   replay_obs_dtype="float32"),
-    "g1_dex3": dict(updates_per_collection=4, n_step=7, init_std=0.05, target_sigma=0.07, buffer_capacity=10_000_000,
-                    replay_obs_dtype="auto"),
-}
+# The FlashSacOptions left unset (None) by default: each takes the value of the robot's release recipe
+# (`wbm.rl.flashsac_config`: `flashsac_config` Sharpa, `g1_flashsac_config` G1).
+RECIPE_OPTIONS = ("updates_per_collection", "n_step", "init_std", "target_sigma", "buffer_capacity", "replay_obs_dtype")
 
 
 @dataclasses.dataclass(frozen=True)
 class FlashSacOptions:
-    """FlashSAC options; unset ones take the release's recipe of the robot (`FLASHSAC_RECIPES`: Sharpa / G1)."""
+    """FlashSAC options; unset ones take the release's recipe of the robot (`RECIPE_OPTIONS`: Sharpa / G1)."""
 
     num_steps: int = 10
     """Collection steps per iteration (one env step of all envs + updates each); one CSV row per iteration."""
@@ -95,8 +90,11 @@ class FlashSacOptions:
 
     def for_robot(self, robot: str) -> "FlashSacOptions":
         """These options with every unset field taken from `robot`'s recipe."""
-        recipe = FLASHSAC_RECIPES[robot]
-        return dataclasses.replace(self, **{k: v for k, v in recipe.items() if getattr(self, k) is None})
+        from wbm.rl.flashsac_config import flashsac_config, g1_flashsac_config
+
+        recipe = g1_flashsac_config() if robot == "g1_dex3" else flashsac_config()
+        value = lambda k: recipe.network.init_std if k == "init_std" else getattr(recipe, k)  # noqa: E731
+        return dataclasses.replace(self, **{k: value(k) for k in RECIPE_OPTIONS if getattr(self, k) is None})
 
 
 @dataclasses.dataclass(frozen=True)

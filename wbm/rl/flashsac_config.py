@@ -124,6 +124,21 @@ def flashsac_config() -> FlashSACConfig:
     return FlashSACConfig(network=flashsac_network_config())
 
 
+def g1_flashsac_config() -> FlashSACConfig:
+    """The release's G1 recipe (facts, "FlashSAC": G1 recipe and replay rows): 2,048 envs, 4 updates per
+    collection, initial std 0.05, target sigma 0.07, n-step 7, 10M transitions with fp16 observations (auto:
+    fp16 on GPUs). `action_scale` stays 1 (the release's G1: 10): set it where the env does not scale actions."""
+    return FlashSACConfig(
+        num_envs=2048,
+        updates_per_collection=4,
+        n_step=7,
+        target_sigma=0.07,
+        buffer_capacity=10_000_000,
+        replay_obs_dtype="auto",
+        network=FlashSACNetworkConfig(init_std=0.05),
+    )
+
+
 def validate_flashsac_config(config: FlashSACConfig, num_devices: int = 1) -> None:
     """Raises ValueError naming the field when `config` cannot run."""
     for field in (

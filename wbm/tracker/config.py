@@ -23,7 +23,7 @@ from typing import Any, Literal
 from robots.g1_dex3 import constants as c
 from wbm.errors import WbmError
 from wbm.rl.config import PPOConfig, ppo_config
-from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig
+from wbm.rl.flashsac_config import FlashSACConfig, g1_flashsac_config
 
 # BeyondMimic's 14 tracked bodies for the G1 (mjlab `tasks/tracking/config/g1`), anchor included.
 TRACKED_BODIES: tuple[str, ...] = (
@@ -335,17 +335,11 @@ def tracker_ppo_config() -> PPOConfig:
 
 
 def tracker_flashsac_config() -> FlashSACConfig:
-    """FlashSAC with the release's G1 recipe (facts, "FlashSAC": 2,048 envs, 4 updates per collection,
-    initial std 0.05, action scale 10, target sigma 0.07, n-step 7). Capacity: the Sharpa recipe's
-    4.19M, not G1's 10M (the release stores G1 observations in fp16; ours are fp32)."""
-    return FlashSACConfig(
-        num_envs=2048,
-        updates_per_collection=4,
-        action_scale=10.0,
-        target_sigma=0.07,
-        n_step=7,
-        reset_pool=True,
-        network=FlashSACNetworkConfig(init_std=0.05),
+    """FlashSAC with the release's G1 recipe (`g1_flashsac_config`) and its action scale 10 (the tracker's
+    actions are not scaled by the env). Replay: the Sharpa recipe's 4.19M transitions with fp32 observations,
+    not G1's 10M in fp16."""
+    return dataclasses.replace(
+        g1_flashsac_config(), action_scale=10.0, buffer_capacity=4_194_304, replay_obs_dtype="float32", reset_pool=True
     )
 
 
