@@ -398,20 +398,29 @@ def varying_gaussian_smooth_np(x: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     return np.einsum("tk,tk...->t...", w, x[idx])
 
 
+def _known_wrist_tracks(pos: np.ndarray, quat: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The targets of the wrists with some known frame, unknown frames filled as the refinement's tasks are:
+    `pos (T, K', 3)` and sign-continuous `quat (T, K', 4)` wxyz (K' = 0 where nothing is known)."""
+    known = np.asarray(known, dtype=bool)
+    has = np.flatnonzero(known.any(0))
+    T = known.shape[0]
+    if has.size == 0 or T == 0:
+        return np.zeros((T, 0, 3)), np.zeros((T, 0, 4))
+    p, q = fill_unknown_targets(np.asarray(pos, dtype=np.float64), np.asarray(quat, dtype=np.float64), known)
+    return p[:, has], np.stack([quat_sign_continuous(q[:, k]) for k in has], 1)
+
+
 def frames_to_moving(pos: np.ndarray, quat: np.ndarray, known: np.ndarray, fps: float, speed_m_s: float,
                      speed_rad_s: float) -> np.ndarray:
     """Per frame the distance (frames, `(T,)`; T where there is none) to the nearest moving frame: one where some
     wrist target (`pos (T, K, 3)`, `quat (T, K, 4)` wxyz, the unknown frames of `known (T, K)` filled as the
     refinement's tasks are) moves faster than `speed_m_s` or turns faster than `speed_rad_s` (central
     differences). 0 on the moving frames."""
-    known = np.asarray(known, dtype=bool)
-    T = known.shape[0]
-    has = np.flatnonzero(known.any(0))
-    if T < 2 or has.size == 0:
+    T = np.asarray(known).shape[0]
+    p, q = _known_wrist_tracks(pos, quat, known)
+    if T < 2 or p.shape[1] == 0:
         return np.full(T, float(T))
-    p, q = fill_unknown_targets(np.asarray(pos, dtype=np.float64), np.asarray(quat, dtype=np.float64), known)
-    q = np.stack([quat_sign_continuous(q[:, k]) for k in has], 1)  # (T, K', 4)
-    v = np.linalg.norm(np.gradient(p[:, has], axis=0), axis=-1) * fps  # (T, K') m/s
+    v = np.linalg.norm(np.gradient(p, axis=0), axis=-1) * fps  # (T, K') m/s
     w = 2.0 * np.linalg.norm(np.gradient(q, axis=0), axis=-1) * fps  # (T, K') rad/s (unit q: |q'| = omega / 2)
     moving = ((v > speed_m_s) | (w > speed_rad_s)).any(-1)  # (T,)
     prev, nxt = _nearest_known(moving[:, None])
@@ -428,14 +437,11 @@ def target_frequency(pos: np.ndarray, quat: np.ndarray, known: np.ndarray, fps: 
     as the refinement's tasks are, wrists with nothing known left out). A sine of frequency f gives f (with a
     window spanning its period), a minimum-jerk move of duration D 0.551 / D, targets that hold still
     (V << `floor_m_s`^2) 0."""
-    known = np.asarray(known, dtype=bool)
-    T = known.shape[0]
-    has = np.flatnonzero(known.any(0))
-    if T < 3 or has.size == 0:
+    T = np.asarray(known).shape[0]
+    p, q = _known_wrist_tracks(pos, quat, known)
+    if T < 3 or p.shape[1] == 0:
         return np.zeros(T)
-    p, q = fill_unknown_targets(np.asarray(pos, dtype=np.float64), np.asarray(quat, dtype=np.float64), known)
-    q = np.stack([quat_sign_continuous(q[:, k]) for k in has], 1)  # (T, K', 4)
-    x = np.concatenate([p[:, has].reshape(T, -1), rot_m * q.reshape(T, -1)], 1)  # (T, F)
+    x = np.concatenate([p.reshape(T, -1), rot_m * q.reshape(T, -1)], 1)  # (T, F)
     v = np.gradient(x, axis=0) * fps
     a = np.gradient(v, axis=0) * fps
     V = gaussian_smooth_np((v**2).sum(1), window_frames)  # (T,)
