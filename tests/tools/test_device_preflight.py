@@ -110,3 +110,12 @@ def test_travel_size_counts_tracked_untracked_and_carried_not_ignored(tmp_path):
     (tmp_path / ".whl" / "w.whl").write_bytes(b"d" * 300)  # ignored but carried
     size = preflight.travel_bytes(tmp_path, carried=(".whl", ".g1site"))
     assert size == 10 + 20 + len("/runs/\n/.whl/\n") + 300
+
+
+def test_the_readme_venv_and_built_carry_folders_are_ignored():
+    """CI (and the README) create `.venv` in the checkout: unignored, it counted as travelling (2.4 GiB)."""
+    import subprocess
+
+    paths = [".venv/bin/python", ".whl/x.whl", ".g1site/x.py", ".warp1/part"]
+    done = subprocess.run(["git", "check-ignore", "--no-index", *paths], cwd=REPO, capture_output=True, text=True)
+    assert done.stdout.split() == paths
