@@ -1,28 +1,47 @@
-# One GPU installment of the contact-reward ablation on one Sharpa demo (the paper's comparison: cws vs
-# position vs none, side by side in one compiled program, FlashSAC with the release's Sharpa recipe).
-#   device: DEMO=box_lift bash tools/device/residual_installment.sh   (carry [".whl"]; MIN minutes)
-#   here:   for t in <files_at>/${DEMO}_part*.tar; do tar xf $t -C runs/residual/$DEMO; done
-#           wbm train residual --out runs/residual/$DEMO --plot-only; wbm eval residual runs/residual/$DEMO/cws_s0
+# One GPU installment of a residual's contact-reward ablation on one demo: the variants side by side in
+# one compiled program, FlashSAC with the robot's release recipe (the options `wbm train residual` leaves
+# unset take it).
+#   ROBOT=sharpa (default): the paper's comparison cws vs position vs none on the retargeted hand motion.
+#   ROBOT=g1_dex3: the whole-body residual on the shipped frozen tracker (data/checkpoints/tracker), cws vs
+#     none; the plan is the committed data/plans/$DEMO.plan.npz (`wbm plan data/demos/$DEMO.npz`: the hybrid
+#     planner needs placo, which the GPU image lacks).
+#   device: [ROBOT=g1_dex3] DEMO=box_lift bash tools/device/residual_installment.sh
+#           (carry [".whl"], and ".g1site" for the G1; MIN minutes; timeout_s 590)
+#   here:   for t in <files_at>/${DEMO}_part*.tar; do tar xf $t -C runs/<residual|residual_g1>/$DEMO; done
+#           wbm train residual --out runs/<...>/$DEMO --plot-only; wbm eval residual runs/<...>/$DEMO/cws_s0
 # Resumable on the same warm machine (runs/ stays between calls); across sessions it starts over: a
 # FlashSAC training state at the recipe's widths (two 512-wide critics, their targets, Adam moments) is
 # ~150 MB per variant, over what a call can carry. What comes back: the bundle (results, CSVs, curves and
-# each run's policy, < 15 MiB a part) refreshed at the end; the log.
+# each run's policy, < 15 MiB a part) refreshed at the end; the log residual_${ROBOT}_${DEMO}.log.
 set -u
 . tools/device/setup.sh
-DEMO=${DEMO:-box_lift}; MIN=${MIN:-7.4}; ENVS=${ENVS:-2048}; VARIANTS=${VARIANTS:-cws,position,none}
-# 2,048 envs and a 1.5M-transition buffer per variant (13.3 GiB each: fp32 observations and next
-# observations, 551 + 602 floats): three at the recipe's 4.19M would need 111 GiB, over an 80 GB card.
-EXTRA=(--flashsac.buffer-capacity 1500000 --eval-episodes 32)
+ROBOT=${ROBOT:-sharpa}; DEMO=${DEMO:-box_lift}; MIN=${MIN:-7.4}; ENVS=${ENVS:-2048}
+case "$ROBOT" in
+  sharpa)
+    VARIANTS=${VARIANTS:-cws,position,none}; RUNS=runs/residual/$DEMO; ROBOT_ARGS=()
+    # 2,048 envs and a 1.5M-transition buffer per variant (13.3 GiB each: fp32 observations and next
+    # observations, 551 + 602 floats): three at the recipe's 4.19M would need 111 GiB, over an 80 GB card.
+    EXTRA=(--flashsac.buffer-capacity 1500000 --eval-episodes 32)
+    DRY=(--flashsac.buffer-capacity 2000) ;;
+  g1_dex3)
+    VARIANTS=${VARIANTS:-cws,none}; RUNS=runs/residual_g1/$DEMO
+    ROBOT_ARGS=(--robot g1_dex3 --plan data/plans/$DEMO.plan.npz)
+    # 3M transitions per variant with fp16 observations (534 + 555 floats): 12.8 GiB each (`buffer_bytes`);
+    # the recipe's 10M is 42.7 GiB, one variant only on an 80 GB card, and a 7-minute call fills far less.
+    EXTRA=(--flashsac.buffer-capacity 3000000 --flashsac.replay-obs-dtype float16 --eval-episodes 32)
+    DRY=(--flashsac.num-steps 4 --flashsac.buffer-capacity 2000 --flashsac.actor-width 16 --flashsac.critic-width 16) ;;
+  *) echo "residual_installment: ROBOT must be sharpa or g1_dex3, not '$ROBOT'" >&2; exit 2 ;;
+esac
 if [ -n "${DRY_RUN:-}" ]; then
   MIN=20; ENVS=2
-  EXTRA=(--iterations 2 --flashsac.buffer-capacity 2000 --flashsac.learning-starts 16 --flashsac.batch-size 32
-         --eval-episodes 2 --eval-steps 4)
+  EXTRA=(--iterations 2 "${DRY[@]}" --flashsac.learning-starts 16 --flashsac.batch-size 32 --eval-episodes 2 --eval-steps 4)
 fi
-python3 -m wbm train residual --demo data/demos/$DEMO.npz --out runs/residual/$DEMO --variants $VARIANTS \
+LOG="$OUT/residual_${ROBOT}_$DEMO.log"
+python3 -m wbm train residual "${ROBOT_ARGS[@]}" --demo data/demos/$DEMO.npz --out "$RUNS" --variants $VARIANTS \
     --env.num-envs $ENVS --max-minutes $MIN --reserve-seconds 70 "${EXTRA[@]}" --bundle-dir "$OUT" \
-    --jax-cache "${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}" > "$OUT/residual_$DEMO.log" 2>&1
+    --jax-cache "${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}" > "$LOG" 2>&1
 rc=$?
-tail -25 "$OUT/residual_$DEMO.log"
+tail -25 "$LOG"
 echo "residual rc=$rc"
 ls -la "$OUT"
 exit $rc
