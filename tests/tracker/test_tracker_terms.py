@@ -43,12 +43,14 @@ def test_every_kernel_is_one_and_every_penalty_zero_on_the_reference(eval_env):
     assert float(ev.reward) == pytest.approx(eval_env.ctrl_dt * 5.0, rel=1e-5)
     assert not bool(ev.terminated) and not bool(ev.truncated)
     assert float(ev.metrics["mpjpe_global_mm"]) < 0.01 and float(ev.metrics["mpjpe_local_mm"]) < 0.01
+    assert float(ev.metrics["wrist_err_global_mm"]) < 0.01
 
 
 def test_a_raised_robot_loses_the_anchor_and_body_position_terms_as_exp(eval_env):
     q, v = _ref(eval_env)
     q[2] += 0.1  # the whole robot 10 cm up: every body 0.1 m off in z, orientations untouched
-    _, raw = _evaluate(eval_env, q, v)
+    ev, raw = _evaluate(eval_env, q, v)
+    assert float(ev.metrics["wrist_err_global_mm"]) == pytest.approx(100.0, rel=1e-4)  # both wrists 0.1 m up
     expected = math.exp(-(0.1**2) / 0.3**2)  # sigma 0.3 m for both
     assert raw["anchor_pos"] == pytest.approx(expected, rel=1e-4)
     assert raw["body_pos"] == pytest.approx(expected, rel=1e-4)

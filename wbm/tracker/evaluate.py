@@ -8,6 +8,8 @@ or the robot fails. Per clip:
 * `mpjpe_local_mm`: mean over steps and tracked bodies of |(p - p_pelvis) - (p_ref - p_ref,pelvis)|
   (root-relative positions, world axes), mm;
 * `mpjpe_global_mm`: mean |p - p_ref|, mm;
+* `wrist_err_global_mm`: mean |p - p_ref| of the two wrists (`*_wrist_yaw_link`), world frame, mm: where
+  the hands are against where the plan put them (what a manipulation residual on the tracker inherits);
 * `anchor_pos_err_m`, `anchor_ori_err_rad`: torso position and geodesic angle errors;
 * `foot_slide_cm_per_frame`: `wbm.motion.metrics` foot sliding of the achieved motion (cm per 20 ms frame);
 
@@ -29,7 +31,7 @@ import numpy as np
 from robots.g1_dex3 import constants as c
 
 SIMULATORS = ("mjx", "mujoco_c")
-STEP_METRICS = ("mpjpe_local_mm", "mpjpe_global_mm", "anchor_pos_err_m", "anchor_ori_err_rad", "joint_pos_err_rad")
+STEP_METRICS = ("mpjpe_local_mm", "mpjpe_global_mm", "wrist_err_global_mm", "anchor_pos_err_m", "anchor_ori_err_rad", "joint_pos_err_rad")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,6 +46,7 @@ class ClipResult:
     failure: str  # "" or the termination that fired ("anchor_z", "anchor_ori", "end_effector_z", "nan")
     mpjpe_local_mm: float
     mpjpe_global_mm: float
+    wrist_err_global_mm: float
     anchor_pos_err_m: float
     anchor_ori_err_rad: float
     joint_pos_err_rad: float
@@ -192,6 +195,7 @@ def summarize(results: Sequence[ClipResult]) -> dict[str, float]:
         "success_rate": float(np.mean([r.success for r in results])),
         "mpjpe_local_mm": f("mpjpe_local_mm"),
         "mpjpe_global_mm": f("mpjpe_global_mm"),
+        "wrist_err_global_mm": f("wrist_err_global_mm"),
         "anchor_pos_err_m": f("anchor_pos_err_m"),
         "anchor_ori_err_rad": f("anchor_ori_err_rad"),
         "joint_pos_err_rad": f("joint_pos_err_rad"),
@@ -208,26 +212,26 @@ def markdown_table(by_sim: dict[str, list[ClipResult]], checkpoint: str, held_ou
         "",
         f"Checkpoint: `{checkpoint}`. Each clip from its first frame, no noise, randomization or pushes.",
         "",
-        "| simulator | clips | success | MPJPE local (mm) | MPJPE global (mm) | anchor pos (m) | anchor ori (rad) | foot slide (cm/frame) | reference foot slide |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| simulator | clips | success | MPJPE local (mm) | MPJPE global (mm) | wrists global (mm) | anchor pos (m) | anchor ori (rad) | foot slide (cm/frame) | reference foot slide |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for sim, results in by_sim.items():
         s = summarize(results)
         lines.append(
             f"| {sim} | {s['clips']} | {s['success_rate']:.3f} | {s['mpjpe_local_mm']:.1f} | {s['mpjpe_global_mm']:.1f} | "
-            f"{s['anchor_pos_err_m']:.3f} | {s['anchor_ori_err_rad']:.3f} | {s['foot_slide_cm_per_frame']:.3f} | "
+            f"{s['wrist_err_global_mm']:.1f} | {s['anchor_pos_err_m']:.3f} | {s['anchor_ori_err_rad']:.3f} | {s['foot_slide_cm_per_frame']:.3f} | "
             f"{s['ref_foot_slide_cm_per_frame']:.3f} |"
         )
     lines += [
         "",
-        "| clip | simulator | success | failure | steps tracked | MPJPE local | MPJPE global | anchor pos | anchor ori | foot slide |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| clip | simulator | success | failure | steps tracked | MPJPE local | MPJPE global | wrists global | anchor pos | anchor ori | foot slide |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for sim, results in by_sim.items():
         for r in results:
             lines.append(
                 f"| {r.clip} | {sim} | {'yes' if r.success else 'no'} | {r.failure or '-'} | {r.steps_tracked}/{r.steps} | "
-                f"{r.mpjpe_local_mm:.1f} | {r.mpjpe_global_mm:.1f} | {r.anchor_pos_err_m:.3f} | {r.anchor_ori_err_rad:.3f} | "
+                f"{r.mpjpe_local_mm:.1f} | {r.mpjpe_global_mm:.1f} | {r.wrist_err_global_mm:.1f} | {r.anchor_pos_err_m:.3f} | {r.anchor_ori_err_rad:.3f} | "
                 f"{r.foot_slide_cm_per_frame:.3f} |"
             )
     return "\n".join(lines) + "\n"

@@ -165,6 +165,7 @@ class TrackingEnv(MjxEnv):
         self.anchor_index = cfg.tracked_bodies.index(cfg.anchor_body)
         self.root_index = cfg.tracked_bodies.index(c.ROOT_BODY)
         self.ee_index = np.array([cfg.tracked_bodies.index(b) for b in cfg.terminations.end_effector_bodies])
+        self.wrist_index = np.array([cfg.tracked_bodies.index(b) for b in c.WRIST_BODIES])
         self.sole_geoms = np.array([m.geom(g).id for g in contact_geoms])
         self.sole_radius = np.asarray(m.geom_size[self.sole_geoms, 0], np.float32)
         self.default_joint_pos = default_joint_pos()
@@ -427,6 +428,8 @@ class TrackingEnv(MjxEnv):
             "mpjpe_global_mm": 1000.0 * jnp.mean(jnp.linalg.norm(p - pr, axis=-1)),
             "mpjpe_local_mm": 1000.0 * jnp.mean(jnp.linalg.norm(local, axis=-1)),
             "anchor_pos_err_m": jnp.linalg.norm(p[a] - pr[a]),
+            # What manipulation on top of the tracker needs: the hands where the plan put them, world frame.
+            "wrist_err_global_mm": 1000.0 * jnp.mean(jnp.linalg.norm(p[self.wrist_index] - pr[self.wrist_index], axis=-1)),
             "anchor_ori_err_rad": quat_angle_between(robot["body_quat_w"][a], ref_quat[a]),
             "joint_pos_err_rad": jnp.mean(jnp.abs(robot["joint_pos"] - R["joint_pos"][f])),
             **{f"termination/{k}": v.astype(jnp.float32) for k, v in flags.items()},
