@@ -22,15 +22,16 @@ def test_rows_go_under_the_markers_and_are_counted(tmp_path):
     md = tmp_path / "results.md"
     md.write_text("# Results\n\nSome text.\n")
     progress = inst.Progress(iterations=10, env_steps=983_040, train_minutes=7.25, installments=1)
-    summary = {"clips": 35, "success_rate": 0.5, "mpjpe_local_mm": 51.23, "mpjpe_global_mm": 120.0}
+    summary = {"clips": 35, "success_rate": 0.5, "mpjpe_local_mm": 51.23, "mpjpe_global_mm": 120.0,
+               "wrist_err_global_mm": 150.04}
     assert inst.installments_so_far(md) == 0
     assert inst.append_installment_row(md, inst.installment_row(1, "2026-12-21", "H100", progress, summary)) == 1
     assert inst.append_installment_row(md, inst.installment_row(2, "2026-12-22", "H200", progress, None)) == 2
     text = md.read_text()
     assert text.startswith("# Results\n\nSome text.\n") and inst.installments_so_far(md) == 2
     rows = [line for line in text.splitlines() if line.startswith("| 1 ") or line.startswith("| 2 ")]
-    assert rows[0] == "| 1 | 2026-12-21 | H100 | 983,040 | 7.2 | 35 | 0.500 | 51.2 | 120.0 |"
-    assert rows[1].endswith("| – | – | – | – |")
+    assert rows[0] == "| 1 | 2026-12-21 | H100 | 983,040 | 7.2 | 35 | 0.500 | 51.2 | 120.0 | 150.0 |"
+    assert rows[1].endswith("| – | – | – | – | – |")
     assert text.index(inst.INSTALLMENTS_BEGIN) < text.index(rows[0]) < text.index(inst.INSTALLMENTS_END)
 
 

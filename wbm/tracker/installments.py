@@ -33,7 +33,7 @@ INSTALLMENTS_BEGIN = "<!-- tracker installments: rows appended by wbm.tracker.in
 INSTALLMENTS_END = "<!-- end of tracker installments -->"
 TABLE_HEADER = (
     "| installment | date | GPU | env steps so far | GPU-minutes so far | held-out clips | success | "
-    "MPJPE local (mm) | MPJPE global (mm) |\n|---|---|---|---|---|---|---|---|---|"
+    "MPJPE local (mm) | MPJPE global (mm) | wrists global (mm) |\n|---|---|---|---|---|---|---|---|---|---|"
 )
 RUN_FILES = ("run.json", "progress.csv")
 
@@ -117,9 +117,9 @@ def installment_row(number: int, date: str, gpu: str, progress: Progress, summar
     """One markdown row; `summary` is `wbm.tracker.evaluate.summarize` of the MuJoCo C evaluation (None: not run)."""
     if summary:
         ev = (f"{summary['clips']} | {summary['success_rate']:.3f} | {summary['mpjpe_local_mm']:.1f} | "
-              f"{summary['mpjpe_global_mm']:.1f}")
+              f"{summary['mpjpe_global_mm']:.1f} | {summary['wrist_err_global_mm']:.1f}")
     else:
-        ev = "– | – | – | –"
+        ev = "– | – | – | – | –"
     return f"| {number} | {date} | {gpu} | {progress.env_steps:,} | {progress.train_minutes:.1f} | {ev} |"
 
 
