@@ -31,7 +31,9 @@ import numpy as np
 from robots.g1_dex3 import constants as c
 
 SIMULATORS = ("mjx", "mujoco_c")
-STEP_METRICS = ("mpjpe_local_mm", "mpjpe_global_mm", "wrist_err_global_mm", "anchor_pos_err_m", "anchor_ori_err_rad", "joint_pos_err_rad")
+STEP_METRICS = (
+    "mpjpe_local_mm", "mpjpe_global_mm", "wrist_err_global_mm", "anchor_pos_err_m", "anchor_ori_err_rad", "joint_pos_err_rad",
+)
 
 
 @dataclasses.dataclass(frozen=True)
