@@ -243,14 +243,15 @@ def test_package_imports_without_onnx_or_jax():
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-def make_flashsac_checkpoint(path, seed=0):
-    """A PointMass FlashSAC checkpoint whose BatchNorm statistics and norm affines are far from the identity."""
+def make_flashsac_checkpoint(path, seed=0, batch_norm=True):
+    """A PointMass FlashSAC checkpoint whose BatchNorm statistics and norm affines are far from the identity
+    (with `batch_norm` False the networks ignore them: the export must too)."""
     from wbm.rl.flashsac import init_train_state as sac_init
     from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig
 
     config = FlashSACConfig(
         num_envs=2, num_steps=1, buffer_capacity=16, learning_starts=8, batch_size=4, precision="fp32", action_scale=2.5,
-        network=FlashSACNetworkConfig(actor_width=8, critic_width=8, num_atoms=11),
+        network=FlashSACNetworkConfig(actor_width=8, critic_width=8, num_atoms=11, batch_norm=batch_norm),
     )
     ts = sac_init(config, PointMass(), jax.random.PRNGKey(seed))
     rng = np.random.default_rng(seed)
@@ -279,8 +280,9 @@ def make_flashsac_checkpoint(path, seed=0):
                            include_env_state=False)
 
 
-def test_flashsac_onnx_matches_the_jax_deterministic_actor(tmp_path):
-    ckpt = make_flashsac_checkpoint(tmp_path / checkpoint_name(5))
+@pytest.mark.parametrize("batch_norm", [True, False])
+def test_flashsac_onnx_matches_the_jax_deterministic_actor(tmp_path, batch_norm):
+    ckpt = make_flashsac_checkpoint(tmp_path / checkpoint_name(5), batch_norm=batch_norm)
     out = export_onnx(ckpt)
     ops = {n.op_type for n in onnx.load(out).graph.node}
     assert "BatchNormalization" not in ops and {"Tanh", "ReduceMean", "Relu"} <= ops  # BatchNorm folded

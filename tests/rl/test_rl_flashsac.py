@@ -102,6 +102,16 @@ def test_batch_norm_train_and_eval_modes():
     train_full, _ = apply_trunk(params, tstats, x, True, 0.01)
     train_half, _ = apply_trunk(params, tstats, x[:32], True, 0.01)
     assert not np.allclose(np.asarray(train_full[:1]), np.asarray(train_half[:1]), atol=1e-4)
+    # BatchNorm off (FlashSACNetworkConfig.batch_norm): per-sample in both modes, statistics untouched, and
+    # train mode equals eval mode even with statistics far from the batch's
+    skewed = jax.tree_util.tree_map(lambda s: s + 3.0, tstats)
+    off_train, off_stats = apply_trunk(params, skewed, x, True, 0.01, use_batch_norm=False)
+    off_eval, _ = apply_trunk(params, tstats, x[:1], False, 0.01, use_batch_norm=False)
+    np.testing.assert_allclose(np.asarray(off_train[:1]), np.asarray(off_eval), rtol=1e-5, atol=1e-6)
+    for a, b in zip(jax.tree_util.tree_leaves(off_stats), jax.tree_util.tree_leaves(skewed)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    on_eval, _ = apply_trunk(params, skewed, x[:1], False, 0.01)
+    assert not np.allclose(np.asarray(off_eval), np.asarray(on_eval), atol=1e-3)  # the switch does switch
 
 
 def test_squashed_log_prob_matches_a_change_of_variables():

@@ -179,6 +179,8 @@ def _read_flashsac_policy(path: pathlib.Path, header: Mapping[str, Any]) -> dict
     t = actor.trunk
 
     def fold(scale, bias, st):
+        if not config.network.batch_norm:  # the layers are the identity (FlashSACNetworkConfig.batch_norm)
+            return np.ones_like(scale), np.zeros_like(bias)
         k = scale / np.sqrt(st["var"] + BN_EPS)
         return k, bias - st["mean"] * k
 

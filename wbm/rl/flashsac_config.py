@@ -36,6 +36,10 @@ class FlashSACNetworkConfig:
     """Inverted residual blocks per trunk (release: 2)."""
     expansion: int = 4
     """Each block widens by this factor and narrows back (release: 4)."""
+    batch_norm: bool = True
+    """BatchNorm on the input and before each ReLU (release: on). Off: those layers are the identity (their
+    scale, bias and statistics stay at their init and the ONNX export folds nothing); an ablation switch,
+    off in the toy preset (`wbm.rl.toy.point_mass_flashsac_config` says why, with the measured numbers)."""
     bn_rate: float = 0.01
     """BatchNorm running-statistics rate: `running = (1 - rate) running + rate batch` (release: 0.01)."""
     init_std: float = 0.1

@@ -18,7 +18,8 @@ BatchNorm keeps its running statistics in a separate pytree (`mean`, `var`
 per layer), so that the optimizer never sees them: in training mode
 (`train=True`) a layer normalizes with the batch's moments and returns the
 statistics moved toward them by `bn_rate`; in evaluation mode it uses the
-running statistics and returns them unchanged.
+running statistics and returns them unchanged. `FlashSACNetworkConfig.batch_norm`
+False makes every BatchNorm the identity (the toy preset's ablation).
 
 Weight projection (`project_weights`, after every Adam step): every trunk
 matrix's columns are rescaled to unit norm and every norm scale vector to
@@ -175,23 +176,32 @@ def rms_norm(x: jax.Array, scale: jax.Array) -> jax.Array:
 
 
 def apply_trunk(
-    params: TrunkParams, stats: TrunkStats, x: jax.Array, train: bool, rate: float, dtype: Any = jnp.float32
+    params: TrunkParams, stats: TrunkStats, x: jax.Array, train: bool, rate: float, dtype: Any = jnp.float32,
+    use_batch_norm: bool = True,
 ) -> tuple[jax.Array, TrunkStats]:
-    """`x (B, D) -> (B, H)` and the (updated in training mode) statistics."""
-    h, in_stats = batch_norm(x, params.in_scale, params.in_bias, stats.inputs, train, rate)
+    """`x (B, D) -> (B, H)` and the (updated in training mode) statistics.
+
+    `use_batch_norm` False (`FlashSACNetworkConfig.batch_norm`): every BatchNorm is the identity and the
+    statistics come back unchanged.
+    """
+    norm = batch_norm if use_batch_norm else lambda x, scale, bias, st, train, rate: (x, st)
+    h, in_stats = norm(x, params.in_scale, params.in_bias, stats.inputs, train, rate)
     h = matmul(h, params.embed, dtype)
     block_stats = []
     for block, bstats in zip(params.blocks, stats.blocks):
         z = matmul(h, block["up"], dtype)
-        z, bstats = batch_norm(z, block["bn_scale"], block["bn_bias"], bstats, train, rate)
+        z, bstats = norm(z, block["bn_scale"], block["bn_bias"], bstats, train, rate)
         h = h + matmul(jax.nn.relu(z), block["down"], dtype)
         block_stats.append(bstats)
     return rms_norm(h, params.out_scale), TrunkStats(inputs=in_stats, blocks=tuple(block_stats))
 
 
-def apply_net(net: Net, stats: TrunkStats, x: jax.Array, train: bool, rate: float, dtype: Any = jnp.float32):
+def apply_net(
+    net: Net, stats: TrunkStats, x: jax.Array, train: bool, rate: float, dtype: Any = jnp.float32,
+    use_batch_norm: bool = True,
+):
     """Trunk and head: `x (B, D) -> (B, out)`, statistics."""
-    h, stats = apply_trunk(net.trunk, stats, x, train, rate, dtype)
+    h, stats = apply_trunk(net.trunk, stats, x, train, rate, dtype, use_batch_norm)
     return matmul(h, net.head["w"], dtype) + net.head["b"], stats
 
 
@@ -255,7 +265,7 @@ def actor_distribution(
     actor: Net, stats: TrunkStats, x: jax.Array, config: FlashSACNetworkConfig, train: bool, dtype: Any = jnp.float32
 ) -> tuple[jax.Array, jax.Array, TrunkStats]:
     """Pre-tanh Gaussian `mean (B, A)`, `log_std (B, A)` and the actor's statistics."""
-    out, stats = apply_net(actor, stats, x, train, config.bn_rate, dtype)
+    out, stats = apply_net(actor, stats, x, train, config.bn_rate, dtype, config.batch_norm)
     mean, raw = jnp.split(out, 2, axis=-1)
     return mean, log_std_from_raw(raw, config.init_std), stats
 
@@ -283,7 +293,7 @@ def critic_logits(
 ) -> tuple[jax.Array, TrunkStats]:
     """Both critics' logits `(2, B, atoms)` for critic obs `x (B, Dc)` and actions `(B, A)`; stacked statistics."""
     xa = jnp.concatenate([x, action], axis=-1)
-    return jax.vmap(lambda c, s: apply_net(c, s, xa, train, config.bn_rate, dtype))(critic, stats)
+    return jax.vmap(lambda c, s: apply_net(c, s, xa, train, config.bn_rate, dtype, config.batch_norm))(critic, stats)
 
 
 def project_distribution(
