@@ -405,14 +405,11 @@ def test_flashsac_solves_the_point_mass_with_fewer_env_steps_than_ppo():
     assert ppo_steps is not None, f"PPO never reached {RETURN_THRESHOLD}: {ppo_hist}"
     assert sac_steps is not None, f"FlashSAC never reached {RETURN_THRESHOLD}: {sac_hist}"
     # The issue asks for 4x; measured here (seed 0, 2-core CPU, evaluated every 400 env steps): PPO 43,008 env
-    # steps, FlashSAC 18,800 (2.29x; seeds 1 / 2: 43,008 / 22,400 = 1.92x and 33,792 / 19,200 = 1.76x,
-    # docs/benchmarks.md). The assertion guards what the implementation achieves; closing the gap to 4x is open
-    # work. With the release's tau 0.01, n-step 3 and target sigma 0.1: 24,400 / 26,400 / 24,400 (1.76x /
-    # 1.63x / 1.38x). The variants measured toward 4x are in `point_mass_flashsac_config`'s docstring; earlier
-    # ones (release tau / n-step / sigma): 2 updates per env step solved seed 0 in 8,400 but not seeds 1 / 2
-    # (best 49.7 / 46.9 by 12,000); with it, n-step 7 (47 by 10,400), atoms on [-10, 10] (37 by 10,800),
-    # target sigma 0.3 (13 by 8,000) did not solve seed 1; 4 envs x 8 updates: seed 0 unsolved by 12,000.
-    assert ppo_steps >= 2.0 * sac_steps
+    # steps, FlashSAC 5,200 (8.3x; seeds 1 / 2: 43,008 / 6,000 = 7.2x and 33,792 / 6,400 = 5.3x,
+    # docs/benchmarks.md). The toy preset turns BatchNorm off (`point_mass_flashsac_config`'s docstring has the
+    # ablations): with it on, 24,400 (1.76x) at the release's tau / n-step / sigma and 18,800 (2.29x) at the
+    # best tuned ones.
+    assert ppo_steps >= 4.0 * sac_steps
 
 
 def test_train_loop_runs_either_learner_with_the_same_columns_and_resumes(tmp_path):
