@@ -179,7 +179,9 @@ def point_mass_flashsac_config() -> FlashSACConfig:
     5,200 / 4,400 / 5,600, as good as with the old departures (6,400 / 4,000 / 4,400), so they went.
     BatchNorm is the one component that slows the toy; likely causes (not isolated): the toy's batch of 128
     (the release's: 2,048) makes the batch moments noisy at the precision the goal needs (reach sigma 0.3 m),
-    and the running statistics (rate 0.01) lag a run of ~10^4 updates (the release's: ~10^6).
+    and the running statistics (rate 0.01) lag a run of ~10^4 updates (the release's: ~10^6). A larger batch
+    alone does not rescue it: BatchNorm on at batch 1,024 returned 12 / 17 / 5 by 5,600 env steps (BatchNorm
+    off: 65 by 5,200 / 6,000 / 6,400).
     This preset (benchmarks/rl_toy.py --sample-efficiency, docs/benchmarks.md 22:01 UTC): 5,200 / 6,000 / 6,400
     (8.3x / 7.2x / 5.3x fewer than PPO).
     """
