@@ -88,6 +88,7 @@ FILE_KINDS = {
     "wbm.motion": "a G1 motion",
     "wbm.plan": "a plan",
     "wbm.hand_ref": "a hand reference",
+    "wbm.hand_traj": "a hand trajectory",
     "wbm.rollout": "a rollout",
     "wbm.rl.checkpoint": "a policy checkpoint",
     "wbm.inpaint": "an inpainting-planner checkpoint",
@@ -95,7 +96,7 @@ FILE_KINDS = {
 }
 # Files that are not npz, told apart by their suffix, and what to do with them.
 OTHER_KINDS = {
-    ".csv": "a CSV (a LAFAN1 / BONES-SEED G1 motion converts with `wbm data import-motion`)",
+    ".csv": "a CSV (a LAFAN1 / BONES-SEED G1 motion converts with `wbm data import-motion`; a hand trajectory plans with `wbm plan`)",
     ".json": "a JSON file",
     ".md": "a text file",
     ".txt": "a text file",

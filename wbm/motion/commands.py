@@ -11,10 +11,12 @@ import tyro
 
 @dataclasses.dataclass(frozen=True)
 class Plan:
-    """Plan a G1 whole-body motion from a demo's wrist trajectories; writes plan.npz."""
+    """Plan a G1 whole-body motion from a demo's, a hand trajectory's or a G1 clip's wrist trajectories; writes plan.npz."""
 
     demo: tyro.conf.Positional[pathlib.Path]
-    """The demo.npz to plan from."""
+    """What to plan from: a demo.npz; a hand trajectory (a CSV with a `time,left_wrist_x,...` header or its npz,
+    `wbm.motion.hand_traj`: wrist poses over time, hands untracked on some rows allowed); or a G1 motion clip
+    (motion.npz, LAFAN1 / BONES-SEED G1 CSV: its wrists by forward kinematics)."""
     planner: Literal["inpaint", "ik"] = "inpaint"
     """Planner: `inpaint` = the masked-token inpainting model (`wbm/inpaint`); `ik` = whole-body placo IK (feet fixed, COM in the support polygon)."""
     checkpoint: pathlib.Path = pathlib.Path("data/checkpoints/inpaint")
@@ -26,11 +28,17 @@ class Plan:
     placo refinement of the network's output, `wbm.motion.refine`), `arms` = the older damped-least-squares arm
     steps, `none` = the network's raw output."""
     out: pathlib.Path | None = None
-    """Output plan (default: `<demo>.plan.npz` beside the demo)."""
+    """Output plan (default: `<input>.plan.npz` beside the input)."""
     hand_ref: pathlib.Path | None = None
-    """Dex3 hand joint reference (default: `<demo>.dex3_ref.npz` beside the demo if it exists, else the open hand)."""
-    standoff: float = 0.35
-    """Metres from the robot's pelvis to the objects' initial centroid (horizontal)."""
+    """Demo: Dex3 hand joint reference (default: `<demo>.dex3_ref.npz` beside the demo if it exists, else the open hand)."""
+    standoff: float | None = None
+    """Metres, horizontally, from the robot's pelvis: to the objects' initial centroid for a demo (default 0.35);
+    to the first wrists' midpoint for a hand trajectory (default 0.097, the standing G1's), the robot facing
+    away from its right hand toward its left turned by 90 deg; a G1 clip stands where its pelvis starts unless
+    this is given."""
+    robot_frame: tuple[float, float, float] | None = None
+    """Hand trajectory or G1 clip: place the robot explicitly, `X Y YAW` (m, m, rad) of its frame (pelvis on the
+    floor, facing +x) in the trajectory's world."""
     iterations: int = 4
     """IK: QP iterations per frame."""
     posture_weight: float = 1e-4
@@ -49,19 +57,21 @@ class Plan:
     def run(self) -> None:
         import numpy as np
 
-        from wbm.demo.format import load_demo
-        from wbm.demo.retarget import default_dex3_ref, load_dex3_hand_reference
+        from wbm.errors import UsageError
+        from wbm.motion.hand_traj import plan_input_kind
         from wbm.motion.ik import ik_config
-        from wbm.motion.plan import plan_from_wrists, save_plan
-        from wbm.motion.refine import describe_residuals, refine_config
+        from wbm.motion.plan import save_plan
+        from wbm.motion.refine import describe_residuals
         from wbm.terminal import console as make_console
 
         console = make_console()
-        demo = load_demo(self.demo)
-        hand_path = self.hand_ref or default_dex3_ref(self.demo)
-        hand, g1_wrist = None, None
-        if hand_path is not None:
-            hand, g1_wrist = load_dex3_hand_reference(hand_path, demo.num_frames)
+        kind = plan_input_kind(self.demo)
+        if kind == "demo" and self.robot_frame is not None:
+            raise UsageError(f"{self.demo}: --robot-frame places a hand trajectory or a G1 clip; a demo's robot "
+                             f"faces its objects (--standoff)")
+        if kind != "demo" and self.hand_ref is not None:
+            raise UsageError(f"{self.demo}: --hand-ref goes with a demo; a hand trajectory carries its finger joints "
+                             f"as left_hand_* / right_hand_* columns")
         cfg = ik_config(
             iterations=self.iterations,
             posture_weight=self.posture_weight,
@@ -69,32 +79,16 @@ class Plan:
             self_collisions=self.self_collisions,
             on_unreachable="report",
         )
-        if self.planner == "inpaint":  # same targets and hand reference as the IK path; the model plans
-            from wbm.inpaint.planner import InpaintPlanner, plan_from_demo, planner_config
-
-            pcfg = planner_config(decode_steps=self.decode_steps, refine=self.refine, stepping=self.stepping,
-                                  wholebody=refine_config(self_collisions=self.self_collisions))
-            planner = InpaintPlanner.load(self.checkpoint, pcfg)
-            plan = plan_from_demo(self.demo, planner, hand_ref=hand_path, standoff=self.standoff)
-        else:
-            plan = plan_from_wrists(
-                demo.wrist_pos,
-                demo.wrist_quat,
-                demo.object_pos,
-                demo.fps,
-                hand_joint_pos=hand,
-                g1_wrist_w=g1_wrist,
-                planner=self.planner,
-                ik_config=cfg,
-                standoff=self.standoff,
-                demo_path=str(self.demo),
-                stepping=self.stepping,
-            )
+        plan = self._plan_demo(cfg) if kind == "demo" else self._plan_targets(kind, cfg)
         bad = int(plan.unreachable.sum())
-        residuals = describe_residuals(plan.wrist_pos_err, plan.wrist_rot_err, None, cfg.unreachable_pos_m,
+        known = plan.target_known
+        residuals = describe_residuals(plan.wrist_pos_err, plan.wrist_rot_err, known, cfg.unreachable_pos_m,
                                        cfg.unreachable_rot_rad)
+        given = ""
+        if known is not None:
+            given = f", targets given on {int(known[:, 0].sum())} (left) / {int(known[:, 1].sum())} (right) frames"
         summary = (
-            f"{plan.motion.num_frames} frames at {plan.motion.fps:g} fps, wrist error max "
+            f"{plan.motion.num_frames} frames at {plan.motion.fps:g} fps{given}, wrist error max "
             f"{1e3 * plan.wrist_pos_err.max():.1f} mm / {np.degrees(plan.wrist_rot_err.max()):.1f} deg, "
             f"{bad} unreachable frames, hands: {plan.hand_reference}"
         )
@@ -109,6 +103,43 @@ class Plan:
                       f"{residuals}[/{colour}]", highlight=False)
         if self.stepping:
             console.print(footstep_line(plan.motion.meta), highlight=False, markup=False)
+
+    def _inpaint_planner(self):
+        from wbm.inpaint.planner import InpaintPlanner, planner_config
+        from wbm.motion.refine import refine_config
+
+        pcfg = planner_config(decode_steps=self.decode_steps, refine=self.refine, stepping=self.stepping,
+                              wholebody=refine_config(self_collisions=self.self_collisions))
+        return InpaintPlanner.load(self.checkpoint, pcfg)
+
+    def _plan_demo(self, cfg):
+        from wbm.demo.format import load_demo
+        from wbm.demo.retarget import default_dex3_ref, load_dex3_hand_reference
+        from wbm.motion.plan import DEFAULT_STANDOFF, plan_from_wrists
+
+        standoff = DEFAULT_STANDOFF if self.standoff is None else self.standoff
+        demo = load_demo(self.demo)
+        hand_path = self.hand_ref or default_dex3_ref(self.demo)
+        if self.planner == "inpaint":  # same targets and hand reference as the IK path; the model plans
+            from wbm.inpaint.planner import plan_from_demo
+
+            return plan_from_demo(self.demo, self._inpaint_planner(), hand_ref=hand_path, standoff=standoff)
+        hand, g1_wrist = None, None
+        if hand_path is not None:
+            hand, g1_wrist = load_dex3_hand_reference(hand_path, demo.num_frames)
+        return plan_from_wrists(demo.wrist_pos, demo.wrist_quat, demo.object_pos, demo.fps, hand_joint_pos=hand,
+                                g1_wrist_w=g1_wrist, planner=self.planner, ik_config=cfg, standoff=standoff,
+                                demo_path=str(self.demo), stepping=self.stepping)
+
+    def _plan_targets(self, kind: str, cfg):
+        from wbm.motion.hand_traj import PLAN_FPS, targets_to_plan
+        from wbm.motion.plan import plan_wrist_targets
+
+        planner = self._inpaint_planner() if self.planner == "inpaint" else None
+        fps = planner.fps if planner is not None else PLAN_FPS
+        targets, robot_pos, robot_quat, settings = targets_to_plan(self.demo, kind, self.standoff, self.robot_frame, fps)
+        return plan_wrist_targets(targets, robot_pos, robot_quat, self.planner, planner, cfg, self.stepping,
+                                  str(self.demo), settings)
 
 
 def footstep_line(meta: dict) -> str:

@@ -12,8 +12,9 @@
 | `planner_settings_json` | () str | the planner's config as JSON |
 | `wrist_pos_err`, `wrist_rot_err` | (T, 2) | per-frame tracking error of the targets, m and rad |
 | `unreachable` | (T,) bool | frames the planner reported as unreachable |
-| `hand_reference` | () str | `"dex3_ref"` (retargeted Dex3 joints and wrists) or `"open"` |
-| `demo_path`, `demo_sha256` | () str | the demo it came from |
+| `target_known` (optional) | (T, 2) bool | targets that were given (a hand trajectory's untracked frames are not; there the targets hold the planned wrists and the errors are 0); absent = all given |
+| `hand_reference` | () str | `"dex3_ref"` (retargeted Dex3 joints and wrists), `"given"` (a hand trajectory's finger joints) or `"open"` |
+| `demo_path`, `demo_sha256` | () str | the file it was planned from (a demo, a hand trajectory or a G1 motion) |
 
 Frames. The plan's motion lives in the **robot frame**: the standing G1's pelvis
 above the origin, facing +x, z up, floor at z = 0. `robot_frame_from_demo`
@@ -92,9 +93,10 @@ class Plan:
         wrist_pos_err: (T, 2) m.
         wrist_rot_err: (T, 2) rad.
         unreachable: (T,) bool.
-        hand_reference: "dex3_ref" or "open".
-        demo_path: the demo file.
-        demo_sha256: hex SHA-256 of the demo file's bytes.
+        hand_reference: "dex3_ref", "given" or "open".
+        demo_path: the file it was planned from.
+        demo_sha256: hex SHA-256 of that file's bytes.
+        target_known: (T, 2) bool, the targets that were given; None = all.
     """
 
     motion: Motion
@@ -111,6 +113,7 @@ class Plan:
     hand_reference: str = "open"
     demo_path: str = ""
     demo_sha256: str = ""
+    target_known: np.ndarray | None = None
 
 
 def file_sha256(path: str | os.PathLike) -> str:
@@ -219,7 +222,7 @@ def plan_from_wrists(
             footsteps go to the motion's meta (`footsteps`), why none were taken to `stepping_note` (the hybrid
             planner's gate: `wbm.inpaint.planner`, "Stepping").
     """
-    from wbm.motion.ik import WholeBodyIK, ik_config as default_ik_config
+    from wbm.motion.ik import ik_config as default_ik_config
 
     if planner not in PLANNERS:
         raise ValueError(f"planner {planner!r} is not one of {PLANNERS}")
@@ -239,22 +242,8 @@ def plan_from_wrists(
     cfg = ik_config or default_ik_config()
     if tuple(cfg.target_frames) != c.WRIST_BODIES:
         raise ValueError(f"plan_from_wrists maps human wrists to {c.WRIST_BODIES}; got target_frames {cfg.target_frames}")
-    solver = WholeBodyIK(cfg)
     meta = {"demo": demo_path, "standoff": standoff}
-    result = solver.plan(target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos, meta=meta)
-    if stepping and not result.report.ok:
-        from wbm.motion.stepping import plan_footsteps, plan_with_stepping, stand_feet, stepping_config as default_step
-
-        step_cfg = stepping_config or default_step()
-        try:
-            steps = plan_footsteps(np.asarray(target_pos), fps, stand_feet()[0], step_cfg)
-        except ValueError as e:  # the steps do not fit in the clip: the planted plan stays, with its residuals
-            steps = None
-            result = dataclasses.replace(result, motion=dataclasses.replace(
-                result.motion, meta={**result.motion.meta, "stepping_note": f"no footsteps: {e}"}))
-        if steps:
-            result = plan_with_stepping(solver, target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos,
-                                        config=step_cfg, meta=meta).result
+    result = solve_ik_plan(target_pos, target_quat, fps, hand_joint_pos, cfg, stepping, stepping_config, meta)
     settings = dict(dataclasses.asdict(cfg), standoff=standoff, stepping=stepping)
     if stepping:
         from wbm.motion.stepping import stepping_config as default_step
@@ -279,6 +268,115 @@ def plan_from_wrists(
     )
 
 
+def solve_ik_plan(target_pos: np.ndarray, target_quat: np.ndarray, fps: float, hand_joint_pos: np.ndarray, cfg,
+                  stepping: bool = False, stepping_config=None, meta: dict | None = None):
+    """The placo IK on robot-frame wrist targets `(T, 2, 3)`, `(T, 2, 4)`; where the plan with planted feet leaves
+    frames unreachable and `stepping`, the plan with footsteps (`plan_from_wrists`). -> `wbm.motion.ik.IKResult`."""
+    from wbm.motion.ik import WholeBodyIK
+
+    solver = WholeBodyIK(cfg)
+    result = solver.plan(target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos, meta=meta)
+    if stepping and not result.report.ok:
+        from wbm.motion.stepping import plan_footsteps, plan_with_stepping, stand_feet, stepping_config as default_step
+
+        step_cfg = stepping_config or default_step()
+        try:
+            steps = plan_footsteps(np.asarray(target_pos), fps, stand_feet()[0], step_cfg)
+        except ValueError as e:  # the steps do not fit in the clip: the planted plan stays, with its residuals
+            steps = None
+            result = dataclasses.replace(result, motion=dataclasses.replace(
+                result.motion, meta={**result.motion.meta, "stepping_note": f"no footsteps: {e}"}))
+        if steps:
+            result = plan_with_stepping(solver, target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos,
+                                        config=step_cfg, meta=meta).result
+    return result
+
+
+def plan_wrist_targets(
+    targets,
+    robot_pos_w: np.ndarray,
+    robot_quat_w: np.ndarray,
+    planner: str = "ik",
+    inpaint_planner=None,
+    ik_config=None,
+    stepping: bool = True,
+    source_path: str = "",
+    settings: dict[str, Any] | None = None,
+) -> Plan:
+    """Plan a G1 motion from world-frame wrist targets with some frames unknown (a hand trajectory, a clip's
+    wrists); the plan is at the targets' rate.
+
+    Args:
+        targets: `wbm.motion.hand_traj.WristTargets` (G1 `*_wrist_yaw_link` poses, world, known mask).
+        robot_pos_w, robot_quat_w: (3,), (4,) the robot frame in that world (`robot_frame_from_hand_targets`).
+        planner: "inpaint" (then `inpaint_planner`, a `wbm.inpaint.planner.InpaintPlanner` at the targets' fps,
+            plans from the known targets alone: its known mask) or "ik" (unknown targets filled by
+            `fill_unknown_targets`, a hand never known held at the standing wrist).
+        ik_config: `wbm.motion.ik.IKConfig` (default `ik_config()`); its unreachable thresholds judge both planners.
+        stepping: plan footsteps where planted feet do not reach (either planner).
+        source_path: the file planned from (stored with its SHA-256).
+        settings: extra entries of the plan's `planner_settings` (placement, input kind).
+
+    Unknown targets are stored as the planned wrists (error 0) and `target_known` marks them.
+    """
+    from wbm.motion.hand_traj import fill_unknown_targets
+    from wbm.motion.ik import ik_config as default_ik_config
+    from wbm.motion.kinematics import body_poses, stand_target_poses
+    from wbm.math import quat_angle_between
+
+    cfg = ik_config or default_ik_config()
+    known = np.asarray(targets.known, dtype=bool)
+    F = known.shape[0]
+    pos_r, quat_r = world_to_robot(np.nan_to_num(targets.pos), np.where(known[..., None], targets.quat, [1.0, 0, 0, 0]),
+                                   robot_pos_w, robot_quat_w)
+    pos_r, quat_r = np.asarray(pos_r, dtype=np.float64), np.asarray(quat_r, dtype=np.float64)
+    hand_reference = "given" if targets.hand_joint_pos is not None else "open"
+    hand = targets.hand_joint_pos if targets.hand_joint_pos is not None else np.zeros((F, c.NUM_HAND_JOINTS))
+    meta = {"source": source_path, "time_start": float(targets.time_start)}
+    run_settings: dict[str, Any] = dict(settings or {})
+    qp_failed = np.zeros(F, dtype=bool)
+    if planner == "inpaint":
+        if inpaint_planner is None:
+            raise ValueError("plan_wrist_targets: planner 'inpaint' needs inpaint_planner")
+        if abs(float(inpaint_planner.fps) - float(targets.fps)) > 1e-6:
+            raise ValueError(f"plan_wrist_targets: targets at {targets.fps:g} fps, the inpainting planner plans at {inpaint_planner.fps:g}")
+        motion = inpaint_planner.plan_batch(pos_r[None], quat_r[None], known[None], hand[None], meta=meta)[0]
+        run_settings.update(dataclasses.asdict(inpaint_planner.config), checkpoint=str(inpaint_planner.checkpoint))
+    elif planner == "ik":
+        rest_pos, rest_quat = stand_target_poses(cfg.target_frames)
+        fill_pos, fill_quat = fill_unknown_targets(pos_r, quat_r, known, rest_pos, rest_quat)
+        result = solve_ik_plan(fill_pos, fill_quat, targets.fps, hand, cfg, stepping, None, meta)
+        motion, qp_failed = result.motion, np.asarray(result.report.qp_failed, dtype=bool)
+        run_settings.update(dataclasses.asdict(cfg))
+    else:
+        raise ValueError(f"plan_wrist_targets: planner {planner!r}, expected 'inpaint' or 'ik'")
+    run_settings["stepping"] = stepping
+    achieved_pos, achieved_quat = body_poses(motion, c.WRIST_BODIES)
+    target_pos = np.where(known[..., None], pos_r, achieved_pos)
+    target_quat = np.where(known[..., None], quat_r, achieved_quat)
+    pos_err = np.where(known, np.linalg.norm(achieved_pos - target_pos, axis=-1), 0.0)
+    rot_err = np.where(known, np.asarray(quat_angle_between(achieved_quat, target_quat)), 0.0)
+    unreachable = ((pos_err > cfg.unreachable_pos_m) | (rot_err > cfg.unreachable_rot_rad)).any(1) | qp_failed
+    sha = file_sha256(source_path) if source_path and os.path.isfile(source_path) else ""
+    return Plan(
+        motion=motion,
+        target_pos=target_pos,
+        target_quat=target_quat,
+        target_frames=tuple(c.WRIST_BODIES),
+        world_from_robot_pos=np.asarray(robot_pos_w, dtype=np.float64),
+        world_from_robot_quat=np.asarray(robot_quat_w, dtype=np.float64),
+        planner=planner,
+        planner_settings=run_settings,
+        wrist_pos_err=pos_err,
+        wrist_rot_err=rot_err,
+        unreachable=unreachable,
+        hand_reference=hand_reference,
+        demo_path=source_path,
+        demo_sha256=sha,
+        target_known=None if known.all() else known,
+    )
+
+
 # ---------------------------------------------------------------------------
 # File
 
@@ -297,7 +395,10 @@ def save_plan(path: str | os.PathLike, plan: Plan) -> pathlib.Path:
         ("unreachable", (num_frames,)),
         ("world_from_robot_pos", (3,)),
         ("world_from_robot_quat", (4,)),
+        ("target_known", (num_frames, 2)),
     ):
+        if getattr(plan, field) is None:
+            continue
         arr = np.asarray(getattr(plan, field))
         if arr.shape != shape:
             raise PlanFormatError(f"{where}: {field} has shape {arr.shape}, expected {shape}")
@@ -328,6 +429,8 @@ def save_plan(path: str | os.PathLike, plan: Plan) -> pathlib.Path:
     if m.hand_joint_pos is not None:
         arrays["hand_joint_pos"] = np.asarray(m.hand_joint_pos, dtype=np.float32)
         arrays["hand_joint_names"] = np.asarray(m.hand_joint_names)
+    if plan.target_known is not None:
+        arrays["target_known"] = np.asarray(plan.target_known, dtype=bool)
     write_npz_atomic(path, arrays)
     return path
 
@@ -361,6 +464,12 @@ def load_plan(path: str | os.PathLike) -> Plan:
     for key in ("planner", "planner_settings_json", "hand_reference", "demo_path", "demo_sha256"):
         if key not in data or data[key].shape != () or data[key].dtype.kind != "U":
             raise PlanFormatError(f"{where}: {key} is missing or not a string scalar")
+    target_known = None
+    if "target_known" in data:
+        if data["target_known"].shape != (num_frames, 2) or data["target_known"].dtype != bool:
+            raise PlanFormatError(f"{where}: target_known has shape {data['target_known'].shape} and dtype "
+                                  f"{data['target_known'].dtype}, expected ({num_frames}, 2) bool")
+        target_known = data["target_known"]
     try:
         settings = json.loads(str(data["planner_settings_json"]))
     except json.JSONDecodeError as exc:
@@ -380,4 +489,5 @@ def load_plan(path: str | os.PathLike) -> Plan:
         hand_reference=str(data["hand_reference"]),
         demo_path=str(data["demo_path"]),
         demo_sha256=str(data["demo_sha256"]),
+        target_known=target_known,
     )

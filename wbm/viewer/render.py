@@ -228,6 +228,8 @@ class OffscreenRenderer:
                 i = min(lf, f.pos_w.shape[0] - 1)
                 mats = quat_to_matrix(f.quat_w[i])  # (M, 3, 3)
                 for m in range(f.pos_w.shape[1]):
+                    if f.visible is not None and not f.visible[i, m]:
+                        continue
                     for axis in range(3):
                         tip = f.pos_w[i, m] + f.axes_length * mats[m][:, axis]
                         self._connector(mujoco.mjtGeom.mjGEOM_ARROW, 0.05 * f.axes_length, f.pos_w[i, m], tip, _AXIS_RGBA[axis])

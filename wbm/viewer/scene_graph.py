@@ -18,7 +18,7 @@ What a file shows (dispatch on its `format` field):
 | wbm.demo | | parts, table | MANO skeleton, human contacts + cones (red) | human wrists | contact counts |
 | wbm.hand_ref | the robot hands (Sharpa, or the Dex3 cut from the G1) | the demo's | the demo's skeleton | wrist targets | wrist and fingertip errors |
 | wbm.motion | G1 | | | | |
-| wbm.plan | G1 placed in the demo's world | the demo's, when it is found | the demo's skeleton | wrist targets (large) and achieved wrists (small) | wrist errors, unreachable |
+| wbm.plan | G1 placed in the demo's world | the demo's, when it is found | the demo's skeleton | wrist targets (large; only where given) and achieved wrists (small) | wrist errors, unreachable |
 | wbm.rollout | robot, reference robot (translucent) | achieved, reference (translucent) | robot contacts + cones (blue) | | every `metric_*` |
 
 Friction cones are drawn as 8-sided pyramids (the CWS reward's discretization,
@@ -155,6 +155,8 @@ class FrameTrack:
       pos_w: `(T, M, 3)`; quat_w: `(T, M, 4)` wxyz.
       axes_length: m.
       role: "wrist_target", "wrist" or "human_wrist".
+      visible: `(T, M)` bool, the frames drawn on each time step (None: all); a hand trajectory's
+        untracked wrists have no target to draw.
     """
 
     name: str
@@ -162,6 +164,7 @@ class FrameTrack:
     quat_w: np.ndarray
     axes_length: float
     role: str
+    visible: np.ndarray | None = None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -344,6 +347,27 @@ def human_skeleton(prefix: str, keypoints_w: np.ndarray, offset_w: np.ndarray) -
     return SkeletonTrack(f"{prefix}/hands", np.asarray(keypoints_w, np.float64).reshape(T, 42, 3) + offset_w, bones, rgb)
 
 
+TRAIL_POINTS = 120  # per hand: a 4 s trajectory at 30 fps whole, a longer one every k-th frame
+
+
+def target_trails(prefix: str, target_pos_w: np.ndarray, known: np.ndarray | None, offset_w: np.ndarray) -> SkeletonTrack:
+    """The path of each hand's wrist targets `(T, 2, 3)` over the whole plan, as one static polyline per hand
+    (a 1-frame skeleton, held on every frame; at most `TRAIL_POINTS` points per hand) with gaps where the
+    targets were not given (`known (T, 2)`): the target frames themselves sit inside the robot's hands."""
+    T = target_pos_w.shape[0]
+    every = max(1, -(-T // TRAIL_POINTS))
+    idx = np.unique(np.r_[np.arange(0, T, every), T - 1])  # (P,)
+    known = np.ones((T, 2), dtype=bool) if known is None else np.asarray(known, dtype=bool)
+    # a segment is drawn when every frame it spans was given
+    given_run = np.array([[known[a:b + 1, h].all() for a, b in zip(idx[:-1], idx[1:])] for h in range(2)])  # (2, P-1)
+    P = len(idx)
+    bones = np.array([(h * P + i, h * P + i + 1) for h in range(2) for i in range(P - 1) if given_run[h, i]],
+                     dtype=np.int64).reshape(-1, 2)
+    rgb = np.array([HAND_RGB[int(a >= P)] for a, _ in bones]).reshape(-1, 3)
+    pts = np.concatenate([target_pos_w[idx, 0], target_pos_w[idx, 1]])[None] + offset_w  # (1, 2P, 3)
+    return SkeletonTrack(f"{prefix}/target_trails", np.asarray(pts, np.float64), bones, rgb)
+
+
 def demo_contacts_w(demo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A demo's contacts in the world, flattened over (hand, part, slot):
     `pos (T, 2*K*C, 3)`, `normal (T, 2*K*C, 3)` (into the object), `mask (T, 2*K*C)`."""
@@ -363,10 +387,20 @@ def demo_contacts_w(demo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def read_format(path: str | os.PathLike) -> str:
     """The kind of a file the viewer shows: the `format` field of an npz (one of `FORMATS`), or
     `MOTION_CSV` for a G1 motion CSV (LAFAN1 or BONES-SEED layout); `ViewerInputError` otherwise."""
+    from wbm.motion.hand_traj import HAND_TRAJ_FORMAT, is_hand_traj_csv
+
     path = pathlib.Path(path)
+    hand_traj = f"{path}: a hand trajectory has no robot to show; plan it (`wbm plan {path}`) and view the plan"
     if path.suffix.lower() == ".csv" and path.is_file():
+        if is_hand_traj_csv(path):
+            raise ViewerInputError(hand_traj)
         return MOTION_CSV
-    return npz_format(path, FORMATS, ViewerInputError, wanted=VIEWABLE)
+    try:
+        return npz_format(path, FORMATS, ViewerInputError, wanted=VIEWABLE)
+    except ViewerInputError:
+        if path.is_file() and npz_format(path, (HAND_TRAJ_FORMAT,) + FORMATS, ViewerInputError, wanted=VIEWABLE) == HAND_TRAJ_FORMAT:
+            raise ViewerInputError(hand_traj) from None
+        raise
 
 
 def _table_from(metadata: dict[str, Any]):
@@ -431,11 +465,17 @@ def motion_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str) -> list
 
 
 def _find_demo(plan_path: pathlib.Path, demo_path: str) -> pathlib.Path | None:
-    if not demo_path:
+    """The demo a plan came from (as stored, else beside the plan); None when there is none: a plan of a hand
+    trajectory or a G1 clip has no objects to show."""
+    if not demo_path or pathlib.Path(demo_path).suffix.lower() != ".npz":
         return None
     for candidate in (pathlib.Path(demo_path), plan_path.parent / pathlib.Path(demo_path).name):
         if candidate.is_file():
-            return candidate
+            try:
+                if npz_format(candidate, "wbm.demo") == "wbm.demo":
+                    return candidate
+            except ValueError:
+                return None
     return None
 
 
@@ -460,11 +500,17 @@ def plan_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str) -> list[L
     target_quat_w = quat_mul(np.broadcast_to(wq, plan.target_quat.shape), plan.target_quat)
     achieved_pos, achieved_quat = body_poses(motion_w, plan.target_frames, model)
     frames = [
-        FrameTrack(f"{prefix}/wrist_targets", target_pos_w + offset_w, target_quat_w, 0.1, "wrist_target"),
+        FrameTrack(f"{prefix}/wrist_targets", target_pos_w + offset_w, target_quat_w, 0.1, "wrist_target",
+                   visible=plan.target_known),
         FrameTrack(f"{prefix}/wrists", achieved_pos + offset_w, achieved_quat, 0.05, "wrist"),
     ]
     skeletons: tuple[SkeletonTrack, ...] = ()
     info: dict[str, Any] = {"planner": plan.planner, "hand_reference": plan.hand_reference, "demo": plan.demo_path}
+    source = plan.planner_settings.get("input")
+    if source in ("hand_traj", "motion"):  # planned from wrists alone: no demo, no objects; the targets' path instead
+        del info["demo"]
+        info["planned from"] = f"{plan.demo_path} ({'hand trajectory' if source == 'hand_traj' else 'G1 motion'})"
+        skeletons = (target_trails(prefix, target_pos_w, plan.target_known, offset_w),)
     demo_file = _find_demo(path, plan.demo_path)
     if demo_file is not None:
         demo = load_demo(demo_file)
@@ -474,7 +520,7 @@ def plan_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str) -> list[L
         table = _table_from(demo.metadata)
         if table is not None:
             meshes += table_tracks(prefix, table, offset_w)
-    else:
+    elif "demo" in info:
         info["demo"] = f"{plan.demo_path} (not found: objects not shown)"
     metrics = {
         "wrist pos err left (mm)": 1e3 * plan.wrist_pos_err[:, 0],

@@ -274,10 +274,14 @@ class ViewerServer:
             for f in layer.frames:
                 idx = self._frames[:, li].clip(max=f.pos_w.shape[0] - 1)
                 pos, quat = f.pos_w[idx].astype(np.float32), f.quat_w[idx].astype(np.float32)  # (K, M, 3), (K, M, 4)
+                # Hidden frames (untracked targets) are drawn at scale 0; None when all are shown.
+                scales = None if f.visible is None else np.asarray(f.visible, np.float32)[idx]  # (K, M)
                 handle = scene.add_batched_axes(
-                    f.name, batched_wxyzs=quat[0], batched_positions=pos[0], axes_length=f.axes_length, axes_radius=f.axes_length * 0.06
+                    f.name, batched_wxyzs=quat[0], batched_positions=pos[0],
+                    batched_scales=None if scales is None else scales[0],
+                    axes_length=f.axes_length, axes_radius=f.axes_length * 0.06
                 )
-                self._frame_nodes.append((pos, quat, handle))
+                self._frame_nodes.append((pos, quat, scales, handle))
                 self._role_nodes.setdefault(f.role, []).append(handle)
 
     def _build_gui(self) -> None:
@@ -343,9 +347,11 @@ class ViewerServer:
                 for segs, pts, handle, joints in self._skeleton_nodes:
                     handle.points = segs[frame]
                     joints.points = pts[frame]
-                for pos, quat, handle in self._frame_nodes:
+                for pos, quat, scales, handle in self._frame_nodes:
                     handle.batched_positions = pos[frame]
                     handle.batched_wxyzs = quat[frame]
+                    if scales is not None:
+                        handle.batched_scales = scales[frame]
                 self._update_text(frame)
             self.frame = frame
 
