@@ -4,6 +4,7 @@ from the hands, and every bad input is one message naming the file, the column a
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -267,3 +268,47 @@ def test_plan_input_kind_tells_the_files_apart(tmp_path):
     np.savez(ref, format=np.asarray("wbm.hand_ref"))
     with pytest.raises(HandTrajFormatError, match=r"this is a hand reference \(format wbm.hand_ref\), not a demo"):
         plan_input_kind(ref)
+
+
+def test_wbm_plan_of_a_bad_trajectory_is_one_line_and_writes_nothing(tmp_path, capsys):
+    from wbm.cli import main
+
+    path = _bad(tmp_path, ["time"] + LEFT, [[0.1 if k == 5 else r[0]] + r[1:8] for k, r in enumerate(good_rows())])
+    for extra in ([], ["--planner", "ik"]):
+        with pytest.raises(SystemExit) as e:
+            main(["plan", str(path), "--out", str(tmp_path / "out.plan.npz")] + extra)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and len(err) == 1 and err[0].startswith(f"wbm plan: {path}: time goes from")
+    demo = tmp_path.parent / "unused"
+    good = tmp_path / "good.csv"
+    good.write_text(csv_text(["time"] + LEFT, [r[:8] for r in good_rows()]))
+    with pytest.raises(SystemExit):
+        main(["plan", str(good), "--hand-ref", str(demo), "--out", str(tmp_path / "out.plan.npz")])
+    assert "--hand-ref goes with a demo" in capsys.readouterr().err
+    from pathlib import Path
+
+    box = Path(__file__).resolve().parents[2] / "data" / "demos" / "box_lift.npz"
+    with pytest.raises(SystemExit):
+        main(["plan", str(box), "--robot-frame", "0", "0", "0", "--out", str(tmp_path / "out.plan.npz")])
+    assert "--robot-frame places a hand trajectory or a G1 clip" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.csv", "good.csv"]
+
+
+def test_plan_files_keep_target_known(tmp_path):
+    from wbm.motion.format import standing_motion
+    from wbm.motion.plan import Plan, PlanFormatError, load_plan, save_plan
+
+    T = 5
+    known = np.ones((T, 2), bool)
+    known[1:3, 0] = False
+    plan = Plan(standing_motion(T), np.zeros((T, 2, 3)), np.tile([1.0, 0, 0, 0], (T, 2, 1)), c.WRIST_BODIES,
+                np.zeros(3), np.array([1.0, 0, 0, 0]), "ik", {}, np.zeros((T, 2)), np.zeros((T, 2)), np.zeros(T, bool),
+                target_known=known)
+    save_plan(tmp_path / "p.npz", plan)
+    np.testing.assert_array_equal(load_plan(tmp_path / "p.npz").target_known, known)
+    save_plan(tmp_path / "all.npz", dataclasses.replace(plan, target_known=None))
+    assert load_plan(tmp_path / "all.npz").target_known is None
+    arrays = dict(np.load(tmp_path / "p.npz"))
+    np.savez(tmp_path / "bad.npz", **{**arrays, "target_known": known[:, :1]})
+    with pytest.raises(PlanFormatError, match=r"bad.npz: target_known has shape \(5, 1\).*expected \(5, 2\) bool"):
+        load_plan(tmp_path / "bad.npz")

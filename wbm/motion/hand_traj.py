@@ -60,6 +60,7 @@ QUAT_NORM_TOLERANCE = 0.01  # |norm - 1|; a tracker's float32 output is within 1
 MAX_POSITION_M = 10.0
 MIN_SAMPLES = 2
 MIN_PLAN_FRAMES = 8  # as `wbm eval plan`'s shortest window
+SNAP_S = 1e-5  # s: a grid time this close to a sample is on it (a CSV's 6-decimal times are 5e-7 s off)
 PLAN_FPS = 30.0  # the planners' rate (the inpainting model's; the IK plans at it too)
 
 
@@ -416,7 +417,8 @@ def resample_hand_trajectory(traj: HandTrajectory, fps: float = PLAN_FPS) -> Wri
     i1 = np.clip(np.searchsorted(time, t, side="right"), 1, len(time) - 1)
     i0 = i1 - 1
     w = np.clip((t - time[i0]) / (time[i1] - time[i0]), 0.0, 1.0)  # (F,)
-    on0, on1 = w <= 1e-9, w >= 1.0 - 1e-9  # a grid time on a sample needs only that sample
+    on0, on1 = t - time[i0] <= SNAP_S, time[i1] - t <= SNAP_S  # a grid time on a sample needs only that sample
+    w = np.where(on0, 0.0, np.where(on1, 1.0, w))
     known_s = traj.known
     known = (known_s[i0] | on1[:, None]) & (known_s[i1] | on0[:, None])  # (F, 2)
     pos_s = np.nan_to_num(traj.wrist_pos)
