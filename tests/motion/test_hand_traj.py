@@ -163,8 +163,14 @@ def test_targets_to_plan_places_a_csv_as_asked(tmp_path):
     targets, rp, rq, settings = targets_to_plan(path, "hand_traj", robot_frame=(1.0, 2.0, 0.5))
     np.testing.assert_allclose(rp, [1.0, 2.0, 0.0])
     assert settings["placement"] == {"robot_frame": [1.0, 2.0, 0.5]} and settings["input"] == "hand_traj"
-    _, _, _, settings = targets_to_plan(path, "hand_traj", standoff=0.25)
+    base, _, _, settings = targets_to_plan(path, "hand_traj", standoff=0.25)
     assert settings["placement"] == {"standoff": 0.25}
+    # --scale: about the floor under the first wrists' midpoint (0.3, 0, 0); --wrist-frame overrides the file's
+    small, _, _, settings = targets_to_plan(path, "hand_traj", scale=0.5, wrist_frame="mano")
+    anchor = np.array([0.3, 0.0, 0.0])
+    np.testing.assert_allclose(small.pos, anchor + 0.5 * (base.pos - anchor), atol=1e-9)
+    assert settings["scale"] == 0.5 and settings["wrist_frame"] == "mano"
+    assert np.asarray(quat_angle_between(small.quat, quat_mul(base.quat, HUMAN_TO_G1_WRIST_QUAT))).max() < 1e-6
 
 
 def test_fill_unknown_targets_interpolates_holds_and_rests():

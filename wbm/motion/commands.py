@@ -39,6 +39,13 @@ class Plan:
     robot_frame: tuple[float, float, float] | None = None
     """Hand trajectory or G1 clip: place the robot explicitly, `X Y YAW` (m, m, rad) of its frame (pelvis on the
     floor, facing +x) in the trajectory's world."""
+    wrist_frame: Literal["g1", "mano"] | None = None
+    """Hand trajectory: what its wrist orientations are (default: the file's `# wrist_frame:` line or npz field,
+    else `g1`): `g1` = the G1 `*_wrist_yaw_link` (x along the fingers, palm toward -y left / +y right), `mano` =
+    a human wrist as in a demo or a MANO hand tracker (x toward the middle knuckle, palm toward -z)."""
+    scale: float = 1.0
+    """Hand trajectory: scale the wrist positions about the floor point under the first wrists (an adult's
+    motion on the 1.3 m G1: ~0.75); orientations unchanged."""
     iterations: int = 4
     """IK: QP iterations per frame."""
     posture_weight: float = 1e-4
@@ -69,6 +76,8 @@ class Plan:
         if kind == "demo" and self.robot_frame is not None:
             raise UsageError(f"{self.demo}: --robot-frame places a hand trajectory or a G1 clip; a demo's robot "
                              f"faces its objects (--standoff)")
+        if kind != "hand_traj" and (self.wrist_frame is not None or self.scale != 1.0):
+            raise UsageError(f"{self.demo}: --wrist-frame and --scale go with a hand trajectory")
         if kind != "demo" and self.hand_ref is not None:
             raise UsageError(f"{self.demo}: --hand-ref goes with a demo; a hand trajectory carries its finger joints "
                              f"as left_hand_* / right_hand_* columns")
@@ -137,7 +146,8 @@ class Plan:
 
         planner = self._inpaint_planner() if self.planner == "inpaint" else None
         fps = planner.fps if planner is not None else PLAN_FPS
-        targets, robot_pos, robot_quat, settings = targets_to_plan(self.demo, kind, self.standoff, self.robot_frame, fps)
+        targets, robot_pos, robot_quat, settings = targets_to_plan(self.demo, kind, self.standoff, self.robot_frame, fps,
+                                                                   self.wrist_frame, self.scale)
         return plan_wrist_targets(targets, robot_pos, robot_quat, self.planner, planner, cfg, self.stepping,
                                   str(self.demo), settings)
 

@@ -521,12 +521,28 @@ def plan_input_kind(path: str | os.PathLike) -> str:
     return {"wbm.demo": "demo", HAND_TRAJ_FORMAT: "hand_traj", "wbm.motion": "motion"}[fmt]
 
 
+def scale_about_start(traj: HandTrajectory, scale: float) -> HandTrajectory:
+    """`traj` with its wrist positions scaled by `scale` about the floor point under the first tracked wrists'
+    midpoint (heights from the floor, horizontal offsets from that point): an adult's motion shrunk to the
+    1.3 m G1's size, say. Orientations and times unchanged."""
+    if scale <= 0 or not math.isfinite(scale):
+        raise HandTrajFormatError(f"{traj.source}: scale {scale}, expected a positive number")
+    if scale == 1.0:
+        return traj
+    tracked = [k for k in range(2) if traj.known[:, k].any()]
+    mid = np.mean([traj.wrist_pos[int(np.argmax(traj.known[:, k])), k] for k in tracked], axis=0)
+    anchor = np.array([mid[0], mid[1], 0.0])
+    return dataclasses.replace(traj, wrist_pos=anchor + scale * (traj.wrist_pos - anchor))
+
+
 def targets_to_plan(path: str | os.PathLike, kind: str, standoff: float | None = None,
-                    robot_frame: tuple[float, float, float] | None = None, fps: float = PLAN_FPS
+                    robot_frame: tuple[float, float, float] | None = None, fps: float = PLAN_FPS,
+                    wrist_frame: str | None = None, scale: float = 1.0
                     ) -> tuple[WristTargets, np.ndarray, np.ndarray, dict]:
     """The wrist targets of a hand trajectory or a G1 motion file at `fps`, the robot frame they are planned in
     (pos (3,), quat (4,)) and the settings that chose it.
 
+    `wrist_frame` ("g1" / "mano") overrides a hand trajectory's own; `scale` scales it (`scale_about_start`).
     Placement: `robot_frame` (x, y, yaw rad) when given; else a hand trajectory by
     `robot_frame_from_hand_targets(standoff)`, a motion by its own pelvis at the first frame (heading only, as
     `wbm eval plan`), or by `robot_frame_from_hand_targets` when `standoff` is given."""
@@ -542,8 +558,13 @@ def targets_to_plan(path: str | os.PathLike, kind: str, standoff: float | None =
         traj = hand_traj_from_motion(motion, str(path))
     else:
         raise ValueError(f"targets_to_plan: kind {kind!r}, expected 'hand_traj' or 'motion'")
+    if kind == "hand_traj" and wrist_frame is not None:
+        if wrist_frame not in WRIST_FRAMES:
+            raise HandTrajFormatError(f"{path}: wrist frame {wrist_frame!r}, expected one of {WRIST_FRAMES}")
+        traj = dataclasses.replace(traj, wrist_frame=wrist_frame)
+    traj = scale_about_start(traj, scale)
     targets = resample_hand_trajectory(traj, fps)
-    settings: dict = {"input": kind, "wrist_frame": traj.wrist_frame}
+    settings: dict = {"input": kind, "wrist_frame": traj.wrist_frame, "scale": float(scale)}
     if robot_frame is not None:
         robot_pos, robot_quat = robot_frame_at(*robot_frame)
         settings["placement"] = {"robot_frame": [float(v) for v in robot_frame]}
