@@ -208,23 +208,23 @@ BAD_CSV = {
     "finger group": (lambda: (["time"] + LEFT + ["left_hand_thumb_0_joint"], [r[:8] + [0.0] for r in good_rows()]),
                      r"left_hand_thumb_1_joint, .* missing; the left fingers .*expected all 7 together"),
     "time backwards": (lambda: (["time"] + LEFT, [[0.1 if k == 5 else r[0]] + r[1:8] for k, r in enumerate(good_rows())]),
-                       r"time goes from 0.1333.* to 0.1 s at data row 5, expected strictly increasing"),
+                       r"time goes from 0.1333.* to 0.1 s at line 7, expected strictly increasing"),
     "repeated time": (lambda: (["time"] + LEFT, [r[:8] for r in good_rows()[:3]] + [r[:8] for r in good_rows()[2:12]]),
-                      r"time goes from 0.0666667 to 0.0666667 s at data row 3"),
+                      r"time goes from 0.0666667 to 0.0666667 s at line 5"),
     "non-unit quaternion": (lambda: (["time"] + LEFT, [r[:4] + [0.7, 0, 0, 0] for r in good_rows()]),
-                            r"left_wrist_qw, left_wrist_qx, left_wrist_qy, left_wrist_qz on data row 0 has norm 0.7, expected a unit quaternion wxyz"),
+                            r"left_wrist_qw, left_wrist_qx, left_wrist_qy, left_wrist_qz on line 2 has norm 0.7, expected a unit quaternion wxyz"),
     "millimetres": (lambda: (["time"] + RIGHT, [[r[0], 300, -200, 900] + r[11:15] for r in good_rows()]),
-                    r"right_wrist_z is 900 on data row 0, which looks like millimetres or centimetres; expected metres"),
+                    r"right_wrist_z is 900 on line 2, which looks like millimetres or centimetres; expected metres"),
     "too few rows": (lambda: (["time"] + LEFT, [r[:8] for r in good_rows(1)]), r"time has 1 data rows, expected at least 2"),
     "too short": (lambda: (["time"] + LEFT, [r[:8] for r in good_rows(3)]),
                   r"time spans 0.0667 s \(3 frames at 30 fps\), expected at least 0.233 s \(8 frames\)"),
     "not a number": (lambda: (["time"] + LEFT, [r[:7] + ["one"] for r in good_rows()]),
                      r"left_wrist_qz is 'one' on line 2, expected a number"),
     "half a pose": (lambda: (["time"] + LEFT, [r[:4] + ([""] * 4 if k == 4 else r[4:8]) for k, r in enumerate(good_rows())]),
-                    r"left_wrist_qw, left_wrist_qx, left_wrist_qy, left_wrist_qz is NaN on data row 4 but the left wrist's other values are not"),
-    "no hand tracked": (lambda: (["time"] + LEFT, [[r[0]] + [""] * 7 for r in good_rows()]), r"no data row tracks either hand"),
+                    r"left_wrist_qw, left_wrist_qx, left_wrist_qy, left_wrist_qz is NaN on line 6 but the left wrist's other values are not"),
+    "no hand tracked": (lambda: (["time"] + LEFT, [[r[0]] + [""] * 7 for r in good_rows()]), r"none of the data rows tracks either hand"),
     "finger out of range": (lambda: (["time"] + LEFT + list(c.HAND_JOINTS_LEFT), [r[:8] + [3.0] * 7 for r in good_rows()]),
-                            r"left_hand_thumb_0_joint is 3 rad on data row 0, expected the Dex3 joint range"),
+                            r"left_hand_thumb_0_joint is 3 rad on line 2, expected the Dex3 joint range"),
     "short row": (lambda: (["time"] + LEFT, [r[:8] for r in good_rows()[:-1]] + [good_rows()[-1][:5]]),
                   r"line 13 has 5 cells, expected 8"),
 }
@@ -318,3 +318,13 @@ def test_plan_files_keep_target_known(tmp_path):
     np.savez(tmp_path / "bad.npz", **{**arrays, "target_known": known[:, :1]})
     with pytest.raises(PlanFormatError, match=r"bad.npz: target_known has shape \(5, 1\).*expected \(5, 2\) bool"):
         load_plan(tmp_path / "bad.npz")
+
+
+def test_wbm_view_of_a_hand_trajectory_says_to_plan_it(tmp_path):
+    from wbm.viewer.scene_graph import ViewerInputError, build_scene_graph
+
+    traj = linear_traj(np.arange(12) / 30.0)
+    for path, save in ((tmp_path / "t.csv", save_hand_traj_csv), (tmp_path / "t.npz", save_hand_traj_npz)):
+        save(path, traj)
+        with pytest.raises(ViewerInputError, match=rf"{path}: a hand trajectory has no robot to show; plan it \(`wbm plan {path}`\)"):
+            build_scene_graph([path])

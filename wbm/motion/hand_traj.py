@@ -39,6 +39,7 @@ import dataclasses
 import math
 import os
 import pathlib
+from typing import Sequence
 
 import numpy as np
 
@@ -127,10 +128,14 @@ class WristTargets:
 # Validation shared by both files
 
 
-def validate_hand_trajectory(traj: HandTrajectory, where: str, row_label: str = "row") -> HandTrajectory:
+def validate_hand_trajectory(traj: HandTrajectory, where: str, lines: Sequence[int] | None = None) -> HandTrajectory:
     """Check `traj` (module docstring) and return it with its quaternions normalized.
 
-    `row_label` words a sample index in messages ("row" for a CSV's data rows, "sample" for an npz)."""
+    `lines`: the file line of each sample (a CSV's), named in messages; else samples are named by index."""
+    def at(r: int) -> str:  # where sample r is, for a message
+        return f"line {lines[r]}" if lines is not None else f"sample {r}"
+
+    rows_word = "data rows" if lines is not None else "samples"
     t = np.asarray(traj.time, dtype=np.float64)
     pos = np.asarray(traj.wrist_pos, dtype=np.float64)
     quat = np.asarray(traj.wrist_quat, dtype=np.float64)
@@ -143,15 +148,15 @@ def validate_hand_trajectory(traj: HandTrajectory, where: str, row_label: str = 
     if traj.wrist_frame not in WRIST_FRAMES:
         raise HandTrajFormatError(f"{where}: wrist_frame is {traj.wrist_frame!r}, expected one of {WRIST_FRAMES}")
     if T < MIN_SAMPLES:
-        raise HandTrajFormatError(f"{where}: time has {T} {row_label}s, expected at least {MIN_SAMPLES}")
+        raise HandTrajFormatError(f"{where}: time has {T} {rows_word}, expected at least {MIN_SAMPLES}")
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
-        raise HandTrajFormatError(f"{where}: time is {t[bad[0]]} on {row_label} {bad[0]}, expected a finite number (s)")
+        raise HandTrajFormatError(f"{where}: time is {t[bad[0]]} on {at(int(bad[0]))}, expected a finite number (s)")
     step = np.diff(t)
     bad = np.flatnonzero(step <= 0)
     if bad.size:
         k = int(bad[0])
-        raise HandTrajFormatError(f"{where}: time goes from {t[k]:g} to {t[k + 1]:g} s at {row_label} {k + 1}, "
+        raise HandTrajFormatError(f"{where}: time goes from {t[k]:g} to {t[k + 1]:g} s at {at(k + 1)}, "
                                   f"expected strictly increasing times")
     frames = int(math.floor((t[-1] - t[0]) * PLAN_FPS + 1e-4)) + 1
     if frames < MIN_PLAN_FRAMES:
@@ -165,29 +170,29 @@ def validate_hand_trajectory(traj: HandTrajectory, where: str, row_label: str = 
         if partial.size:
             r = int(partial[0])
             missing = [WRIST_COLUMNS[k][j] for j in np.flatnonzero(nan[r])]
-            raise HandTrajFormatError(f"{where}: {', '.join(missing)} is NaN on {row_label} {r} but the {side} wrist's "
+            raise HandTrajFormatError(f"{where}: {', '.join(missing)} is NaN on {at(r)} but the {side} wrist's "
                                       f"other values are not; expected all 7 numbers of a tracked hand, or all NaN")
         inf = np.argwhere(np.isinf(v))
         if inf.size:
             r, j = (int(i) for i in inf[0])
-            raise HandTrajFormatError(f"{where}: {WRIST_COLUMNS[k][j]} is {v[r, j]} on {row_label} {r}, expected a finite number")
+            raise HandTrajFormatError(f"{where}: {WRIST_COLUMNS[k][j]} is {v[r, j]} on {at(r)}, expected a finite number")
     known = np.isfinite(values).all(-1)  # (T, 2)
     if not known.any():
-        raise HandTrajFormatError(f"{where}: no {row_label} tracks either hand (every wrist value is NaN or the "
-                                  f"columns are missing), expected {', '.join(WRIST_COLUMNS[0][:3])}... on some {row_label}s")
+        raise HandTrajFormatError(f"{where}: none of the {rows_word} tracks either hand (every wrist value is NaN or the "
+                                  f"columns are missing), expected {', '.join(WRIST_COLUMNS[0][:3])}... on some")
     for k in range(2):
         p = np.abs(pos[known[:, k], k])
         if p.size and p.max() > MAX_POSITION_M:
             r, j = np.unravel_index(int(np.argmax(np.where(known[:, k, None], np.abs(pos[:, k]), 0.0))), (T, 3))
             raise HandTrajFormatError(
-                f"{where}: {WRIST_COLUMNS[k][j]} is {pos[r, k, j]:g} on {row_label} {r}, which looks like millimetres "
+                f"{where}: {WRIST_COLUMNS[k][j]} is {pos[r, k, j]:g} on {at(r)}, which looks like millimetres "
                 f"or centimetres; expected metres (|value| <= {MAX_POSITION_M:g})")
         norm = np.linalg.norm(quat[:, k], axis=-1)
         off = np.flatnonzero(known[:, k] & (np.abs(norm - 1.0) > QUAT_NORM_TOLERANCE))
         if off.size:
             r = int(off[0])
             cols = ", ".join(WRIST_COLUMNS[k][3:])
-            raise HandTrajFormatError(f"{where}: {cols} on {row_label} {r} has norm {norm[r]:.4g}, expected a unit "
+            raise HandTrajFormatError(f"{where}: {cols} on {at(r)} has norm {norm[r]:.4g}, expected a unit "
                                       f"quaternion wxyz (norm 1 +- {QUAT_NORM_TOLERANCE:g})")
     quat = np.where(known[..., None], quat / np.where(known, np.linalg.norm(quat, axis=-1), 1.0)[..., None], np.nan)
     hand = traj.hand_joint_pos
@@ -198,12 +203,12 @@ def validate_hand_trajectory(traj: HandTrajectory, where: str, row_label: str = 
         inf = np.argwhere(np.isinf(hand))
         if inf.size:
             r, j = (int(i) for i in inf[0])
-            raise HandTrajFormatError(f"{where}: {c.HAND_JOINTS[j]} is {hand[r, j]} on {row_label} {r}, expected a finite number (rad) or NaN")
+            raise HandTrajFormatError(f"{where}: {c.HAND_JOINTS[j]} is {hand[r, j]} on {at(r)}, expected a finite number (rad) or NaN")
         lo, hi = dex3_joint_ranges()
         out = np.argwhere(np.isfinite(hand) & ((hand < lo - 1e-3) | (hand > hi + 1e-3)))
         if out.size:
             r, j = (int(i) for i in out[0])
-            raise HandTrajFormatError(f"{where}: {c.HAND_JOINTS[j]} is {hand[r, j]:.4g} rad on {row_label} {r}, expected "
+            raise HandTrajFormatError(f"{where}: {c.HAND_JOINTS[j]} is {hand[r, j]:.4g} rad on {at(r)}, expected "
                                       f"the Dex3 joint range [{lo[j]:.3g}, {hi[j]:.3g}] rad")
     return dataclasses.replace(traj, time=t, wrist_pos=np.where(known[..., None], pos, np.nan), wrist_quat=quat,
                                hand_joint_pos=hand)
@@ -307,7 +312,7 @@ def load_hand_traj_csv(path: str | os.PathLike) -> HandTrajectory:
     if any(n in names for n in FINGER_COLUMNS[0] + FINGER_COLUMNS[1]):
         hand = np.stack([column.get(n, nan) for n in c.HAND_JOINTS], -1)  # (T, 14)
     traj = HandTrajectory(time, values[..., :3], values[..., 3:], hand, wrist_frame, where)
-    return validate_hand_trajectory(traj, where, row_label="data row")
+    return validate_hand_trajectory(traj, where, lines=[number for number, _ in rows])
 
 
 def load_hand_traj_npz(path: str | os.PathLike) -> HandTrajectory:
@@ -327,7 +332,7 @@ def load_hand_traj_npz(path: str | os.PathLike) -> HandTrajectory:
     if frame.shape != () or frame.dtype.kind != "U":
         raise HandTrajFormatError(f"{where}: field 'wrist_frame' is not a string, expected one of {WRIST_FRAMES}")
     traj = HandTrajectory(data["time"], data["wrist_pos"], data["wrist_quat"], data.get("hand_joint_pos"), str(frame), where)
-    return validate_hand_trajectory(traj, where, row_label="sample")
+    return validate_hand_trajectory(traj, where)
 
 
 def load_hand_traj(path: str | os.PathLike) -> HandTrajectory:
@@ -343,7 +348,7 @@ def save_hand_traj_npz(path: str | os.PathLike, traj: HandTrajectory) -> pathlib
     from wbm.fileio import atomic_savez
 
     path = pathlib.Path(path)
-    traj = validate_hand_trajectory(traj, str(path), row_label="sample")
+    traj = validate_hand_trajectory(traj, str(path))
     arrays = {"format": np.asarray(HAND_TRAJ_FORMAT), "version": np.asarray(HAND_TRAJ_VERSION, dtype=np.int64),
               "time": traj.time, "wrist_pos": traj.wrist_pos, "wrist_quat": traj.wrist_quat,
               "wrist_frame": np.asarray(traj.wrist_frame)}
@@ -359,7 +364,7 @@ def save_hand_traj_csv(path: str | os.PathLike, traj: HandTrajectory, sides: tup
     joints when `fingers` and the trajectory has them); untracked cells are written empty. Floats with 6
     decimals (1 um, 1e-6 of a quaternion)."""
     path = pathlib.Path(path)
-    traj = validate_hand_trajectory(traj, str(path), row_label="sample")
+    traj = validate_hand_trajectory(traj, str(path))
     ks = [SIDES.index(s) for s in sides]
     cols: list[tuple[str, np.ndarray]] = [("time", traj.time)]
     values = np.concatenate([traj.wrist_pos, traj.wrist_quat], -1)
