@@ -33,9 +33,9 @@ class Plan:
     """Demo: Dex3 hand joint reference (default: `<demo>.dex3_ref.npz` beside the demo if it exists, else the open hand)."""
     standoff: float | None = None
     """Metres, horizontally, from the robot's pelvis: to the objects' initial centroid for a demo (default 0.35);
-    to the first wrists' midpoint for a hand trajectory (default 0.097, the standing G1's), the robot facing
-    away from its right hand toward its left turned by 90 deg; a G1 clip stands where its pelvis starts unless
-    this is given."""
+    to the first wrists' midpoint for a hand trajectory (default 0.097, the standing G1's; the robot faces
+    square to the line between the wrists, the left hand on its left); a G1 clip stands where its pelvis starts
+    unless this is given."""
     robot_frame: tuple[float, float, float] | None = None
     """Hand trajectory or G1 clip: place the robot explicitly, `X Y YAW` (m, m, rad) of its frame (pelvis on the
     floor, facing +x) in the trajectory's world."""
