@@ -46,7 +46,7 @@ import numpy as np
 from robots.g1_dex3 import constants as c
 from wbm.errors import WbmError
 from wbm.fileio import atomic_write_text, read_npz_of_format
-from wbm.math import quat_mul, quat_normalize, quat_rotate, quat_sign_continuous, quat_slerp
+from wbm.math import quat_normalize, quat_rotate, quat_sign_continuous, quat_slerp
 
 HAND_TRAJ_FORMAT = "wbm.hand_traj"
 HAND_TRAJ_VERSION = 1
