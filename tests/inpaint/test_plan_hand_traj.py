@@ -58,13 +58,24 @@ def test_wbm_plan_of_a_g1_clip_plans_its_wrists_in_its_own_frame(tmp_path, capsy
     assert "0 unreachable frames" in capsys.readouterr().out
 
 
-def test_the_shipped_example_plans_and_the_viewer_shows_only_given_targets(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def example_plan(tmp_path_factory):
+    """(plan path, what `wbm plan` printed) of the shipped example trajectory."""
+    import contextlib
+    import io
+
+    out = tmp_path_factory.mktemp("example") / "pour.plan.npz"
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        main(["plan", str(EXAMPLE), "--out", str(out), "--checkpoint", str(SHIPPED)])
+    return out, buf.getvalue()
+
+
+def test_the_shipped_example_plans_and_the_viewer_shows_only_given_targets(example_plan):
     from wbm.motion.hand_traj import load_hand_traj
     from wbm.viewer.scene_graph import build_scene_graph
 
-    out = tmp_path / "pour.plan.npz"
-    main(["plan", str(EXAMPLE), "--out", str(out), "--checkpoint", str(SHIPPED)])
-    printed = capsys.readouterr().out
+    out, printed = example_plan
     assert "targets given on 168 (left) / 181 (right) frames" in printed and "0 unreachable frames" in printed
     plan = load_plan(out)
     traj = load_hand_traj(EXAMPLE)
@@ -89,6 +100,43 @@ def test_the_shipped_example_plans_and_the_viewer_shows_only_given_targets(tmp_p
     right = [b for b in trail.bones if b[0] >= 91]
     assert len(right) == 90 and 0 < 90 - len(left) <= 8  # the right path whole, the left one cut at the dropout
     assert all(plan.target_known[a:b + 1, 0].all() for a, b in left)
+
+
+def test_the_browser_viewer_hides_the_untracked_targets(example_plan):
+    import socket
+
+    from wbm.viewer.scene_graph import build_scene_graph
+    from wbm.viewer.server import ViewerServer
+
+    plan = load_plan(example_plan[0])
+    lost = int(np.flatnonzero(~plan.target_known[:, 0])[0])
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    viewer = ViewerServer(build_scene_graph([example_plan[0]]), port=port, mesh_cell=0.01)
+    try:
+        (targets, wrists) = viewer._frame_nodes  # (pos, quat, scales, handle) of the plan's two frame tracks
+        assert targets[2] is not None and wrists[2] is None
+        for frame, shown in ((lost, [0.0, 1.0]), (0, [1.0, 1.0])):
+            viewer.show_frame(frame)
+            np.testing.assert_array_equal(targets[3].batched_scales, shown)
+            np.testing.assert_allclose(targets[3].batched_positions, targets[0][frame], atol=1e-6)
+    finally:
+        viewer.close()
+
+
+def test_the_offscreen_renderer_skips_the_untracked_targets(example_plan):
+    from wbm.viewer.render import OffscreenRenderer
+    from wbm.viewer.scene_graph import build_scene_graph
+
+    plan = load_plan(example_plan[0])
+    lost = int(np.flatnonzero(~plan.target_known[:, 0])[0])
+    with OffscreenRenderer(build_scene_graph([example_plan[0]]), 64, 48, mesh_cell=0.02, shadows=False) as r:
+        counts = {}
+        for frame in (0, lost):
+            r.render(frame)
+            counts[frame] = r.scene.ngeom
+    assert counts[0] - counts[lost] == 3  # the left target's three axis arrows
 
 
 @pytest.mark.parametrize("planner", ["ik", "inpaint"])
