@@ -245,6 +245,9 @@ def test_a_bad_wrist_frame_line_and_bad_npz_fields_are_named(tmp_path):
     path = _bad(tmp_path, ["time"] + LEFT, [r[:8] for r in good_rows()], comments=("wrist_frame: human",))
     with pytest.raises(HandTrajFormatError, match=r"'# wrist_frame: human', expected one of \('g1', 'mano'\)"):
         load_hand_traj(path)
+    path = _bad(tmp_path, ["time"] + LEFT, [r[:8] for r in good_rows()], comments=("wbm.hand_traj v2 (newer)",))
+    with pytest.raises(HandTrajFormatError, match=r"'# wbm.hand_traj v2 \(newer\)' declares version '2', expected 1"):
+        load_hand_traj(path)
     traj = linear_traj(np.arange(12) / 30.0)
     npz = tmp_path / "t.npz"
     save_hand_traj_npz(npz, traj)

@@ -4,7 +4,8 @@ what `wbm plan` plans a whole-body motion from when there is no demo.
 Two files hold the same content.
 
 **CSV** (`.csv`): a header row naming the columns, then one row per sample; `#` lines before the header are
-comments, and one of them may declare the wrist frame (`# wrist_frame: mano`, default `g1`).
+comments; one may declare the wrist frame (`# wrist_frame: mano`, default `g1`) and one the format and version
+(`# wbm.hand_traj v1`, as written by `save_hand_traj_csv`; optional).
 
 | column | unit | meaning |
 |---|---|---|
@@ -258,6 +259,11 @@ def load_hand_traj_csv(path: str | os.PathLike) -> HandTrajectory:
     comments, header, rows = _csv_lines(path)
     wrist_frame = "g1"
     for line in comments:
+        if line.startswith(f"{HAND_TRAJ_FORMAT} v"):  # the line `save_hand_traj_csv` writes first
+            words = line[len(HAND_TRAJ_FORMAT) + 2:].split()
+            version = words[0] if words else ""
+            if version != str(HAND_TRAJ_VERSION):
+                raise HandTrajFormatError(f"{where}: '# {line}' declares version {version!r}, expected {HAND_TRAJ_VERSION}")
         key, sep, value = line.partition(":")
         if sep and key.strip() == "wrist_frame":
             wrist_frame = value.strip()
