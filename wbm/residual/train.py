@@ -17,8 +17,18 @@ Either way `train_variants` drives it from the host:
   after the compile, plans the number of iterations that fit (keeping
   `reserve_s` for the final evaluation and checkpoint) and writes the planned
   env steps into every variant's curriculum (`plan_env_steps`), which scales
-  the VOC schedule (`wbm.residual.curriculum`). A fixed plan
-  (`total_env_steps` or `max_iterations`) skips the measurement.
+  the VOC schedule (`wbm.residual.curriculum`). Until then the plan is
+  provisional (host state, not a value of the float32 curriculum). A plan that
+  the rate measured since would not finish by the deadline shrinks to what fits
+  (one timed iteration can be optimistic), so the schedule runs its course
+  inside the budget. A fixed plan (`total_env_steps` or `max_iterations`) skips
+  the measurement.
+* **Resuming under a budget.** A budgeted call that resumes plans again:
+  plan = the iterations done + what fits this call's budget (so rerunning a
+  budgeted command trains for its budget again). The curriculum keeps its VOC
+  stage (the VOC never goes back up) and the env step at which that stage
+  started, so the stages still to come are spread over the new plan. A fixed
+  plan that differs from the saved one is applied the same way.
 * **Small checkpoints.** One `wbm.rl` checkpoint per variant
   (`<out>/<run>/checkpoints/iter_*`: policy, optimizer, normalizer, key,
   counters, curriculum) **without the env states** (thousands of MJX states
@@ -80,7 +90,9 @@ from wbm.rl.learner import LearnerConfig, algo_name, fill_fresh, init_train_stat
 TrainState = Any  # wbm.rl.ppo.TrainState or wbm.rl.flashsac.FlashSACState
 from wbm.rl.progress import TrainingLogger, plot_rows, read_csv_rows
 
-PROVISIONAL_PLAN = 1e12  # env steps: progress ~0 until the trainer has measured the throughput
+PROVISIONAL_PLAN = 1e12  # env steps a fresh budgeted run starts with: progress ~0 until the trainer has measured the
+# throughput. Never compared with: the curriculum stores it as float32 (999,999,995,904), which once hid
+# that a budgeted run had never planned (VOC 1 for a whole GPU run, 2026-12-23).
 PLOT_KEYS = (  # keys no row has are skipped (each task logs its own reward terms)
     "episode/return",
     "episode/length",
@@ -502,8 +514,17 @@ def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs
 
 
 def _set_plan(ts: TrainState, plan: float) -> TrainState:
+    """`ts` with `plan` env steps per run; the VOC stage and the env step at which it started stay.
+
+    `voc_stage_start` is in units of the plan (`wbm.residual.curriculum` runs the schedule on
+    env steps / plan), so it is rescaled by old plan / new plan.
+    """
     cur = dict(ts.curriculum)
+    old = jnp.maximum(jnp.asarray(cur["plan_env_steps"], jnp.float32), 1.0)  # (V,)
     cur["plan_env_steps"] = jnp.full_like(cur["plan_env_steps"], plan)
+    if "voc_stage_start" in cur:
+        start = jnp.asarray(cur["voc_stage_start"], jnp.float32) * old / max(float(plan), 1.0)
+        cur["voc_stage_start"] = start.astype(cur["voc_stage_start"].dtype)
     return dataclasses.replace(ts, curriculum=cur)
 
 
@@ -588,20 +609,26 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
             # The compiling threads cannot be cancelled (XLA holds them in C++) and would keep the process alive.
             os._exit(130)
     pool.shutdown(wait=False)
-    plan = float(np.asarray(ts.curriculum["plan_env_steps"])[0])
-    if fixed_plan is not None:
+    iteration = int(np.asarray(ts.iteration)[0])
+    # Budgeted (no fixed plan): the plan is provisional until the first timed iteration, also on a resume
+    # (module docstring); until then the curriculum runs on the saved plan (a resume) or PROVISIONAL_PLAN.
+    plan_provisional = fixed_plan is None
+    if plan_provisional:
+        plan = float(np.asarray(ts.curriculum["plan_env_steps"])[0]) if resumed else PROVISIONAL_PLAN
+        planned_iters = None
+    else:
         plan = float(fixed_plan)
         ts = _set_plan(ts, plan)
-    iteration = int(np.asarray(ts.iteration)[0])
+        planned_iters = int(math.ceil(plan / steps_per_iter))
     if resumed:
         refill = "; the replay buffer refills through the warm-up" if algo_name(cfg) == "flashsac" else ""
-        console.print(f"resumed at iteration {iteration} (plan {plan:.3g} env steps per run; envs restart from fresh resets{refill})")
+        planned = "re-planned after the first timed iteration" if plan_provisional else f"plan {plan:.3g} env steps per run"
+        console.print(f"resumed at iteration {iteration} ({planned}; envs restart from fresh resets{refill})")
     loggers = [run_logger(out / v.name, int(max(plan, steps_per_iter))) for v in run.variants]
     deadline = None if run.max_minutes is None else t0 + 60.0 * run.max_minutes - run.reserve_s
-    planned_iters = None if plan >= PROVISIONAL_PLAN else int(math.ceil(plan / steps_per_iter))
     bar = Bar(planned_iters or 1, "train")
     eval_fn = None
-    points = surface_points(env)
+    points = surface_points(env) if run.final_eval or run.eval_minutes is not None else None  # for ADD
     timing = {"compile_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "eval_compile_s": 0.0}
 
     def evaluate(ts, label: str) -> list[dict[str, Any]]:
@@ -625,6 +652,7 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
 
     last_ckpt = last_eval = last_print = time.monotonic()
     iter_time = None
+    budget_plan = None  # (time, iteration) when the budget's plan was made
     pending = None  # (metrics, iteration) of the call whose metrics are not logged yet
 
     last_updates = {"t": time.monotonic(), "n": None}
@@ -670,21 +698,38 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
                 elif iter_time is None:
                     jax.block_until_ready(metrics)
                     iter_time = time.monotonic() - t_call
-                    if planned_iters is None:
+                    if plan_provisional:
                         left = deadline - time.monotonic()
                         n_evals = 0 if run.eval_minutes is None else int(left / 60.0 / run.eval_minutes)
                         left -= n_evals * 5.0 + (30.0 if n_evals else 0.0)  # periodic evaluations (first one compiles)
                         planned_iters = iteration + max(1, int(0.97 * left / iter_time))
                         plan = float(planned_iters * steps_per_iter)
                         ts = _set_plan(ts, plan)
+                        plan_provisional = False
+                        budget_plan = (time.monotonic(), iteration)  # the rate of what follows checks the plan
                         for lg in loggers:
                             lg.total_env_steps = int(plan)
                     console.print(
                         f"{iter_time:.2f} s per iteration = {V * steps_per_iter / iter_time:,.0f} env steps/s "
                         f"({V} x {cfg.num_envs} envs); plan {planned_iters} iterations = {plan:.3g} env steps per run"
                     )
-                bar.update(iteration, planned_iters)
                 now = time.monotonic()
+                if budget_plan is not None and iteration >= budget_plan[1] + 3:
+                    # One timed iteration can be optimistic (host logging, checkpoints, evaluations, a shared
+                    # CPU): a plan that the measured rate would not finish by the deadline shrinks to what fits,
+                    # so the VOC schedule still runs its course (the stage reached so far stays).
+                    rate = (now - budget_plan[0]) / (iteration - budget_plan[1])
+                    if now + (planned_iters - iteration) * rate > deadline:
+                        planned_iters = iteration + max(1, int(0.97 * (deadline - now) / rate))
+                        plan = float(planned_iters * steps_per_iter)
+                        ts = _set_plan(ts, plan)
+                        for lg in loggers:
+                            lg.total_env_steps = int(plan)
+                        console.print(
+                            f"[yellow]{rate:.2f} s per iteration so far: re-planned to {planned_iters} iterations = "
+                            f"{plan:.3g} env steps per run[/yellow]"
+                        )
+                bar.update(iteration, planned_iters)
                 if now - last_print >= run.print_every_s and pending is not None:
                     log(pending)
                     pending = None
@@ -745,7 +790,7 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
         "num_steps": cfg.num_steps,
         "iterations": iteration,
         "env_steps_per_run": iteration * steps_per_iter,
-        "planned_env_steps_per_run": plan,
+        "planned_env_steps_per_run": None if plan_provisional else plan,  # None: the budget ended before the plan
         "wall_minutes": wall / 60.0,
         "gpu_minutes_per_run": wall / 60.0 / V,
         "env_steps_per_s_total": (V * steps_per_iter / iter_time) if iter_time else None,

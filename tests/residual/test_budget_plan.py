@@ -1,0 +1,120 @@
+"""A budgeted run (`max_minutes`) plans its length after the first timed iteration, so the VOC schedule runs
+to its last stage inside the budget; a budgeted resume plans again and the VOC never goes back up.
+
+The env is a point mass carrying the residual task's curriculum entries and gate metric (constant, so the
+gate converges at once): `train_variants`'s budget path compiles in seconds and runs thousands of
+iterations in a few seconds, where the Sharpa task would take minutes to compile on a CPU.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from wbm.residual.config import sharpa_residual_config
+from wbm.residual.curriculum import task_curriculum
+from wbm.residual.train import PROVISIONAL_PLAN, RunConfig, _set_plan, read_csv_rows, train_variants, variant_grid
+from wbm.rl.config import NetworkConfig, PPOConfig
+from wbm.rl.toy import PointMass
+from wbm.sim.voc import VOC_SCALES
+
+from residual_data import BOX_LIFT
+
+LAST_STAGE = len(VOC_SCALES) - 1
+
+
+@dataclasses.dataclass(frozen=True)
+class ScheduledPointMass:
+    """`PointMass` with the residual curriculum (VOC state, plan, reward weights) and a constant gate metric."""
+
+    base: PointMass = PointMass(episode_steps=16)
+    action_size: int = 2
+    robot_name: str = "point_mass"
+    num_frames: int = 16
+    substeps: int = 1
+
+    def action_layout(self) -> dict[str, tuple[int, int]]:
+        return {"accel": (0, 2)}
+
+    def default_curriculum(self):
+        return {**task_curriculum(sharpa_residual_config(str(BOX_LIFT)).weights), **self.base.default_curriculum()}
+
+    def _with_gate(self, state):
+        metrics = {**state.metrics, "contact_reward": jnp.zeros(())}
+        return dataclasses.replace(state, metrics=metrics)
+
+    def reset(self, key, curriculum=None):
+        return self._with_gate(self.base.reset(key, self.default_curriculum() if curriculum is None else curriculum))
+
+    def step(self, state, action):
+        return self._with_gate(self.base.step(state, action))
+
+
+def _budgeted(out, minutes: float) -> RunConfig:
+    return RunConfig(
+        task=sharpa_residual_config(str(BOX_LIFT)),
+        ppo=PPOConfig(
+            num_envs=4, num_steps=4, num_epochs=1, num_minibatches=1, num_iterations=10,
+            network=NetworkConfig(actor_hidden=(8,), critic_hidden=(8,)),
+        ),
+        variants=variant_grid(["cws", "none"], [0]),
+        out=str(out),
+        max_minutes=minutes,  # seconds: thousands of toy iterations once compiled
+        reserve_s=0.5,
+        final_eval=False,
+        checkpoint_minutes=1e9,
+        print_every_s=1e9,
+    )
+
+
+def test_budgeted_run_reaches_the_last_voc_stage_and_a_resume_keeps_it(tmp_path):
+    env = ScheduledPointMass()
+    # Compile outside the budget: a fixed plan of 2 iterations (the compiled programs are reused in-process).
+    warm = train_variants(dataclasses.replace(_budgeted(tmp_path / "warm", 1.0), max_iterations=2), env=env)
+    assert warm["planned_env_steps_per_run"] == 2 * 4 * 4
+    first = train_variants(_budgeted(tmp_path, 0.08), env=env)
+    steps_per_iter = 4 * 4
+    assert first["iterations"] >= 30, f"the budget fit only {first['iterations']} iterations"  # ~0.55 of a plan to VOC 0
+    planned = first["planned_env_steps_per_run"]
+    assert planned is not None and planned < PROVISIONAL_PLAN
+    # The run ends at its plan (a plan the rate would not finish shrinks; a late slowdown may cut the last few).
+    assert 0.9 * planned <= first["iterations"] * steps_per_iter <= planned
+    for name, r in first["runs"].items():
+        assert r["final_voc_stage"] == LAST_STAGE and r["final_voc_scale"] == 0.0, name
+    rows = read_csv_rows(tmp_path / "cws_s0" / "progress.csv")
+    stages = [r["curriculum/voc_stage"] for r in rows]
+    assert stages == sorted(stages) and len(set(stages)) == len(VOC_SCALES)  # every stage, in order
+    reached = next(i for i, s in enumerate(stages) if s == LAST_STAGE) + 1
+    assert reached <= 0.9 * first["iterations"]  # VOC 0 with training left at it (published: at 0.55 of the plan)
+
+    second = train_variants(_budgeted(tmp_path, 0.08), env=env)  # its setup reads the checkpoints
+    assert second["resumed"] and second["iterations"] > first["iterations"]
+    planned = second["planned_env_steps_per_run"]  # done + what fit this call
+    assert planned > first["iterations"] * steps_per_iter and second["iterations"] * steps_per_iter <= planned
+    rows = read_csv_rows(tmp_path / "cws_s0" / "progress.csv")
+    after = [r for r in rows if r["iteration"] > first["iterations"]]
+    assert after and all(r["curriculum/voc_stage"] == LAST_STAGE for r in after)  # the VOC never goes back up
+    assert after[-1]["curriculum/plan_env_steps"] == planned
+
+
+@dataclasses.dataclass(frozen=True)
+class _State:
+    curriculum: dict
+
+
+def test_a_new_plan_keeps_the_stage_and_the_env_step_it_started_at():
+    ts = _State(
+        curriculum={
+            "plan_env_steps": jnp.asarray([1000.0, 1000.0]),
+            "voc_stage": jnp.asarray([3, 5], jnp.int32),
+            "voc_stage_start": jnp.asarray([0.2, 0.5]),  # progress units: env steps 200 and 500
+        }
+    )
+    out = _set_plan(ts, 4000.0)
+    np.testing.assert_allclose(np.asarray(out.curriculum["plan_env_steps"]), [4000.0, 4000.0])
+    np.testing.assert_allclose(np.asarray(out.curriculum["voc_stage_start"]) * 4000.0, [200.0, 500.0], rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(out.curriculum["voc_stage"]), [3, 5])
+    assert out.curriculum["voc_stage_start"].dtype == jnp.float32
