@@ -78,10 +78,11 @@ def test_flashsac_options_take_the_robots_recipe_where_unset():
 
     g1 = FlashSacOptions().for_robot("g1_dex3")
     assert (g1.updates_per_collection, g1.n_step, g1.init_std, g1.target_sigma) == (4, 7, 0.05, 0.07)
-    assert (g1.buffer_capacity, g1.replay_obs_dtype) == (10_000_000, "auto")
+    assert g1.replay_obs_dtype == "auto" and g1.capacity_for_robot("g1_dex3") == (10_000_000, True)  # a cap: auto
     sharpa = FlashSacOptions().for_robot("sharpa")
     assert (sharpa.updates_per_collection, sharpa.n_step, sharpa.init_std, sharpa.target_sigma) == (8, 3, 0.1, 0.1)
-    assert (sharpa.buffer_capacity, sharpa.replay_obs_dtype) == (4_194_304, "float32")
+    assert sharpa.replay_obs_dtype == "float32" and sharpa.capacity_for_robot("sharpa") == (4_194_304, True)
+    assert FlashSacOptions(buffer_capacity=2000).capacity_for_robot("sharpa") == (2000, False)  # exactly that
     given = FlashSacOptions(n_step=5, replay_obs_dtype="float16").for_robot("g1_dex3")
     assert (given.n_step, given.replay_obs_dtype, given.updates_per_collection) == (5, "float16", 4)
     # the recipe fills every robot-dependent option, and only those are unset by default

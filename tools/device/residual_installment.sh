@@ -19,16 +19,19 @@ ROBOT=${ROBOT:-sharpa}; DEMO=${DEMO:-box_lift}; MIN=${MIN:-7.4}; ENVS=${ENVS:-20
 case "$ROBOT" in
   sharpa)
     VARIANTS=${VARIANTS:-cws,position,none}; RUNS=runs/residual/$DEMO; ROBOT_ARGS=()
-    # 2,048 envs and a 1.5M-transition buffer per variant (13.3 GiB each: fp32 observations and next
-    # observations, 551 + 602 floats): three at the recipe's 4.19M would need 111 GiB, over an 80 GB card.
-    EXTRA=(--flashsac.buffer-capacity 1500000 --eval-episodes 32)
+    # 2,048 envs; each variant's buffer sized to the device (--flashsac.buffer-capacity auto, the default: 60 %
+    # of what JAX sees shared by the variants, printed at start): 3 x 1,339,392 transitions (11.9 GiB each, fp32
+    # observations and next observations, 551 + 602 floats) on an H100 (JAX sees 59.4 GiB), ~3 x 2.35M on an
+    # H200; the recipe's 4.19M would need 3 x 37.2 GiB.
+    EXTRA=(--eval-episodes 32)
     DRY=(--flashsac.buffer-capacity 2000) ;;
   g1_dex3)
     VARIANTS=${VARIANTS:-cws,none}; RUNS=runs/residual_g1/$DEMO
     ROBOT_ARGS=(--robot g1_dex3 --plan data/plans/$DEMO.plan.npz)
-    # 3M transitions per variant with fp16 observations (534 + 555 floats): 12.8 GiB each (`buffer_bytes`);
-    # the recipe's 10M is 42.7 GiB, one variant only on an 80 GB card, and a 7-minute call fills far less.
-    EXTRA=(--flashsac.buffer-capacity 3000000 --flashsac.replay-obs-dtype float16 --eval-episodes 32)
+    # fp16 observations (534 + 555 floats), buffers sized to the device (auto: 34 % for the G1, whose envs and
+    # tracker take more; 2 x 2.4M = 20.5 GiB ran on an H100, 2 x 3M did not): 2 x 2,363,392 on an H100, ~2 x 4.1M
+    # on an H200. The recipe's 10M is 42.7 GiB a variant, and a 7-minute call fills far less.
+    EXTRA=(--flashsac.replay-obs-dtype float16 --eval-episodes 32)
     DRY=(--flashsac.num-steps 4 --flashsac.buffer-capacity 2000 --flashsac.actor-width 16 --flashsac.critic-width 16) ;;
   *) echo "residual_installment: ROBOT must be sharpa or g1_dex3, not '$ROBOT'" >&2; exit 2 ;;
 esac

@@ -52,7 +52,7 @@ class PpoOptions:
 
 # The FlashSacOptions left unset (None) by default: each takes the value of the robot's release recipe
 # (`wbm.rl.flashsac_config`: `flashsac_config` Sharpa, `g1_flashsac_config` G1).
-RECIPE_OPTIONS = ("updates_per_collection", "n_step", "init_std", "target_sigma", "buffer_capacity", "replay_obs_dtype")
+RECIPE_OPTIONS = ("updates_per_collection", "n_step", "init_std", "target_sigma", "replay_obs_dtype")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,9 +65,10 @@ class FlashSacOptions:
     """Gradient updates after each env step of all envs (release: Sharpa 8, G1 4)."""
     batch_size: int = 2048
     """Transitions per update."""
-    buffer_capacity: int | None = None
-    """Replay transitions per run (release: Sharpa 4.19M, G1 10M; GPU memory: ~2 x obs size x 4 B (2 B in
-    float16) each; use a few thousand on a CPU)."""
+    buffer_capacity: int | Literal["auto"] = "auto"
+    """Replay transitions per run. auto: what fits the device's memory (60 % Sharpa, 34 % G1, shared by the
+    variants; printed at start), at most the recipe's (Sharpa 4.19M, G1 10M); a number: exactly that, stopping
+    at start when it does not fit (each transition ~2 x obs size x 4 B, 2 B in float16; a few thousand on a CPU)."""
     learning_starts: int = 409_600
     """Transitions collected before the first update."""
     n_step: int | None = None
@@ -95,6 +96,14 @@ class FlashSacOptions:
         recipe = g1_flashsac_config() if robot == "g1_dex3" else flashsac_config()
         value = lambda k: recipe.network.init_std if k == "init_std" else getattr(recipe, k)  # noqa: E731
         return dataclasses.replace(self, **{k: value(k) for k in RECIPE_OPTIONS if getattr(self, k) is None})
+
+    def capacity_for_robot(self, robot: str) -> tuple[int, bool]:
+        """(transitions per run, whether the run sizes them to the device with this as the cap)."""
+        from wbm.rl.flashsac_config import flashsac_config, g1_flashsac_config
+
+        if self.buffer_capacity != "auto":
+            return int(self.buffer_capacity), False
+        return (g1_flashsac_config() if robot == "g1_dex3" else flashsac_config()).buffer_capacity, True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -241,6 +250,7 @@ class TrainResidual:
                 str(self.demo), names[0], hand_self_collision=self.env.hand_self_collision,
                 playback_speed=self.env.playback_speed, **physics,
             )
+        replay_to_device = False  # FlashSAC with --flashsac.buffer-capacity auto
         if self.algo == "ppo":
             p = self.ppo
             learner = residual_ppo_config(
@@ -254,12 +264,13 @@ class TrainResidual:
             )
         else:
             f = self.flashsac.for_robot(self.robot)
+            capacity, replay_to_device = f.capacity_for_robot(self.robot)
             learner = residual_flashsac_config(
                 self.env.num_envs,
                 num_steps=f.num_steps,
                 updates_per_collection=f.updates_per_collection,
                 batch_size=f.batch_size,
-                buffer_capacity=f.buffer_capacity,
+                buffer_capacity=capacity,
                 learning_starts=f.learning_starts,
                 n_step=f.n_step,
                 lr=f.lr,
@@ -287,6 +298,7 @@ class TrainResidual:
             eval_object_noise=self.eval_object_noise,
             final_eval=self.final_eval,
             resume=self.resume,
+            replay_to_device=replay_to_device,
         )
         try:
             train_variants(run)

@@ -378,6 +378,9 @@ class RunConfig:
     final_eval: bool = True
     resume: bool = True
     keep_checkpoints: int = 2
+    replay_to_device: bool = False
+    """FlashSAC: `ppo.buffer_capacity` is a cap and each run's buffer takes what fits the device
+    (`size_replay_to_device`); False: exactly `ppo.buffer_capacity`, failing at start when it does not fit."""
     print_every_s: float = 20.0
 
 
@@ -415,23 +418,87 @@ def _compile_eval(env: ResidualTask, config: LearnerConfig, run: RunConfig, shap
     return compiled, time.monotonic() - t
 
 
-REPLAY_MEMORY_FRACTION = 0.6  # of the device's memory for the V replay buffers; the rest: envs, networks, XLA
+# Share of the device's memory (what JAX's allocator may hold: 75 % of the card by default, 59.4 GiB on an
+# H100 80GB) that a run's V replay buffers may take; the rest holds the envs, networks and XLA's temporaries.
+# Measured on an H100, 2 x / 3 x 2,048 envs (2026-12-23): Sharpa 3 x 1.3M fp32 transitions (34.5 GiB, 58 %)
+# ran; G1 + Dex3 2 x 2.4M fp16 (20.5 GiB, 34.5 %) ran and 2 x 3M (25.6 GiB, 43 %) did not.
+REPLAY_MEMORY_FRACTION = {"sharpa_bimanual": 0.6, "g1_dex3": 0.34}
+
+
+def replay_memory_fraction(robot: str) -> float:
+    """`REPLAY_MEMORY_FRACTION` of `robot` (0.6 for a robot without a measurement)."""
+    return REPLAY_MEMORY_FRACTION.get(robot, 0.6)
+
+
+def replay_capacity_that_fits(
+    cfg: FlashSACConfig, obs_sizes, action_size: int, num_terms: int, num_variants: int, device_bytes: int, fraction: float
+) -> int:
+    """Transitions per run (a multiple of `cfg.num_envs`, as `init_buffer` keeps) whose `num_variants`
+    buffers (`wbm.rl.flashsac.buffer_bytes`) take at most `fraction` of `device_bytes`; 0 when none fit."""
+    from wbm.rl.flashsac import buffer_bytes
+
+    n = cfg.num_envs
+    one = buffer_bytes(dataclasses.replace(cfg, buffer_capacity=n), obs_sizes, action_size, num_terms)
+    per_step = buffer_bytes(dataclasses.replace(cfg, buffer_capacity=2 * n), obs_sizes, action_size, num_terms) - one
+    fixed = one - per_step  # the pointer and the size
+    steps = int((fraction * device_bytes / num_variants - fixed) // per_step)
+    return max(steps, 0) * n
+
+
+def _replay_numbers(env: ResidualTask):
+    """(device bytes or None, the robot's replay memory fraction, reward terms)."""
+    from wbm.rl.flashsac import device_memory_bytes
+
+    return device_memory_bytes(), replay_memory_fraction(env.robot_name), len(getattr(env, "reward_terms", ()))
+
+
+def size_replay_to_device(cfg: FlashSACConfig, obs_sizes, env: ResidualTask, num_variants: int) -> tuple[FlashSACConfig, str]:
+    """`cfg` with each run's buffer sized to the device: what fits the robot's `REPLAY_MEMORY_FRACTION`
+    shared by the `num_variants` runs, at most `cfg.buffer_capacity` (the recipe's); and a line saying so."""
+    from wbm.rl.flashsac import buffer_bytes
+
+    have, fraction, num_terms = _replay_numbers(env)
+    cap = cfg.buffer_capacity // cfg.num_envs * cfg.num_envs
+    if have is None:
+        capacity, why = cap, "the device's memory is unknown: the recipe's"
+    else:
+        fits = replay_capacity_that_fits(cfg, obs_sizes, env.action_size, num_terms, num_variants, have, fraction)
+        capacity = min(cap, fits)
+        why = f"{'the recipe' if capacity == cap else 'what fits'}: {fraction:.0%} of the device's {have / 2**30:.1f} GiB for {num_variants} run(s), recipe {cap:,}"
+    if capacity < (cfg.n_step + 1) * cfg.num_envs:
+        raise ValueError(
+            f"--flashsac.buffer-capacity auto: the device's {have / 2**30:.1f} GiB hold {capacity:,} transitions per run, under "
+            f"n_step + 1 = {cfg.n_step + 1} steps of {cfg.num_envs:,} envs; use fewer --env.num-envs or variants, or "
+            f"--flashsac.replay-obs-dtype float16"
+        )
+    sized = dataclasses.replace(cfg, buffer_capacity=capacity)
+    gib = buffer_bytes(sized, obs_sizes, env.action_size, num_terms) / 2**30
+    return sized, f"replay buffer: {capacity:,} transitions per run ({gib:.1f} GiB each; {why})"
+
+
+def replay_sized_run(run: "RunConfig", obs_sizes, env: ResidualTask) -> tuple["RunConfig", str | None]:
+    """`run` with its FlashSAC buffers sized to the device when `run.replay_to_device` (and the line that
+    says so), else `run` and None."""
+    if not run.replay_to_device or algo_name(run.ppo) != "flashsac":
+        return run, None
+    cfg, line = size_replay_to_device(run.ppo, obs_sizes, env, len(run.variants))
+    return dataclasses.replace(run, ppo=cfg), line
 
 
 def _check_replay_fits(cfg: LearnerConfig, obs_sizes, env: ResidualTask, num_variants: int) -> None:
     """A FlashSAC run whose buffers cannot fit fails here, naming the option, not minutes later in an allocation."""
     if algo_name(cfg) != "flashsac":
         return
-    from wbm.rl.flashsac import buffer_bytes, device_memory_bytes
+    from wbm.rl.flashsac import buffer_bytes
 
-    need = num_variants * buffer_bytes(cfg, obs_sizes, env.action_size, len(getattr(env, "reward_terms", ())))
-    have = device_memory_bytes()
-    if have is not None and need > REPLAY_MEMORY_FRACTION * have:
-        per_transition = need / (num_variants * cfg.buffer_capacity)
-        fits = int(REPLAY_MEMORY_FRACTION * have / (num_variants * per_transition))
+    have, fraction, num_terms = _replay_numbers(env)
+    need = num_variants * buffer_bytes(cfg, obs_sizes, env.action_size, num_terms)
+    if have is not None and need > fraction * have:
+        fits = replay_capacity_that_fits(cfg, obs_sizes, env.action_size, num_terms, num_variants, have, fraction)
         raise ValueError(
             f"--flashsac.buffer-capacity {cfg.buffer_capacity:,}: {num_variants} replay buffer(s) need {need / 2**30:.1f} GiB, "
-            f"over {REPLAY_MEMORY_FRACTION:.0%} of this device's {have / 2**30:.1f} GiB; at most {fits:,} transitions per run fit"
+            f"over {fraction:.0%} of this device's {have / 2**30:.1f} GiB; at most {fits:,} transitions per run fit "
+            f"(--flashsac.buffer-capacity auto sizes it to the device)"
         )
 
 
@@ -497,7 +564,9 @@ def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs
     for name, path in found.items():
         header = read_header(path)
         saved = header_config(header, str(path / "config.json"))
-        if algo_name(saved) != algo_name(run.ppo) or learner_config_to_dict(saved) != learner_config_to_dict(run.ppo):
+        # The replay buffer is not checkpointed (a resume refills it), so its capacity may differ (another card).
+        same = lambda c: {k: v for k, v in learner_config_to_dict(c).items() if k != "buffer_capacity"}  # noqa: E731
+        if algo_name(saved) != algo_name(run.ppo) or same(saved) != same(run.ppo):
             raise CheckpointError(
                 f"{path}: the {algo_name(saved)} config differs from this run's {algo_name(run.ppo)} config; "
                 f"pass --no-resume or another --out"
@@ -544,6 +613,10 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
     cfg = run.ppo
     steps_per_iter = cfg.num_envs * cfg.num_steps
     obs_sizes, _ = check_env(env)
+    run, line = replay_sized_run(run, obs_sizes, env)
+    if line:
+        console.print(line)
+        cfg = run.ppo
     _check_replay_fits(cfg, obs_sizes, env, V)
     trainer = variant_trainer(cfg, env, residual_curriculum(run.task), V)
     fixed_plan = run.total_env_steps or (None if run.max_iterations is None else run.max_iterations * steps_per_iter)
@@ -794,6 +867,7 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
         "wall_minutes": wall / 60.0,
         "gpu_minutes_per_run": wall / 60.0 / V,
         "env_steps_per_s_total": (V * steps_per_iter / iter_time) if iter_time else None,
+        "replay_capacity_per_run": cfg.buffer_capacity if algo_name(cfg) == "flashsac" else None,
         "eval_episodes": run.eval_episodes if run.final_eval else 0,
         "eval_object_noise_m": run.eval_object_noise,
         "resumed": resumed,
