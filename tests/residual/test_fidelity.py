@@ -141,27 +141,56 @@ def test_reference_plays_at_half_speed_by_default(box_reference):
         load_sharpa_reference(BOX_LIFT, CONTROL_HZ, playback_speed=0.0)
 
 
-def test_evaluation_follows_the_release_protocol(box_env, tmp_path):
-    """Frame 0, VOC 0, reference fingers, objects on their reference, no noise by default; episodes in the table.
-    Before: the trainer's and `wbm eval residual`'s evaluations shifted the objects by up to 1 cm."""
+def test_evaluation_follows_the_release_protocol_with_episodes_that_differ(box_env, tmp_path):
+    """Frame 0, VOC 0, reference fingers; objects shifted by up to 1 cm by default so that the episodes differ
+    (at 0, the release's protocol, they start on their reference and repeat one rollout: every "4 episodes" of
+    2026-12-23 measured one); episodes, noise and invalid frames in every table."""
     from wbm.residual.commands import EvalResidual, TrainResidual
     from wbm.residual.evaluate import summary_markdown
-    from wbm.residual.train import RunConfig, residual_ppo_config
+    from wbm.residual.train import EVAL_OBJECT_NOISE, RunConfig, residual_ppo_config
 
     env = box_env
     run = RunConfig(task=env.cfg, ppo=residual_ppo_config(2), variants=(), out=str(tmp_path))
-    assert run.eval_object_noise == 0.0
-    assert EvalResidual(checkpoint=tmp_path).object_noise == 0.0 and TrainResidual().eval_object_noise == 0.0
+    assert EVAL_OBJECT_NOISE == 0.01 and run.eval_object_noise == EVAL_OBJECT_NOISE
+    assert EvalResidual(checkpoint=tmp_path).object_noise == EVAL_OBJECT_NOISE == TrainResidual().eval_object_noise
     keys = jax.random.split(jax.random.PRNGKey(0), 4)
-    s = jax.jit(jax.vmap(env.initial_state, in_axes=(0, None)))(keys, env.eval_curriculum(run.eval_object_noise))
-    assert np.all(np.asarray(s.task.start_frame) == 0) and np.all(np.asarray(s.task.voc_scale) == 0.0)
-    np.testing.assert_allclose(np.asarray(s.qpos)[:, env.finger_qpos], np.broadcast_to(env.ref_joint_pos[0], (4, 2, 22)), atol=1e-6)
+    init = jax.jit(jax.vmap(env.initial_state, in_axes=(0, None)))
     ra = env.voc_layout.root_qpos_adr[0]
-    np.testing.assert_allclose(np.asarray(s.qpos)[:, ra : ra + 3], np.broadcast_to(env.ref_part_pos[0, 0], (4, 3)), atol=1e-6)
-    table = summary_markdown("t", {"run": {"episodes": 4, "completion_ratio": 0.5, "task_success": 0.0}})
+    ref = np.broadcast_to(env.ref_part_pos[0, 0], (4, 3))
+    for noise in (run.eval_object_noise, 0.0):
+        s = init(keys, env.eval_curriculum(noise))
+        assert np.all(np.asarray(s.task.start_frame) == 0) and np.all(np.asarray(s.task.voc_scale) == 0.0)
+        np.testing.assert_allclose(np.asarray(s.qpos)[:, env.finger_qpos], np.broadcast_to(env.ref_joint_pos[0], (4, 2, 22)), atol=1e-6)
+        box = np.asarray(s.qpos)[:, ra : ra + 3]
+        offset = box - ref
+        assert np.all(np.abs(offset[:, :2]) <= noise + 1e-6) and np.allclose(offset[:, 2], 0.0, atol=1e-6)
+        starts = {tuple(np.round(b, 6)) for b in box}
+        assert len(starts) == (4 if noise > 0 else 1)  # four episodes differ, or repeat one
+    table = summary_markdown("t", {"run": {"episodes": 4, "completion_ratio": 0.5, "task_success": 0.0, "invalid_frames": 3, "object_noise_m": 0.01}})
     header, row = [l for l in table.splitlines() if l.startswith("| ")]
-    assert header.rstrip().endswith("episodes |") and row.rstrip().endswith("| 4 |")
+    assert header.rstrip().endswith("invalid_frames | episodes | object_noise_m |") and row.rstrip().endswith("| 3 | 4 | 0.010 |")
     assert "completion_ratio" in header and "task_success" in header
+
+
+def test_training_results_table_states_episodes_noise_and_invalid_frames(tmp_path):
+    from wbm.residual.train import Variant, eval_line, write_results
+
+    e = {"episodes": 32, "task_success": 1.0, "completion_ratio": 0.8125, "add_auc": 0.588, "invalid_frames": 125}
+    results = {
+        "demo": "data/demos/box_lift.npz", "robot": "sharpa_bimanual", "runs_side_by_side": 1, "device": "cpu",
+        "num_envs_per_run": 2, "num_steps": 10, "iterations": 1, "env_steps_per_run": 20, "wall_minutes": 1.0,
+        "compile_s": 1.0, "eval_s": 1.0, "gpu_minutes_per_run": 1.0, "eval_episodes": 32, "eval_object_noise_m": 0.01,
+        "runs": {"cws_s0": {"contact_reward": "cws", "seed": 0, "final_voc_scale": 0.0, "eval": e}},
+    }
+    write_results(tmp_path, results)
+    lines = (tmp_path / "results.md").read_text().splitlines()
+    header = next(l for l in lines if l.startswith("| run |")).split(" | ")
+    row = next(l for l in lines if l.startswith("| cws_s0 |")).split(" | ")
+    cell = dict(zip(header, row))
+    assert (cell["episodes"], cell["object noise cm"], cell["invalid frames"]) == ("32", "1", "125")
+    assert any("32 episodes per run" in l and "up to 1 cm" in l for l in lines)
+    line = eval_line([Variant("cws", 0)], [e], 32, 0.01)
+    assert "invalid frames 125" in line and line.endswith("(32 episodes, objects shifted by up to 1 cm)")
 
 
 def test_ppo_starts_at_the_release_std():

@@ -159,8 +159,9 @@ class TrainResidual:
     eval_steps: int | None = None
     """Cap on evaluation episode length (control steps); default: the whole reference (a capped rollout
     has not reached the end, so it cannot count as a success)."""
-    eval_object_noise: float = 0.0
-    """m: uniform x/y offset of the objects at the start of each evaluation episode (0: the release's protocol)."""
+    eval_object_noise: float = 0.01  # = wbm.residual.train.EVAL_OBJECT_NOISE (not imported here: it imports jax)
+    """m: uniform x/y offset of the objects at the start of each evaluation episode (1 cm: the episodes differ;
+    0: the release's protocol, where the deterministic episodes repeat one rollout)."""
     final_eval: bool = True
     """Evaluate at the end (results.json)."""
     resume: bool = True
@@ -329,8 +330,9 @@ class EvalResidual:
     """Evaluation episodes."""
     steps: int | None = None
     """Cap on the episode length (control steps); default: the whole reference."""
-    object_noise: float = 0.0
-    """Uniform x/y offset of the objects at the start (m); 0 (the release's protocol) makes the episodes identical."""
+    object_noise: float = 0.01  # = wbm.residual.train.EVAL_OBJECT_NOISE
+    """Uniform x/y offset of the objects at the start (m; 1 cm: the episodes differ); 0 (the release's protocol)
+    makes the episodes identical."""
     seed: int = 0
     """Seed of the episodes' initial offsets."""
     demo: pathlib.Path | None = None

@@ -3,13 +3,14 @@
 An evaluation episode follows the release's protocol: it starts at frame 0 of
 the reference with the reference fingers, runs the deterministic policy (the
 Gaussian mean, no observation noise) with the VOC at 0 and the perturbations
-off and no deviation termination, to the end of the reference. By default the
-objects start exactly at the reference (`init_object_noise` 0: a deterministic
-policy in a deterministic simulator then repeats one rollout; a nonzero value
-shifts them by up to that much in x and y). `wbm.residual.metrics` then decides
-rollout success (paper sec. 5), the completion ratio, task success, ADD-AUC
-and the rest from the recorded trajectories; summaries state the number of
-episodes. Both simulators run the same task code (the
+off and no deviation termination, to the end of the reference. The objects
+start shifted by up to `init_object_noise` in x and y (`wbm eval residual` and
+the trainer: 1 cm by default, so that the episodes differ; at 0, the release's
+protocol, a deterministic policy in a deterministic simulator repeats one
+rollout). `wbm.residual.metrics` then decides rollout success (paper sec. 5),
+the completion ratio, task success, ADD-AUC and the rest from the recorded
+trajectories; summaries state the number of episodes, the object noise and
+the invalid (non-finite or blown-up) frames. Both simulators run the same task code (the
 MuJoCo C backend jits the env's hooks, `wbm.sim.mujoco_c`). Either residual
 task runs here (`wbm.residual.tasks.ResidualTask`): an episode is the env's
 `episode_steps` long (the G1's includes its reference hold), and each recorded
@@ -318,7 +319,7 @@ def summary_markdown(title: str, summaries: dict[str, dict[str, Any]], extra: di
     """A markdown table of the main metrics, one row per run."""
     cols = (
         "task_success", "completion_ratio", "frames_before_failure", "add_auc", "sp_sr", "mp_sr", "jpe_deg", "rpe_cm",
-        "mppe_cm", "episodes",
+        "mppe_cm", "invalid_frames", "episodes", "object_noise_m",
     )
     fmt = lambda v: "–" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))  # noqa: E731
     lines = [f"# {title}", ""]
@@ -434,7 +435,8 @@ def evaluate_checkpoint(opts) -> dict[str, Any]:
     print(
         f"{title}: completion ratio {summary['completion_ratio']:.3f} ({summary['rollout_successes']}/{summary['episodes']} rollouts "
         f"succeed; task success {summary['task_success']:.0f}), ADD-AUC {summary['add_auc']:.3f}, "
-        f"MP-SR {summary['mp_sr']:.3f} over {traj.num_episodes} episodes -> {out}/rollout.npz, summary.json",
+        f"MP-SR {summary['mp_sr']:.3f}, {summary['invalid_frames']} invalid frames over {traj.num_episodes} episodes "
+        f"(objects shifted by up to {100 * opts.object_noise:g} cm) -> {out}/rollout.npz, summary.json",
         flush=True,
     )
     return summary

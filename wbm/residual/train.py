@@ -90,6 +90,9 @@ from wbm.rl.learner import LearnerConfig, algo_name, fill_fresh, init_train_stat
 TrainState = Any  # wbm.rl.ppo.TrainState or wbm.rl.flashsac.FlashSACState
 from wbm.rl.progress import TrainingLogger, plot_rows, read_csv_rows
 
+EVAL_OBJECT_NOISE = 0.01  # m. The release evaluates with the objects on their reference (0), where a deterministic
+# policy repeats one rollout: every "4 episodes" of 2026-12-23 measured one (MJX and MuJoCo C). 1 cm, the noise of
+# issue 26's table, makes the episodes differ; `--object-noise 0` is the release's deterministic case.
 PROVISIONAL_PLAN = 1e12  # env steps a fresh budgeted run starts with: progress ~0 until the trainer has measured the
 # throughput. Never compared with: the curriculum stores it as float32 (999,999,995,904), which once hid
 # that a budgeted run had never planned (VOC 1 for a whole GPU run, 2026-12-23).
@@ -372,7 +375,7 @@ class RunConfig:
     eval_episodes: int = 16
     eval_steps: int | None = None
     """Cap on the evaluation episode length (control steps); None: the whole reference."""
-    eval_object_noise: float = 0.0
+    eval_object_noise: float = EVAL_OBJECT_NOISE
     """m: uniform x/y offset of the objects at the start of each evaluation episode (0, the release's protocol:
     the objects start at the reference and the deterministic episodes repeat one rollout)."""
     final_eval: bool = True
@@ -382,6 +385,16 @@ class RunConfig:
     """FlashSAC: `ppo.buffer_capacity` is a cap and each run's buffer takes what fits the device
     (`size_replay_to_device`); False: exactly `ppo.buffer_capacity`, failing at start when it does not fit."""
     print_every_s: float = 20.0
+
+
+def eval_line(variants, summaries, episodes: int, object_noise_m: float) -> str:
+    """One line of an evaluation's results: per run, completion ratio, ADD-AUC and invalid frames, and the
+    episode count and object noise they were measured with."""
+    runs = "  ".join(
+        f"{v.name} completion ratio {s['completion_ratio']:.2f} add-auc {s['add_auc']:.3f} invalid frames {s['invalid_frames']}"
+        for v, s in zip(variants, summaries)
+    )
+    return f"{runs} ({episodes} episodes, objects shifted by up to {100 * object_noise_m:g} cm)"
 
 
 def _status(iteration: int, planned: int | None, elapsed: float, variants, loggers) -> str:
@@ -717,10 +730,7 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
         for v in range(V):
             traj = trajectory_from_arrays(_index(arrays, v))
             summaries.append(summarize_trajectory(env, traj, points))
-        console.print(
-            f"eval ({label}, {dt:.0f} s): "
-            + "  ".join(f"{rv.name} completion ratio {s['completion_ratio']:.2f} add-auc {s['add_auc']:.3f}" for rv, s in zip(run.variants, summaries))
-        )
+        console.print(f"eval ({label}, {dt:.0f} s): " + eval_line(run.variants, summaries, run.eval_episodes, run.eval_object_noise))
         return summaries
 
     last_ckpt = last_eval = last_print = time.monotonic()
@@ -916,21 +926,22 @@ def write_results(out: pathlib.Path, results: dict[str, Any]) -> None:
         f"- wall {results['wall_minutes']:.1f} min for all runs (compile {results['compile_s']:.0f} s, evaluation "
         f"{results['eval_s']:.0f} s) = {results['gpu_minutes_per_run']:.1f} {device_minutes(results['device'])} per run",
         f"- evaluation: {results['eval_episodes']} episodes per run in MJX from frame 0, VOC 0, deterministic policy, "
-        f"objects shifted by up to {results.get('eval_object_noise_m', 0.0):g} m; completion ratio = fraction of rollouts "
+        f"objects shifted by up to {100 * results.get('eval_object_noise_m', 0.0):g} cm in x and y; completion ratio = fraction of rollouts "
         "that reach the end with no object error > 15 cm / 40 deg, task success = ratio > 0.7 (paper sec. 5)",
         "",
-        "| run | contact reward | seed | episodes | task success | completion ratio | frames before failure | ADD-AUC | SP-SR | "
-        "MP-SR | JPE deg | RPE cm | MPPE cm | final VOC |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| run | contact reward | seed | episodes | object noise cm | task success | completion ratio | frames before failure | "
+        "ADD-AUC | SP-SR | MP-SR | JPE deg | RPE cm | MPPE cm | invalid frames | final VOC |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     fmt = lambda x: "–" if x is None else f"{x:.3f}"  # noqa: E731
+    noise_cm = 100 * results.get("eval_object_noise_m", 0.0)
     for name, r in results["runs"].items():
         e = r["eval"] or {}
         lines.append(
-            f"| {name} | {r['contact_reward']} | {r['seed']} | {e.get('episodes', '–')} | {fmt(e.get('task_success'))} | "
-            f"{fmt(e.get('completion_ratio'))} | {fmt(e.get('frames_before_failure'))} | "
+            f"| {name} | {r['contact_reward']} | {r['seed']} | {e.get('episodes', '–')} | {noise_cm:g} | "
+            f"{fmt(e.get('task_success'))} | {fmt(e.get('completion_ratio'))} | {fmt(e.get('frames_before_failure'))} | "
             f"{fmt(e.get('add_auc'))} | {fmt(e.get('sp_sr'))} | {fmt(e.get('mp_sr'))} | {fmt(e.get('jpe_deg'))} | "
-            f"{fmt(e.get('rpe_cm'))} | {fmt(e.get('mppe_cm'))} | {r['final_voc_scale']:.3g} |"
+            f"{fmt(e.get('rpe_cm'))} | {fmt(e.get('mppe_cm'))} | {e.get('invalid_frames', '–')} | {r['final_voc_scale']:.3g} |"
         )
     atomic_write_text(out / "results.md", "\n".join(lines) + "\n")
 
