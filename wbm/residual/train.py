@@ -17,8 +17,18 @@ Either way `train_variants` drives it from the host:
   after the compile, plans the number of iterations that fit (keeping
   `reserve_s` for the final evaluation and checkpoint) and writes the planned
   env steps into every variant's curriculum (`plan_env_steps`), which scales
-  the VOC schedule (`wbm.residual.curriculum`). A fixed plan
-  (`total_env_steps` or `max_iterations`) skips the measurement.
+  the VOC schedule (`wbm.residual.curriculum`). Until then the plan is
+  provisional (host state, not a value of the float32 curriculum). A plan that
+  the rate measured since would not finish by the deadline shrinks to what fits
+  (one timed iteration can be optimistic), so the schedule runs its course
+  inside the budget. A fixed plan (`total_env_steps` or `max_iterations`) skips
+  the measurement.
+* **Resuming under a budget.** A budgeted call that resumes plans again:
+  plan = the iterations done + what fits this call's budget (so rerunning a
+  budgeted command trains for its budget again). The curriculum keeps its VOC
+  stage (the VOC never goes back up) and the env step at which that stage
+  started, so the stages still to come are spread over the new plan. A fixed
+  plan that differs from the saved one is applied the same way.
 * **Small checkpoints.** One `wbm.rl` checkpoint per variant
   (`<out>/<run>/checkpoints/iter_*`: policy, optimizer, normalizer, key,
   counters, curriculum) **without the env states** (thousands of MJX states
@@ -80,7 +90,12 @@ from wbm.rl.learner import LearnerConfig, algo_name, fill_fresh, init_train_stat
 TrainState = Any  # wbm.rl.ppo.TrainState or wbm.rl.flashsac.FlashSACState
 from wbm.rl.progress import TrainingLogger, plot_rows, read_csv_rows
 
-PROVISIONAL_PLAN = 1e12  # env steps: progress ~0 until the trainer has measured the throughput
+EVAL_OBJECT_NOISE = 0.01  # m. The release evaluates with the objects on their reference (0), where a deterministic
+# policy repeats one rollout: every "4 episodes" of 2026-12-23 measured one (MJX and MuJoCo C). 1 cm, the noise of
+# issue 26's table, makes the episodes differ; `--object-noise 0` is the release's deterministic case.
+PROVISIONAL_PLAN = 1e12  # env steps a fresh budgeted run starts with: progress ~0 until the trainer has measured the
+# throughput. Never compared with: the curriculum stores it as float32 (999,999,995,904), which once hid
+# that a budgeted run had never planned (VOC 1 for a whole GPU run, 2026-12-23).
 PLOT_KEYS = (  # keys no row has are skipped (each task logs its own reward terms)
     "episode/return",
     "episode/length",
@@ -360,13 +375,26 @@ class RunConfig:
     eval_episodes: int = 16
     eval_steps: int | None = None
     """Cap on the evaluation episode length (control steps); None: the whole reference."""
-    eval_object_noise: float = 0.0
+    eval_object_noise: float = EVAL_OBJECT_NOISE
     """m: uniform x/y offset of the objects at the start of each evaluation episode (0, the release's protocol:
     the objects start at the reference and the deterministic episodes repeat one rollout)."""
     final_eval: bool = True
     resume: bool = True
     keep_checkpoints: int = 2
+    replay_to_device: bool = False
+    """FlashSAC: `ppo.buffer_capacity` is a cap and each run's buffer takes what fits the device
+    (`size_replay_to_device`); False: exactly `ppo.buffer_capacity`, failing at start when it does not fit."""
     print_every_s: float = 20.0
+
+
+def eval_line(variants, summaries, episodes: int, object_noise_m: float) -> str:
+    """One line of an evaluation's results: per run, completion ratio, ADD-AUC and invalid frames, and the
+    episode count and object noise they were measured with."""
+    runs = "  ".join(
+        f"{v.name} completion ratio {s['completion_ratio']:.2f} add-auc {s['add_auc']:.3f} invalid frames {s['invalid_frames']}"
+        for v, s in zip(variants, summaries)
+    )
+    return f"{runs} ({episodes} episodes, objects shifted by up to {100 * object_noise_m:g} cm)"
 
 
 def _status(iteration: int, planned: int | None, elapsed: float, variants, loggers) -> str:
@@ -403,23 +431,87 @@ def _compile_eval(env: ResidualTask, config: LearnerConfig, run: RunConfig, shap
     return compiled, time.monotonic() - t
 
 
-REPLAY_MEMORY_FRACTION = 0.6  # of the device's memory for the V replay buffers; the rest: envs, networks, XLA
+# Share of the device's memory (what JAX's allocator may hold: 75 % of the card by default, 59.4 GiB on an
+# H100 80GB) that a run's V replay buffers may take; the rest holds the envs, networks and XLA's temporaries.
+# Measured on an H100, 2 x / 3 x 2,048 envs (2026-12-23): Sharpa 3 x 1.3M fp32 transitions (34.5 GiB, 58 %)
+# ran; G1 + Dex3 2 x 2.4M fp16 (20.5 GiB, 34.5 %) ran and 2 x 3M (25.6 GiB, 43 %) did not.
+REPLAY_MEMORY_FRACTION = {"sharpa_bimanual": 0.6, "g1_dex3": 0.34}
+
+
+def replay_memory_fraction(robot: str) -> float:
+    """`REPLAY_MEMORY_FRACTION` of `robot` (0.6 for a robot without a measurement)."""
+    return REPLAY_MEMORY_FRACTION.get(robot, 0.6)
+
+
+def replay_capacity_that_fits(
+    cfg: FlashSACConfig, obs_sizes, action_size: int, num_terms: int, num_variants: int, device_bytes: int, fraction: float
+) -> int:
+    """Transitions per run (a multiple of `cfg.num_envs`, as `init_buffer` keeps) whose `num_variants`
+    buffers (`wbm.rl.flashsac.buffer_bytes`) take at most `fraction` of `device_bytes`; 0 when none fit."""
+    from wbm.rl.flashsac import buffer_bytes
+
+    n = cfg.num_envs
+    one = buffer_bytes(dataclasses.replace(cfg, buffer_capacity=n), obs_sizes, action_size, num_terms)
+    per_step = buffer_bytes(dataclasses.replace(cfg, buffer_capacity=2 * n), obs_sizes, action_size, num_terms) - one
+    fixed = one - per_step  # the pointer and the size
+    steps = int((fraction * device_bytes / num_variants - fixed) // per_step)
+    return max(steps, 0) * n
+
+
+def _replay_numbers(env: ResidualTask):
+    """(device bytes or None, the robot's replay memory fraction, reward terms)."""
+    from wbm.rl.flashsac import device_memory_bytes
+
+    return device_memory_bytes(), replay_memory_fraction(env.robot_name), len(getattr(env, "reward_terms", ()))
+
+
+def size_replay_to_device(cfg: FlashSACConfig, obs_sizes, env: ResidualTask, num_variants: int) -> tuple[FlashSACConfig, str]:
+    """`cfg` with each run's buffer sized to the device: what fits the robot's `REPLAY_MEMORY_FRACTION`
+    shared by the `num_variants` runs, at most `cfg.buffer_capacity` (the recipe's); and a line saying so."""
+    from wbm.rl.flashsac import buffer_bytes
+
+    have, fraction, num_terms = _replay_numbers(env)
+    cap = cfg.buffer_capacity // cfg.num_envs * cfg.num_envs
+    if have is None:
+        capacity, why = cap, "the device's memory is unknown: the recipe's"
+    else:
+        fits = replay_capacity_that_fits(cfg, obs_sizes, env.action_size, num_terms, num_variants, have, fraction)
+        capacity = min(cap, fits)
+        why = f"{'the recipe' if capacity == cap else 'what fits'}: {fraction:.0%} of the device's {have / 2**30:.1f} GiB for {num_variants} run(s), recipe {cap:,}"
+    if capacity < (cfg.n_step + 1) * cfg.num_envs:
+        raise ValueError(
+            f"--flashsac.buffer-capacity auto: the device's {have / 2**30:.1f} GiB hold {capacity:,} transitions per run, under "
+            f"n_step + 1 = {cfg.n_step + 1} steps of {cfg.num_envs:,} envs; use fewer --env.num-envs or variants, or "
+            f"--flashsac.replay-obs-dtype float16"
+        )
+    sized = dataclasses.replace(cfg, buffer_capacity=capacity)
+    gib = buffer_bytes(sized, obs_sizes, env.action_size, num_terms) / 2**30
+    return sized, f"replay buffer: {capacity:,} transitions per run ({gib:.1f} GiB each; {why})"
+
+
+def replay_sized_run(run: "RunConfig", obs_sizes, env: ResidualTask) -> tuple["RunConfig", str | None]:
+    """`run` with its FlashSAC buffers sized to the device when `run.replay_to_device` (and the line that
+    says so), else `run` and None."""
+    if not run.replay_to_device or algo_name(run.ppo) != "flashsac":
+        return run, None
+    cfg, line = size_replay_to_device(run.ppo, obs_sizes, env, len(run.variants))
+    return dataclasses.replace(run, ppo=cfg), line
 
 
 def _check_replay_fits(cfg: LearnerConfig, obs_sizes, env: ResidualTask, num_variants: int) -> None:
     """A FlashSAC run whose buffers cannot fit fails here, naming the option, not minutes later in an allocation."""
     if algo_name(cfg) != "flashsac":
         return
-    from wbm.rl.flashsac import buffer_bytes, device_memory_bytes
+    from wbm.rl.flashsac import buffer_bytes
 
-    need = num_variants * buffer_bytes(cfg, obs_sizes, env.action_size, len(getattr(env, "reward_terms", ())))
-    have = device_memory_bytes()
-    if have is not None and need > REPLAY_MEMORY_FRACTION * have:
-        per_transition = need / (num_variants * cfg.buffer_capacity)
-        fits = int(REPLAY_MEMORY_FRACTION * have / (num_variants * per_transition))
+    have, fraction, num_terms = _replay_numbers(env)
+    need = num_variants * buffer_bytes(cfg, obs_sizes, env.action_size, num_terms)
+    if have is not None and need > fraction * have:
+        fits = replay_capacity_that_fits(cfg, obs_sizes, env.action_size, num_terms, num_variants, have, fraction)
         raise ValueError(
             f"--flashsac.buffer-capacity {cfg.buffer_capacity:,}: {num_variants} replay buffer(s) need {need / 2**30:.1f} GiB, "
-            f"over {REPLAY_MEMORY_FRACTION:.0%} of this device's {have / 2**30:.1f} GiB; at most {fits:,} transitions per run fit"
+            f"over {fraction:.0%} of this device's {have / 2**30:.1f} GiB; at most {fits:,} transitions per run fit "
+            f"(--flashsac.buffer-capacity auto sizes it to the device)"
         )
 
 
@@ -485,7 +577,9 @@ def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs
     for name, path in found.items():
         header = read_header(path)
         saved = header_config(header, str(path / "config.json"))
-        if algo_name(saved) != algo_name(run.ppo) or learner_config_to_dict(saved) != learner_config_to_dict(run.ppo):
+        # The replay buffer is not checkpointed (a resume refills it), so its capacity may differ (another card).
+        same = lambda c: {k: v for k, v in learner_config_to_dict(c).items() if k != "buffer_capacity"}  # noqa: E731
+        if algo_name(saved) != algo_name(run.ppo) or same(saved) != same(run.ppo):
             raise CheckpointError(
                 f"{path}: the {algo_name(saved)} config differs from this run's {algo_name(run.ppo)} config; "
                 f"pass --no-resume or another --out"
@@ -502,8 +596,17 @@ def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs
 
 
 def _set_plan(ts: TrainState, plan: float) -> TrainState:
+    """`ts` with `plan` env steps per run; the VOC stage and the env step at which it started stay.
+
+    `voc_stage_start` is in units of the plan (`wbm.residual.curriculum` runs the schedule on
+    env steps / plan), so it is rescaled by old plan / new plan.
+    """
     cur = dict(ts.curriculum)
+    old = jnp.maximum(jnp.asarray(cur["plan_env_steps"], jnp.float32), 1.0)  # (V,)
     cur["plan_env_steps"] = jnp.full_like(cur["plan_env_steps"], plan)
+    if "voc_stage_start" in cur:
+        start = jnp.asarray(cur["voc_stage_start"], jnp.float32) * old / max(float(plan), 1.0)
+        cur["voc_stage_start"] = start.astype(cur["voc_stage_start"].dtype)
     return dataclasses.replace(ts, curriculum=cur)
 
 
@@ -523,6 +626,10 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
     cfg = run.ppo
     steps_per_iter = cfg.num_envs * cfg.num_steps
     obs_sizes, _ = check_env(env)
+    run, line = replay_sized_run(run, obs_sizes, env)
+    if line:
+        console.print(line)
+        cfg = run.ppo
     _check_replay_fits(cfg, obs_sizes, env, V)
     trainer = variant_trainer(cfg, env, residual_curriculum(run.task), V)
     fixed_plan = run.total_env_steps or (None if run.max_iterations is None else run.max_iterations * steps_per_iter)
@@ -588,20 +695,26 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
             # The compiling threads cannot be cancelled (XLA holds them in C++) and would keep the process alive.
             os._exit(130)
     pool.shutdown(wait=False)
-    plan = float(np.asarray(ts.curriculum["plan_env_steps"])[0])
-    if fixed_plan is not None:
+    iteration = int(np.asarray(ts.iteration)[0])
+    # Budgeted (no fixed plan): the plan is provisional until the first timed iteration, also on a resume
+    # (module docstring); until then the curriculum runs on the saved plan (a resume) or PROVISIONAL_PLAN.
+    plan_provisional = fixed_plan is None
+    if plan_provisional:
+        plan = float(np.asarray(ts.curriculum["plan_env_steps"])[0]) if resumed else PROVISIONAL_PLAN
+        planned_iters = None
+    else:
         plan = float(fixed_plan)
         ts = _set_plan(ts, plan)
-    iteration = int(np.asarray(ts.iteration)[0])
+        planned_iters = int(math.ceil(plan / steps_per_iter))
     if resumed:
         refill = "; the replay buffer refills through the warm-up" if algo_name(cfg) == "flashsac" else ""
-        console.print(f"resumed at iteration {iteration} (plan {plan:.3g} env steps per run; envs restart from fresh resets{refill})")
+        planned = "re-planned after the first timed iteration" if plan_provisional else f"plan {plan:.3g} env steps per run"
+        console.print(f"resumed at iteration {iteration} ({planned}; envs restart from fresh resets{refill})")
     loggers = [run_logger(out / v.name, int(max(plan, steps_per_iter))) for v in run.variants]
     deadline = None if run.max_minutes is None else t0 + 60.0 * run.max_minutes - run.reserve_s
-    planned_iters = None if plan >= PROVISIONAL_PLAN else int(math.ceil(plan / steps_per_iter))
     bar = Bar(planned_iters or 1, "train")
     eval_fn = None
-    points = surface_points(env)
+    points = surface_points(env) if run.final_eval or run.eval_minutes is not None else None  # for ADD
     timing = {"compile_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "eval_compile_s": 0.0}
 
     def evaluate(ts, label: str) -> list[dict[str, Any]]:
@@ -617,14 +730,12 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
         for v in range(V):
             traj = trajectory_from_arrays(_index(arrays, v))
             summaries.append(summarize_trajectory(env, traj, points))
-        console.print(
-            f"eval ({label}, {dt:.0f} s): "
-            + "  ".join(f"{rv.name} completion ratio {s['completion_ratio']:.2f} add-auc {s['add_auc']:.3f}" for rv, s in zip(run.variants, summaries))
-        )
+        console.print(f"eval ({label}, {dt:.0f} s): " + eval_line(run.variants, summaries, run.eval_episodes, run.eval_object_noise))
         return summaries
 
     last_ckpt = last_eval = last_print = time.monotonic()
     iter_time = None
+    budget_plan = None  # (time, iteration) when the budget's plan was made
     pending = None  # (metrics, iteration) of the call whose metrics are not logged yet
 
     last_updates = {"t": time.monotonic(), "n": None}
@@ -670,21 +781,38 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
                 elif iter_time is None:
                     jax.block_until_ready(metrics)
                     iter_time = time.monotonic() - t_call
-                    if planned_iters is None:
+                    if plan_provisional:
                         left = deadline - time.monotonic()
                         n_evals = 0 if run.eval_minutes is None else int(left / 60.0 / run.eval_minutes)
                         left -= n_evals * 5.0 + (30.0 if n_evals else 0.0)  # periodic evaluations (first one compiles)
                         planned_iters = iteration + max(1, int(0.97 * left / iter_time))
                         plan = float(planned_iters * steps_per_iter)
                         ts = _set_plan(ts, plan)
+                        plan_provisional = False
+                        budget_plan = (time.monotonic(), iteration)  # the rate of what follows checks the plan
                         for lg in loggers:
                             lg.total_env_steps = int(plan)
                     console.print(
                         f"{iter_time:.2f} s per iteration = {V * steps_per_iter / iter_time:,.0f} env steps/s "
                         f"({V} x {cfg.num_envs} envs); plan {planned_iters} iterations = {plan:.3g} env steps per run"
                     )
-                bar.update(iteration, planned_iters)
                 now = time.monotonic()
+                if budget_plan is not None and iteration >= budget_plan[1] + 3:
+                    # One timed iteration can be optimistic (host logging, checkpoints, evaluations, a shared
+                    # CPU): a plan that the measured rate would not finish by the deadline shrinks to what fits,
+                    # so the VOC schedule still runs its course (the stage reached so far stays).
+                    rate = (now - budget_plan[0]) / (iteration - budget_plan[1])
+                    if now + (planned_iters - iteration) * rate > deadline:
+                        planned_iters = iteration + max(1, int(0.97 * (deadline - now) / rate))
+                        plan = float(planned_iters * steps_per_iter)
+                        ts = _set_plan(ts, plan)
+                        for lg in loggers:
+                            lg.total_env_steps = int(plan)
+                        console.print(
+                            f"[yellow]{rate:.2f} s per iteration so far: re-planned to {planned_iters} iterations = "
+                            f"{plan:.3g} env steps per run[/yellow]"
+                        )
+                bar.update(iteration, planned_iters)
                 if now - last_print >= run.print_every_s and pending is not None:
                     log(pending)
                     pending = None
@@ -745,10 +873,11 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
         "num_steps": cfg.num_steps,
         "iterations": iteration,
         "env_steps_per_run": iteration * steps_per_iter,
-        "planned_env_steps_per_run": plan,
+        "planned_env_steps_per_run": None if plan_provisional else plan,  # None: the budget ended before the plan
         "wall_minutes": wall / 60.0,
         "gpu_minutes_per_run": wall / 60.0 / V,
         "env_steps_per_s_total": (V * steps_per_iter / iter_time) if iter_time else None,
+        "replay_capacity_per_run": cfg.buffer_capacity if algo_name(cfg) == "flashsac" else None,
         "eval_episodes": run.eval_episodes if run.final_eval else 0,
         "eval_object_noise_m": run.eval_object_noise,
         "resumed": resumed,
@@ -797,21 +926,22 @@ def write_results(out: pathlib.Path, results: dict[str, Any]) -> None:
         f"- wall {results['wall_minutes']:.1f} min for all runs (compile {results['compile_s']:.0f} s, evaluation "
         f"{results['eval_s']:.0f} s) = {results['gpu_minutes_per_run']:.1f} {device_minutes(results['device'])} per run",
         f"- evaluation: {results['eval_episodes']} episodes per run in MJX from frame 0, VOC 0, deterministic policy, "
-        f"objects shifted by up to {results.get('eval_object_noise_m', 0.0):g} m; completion ratio = fraction of rollouts "
+        f"objects shifted by up to {100 * results.get('eval_object_noise_m', 0.0):g} cm in x and y; completion ratio = fraction of rollouts "
         "that reach the end with no object error > 15 cm / 40 deg, task success = ratio > 0.7 (paper sec. 5)",
         "",
-        "| run | contact reward | seed | episodes | task success | completion ratio | frames before failure | ADD-AUC | SP-SR | "
-        "MP-SR | JPE deg | RPE cm | MPPE cm | final VOC |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| run | contact reward | seed | episodes | object noise cm | task success | completion ratio | frames before failure | "
+        "ADD-AUC | SP-SR | MP-SR | JPE deg | RPE cm | MPPE cm | invalid frames | final VOC |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     fmt = lambda x: "–" if x is None else f"{x:.3f}"  # noqa: E731
+    noise_cm = 100 * results.get("eval_object_noise_m", 0.0)
     for name, r in results["runs"].items():
         e = r["eval"] or {}
         lines.append(
-            f"| {name} | {r['contact_reward']} | {r['seed']} | {e.get('episodes', '–')} | {fmt(e.get('task_success'))} | "
-            f"{fmt(e.get('completion_ratio'))} | {fmt(e.get('frames_before_failure'))} | "
+            f"| {name} | {r['contact_reward']} | {r['seed']} | {e.get('episodes', '–')} | {noise_cm:g} | "
+            f"{fmt(e.get('task_success'))} | {fmt(e.get('completion_ratio'))} | {fmt(e.get('frames_before_failure'))} | "
             f"{fmt(e.get('add_auc'))} | {fmt(e.get('sp_sr'))} | {fmt(e.get('mp_sr'))} | {fmt(e.get('jpe_deg'))} | "
-            f"{fmt(e.get('rpe_cm'))} | {fmt(e.get('mppe_cm'))} | {r['final_voc_scale']:.3g} |"
+            f"{fmt(e.get('rpe_cm'))} | {fmt(e.get('mppe_cm'))} | {e.get('invalid_frames', '–')} | {r['final_voc_scale']:.3g} |"
         )
     atomic_write_text(out / "results.md", "\n".join(lines) + "\n")
 
