@@ -227,7 +227,7 @@ def make_bench_env(scene: str, args, physics):
                 from wbm.sim.wrist import wrist_ctrl
 
                 wt = info.task.wrist_target
-                ctrl = wrist_ctrl(self.wrist, sub.qpos, sub.qvel, ctrl, wt[:, :3], wt[:, 3:])
+                ctrl = wrist_ctrl(self.wrist, sub.qpos, sub.qvel, ctrl, wt[:, :3], wt[:, 3:], sub.xpos, sub.xquat)  # as the task
             return Applied(ctrl=ctrl, xfrc_applied=xfrc, qfrc_applied=qfrc)
 
         def observe(self, view, info, curriculum):

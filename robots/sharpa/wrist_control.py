@@ -13,8 +13,8 @@ The CHORD release drives each wrist with "force/torque tracking, kp 25, torque l
                         component of F and T within [-45, 45] (N, N m); then clamp
 
 with m, c (COM offset from the wrist origin) and I_o (inertia about the wrist origin)
-the whole hand's, taken rigid at the open pose (`wrist_inertia`) and rotated into the
-world with the palm's orientation. Below the limits (s = 1) and for a rigid hand this is the
+the whole hand's, taken rigid **at the current finger pose** (`wrist_inertia_of`) and
+rotated into the world with the palm's orientation. Below the limits (s = 1) and for a rigid hand this is the
 Newton-Euler wrench that removes the velocity error in one step; the position loop
 then closes with continuous-time poles at s^2 + s/tau + kp/tau = 0, i.e.
 omega_n = sqrt(kp / tau) = 50 rad/s and damping ratio 1 / (2 sqrt(kp tau)) = 1 for
@@ -35,6 +35,15 @@ target stepped along x, 3 s): per-component clipping spins the hand to 11.6 rad/
 10 cm step (0.12 rad of orientation error appears from none) and diverges for 30 cm
 (angular velocity ~1e8 rad/s, NaN in MuJoCo); scaling keeps the commanded direction of
 the spatial acceleration, the hand does not turn, and it settles (`tests/robots/test_sharpa.py`).
+
+Why the current pose and not the open one: the one-step law removes a velocity error e
+as e' = (1 - g) e, g the ratio of the inertia it assumes to the inertia the wrist shows,
+so it is stable only for g < 2. With the open hand's inertia, curled fingers give g up to
+2.57 about one palm axis (every finger joint at its upper limit; 2.45 over 300 random
+finger poses), and a curled hand held still diverges in MuJoCo C (21 rad/s after 0.2 s,
+9,700 rad/s after 0.4 s, then a non-finite state); at the pose itself g <= 1.1 (a locked
+vs an articulated hand) and the same hand stays within 0.03 rad/s
+(`tests/sim/test_sim_wrist.py`).
 
 Two things the env must do for this to hold: evaluate it every substep (holding one
 wrench for five substeps with tau = dt is unstable; if it must run at 20 Hz, set tau to
@@ -96,6 +105,15 @@ def wrist_inertia(model: mujoco.MjModel, side: Side, qpos: np.ndarray | None = N
     data = mujoco.MjData(model)
     data.qpos[:] = model.qpos0 if qpos is None else qpos
     mujoco.mj_kinematics(model, data)
+    return wrist_inertia_of(model, data, side)
+
+
+def wrist_inertia_of(model: mujoco.MjModel, data: mujoco.MjData, side: Side) -> WristInertia:
+    """`wrist_inertia` at the pose of `data` (its kinematics computed: `xpos`, `xipos`, `ximat`, `xmat`).
+
+    What the controller must use at every step: the module docstring says why the open
+    hand's inertia is not enough.
+    """
     root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, c.WRIST_BODIES[side])
     bodies = [b for b in range(model.nbody) if _is_in_subtree(model, b, root)]
     p_w, r_w = data.xpos[root], data.xmat[root].reshape(3, 3)

@@ -423,10 +423,9 @@ def replay_check(hm: HandsModel, ref: HandRef, steps: int = REPLAY_STEPS) -> tup
     T = ref.joint_pos.shape[0]
     if hm.robot == "sharpa":
         from robots.sharpa import constants as sc
-        from robots.sharpa.wrist_control import wrist_gains, wrist_inertia, wrist_state, wrist_wrench_np
+        from robots.sharpa.wrist_control import wrist_gains, wrist_inertia_of, wrist_state, wrist_wrench_np
 
         gains = wrist_gains()
-        inertia = [wrist_inertia(m, s) for s in SIDES]
         wrist_act = [
             np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in sc.WRIST_ACTUATORS[s]]) for s in SIDES
         ]
@@ -448,8 +447,9 @@ def replay_check(hm: HandsModel, ref: HandRef, steps: int = REPLAY_STEPS) -> tup
             if hm.robot == "sharpa":  # the wrench controller runs at the physics rate (its tau = one step)
                 for h in range(2):
                     pos, quat, lin, ang = wrist_state(m, data, SIDES[h])
+                    inertia = wrist_inertia_of(m, data, SIDES[h])  # at the current finger pose, as the env's controller
                     data.ctrl[wrist_act[h]] = wrist_wrench_np(
-                        pos, quat, lin, ang, ref.wrist_pos[t, h], ref.wrist_quat[t, h], inertia[h], gains
+                        pos, quat, lin, ang, ref.wrist_pos[t, h], ref.wrist_quat[t, h], inertia, gains
                     )
             mujoco.mj_step(m, data)
         # MuJoCo resets the state itself on a diverging step and records a warning.
