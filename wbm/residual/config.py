@@ -244,6 +244,13 @@ class SharpaResidualConfig(ContactWrenchSettings, VocCurriculumSettings):
     hand_table_collision: bool = False
     """Collide the hands with the table. Off: the retargeted references penetrate the table
     (up to 2.8 cm in lid_open_close) and the pairs double MJX's candidate pairs (48 -> 94)."""
+    table_collision: str = "plane"
+    """What the objects collide with at the table (`wbm.sim.scene.TableSpec.collision`): "plane", an infinite
+    plane at the top face, or "box", the slab. With "box", MJX's box-box collision repeats a tilted box's one
+    corner contact 4 times (MuJoCo C: once): on box_lift, the shipped cws policy's actions replayed open loop
+    lift the box to 0.983 m in MJX and to 0.934 m in MuJoCo C (9.6 cm apart); with "plane" MJX lifts it to
+    0.936 m and stays within 0.7 cm of C through the lift (docs/results.md, `benchmarks/sharpa_replay_check.py`).
+    The plane has no edge: with `hand_table_collision` the hands cannot go below the top anywhere either."""
 
 
 def config_to_dict(cfg: SharpaResidualConfig) -> dict[str, Any]:

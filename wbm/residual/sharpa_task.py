@@ -250,6 +250,8 @@ class SharpaResidualEnv(MjxEnv):
                 f"playback_speed {cfg.playback_speed}"
             )
         scene = reference.scene_spec("sharpa_bimanual")
+        if scene.table is not None:
+            scene = dataclasses.replace(scene, table=dataclasses.replace(scene.table, collision=cfg.table_collision))
         model = build_model(scene, cfg.hand_table_collision, cfg.hand_self_collision)
         physics = physics_config(cfg) if physics is None else physics
         layout = scene_contact_layout(model, scene)
@@ -408,7 +410,9 @@ class SharpaResidualEnv(MjxEnv):
 
     def substep_control(self, sub: SubstepView, ctrl: Array, info: EnvInfo, curriculum: Any) -> Applied:
         t: SharpaTaskInfo = info.task
-        ctrl = wrist_ctrl(self.wrist_layout, sub.qpos, sub.qvel, ctrl, t.wrist_target[:, :3], t.wrist_target[:, 3:])
+        ctrl = wrist_ctrl(
+            self.wrist_layout, sub.qpos, sub.qvel, ctrl, t.wrist_target[:, :3], t.wrist_target[:, 3:], sub.xpos, sub.xquat
+        )  # the hand's inertia at its current finger pose (wbm.sim.wrist: the open pose's blows up a curled hand)
         f = self._frame(t.start_frame, info.step, 1)
         xfrc, qfrc = voc_forces(self.voc_layout, self.voc_cfg, sub.qpos, sub.qvel, self._voc_target(f), t.voc_scale)
         xfrc = xfrc + perturb_xfrc(t.perturb, self.part_body, sub.xquat[self.part_body], self.mj_model.nbody)

@@ -759,6 +759,7 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
             "iterations": run.task.iterations,
             "ls_iterations": run.task.ls_iterations,
             "hand_table_collision": run.task.hand_table_collision,
+            "table_collision": getattr(run.task, "table_collision", "box"),
         },
         "runs": {
             v.name: {

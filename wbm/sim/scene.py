@@ -47,12 +47,26 @@ class SceneError(WbmError, ValueError):
     """A scene description is malformed (names the field and the expectation)."""
 
 
+TABLE_COLLISIONS = ("box", "plane")
+
+
 @dataclasses.dataclass(frozen=True)
 class TableSpec:
     """A table: a static box whose top face is at `height`.
 
     The top is a slab of `thickness` (legs are visual only), so legs and feet
-    can go under it.
+    can go under it. `collision` says what objects collide with:
+
+    * "box": the slab itself. MJX (impl="jax") collides a box object with it
+      through `box_box`, which always returns 4 contacts: when the object
+      tilts onto one corner or edge, MJX repeats that one point 4 times
+      (MuJoCo C returns it once), so the table pushes and holds the object's
+      corner 4x as hard as in C (measured on box_lift: the corner lift of the
+      shipped cws policy, `docs/results.md`).
+    * "plane": an infinite plane at the top face (`plane_convex` in MJX, up to 4
+      distinct vertices, as MuJoCo C's plane-box). The table then has no edge:
+      what collides with it (objects; robot geoms that are not excluded)
+      cannot go below the top anywhere. The viewer variant still draws the slab.
     """
 
     center_xy: tuple[float, float] = (0.55, 0.0)  # m, world frame
@@ -60,6 +74,8 @@ class TableSpec:
     half_size_xy: tuple[float, float] = (0.3, 0.5)  # m
     thickness: float = 0.04  # m
     friction: float = 1.0
+    collision: str = "box"
+    """"box" or "plane" (see the class docstring)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,6 +159,8 @@ def _validate(spec: SceneSpec) -> None:
             raise SceneError(f"SceneSpec.object_poses[{i}] has {len(pose)} numbers, expected 7 (x, y, z, qw, qx, qy, qz)")
     if spec.table is not None and not (spec.table.height > spec.table.thickness > 0.0):
         raise SceneError(f"SceneSpec.table: expected height > thickness > 0, got {spec.table.height}, {spec.table.thickness}")
+    if spec.table is not None and spec.table.collision not in TABLE_COLLISIONS:
+        raise SceneError(f"SceneSpec.table.collision is {spec.table.collision!r}, expected one of {TABLE_COLLISIONS}")
     if spec.robot is not None and spec.robot not in registry.robot_names():
         raise SceneError(f"SceneSpec.robot {spec.robot!r} is not one of {registry.robot_names()} (or None)")
 
@@ -191,12 +209,27 @@ def _add_world(spec: mujoco.MjSpec, scene: SceneSpec, variant: Variant) -> None:
         table_body.name = TABLE_BODY
         top = table_body.add_geom()
         top.name = TABLE_GEOM
-        top.type = mujoco.mjtGeom.mjGEOM_BOX
-        top.size = [t.half_size_xy[0], t.half_size_xy[1], t.thickness / 2.0]
-        top.pos = [t.center_xy[0], t.center_xy[1], t.height - t.thickness / 2.0]
+        slab_size = [t.half_size_xy[0], t.half_size_xy[1], t.thickness / 2.0]
+        slab_pos = [t.center_xy[0], t.center_xy[1], t.height - t.thickness / 2.0]
+        if t.collision == "plane":
+            top.type = mujoco.mjtGeom.mjGEOM_PLANE
+            top.size = [t.half_size_xy[0], t.half_size_xy[1], 0.05]  # drawn at the table's extent; collides everywhere
+            top.pos = [t.center_xy[0], t.center_xy[1], t.height]
+        else:
+            top.type = mujoco.mjtGeom.mjGEOM_BOX
+            top.size = slab_size
+            top.pos = slab_pos
         top.contype, top.conaffinity = collision.WORLD
         top.friction = [t.friction, 0.005, 0.0001]
         top.rgba = [0.55, 0.4, 0.28, 1.0]
+        if t.collision == "plane" and variant == "viewer":
+            slab = table_body.add_geom()
+            slab.name = "table_slab"
+            slab.type = mujoco.mjtGeom.mjGEOM_BOX
+            slab.size, slab.pos = slab_size, slab_pos
+            slab.contype, slab.conaffinity = collision.VISUAL
+            slab.group = 2
+            slab.rgba = [0.55, 0.4, 0.28, 1.0]
         if variant == "viewer":
             leg_half = (t.height - t.thickness) / 2.0
             for sx in (-1, 1):

@@ -1,0 +1,72 @@
+"""A box tilted onto one corner of the table: MJX and MuJoCo C must see the same contacts.
+
+With the table as a box, MJX's box-box collision always returns 4 contacts and repeats a
+lone corner 4 times (MuJoCo C returns it once), so the table holds the corner 4x as hard;
+on box_lift this alone lifted the box 5 cm higher in MJX than in MuJoCo C for the same
+actions (docs/results.md). With the table as a plane both return the corner once.
+"""
+
+from __future__ import annotations
+
+import jax
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from wbm.geometry.spec import ObjectSpec, PartSpec
+from wbm.math import quat_from_rotvec
+from wbm.sim import scene as S
+
+BOX = ObjectSpec("box", (PartSpec("body", "box", (0.10, 0.12, 0.08), 1.0),))  # box_lift's box
+
+
+def _corner_down(collision: str):
+    """(model, data) with the box turned 0.2 rad about x and 0.15 about y, its lowest corner 0.5 mm into the top."""
+    table = S.TableSpec(collision=collision)
+    model = S.compile_scene(S.SceneSpec(robot=None, objects=(BOX,), table=table))
+    data = mujoco.MjData(model)
+    quat = np.asarray(quat_from_rotvec(np.array([0.2, 0.15, 0.0])), np.float64)
+    corners = np.array([[x, y, z] for x in (-0.1, 0.1) for y in (-0.12, 0.12) for z in (-0.08, 0.08)])
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, quat)
+    lowest = (corners @ rot.reshape(3, 3).T)[:, 2].min()
+    data.qpos[:7] = [*table.center_xy, table.height - lowest - 0.0005, *quat]
+    mujoco.mj_forward(model, data)
+    return model, data
+
+
+def _table_contacts_c(model, data) -> np.ndarray:
+    table = model.geom(S.TABLE_GEOM).id
+    return np.array([c.pos for c in data.contact[: data.ncon] if table in (c.geom1, c.geom2)]).reshape(-1, 3)
+
+
+def _table_contacts_mjx(model, data) -> np.ndarray:
+    d = jax.jit(mjx.forward)(mjx.put_model(model), mjx.put_data(model, data))
+    c = d._impl.contact
+    active = np.asarray(c.dist) < 0
+    touches = np.any(np.asarray(c.geom) == model.geom(S.TABLE_GEOM).id, axis=1)
+    return np.asarray(c.pos)[active & touches]
+
+
+@pytest.mark.parametrize("collision", ["plane", "box"])
+def test_a_corner_on_the_table_is_one_contact_in_mujoco_c_and_in_mjx_only_on_a_plane(collision):
+    model, data = _corner_down(collision)
+    c_points = _table_contacts_c(model, data)
+    mjx_points = _table_contacts_mjx(model, data)
+    assert len(c_points) == 1  # MuJoCo C: the corner, once
+    np.testing.assert_allclose(mjx_points, np.broadcast_to(c_points[0], mjx_points.shape), atol=1e-3)  # at the corner (within its 0.5 mm depth)
+    if collision == "plane":
+        assert len(mjx_points) == 1
+    else:
+        assert len(mjx_points) == 4  # MJX's box-box: the same corner 4 times (why the Sharpa task uses the plane)
+
+
+def test_the_plane_table_keeps_the_slab_in_the_viewer_and_rejects_unknown_kinds():
+    spec = S.SceneSpec(robot=None, objects=(BOX,), table=S.TableSpec(collision="plane"))
+    viewer = S.compile_scene(spec, "viewer")
+    assert viewer.geom_type[viewer.geom(S.TABLE_GEOM).id] == mujoco.mjtGeom.mjGEOM_PLANE
+    slab = viewer.geom("table_slab").id
+    assert viewer.geom_type[slab] == mujoco.mjtGeom.mjGEOM_BOX and viewer.geom_contype[slab] == 0
+    with pytest.raises(S.SceneError, match="collision"):
+        S.compile_scene(S.SceneSpec(robot=None, objects=(BOX,), table=S.TableSpec(collision="mesh")))
