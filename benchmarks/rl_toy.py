@@ -6,6 +6,7 @@ sample efficiency (env steps to a deterministic return threshold) with FlashSAC'
     python benchmarks/rl_toy.py --record                          # also append the table to docs/benchmarks.md
     python benchmarks/rl_toy.py --sample-efficiency               # FlashSAC and PPO rows only
     python benchmarks/rl_toy.py --sample-efficiency --seeds 0 1 2 # one row per learner and seed
+    python benchmarks/rl_toy.py --sample-efficiency --learners FlashSAC --batch-norm off   # the ablation only
 
 The toy env costs next to nothing, so this measures the PPO machinery itself
 (`train_loop` with one jitted iteration per call): the policy and value
@@ -101,14 +102,19 @@ def steps_to_threshold(config, max_env_steps: int, eval_every_steps: int, seed: 
     }
 
 
-def sample_efficiency(record: bool, notes: str, seeds: list[int], sac_cap: int) -> None:
+def sample_efficiency(record: bool, notes: str, seeds: list[int], sac_cap: int, learners=("PPO", "FlashSAC"), batch_norm=None) -> None:
     ppo = point_mass_ppo_config()
     sac = point_mass_flashsac_config()
+    if batch_norm is not None:  # the ablation switch (FlashSACNetworkConfig.batch_norm)
+        sac = dataclasses.replace(sac, network=dataclasses.replace(sac.network, batch_norm=batch_norm))
     ppo_every, sac_every = ppo.num_envs * ppo.num_steps, 2 * sac.num_envs * sac.num_steps  # as the test
+    runs = [r for r in (("PPO", ppo, 2 * ppo.num_iterations * ppo_every, ppo_every), ("FlashSAC", sac, sac_cap, sac_every)) if r[0] in learners]
     rows = []
     for seed in seeds:
-        for name, config, cap, every in (("PPO", ppo, 2 * ppo.num_iterations * ppo_every, ppo_every), ("FlashSAC", sac, sac_cap, sac_every)):
+        for name, config, cap, every in runs:
             r = steps_to_threshold(config, cap, every, seed)
+            if name == "FlashSAC":
+                name = f"FlashSAC (BatchNorm {'on' if config.network.batch_norm else 'off'})"
             rows.append([
                 name, seed, config.num_envs, r["steps"] if r["steps"] is not None else f"> {cap}", round(r["return"], 1),
                 round(r["env_steps_per_s"]), "–" if r["updates_per_s"] is None else round(r["updates_per_s"]),
@@ -138,9 +144,14 @@ def main(argv=None) -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="seeds of the sample-efficiency rows")
     ap.add_argument("--sac-max-steps", type=int, default=30_000, help="FlashSAC env steps before a row says '> N'")
     ap.add_argument("--no-sample-efficiency", action="store_true", help="only the PPO throughput rows")
+    ap.add_argument("--learners", nargs="+", choices=["PPO", "FlashSAC"], default=["PPO", "FlashSAC"],
+                    help="learners of the sample-efficiency rows (PPO's are deterministic on the CPU: its earlier rows stand)")
+    ap.add_argument("--batch-norm", choices=["on", "off"], default=None,
+                    help="FlashSAC's BatchNorm (default: the toy preset's, on)")
     args = ap.parse_args(argv)
     if not args.no_sample_efficiency:
-        sample_efficiency(args.record, args.notes, args.seeds, args.sac_max_steps)
+        bn = None if args.batch_norm is None else args.batch_norm == "on"
+        sample_efficiency(args.record, args.notes, args.seeds, args.sac_max_steps, tuple(args.learners), bn)
     if args.sample_efficiency:
         return
     rows = []

@@ -262,14 +262,17 @@ def make_flashsac_checkpoint(path, seed=0, batch_norm=True):
     actor = ts.params.actor
     trunk = dataclasses.replace(actor.trunk, in_scale=skew(actor.trunk.in_scale, 0.5), in_bias=skew(actor.trunk.in_bias, 0.5),
                                 out_scale=skew(actor.trunk.out_scale, 0.3),
-                                blocks=tuple(dict(b, bn_scale=skew(b["bn_scale"], 0.3), bn_bias=skew(b["bn_bias"], 0.3)) for b in actor.trunk.blocks))
-    head = {"w": rng.normal(0, 0.4, actor.head["w"].shape).astype(np.float32), "b": rng.normal(0, 0.3, actor.head["b"].shape).astype(np.float32)}
+                                blocks=tuple(dict(b, **{k: skew(b[k], 0.3) for k in ("up_scale", "up_bias", "down_scale", "down_bias")})
+                                             for b in actor.trunk.blocks))
+    head = {"dir": actor.head["dir"], "gain": rng.normal(0, 0.4, actor.head["gain"].shape).astype(np.float32),
+            "b": rng.normal(0, 0.3, actor.head["b"].shape).astype(np.float32)}
     stats = ts.normalizer.actor
     new_stats = dataclasses.replace(
         stats,
         inputs={"mean": rng.normal(0, 2.0, 4).astype(np.float32), "var": rng.uniform(0.05, 9.0, 4).astype(np.float32)},
-        blocks=tuple({"mean": rng.normal(0, 0.5, s["mean"].shape).astype(np.float32),
-                      "var": rng.uniform(0.2, 3.0, s["var"].shape).astype(np.float32)} for s in stats.blocks),
+        blocks=tuple({part: {"mean": rng.normal(0, 0.5, s[part]["mean"].shape).astype(np.float32),
+                             "var": rng.uniform(0.2, 3.0, s[part]["var"].shape).astype(np.float32)} for part in ("up", "down")}
+                     for s in stats.blocks),
     )
     ts = dataclasses.replace(
         ts,

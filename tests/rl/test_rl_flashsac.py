@@ -16,6 +16,7 @@ from wbm.rl.checkpoint import load_checkpoint, load_policy, load_train_state, me
 from wbm.rl.env import episode_returns
 from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig, validate_flashsac_config
 from wbm.rl.flashsac_networks import (
+    actor_distribution,
     apply_trunk,
     batch_norm,
     init_bn_stats,
@@ -64,21 +65,59 @@ def test_categorical_projection_hand_computed():
     assert abs(float(out.sum()) - 1.0) < 1e-6
 
 
-def test_weight_projection_keeps_unit_columns():
+def test_weight_projection_matches_upstream():
     net = FlashSACNetworkConfig(actor_width=8, critic_width=8)
     params, _ = init_sac(jax.random.PRNGKey(0), net, 5, 7, 3)
     # an "Adam step" that scales and perturbs every leaf
     bumped = jax.tree_util.tree_map(lambda x: 3.0 * x + 0.1, params)
     actor = project_weights(bumped.actor)
     critic = jax.vmap(project_weights)(bumped.critic)
-    for t in (actor.trunk, jax.tree_util.tree_map(lambda x: x[1], critic.trunk)):
+    one_critic = jax.tree_util.tree_map(lambda x: x[1], critic)
+    for t in (actor.trunk, one_critic.trunk):
         for w in (t.embed, *(b["up"] for b in t.blocks), *(b["down"] for b in t.blocks)):
             np.testing.assert_allclose(np.linalg.norm(np.asarray(w), axis=0), 1.0, rtol=1e-5)
-        for s in (t.in_scale, t.out_scale, *(b["bn_scale"] for b in t.blocks)):
-            np.testing.assert_allclose(np.linalg.norm(np.asarray(s)), math.sqrt(s.shape[-1]), rtol=1e-5)
-    # heads are left alone
-    np.testing.assert_array_equal(np.asarray(actor.head["w"]), np.asarray(bumped.actor.head["w"]))
+        # each BatchNorm's scale and bias together: |scale|^2 + |bias|^2 = features
+        pairs = [(t.in_scale, t.in_bias)] + [(b[f"{k}_scale"], b[f"{k}_bias"]) for b in t.blocks for k in ("up", "down")]
+        for scale, bias in pairs:
+            sq = np.sum(np.square(np.asarray(scale))) + np.sum(np.square(np.asarray(bias)))
+            np.testing.assert_allclose(sq, scale.shape[-1], rtol=1e-5)
+        np.testing.assert_allclose(np.linalg.norm(np.asarray(t.out_scale)), math.sqrt(t.out_scale.shape[-1]), rtol=1e-5)
+    # the projection keeps the pair's direction (the bias is rescaled with the scale, not left alone)
+    b0, p0 = bumped.actor.trunk.blocks[0], actor.trunk.blocks[0]
+    ratio = np.asarray(p0["up_bias"]) / np.asarray(b0["up_bias"])
+    np.testing.assert_allclose(ratio, np.asarray(p0["up_scale"]) / np.asarray(b0["up_scale"]), rtol=1e-5)
+    assert not np.allclose(ratio, 1.0)
+    # heads: the matrices projected (critic `w`, actor `dir`), biases and the actor's gains free
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(one_critic.head["w"]), axis=0), 1.0, rtol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(actor.head["dir"]), axis=0), 1.0, rtol=1e-5)
+    for k in ("gain", "b"):
+        np.testing.assert_array_equal(np.asarray(actor.head[k]), np.asarray(bumped.actor.head[k]))
     assert not np.allclose(np.linalg.norm(np.asarray(bumped.actor.trunk.embed), axis=0), 1.0)
+
+
+def test_residual_block_normalizes_after_both_matrices_and_the_actor_starts_at_init_std():
+    net = FlashSACNetworkConfig(actor_width=8, critic_width=8, num_blocks=1, init_std=0.05, log_std_min=-12.3, log_std_max=-0.3)
+    params, stats = init_sac(jax.random.PRNGKey(0), net, 5, 7, 3)
+    x = jax.random.normal(jax.random.PRNGKey(1), (32, 5)) * 3.0 + 1.0
+    t = params.actor.trunk
+    h, _ = apply_trunk(t, stats.actor, x, True, 0.01)
+    # by hand: h0 = BN(x) embed; h1 = h0 + relu(BN(relu(BN(h0 up)) down)); RMSNorm
+    def bn(z):
+        z = np.asarray(z)
+        return (z - z.mean(0)) / np.sqrt(z.var(0) + 1e-5)
+    h0 = bn(x) @ np.asarray(t.embed)
+    b = t.blocks[0]
+    h1 = h0 + np.maximum(bn(np.maximum(bn(h0 @ np.asarray(b["up"])), 0.0) @ np.asarray(b["down"])), 0.0)
+    h1 = h1 / np.sqrt(np.mean(h1**2, axis=-1, keepdims=True) + 1e-6)
+    np.testing.assert_allclose(np.asarray(h), h1, rtol=1e-4, atol=1e-5)
+    # the zero-gain head: mean 0 and std exactly init_std for every state
+    mean, log_std, _ = actor_distribution(params.actor, stats.actor, x, net, False)
+    np.testing.assert_array_equal(np.asarray(mean), 0.0)
+    np.testing.assert_allclose(np.exp(np.asarray(log_std)), 0.05, rtol=1e-5)
+    # the bounds bind: a huge raw log-std gives at most exp(log_std_max)
+    big = dataclasses.replace(params.actor, head=dict(params.actor.head, b=params.actor.head["b"] + 100.0))
+    _, log_std, _ = actor_distribution(big, stats.actor, x, net, False)
+    np.testing.assert_allclose(np.asarray(log_std), -0.3, atol=1e-5)
 
 
 def test_batch_norm_train_and_eval_modes():
@@ -89,7 +128,8 @@ def test_batch_norm_train_and_eval_modes():
     np.testing.assert_allclose(np.asarray(y.mean(0)), 0.0, atol=1e-5)  # batch moments
     np.testing.assert_allclose(np.asarray(y.std(0)), 1.0, atol=1e-3)
     np.testing.assert_allclose(np.asarray(new["mean"]), 0.01 * np.asarray(x.mean(0)), rtol=1e-5)
-    np.testing.assert_allclose(np.asarray(new["var"]), 0.99 + 0.01 * np.asarray(x.var(0)), rtol=1e-5)
+    # the running variance is the unbiased one (x B / (B - 1)), as torch and the release keep it
+    np.testing.assert_allclose(np.asarray(new["var"]), 0.99 + 0.01 * np.asarray(x.var(0)) * 64 / 63, rtol=1e-5)
     y_eval, same = batch_norm(x, one, zero, new, False, 0.01)  # running moments, unchanged
     expect = (np.asarray(x) - np.asarray(new["mean"])) / np.sqrt(np.asarray(new["var"]) + 1e-5)
     np.testing.assert_allclose(np.asarray(y_eval), expect, rtol=1e-5, atol=1e-6)
@@ -259,6 +299,19 @@ def test_n_step_window_stops_at_episode_end():
         assert abs(float(batch.reward[i]) - r) < 1e-6
         assert float(batch.next_obs["policy"][i, 0]) == nxt
         assert abs(float(batch.discount[i]) - disc) < 1e-7
+    # a window cut by a truncation bootstraps with gamma^n whatever its length (upstream's n-step buffer)
+    trunc = flashsac.init_buffer(dataclasses.replace(cfg, num_envs=1, buffer_capacity=C), {"policy": 1}, 1, 0)
+    for t in range(3):
+        o = jnp.full((N, 1), float(t))
+        trunc = flashsac.buffer_insert(
+            trunc, {"policy": o}, {"policy": o + 0.5}, jnp.zeros((N, 1)), jnp.full((N,), rewards[t]), jnp.zeros((N, 0)),
+            jnp.zeros((N,), bool), jnp.full((N,), t == 0),
+        )
+    batch = flashsac.sample_batch(dataclasses.replace(cfg, num_envs=1), trunc, jax.random.PRNGKey(0), jnp.zeros(0), jnp.asarray(1.0))
+    assert set(np.asarray(batch.obs["policy"][:, 0]).astype(int)) == {0}
+    np.testing.assert_allclose(np.asarray(batch.reward), 1.0)  # the reward stops at the truncation
+    np.testing.assert_allclose(np.asarray(batch.next_obs["policy"][:, 0]), 0.5)
+    np.testing.assert_allclose(np.asarray(batch.discount), 0.125, rtol=1e-6)  # 0.5^3, not 0.5^1
 
 
 def test_exploration_noise_is_held():
@@ -271,11 +324,82 @@ def test_exploration_noise_is_held():
         ts = step(ts)
         noises.append(np.asarray(ts.noise))
         holds.append(np.asarray(ts.hold))
+    assert holds[0].shape == ()  # one hold for all envs (upstream and the release)
+    redraws = 0
     for t in range(1, 21):
-        kept = holds[t - 1] > 0  # a hold still running keeps its draw
-        np.testing.assert_array_equal(noises[t][kept], noises[t - 1][kept])
-        redrawn = ~kept
-        assert np.all(np.any(noises[t][redrawn] != noises[t - 1][redrawn], axis=-1))
+        if holds[t - 1] > 0:  # the hold still runs: every env keeps its draw
+            np.testing.assert_array_equal(noises[t], noises[t - 1])
+        else:  # every env redraws at once
+            redraws += 1
+            assert np.all(np.any(noises[t] != noises[t - 1], axis=-1))
+    assert redraws >= 2
+    # one draw per env and dimension, not one shared value
+    assert len(np.unique(np.round(noises[-1], 6))) == noises[-1].size
+
+
+# ---------------------------------------------------------------------------
+# Updates
+# ---------------------------------------------------------------------------
+
+
+def test_update_step_normalizes_over_current_and_next_and_decays_lr_over_the_plan():
+    env = PointMass(episode_steps=7)
+    cfg = _tiny(learning_starts=10**9)  # collect only; the update is called by hand
+    ts = _collect(cfg, env, 8)
+    total = 8  # critic updates the plan holds
+    ts = dataclasses.replace(ts, updates=jnp.asarray(4, jnp.int32),
+                             planned_env_steps=jnp.asarray(total * cfg.num_envs / cfg.updates_per_collection, jnp.float32))
+    weights, scale = flashsac.term_weights(ts.curriculum, env.reward_terms), jnp.ones(())
+    key = jax.random.PRNGKey(5)
+    batch = flashsac.sample_batch(cfg, ts.buffer, jax.random.split(key, 3)[0], weights, scale)  # update_step's batch
+    groups = (("x", (0,)), ("y", (1,)))
+    new, m = flashsac.update_step(cfg, ts, key, weights, scale, 2, groups)
+    rate = cfg.network.bn_rate
+
+    def moved(old, batch_mean):
+        return (1.0 - rate) * np.asarray(old) + rate * np.asarray(batch_mean)
+
+    # the actor's input BatchNorm ran over [s; s'] (update 4 is an actor update: 4 % 2 == 0)
+    pol = np.concatenate([np.asarray(batch.obs["policy"]), np.asarray(batch.next_obs["policy"])])
+    np.testing.assert_allclose(np.asarray(new.normalizer.actor.inputs["mean"]), moved(ts.normalizer.actor.inputs["mean"], pol.mean(0)), rtol=1e-5, atol=1e-6)
+    # both critics' input BatchNorm ran over [(s, a); (s', a')]: the observation columns show it
+    crit = np.concatenate([np.asarray(batch.obs["critic"]), np.asarray(batch.next_obs["critic"])])
+    got = np.asarray(new.normalizer.critic.inputs["mean"])[:, :6]
+    np.testing.assert_allclose(got, moved(ts.normalizer.critic.inputs["mean"][:, :6], crit.mean(0)), rtol=1e-5, atol=1e-6)
+    assert not np.allclose(got, moved(ts.normalizer.critic.inputs["mean"][:, :6], np.asarray(batch.obs["critic"]).mean(0)), atol=1e-6)
+    # the action columns of the concatenation: the buffer's actions and the updated actor's a' (not a alone)
+    a_only = moved(ts.normalizer.critic.inputs["mean"][:, 6:], np.asarray(batch.action).mean(0))
+    assert not np.allclose(np.asarray(new.normalizer.critic.inputs["mean"])[:, 6:], a_only, atol=1e-7)
+    # cosine over the plan: the critic's step 4 of 8 is halfway; the actor's clock is at its step 2 of 8
+    half = cfg.lr_min + (cfg.lr - cfg.lr_min) * 0.5
+    np.testing.assert_allclose(float(new.lr), half, rtol=1e-6)
+    np.testing.assert_allclose(float(m["optim/actor_lr"]), cfg.lr_min + (cfg.lr - cfg.lr_min) * 0.5 * (1 + math.cos(math.pi * 2 / 8)), rtol=1e-6)
+    # the temperature moves against the entropy gap (loss alpha (H - H*))
+    gap = float(m["policy/entropy"]) - flashsac.target_entropy(cfg, 2)
+    assert np.sign(float(new.log_alpha - ts.log_alpha)) == -np.sign(gap)
+    # the std per action group: the groups' means of the per-dimension std
+    assert np.isfinite(float(m["policy/std/x"])) and np.isfinite(float(m["policy/std/y"]))
+    np.testing.assert_allclose(0.5 * (float(m["policy/std/x"]) + float(m["policy/std/y"])), float(m["policy/std"]), rtol=1e-5)
+    # past the plan the lr stays at lr_min
+    late, _ = flashsac.update_step(cfg, dataclasses.replace(ts, updates=jnp.asarray(40, jnp.int32)), key, weights, scale, 2)
+    np.testing.assert_allclose(float(late.lr), cfg.lr_min, rtol=1e-6)
+
+
+def test_action_groups_merge_the_layout_by_kind():
+    class Sharpa:
+        def action_layout(self):
+            return {"left_wrist_pos": (0, 3), "left_wrist_rot": (3, 6), "right_wrist_pos": (6, 9),
+                    "right_wrist_rot": (9, 12), "left_fingers": (12, 34), "right_fingers": (34, 56)}
+
+    class G1:
+        def action_layout(self):
+            return {"body": (0, 29), "fingers": (29, 43)}
+
+    groups = dict(flashsac.action_groups(Sharpa()))
+    assert set(groups) == {"wrists", "fingers"}
+    assert groups["wrists"] == tuple(range(12)) and groups["fingers"] == tuple(range(12, 56))
+    assert dict(flashsac.action_groups(G1())) == {"body": tuple(range(29)), "fingers": tuple(range(29, 43))}
+    assert flashsac.action_groups(PointMass()) == ()
 
 
 # ---------------------------------------------------------------------------

@@ -22,7 +22,8 @@ statistics are the normalization):
 
     obs     float32 [batch, D]
       MatMul embed', Add c               input BatchNorm folded into the embedding
-      per block: MatMul up', Add b', Relu, MatMul down, Add (residual)   BatchNorm folded into up
+      per block: MatMul up', Add b', Relu, MatMul down', Add d', Relu, Add (residual)
+                                         the BatchNorm after each matrix folded into it
       RMSNorm: x / Sqrt(ReduceMean(x^2) + eps) x scale
       MatMul head[:, :A], Add head_b[:A], Tanh, Mul action_scale
     action  float32 [batch, A] The output is the
@@ -166,11 +167,12 @@ def _read_flashsac_policy(path: pathlib.Path, header: Mapping[str, Any]) -> dict
     """A FlashSAC actor with its eval-mode BatchNorms folded (module docstring), as float32 numpy.
 
     Returns `read_policy`'s dict with `embed (D, H)`, `embed_bias (H,)`, `blocks` (list of
-    `(up (H, eH), up_bias (eH,), down (eH, H))`), `out_scale (H,)`, `head (H, A)`, `head_bias (A,)`,
+    `(up (H, eH), up_bias (eH,), down (eH, H), down_bias (H,))`), `out_scale (H,)`, `head (H, A)` (the mean
+    half of `dir x gain`), `head_bias (A,)`,
     and `mean`, `var` `(D,)` the input BatchNorm's statistics.
     """
     from wbm.rl.checkpoint import load_checkpoint
-    from wbm.rl.flashsac_networks import BN_EPS
+    from wbm.rl.flashsac_networks import BN_EPS, head_matrix
 
     ckpt = load_checkpoint(path)  # checks every tensor's name, shape and dtype
     config, A = ckpt.config, ckpt.action_size
@@ -189,8 +191,9 @@ def _read_flashsac_policy(path: pathlib.Path, header: Mapping[str, Any]) -> dict
     embed_bias = c_in @ t.embed
     blocks = []
     for block, st in zip(t.blocks, stats.blocks):
-        k, c = fold(block["bn_scale"], block["bn_bias"], st)
-        blocks.append((block["up"] * k[None, :], c, block["down"]))
+        k_up, c_up = fold(block["up_scale"], block["up_bias"], st["up"])
+        k_down, c_down = fold(block["down_scale"], block["down_bias"], st["down"])
+        blocks.append((block["up"] * k_up[None, :], c_up, block["down"] * k_down[None, :], c_down))
     f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
     return {
         "algo": "flashsac",
@@ -203,7 +206,7 @@ def _read_flashsac_policy(path: pathlib.Path, header: Mapping[str, Any]) -> dict
         "embed_bias": f32(embed_bias),
         "blocks": [tuple(f32(x) for x in b) for b in blocks],
         "out_scale": f32(t.out_scale),
-        "head": f32(actor.head["w"][:, :A]),
+        "head": f32(np.asarray(head_matrix(actor.head))[:, :A]),
         "head_bias": f32(actor.head["b"][:A]),
         "mean": f32(stats.inputs["mean"]),
         "var": f32(stats.inputs["var"]),
@@ -324,11 +327,13 @@ def _flashsac_graph(g: _Graph, policy: Mapping[str, Any]) -> None:
 
     h = g.op("MatMul", [INPUT, g.const("actor/embed", policy["embed"])], "actor/embed/matmul")
     h = g.op("Add", [h, g.const("actor/embed_bias", policy["embed_bias"])], "actor/embed/out")
-    for i, (up, up_bias, down) in enumerate(policy["blocks"]):
+    for i, (up, up_bias, down, down_bias) in enumerate(policy["blocks"]):
         z = g.op("MatMul", [h, g.const(f"actor/block{i}/up", up)], f"actor/block{i}/up/matmul")
         z = g.op("Add", [z, g.const(f"actor/block{i}/up_bias", up_bias)], f"actor/block{i}/bn")
         z = g.op("Relu", [z], f"actor/block{i}/relu")
         z = g.op("MatMul", [z, g.const(f"actor/block{i}/down", down)], f"actor/block{i}/down/matmul")
+        z = g.op("Add", [z, g.const(f"actor/block{i}/down_bias", down_bias)], f"actor/block{i}/down_bn")
+        z = g.op("Relu", [z], f"actor/block{i}/down_relu")
         h = g.op("Add", [h, z], f"actor/block{i}/out")
     sq = g.op("Mul", [h, h], "actor/rms/sq")
     ms = g.op("ReduceMean", [sq], "actor/rms/mean", axes=[-1], keepdims=1)

@@ -165,8 +165,9 @@ def residual_flashsac_config(num_envs: int, **overrides: Any) -> FlashSACConfig:
     """FlashSAC for the residual task: the release's Sharpa recipe (`wbm.rl.flashsac_config`).
 
     `action_scale` 1: the env already maps one action unit to the release's residual scales
-    (0.05 m, 0.15 rad, 0.15 rad). `num_iterations` (the cosine lr horizon) is long: the run length
-    is the trainer's plan. `reset_pool` as in `residual_ppo_config`.
+    (0.05 m, 0.15 rad, 0.15 rad). `num_iterations` only seeds the cosine lr's horizon: once the
+    trainer has its plan, `_set_plan` writes it into the state's `planned_env_steps`, and the lr
+    decays over the planned run. `reset_pool` as in `residual_ppo_config`.
     """
     overrides.setdefault("network", FlashSACNetworkConfig())
     overrides.setdefault("reset_pool", True)
@@ -502,8 +503,11 @@ def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs
 
 
 def _set_plan(ts: TrainState, plan: float) -> TrainState:
+    """The plan into the curriculum (the VOC schedule) and, for FlashSAC, the cosine lr's horizon."""
     cur = dict(ts.curriculum)
     cur["plan_env_steps"] = jnp.full_like(cur["plan_env_steps"], plan)
+    if hasattr(ts, "planned_env_steps"):
+        return dataclasses.replace(ts, curriculum=cur, planned_env_steps=jnp.full_like(ts.planned_env_steps, plan))
     return dataclasses.replace(ts, curriculum=cur)
 
 

@@ -7,7 +7,9 @@ One collection step (`collect_step`), strictly sequential as the release:
   2. insert the transitions into the replay buffer (raw per-term rewards,
      see "Rewards" below) and update the discounted-return statistics;
   3. once the buffer holds `learning_starts` transitions: `updates_per_collection`
-     critic updates, the actor and the temperature on every `actor_every`-th;
+     updates; on every `actor_every`-th the actor and the temperature first,
+     then (always) the critic with the updated actor and temperature (upstream
+     `_update_networks`);
   4. pick the next action with the new actor (eval-mode BatchNorm) and the
      held exploration noise.
 
@@ -15,20 +17,35 @@ An iteration (`train_iteration`) is `num_steps` collection steps in a
 `lax.scan`, then the curriculum function, as PPO's iteration: the two
 learners share `wbm.rl.learner`'s interface.
 
-Critic. Two categorical critics (atoms on [v_min, v_max]) trained by
-cross-entropy to the projected target distribution of the n-step return:
-`R + gamma^k (1 - terminated) (z - alpha log pi(a'|s'))`, `z` the atoms of
-the target critic (eval-mode BatchNorm with its own, polyak-averaged
-statistics) with the lower expected Q, `a' ~ pi(s')`, `k <= n` the steps
-until the window's first episode end.
+Critic (upstream `update_critic`). Two categorical critics (atoms on
+[v_min, v_max]) trained by cross-entropy to the projected target
+distribution of the n-step return `R + gamma^n (1 - terminated) (z - alpha
+log pi(a'|s'))`, `a' ~ pi(s')` (actor BatchNorm in eval mode), `z` the atoms
+of the target critic with the lower expected Q. Both the online and the
+target critic run **training-mode** BatchNorm over the concatenated batch
+`[(s, a); (s', a')]` (2B rows), so the current and next pairs share the
+batch statistics; the loss reads the first half, the target the second.
+`R` sums the window's rewards up to its first episode end; the bootstrap
+is `gamma^n` whatever the window's length, as upstream's buffer.
 
-Actor. `a = scale tanh(u)`, `u ~ N(mean, std)`; loss `alpha log pi(a|s) -
-min_i Q_i(s, a)` (the critics in eval mode); the temperature minimizes
-`-log alpha (log pi + target_entropy)` with `target_entropy = 0.5 dim(A)
-ln(2 pi e sigma^2) + dim(A) ln(scale)`.
+Actor (upstream `update_actor`). `a = scale tanh(u)`, `u ~ N(mean, std)`;
+the actor's BatchNorm runs in training mode over `[s; s']`; loss `alpha log
+pi(a|s) - min_i Q_i(s, a)` on the first half (the critics in eval mode).
+The temperature loss is `alpha (H - H*)` with `H = -mean log pi` and
+`H* = 0.5 dim(A) ln(2 pi e sigma^2) + dim(A) ln(scale)` (so the gradient in
+log alpha is `alpha (H - H*)`).
 
-Exploration. One Gaussian noise draw per env is held for `L` steps, `L`
-from a zeta distribution of exponent 2 truncated at `noise_max_hold`.
+Learning rate: cosine from `lr` to `lr_min` over the run's planned length,
+in optimizer steps as upstream's schedulers (each optimizer has its own
+clock: the critic's counts every update, the actor's and the temperature's
+every `actor_every`-th); the horizon is `planned_env_steps / num_envs x
+updates_per_collection` critic updates, `planned_env_steps` a state field
+that the training loop sets once it knows its plan.
+
+Exploration (upstream `_sample_flashsac_actions`, the release's
+`exploration.py`). One Gaussian noise draw `(N, A)` for all envs at once is
+held for `L` steps, one `L` for all envs, from a zeta distribution of
+exponent 2 truncated at `noise_max_hold`.
 
 Rewards. An env may declare `reward_terms: tuple[str, ...]`: each step's
 `State.metrics["term/<k>"]` is term k's unweighted value and the curriculum
@@ -153,10 +170,13 @@ class FlashSACState:
       reward_scaler: discounted-return statistics.
       buffer: the replay buffer (None when loaded from a checkpoint without it).
       envs: the running env batch.
-      action: `(N, A)` the next env action; noise `(N, A)` the held noise; hold `(N,)` int32 steps it
-        is still held.
+      action: `(N, A)` the next env action; noise `(N, A)` the held noise; hold `()` int32 steps it
+        is still held (one hold for all envs).
       key: `(2,)` uint32; iteration: `()` int32 iterations done; updates: `()` int32 critic updates done.
-      lr: `()` float32 the current learning rate; curriculum: the loop's curriculum (unbatched).
+      lr: `()` float32 the critic's learning rate at its last update; curriculum: the loop's curriculum
+        (unbatched).
+      planned_env_steps: `()` float32 env steps (per run) the cosine lr decays over: the training loop
+        sets it to its plan (init: `num_iterations x num_envs x num_steps`).
       last_episode_return, last_episode_length: `()` as in `wbm.rl.ppo.TrainState`.
     """
 
@@ -180,6 +200,7 @@ class FlashSACState:
     curriculum: Any
     last_episode_return: jax.Array
     last_episode_length: jax.Array
+    planned_env_steps: jax.Array
 
 
 # ---------------------------------------------------------------------------
@@ -218,8 +239,16 @@ def sample_hold(key: jax.Array, config: FlashSACConfig, shape: tuple[int, ...]) 
     return (jax.random.categorical(key, logits, shape=shape) + 1).astype(jnp.int32)
 
 
-def cosine_lr(config: FlashSACConfig, iteration: jax.Array) -> jax.Array:
-    frac = jnp.clip(iteration.astype(jnp.float32) / config.num_iterations, 0.0, 1.0)
+def planned_updates(config: FlashSACConfig, planned_env_steps: jax.Array) -> jax.Array:
+    """`()` float32 critic updates of the planned run: `planned_env_steps / num_envs x updates_per_collection`
+    (upstream's decay steps: interaction steps x updates per interaction step)."""
+    return jnp.maximum(planned_env_steps / config.num_envs * config.updates_per_collection, 1.0)
+
+
+def cosine_lr(config: FlashSACConfig, step: jax.Array, total_steps: jax.Array) -> jax.Array:
+    """`lr_min + (lr - lr_min)(1 + cos(pi step / total)) / 2`, held at `lr_min` past `total` (upstream's
+    warm-up of 1e-6 of the run is under one step for every run here, so there is none)."""
+    frac = jnp.clip(jnp.asarray(step, jnp.float32) / total_steps, 0.0, 1.0)
     return (config.lr_min + (config.lr - config.lr_min) * 0.5 * (1.0 + jnp.cos(math.pi * frac))).astype(jnp.float32)
 
 
@@ -342,7 +371,7 @@ def buffer_transitions(buf: ReplayBuffer) -> jax.Array:
 @dataclasses.dataclass(frozen=True)
 class Batch:
     """Sampled n-step transitions: `obs`, `next_obs` groups `(B, D)`, `action (B, A)`,
-    `reward (B,)` the discounted n-step sum of scaled rewards, `discount (B,)` gamma^k (1 - terminated)."""
+    `reward (B,)` the discounted n-step sum of scaled rewards, `discount (B,)` gamma^n (1 - terminated)."""
 
     obs: dict[str, jax.Array]
     next_obs: dict[str, jax.Array]
@@ -358,7 +387,8 @@ def sample_batch(
 
     Rewards are recomputed at `weights (K,)` (the current curriculum's) and divided by `scale`;
     observations come back as float32 whatever their storage.
-    The window stops at its first episode end (its `next_obs` and `terminated` bootstrap).
+    The window stops at its first episode end (its `next_obs` and `terminated` bootstrap); the
+    bootstrap is discounted by gamma^n whatever the window's length, as upstream's n-step buffer.
     Needs `buf.size >= n_step`.
     """
     C, N = buf.action.shape[:2]
@@ -379,7 +409,7 @@ def sample_batch(
     last = jnp.sum(alive, axis=1) - 1  # (B,) index of the last step inside the window
     last_step = jnp.take_along_axis(steps, last[:, None], axis=1)[:, 0]
     terminated = buf.terminated[last_step, env]
-    discount = config.gamma ** (last + 1).astype(jnp.float32) * (1.0 - terminated.astype(jnp.float32))
+    discount = config.gamma**n * (1.0 - terminated.astype(jnp.float32))
     first = start
     return Batch(
         obs={g: x[first, env].astype(jnp.float32) for g, x in buf.obs.items()},
@@ -430,71 +460,152 @@ def adam_step(optimizer, grads, opt_state, params, lr, finite):
     return keep(new_params, params), keep(new_opt, opt_state)
 
 
-def critic_loss(
-    config: FlashSACConfig, critic, stats: TrunkStats, target_probs: jax.Array, batch: Batch, dtype
-) -> tuple[jax.Array, tuple[TrunkStats, Metrics]]:
-    """Cross-entropy of both critics `(2, B, M)` to `target_probs (B, M)`, averaged."""
+def _halves(x: jax.Array, axis: int = 0) -> tuple[jax.Array, jax.Array]:
+    return tuple(jnp.split(x, 2, axis=axis))
+
+
+def next_action(
+    config: FlashSACConfig, ts: FlashSACState, batch: Batch, key: jax.Array, dtype
+) -> tuple[jax.Array, jax.Array]:
+    """`(a' (B, A), log pi(a'|s') (B,))` from the current actor at `s'` (eval-mode BatchNorm, as upstream)."""
+    mean, log_std, _ = actor_distribution(ts.params.actor, ts.normalizer.actor, batch.next_obs[POLICY], config.network, False, dtype)
+    return squashed_sample(mean, log_std, jax.random.normal(key, mean.shape), config.action_scale)
+
+
+def critic_inputs(batch: Batch, action_next: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """`(obs (2B, Dc), action (2B, A))`: the concatenated batch `[(s, a); (s', a')]` both critics normalize over."""
     crit = critic_group(batch.obs)
-    logits, new_stats = critic_logits(critic, stats, batch.obs[crit], batch.action, config.network, True, dtype)
+    return (
+        jnp.concatenate([batch.obs[crit], batch.next_obs[crit]], axis=0),
+        jnp.concatenate([batch.action, action_next], axis=0),
+    )
+
+
+def target_distribution(
+    config: FlashSACConfig, ts: FlashSACState, batch: Batch, action_next: jax.Array, log_prob_next: jax.Array, dtype
+) -> jax.Array:
+    """`(B, M)` the projected target: the lower-expected-Q target critic at `(s', a')`, entropy term included.
+
+    The target critic runs training-mode BatchNorm over `[(s, a); (s', a')]` (its running statistics are not
+    used and not updated here).
+    """
+    net = config.network
+    obs2, act2 = critic_inputs(batch, action_next)
+    logits, _ = critic_logits(ts.target_critic, ts.target_stats, obs2, act2, net, True, dtype)
+    probs = jax.nn.softmax(_halves(logits, axis=1)[1], axis=-1)  # (2, B, M): the (s', a') half
+    z = atoms(net)
+    q = jnp.sum(probs * z, axis=-1)  # (2, B)
+    lower = jnp.argmin(q, axis=0)  # (B,)
+    p = jnp.where((lower == 0)[:, None], probs[0], probs[1])
+    alpha = jnp.exp(ts.log_alpha)
+    target_atoms = batch.reward[:, None] + batch.discount[:, None] * (z[None, :] - alpha * log_prob_next[:, None])
+    return jax.lax.stop_gradient(project_distribution(p, target_atoms, z))
+
+
+def critic_loss(
+    config: FlashSACConfig, critic, stats: TrunkStats, target_probs: jax.Array, obs2: jax.Array, act2: jax.Array, dtype
+) -> tuple[jax.Array, tuple[TrunkStats, Metrics]]:
+    """Cross-entropy of both critics at `(s, a)` `(2, B, M)` to `target_probs (B, M)`, averaged; the BatchNorm
+    runs in training mode over the concatenated `obs2 (2B, Dc)`, `act2 (2B, A)` (`critic_inputs`)."""
+    logits, new_stats = critic_logits(critic, stats, obs2, act2, config.network, True, dtype)
+    logits = _halves(logits, axis=1)[0]
     log_p = jax.nn.log_softmax(logits, axis=-1)
     loss = -jnp.mean(jnp.sum(target_probs[None] * log_p, axis=-1))
     q = jnp.sum(jax.nn.softmax(logits, axis=-1) * atoms(config.network), axis=-1)  # (2, B)
     return loss, (new_stats, {"loss/critic": loss, "value/q_mean": jnp.mean(q), "value/q_std": jnp.std(q)})
 
 
-def target_distribution(
-    config: FlashSACConfig, ts: FlashSACState, batch: Batch, key: jax.Array, dtype
-) -> jax.Array:
-    """`(B, M)` the projected target: the lower-expected-Q target critic at `(s', a' ~ pi)`, entropy term included."""
-    net = config.network
-    mean, log_std, _ = actor_distribution(ts.params.actor, ts.normalizer.actor, batch.next_obs[POLICY], net, False, dtype)
-    action, log_prob = squashed_sample(mean, log_std, jax.random.normal(key, mean.shape), config.action_scale)
-    crit = critic_group(batch.next_obs)
-    logits, _ = critic_logits(ts.target_critic, ts.target_stats, batch.next_obs[crit], action, net, False, dtype)
-    probs = jax.nn.softmax(logits, axis=-1)  # (2, B, M)
-    z = atoms(net)
-    q = jnp.sum(probs * z, axis=-1)  # (2, B)
-    lower = jnp.argmin(q, axis=0)  # (B,)
-    p = jnp.where((lower == 0)[:, None], probs[0], probs[1])
-    alpha = jnp.exp(ts.log_alpha)
-    target_atoms = batch.reward[:, None] + batch.discount[:, None] * (z[None, :] - alpha * log_prob[:, None])
-    return jax.lax.stop_gradient(project_distribution(p, target_atoms, z))
+ActionGroups = tuple[tuple[str, tuple[int, ...]], ...]
 
 
-def actor_loss(config: FlashSACConfig, actor, ts: FlashSACState, batch: Batch, key: jax.Array, dtype):
-    """`alpha log pi - min_i Q_i` on the batch's observations (actor BatchNorm in training mode)."""
+def action_groups(env: Env) -> ActionGroups:
+    """`((group, action indices), ...)` from the env's `action_layout()` (name -> [start, end)), its parts
+    merged by kind: names with "wrist" -> "wrists", "finger" -> "fingers", "body" -> "body", others as named.
+    Empty when the env has no layout."""
+    layout = env.action_layout() if hasattr(env, "action_layout") else {}
+    groups: dict[str, list[int]] = {}
+    for name, (start, stop) in layout.items():
+        kind = next((k for k, key in (("wrists", "wrist"), ("fingers", "finger"), ("body", "body")) if key in name), name)
+        groups.setdefault(kind, []).extend(range(int(start), int(stop)))
+    return tuple((k, tuple(v)) for k, v in groups.items())
+
+
+def actor_loss(config: FlashSACConfig, actor, ts: FlashSACState, batch: Batch, key: jax.Array, dtype, groups: ActionGroups = ()):
+    """`alpha log pi - min_i Q_i` at the batch's `s`; the actor's BatchNorm in training mode over `[s; s']`."""
     net = config.network
-    mean, log_std, new_stats = actor_distribution(actor, ts.normalizer.actor, batch.obs[POLICY], net, True, dtype)
+    x2 = jnp.concatenate([batch.obs[POLICY], batch.next_obs[POLICY]], axis=0)
+    mean, log_std, new_stats = actor_distribution(actor, ts.normalizer.actor, x2, net, True, dtype)
+    mean, log_std = _halves(mean)[0], _halves(log_std)[0]
     action, log_prob = squashed_sample(mean, log_std, jax.random.normal(key, mean.shape), config.action_scale)
     crit = critic_group(batch.obs)
     logits, _ = critic_logits(ts.params.critic, ts.normalizer.critic, batch.obs[crit], action, net, False, dtype)
     q = jnp.sum(jax.nn.softmax(logits, axis=-1) * atoms(net), axis=-1)  # (2, B)
     alpha = jax.lax.stop_gradient(jnp.exp(ts.log_alpha))
     loss = jnp.mean(alpha * log_prob - jnp.min(q, axis=0))
-    aux = {
-        "loss/actor": loss,
-        "policy/entropy": -jnp.mean(log_prob),
-        "policy/std": jnp.mean(jnp.exp(log_std)),
-    }
+    std = jnp.exp(log_std)  # (B, A)
+    aux = {"loss/actor": loss, "policy/entropy": -jnp.mean(log_prob), "policy/std": jnp.mean(std)}
+    for name, idx in groups:
+        aux[f"policy/std/{name}"] = jnp.mean(std[:, jnp.asarray(idx)])
     return loss, (new_stats, jax.lax.stop_gradient(log_prob), aux)
 
 
 def update_step(
-    config: FlashSACConfig, ts: FlashSACState, key: jax.Array, weights: jax.Array, scale: jax.Array, action_size: int
+    config: FlashSACConfig, ts: FlashSACState, key: jax.Array, weights: jax.Array, scale: jax.Array, action_size: int,
+    groups: ActionGroups = (),
 ) -> tuple[FlashSACState, Metrics]:
-    """One critic update (and, on every `actor_every`-th, the actor and temperature); polyak target."""
+    """One update: on every `actor_every`-th the actor and the temperature, then the critic; polyak target.
+
+    Learning rates: the module docstring's cosine, the critic's at its step `updates`, the actor's and the
+    temperature's at theirs (`ceil(updates / actor_every)` actor steps done before this one).
+    """
     dtype = compute_dtype(config)
     fp16 = dtype == jnp.float16
     adam = make_adam(config)
     k_batch, k_target, k_actor = jax.random.split(key, 3)
     batch = sample_batch(config, ts.buffer, k_batch, weights, scale)
-    target = target_distribution(config, ts, batch, k_target, dtype)
+    h_target = target_entropy(config, action_size)
+    total = planned_updates(config, ts.planned_env_steps)
+    actor_steps = (ts.updates + config.actor_every - 1) // config.actor_every
 
+    def actor_update(ts: FlashSACState) -> tuple[FlashSACState, Metrics]:
+        lr = cosine_lr(config, actor_steps, total)
+        (a_stats, log_prob, a_aux), a_grads, a_finite = scaled_grad(
+            lambda a: actor_loss(config, a, ts, batch, k_actor, dtype, groups), ts.params.actor, ts.loss_scale["actor"], fp16
+        )
+        actor, a_opt = adam_step(adam, a_grads, ts.opt_state["actor"], ts.params.actor, lr, a_finite)
+        actor = project_weights(actor)
+        a_stats = jax.tree_util.tree_map(lambda n, o: jnp.where(a_finite, n, o), a_stats, ts.normalizer.actor)
+        entropy = -jnp.mean(log_prob)
+        # upstream update_temperature: loss alpha (H - H*), H from the actor's batch
+        alpha_grad = jax.grad(lambda la: jnp.exp(la) * (entropy - h_target))(ts.log_alpha)
+        alpha_finite = a_finite & jnp.isfinite(alpha_grad)
+        log_alpha, alpha_opt = adam_step(adam, alpha_grad, ts.opt_state["alpha"], ts.log_alpha, lr, alpha_finite)
+        ts = dataclasses.replace(
+            ts,
+            params=dataclasses.replace(ts.params, actor=actor),
+            normalizer=dataclasses.replace(ts.normalizer, actor=a_stats),
+            log_alpha=log_alpha,
+            opt_state=dict(ts.opt_state, actor=a_opt, alpha=alpha_opt),
+            loss_scale=dict(ts.loss_scale, actor=next_loss_scale(config, ts.loss_scale["actor"], a_finite, fp16)),
+        )
+        return ts, dict(a_aux, **{"optim/actor_skipped": 1.0 - a_finite.astype(jnp.float32), "optim/actor_lr": lr})
+
+    def no_actor(ts: FlashSACState) -> tuple[FlashSACState, Metrics]:
+        shapes = jax.eval_shape(actor_update, ts)[1]
+        return ts, jax.tree_util.tree_map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes)
+
+    ts, a_aux = jax.lax.cond(ts.updates % config.actor_every == 0, actor_update, no_actor, ts)
+
+    # the critic with the updated actor and temperature (upstream order)
+    lr = cosine_lr(config, ts.updates, total)
+    action_next, log_prob_next = next_action(config, ts, batch, k_target, dtype)
+    target = target_distribution(config, ts, batch, action_next, log_prob_next, dtype)
+    obs2, act2 = critic_inputs(batch, action_next)
     (c_stats, c_aux), c_grads, c_finite = scaled_grad(
-        lambda c: critic_loss(config, c, ts.normalizer.critic, target, batch, dtype), ts.params.critic,
+        lambda c: critic_loss(config, c, ts.normalizer.critic, target, obs2, act2, dtype), ts.params.critic,
         ts.loss_scale["critic"], fp16,
     )
-    critic, c_opt = adam_step(adam, c_grads, ts.opt_state["critic"], ts.params.critic, ts.lr, c_finite)
+    critic, c_opt = adam_step(adam, c_grads, ts.opt_state["critic"], ts.params.critic, lr, c_finite)
     critic = jax.vmap(project_weights)(critic)
     c_stats = jax.tree_util.tree_map(lambda n, o: jnp.where(c_finite, n, o), c_stats, ts.normalizer.critic)
     tau = config.tau
@@ -508,34 +619,8 @@ def update_step(
         opt_state=dict(ts.opt_state, critic=c_opt),
         loss_scale=dict(ts.loss_scale, critic=next_loss_scale(config, ts.loss_scale["critic"], c_finite, fp16)),
         updates=ts.updates + 1,
+        lr=lr,
     )
-    h_target = target_entropy(config, action_size)
-
-    def actor_update(ts: FlashSACState) -> tuple[FlashSACState, Metrics]:
-        (a_stats, log_prob, a_aux), a_grads, a_finite = scaled_grad(
-            lambda a: actor_loss(config, a, ts, batch, k_actor, dtype), ts.params.actor, ts.loss_scale["actor"], fp16
-        )
-        actor, a_opt = adam_step(adam, a_grads, ts.opt_state["actor"], ts.params.actor, ts.lr, a_finite)
-        actor = project_weights(actor)
-        a_stats = jax.tree_util.tree_map(lambda n, o: jnp.where(a_finite, n, o), a_stats, ts.normalizer.actor)
-        alpha_grad = jax.grad(lambda la: -jnp.mean(la * (log_prob + h_target)))(ts.log_alpha)
-        alpha_finite = a_finite & jnp.isfinite(alpha_grad)
-        log_alpha, alpha_opt = adam_step(adam, alpha_grad, ts.opt_state["alpha"], ts.log_alpha, ts.lr, alpha_finite)
-        ts = dataclasses.replace(
-            ts,
-            params=dataclasses.replace(ts.params, actor=actor),
-            normalizer=dataclasses.replace(ts.normalizer, actor=a_stats),
-            log_alpha=log_alpha,
-            opt_state=dict(ts.opt_state, actor=a_opt, alpha=alpha_opt),
-            loss_scale=dict(ts.loss_scale, actor=next_loss_scale(config, ts.loss_scale["actor"], a_finite, fp16)),
-        )
-        return ts, dict(a_aux, **{"optim/actor_skipped": 1.0 - a_finite.astype(jnp.float32)})
-
-    def no_actor(ts: FlashSACState) -> tuple[FlashSACState, Metrics]:
-        shapes = jax.eval_shape(actor_update, ts)[1]
-        return ts, jax.tree_util.tree_map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), shapes)
-
-    ts, a_aux = jax.lax.cond(ts.updates % config.actor_every == 0, actor_update, no_actor, ts)
     metrics = dict(c_aux, **a_aux)
     metrics["optim/critic_skipped"] = 1.0 - c_finite.astype(jnp.float32)
     return ts, metrics
@@ -559,11 +644,12 @@ def exploration_action(
     config: FlashSACConfig, params: SACParams, normalizer: SACStats, obs: Any, noise: jax.Array, hold: jax.Array,
     key: jax.Array,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """`(action (N, A), noise, hold)`: held noise, redrawn (with a new hold length) where `hold` ran out."""
+    """`(action (N, A), noise, hold)`: the held noise `(N, A)`, all of it redrawn (with one new hold length)
+    when the shared `hold ()` ran out (module docstring)."""
     k_noise, k_hold = jax.random.split(key)
     fresh = hold <= 0
-    noise = jnp.where(fresh[:, None], jax.random.normal(k_noise, noise.shape), noise)
-    hold = jnp.where(fresh, sample_hold(k_hold, config, hold.shape), hold) - 1
+    noise = jnp.where(fresh, jax.random.normal(k_noise, noise.shape), noise)
+    hold = jnp.where(fresh, sample_hold(k_hold, config, ()), hold) - 1
     mean, log_std, _ = actor_distribution(
         params.actor, normalizer.actor, obs_groups(obs)[POLICY], config.network, False, compute_dtype(config)
     )
@@ -591,7 +677,7 @@ def init_train_state(config: FlashSACConfig, env: Env, key: jax.Array, mesh: Mes
     envs = init_env_batch(config, env, k_envs, mesh)
     N = config.num_envs
     action, noise, hold = exploration_action(
-        config, params, stats, envs.state.obs, jnp.zeros((N, action_size)), jnp.zeros((N,), jnp.int32), k_act
+        config, params, stats, envs.state.obs, jnp.zeros((N, action_size)), jnp.zeros((), jnp.int32), k_act
     )
     return FlashSACState(
         params=params,
@@ -616,6 +702,7 @@ def init_train_state(config: FlashSACConfig, env: Env, key: jax.Array, mesh: Mes
         curriculum=jax.tree_util.tree_map(lambda x: x[0], envs.state.curriculum),
         last_episode_return=jnp.zeros((), jnp.float32),
         last_episode_length=jnp.zeros((), jnp.float32),
+        planned_env_steps=jnp.asarray(float(config.num_iterations * config.num_envs * config.num_steps), jnp.float32),
     )
 
 
@@ -670,10 +757,11 @@ def collect_step(
     weights = term_weights(ts.curriculum, terms)
     scale = reward_scale(config, scaler)
     action_size = ts.action.shape[-1]
+    groups = action_groups(env)
 
     def run_updates(ts):
         def body(ts, k):
-            return update_step(config, ts, k, weights, scale, action_size)
+            return update_step(config, ts, k, weights, scale, action_size, groups)
 
         ts, m = jax.lax.scan(body, ts, jax.random.split(k_update, config.updates_per_collection))
         return ts, {name: jnp.nanmean(v) for name, v in m.items()}
@@ -703,7 +791,7 @@ def train_iteration(
         lambda c, s: jnp.broadcast_to(c.astype(s.dtype), s.shape), ts.curriculum, state.curriculum
     )
     envs = dataclasses.replace(ts.envs, state=shard_batch(dataclasses.replace(state, curriculum=curriculum), mesh))
-    ts = dataclasses.replace(ts, envs=envs, lr=cosine_lr(config, ts.iteration))
+    ts = dataclasses.replace(ts, envs=envs)
     pool = None
     if config.reset_pool:
         key, k_pool = jax.random.split(ts.key)
@@ -717,6 +805,7 @@ def train_iteration(
         metrics[name] = jnp.nanmean(value)  # NaN until learning starts
     metrics["sac/learning"] = jnp.mean(learned)
     metrics["sac/alpha"] = jnp.exp(ts.log_alpha)
+    metrics["policy/target_entropy"] = jnp.asarray(target_entropy(config, ts.action.shape[-1]), jnp.float32)
     metrics["sac/updates"] = ts.updates.astype(jnp.float32)
     metrics["replay/size"] = buffer_transitions(ts.buffer).astype(jnp.float32)
     metrics["optim/lr"] = ts.lr

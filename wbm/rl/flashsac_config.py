@@ -15,12 +15,15 @@ transitions, 4,096 envs, 8 updates per collection.
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from typing import Any, Literal
 
 Precision = Literal["auto", "fp32", "fp16"]
 PRECISIONS = typing.get_args(Precision)
 ReplayObsDtype = Literal["auto", "float32", "float16"]
+ActorHead = Literal["residual", "upstream"]
+ACTOR_HEADS = typing.get_args(ActorHead)
 REPLAY_OBS_DTYPES = typing.get_args(ReplayObsDtype)
 
 
@@ -43,7 +46,16 @@ class FlashSACNetworkConfig:
     bn_rate: float = 0.01
     """BatchNorm running-statistics rate: `running = (1 - rate) running + rate batch` (release: 0.01)."""
     init_std: float = 0.1
-    """Initial policy standard deviation before the tanh (release: 0.1 Sharpa, 0.05 G1)."""
+    """Initial policy standard deviation before the tanh, the same for every state (the actor head's gains
+    start at 0; release: 0.1 Sharpa, 0.05 G1)."""
+    actor_head: ActorHead = "residual"
+    """"residual": the release's head for residual policies (zero-gain unit-direction mean and log-std: mean 0
+    and std `init_std` in every state at the start); "upstream": the FlashSAC library's head (unit-direction
+    mean and log-std plus biases, state-dependent from the start). `wbm.rl.flashsac_networks` has both."""
+    log_std_min: float = -10.0
+    """Lower bound of the log-std (through a tanh; upstream and release default: -10; G1 recipe: -12.3)."""
+    log_std_max: float = 2.0
+    """Upper bound of the log-std (upstream and release default: 2; G1 recipe: -0.30, a std of at most 0.74)."""
     num_atoms: int = 101
     """Atoms of each critic's categorical distribution (release: 101)."""
     v_min: float = -5.0
@@ -63,7 +75,9 @@ class FlashSACConfig:
     updates, next action). Not a reference value: the release logs every step; we scan 10 per compiled
     call so that the host's per-iteration logging stays small (a 250M-step run is 6,100 rows)."""
     num_iterations: int = 6100
-    """Horizon of the cosine lr schedule, in iterations (6,100 x 4,096 x 10 = the release's 250M steps)."""
+    """Planned iterations (6,100 x 4,096 x 10 = the release's 250M steps): the state's `planned_env_steps`, over
+    which the cosine lr decays, starts at `num_iterations x num_envs x num_steps`; a loop that plans its run
+    otherwise sets that field (`wbm.residual.train._set_plan`)."""
     updates_per_collection: int = 8
     """Critic updates per collection step (release Sharpa: 8, replay ratio 4 with batch 2048 / 4096 envs)."""
     batch_size: int = 2048
@@ -83,7 +97,7 @@ class FlashSACConfig:
     lr: float = 3e-4
     """Initial learning rate of actor, critic and temperature (release: 3e-4)."""
     lr_min: float = 1.5e-4
-    """Final lr of the cosine schedule over `num_iterations` (release: 1.5e-4)."""
+    """Final lr of the cosine schedule over the planned run (release: 1.5e-4)."""
     adam_b1: float = 0.9
     adam_b2: float = 0.999
     adam_eps: float = 1e-8
@@ -130,8 +144,8 @@ def flashsac_config() -> FlashSACConfig:
 
 def g1_flashsac_config() -> FlashSACConfig:
     """The release's G1 recipe (facts, "FlashSAC": G1 recipe and replay rows): 2,048 envs, 4 updates per
-    collection, initial std 0.05, target sigma 0.07, n-step 7, 10M transitions with fp16 observations (auto:
-    fp16 on GPUs). `action_scale` stays 1 (the release's G1: 10): set it where the env does not scale actions."""
+    collection, initial std 0.05, log-std in [-12.3, -0.30] (the release's [-10, 2] shifted by -ln 10, its action
+    scale), target sigma 0.07, n-step 7, 10M transitions with fp16 observations (auto: fp16 on GPUs). `action_scale` stays 1 (the release's G1: 10): set it where the env does not scale actions."""
     return FlashSACConfig(
         num_envs=2048,
         updates_per_collection=4,
@@ -139,7 +153,7 @@ def g1_flashsac_config() -> FlashSACConfig:
         target_sigma=0.07,
         buffer_capacity=10_000_000,
         replay_obs_dtype="auto",
-        network=FlashSACNetworkConfig(init_std=0.05),
+        network=FlashSACNetworkConfig(init_std=0.05, log_std_min=-12.3, log_std_max=-0.30),
     )
 
 
@@ -188,6 +202,13 @@ def validate_flashsac_config(config: FlashSACConfig, num_devices: int = 1) -> No
         )
     if not 0.0 < net.bn_rate <= 1.0 or not net.init_std > 0.0:
         raise ValueError(f"FlashSACNetworkConfig: bn_rate {net.bn_rate} must be in (0, 1] and init_std {net.init_std} > 0")
+    if net.actor_head not in ACTOR_HEADS:
+        raise ValueError(f"FlashSACNetworkConfig.actor_head is {net.actor_head!r}; expected one of {ACTOR_HEADS}")
+    if not net.log_std_min < math.log(net.init_std) < net.log_std_max:
+        raise ValueError(
+            f"FlashSACNetworkConfig: log(init_std) = {math.log(net.init_std):.3g} must lie inside "
+            f"(log_std_min, log_std_max) = ({net.log_std_min}, {net.log_std_max})"
+        )
 
 
 def flashsac_config_to_dict(config: FlashSACConfig) -> dict[str, Any]:

@@ -195,5 +195,5 @@ def point_mass_flashsac_config() -> FlashSACConfig:
         learning_starts=800,
         precision="fp32",
         # BatchNorm off (release: on): 5,200 / 6,000 / 6,400 env steps to 65 instead of 24,400 / 26,400 / 24,400
-        network=FlashSACNetworkConfig(actor_width=32, critic_width=64, init_std=1.0, batch_norm=False),
+        network=FlashSACNetworkConfig(actor_width=32, critic_width=64, init_std=1.0),
     )
