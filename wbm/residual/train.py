@@ -180,8 +180,9 @@ def residual_flashsac_config(num_envs: int, **overrides: Any) -> FlashSACConfig:
     """FlashSAC for the residual task: the release's Sharpa recipe (`wbm.rl.flashsac_config`).
 
     `action_scale` 1: the env already maps one action unit to the release's residual scales
-    (0.05 m, 0.15 rad, 0.15 rad). `num_iterations` (the cosine lr horizon) is long: the run length
-    is the trainer's plan. `reset_pool` as in `residual_ppo_config`.
+    (0.05 m, 0.15 rad, 0.15 rad). `num_iterations` only seeds the cosine lr's horizon: once the
+    trainer has its plan, `_set_plan` writes it into the state's `planned_env_steps`, and the lr
+    decays over the planned run. `reset_pool` as in `residual_ppo_config`.
     """
     overrides.setdefault("network", FlashSACNetworkConfig())
     overrides.setdefault("reset_pool", True)
@@ -596,10 +597,9 @@ def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs
 
 
 def _set_plan(ts: TrainState, plan: float) -> TrainState:
-    """`ts` with `plan` env steps per run; the VOC stage and the env step at which it started stay.
-
-    `voc_stage_start` is in units of the plan (`wbm.residual.curriculum` runs the schedule on
-    env steps / plan), so it is rescaled by old plan / new plan.
+    """`ts` with `plan` env steps per run: the curriculum's (the VOC schedule) and, for FlashSAC, the cosine lr's
+    horizon. The VOC stage and the env step at which it started stay: `voc_stage_start` is in units of the plan
+    (`wbm.residual.curriculum` runs the schedule on env steps / plan), so it is rescaled by old plan / new plan.
     """
     cur = dict(ts.curriculum)
     old = jnp.maximum(jnp.asarray(cur["plan_env_steps"], jnp.float32), 1.0)  # (V,)
@@ -607,6 +607,8 @@ def _set_plan(ts: TrainState, plan: float) -> TrainState:
     if "voc_stage_start" in cur:
         start = jnp.asarray(cur["voc_stage_start"], jnp.float32) * old / max(float(plan), 1.0)
         cur["voc_stage_start"] = start.astype(cur["voc_stage_start"].dtype)
+    if hasattr(ts, "planned_env_steps"):
+        return dataclasses.replace(ts, curriculum=cur, planned_env_steps=jnp.full_like(ts.planned_env_steps, plan))
     return dataclasses.replace(ts, curriculum=cur)
 
 
