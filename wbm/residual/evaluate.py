@@ -22,7 +22,7 @@ import dataclasses
 import json
 import pathlib
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -158,9 +158,19 @@ def trajectory_from_arrays(arrays: dict[str, Any]) -> EvalTrajectory:
     )
 
 
+class SimController(Protocol):
+    """A controller that reads the simulator itself (e.g. `wbm.residual.scripted.ScriptedGrasp`), not only the observation."""
+
+    def begin(self, backend: Any, state: Any) -> None:
+        """A new episode in `backend` (a `wbm.sim.mujoco_c.MujocoBackend`) from its reset `state`."""
+
+    def act(self, state: Any) -> Any:
+        """The action `(A,)` of this step."""
+
+
 def run_mujoco_eval(
     env: ResidualTask,
-    policy: Callable[[Any], Any],
+    policy: Callable[[Any], Any] | SimController,
     num_episodes: int,
     key: Array,
     curriculum: Any,
@@ -168,15 +178,21 @@ def run_mujoco_eval(
     record_contacts: bool = True,
     on_episode: Callable[[int], None] | None = None,
 ) -> EvalTrajectory:
-    """Evaluation episodes one after another in MuJoCo C (`policy(obs) -> action (A,)`, unbatched)."""
+    """Evaluation episodes one after another in MuJoCo C.
+
+    `policy` is `policy(obs) -> action (A,)` (unbatched), or a `SimController`: `begin(backend, state)`
+    after each reset, then `act(state)` every step."""
     from wbm.sim.mujoco_c import MujocoBackend
 
     steps = env.episode_steps if num_steps is None else int(min(num_steps, env.episode_steps))
     be = MujocoBackend(env)
+    is_controller = hasattr(policy, "begin") and hasattr(policy, "act")
     f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
     episodes = []
     for e, k in enumerate(jax.random.split(key, num_episodes)):
         state = be.reset(k, curriculum)
+        if is_controller:
+            policy.begin(be, state)
         frames, mets, finite = [], [], []
 
         def grab(state, first: bool) -> None:
@@ -193,7 +209,7 @@ def run_mujoco_eval(
 
         grab(state, True)
         for _ in range(steps):
-            state = be.step(state, np.asarray(policy(state.obs), np.float32))
+            state = be.step(state, np.asarray(policy.act(state) if is_controller else policy(state.obs), np.float32))
             grab(state, False)
         ep = {k2: np.stack([f[k2] for f in frames]) for k2 in frames[0]}
         ep["metrics"] = {k2: np.array([m[k2] for m in mets], np.float32) for k2 in mets[0]}

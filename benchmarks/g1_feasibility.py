@@ -1,0 +1,154 @@
+"""G1 + Dex3 feasibility in MuJoCo C (issue 25): does the box go up with the frozen tracker, alone or with a scripted residual?
+
+From frame 0 of the demo's plan, VOC 0, the reference fingers, the task's reset hold:
+
+* `tracker`: the frozen tracker with a zero residual;
+* `scripted`: `wbm.residual.scripted.ScriptedGrasp` (wrists pulled onto the plan's by a per-step
+  damped-least-squares correction, squeezed toward the object, fingers closed past the reference),
+  turned into a valid residual action by `ResidualActionAdapter` (inside the action bound);
+* `ideal` (`--ideal`): no tracker and no action bound: the pelvis driven kinematically along the
+  plan, every joint servoed to the plan plus the same scripted correction and squeeze. It separates
+  the tracker (its balance, its 9 cm body lag) from the contact model and the plan's hand placement.
+
+Prints one row per run (object height above its start, time to failure by the paper's rule,
+contacts per hand while the human holds the object, wrist error to the plan).
+
+    python benchmarks/g1_feasibility.py --demo data/demos/box_lift.npz --plan data/plans/box_lift.plan.npz
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import pathlib
+import sys
+import time
+import types
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--demo", default=str(ROOT / "data" / "demos" / "box_lift.npz"))
+    ap.add_argument("--plan", default=str(ROOT / "data" / "plans" / "box_lift.plan.npz"))
+    ap.add_argument("--tracker", default=str(ROOT / "data" / "checkpoints" / "tracker"))
+    ap.add_argument("--runs", default="tracker,scripted", help="comma-separated: tracker, scripted")
+    ap.add_argument("--ideal", action="store_true", help="also the kinematic-pelvis run without the tracker")
+    ap.add_argument("--script", default="{}", help="JSON overrides of ScriptedGraspConfig (ik_joints: names of constants groups)")
+    ap.add_argument("--steps", type=int, default=None, help="control steps (default: the whole episode)")
+    ap.add_argument("--json", default=None, help="also write the rows here")
+    return ap.parse_args(argv)
+
+
+def script_config(overrides: dict):
+    from robots.g1_dex3 import constants as c
+    from wbm.residual.scripted import ScriptedGraspConfig
+
+    kw = dict(overrides)
+    if "ik_joints" in kw:  # e.g. ["WAIST_JOINTS", "ARM_JOINTS"]
+        kw["ik_joints"] = tuple(j for group in kw["ik_joints"] for j in getattr(c, group))
+    return ScriptedGraspConfig(**kw)
+
+
+def ideal_row(env, grasp, steps: int | None) -> dict:
+    """The `ideal` run: the pelvis on the plan (kinematic), joints servoed to the plan + the scripted correction."""
+    import mujoco
+    import numpy as np
+
+    from robots.g1_dex3 import constants as c
+    from wbm.residual.scripted import FINGER_CLOSING
+
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    r = env.reference
+    grasp.backend = types.SimpleNamespace(model=m, data=d)
+    grasp.aligned[:] = grasp.cfg.align_tolerance <= 0.0
+    obj = int(env.part_body[0])
+    ra = env.voc_layout.root_qpos_adr[0]
+    d.qpos[:] = m.qpos0
+    d.qpos[0:3], d.qpos[3:7] = r.root_pos_w[0], r.root_quat_w[0]
+    d.qpos[env.body_qadr], d.qpos[env.hand_qadr] = r.joint_pos[0], r.hand_joint_pos[0]
+    d.qpos[ra : ra + 3], d.qpos[ra + 3 : ra + 7] = r.part_pos_w[0, 0], r.part_quat_w[0, 0]
+    mujoco.mj_forward(m, d)
+    offset = np.zeros(len(grasp.cfg.ik_joints))
+    T = env.num_frames if steps is None else min(env.num_frames, steps + 1)
+    lift, perr, wrist = [0.0], [0.0], []
+    z0 = d.xpos[obj, 2]
+    for f in range(1, T):
+        step, squeeze = grasp.ik_step(f)
+        offset = np.clip(offset + grasp.cfg.ik_gain * step, -grasp.cfg.max_offset, grasp.cfg.max_offset)
+        body = np.asarray(r.joint_pos[f], np.float64).copy()
+        body[grasp.ik_body] += offset + squeeze
+        close = np.repeat(grasp.gate[f] * grasp.aligned, len(c.HAND_JOINTS_LEFT))
+        d.ctrl[env.body_act] = body
+        d.ctrl[env.hand_act] = grasp.finger_ref[f] + grasp.cfg.finger_squeeze * close * FINGER_CLOSING
+        for s in range(env.substeps):  # the pelvis moves linearly from frame f - 1 to f over the substeps
+            w = (s + 1) / env.substeps
+            d.qpos[0:3] = (1 - w) * r.root_pos_w[f - 1] + w * r.root_pos_w[f]
+            d.qpos[3:7] = r.root_quat_w[f] if w >= 0.5 else r.root_quat_w[f - 1]
+            d.qvel[0:6] = 0.0
+            mujoco.mj_step(m, d)
+        lift.append(float(d.xpos[obj, 2] - z0))
+        perr.append(float(np.linalg.norm(d.xpos[obj] - r.part_pos_w[f, 0])))
+        wrist.append(float(np.mean(np.linalg.norm(grasp.wrist_plan[f] - d.xpos[env.wrist_body], axis=-1))))
+    lift, perr = np.array(lift), np.array(perr)
+    bad = np.flatnonzero(perr > 0.15)  # position only: the kinematic run records no orientation error
+    first = int(bad[0]) if bad.size else None
+    return {
+        "max_lift_m": float(lift.max()),
+        "frames_lifted_5cm": int(np.sum(lift > 0.05)),
+        "first_failure_frame": first,
+        "first_failure_s": None if first is None else first / float(r.fps),
+        "wrist_err_cm": 100.0 * float(np.mean(wrist)),
+        "object_err_cm": 100.0 * float(np.mean(perr)),
+        "completed": bool(first is None and T == env.num_frames),
+    }
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
+    import jax
+    import numpy as np
+
+    from wbm.residual.evaluate import run_mujoco_eval
+    from wbm.residual.g1_config import g1_residual_config
+    from wbm.residual.g1_task import G1ResidualEnv
+    from wbm.residual.scripted import ScriptedGrasp, feasibility_row
+
+    env = G1ResidualEnv(g1_residual_config(args.demo, args.plan, tracker=args.tracker))
+    gcfg = script_config(json.loads(args.script))
+    cur = env.eval_curriculum(0.0)
+    rows = {}
+    for run in [r for r in args.runs.split(",") if r]:
+        t0 = time.monotonic()
+        if run == "tracker":
+            policy = lambda obs: np.zeros(env.action_size, np.float32)  # noqa: E731
+        elif run == "scripted":
+            policy = ScriptedGrasp(env, gcfg)
+        else:
+            raise SystemExit(f"--runs: unknown run {run!r}; expected tracker or scripted")
+        traj = run_mujoco_eval(env, policy, 1, jax.random.PRNGKey(0), cur, num_steps=args.steps)
+        rows[run] = {**feasibility_row(env, traj), "seconds": time.monotonic() - t0}
+    if args.ideal:
+        t0 = time.monotonic()
+        rows["ideal"] = {**ideal_row(env, ScriptedGrasp(env, gcfg), args.steps), "seconds": time.monotonic() - t0}
+    cols = ("max_lift_m", "frames_lifted_5cm", "first_failure_frame", "first_failure_s", "contacts_left", "contacts_right",
+            "wrist_err_cm", "object_err_cm", "completed", "seconds")
+    fmt = lambda v: "–" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))  # noqa: E731
+    print(f"{pathlib.Path(args.demo).stem}, plan {args.plan}, script {dataclasses.asdict(gcfg)}")
+    print("| run | " + " | ".join(cols) + " |")
+    print("|---|" + "---|" * len(cols))
+    for name, row in rows.items():
+        print(f"| {name} | " + " | ".join(fmt(row.get(k)) for k in cols) + " |")
+    if args.json:
+        from wbm.fileio import atomic_write_text
+
+        atomic_write_text(pathlib.Path(args.json), json.dumps(rows, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,75 @@
+"""The scripted G1 residual (`wbm.residual.scripted`) in MuJoCo C on the shipped plan and tracker.
+
+* The adapter turns physical targets into a residual action of the env's own composition, inside the
+  action bound (a target out of reach gives the bound, never a larger action).
+* Through it, the scripted wrist correction brings the wrists onto the plan's where the tracker alone
+  leaves them ~12 cm off (issue 25, feasibility (a) and (b); `docs/results.md`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from residual_data import ROOT
+
+PLAN = ROOT / "data" / "plans" / "box_lift.plan.npz"
+TRACKER = ROOT / "data" / "checkpoints" / "tracker"
+DEMO = ROOT / "data" / "demos" / "box_lift.npz"
+
+
+@pytest.fixture(scope="module")
+def shipped_env():
+    from wbm.residual.g1_config import g1_residual_config
+    from wbm.residual.g1_task import G1ResidualEnv
+
+    return G1ResidualEnv(g1_residual_config(str(DEMO), str(PLAN), tracker=str(TRACKER)))
+
+
+def test_adapter_inverts_the_env_composition_inside_the_bound(shipped_env):
+    import jax
+
+    from wbm.residual.scripted import ResidualActionAdapter
+    from wbm.sim.mujoco_c import MujocoBackend
+
+    env = shipped_env
+    be = MujocoBackend(env)
+    state = be.reset(jax.random.PRNGKey(0), env.eval_curriculum(0.0))
+    # Two steps of some action, so that the smoothing carries a nonzero previous action.
+    state = be.step(state, np.full(env.action_size, 0.3, np.float32))
+    ad = ResidualActionAdapter(env, state, action_bound=1.0)
+    np.testing.assert_array_equal(ad.actuator, np.concatenate([env.body_act, env.hand_act]))
+    assert np.all(ad.sign > 0)
+    zero = ad.targets(state, np.zeros(env.action_size))
+    lo, hi = ad.targets(state, -np.ones(env.action_size)), ad.targets(state, np.ones(env.action_size))
+    rng = np.random.default_rng(0)
+    inside = lo + rng.uniform(0.05, 0.95, lo.shape) * (hi - lo)
+    action = ad.action_for(state, inside)
+    assert np.all(np.abs(action) <= 1.0)
+    np.testing.assert_allclose(ad.targets(state, action), inside, atol=1e-5)
+    # Out of reach: the bound, on the side of the target.
+    far = zero + np.where(rng.uniform(size=zero.shape) < 0.5, -10.0, 10.0)
+    action = ad.action_for(state, far)
+    np.testing.assert_allclose(np.abs(action), 1.0, atol=1e-6)
+    np.testing.assert_array_equal(np.sign(action), np.sign((far - zero)[ad.actuator]))
+
+
+def test_scripted_correction_brings_the_wrists_onto_the_plan(shipped_env):
+    import jax
+
+    from robots.g1_dex3 import constants as c
+    from wbm.residual.evaluate import run_mujoco_eval
+    from wbm.residual.scripted import ScriptedGrasp, ScriptedGraspConfig
+
+    env = shipped_env
+    cur = env.eval_curriculum(0.0)
+    steps = 90  # the hold and the approach to frame 65, before the human lifts the box
+    zero = lambda obs: np.zeros(env.action_size, np.float32)  # noqa: E731
+    script = ScriptedGrasp(env, ScriptedGraspConfig(ik_joints=c.WAIST_JOINTS + c.ARM_JOINTS, ik_gain=0.1, squeeze_depth=0.0, finger_squeeze=0.0))
+    err = {}
+    for name, policy in (("tracker", zero), ("scripted", script)):
+        traj = run_mujoco_eval(env, policy, 1, jax.random.PRNGKey(0), cur, num_steps=steps, record_contacts=False)
+        err[name] = traj.step_metrics["err/wrist_pos"][0, 70:].mean()  # frames 45-65: the hands at the box
+        assert np.all(traj.valid)
+    assert err["tracker"] > 0.10  # the tracker alone: 12-13 cm
+    assert err["scripted"] < 0.6 * err["tracker"]
