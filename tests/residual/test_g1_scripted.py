@@ -2,7 +2,8 @@
 
 * The adapter turns physical targets into a residual action of the env's own composition, inside the
   action bound (a target out of reach gives the bound, never a larger action).
-* Through it, the scripted wrist correction brings the wrists onto the plan's where the tracker alone
+* `FINGER_CLOSING` presses every fingertip onto the object of the plan's side grasp.
+* Through the adapter, the scripted wrist correction brings the wrists onto the plan's where the tracker alone
   leaves them ~12 cm off (issue 25, feasibility (a) and (b); `docs/results.md`).
 """
 
@@ -73,3 +74,29 @@ def test_scripted_correction_brings_the_wrists_onto_the_plan(shipped_env):
         assert np.all(traj.valid)
     assert err["tracker"] > 0.10  # the tracker alone: 12-13 cm
     assert err["scripted"] < 0.6 * err["tracker"]
+
+
+def test_finger_closing_presses_every_fingertip_onto_the_box(shipped_env):
+    import mujoco
+
+    from wbm.residual.scripted import FINGER_CLOSING
+
+    env, f = shipped_env, 100  # the box held, the reference fingers touching it
+    m, r = env.mj_model, env.reference
+    d = mujoco.MjData(m)
+    box = next(g for g in range(m.ngeom) if m.geom_bodyid[g] == env.part_body[0])
+    tips = [m.geom(f"{side}_hand_{finger}_tip_collision").id for side in ("left", "right") for finger in ("thumb", "index", "middle")]
+
+    def distances(delta):
+        d.qpos[:] = m.qpos0
+        d.qpos[0:3], d.qpos[3:7] = r.root_pos_w[f], r.root_quat_w[f]
+        d.qpos[env.body_qadr], d.qpos[env.hand_qadr] = r.joint_pos[f], r.hand_joint_pos[f] + delta
+        ra = env.voc_layout.root_qpos_adr[0]
+        d.qpos[ra : ra + 3], d.qpos[ra + 3 : ra + 7] = r.part_pos_w[f, 0], r.part_quat_w[f, 0]
+        mujoco.mj_forward(m, d)
+        return np.array([mujoco.mj_geomDistance(m, d, g, box, 0.3, np.zeros(6)) for g in tips])
+
+    at_ref = distances(0.0)
+    assert np.all(np.abs(at_ref) < 0.005)  # the reference fingertips touch the box
+    assert np.all(distances(0.3 * FINGER_CLOSING) < at_ref - 0.015)  # into it
+    assert np.all(distances(-0.3 * FINGER_CLOSING) > at_ref + 0.015)  # off it
