@@ -60,6 +60,7 @@ def ideal_row(env, grasp, steps: int | None) -> dict:
     import numpy as np
 
     from robots.g1_dex3 import constants as c
+    from wbm.residual import metrics as M
     from wbm.residual.scripted import FINGER_CLOSING
 
     m = env.mj_model
@@ -76,8 +77,7 @@ def ideal_row(env, grasp, steps: int | None) -> dict:
     mujoco.mj_forward(m, d)
     offset = np.zeros(len(grasp.cfg.ik_joints))
     T = env.num_frames if steps is None else min(env.num_frames, steps + 1)
-    lift, perr, wrist = [0.0], [0.0], []
-    z0 = d.xpos[obj, 2]
+    pos, quat, wrist = [d.xpos[obj].copy()], [d.xquat[obj].copy()], []
     for f in range(1, T):
         step, squeeze = grasp.ik_step(f)
         offset = np.clip(offset + grasp.cfg.ik_gain * step, -grasp.cfg.max_offset, grasp.cfg.max_offset)
@@ -92,11 +92,14 @@ def ideal_row(env, grasp, steps: int | None) -> dict:
             d.qpos[3:7] = r.root_quat_w[f] if w >= 0.5 else r.root_quat_w[f - 1]
             d.qvel[0:6] = 0.0
             mujoco.mj_step(m, d)
-        lift.append(float(d.xpos[obj, 2] - z0))
-        perr.append(float(np.linalg.norm(d.xpos[obj] - r.part_pos_w[f, 0])))
+        pos.append(d.xpos[obj].copy())
+        quat.append(d.xquat[obj].copy())
         wrist.append(float(np.mean(np.linalg.norm(grasp.wrist_plan[f] - d.xpos[env.wrist_body], axis=-1))))
-    lift, perr = np.array(lift), np.array(perr)
-    bad = np.flatnonzero(perr > 0.15)  # position only: the kinematic run records no orientation error
+    pos, quat = np.array(pos), np.array(quat)  # (T, 3), (T, 4): the object's root part, frames 0..T-1
+    lift = pos[:, 2] - pos[0, 2]
+    pos_err, rot_err = M.object_errors(pos[None, :, None], quat[None, :, None], r.part_pos_w[None, :T, :1], r.part_quat_w[None, :T, :1])
+    perr = pos_err[0, :, 0]
+    bad = np.flatnonzero(M.frame_failed(pos_err, rot_err)[0])  # the paper's 15 cm / 40 deg (single-part objects)
     first = int(bad[0]) if bad.size else None
     return {
         "max_lift_m": float(lift.max()),
