@@ -13,7 +13,9 @@ From frame 0 of the demo's plan, VOC 0, the reference fingers, the task's reset 
 Prints one row per run (object height above its start, time to failure by the paper's rule,
 contacts per hand while the human holds the object, wrist error to the plan).
 
-    python benchmarks/g1_feasibility.py --demo data/demos/box_lift.npz --plan data/plans/box_lift.plan.npz
+    python benchmarks/g1_feasibility.py --demo data/demos/box_lift.npz --plan data/plans/box_lift.plan.npz --ideal
+    python benchmarks/g1_feasibility.py --runs "" --ideal --script '{"squeeze_depth": 0.06}' \
+        --ideal-model '{"impratio": 10, "object_friction": 2, "object_condim": 4, "object_torsion": 0.1}'
 """
 
 from __future__ import annotations
@@ -39,6 +41,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--runs", default="tracker,scripted", help="comma-separated: tracker, scripted")
     ap.add_argument("--ideal", action="store_true", help="also the kinematic-pelvis run without the tracker")
     ap.add_argument("--script", default="{}", help="JSON overrides of ScriptedGraspConfig (ik_joints: names of constants groups)")
+    ap.add_argument(
+        "--ideal-model", default="{}",
+        help="JSON contact-model changes for the ideal run: impratio, object_friction, object_condim, "
+        "object_torsion (m), finger_kp_scale (Dex3 servo kp and kd x this, kd x its square root)",
+    )
     ap.add_argument("--steps", type=int, default=None, help="control steps (default: the whole episode)")
     ap.add_argument("--json", default=None, help="also write the rows here")
     return ap.parse_args(argv)
@@ -54,7 +61,37 @@ def script_config(overrides: dict):
     return ScriptedGraspConfig(**kw)
 
 
-def ideal_row(env, grasp, steps: int | None) -> dict:
+IDEAL_MODEL_KEYS = ("impratio", "object_friction", "object_condim", "object_torsion", "finger_kp_scale")
+
+
+def ideal_model(env, changes: dict):
+    """A copy of the env's model with the `--ideal-model` changes (the object's geoms win every contact: priority 1)."""
+    import copy
+
+    import numpy as np
+
+    unknown = sorted(set(changes) - set(IDEAL_MODEL_KEYS))
+    if unknown:
+        raise SystemExit(f"--ideal-model: unknown keys {unknown}; expected some of {IDEAL_MODEL_KEYS}")
+    m = copy.deepcopy(env.mj_model)
+    geoms = np.flatnonzero(np.isin(m.geom_bodyid, env.part_body))
+    if "impratio" in changes:
+        m.opt.impratio = changes["impratio"]
+    if "object_friction" in changes:
+        m.geom_friction[geoms, 0] = changes["object_friction"]
+    if "object_condim" in changes:
+        m.geom_condim[geoms] = changes["object_condim"]
+    if "object_torsion" in changes:
+        m.geom_friction[geoms, 1] = changes["object_torsion"]
+    if "finger_kp_scale" in changes:
+        k = changes["finger_kp_scale"]
+        m.actuator_gainprm[env.hand_act, 0] *= k
+        m.actuator_biasprm[env.hand_act, 1] *= k
+        m.actuator_biasprm[env.hand_act, 2] *= np.sqrt(k)  # the same damping ratio
+    return m
+
+
+def ideal_row(env, grasp, steps: int | None, model=None) -> dict:
     """The `ideal` run: the pelvis on the plan (kinematic), joints servoed to the plan + the scripted correction."""
     import mujoco
     import numpy as np
@@ -63,7 +100,7 @@ def ideal_row(env, grasp, steps: int | None) -> dict:
     from wbm.residual import metrics as M
     from wbm.residual.scripted import FINGER_CLOSING
 
-    m = env.mj_model
+    m = env.mj_model if model is None else model
     d = mujoco.MjData(m)
     r = env.reference
     grasp.backend = types.SimpleNamespace(model=m, data=d)
@@ -138,7 +175,8 @@ def main(argv=None) -> None:
         rows[run] = {**feasibility_row(env, traj), "seconds": time.monotonic() - t0}
     if args.ideal:
         t0 = time.monotonic()
-        rows["ideal"] = {**ideal_row(env, ScriptedGrasp(env, gcfg), args.steps), "seconds": time.monotonic() - t0}
+        model = ideal_model(env, json.loads(args.ideal_model))
+        rows["ideal"] = {**ideal_row(env, ScriptedGrasp(env, gcfg), args.steps, model), "seconds": time.monotonic() - t0}
     cols = ("max_lift_m", "frames_lifted_5cm", "first_failure_frame", "first_failure_s", "contacts_left", "contacts_right",
             "wrist_err_cm", "object_err_cm", "completed", "seconds")
     fmt = lambda v: "–" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))  # noqa: E731
