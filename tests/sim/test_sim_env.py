@@ -102,6 +102,24 @@ def test_mujoco_c_backend_agrees_with_mjx(toy_run, toy_result):
     assert float(state.metrics["contacts"]) == 2.0
 
 
+def test_nan_guard_catches_a_blow_up_before_it_turns_non_finite(toy_run):
+    from wbm.sim.env import physics_state_ok
+
+    q = np.zeros(3, np.float32)
+    assert bool(physics_state_ok(q, np.array([0.0, 60.0, -999.0]), 1e3))
+    assert not bool(physics_state_ok(q, np.array([0.0, 60.0, -1001.0]), 1e3))  # finite, but a blow-up under way
+    assert bool(physics_state_ok(q, np.array([0.0, 60.0, -1001.0]), None))
+    assert not bool(physics_state_ok(q, np.array([0.0, np.inf, 0.0]), None))
+    assert PhysicsConfig().max_qvel == 1e3
+    # MuJoCo C: a box flung at 5 km/s is finite, and the guard ends the episode as a NaN reset.
+    backend = MujocoBackend(toy_run.env)
+    state = backend.reset(jax.random.PRNGKey(0))
+    backend.data.qvel[2] = 5e3
+    state = backend.step(state, np.zeros(2, np.float32))
+    assert np.all(np.isfinite(backend.data.qvel))
+    assert float(state.metrics["nan_resets"]) == 1.0 and bool(state.terminated)
+
+
 def test_mujoco_c_rollout_and_time_limit(toy_run):
     backend = MujocoBackend(toy_run.env)
     out = backend.rollout(lambda obs: np.zeros(2, np.float32), jax.random.PRNGKey(3), num_steps=20)

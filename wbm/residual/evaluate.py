@@ -56,7 +56,8 @@ class EvalTrajectory:
       part_pos, part_quat: `(E, T, K, 3)`, `(E, T, K, 4)`; hinge `(E, T, A)`.
       contact_pos_w, contact_normal_w: `(E, T, 2, K, L, 3)` robot contacts (None when not recorded);
         contact_mask `(E, T, 2, K, L)`.
-      valid: `(E, T)` the state is finite.
+      valid: `(E, T)` the state and every state before it pass the NaN guard (finite, no velocity past
+        `PhysicsConfig.max_qvel`); metrics count the other frames as invalid.
       step_metrics: name -> `(E, T)` per-frame env metrics and `reward` (0 at frame 0).
     """
 
@@ -96,10 +97,6 @@ def _record(env: ResidualTask, qpos, xpos, xquat, readout, record_contacts: bool
     return out
 
 
-def _finite(tree) -> Array:
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]))
-
-
 def make_mjx_eval(
     env: ResidualTask,
     act_fn: Callable[[Any, Any, Any], Array],
@@ -119,7 +116,7 @@ def make_mjx_eval(
         d = state.data
         readout = read_contacts_mjx(env.contact_layout, d) if record_contacts else None
         rec = _record(env, d.qpos, d.xpos, d.xquat, readout, record_contacts)
-        rec["finite"] = _finite((d.qpos, d.qvel))
+        rec["finite"] = env.state_ok(d.qpos, d.qvel)  # the NaN guard's test: finite and no blow-up under way
         rec["metrics"] = {k: state.metrics[k] for k in STEP_METRICS}
         rec["metrics"]["reward"] = state.reward
         return rec
@@ -187,9 +184,7 @@ def run_mujoco_eval(
             m = {k2: (0.0 if first else float(state.metrics[k2])) for k2 in STEP_METRICS}
             m["reward"] = 0.0 if first else float(state.reward)
             mets.append(m)
-            finite.append(bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))) and not (
-                not first and float(state.metrics["nan_resets"]) > 0
-            ))
+            finite.append(bool(env.state_ok(d.qpos, d.qvel)) and not (not first and float(state.metrics["nan_resets"]) > 0))
 
         grab(state, True)
         for _ in range(steps):

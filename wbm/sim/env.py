@@ -28,7 +28,8 @@ contact readout per hand and part). The base class does the rest: decimation
 (`substeps` `mjx.step`s per control step in a `lax.fori_loop`), the step
 counter and time limit, reward-term metrics (`reward/<term>`), per-env domain
 randomization (`wbm.sim.randomize`), and the NaN guard: an env whose physics
-state, observation or reward is not finite reports `terminated = True`,
+state, observation or reward is not finite, or whose velocities passed
+`PhysicsConfig.max_qvel` (a blow-up on its way to NaN), reports `terminated = True`,
 reward 0, a zeroed observation and `metrics["nan_resets"] = 1`, so the
 trainer's auto-reset replaces it with a fresh reset and nothing non-finite
 reaches the batch.
@@ -111,6 +112,12 @@ class PhysicsConfig:
     """impl="warp": contacts allocated for all worlds together (MJX's `make_data(naconmax=)`)."""
     njmax: int | None = None
     """impl="warp": constraint rows per world."""
+    max_qvel: float | None = 1e3
+    """The NaN guard also treats a state with any |qvel| above this (rad/s or m/s) as diverged (None: only
+    non-finite states). A blow-up passes through huge finite velocities before it turns non-finite: a curled
+    Sharpa hand on the open-pose wrist controller went 21 -> 9,700 rad/s in 0.2 s, and the MJX evaluation
+    that showed it averaged a wrist error of 1.3e6 m over its still-finite frames (issue 26). Ordinary motion
+    stays far below: the Sharpa's fastest joints (distal finger joints in contact) reach ~60 rad/s."""
 
 
 def apply_physics_options(model: mujoco.MjModel, cfg: PhysicsConfig) -> mujoco.MjModel:
@@ -299,6 +306,14 @@ def _body_velocities(cvel, xpos, subtree_com, body_rootid):
     ang = cvel[..., :3]
     lin = cvel[..., 3:] + jnp.cross(ang, xpos - subtree_com[body_rootid])
     return lin, ang
+
+
+def physics_state_ok(qpos, qvel, max_qvel: float | None) -> Array:
+    """`()` bool: qpos and qvel are finite and (unless `max_qvel` is None) every |qvel| <= max_qvel."""
+    ok = all_finite((qpos, qvel))
+    if max_qvel is not None:
+        ok = ok & jnp.all(jnp.abs(jnp.asarray(qvel)) <= max_qvel)
+    return ok
 
 
 def all_finite(tree) -> Array:
@@ -578,8 +593,12 @@ class MjxEnv(abc.ABC):
         """One control step: `control`, `substeps` physics steps, `evaluate`, `observe`."""
         ctrl, info = self.begin_step(state, action)
         data = self.simulate(self.model_for(info), state.data, ctrl, info, state.curriculum)
-        physics_ok = all_finite((data.qpos, data.qvel))
+        physics_ok = self.state_ok(data.qpos, data.qvel)
         return self.finish_step(data, self.view(data), info, action, state.curriculum, physics_ok)
+
+    def state_ok(self, qpos, qvel) -> Array:
+        """`()` bool: the NaN guard's test of a physics state (finite, |qvel| <= `physics.max_qvel`)."""
+        return physics_state_ok(qpos, qvel, self.physics.max_qvel)
 
     def _metrics(self, ev: Evaluation, bad) -> dict[str, Array]:
         metrics = {f"reward/{k}": jnp.asarray(v, jnp.float32) for k, v in ev.terms.items()}

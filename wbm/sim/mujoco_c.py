@@ -10,8 +10,9 @@ come from the simulators alone (float64 C vs float32 MJX, contact generation).
 One `MujocoBackend` owns one `MjData` (a single env). Domain randomization, if
 the env has it, is written into the backend's own copy of the model at each
 reset. MuJoCo C resets a diverging simulation itself (with a warning); the
-backend reports such a step through the same NaN guard as MJX
-(`terminated`, `metrics["nan_resets"]`).
+backend reports such a step, and one whose velocities passed the env's
+`PhysicsConfig.max_qvel`, through the same NaN guard as MJX (`terminated`,
+`metrics["nan_resets"]`).
 """
 
 from __future__ import annotations
@@ -111,7 +112,7 @@ class MujocoBackend:
             d.qfrc_applied[:] = np.asarray(applied.qfrc_applied, np.float64)
             mujoco.mj_step(self.model, d)
         diverged = any(d.warning[w].number != b for w, b in zip(_BAD_WARNINGS, before))
-        ok = (not diverged) and bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
+        ok = (not diverged) and bool(self.env.state_ok(d.qpos, d.qvel))
         view = self.env.view_from_mjdata(d, self.model, self.layout)
         return self._finish_step(view, info, action, state.curriculum, jnp.asarray(ok))
 
