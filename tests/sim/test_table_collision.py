@@ -8,6 +8,8 @@ actions (docs/results.md). With the table as a plane both return the corner once
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import mujoco
 import numpy as np
@@ -70,3 +72,25 @@ def test_the_plane_table_keeps_the_slab_in_the_viewer_and_rejects_unknown_kinds(
     assert viewer.geom_type[slab] == mujoco.mjtGeom.mjGEOM_BOX and viewer.geom_contype[slab] == 0
     with pytest.raises(S.SceneError, match="collision"):
         S.compile_scene(S.SceneSpec(robot=None, objects=(BOX,), table=S.TableSpec(collision="mesh")))
+
+
+def test_the_sharpa_task_collides_objects_with_a_plane_table():
+    """The Sharpa residual task's default: on box_lift the box table let MJX lift the box 5 cm higher than
+    MuJoCo C for the same actions and, once a palm pressed the box through the 4 cm slab, throw it (box
+    258 rad/s, a wrist 17,600 rad/s); with the plane the two stay within 2.5 cm over the episode, under the
+    3.5 cm two C replays part by when the actions differ by N(0, 1e-4) (docs/results.md)."""
+    import pathlib
+
+    from wbm.residual.config import sharpa_residual_config
+    from wbm.residual.reference import load_sharpa_reference
+    from wbm.residual.sharpa_task import CONTROL_HZ, build_model, task_scene
+
+    demo = pathlib.Path(__file__).resolve().parents[2] / "data" / "demos" / "box_lift.npz"
+    cfg = sharpa_residual_config(str(demo))
+    assert cfg.table_collision == "plane"
+    scene = task_scene(load_sharpa_reference(demo, CONTROL_HZ, playback_speed=cfg.playback_speed), cfg)
+    model = build_model(scene, cfg.hand_table_collision, cfg.hand_self_collision)
+    assert model.geom_type[model.geom(S.TABLE_GEOM).id] == mujoco.mjtGeom.mjGEOM_PLANE
+    box = dataclasses.replace(cfg, table_collision="box")
+    assert build_model(task_scene(load_sharpa_reference(demo, CONTROL_HZ, playback_speed=cfg.playback_speed), box),
+                       False).geom_type[model.geom(S.TABLE_GEOM).id] == mujoco.mjtGeom.mjGEOM_BOX

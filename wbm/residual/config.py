@@ -247,10 +247,14 @@ class SharpaResidualConfig(ContactWrenchSettings, VocCurriculumSettings):
     table_collision: str = "plane"
     """What the objects collide with at the table (`wbm.sim.scene.TableSpec.collision`): "plane", an infinite
     plane at the top face, or "box", the slab. With "box", MJX's box-box collision repeats a tilted box's one
-    corner contact 4 times (MuJoCo C: once): on box_lift, the shipped cws policy's actions replayed open loop
-    lift the box to 0.983 m in MJX and to 0.934 m in MuJoCo C (9.6 cm apart); with "plane" MJX lifts it to
-    0.936 m and stays within 0.7 cm of C through the lift (docs/results.md, `benchmarks/sharpa_replay_check.py`).
-    The plane has no edge: with `hand_table_collision` the hands cannot go below the top anywhere either."""
+    corner contact 4 times (MuJoCo C: once): on box_lift, the first GPU run's cws policy's MJX actions replayed
+    open loop lift the box to 0.985 m in MJX and to 0.944 m in MuJoCo C (9.6 cm apart); with "plane" MJX lifts
+    it to 0.945 m and stays within 0.95 cm of C through frame 150 (the lift and the hold). A palm that presses the box more than the
+    slab's 4 cm into it also makes MJX throw the box (258 rad/s, then a wrist at 17,600 rad/s: an MJX
+    blow-up); the plane has no far side. With the plane, the policy's MJX episode replayed in C parts by at
+    most 2.5 cm (mean 0.9), under the 3.5 cm (mean 1.5) that two C replays part by when the actions differ
+    by N(0, 1e-4) (docs/results.md, `benchmarks/sharpa_replay_check.py`). The plane has no edge: with
+    `hand_table_collision` the hands cannot go below the top anywhere either."""
 
 
 def config_to_dict(cfg: SharpaResidualConfig) -> dict[str, Any]:

@@ -1,7 +1,10 @@
 """The bimanual Sharpa residual task: track a demo's objects by correcting the retargeted hands.
 
 Scene: `robots.sharpa` bimanual hands on floating wrists, the demo's objects
-and a table at the demo's `table_height` (`wbm.sim.scene`). Hand-floor pairs
+and a table at the demo's `table_height` (`wbm.sim.scene`), which the objects
+collide with as a plane at its top (`table_collision`: MJX's box-box contacts
+made the box table hold a tilted box 4x as hard as MuJoCo C, and let a box
+pressed through the slab fly off). Hand-floor pairs
 are excluded (the hands never reach the floor), and so are hand-table pairs
 unless `hand_table_collision` (the retargeted references press the hands
 into the table by up to 2.8 cm, lid_open_close; the pairs would double MJX's
@@ -207,6 +210,14 @@ def build_model(scene: SceneSpec, hand_table_collision: bool, hand_self_collisio
     return mspec.compile()
 
 
+def task_scene(reference: SharpaReference, cfg: SharpaResidualConfig) -> SceneSpec:
+    """The scene of the task: the reference's objects and table, the table colliding as `cfg.table_collision`."""
+    scene = reference.scene_spec("sharpa_bimanual")
+    if scene.table is None:
+        return scene
+    return dataclasses.replace(scene, table=dataclasses.replace(scene.table, collision=cfg.table_collision))
+
+
 def physics_config(cfg: SharpaResidualConfig) -> PhysicsConfig:
     """Substeps and solver settings of the task (timestep, integrator, cone, impratio are the robot model's)."""
     return PhysicsConfig(
@@ -249,9 +260,7 @@ class SharpaResidualEnv(MjxEnv):
                 f"SharpaResidualEnv: the reference of {cfg.demo} plays at {reference.playback_speed}x, the config asks for "
                 f"playback_speed {cfg.playback_speed}"
             )
-        scene = reference.scene_spec("sharpa_bimanual")
-        if scene.table is not None:
-            scene = dataclasses.replace(scene, table=dataclasses.replace(scene.table, collision=cfg.table_collision))
+        scene = task_scene(reference, cfg)
         model = build_model(scene, cfg.hand_table_collision, cfg.hand_self_collision)
         physics = physics_config(cfg) if physics is None else physics
         layout = scene_contact_layout(model, scene)
