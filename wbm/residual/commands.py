@@ -26,6 +26,9 @@ class EnvOptions:
     """Collide the hands with the table (off: the references press into it; +46 candidate pairs)."""
     hand_self_collision: bool = True
     """Sharpa: hand-hand and inter-finger collision pairs (the release keeps hand self-collision on; +89 pairs)."""
+    table_collision: Literal["plane", "box"] = "plane"
+    """Sharpa: the objects collide with the table as a plane at its top (MJX and MuJoCo C agree) or as the slab
+    (MJX's box-box repeats a tilted box's corner contact 4 times; docs/results.md, issue 26)."""
     playback_speed: float = 0.5
     """Sharpa: demo seconds per reference second (the release plays the reference at 0.5x; the G1 plays its plan at 1x)."""
 
@@ -239,7 +242,7 @@ class TrainResidual:
         else:
             task = sharpa_residual_config(
                 str(self.demo), names[0], hand_self_collision=self.env.hand_self_collision,
-                playback_speed=self.env.playback_speed, **physics,
+                playback_speed=self.env.playback_speed, table_collision=self.env.table_collision, **physics,
             )
         if self.algo == "ppo":
             p = self.ppo
