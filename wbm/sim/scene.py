@@ -62,7 +62,9 @@ class TableSpec:
       tilts onto one corner or edge, MJX repeats that one point 4 times
       (MuJoCo C returns it once), so the table pushes and holds the object's
       corner 4x as hard as in C (measured on box_lift: the corner lift of the
-      shipped cws policy, `docs/results.md`).
+      first GPU run's cws policy, `docs/results.md`); and an object pressed
+      deeper into the slab than its thickness is pushed out the far side
+      (MJX threw box_lift's box at 258 rad/s; MuJoCo C did not).
     * "plane": an infinite plane at the top face (`plane_convex` in MJX, up to 4
       distinct vertices, as MuJoCo C's plane-box). The table then has no edge:
       what collides with it (objects; robot geoms that are not excluded)
