@@ -115,18 +115,10 @@ class WristLayout:
 
 
 def _hand_bodies(model: mujoco.MjModel, side: str) -> np.ndarray:
-    """Body ids of `side`'s hand subtree, the palm first (the numpy reference's set of bodies)."""
+    """Body ids of `side`'s hand (every body whose tree root is its free palm), the palm first."""
     root = model.body(sc.WRIST_BODIES[side]).id
-    rest = [b for b in range(model.nbody) if b != root and _in_subtree(model, b, root)]
+    rest = [b for b in range(model.nbody) if b != root and model.body_rootid[b] == root]
     return np.array([root] + rest, np.int32)
-
-
-def _in_subtree(model: mujoco.MjModel, body: int, root: int) -> bool:
-    while body > 0:
-        if body == root:
-            return True
-        body = model.body_parentid[body]
-    return False
 
 
 def build_wrist_layout(model: mujoco.MjModel, gains: WristGains | None = None) -> WristLayout:
