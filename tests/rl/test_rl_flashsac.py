@@ -118,6 +118,16 @@ def test_residual_block_normalizes_after_both_matrices_and_the_actor_starts_at_i
     big = dataclasses.replace(params.actor, head=dict(params.actor.head, b=params.actor.head["b"] + 100.0))
     _, log_std, _ = actor_distribution(big, stats.actor, x, net, False)
     np.testing.assert_allclose(np.asarray(log_std), -0.3, atol=1e-5)
+    # the upstream head (no gains): state-dependent mean and std from the start, std centred on init_std
+    up = dataclasses.replace(net, actor_head="upstream")
+    params, stats = init_sac(jax.random.PRNGKey(0), up, 5, 7, 3)
+    assert "gain" not in params.actor.head
+    mean, log_std, _ = actor_distribution(params.actor, stats.actor, x, up, False)
+    assert np.std(np.asarray(mean)) > 0.1 and np.std(np.asarray(log_std)) > 0.1
+    with pytest.raises(ValueError, match="actor_head"):
+        validate_flashsac_config(FlashSACConfig(network=dataclasses.replace(net, actor_head="gained")))
+    with pytest.raises(ValueError, match="init_std"):
+        validate_flashsac_config(FlashSACConfig(network=dataclasses.replace(net, init_std=1.0)))  # above exp(-0.3)
 
 
 def test_batch_norm_train_and_eval_modes():
@@ -518,6 +528,7 @@ def test_flashsac_solves_the_point_mass_with_fewer_env_steps_than_ppo():
         pcfg.num_envs * pcfg.num_steps, 2 * pcfg.num_iterations, 1,  # evaluated every iteration (3,072 env steps)
     )
     scfg = point_mass_flashsac_config()
+    assert scfg.network.batch_norm  # the release's networks, BatchNorm on (issue 27)
     sac_steps, sac_hist = _steps_to_threshold(
         jax.jit(lambda k: flashsac.init_train_state(scfg, env, k)),
         jax.jit(lambda s: flashsac.train_iteration(scfg, env, s)),

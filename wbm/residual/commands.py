@@ -55,6 +55,13 @@ class PpoOptions:
 RECIPE_OPTIONS = ("updates_per_collection", "n_step", "init_std", "target_sigma", "buffer_capacity", "replay_obs_dtype")
 
 
+def recipe_network(robot: str):
+    """The `FlashSACNetworkConfig` of `robot`'s release recipe (G1: `g1_flashsac_config`, else Sharpa)."""
+    from wbm.rl.flashsac_config import flashsac_config, g1_flashsac_config
+
+    return (g1_flashsac_config() if robot == "g1_dex3" else flashsac_config()).network
+
+
 @dataclasses.dataclass(frozen=True)
 class FlashSacOptions:
     """FlashSAC options; unset ones take the release's recipe of the robot (`RECIPE_OPTIONS`: Sharpa / G1)."""
@@ -220,7 +227,6 @@ class TrainResidual:
         from wbm.residual.config import CONTACT_VARIANTS, sharpa_residual_config
         from wbm.residual.train import RunConfig, residual_flashsac_config, residual_ppo_config, train_variants, variant_grid
         from wbm.rl.config import NetworkConfig
-        from wbm.rl.flashsac_config import FlashSACNetworkConfig
 
         names = [self.contact_reward] if self.variants is None else [v.strip() for v in self.variants.split(",") if v.strip()]
         bad = [n for n in names if n not in CONTACT_VARIANTS]
@@ -267,7 +273,10 @@ class TrainResidual:
                 target_sigma=f.target_sigma,
                 precision=f.precision,
                 replay_obs_dtype=f.replay_obs_dtype,
-                network=FlashSACNetworkConfig(actor_width=f.actor_width, critic_width=f.critic_width, init_std=f.init_std),
+                # the robot recipe's network (the G1's log-std bounds) with these widths and initial std
+                network=dataclasses.replace(
+                    recipe_network(self.robot), actor_width=f.actor_width, critic_width=f.critic_width, init_std=f.init_std
+                ),
             )
         if self.max_minutes is None and self.total_env_steps is None and self.iterations is None:
             raise SystemExit("wbm train residual: give --max-minutes, --total-env-steps or --iterations")

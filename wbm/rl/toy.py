@@ -156,34 +156,22 @@ def point_mass_ppo_config() -> PPOConfig:
 
 
 def point_mass_flashsac_config() -> FlashSACConfig:
-    """FlashSAC sized for the toy task on a CPU: 8 envs, narrow trunks, a small buffer and warm-up, no BatchNorm.
+    """FlashSAC sized for the toy task on a CPU: 8 envs, narrow trunks, a small buffer and warm-up.
 
-    Release values kept: 2 blocks x4, RMSNorm, weight projection, 101 atoms on [-5, 5], n-step 3, gamma 0.99,
-    tau 0.01, lr 3e-4 cosine to 1.5e-4, alpha 0.01, target sigma 0.1, held noise, reward scaling, actor every
-    2nd update. Sized down (a CPU toy): envs, widths, batch, buffer, warm-up; 8 updates per collection (one
-    update per env step: env steps, not updates, are what the toy test counts). Initial std 1 (PPO's) instead
-    of the release's 0.1: the release's std is for residual policies that start on a good reference; here the
-    reward (exp(-(d / 0.3)^2)) is ~0 until the goal is found (seed 0, BatchNorm on: 65 after 19,000 env steps
-    with std 1; 54 after 13,000 where std 0.1 had 18 after 10,000).
+    The release's networks (issue 27: BatchNorm on, critic BatchNorm in training mode over [(s, a); (s', a')],
+    BN + ReLU after the down-projection, joint BN scale / bias projection) and the release's values: 2 blocks
+    x4, RMSNorm, 101 atoms on [-5, 5], n-step 3, gamma 0.99, tau 0.01, lr 3e-4 cosine to 1.5e-4, alpha 0.01,
+    target sigma 0.1, held noise, reward scaling, actor every 2nd update. Sized down (a CPU toy): envs, widths,
+    batch, buffer, warm-up; 8 updates per collection (one update per env step: env steps, not updates, are
+    what the toy test counts). Initial std 1 (PPO's) instead of the release's 0.1: the release's std is for
+    residual policies that start on a good reference; here the reward (exp(-(d / 0.3)^2)) is ~0 until the goal
+    is found (earlier networks, seed 0: 65 after 19,000 env steps with std 1; 18 after 10,000 with std 0.1).
 
-    BatchNorm off (release: on; `FlashSACNetworkConfig.batch_norm`), measured on the 2-core CPU as env steps
-    to a deterministic return of 65 over 256 envs, seeds 0 / 1 / 2 (PPO: 43,008 / 43,008 / 33,792). The
-    previous preset (BatchNorm on, tau 0.05, n-step 10, target sigma 0.05) took 18,800 / 22,400 / 19,200
-    (release tau / n-step / sigma: 24,400 / 26,400 / 24,400). One-at-a-time ablations of it (seeds vmapped
-    side by side, so not bit-equal to sequential runs; capped at 12,000; "-" = not reached, best return in
-    brackets): as is - (58) / 10,000 / - (59); BatchNorm off 6,400 / 4,000 / 4,400; only the block
-    BatchNorms off, the input BatchNorm kept - (48) / - (36) / - (56); weight projection off - (60) / - (50)
-    / - (49); reward scale fixed at 12 (where the running statistics end) - (62) / - (45) / 10,400; i.i.d.
-    noise (hold 1) 10,400 / - (44) / - (39); the critics of the actor loss and the target on batch
-    statistics: returns < 0 at 6,400. BatchNorm off with the release's tau 0.01, n-step 3 and sigma 0.1:
-    5,200 / 4,400 / 5,600, as good as with the old departures (6,400 / 4,000 / 4,400), so they went.
-    BatchNorm is the one component that slows the toy; likely causes (not isolated): the toy's batch of 128
-    (the release's: 2,048) makes the batch moments noisy at the precision the goal needs (reach sigma 0.3 m),
-    and the running statistics (rate 0.01) lag a run of ~10^4 updates (the release's: ~10^6). A larger batch
-    alone does not rescue it: BatchNorm on at batch 1,024 returned 12 / 17 / 5 by 5,600 env steps (BatchNorm
-    off: 65 by 5,200 / 6,000 / 6,400).
-    This preset (benchmarks/rl_toy.py --sample-efficiency, docs/benchmarks.md 22:01 UTC): 5,200 / 6,000 / 6,400
-    (8.3x / 7.2x / 5.3x fewer than PPO).
+    Actor head "upstream" (the FlashSAC library's and the release's default head; the residual recipes use
+    the release's zero-gain "residual" head): the toy's mean must leave 0 quickly, which one gain per output
+    moving at ~lr per Adam step does slowly. Measured (2-core CPU, env steps to a deterministic return of 65
+    over 256 envs, evaluated every 400; PPO 43,008 / 43,008 / 33,792 on seeds 0 / 1 / 2): residual head
+    8,800 / 10,800 / 7,200 (4.9x / 3.98x / 4.7x); upstream head: see docs/benchmarks.md (issue 27 table).
     """
     return FlashSACConfig(
         num_envs=8,
@@ -194,6 +182,5 @@ def point_mass_flashsac_config() -> FlashSACConfig:
         buffer_capacity=8 * 2500,
         learning_starts=800,
         precision="fp32",
-        # BatchNorm off (release: on): 5,200 / 6,000 / 6,400 env steps to 65 instead of 24,400 / 26,400 / 24,400
-        network=FlashSACNetworkConfig(actor_width=32, critic_width=64, init_std=1.0),
+        network=FlashSACNetworkConfig(actor_width=32, critic_width=64, init_std=1.0, actor_head="upstream"),
     )
