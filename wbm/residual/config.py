@@ -70,6 +70,8 @@ class RewardWeights:
 
     FORCE_CLOSURE_VARIANT: ClassVar[float] = 10.0
     """Weight of `force_closure` in the `force_closure` variant (the CWS weight it replaces; ours)."""
+    FORCE_CLOSURE_UNINTENDED: ClassVar[float] = -10.0
+    """Weight of `unintended` in the `force_closure` variant (the release's CWS objective keeps it)."""
 
 
 TERM_NAMES = tuple(f.name for f in dataclasses.fields(RewardWeights))
@@ -83,7 +85,8 @@ def contact_reward_weights(variant: str, base: RewardWeights | None = None) -> R
     * `cws`: the release's CWS 10, missed -1, unintended -10.
     * `force_closure`: force closure `type(base).FORCE_CLOSURE_VARIANT` (10 for
       Sharpa, the CWS weight it replaces, as `wbm.rewards.force_closure_contact_config`;
-      5 per hand for the G1, the release's) and unintended -10.
+      5 for the G1, the release's) and unintended `type(base).FORCE_CLOSURE_UNINTENDED`
+      (-10 for Sharpa; 0 for the G1, whose release objective has none).
     * `position`: contact-location matching 10 alone (the paper's
       "position-only" ablation).
     * `none`: no contact reward.
@@ -92,7 +95,9 @@ def contact_reward_weights(variant: str, base: RewardWeights | None = None) -> R
     zero = {k: 0.0 for k in CONTACT_TERMS}
     table = {
         "cws": dict(zero, cws=10.0, missed=-1.0, unintended=-10.0),
-        "force_closure": dict(zero, force_closure=type(base).FORCE_CLOSURE_VARIANT, unintended=-10.0),
+        "force_closure": dict(
+            zero, force_closure=type(base).FORCE_CLOSURE_VARIANT, unintended=type(base).FORCE_CLOSURE_UNINTENDED
+        ),
         "position": dict(zero, position=10.0),
         "none": zero,
     }

@@ -2,21 +2,25 @@
 
 `ResidualCurriculum` is a `wbm.rl` curriculum function (pure, jit-traceable):
 
-* **VOC scale.** `wbm.sim.voc.VocCurriculum` (the published scales and change
-  points, each decay held until the gate metric has converged) run in units of
-  the *planned* env steps: it is called with `env_steps / plan_env_steps` and
-  a schedule of length 1, so the plan is data (`curriculum["plan_env_steps"]`)
+* **VOC scale.** A schedule of scales and the fractions of the run where each
+  takes effect, run in units of the *planned* env steps: progress is
+  `env_steps / plan_env_steps`, so the plan is data (`curriculum["plan_env_steps"]`)
   that the trainer sets once it has measured the throughput, and nothing
-  recompiles. The gate metric is the variant's own weighted contact reward
-  (`env/contact_reward`): CWS for `cws`, the position term for `position`,
-  nothing for `none` (a constant converges at once, so `none` follows the
-  published schedule).
-* **Hold limit (ours).** A stage held for convergence longer than
+  recompiles. Sharpa (`sharpa_voc_schedule`): the published 250M-step change
+  points (`wbm.sim.voc`), each decay held until the gate metric has converged
+  (`VocCurriculum`'s gate settings). The gate metric is the variant's own
+  weighted contact reward (`env/contact_reward`): CWS for `cws`, the position
+  term for `position`, nothing for `none` (a constant converges at once, so
+  `none` follows the published schedule). G1 (`g1_voc_schedule`): the release's
+  fixed schedule 1 -> 0.75 -> 0.5 -> 0.25 -> 0.1 -> 0.05 -> 0, one stage per
+  10 % of the run, VOC 0 from 60 % (no gate unless `voc_gate`).
+* **Hold limit (ours).** A gated stage held for convergence longer than
   `max_hold` times its scheduled length advances anyway, so a short run still
   reaches VOC 0 (`max_hold = inf` is the paper's rule).
-* **Late training.** In the last `late_fraction` of the plan, `frame0_prob`
-  is `late_frame0_prob` (the release: half the episodes start at frame 0 in
-  the last ~50M of 250M steps).
+* **Frame-0 starts.** From `frame0_fractions[i]` of the plan on, `frame0_prob`
+  is `frame0_probs[i]` (Sharpa: 0.5 in the last 20 %, the release's "half of
+  the episodes start at frame 0 in the last ~50M of 250M steps"; G1: 25 % from
+  82.5 %, 50 % from 87.5 %, the release's deployment-exact starts).
 
 Every other curriculum entry (the reward weights `w/*`, `eval_mode`, ...)
 passes through unchanged.
@@ -31,9 +35,54 @@ from typing import Any
 import jax.numpy as jnp
 
 from wbm.rl.curriculum import CurriculumInfo
-from wbm.sim.voc import VOC_SCALES, VocCurriculum, voc_stage_durations
+from wbm.sim.voc import VOC_RUN_STEPS_M, VOC_SCALE_STEPS_M, VOC_SCALES, VocCurriculum, converged_update, is_converged, voc_stage_advance
 
 GATE_METRIC = "env/contact_reward"
+
+
+@dataclasses.dataclass(frozen=True)
+class VocSchedule:
+    """The shape of a VOC schedule as a function of the plan (fractions of the planned env steps).
+
+    Attributes:
+      scales: `(S,)` the VOC scale of each stage, starting at stage 0.
+      change_fractions: `(S - 1,)` increasing: stage i + 1 starts at `change_fractions[i]` of the plan.
+      frame0_fractions, frame0_probs: `(F,)` from `frame0_fractions[i]` on, resets start at frame 0 with
+        probability `frame0_probs[i]`.
+    """
+
+    scales: tuple[float, ...]
+    change_fractions: tuple[float, ...]
+    frame0_fractions: tuple[float, ...]
+    frame0_probs: tuple[float, ...]
+
+    def __post_init__(self) -> None:  # validation only, nothing is overwritten
+        if len(self.change_fractions) != len(self.scales) - 1 or len(self.scales) < 1:
+            raise ValueError(f"VocSchedule: {len(self.scales)} scales need {len(self.scales) - 1} change fractions, got {len(self.change_fractions)}")
+        if any(b <= a for a, b in zip(self.change_fractions, self.change_fractions[1:])) or any(f <= 0 for f in self.change_fractions):
+            raise ValueError(f"VocSchedule.change_fractions {self.change_fractions}: expected positive and increasing")
+        if len(self.frame0_fractions) != len(self.frame0_probs) or list(self.frame0_fractions) != sorted(self.frame0_fractions):
+            raise ValueError(f"VocSchedule: frame0_fractions {self.frame0_fractions} must be sorted and pair with frame0_probs {self.frame0_probs}")
+
+    def durations(self) -> tuple[float, ...]:
+        """`(S - 1,)` minimum length of stages 0..S-2 as fractions of the plan (the last stage lasts forever)."""
+        c = self.change_fractions
+        return tuple(b - a for a, b in zip((0.0,) + c[:-1], c))
+
+
+def sharpa_voc_schedule(late_fraction: float = 0.2, late_frame0_prob: float = 0.5) -> VocSchedule:
+    """The published VOC schedule (`wbm.sim.voc`: 1.0 until 34M of 250M, ..., 0 from 138M) as fractions."""
+    return VocSchedule(
+        scales=VOC_SCALES,
+        change_fractions=tuple(s / VOC_RUN_STEPS_M for s in VOC_SCALE_STEPS_M[1:]),  # the first point sets 1.0 again
+        frame0_fractions=(1.0 - late_fraction,),
+        frame0_probs=(late_frame0_prob,),
+    )
+
+
+def g1_voc_schedule(cfg) -> VocSchedule:
+    """The G1 schedule of a `G1ResidualConfig` (defaults: the release's, `g1_config.G1_VOC_*`)."""
+    return VocSchedule(cfg.voc_scales, cfg.voc_change_fractions, cfg.frame0_fractions, cfg.frame0_probs)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,35 +90,51 @@ class ResidualCurriculum:
     """See the module docstring."""
 
     voc: VocCurriculum
-    """The gated schedule, with `total_env_steps=1.0` (it sees normalized progress)."""
+    """The gate's settings (metric, rates, tolerances, `gate`); its `total_env_steps` is unused."""
+    schedule: VocSchedule = dataclasses.field(default_factory=sharpa_voc_schedule)
     max_hold: float = 2.0
-    """Longest hold of a stage, in multiples of its scheduled length."""
-    late_fraction: float = 0.2
-    late_frame0_prob: float = 0.5
+    """Longest hold of a gated stage, in multiples of its scheduled length."""
 
     def __call__(self, curriculum: Mapping[str, Any], info: CurriculumInfo) -> dict[str, Any]:
         plan = jnp.maximum(jnp.asarray(curriculum["plan_env_steps"], jnp.float32), 1.0)
         progress = jnp.asarray(info.env_steps, jnp.float32) / plan
-        out = self.voc(curriculum, CurriculumInfo(info.iteration, progress, info.metrics))
-        durations = jnp.asarray((*voc_stage_durations(1.0), jnp.inf), jnp.float32)  # (9,): the last stage never ends
-        last = len(VOC_SCALES) - 1
-        stage = out["voc_stage"]
-        held = (
-            (stage == curriculum["voc_stage"])
-            & (stage < last)
-            & (progress - curriculum["voc_stage_start"] >= self.max_hold * durations[jnp.minimum(stage, last)])
-        )
+        out = dict(curriculum)
+        g = self.voc
+        if g.gate:
+            if g.metric not in info.metrics:
+                raise KeyError(f"ResidualCurriculum: the gate metric {g.metric!r} is not a metric; have {sorted(info.metrics)}")
+            fast, slow, count = converged_update(
+                curriculum["voc_metric_fast"], curriculum["voc_metric_slow"], curriculum["voc_metric_count"],
+                jnp.asarray(info.metrics[g.metric], jnp.float32), g.fast_rate, g.slow_rate,
+            )
+            converged = is_converged(fast, slow, count, g.min_updates, g.rel_tol, g.abs_tol)
+            out.update(voc_metric_fast=fast, voc_metric_slow=slow, voc_metric_count=count.astype(jnp.int32))
+        else:
+            converged = jnp.asarray(True)
+        scales = jnp.asarray(self.schedule.scales, jnp.float32)  # (S,)
+        last = len(self.schedule.scales) - 1
+        durations = self.schedule.durations()
+        prev_stage, prev_start = curriculum["voc_stage"], curriculum["voc_stage_start"]
+        stage, start = voc_stage_advance(prev_stage, prev_start, progress, durations, converged)
+        dur = jnp.asarray((*durations, jnp.inf), jnp.float32)[jnp.minimum(stage, last)]
+        held = (stage == prev_stage) & (stage < last) & (progress - prev_start >= self.max_hold * dur)
         stage = jnp.where(held, stage + 1, stage).astype(jnp.int32)
         out["voc_stage"] = stage
-        out["voc_stage_start"] = jnp.where(held, progress, out["voc_stage_start"])
-        out["voc_scale"] = jnp.asarray(VOC_SCALES, jnp.float32)[stage]
+        out["voc_stage_start"] = jnp.where(held, progress, start)
+        out["voc_scale"] = scales[jnp.minimum(stage, last)]
         out["progress"] = progress
-        out["frame0_prob"] = jnp.where(progress >= 1.0 - self.late_fraction, self.late_frame0_prob, 0.0).astype(jnp.float32)
+        prob = jnp.asarray(0.0, jnp.float32)
+        for fraction, p in zip(self.schedule.frame0_fractions, self.schedule.frame0_probs):  # sorted: the last reached wins
+            prob = jnp.where(progress >= fraction, jnp.float32(p), prob)
+        out["frame0_prob"] = prob.astype(jnp.float32)
         return out
 
 
 def residual_curriculum(cfg) -> ResidualCurriculum:
-    """The curriculum of a `SharpaResidualConfig` (gate settings from its `voc_*` fields)."""
+    """The curriculum of a task config (gate settings from its `voc_*` fields; the G1's schedule from its own)."""
+    from wbm.residual.g1_config import G1ResidualConfig
+
+    g1 = isinstance(cfg, G1ResidualConfig)
     return ResidualCurriculum(
         voc=VocCurriculum(
             total_env_steps=1.0,
@@ -79,10 +144,10 @@ def residual_curriculum(cfg) -> ResidualCurriculum:
             rel_tol=cfg.voc_rel_tol,
             abs_tol=cfg.voc_abs_tol,
             min_updates=cfg.voc_min_updates,
+            gate=cfg.voc_gate if g1 else True,
         ),
+        schedule=g1_voc_schedule(cfg) if g1 else sharpa_voc_schedule(cfg.late_fraction, cfg.late_frame0_prob),
         max_hold=cfg.voc_max_hold,
-        late_fraction=cfg.late_fraction,
-        late_frame0_prob=cfg.late_frame0_prob,
     )
 
 

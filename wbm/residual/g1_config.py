@@ -20,39 +20,60 @@ DEFAULT_TRACKER = "data/checkpoints/tracker"
 
 @dataclasses.dataclass(frozen=True)
 class G1RewardWeights:
-    """Weight of every reward term of the G1 task (logged as `reward/<name>`).
+    """Weight of every reward term of the G1 task (logged as `reward/<name>`); every term is also multiplied
+    by the control step dt (0.02 s), as the release's `score = frame_dt x sum(w x term)`.
 
-    Release (facts): CWS 10, missed -1, unintended -10 (summed over hands),
-    force closure 5 per hand, termination -100, action rate -0.005, action
-    -0.002; object keypoints 20 and imitation 0.25 + 0.25 are the release's
-    Sharpa task terms, carried over (the G1's are not published).
+    The release's G1 objective (facts, "G1 + Dex3 residual of the release"; `objectives/recon_body.py`):
+    termination -300, action rate -1e-4, action -1e-6, soft joint limits -1e-3, pelvis position and
+    orientation 1 / 1, body joints 5, object position 1, progress 1, palm (wrist) position and orientation
+    1 / 1, force closure 5 gated by the human's contacts (the `force_closure` variant). The `cws` variant
+    swaps force closure for the Sharpa task's contact terms (CWS 10, missed -1, unintended -10); the
+    release publishes no CWS recipe for the G1 (docs/results.md says why these weights).
     """
 
-    object: float = 20.0
-    """Object keypoints (6 per part at +-1 m), Laplacian kernel exp(-d / 0.1) (release, Sharpa: 20)."""
-    body: float = 0.25
-    """Imitation: the 29 body joints vs the plan (release, Sharpa imitation: 0.25)."""
-    fingers: float = 0.25
-    """Imitation: the 14 Dex3 joints vs the retargeted Dex3 reference (0.25)."""
-    anchor_pos: float = 0.5
-    """Anchor (torso) position, Gaussian (paper app. E; weight as BeyondMimic's 0.5, ours)."""
-    anchor_rot: float = 0.5
-    """Anchor orientation, Gaussian (BeyondMimic's 0.5, ours)."""
+    pelvis_pos: float = 1.0
+    """Pelvis position, exp(-|dp|^2 / 0.3^2) (release 1)."""
+    pelvis_rot: float = 1.0
+    """Pelvis orientation, exp(-angle^2 / 0.4^2) (release 1)."""
+    body: float = 5.0
+    """The 29 body joints vs the plan (+ the reset offsets), exp(-sum of squared errors / 1.0^2) (release 5)."""
+    object_pos: float = 1.0
+    """Object position, exp(-|dp|^2 / 0.2^2), mean over parts (release 1)."""
+    progress: float = 1.0
+    """Fraction of the episode's reference covered, (f - f0) / (T - 1 - f0) (release 1)."""
+    palm_pos: float = 1.0
+    """Both wrists' positions vs the plan's, exp(-sum over hands |dp|^2 / 0.2^2) (release "palm" 1)."""
+    palm_rot: float = 1.0
+    """Both wrists' orientations, exp(-sum over hands angle^2 / 0.4^2) (release 1)."""
     cws: float = 10.0
     missed: float = -1.0
     unintended: float = -10.0
     force_closure: float = 0.0
-    """Per hand, summed over hands (off for `cws`; 5 in the `force_closure` variant)."""
+    """Force closure of each hand the human uses at the frame, mean over those hands (off for `cws`; release 5)."""
     position: float = 0.0
-    action_rate: float = -0.005
-    action: float = -0.002
-    termination: float = -100.0
+    soft_joint_limit: float = -1e-3
+    """Sum over the 43 joints of the excursion beyond 90 % of the joint range, rad (release -1e-3)."""
+    action_rate: float = -1e-4
+    """Squared change of the action a = 10 tanh(u) (release -1e-4)."""
+    action: float = -1e-6
+    """Squared action a (release -1e-6)."""
+    termination: float = -300.0
+    """On a terminating step (release -300)."""
 
     FORCE_CLOSURE_VARIANT: ClassVar[float] = 5.0
-    """Release, G1: force closure 5 per hand."""
+    """Release, G1: force closure 5 (mean over the hands the human uses)."""
+    FORCE_CLOSURE_UNINTENDED: ClassVar[float] = 0.0
+    """The release's G1 objective has no unintended-contact term."""
 
 
 G1_TERM_NAMES = tuple(f.name for f in dataclasses.fields(G1RewardWeights))
+
+# The release's G1 VOC schedule (`configs/curriculum/recon_body_flash_sac.yaml`: a fixed curriculum whose
+# change points are fractions of the 350M-step run): 1 -> 0.75 -> ... -> 0, reaching 0 at 60 %.
+G1_VOC_SCALES = (1.0, 0.75, 0.5, 0.25, 0.1, 0.05, 0.0)
+G1_VOC_CHANGE_FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
+G1_FRAME0_FRACTIONS = (0.825, 0.875)
+G1_FRAME0_PROBS = (0.25, 0.5)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,59 +90,78 @@ class G1ResidualConfig(ContactWrenchSettings, VocCurriculumSettings):
     contact_reward: str = "cws"
     weights: G1RewardWeights = dataclasses.field(default_factory=G1RewardWeights)
 
-    # --- actions (facts, "Whole body": 0.5 body, 0.15 fingers on the tracker's targets) ---
-    body_scale: float = 0.5
-    """Body joint residual per unit action (rad), added to the tracker's joint targets."""
+    # --- actions (release `runtime/actions/sonic.py`; the learner gives a = 10 tanh(u)) ---
+    body_residual_scale: float = 0.15
+    """Body residual per unit action, in units of the tracker's own action scale (0.25 effort / kp per joint,
+    `TrackerSpec.action_scale`): body target = tracker's + 0.15 a x 0.25 effort / kp, i.e. the residual is
+    added to the tracker's raw action (release). Per unit a: 0.082 rad at the hips' pitch/yaw and the waist
+    yaw, 0.053 at the hip roll and knees, 0.046 at the ankles and waist roll/pitch, 0.066 at the shoulders,
+    elbows and wrist roll, 0.011 at the wrist pitch/yaw; at |a| = 10, 0.11-0.82 rad (before: 0.5 rad per
+    unit for every joint). No smoothing (release: none; the Sharpa task's filter is Sharpa's)."""
     finger_scale: float = 0.15
-    """Dex3 joint residual per unit action (rad), added to the retargeted finger reference."""
-    action_ema: float = 0.7
-    """Weight of the new action: applied = 0.3 x previous + 0.7 x new (release `filter_residual`)."""
+    """Dex3 residual per unit action (rad), added to the finger reference: +-1.5 rad at |a| = 10 (release)."""
 
-    # --- reward kernels ---
-    keypoint_offset: float = 1.0
-    """m: the 6 keypoints of a part sit at +-1 m along its axes (release)."""
-    keypoint_scale: float = 0.1
-    """m: Laplacian kernel exp(-d / 0.1) on the mean keypoint distance (release)."""
-    body_sigma: float = 0.3
-    """rad, RMS over the 29 body joints (ours)."""
-    finger_sigma: float = 0.3
-    """rad, RMS over the 14 Dex3 joints (ours, as Sharpa's)."""
-    anchor_pos_sigma: float = 0.3
-    """m (BeyondMimic)."""
-    anchor_rot_sigma: float = 0.4
-    """rad (BeyondMimic)."""
+    # --- reward kernels (release `objectives/recon_body.py`) ---
+    pelvis_pos_sigma: float = 0.3
+    pelvis_rot_sigma: float = 0.4
+    body_sigma: float = 1.0
+    """rad, on the summed squared error of the 29 body joints."""
+    object_pos_sigma: float = 0.2
+    palm_pos_sigma: float = 0.2
+    palm_rot_sigma: float = 0.4
+    soft_limit_factor: float = 0.9
+    """The soft joint limits span 90 % of each joint's range, centred."""
     position_sigma: float = 0.03
-    """m: contact-location reward (as Sharpa's)."""
+    """m: contact-location reward (as Sharpa's; the `position` variant only)."""
 
-    # --- terminations ---
-    max_anchor_z_err: float = 0.25
-    """m, |z - z_ref| of the torso anchor (BeyondMimic's anchor termination)."""
-    max_anchor_gravity_z_err: float = 0.8
-    """Tilt difference of the anchor, |g_z - g_z,ref| in the anchor frame (BeyondMimic)."""
+    # --- terminations (release `lifecycle/termination.py`) ---
+    max_pelvis_pos_err: float = 0.70
+    """m, pelvis position (3-D) vs the plan's."""
+    max_pelvis_rot_err: float = 1.5
+    """rad, pelvis orientation vs the plan's."""
+    max_palm_pos_err: float = 0.15
+    """m, either wrist (`*_wrist_yaw_link`, our "palm") vs the plan's; masked after a reset (below)."""
+    max_palm_rot_err: float = 1.5
+    """rad, either wrist's orientation; masked after a reset."""
     max_object_pos_err: float = 0.10
-    """m, any object part (as Sharpa's, facts)."""
-    max_object_rot_err: float = 0.5
-    """rad, any object part."""
+    """m, any object part; masked after a reset."""
+    max_object_rot_err: float = 1.5
+    """rad, any object part; masked after a reset."""
+    termination_mask_steps: int = 50
+    """The palm and object terminations are off for the first 50 control steps of every episode (release)."""
 
-    # --- resets (facts, "Whole body": random frame, hold N, shoulder yaw opened by 0.5, VOC 1 for M < N) ---
-    hold_steps: int = 25
-    """N: control steps the reference is held at the reset frame (0.5 s at 50 Hz; ours, the paper gives no
-    number) while the tracker settles the restored robot; the VOC warm-up (20 steps, M < N) runs inside it."""
-    shoulder_yaw_open_factor: float = 0.5
-    """Our reading of "shoulder yaw opened by offset factor 0.5": the shoulder-yaw reference starts at
-    (1 - 0.5) x its value (halfway to neutral, the arms rotated out of the grasp) and returns to it
-    linearly over the hold, so the hands close onto the object instead of starting inside it."""
-    max_close_factor: float = 0.7
-    """Fingers start at u x q_ref, u ~ U[0, 0.7) per hand (release; 0 = the open Dex3 hand)."""
-    late_frame0_prob: float = 0.5
-    late_fraction: float = 0.2
+    # --- resets (release `lifecycle/reset.py`, ReconBody) ---
+    hold_steps: int = 50
+    """N: control steps the reference is held at the reset frame (1 s at 50 Hz, release) while the robot
+    settles; the reference advances one frame a step after it."""
+    voc_ramp_steps: int = 10
+    """The VOC is 1 for the first N - 10 = 40 steps of the hold, then linear to the curriculum's scale over 10."""
+    offset_decay_steps: int = 40
+    """The reset offsets (shoulder yaw, open fingers) decay linearly to 0 over 40 steps (release: hold - ramp)."""
+    shoulder_yaw_spread: float = 0.2
+    """rad added to the left shoulder yaw, subtracted from the right one, at a held reset (release +-0.2)."""
+    open_fingers: bool = True
+    """A held reset starts the fingers fully open (q = 0) and closes them onto the reference as the offset
+    decays (release)."""
+    voc_scales: tuple[float, ...] = G1_VOC_SCALES
+    """The VOC schedule's scales (release G1)."""
+    voc_change_fractions: tuple[float, ...] = G1_VOC_CHANGE_FRACTIONS
+    """Fractions of the planned env steps where `voc_scales[1:]` take effect (release G1: VOC 0 from 60 %)."""
+    voc_gate: bool = False
+    """Hold each VOC stage until the contact reward converges (Sharpa's rule); the release's G1 curriculum is
+    fixed (off)."""
+    frame0_fractions: tuple[float, ...] = G1_FRAME0_FRACTIONS
+    """From these fractions of the plan..."""
+    frame0_probs: tuple[float, ...] = G1_FRAME0_PROBS
+    """...this share of episodes starts at frame 0 without a hold or offsets (deployment-exact starts;
+    release: 25 % from 82.5 %, 50 % from 87.5 %)."""
 
     # --- physics (facts, G1 recipe: 50 Hz x 4 substeps of 5 ms, 1x speed) ---
     substeps: int = 4
     solver: str = "newton"
     iterations: int = 8
     """Newton iterations: the tracker's 3 hold only the 8 sole contacts; with finger-object contacts we
-    use the Sharpa task's 8/8 (measured stable there; not re-measured on the G1)."""
+    use the Sharpa task's 8/8 (measured stable there; not re-measured on the G1; release: 100 / 50)."""
     ls_iterations: int = 8
     hand_table_collision: bool = False
     """Collide the Dex3 hands with the table (off, as Sharpa's: the references press into it). box_lift has
@@ -148,6 +188,9 @@ def g1_config_from_dict(data: dict[str, Any], source: str = "config") -> G1Resid
         if bad:
             raise ValueError(f"{source}: unknown G1RewardWeights fields {bad}")
         values["weights"] = G1RewardWeights(**values["weights"])
+    for k in ("voc_scales", "voc_change_fractions", "frame0_fractions", "frame0_probs"):
+        if k in values:
+            values[k] = tuple(float(x) for x in values[k])
     return G1ResidualConfig(**values)
 
 

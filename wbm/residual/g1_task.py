@@ -1,5 +1,9 @@
 """The G1 + Dex3 whole-body residual task: a residual policy on the frozen tracker, following a demo's plan.
 
+The task follows the CHORD release's G1 recipe (facts, "G1 + Dex3 residual of
+the release": `runtime/actions/sonic.py`, `lifecycle/reset.py`,
+`lifecycle/termination.py`, `objectives/recon_body.py`); each departure says why.
+
 Scene (`wbm.sim.scene`, the demo's world): the G1 + Dex3 standing where the
 plan put it (`wbm.residual.g1_reference`), the demo's objects at their first
 reference pose and the demo's table. Candidate collision pairs are kept few
@@ -7,29 +11,35 @@ for MJX: the soles alone touch the floor; only the 14 Dex3 links touch the
 objects (`body_object_collision` adds shins, torso and forearms); no robot
 geom touches the table (`hand_table_collision` adds the hands).
 
-Control (50 Hz, 4 substeps of 5 ms; facts, "Whole body" and the G1 recipe).
-The raw action `a (43,)` is smoothed, `s = 0.7 a + 0.3 s_prev` (the release's
-`filter_residual`), then
+Control (50 Hz, 4 substeps of 5 ms). The learner gives `a = 10 tanh(u)` (43,)
+(`g1_flashsac_config`: action scale 10) and the env applies it unfiltered
+(the release has no action smoothing on the G1):
 
 | action slice | joints | target |
 |---|---|---|
-| `[0:29]` | body (`constants.BODY_JOINTS`) | the frozen tracker's joint targets + 0.5 s |
-| `[29:43]` | Dex3 (`constants.HAND_JOINTS`) | the retargeted finger reference + 0.15 s |
+| `[0:29]` | body (`constants.BODY_JOINTS`) | the frozen tracker's targets + 0.15 a x (0.25 effort / kp) |
+| `[29:43]` | Dex3 (`constants.HAND_JOINTS`) | the finger reference (+ its reset offset) + 0.15 a (+-1.5 rad) |
 
-The tracker (`wbm.tracker.policy.TrackerPolicy`) reads its own observation of
-the current state and the plan window at frames `t + future_steps`, exactly
-as in its training, and its raw action is fed back as its `last_action`: with
-`a = 0` the robot runs the tracker alone. The virtual object controller
-(`wbm.sim.voc`, the release's G1 gains) pulls the objects toward their
-reference with the curriculum's scale.
+`0.25 effort / kp` is the tracker's own action scale (`TrackerSpec.action_scale`),
+so the body residual adds 0.15 a to the tracker's raw action (the release's
+`(decoded + 0.15 r) x scale`). The tracker (`wbm.tracker.policy.TrackerPolicy`)
+reads its own observation of the current state and the plan window at steps
+`t + future_steps`, exactly as in its training, and its raw action is fed back
+as its `last_action`: with `a = 0` the robot runs the tracker alone. The
+virtual object controller (`wbm.sim.voc`, the release's G1 gains) pulls the
+objects toward their reference.
 
-Time. Control step `t` after a reset at frame `f0` tracks reference frame
-`f(t) = f0 + max(0, t - N)`: the reference is **held** for the first
-`N = hold_steps` steps while the robot, restored at `f0`, settles. During the
-hold the shoulder-yaw reference is "opened" (`shoulder_yaw_open_factor`,
-module `g1_config`) and returns to the plan's by the end of it; the VOC stays at
-scale 1 for its 20-step warm-up (inside the hold), then follows the
-curriculum. An episode runs `T - 1 + N` steps.
+Resets (the release's ReconBody reset). A **held** reset restores the robot at
+a random plan frame `f0` with the shoulder yaws spread (+0.2 rad left, -0.2
+right) and the fingers fully open (q = 0); the reference is held at `f0` for
+`N = hold_steps` (50) steps, control step `t` tracking frame
+`f(t) = f0 + max(0, t - N)`; the reference offsets (spread and opening) decay
+linearly to 0 over 40 steps, so the targets close the fingers onto the
+reference; the VOC is 1 for 40 steps and ramps linearly to the curriculum's
+scale over the next 10. An **immediate** reset (the release's deployment-exact
+start: a share `frame0_prob` of resets late in training, and every evaluation
+episode) starts at frame 0 with no hold, no offsets and the curriculum's VOC.
+An episode runs at most `T - 1 + N` steps.
 
 Observation "policy" (A = anchor = torso_link; K = the tracker's future steps):
 
@@ -37,25 +47,35 @@ Observation "policy" (A = anchor = torso_link; K = the tracker's future steps):
 |---|---|
 | the tracker's observation (gravity, pelvis angular velocity, body joints, its last action, plan window) | 245 |
 | Dex3 joint positions, velocities | 2 x 14 |
-| end-effector (wrist) position deltas to the plan at t + K, in the robot's anchor frame | K x 2 x 3 |
-| joint target deltas (plan / finger reference at t + K minus the state): body, Dex3 | K x (29 + 14) |
+| wrist position error to the plan at t + K, in the anchor frame | K x 2 x 3 |
+| wrist orientation error to the plan at t (6-D, wrist frame) | 2 x 6 |
+| joint target deltas (plan / finger reference + offsets at t + K minus the state): body, Dex3 | K x (29 + 14) |
 | object parts: position, orientation (6-D), linear and angular velocity relative to the anchor, pose delta to the next reference (anchor frame) | K_parts x 21 |
+| object parts in each wrist's frame: position, orientation (6-D) | 2 x K_parts x 9 |
+| contact state of each Dex3 link (1: touching an object part) | 2 x 7 |
 | hinge angles and their delta to the next reference | 2 A |
-| last (smoothed) action | 43 |
+| last action a | 43 |
 | phase f(t) / (T - 1) | 1 |
 
-No contact observation (paper app. E). "critic" adds the VOC scale, the
-warm-up fraction, the normal contact force per Dex3 link and the unweighted
-contact terms.
+The release's observation has the wrists' pose errors and the hands in the
+object frame but no contact state; we add the links' contact flags because the
+first GPU run's residual lost the box without seeing it (contacts 1.08 -> 0.13
+per step) and its only other cue is a finger's servo error (the Dex3's
+kp ~0.85 N m/rad, so a 1 N fingertip load shifts a joint by ~0.05 rad, inside
+the reference's own motion); the Dex3-1 hand has tactile sensors, so the flag
+is deployable. "critic" adds the VOC scale, the settling progress, the normal
+contact force per Dex3 link and the unweighted contact terms.
 
-Rewards (`G1RewardWeights`): object keypoints, imitation of the body joints
-and the fingers, anchor position and orientation (Gaussian), the contact terms
-through `wbm.residual.terms.contact_reward_terms` with contacts read per Dex3
-link (unintended summed over hands, force closure per hand), action rate,
-action, termination. Terminations: the anchor's height error or tilt
-(BeyondMimic's), an object part > 0.10 m or > 0.5 rad off; the end of the
-reference truncates. With `eval_mode`, episodes start at frame 0 with the
-reference fingers, the VOC is off and only a non-finite state ends them.
+Rewards (`G1RewardWeights`, each x dt as the release's): pelvis position and
+orientation, body joints (+ offsets), object position, progress, wrist ("palm")
+position and orientation, soft joint limits, the contact terms through
+`wbm.residual.terms.contact_reward_terms` with contacts read per Dex3 link
+(force closure gated by the human's contacts and averaged over hands, the
+release's), action rate, action, termination. Terminations: the pelvis > 0.70 m
+or > 1.5 rad off; after the first 50 steps also a wrist > 0.15 m or > 1.5 rad
+off, or an object part > 0.10 m or > 1.5 rad off; the end of the reference
+truncates. With `eval_mode`, episodes start at frame 0 (immediate), the VOC is
+off and only a non-finite state ends them.
 """
 
 from __future__ import annotations
@@ -76,25 +96,14 @@ from wbm.residual.config import CONTACT_TERMS
 from wbm.residual.curriculum import evaluation_curriculum, task_curriculum
 from wbm.residual.g1_config import G1_TERM_NAMES, G1ResidualConfig
 from wbm.residual.g1_reference import G1Reference, load_g1_reference
-from wbm.residual.terms import contact_reward_terms, contacts_in_frame, robot_support, weighted_terms
-from wbm.rewards.tracking import (
-    action_l2,
-    action_rate_l2,
-    anchor_ori_exp,
-    anchor_pos_exp,
-    joint_pos_exp,
-    object_keypoint_laplace,
-    pos_error,
-    rot_error,
-)
+from wbm.residual.terms import contact_reward_terms, contacts_in_frame, robot_support, rotation_6d, weighted_terms
+from wbm.rewards.tracking import action_l2, action_rate_l2, pos_error, rot_error
 from wbm.sim.contacts import scene_contact_layout
 from wbm.sim.env import Applied, EnvError, EnvInfo, Evaluation, InitialState, MjxEnv, PhysicsConfig, SimView, SubstepView
 from wbm.sim.scene import TABLE_BODY, SceneSpec, build_scene, exclude_body_pairs, part_body_name
-from wbm.sim.voc import VocTarget, effective_scale, g1_voc_config, scene_voc_layout, voc_forces
-from wbm.tracker.config import TerminationOptions
+from wbm.sim.voc import VocTarget, g1_voc_config, scene_voc_layout, voc_forces
 from wbm.tracker.observations import frame_deltas
 from wbm.tracker.policy import TrackerPolicy
-from wbm.tracker.terms import tracking_terminations
 
 Array = jax.Array
 
@@ -111,17 +120,27 @@ def action_layout() -> dict[str, tuple[int, int]]:
     return {"body": (0, NUM_BODY), "fingers": (NUM_BODY, ACTION_SIZE)}
 
 
-def hold_schedule(start_frame, step, hold_steps: int, last_frame: int, open_factor: float) -> tuple[Array, Array]:
-    """Reference frame `f0 + max(0, t - N)` (clipped to the last frame) and the shoulder-yaw opening at step `t`.
-
-    The opening is `open_factor x max(0, 1 - t / N)`: `open_factor` at the reset, 0 from the end of the hold.
-    """
+def reference_frame(start_frame, step, hold, last_frame: int) -> Array:
+    """`f0 + max(0, t - hold)`, clipped to `[0, last_frame]`: the frame control step `t` tracks (int32)."""
     t = jnp.asarray(step)
-    frame = jnp.clip(jnp.asarray(start_frame) + jnp.maximum(0, t - hold_steps), 0, last_frame).astype(jnp.int32)
-    if hold_steps <= 0:
-        return frame, jnp.zeros(jnp.shape(t), jnp.float32)
-    opening = open_factor * jnp.clip(1.0 - t.astype(jnp.float32) / hold_steps, 0.0, 1.0)
-    return frame, opening
+    return jnp.clip(jnp.asarray(start_frame) + jnp.maximum(0, t - jnp.asarray(hold)), 0, last_frame).astype(jnp.int32)
+
+
+def offset_scale(step, decay_steps: int) -> Array:
+    """`max(0, 1 - t / decay_steps)`: the share of the reset offsets still applied at step `t` (0 if no decay)."""
+    if decay_steps <= 0:
+        return jnp.zeros(jnp.shape(step), jnp.float32)
+    return jnp.clip(1.0 - jnp.asarray(step, jnp.float32) / decay_steps, 0.0, 1.0)
+
+
+def settling_voc_scale(step, hold, ramp_steps: int, curriculum_scale) -> Array:
+    """VOC scale at step `t` of an episode: 1 until `hold - ramp_steps`, linear to the curriculum's at `hold`,
+    then the curriculum's (with `hold = 0`, the curriculum's at once)."""
+    t = jnp.asarray(step, jnp.float32)
+    hold = jnp.asarray(hold, jnp.float32)
+    w = jnp.clip((t - (hold - ramp_steps)) / ramp_steps, 0.0, 1.0) if ramp_steps > 0 else (t >= hold).astype(jnp.float32)
+    w = jnp.where(hold <= 0, 1.0, w)
+    return 1.0 + w * (jnp.asarray(curriculum_scale, jnp.float32) - 1.0)
 
 
 # ---------------------------------------------------------------------------
@@ -135,9 +154,11 @@ class G1TaskInfo:
     """The task's part of `EnvInfo` (unbatched).
 
     Attributes:
-      start_frame: `()` int32 reference frame of the reset (`hold_schedule` maps steps to frames).
-      smoothed: `(43,)` the smoothed residual action in effect (unscaled).
-      prev_action: `(43,)` raw action of the step before the current one.
+      start_frame: `()` int32 reference frame of the reset.
+      hold: `()` int32 steps the reference is held after the reset (`hold_steps`, or 0 for an immediate start).
+      offset: `(43,)` the reference offsets at the reset (body 29 in `BODY_JOINTS`, then Dex3 14), decaying
+        with `offset_scale`: the shoulder-yaw spread and the open fingers (zeros for an immediate start).
+      prev_action: `(43,)` action of the step before the current one.
       tracker_obs: `(245,)` the tracker's observation of the current state.
       tracker_action: `(29,)` the tracker's last raw action (its `last_action` input).
       voc_scale: `()` VOC scale applied during the running control step.
@@ -145,7 +166,8 @@ class G1TaskInfo:
     """
 
     start_frame: Array
-    smoothed: Array
+    hold: Array
+    offset: Array
     prev_action: Array
     tracker_obs: Array
     tracker_action: Array
@@ -214,14 +236,17 @@ class G1ResidualEnv(MjxEnv):
         tracker = TrackerPolicy.load(cfg.tracker) if tracker is None else tracker
         if abs(reference.fps - CONTROL_HZ) > 1e-6:
             raise EnvError(f"G1ResidualEnv: the reference is at {reference.fps} fps, expected the control rate {CONTROL_HZ}")
-        if cfg.hold_steps < 0:
-            raise EnvError(f"G1ResidualConfig.hold_steps={cfg.hold_steps}, expected >= 0")
+        if cfg.hold_steps < 0 or not 0 <= cfg.voc_ramp_steps <= cfg.hold_steps or cfg.offset_decay_steps < 0:
+            raise EnvError(
+                f"G1ResidualConfig: hold_steps={cfg.hold_steps}, voc_ramp_steps={cfg.voc_ramp_steps}, offset_decay_steps="
+                f"{cfg.offset_decay_steps}; expected 0 <= voc_ramp_steps <= hold_steps and offset_decay_steps >= 0"
+            )
         scene = reference.scene_spec("g1_dex3")
         model = build_model(scene, cfg.hand_table_collision, cfg.body_object_collision)
         physics = physics_config(cfg) if physics is None else physics
         layout = scene_contact_layout(model, scene)
         T = reference.num_frames
-        super().__init__(model, physics, ACTION_SIZE, episode_steps=T - 1 + cfg.hold_steps, contact_layout=layout)
+        super().__init__(model, physics, ACTION_SIZE, episode_steps=T - 1 + cfg.hold_steps, contact_layout=layout)  # a held start
         if abs(tracker.spec.ctrl_dt - self.ctrl_dt) > 1e-9:
             raise EnvError(f"{cfg.tracker}: the tracker runs at dt {tracker.spec.ctrl_dt} s, this task at {self.ctrl_dt} s")
         if tracker.spec.anchor_body != c.ANCHOR_BODY:
@@ -254,9 +279,15 @@ class G1ResidualEnv(MjxEnv):
         self.shoulder_yaw = np.array([c.BODY_JOINTS.index(j) for j in SHOULDER_YAW_JOINTS], np.int32)
         self.qpos0 = np.asarray(m.qpos0, np.float32)
         self.future_steps = np.asarray(tracker.future_steps, np.int32)  # (K,)
-        self.terminations = TerminationOptions(
-            anchor_z=cfg.max_anchor_z_err, anchor_gravity_z=cfg.max_anchor_gravity_z_err, end_effector_z=np.inf
-        )
+        # Body residual per unit action: 0.15 x the tracker's own scale 0.25 effort / kp (release; g1_config).
+        self.body_residual_scale = cfg.body_residual_scale * np.asarray(tracker.spec.action_scale, np.float32)  # (29,)
+        # Soft joint limits of the 43 joints (body, then Dex3): the central 90 % of each range (release).
+        ranges = np.array([m.joint(j).range for j in (*c.BODY_JOINTS, *c.HAND_JOINTS)], np.float32)  # (43, 2)
+        centre, half = ranges.mean(-1), 0.5 * cfg.soft_limit_factor * (ranges[:, 1] - ranges[:, 0])
+        self.soft_lower, self.soft_upper = centre - half, centre + half
+        spread = np.zeros(NUM_BODY, np.float32)
+        spread[self.shoulder_yaw] = (cfg.shoulder_yaw_spread, -cfg.shoulder_yaw_spread)  # left out, right out (release)
+        self.shoulder_spread = spread
         # Reference (device arrays, built once).
         f32 = lambda x: jnp.asarray(np.asarray(x, np.float32))  # noqa: E731
         r = reference
@@ -270,6 +301,7 @@ class G1ResidualEnv(MjxEnv):
         self.ref_anchor_pos = f32(r.anchor_pos_w)  # (T, 3)
         self.ref_anchor_quat = f32(r.anchor_quat_w)  # (T, 4)
         self.ref_wrist_pos = f32(r.wrist_pos_w)  # (T, 2, 3)
+        self.ref_wrist_quat = f32(r.wrist_quat_w)  # (T, 2, 4)
         self.human_points = f32(r.contact_pos_p)  # (T, 2, K, Ch, 3)
         self.human_mask = jnp.asarray(r.contact_mask, bool)  # (T, 2, K, Ch)
         self.sigma_h = f32(r.sigma_h)  # (T, 2, K, B)
@@ -286,20 +318,28 @@ class G1ResidualEnv(MjxEnv):
 
     # ---- the reference at a step --------------------------------------------------------
 
-    def _schedule(self, start, step) -> tuple[Array, Array]:
-        return hold_schedule(start, step, self.cfg.hold_steps, self.num_frames - 1, self.cfg.shoulder_yaw_open_factor)
+    def frame(self, task: G1TaskInfo, step) -> Array:
+        """The reference frame control step `step` tracks (`reference_frame`)."""
+        return reference_frame(task.start_frame, step, task.hold, self.num_frames - 1)
 
-    def ref_body_joints(self, start, step) -> Array:
-        """`(29,)` body joint reference at `step`: the plan at its frame, shoulder yaw opened during the hold."""
-        f, opening = self._schedule(start, step)
-        q = self.ref_joint_pos[f]
-        return q.at[self.shoulder_yaw].multiply(1.0 - opening)
+    def reference_offset(self, task: G1TaskInfo, step) -> tuple[Array, Array]:
+        """The decaying reset offsets at `step`: body `(29,)`, Dex3 `(14,)`."""
+        o = task.offset * offset_scale(step, self.cfg.offset_decay_steps)
+        return o[:NUM_BODY], o[NUM_BODY:]
 
-    def tracker_window(self, start, step) -> tuple[Array, Array, Array]:
-        """The tracker's reference window at steps `step + future_steps`: joints `(K, 29)`, anchor pos `(K, 3)`, quat `(K, 4)`."""
-        steps = jnp.asarray(step) + jnp.asarray(self.future_steps)
-        frames, _ = self._schedule(start, steps)
-        joints = jax.vmap(lambda s: self.ref_body_joints(start, s))(steps)
+    def ref_body_joints(self, task: G1TaskInfo, step) -> Array:
+        """`(29,)` body joint reference at `step`: the plan at its frame plus the reset offset."""
+        return self.ref_joint_pos[self.frame(task, step)] + self.reference_offset(task, step)[0]
+
+    def ref_fingers(self, task: G1TaskInfo, step) -> Array:
+        """`(14,)` Dex3 reference at `step`: the retargeted fingers at its frame plus the reset offset."""
+        return self.ref_hand[self.frame(task, step)] + self.reference_offset(task, step)[1]
+
+    def tracker_window(self, task: G1TaskInfo, step) -> tuple[Array, Array, Array]:
+        """The tracker's reference window at steps `step + future_steps`: joints `(K, 29)`, anchor pos `(K, 3)`,
+        quat `(K, 4)`; the current offset is added to every future frame (as the release's SONIC input)."""
+        frames = self.frame(task, jnp.asarray(step) + jnp.asarray(self.future_steps))  # (K,)
+        joints = self.ref_joint_pos[frames] + self.reference_offset(task, step)[0][None]
         return joints, self.ref_anchor_pos[frames], self.ref_anchor_quat[frames]
 
     def _voc_target(self, f) -> VocTarget:
@@ -323,12 +363,13 @@ class G1ResidualEnv(MjxEnv):
             "anchor_pos_w": view.xpos[self.anchor_body],
             "anchor_quat_w": view.xquat[self.anchor_body],
             "wrist_pos_w": view.xpos[self.wrist_body],  # (2, 3)
+            "wrist_quat_w": view.xquat[self.wrist_body],  # (2, 4)
         }
 
     def tracker_observation(self, view: SimView, task: G1TaskInfo, step) -> Array:
         """`(245,)` the tracker's observation of a state at control step `step`."""
         rs = self.robot_state(view)
-        joints, anchor_pos, anchor_quat = self.tracker_window(task.start_frame, step)
+        joints, anchor_pos, anchor_quat = self.tracker_window(task, step)
         return self.tracker.build_obs(
             rs["root_quat_w"], rs["root_ang_vel_b"], rs["q"], rs["qd"], task.tracker_action,
             rs["anchor_pos_w"], rs["anchor_quat_w"], joints, anchor_pos, anchor_quat,
@@ -342,16 +383,18 @@ class G1ResidualEnv(MjxEnv):
     # ---- hooks -------------------------------------------------------------------------
 
     def initial_state(self, key: Array, curriculum: Any) -> InitialState:
-        k_frame, k_late, k_close, k_noise = jax.random.split(key, 4)
+        k_frame, k_late, k_noise = jax.random.split(key, 3)
+        cfg = self.cfg
         T = self.num_frames
         evaluating = curriculum["eval_mode"] > 0.5
         f_rand = jax.random.randint(k_frame, (), 0, T - 1)  # [0, T - 2]: at least one frame to go
-        late = jax.random.uniform(k_late) < curriculum["frame0_prob"]
-        f0 = jnp.where(evaluating | late, 0, f_rand).astype(jnp.int32)
-        close_u = jax.random.uniform(k_close, (2, 1), maxval=self.cfg.max_close_factor)  # per hand
-        close_u = jnp.where(evaluating, 1.0, close_u)
-        fingers = (close_u * self.ref_hand[f0].reshape(2, -1)).reshape(-1)  # (14,) HAND_JOINTS: left 7, right 7
-        body = self.ref_body_joints(f0, 0)
+        immediate = evaluating | (jax.random.uniform(k_late) < curriculum["frame0_prob"])  # deployment-exact start
+        f0 = jnp.where(immediate, 0, f_rand).astype(jnp.int32)
+        held = (~immediate).astype(jnp.float32)
+        fingers_open = -self.ref_hand[f0] if cfg.open_fingers else jnp.zeros((NUM_FINGERS,), jnp.float32)  # q = 0
+        offset = held * jnp.concatenate([jnp.asarray(self.shoulder_spread), fingers_open])  # (43,)
+        body = self.ref_joint_pos[f0] + offset[:NUM_BODY]
+        fingers = self.ref_hand[f0] + offset[NUM_BODY:]
         qpos = (
             jnp.asarray(self.qpos0)
             .at[0:3].set(self.ref_root_pos[f0])
@@ -366,13 +409,16 @@ class G1ResidualEnv(MjxEnv):
         qpos = qpos.at[ra + 3 + np.arange(4)].set(self.ref_part_quat[f0][roots])
         qpos = qpos.at[self.voc_layout.hinge_qpos_adr].set(self.ref_articulation[f0])
         ctrl = jnp.zeros((self.mj_model.nu,), jnp.float32).at[self.body_act].set(body).at[self.hand_act].set(fingers)
+        hold = jnp.where(immediate, 0, cfg.hold_steps).astype(jnp.int32)
+        voc = jnp.where(evaluating, 0.0, settling_voc_scale(0, hold, cfg.voc_ramp_steps, curriculum["voc_scale"]))
         task = G1TaskInfo(
             start_frame=f0,
-            smoothed=jnp.zeros((ACTION_SIZE,), jnp.float32),
+            hold=hold,
+            offset=offset,
             prev_action=jnp.zeros((ACTION_SIZE,), jnp.float32),
             tracker_obs=jnp.zeros((self.tracker.obs_size,), jnp.float32),  # set by finish_reset from the first view
             tracker_action=jnp.zeros((NUM_BODY,), jnp.float32),
-            voc_scale=jnp.where(evaluating, 0.0, 1.0).astype(jnp.float32),
+            voc_scale=voc.astype(jnp.float32),
             contact=jnp.zeros((len(CONTACT_TERMS),), jnp.float32),
         )
         return InitialState(qpos=qpos, qvel=jnp.zeros((self.mj_model.nv,), jnp.float32), ctrl=ctrl, task=task)
@@ -387,36 +433,36 @@ class G1ResidualEnv(MjxEnv):
         t: G1TaskInfo = info.task
         cfg = self.cfg
         evaluating = curriculum["eval_mode"] > 0.5
-        smoothed = cfg.action_ema * action + (1.0 - cfg.action_ema) * t.smoothed
         body_targets, raw = self.tracker_targets(t.tracker_obs)
-        f_next, _ = self._schedule(t.start_frame, info.step + 1)
-        body = body_targets + cfg.body_scale * smoothed[:NUM_BODY]
-        fingers = self.ref_hand[f_next] + cfg.finger_scale * smoothed[NUM_BODY:]  # the servos' ctrlrange clamps
+        body = body_targets + jnp.asarray(self.body_residual_scale) * action[:NUM_BODY]
+        fingers = self.ref_fingers(t, info.step + 1) + cfg.finger_scale * action[NUM_BODY:]  # the servos' ctrlrange clamps
         ctrl = jnp.zeros((self.mj_model.nu,), jnp.float32).at[self.body_act].set(body).at[self.hand_act].set(fingers)
-        scale = jnp.where(evaluating, 0.0, effective_scale(self.voc_cfg, curriculum["voc_scale"], info.step))
-        task = dataclasses.replace(t, smoothed=smoothed, prev_action=info.last_action, tracker_action=raw, voc_scale=scale)
+        scale = jnp.where(evaluating, 0.0, settling_voc_scale(info.step, t.hold, cfg.voc_ramp_steps, curriculum["voc_scale"]))
+        task = dataclasses.replace(t, prev_action=info.last_action, tracker_action=raw, voc_scale=scale)
         return ctrl, dataclasses.replace(info, task=task)
 
     def substep_control(self, sub: SubstepView, ctrl: Array, info: EnvInfo, curriculum: Any) -> Applied:
         t: G1TaskInfo = info.task
-        f_next, _ = self._schedule(t.start_frame, info.step + 1)
+        f_next = self.frame(t, info.step + 1)
         xfrc, qfrc = voc_forces(self.voc_layout, self.voc_cfg, sub.qpos, sub.qvel, self._voc_target(f_next), t.voc_scale)
         return Applied(ctrl=ctrl, xfrc_applied=xfrc, qfrc_applied=qfrc)
 
     def observe(self, view: SimView, info: EnvInfo, curriculum: Any):
         t: G1TaskInfo = info.task
         rs = self.robot_state(view)
-        f, _ = self._schedule(t.start_frame, info.step)
-        steps = info.step + jnp.asarray(self.future_steps)
-        frames, _ = self._schedule(t.start_frame, steps)  # (K,)
+        f = self.frame(t, info.step)
+        frames = self.frame(t, info.step + jnp.asarray(self.future_steps))  # (K,)
         ap, aq = rs["anchor_pos_w"], rs["anchor_quat_w"]
         to_anchor = lambda v: quat_rotate_inv(jnp.broadcast_to(aq, (*v.shape[:-1], 4)), v)  # noqa: E731  world vector -> anchor frame
         wrist_b = to_anchor(rs["wrist_pos_w"] - ap)  # (2, 3)
         ref_wrist_b = to_anchor(self.ref_wrist_pos[frames] - ap)  # (K, 2, 3)
         ee_delta = ref_wrist_b - wrist_b[None]
-        body_ref, _, _ = self.tracker_window(t.start_frame, info.step)
+        wq = rs["wrist_quat_w"]  # (2, 4)
+        wrist_rot = rotation_6d(quat_mul(quat_conj(wq), self.ref_wrist_quat[f]))  # (2, 6) plan's wrist in the wrist frame
+        body_ref, _, _ = self.tracker_window(t, info.step)
         body_delta = body_ref - rs["q"][None]  # (K, 29)
-        hand_delta = self.ref_hand[frames] - rs["q_hand"][None]  # (K, 14)
+        hand_off = self.reference_offset(t, info.step)[1]
+        hand_delta = self.ref_hand[frames] + hand_off[None] - rs["q_hand"][None]  # (K, 14)
         part_pos = view.xpos[self.part_body]  # (K_parts, 3)
         part_quat = view.xquat[self.part_body]
         pos_b, rot_b = frame_deltas(ap, aq, part_pos, part_quat)  # (K_parts, 3), (K_parts, 6)
@@ -426,6 +472,8 @@ class G1ResidualEnv(MjxEnv):
         dp_b = to_anchor(self.ref_part_pos[fn] - part_pos)
         dr_b = to_anchor(quat_to_rotvec(quat_mul(self.ref_part_quat[fn], quat_conj(part_quat))))
         objects = jnp.concatenate([pos_b, rot_b, lin_b, ang_b, dp_b, dr_b], -1)  # (K_parts, 21)
+        in_hand = jax.vmap(lambda p, q: jnp.concatenate(frame_deltas(p, q, part_pos, part_quat), -1))(rs["wrist_pos_w"], wq)  # (2, K_parts, 9)
+        touching = jnp.any(view.contacts.mask, axis=1).astype(jnp.float32)  # (2, 7): link touches any part
         hinge = self.hinge_angles(view.qpos)
         hinge_obs = jnp.concatenate([hinge, self.ref_articulation[fn] - hinge])
         phase = (f.astype(jnp.float32) / (self.num_frames - 1))[None]
@@ -435,19 +483,22 @@ class G1ResidualEnv(MjxEnv):
                 rs["q_hand"],
                 rs["qd_hand"],
                 ee_delta.reshape(-1),
+                wrist_rot.reshape(-1),
                 body_delta.reshape(-1),
                 hand_delta.reshape(-1),
                 objects.reshape(-1),
+                in_hand.reshape(-1),
+                touching.reshape(-1),
                 hinge_obs,
-                t.smoothed,
+                info.last_action,
                 phase,
             ]
         )
         c_force = contacts_in_frame(
             view.contacts, part_pos, part_quat, jnp.broadcast_to(ap, (2, 3)), jnp.broadcast_to(aq, (2, 4))
         )[3]  # (2, 7)
-        warmup = jnp.clip(info.step.astype(jnp.float32) / self.voc_cfg.warmup_steps, 0.0, 1.0)
-        critic = jnp.concatenate([policy, t.voc_scale[None], warmup[None], jnp.tanh(c_force / CONTACT_FORCE_SCALE).reshape(-1), t.contact])
+        settling = jnp.clip(info.step.astype(jnp.float32) / jnp.maximum(t.hold, 1), 0.0, 1.0)
+        critic = jnp.concatenate([policy, t.voc_scale[None], settling[None], jnp.tanh(c_force / CONTACT_FORCE_SCALE).reshape(-1), t.contact])
         return {"policy": policy, "critic": critic}
 
     def contact_terms(self, view: SimView, f) -> dict[str, Array]:
@@ -457,57 +508,84 @@ class G1ResidualEnv(MjxEnv):
         sigma_r = robot_support(c_.points_p, c_.normals_p, c_.mask, self.basis, self.part_rc, cfg.cone_mu, cfg.cone_edges)
         return contact_reward_terms(
             cfg, self.sigma_h[f], sigma_r, self.human_points[f], self.human_mask[f], c_.points_p, c_.mask,
-            force_closure="per_hand",
+            force_closure="human_gated",
         )
 
     def evaluate(self, view: SimView, info: EnvInfo, action: Array, curriculum: Any) -> Evaluation:
         cfg = self.cfg
         t: G1TaskInfo = info.task
-        f, _ = self._schedule(t.start_frame, info.step)  # the frame this step reached
+        f = self.frame(t, info.step)  # the frame this step reached
         rs = self.robot_state(view)
         part_pos = view.xpos[self.part_body]
         part_quat = view.xquat[self.part_body]
         ref_pos, ref_quat = self.ref_part_pos[f], self.ref_part_quat[f]
         pos_err = pos_error(part_pos, ref_pos)  # (K,)
         rot_err = rot_error(part_quat, ref_quat)
+        pelvis_dp = rs["root_pos_w"] - self.ref_root_pos[f]
+        pelvis_rot = rot_error(rs["root_quat_w"], self.ref_root_quat[f])
+        wrist_dp = rs["wrist_pos_w"] - self.ref_wrist_pos[f]  # (2, 3)
+        wrist_err = jnp.sqrt(jnp.sum(wrist_dp * wrist_dp, -1))  # (2,)
+        wrist_rot = rot_error(rs["wrist_quat_w"], self.ref_wrist_quat[f])  # (2,)
         contact = self.contact_terms(view, f)
-        flags = tracking_terminations(
-            self.terminations, rs["anchor_pos_w"], rs["anchor_quat_w"], self.ref_anchor_pos[f], self.ref_anchor_quat[f],
-            rs["wrist_pos_w"][:, 2], self.ref_wrist_pos[f][:, 2],
-        )
+        masked = info.step <= cfg.termination_mask_steps  # the settling steps after a reset (release)
+        flags = {
+            "pelvis": (jnp.sqrt(jnp.sum(pelvis_dp * pelvis_dp)) > cfg.max_pelvis_pos_err) | (pelvis_rot > cfg.max_pelvis_rot_err),
+            "palm": ~masked & (jnp.any(wrist_err > cfg.max_palm_pos_err) | jnp.any(wrist_rot > cfg.max_palm_rot_err)),
+            "object": ~masked & (jnp.any(pos_err > cfg.max_object_pos_err) | jnp.any(rot_err > cfg.max_object_rot_err)),
+        }
         evaluating = curriculum["eval_mode"] > 0.5
-        deviated = (
-            flags["anchor_z"] | flags["anchor_ori"] | jnp.any(pos_err > cfg.max_object_pos_err) | jnp.any(rot_err > cfg.max_object_rot_err)
-        )
+        deviated = flags["pelvis"] | flags["palm"] | flags["object"]
         terminated = deviated & ~evaluating
+        q_all = jnp.concatenate([rs["q"], rs["q_hand"]])
+        limit = jnp.sum(jnp.maximum(jnp.asarray(self.soft_lower) - q_all, 0.0) + jnp.maximum(q_all - jnp.asarray(self.soft_upper), 0.0))
+        body_err = rs["q"] - self.ref_body_joints(t, info.step)
+        denom = self.num_frames - 1 - t.start_frame
+        progress = jnp.where(denom > 0, jnp.clip((f - t.start_frame) / jnp.maximum(denom, 1), 0.0, 1.0), 1.0)
+        gauss = lambda sq, sigma: jnp.exp(-sq / (sigma * sigma))  # noqa: E731
         unweighted = {
-            "object": jnp.mean(object_keypoint_laplace(part_pos, part_quat, ref_pos, ref_quat, cfg.keypoint_offset, cfg.keypoint_scale)),
-            "body": joint_pos_exp(rs["q"], self.ref_body_joints(t.start_frame, info.step), cfg.body_sigma),
-            "fingers": joint_pos_exp(rs["q_hand"], self.ref_hand[f], cfg.finger_sigma),
-            "anchor_pos": anchor_pos_exp(rs["anchor_pos_w"], self.ref_anchor_pos[f], cfg.anchor_pos_sigma),
-            "anchor_rot": anchor_ori_exp(rs["anchor_quat_w"], self.ref_anchor_quat[f], cfg.anchor_rot_sigma),
+            "pelvis_pos": gauss(jnp.sum(pelvis_dp * pelvis_dp), cfg.pelvis_pos_sigma),
+            "pelvis_rot": gauss(pelvis_rot**2, cfg.pelvis_rot_sigma),
+            "body": gauss(jnp.sum(body_err * body_err), cfg.body_sigma),
+            "object_pos": jnp.mean(gauss(pos_err**2, cfg.object_pos_sigma)),
+            "progress": progress.astype(jnp.float32),
+            "palm_pos": gauss(jnp.sum(wrist_err**2), cfg.palm_pos_sigma),
+            "palm_rot": gauss(jnp.sum(wrist_rot**2), cfg.palm_rot_sigma),
             **contact,
+            "soft_joint_limit": limit,
             "action_rate": action_rate_l2(action, t.prev_action),
             "action": action_l2(action),
             "termination": terminated.astype(jnp.float32),
         }
-        terms = weighted_terms(curriculum, {k: unweighted[k] for k in G1_TERM_NAMES})
+        # Every term x dt (release: score = frame_dt x sum(w x term)); the replay stores these dt-scaled terms.
+        scaled = {k: self.ctrl_dt * jnp.asarray(unweighted[k], jnp.float32) for k in G1_TERM_NAMES}
+        terms = weighted_terms(curriculum, scaled)
         reward = sum(terms.values())
         hinge_err = jnp.abs(self.hinge_angles(view.qpos) - self.ref_articulation[f])
+        touching = jnp.any(view.contacts.mask, axis=1)  # (2, 7)
+        body_res = jnp.asarray(self.body_residual_scale) * action[:NUM_BODY]  # rad
+        finger_res = cfg.finger_scale * action[NUM_BODY:]
+        rms = lambda x: jnp.sqrt(jnp.mean(x * x))  # noqa: E731
+        roots = self.reference.root_parts
         metrics = {f"contact/{k}": v for k, v in contact.items()}
-        metrics.update({f"term/{k}": jnp.asarray(unweighted[k], jnp.float32) for k in G1_TERM_NAMES})  # raw, for replay
+        metrics.update({f"term/{k}": v for k, v in scaled.items()})  # dt x raw, for the replay
         metrics.update(
             {
                 "contact_reward": sum(terms[k] for k in CONTACT_TERMS),  # the VOC gate's metric
                 "err/object_pos": jnp.mean(pos_err),
                 "err/object_rot": jnp.mean(rot_err),
-                "err/wrist_pos": jnp.mean(pos_error(rs["wrist_pos_w"], self.ref_wrist_pos[f])),
-                "err/anchor_pos": pos_error(rs["anchor_pos_w"], self.ref_anchor_pos[f]),
+                "err/wrist_pos": jnp.mean(wrist_err),
+                "err/wrist_rot": jnp.mean(wrist_rot),
+                "err/pelvis_pos": jnp.sqrt(jnp.sum(pelvis_dp * pelvis_dp)),
                 "err/hinge": jnp.mean(hinge_err) if self.num_hinges else jnp.zeros(()),
+                "object/lift": jnp.mean(part_pos[roots, 2] - self.ref_part_pos[0][roots, 2]),  # m above its start
+                "contacts/left": jnp.sum(touching[0].astype(jnp.float32)),  # Dex3 links touching an object
+                "contacts/right": jnp.sum(touching[1].astype(jnp.float32)),
+                "residual/body": rms(body_res),  # rad, RMS over the 29 body joints
+                "residual/fingers": rms(finger_res),  # rad, RMS over the 14 Dex3 joints
                 "voc_scale": t.voc_scale,
                 "deviated": deviated.astype(jnp.float32),
                 "robot_contacts": jnp.sum(view.contacts.mask.astype(jnp.float32)),
-                **{f"termination/{k}": flags[k].astype(jnp.float32) for k in ("anchor_z", "anchor_ori")},
+                **{f"termination/{k}": v.astype(jnp.float32) for k, v in flags.items()},
             }
         )
         truncated = f >= self.num_frames - 1
@@ -531,8 +609,8 @@ class G1ResidualEnv(MjxEnv):
         return {"base_pos": qpos[None, 0:3], "base_quat": qpos[None, 3:7], "joint_pos": jnp.concatenate([qpos[self.body_qadr], qpos[self.hand_qadr]])}
 
     def eval_frames(self, num_records: int) -> np.ndarray:
-        """`(num_records,)` reference frame of each recorded state of an evaluation episode (the hold repeats frame 0)."""
-        return np.clip(np.arange(num_records) - self.cfg.hold_steps, 0, self.num_frames - 1)
+        """`(num_records,)` reference frame of each recorded state of an evaluation episode (immediate starts: no hold)."""
+        return np.clip(np.arange(num_records), 0, self.num_frames - 1)
 
     def reference_robot(self, frames) -> dict[str, np.ndarray]:
         """The plan at `frames (T,)`: base_pos `(T, 1, 3)`, base_quat `(T, 1, 4)`, joint_pos `(T, 43)`."""

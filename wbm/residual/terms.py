@@ -15,7 +15,10 @@ release's tasks and is an option here:
   parts the human touches (`contact_terms`); `"per_hand"` scores each hand's
   own grasp, the best part per hand, summed over hands (the release's G1:
   "force closure 5 per hand"). It needs no human contact at all: the reduced
-  objective for video references, where the demo has none.
+  objective for video references, where the demo has none. `"human_gated"` is
+  the release's G1 objective (`objectives/recon_body.py`): per hand, the
+  fraction of basis directions where the best part's support exceeds eps,
+  averaged over the hands the human uses at the frame (0 when it uses none).
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from wbm.sim.contacts import ContactReadout, contacts_to_world
 
 Array = jax.Array
 
-FORCE_CLOSURE_MODES = ("union", "per_hand")
+FORCE_CLOSURE_MODES = ("union", "per_hand", "human_gated")
 
 
 def robot_support(readout_points_p, readout_normals_p, readout_mask, basis, part_rc, mu: float, num_edges: int) -> Array:
@@ -80,6 +83,10 @@ def contact_reward_terms(
     if force_closure == "per_hand":
         fc = force_closure_reward(sigma_r, cfg.force_closure_eps)  # (H, K)
         terms["force_closure"] = jnp.sum(jnp.max(fc, -1), -1)
+    elif force_closure == "human_gated":
+        covered = jnp.mean((jnp.max(jnp.asarray(sigma_r), axis=1) > cfg.force_closure_eps).astype(jnp.float32), -1)  # (H,)
+        uses = jnp.any(jnp.asarray(human_mask), axis=(1, 2)).astype(jnp.float32)  # (H,) the human touches something
+        terms["force_closure"] = jnp.sum(covered * uses) / jnp.maximum(jnp.sum(uses), 1.0)
     pos = contact_position_reward(human_points_p, human_mask, robot_points_p, robot_mask, cfg.position_sigma)  # (H, K)
     touched = jnp.any(jnp.asarray(human_mask), -1).astype(jnp.float32)
     terms["position"] = jnp.sum(pos * touched) / jnp.maximum(jnp.sum(touched), 1.0)
