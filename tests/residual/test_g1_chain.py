@@ -51,10 +51,12 @@ def test_demo_to_plan_to_tracker_to_residual_to_eval_to_view(tmp_path):
     rows = read_csv_rows(out / "cws_s0" / "progress.csv")
     assert [int(r["iteration"]) for r in rows] == [1, 2]
     for r in rows:
-        for term in ("object", "body", "fingers", "anchor_pos", "anchor_rot", "cws", "missed", "unintended", "termination"):
+        for term in ("pelvis_pos", "body", "object_pos", "progress", "palm_pos", "cws", "missed", "unintended", "termination"):
             assert f"env/reward/{term}" in r, term
         assert all(math.isfinite(v) for v in r.values()) and r["env/nan_resets"] == 0.0
         assert r["curriculum/w/force_closure"] == 0.0 and r["curriculum/w/cws"] == 10.0
+        for k in ("contacts/left", "contacts/right", "residual/body", "residual/fingers", "err/wrist_pos", "object/lift"):
+            assert f"env/{k}" in r, k  # the diagnostics of progress.csv
     results = json.loads((out / "results.json").read_text())
     assert results["robot"] == "g1_dex3" and results["iterations"] == 2 and results["env_steps_per_run"] == 2 * 2 * 4
     ckpt = latest_checkpoint(out / "cws_s0" / "checkpoints")
@@ -64,7 +66,7 @@ def test_demo_to_plan_to_tracker_to_residual_to_eval_to_view(tmp_path):
 
     # Evaluation in MuJoCo C: metrics and a rollout with the plan as its reference robot.
     dest = tmp_path / "eval"
-    steps = 30  # 25 held frames + 5 frames of the plan
+    steps = 30  # evaluation starts are immediate: 30 frames of the plan
     EvalResidual(checkpoint=out / "cws_s0", episodes=1, steps=steps, out=dest, rollout_episodes=1).run()
     summary = json.loads((dest / "summary.json").read_text())
     for k in ("completion_ratio", "task_success", "add_auc", "sp_sr", "mp_sr", "mppe_cm"):

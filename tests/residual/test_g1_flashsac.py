@@ -51,5 +51,5 @@ def test_g1_flashsac_residual_trains_relabels_and_resumes(tmp_path):
     header = read_header(latest_checkpoint(out / "cws_s0" / "checkpoints"))
     assert header["algo"] == "flashsac" and header["action_size"] == 43
     learner = header_config(header)  # options left unset: the release's G1 recipe, not Sharpa's (0.1 / 0.1)
-    assert (learner.target_sigma, learner.network.init_std) == (0.07, 0.05)
+    assert (learner.target_sigma, learner.network.init_std, learner.action_scale) == (0.07, 0.05, 10.0)
     assert (learner.n_step, learner.updates_per_collection, learner.buffer_capacity) == (3, 2, 2 * 32)  # given ones win

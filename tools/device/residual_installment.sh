@@ -26,9 +26,11 @@ case "$ROBOT" in
   g1_dex3)
     VARIANTS=${VARIANTS:-cws,none}; RUNS=runs/residual_g1/$DEMO
     ROBOT_ARGS=(--robot g1_dex3 --plan data/plans/$DEMO.plan.npz)
-    # 3M transitions per variant with fp16 observations (534 + 555 floats): 12.8 GiB each (`buffer_bytes`);
-    # the recipe's 10M is 42.7 GiB, one variant only on an 80 GB card, and a 7-minute call fills far less.
-    EXTRA=(--flashsac.buffer-capacity 3000000 --flashsac.replay-obs-dtype float16 --eval-episodes 32)
+    # The G1 task and FlashSAC recipe of the release (action scale 10, std 0.05, n-step 7: the options left
+    # unset). 2.2M transitions per variant with fp16 observations (578 + 599 floats): 10.1 GiB each
+    # (`buffer_bytes`), the 20.5 GiB the 2.4M buffers of the 534 + 555-float task took on the H100 of
+    # 2026-12-23 (3M did not fit); the recipe's 10M is 46.1 GiB, and a 7-minute call fills far less.
+    EXTRA=(--flashsac.buffer-capacity 2200000 --flashsac.replay-obs-dtype float16 --eval-episodes 32)
     DRY=(--flashsac.num-steps 4 --flashsac.buffer-capacity 2000 --flashsac.actor-width 16 --flashsac.critic-width 16) ;;
   *) echo "residual_installment: ROBOT must be sharpa or g1_dex3, not '$ROBOT'" >&2; exit 2 ;;
 esac

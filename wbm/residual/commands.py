@@ -52,7 +52,9 @@ class PpoOptions:
 
 # The FlashSacOptions left unset (None) by default: each takes the value of the robot's release recipe
 # (`wbm.rl.flashsac_config`: `flashsac_config` Sharpa, `g1_flashsac_config` G1).
-RECIPE_OPTIONS = ("updates_per_collection", "n_step", "init_std", "target_sigma", "buffer_capacity", "replay_obs_dtype")
+RECIPE_OPTIONS = (
+    "updates_per_collection", "n_step", "init_std", "target_sigma", "action_scale", "buffer_capacity", "replay_obs_dtype",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +84,9 @@ class FlashSacOptions:
     """Initial policy std before the tanh (release: Sharpa 0.1, G1 0.05)."""
     target_sigma: float | None = None
     """Per-dimension std of the target entropy (release: Sharpa 0.1, G1 0.07)."""
+    action_scale: float | None = None
+    """The env receives action_scale x tanh(u) (release: Sharpa 1, its env scales residuals itself; G1 10, the
+    G1 task's residuals are per unit of a = 10 tanh(u))."""
     precision: Literal["auto", "fp32", "fp16"] = "auto"
     """fp16 matmuls with a dynamic loss scale on GPUs (auto), fp32 on CPUs."""
     replay_obs_dtype: Literal["auto", "float32", "float16"] | None = None
@@ -265,6 +270,7 @@ class TrainResidual:
                 lr=f.lr,
                 lr_min=0.5 * f.lr,
                 target_sigma=f.target_sigma,
+                action_scale=f.action_scale,
                 precision=f.precision,
                 replay_obs_dtype=f.replay_obs_dtype,
                 network=FlashSACNetworkConfig(actor_width=f.actor_width, critic_width=f.critic_width, init_std=f.init_std),

@@ -115,12 +115,21 @@ class ResidualCurriculum:
         last = len(self.schedule.scales) - 1
         durations = self.schedule.durations()
         prev_stage, prev_start = curriculum["voc_stage"], curriculum["voc_stage_start"]
-        stage, start = voc_stage_advance(prev_stage, prev_start, progress, durations, converged)
-        dur = jnp.asarray((*durations, jnp.inf), jnp.float32)[jnp.minimum(stage, last)]
-        held = (stage == prev_stage) & (stage < last) & (progress - prev_start >= self.max_hold * dur)
-        stage = jnp.where(held, stage + 1, stage).astype(jnp.int32)
+        if g.gate:
+            # Durations count from each stage's actual start, so a held stage shifts every later one.
+            stage, start = voc_stage_advance(prev_stage, prev_start, progress, durations, converged)
+            dur = jnp.asarray((*durations, jnp.inf), jnp.float32)[jnp.minimum(stage, last)]
+            held = (stage == prev_stage) & (stage < last) & (progress - prev_start >= self.max_hold * dur)
+            stage = jnp.where(held, stage + 1, stage).astype(jnp.int32)
+            start = jnp.where(held, progress, start)
+        else:
+            # A fixed schedule: the stage is the number of change points passed, never counted from a late
+            # iteration (which would add up to one iteration's lag per stage); it never goes back.
+            passed = jnp.sum(progress >= jnp.asarray(self.schedule.change_fractions, jnp.float32)).astype(jnp.int32)
+            stage = jnp.maximum(jnp.asarray(prev_stage, jnp.int32), passed)
+            start = jnp.where(stage != prev_stage, progress, prev_start)
         out["voc_stage"] = stage
-        out["voc_stage_start"] = jnp.where(held, progress, start)
+        out["voc_stage_start"] = start
         out["voc_scale"] = scales[jnp.minimum(stage, last)]
         out["progress"] = progress
         prob = jnp.asarray(0.0, jnp.float32)

@@ -91,10 +91,12 @@ PLOT_KEYS = (  # keys no row has are skipped (each task logs its own reward term
     "env/reward/relative",
     "env/reward/wrist_pos",
     "env/reward/fingers",
-    "env/reward/object",  # G1
-    "env/reward/anchor_pos",  # G1
     "env/reward/body",  # G1
+    "env/reward/palm_pos",  # G1
+    "env/reward/pelvis_pos",  # G1
+    "env/reward/progress",  # G1
     "env/reward/cws",
+    "env/reward/force_closure",
     "env/reward/position",
     "env/reward/termination",
     "env/contact/cws",
@@ -102,12 +104,19 @@ PLOT_KEYS = (  # keys no row has are skipped (each task logs its own reward term
     "env/contact/unintended",
     "env/contact/force_closure",
     "env/contact/position",
+    "env/contacts/left",  # G1: Dex3 links touching an object, per hand
+    "env/contacts/right",
+    "env/residual/body",  # G1: RMS residual, rad
+    "env/residual/fingers",
     "env/err/object_pos",
     "env/err/object_rot",
     "env/err/wrist_pos",
-    "env/err/anchor_pos",  # G1
+    "env/object/lift",  # G1: object height above its start, m
+    "env/termination/palm",  # G1
+    "env/termination/object",  # G1
     "curriculum/voc_scale",
     "curriculum/progress",
+    "curriculum/frame0_prob",
     "policy/std",
     "loss/value",
     "loss/critic",
@@ -164,9 +173,10 @@ def residual_ppo_config(num_envs: int, num_steps: int = 24, **overrides: Any) ->
 def residual_flashsac_config(num_envs: int, **overrides: Any) -> FlashSACConfig:
     """FlashSAC for the residual task: the release's Sharpa recipe (`wbm.rl.flashsac_config`).
 
-    `action_scale` 1: the env already maps one action unit to the release's residual scales
-    (0.05 m, 0.15 rad, 0.15 rad). `num_iterations` (the cosine lr horizon) is long: the run length
-    is the trainer's plan. `reset_pool` as in `residual_ppo_config`.
+    `action_scale` 1 (Sharpa): the env already maps one action unit to the release's residual scales
+    (0.05 m, 0.15 rad, 0.15 rad); the G1 recipe's 10 comes in through `overrides` (`g1_flashsac_config`).
+    `num_iterations` (the cosine lr horizon) is long: the run length is the trainer's plan. `reset_pool`
+    as in `residual_ppo_config`.
     """
     overrides.setdefault("network", FlashSACNetworkConfig())
     overrides.setdefault("reset_pool", True)

@@ -129,14 +129,17 @@ def flashsac_config() -> FlashSACConfig:
 
 
 def g1_flashsac_config() -> FlashSACConfig:
-    """The release's G1 recipe (facts, "FlashSAC": G1 recipe and replay rows): 2,048 envs, 4 updates per
-    collection, initial std 0.05, target sigma 0.07, n-step 7, 10M transitions with fp16 observations (auto:
-    fp16 on GPUs). `action_scale` stays 1 (the release's G1: 10): set it where the env does not scale actions."""
+    """The release's G1 recipe (facts, "FlashSAC": G1 recipe and replay rows; `g1_recon_body_flash_sac.yaml`):
+    2,048 envs, 4 updates per collection, action scale 10 (the env receives a = 10 tanh(u)), initial std 0.05
+    and target sigma 0.07 before the scale (0.5 and 0.7 in action units), n-step 7, 10M transitions with fp16
+    observations (auto: fp16 on GPUs). The release's log-std bounds [-12.30, -0.30] are the learner's
+    (`wbm.rl.flashsac_networks`), not set here."""
     return FlashSACConfig(
         num_envs=2048,
         updates_per_collection=4,
         n_step=7,
         target_sigma=0.07,
+        action_scale=10.0,
         buffer_capacity=10_000_000,
         replay_obs_dtype="auto",
         network=FlashSACNetworkConfig(init_std=0.05),
