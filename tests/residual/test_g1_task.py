@@ -152,7 +152,7 @@ def test_resets(g1_env):
         np.testing.assert_allclose(np.asarray(ev.qpos)[:, env.hand_qadr], np.broadcast_to(r.hand_joint_pos[0], (4, 14)), atol=1e-6)
         np.testing.assert_allclose(np.asarray(ev.qpos)[:, env.body_qadr], np.broadcast_to(r.joint_pos[0], (4, 29)), atol=1e-6)
         np.testing.assert_allclose(np.asarray(ev.task.voc_scale), voc)
-    assert env.episode_steps == T - 1 + env.cfg.hold_steps
+    assert env.episode_steps == T - 1 + env.cfg.hold_steps and env.eval_episode_steps == T - 1
     np.testing.assert_array_equal(env.eval_frames(3), [0, 1, 2])
 
 

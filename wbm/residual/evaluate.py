@@ -12,7 +12,7 @@ and the rest from the recorded trajectories; summaries state the number of
 episodes. Both simulators run the same task code (the
 MuJoCo C backend jits the env's hooks, `wbm.sim.mujoco_c`). Either residual
 task runs here (`wbm.residual.tasks.ResidualTask`): an episode is the env's
-`episode_steps` long (the G1's includes its reference hold), and each recorded
+`evaluation_steps` long (the G1's without the training hold), and each recorded
 state is compared with the reference frame `env.eval_frames` gives it.
 """
 
@@ -100,6 +100,13 @@ def _finite(tree) -> Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]))
 
 
+def evaluation_steps(env: ResidualTask, num_steps: int | None = None) -> int:
+    """Control steps of an evaluation episode: the env's `eval_episode_steps` (the G1's evaluation starts
+    skip the training hold) or its `episode_steps`, capped at `num_steps`."""
+    full = int(getattr(env, "eval_episode_steps", env.episode_steps))
+    return full if num_steps is None else int(min(num_steps, full))
+
+
 def make_mjx_eval(
     env: ResidualTask,
     act_fn: Callable[[Any, Any, Any], Array],
@@ -110,10 +117,10 @@ def make_mjx_eval(
     """A pure `run(params, normalizer, key, curriculum) -> arrays (E, T, ...)` of evaluation episodes in MJX.
 
     `act_fn(params, normalizer, obs) -> actions (E, A)` (e.g. `wbm.rl.checkpoint.mean_action` with
-    its config bound). `num_steps` defaults to the whole episode (`env.episode_steps`). jit it, or
+    its config bound). `num_steps` defaults to the whole episode (`evaluation_steps`). jit it, or
     vmap it over variants (params, normalizer, key and curriculum batched).
     """
-    steps = env.episode_steps if num_steps is None else int(min(num_steps, env.episode_steps))
+    steps = evaluation_steps(env, num_steps)
 
     def frame(state) -> dict[str, Array]:
         d = state.data
@@ -171,7 +178,7 @@ def run_mujoco_eval(
     """Evaluation episodes one after another in MuJoCo C (`policy(obs) -> action (A,)`, unbatched)."""
     from wbm.sim.mujoco_c import MujocoBackend
 
-    steps = env.episode_steps if num_steps is None else int(min(num_steps, env.episode_steps))
+    steps = evaluation_steps(env, num_steps)
     be = MujocoBackend(env)
     f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
     episodes = []

@@ -247,6 +247,7 @@ class G1ResidualEnv(MjxEnv):
         layout = scene_contact_layout(model, scene)
         T = reference.num_frames
         super().__init__(model, physics, ACTION_SIZE, episode_steps=T - 1 + cfg.hold_steps, contact_layout=layout)  # a held start
+        self.eval_episode_steps = T - 1  # evaluation starts are immediate: frame 0 to the last frame
         if abs(tracker.spec.ctrl_dt - self.ctrl_dt) > 1e-9:
             raise EnvError(f"{cfg.tracker}: the tracker runs at dt {tracker.spec.ctrl_dt} s, this task at {self.ctrl_dt} s")
         if tracker.spec.anchor_body != c.ANCHOR_BODY:
