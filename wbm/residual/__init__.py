@@ -15,8 +15,9 @@ Modules (imported on use; this file imports nothing heavy):
 * `terms` — what both tasks share: robot support, the contact reward terms, weighted terms, contacts per link.
 * `sharpa_task` — `SharpaResidualEnv`; `g1_task` — `G1ResidualEnv`.
 * `tasks` — the task protocol, `build_task`, config (de)serialization by robot.
-* `curriculum` — `ResidualCurriculum`: the VOC schedule scaled to a run's planned env steps, held
-  until the contact reward converges; late-training starts at frame 0; the tasks' start curricula.
+* `curriculum` — `ResidualCurriculum`: the VOC schedule scaled to a run's planned env steps (Sharpa's
+  held until the contact reward converges, the G1's fixed as the release's); late-training starts at
+  frame 0; the tasks' start curricula.
 * `train` — variants x seeds trained side by side in one compiled program; small checkpoints,
   a wall-clock budget, periodic evaluation.
 * `evaluate` — evaluation rollouts in MJX or MuJoCo C, rollout files, summaries.
