@@ -28,9 +28,11 @@ case "$ROBOT" in
   g1_dex3)
     VARIANTS=${VARIANTS:-cws,none}; RUNS=runs/residual_g1/$DEMO
     ROBOT_ARGS=(--robot g1_dex3 --plan data/plans/$DEMO.plan.npz)
-    # fp16 observations (534 + 555 floats), buffers sized to the device (auto: 34 % for the G1, whose envs and
-    # tracker take more; 2 x 2.4M = 20.5 GiB ran on an H100, 2 x 3M did not): 2 x 2,363,392 on an H100, ~2 x 4.1M
-    # on an H200. The recipe's 10M is 42.7 GiB a variant, and a 7-minute call fills far less.
+    # The G1 task and FlashSAC recipe of the release (action scale 10, std 0.05, n-step 7: the options left
+    # unset). fp16 observations (578 + 599 floats), buffers sized to the device (auto: 34 % for the G1, whose
+    # envs and tracker take more; 2 x 2.4M of the 534 + 555-float task = 20.5 GiB ran on an H100, 2 x 3M did
+    # not): ~2 x 2.2M on an H100 (10.1 GiB each). The recipe's 10M is 46.1 GiB a variant, and a 7-minute call
+    # fills far less.
     EXTRA=(--flashsac.replay-obs-dtype float16 --eval-episodes 32)
     DRY=(--flashsac.num-steps 4 --flashsac.buffer-capacity 2000 --flashsac.actor-width 16 --flashsac.critic-width 16) ;;
   *) echo "residual_installment: ROBOT must be sharpa or g1_dex3, not '$ROBOT'" >&2; exit 2 ;;

@@ -13,7 +13,7 @@ trajectories; summaries state the number of episodes, the object noise and
 the invalid (non-finite or blown-up) frames. Both simulators run the same task code (the
 MuJoCo C backend jits the env's hooks, `wbm.sim.mujoco_c`). Either residual
 task runs here (`wbm.residual.tasks.ResidualTask`): an episode is the env's
-`episode_steps` long (the G1's includes its reference hold), and each recorded
+`evaluation_steps` long (the G1's without the training hold), and each recorded
 state is compared with the reference frame `env.eval_frames` gives it.
 """
 
@@ -98,6 +98,13 @@ def _record(env: ResidualTask, qpos, xpos, xquat, readout, record_contacts: bool
     return out
 
 
+def evaluation_steps(env: ResidualTask, num_steps: int | None = None) -> int:
+    """Control steps of an evaluation episode: the env's `eval_episode_steps` (the G1's evaluation starts
+    skip the training hold) or its `episode_steps`, capped at `num_steps`."""
+    full = int(getattr(env, "eval_episode_steps", env.episode_steps))
+    return full if num_steps is None else int(min(num_steps, full))
+
+
 def make_mjx_eval(
     env: ResidualTask,
     act_fn: Callable[[Any, Any, Any], Array],
@@ -108,10 +115,10 @@ def make_mjx_eval(
     """A pure `run(params, normalizer, key, curriculum) -> arrays (E, T, ...)` of evaluation episodes in MJX.
 
     `act_fn(params, normalizer, obs) -> actions (E, A)` (e.g. `wbm.rl.checkpoint.mean_action` with
-    its config bound). `num_steps` defaults to the whole episode (`env.episode_steps`). jit it, or
+    its config bound). `num_steps` defaults to the whole episode (`evaluation_steps`). jit it, or
     vmap it over variants (params, normalizer, key and curriculum batched).
     """
-    steps = env.episode_steps if num_steps is None else int(min(num_steps, env.episode_steps))
+    steps = evaluation_steps(env, num_steps)
 
     def frame(state) -> dict[str, Array]:
         d = state.data
@@ -182,7 +189,7 @@ def run_mujoco_eval(
     after each reset, then `act(state)` every step."""
     from wbm.sim.mujoco_c import MujocoBackend
 
-    steps = env.episode_steps if num_steps is None else int(min(num_steps, env.episode_steps))
+    steps = evaluation_steps(env, num_steps)
     be = MujocoBackend(env)
     is_controller = hasattr(policy, "begin") and hasattr(policy, "act")
     f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
