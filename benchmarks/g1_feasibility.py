@@ -11,7 +11,8 @@ From frame 0 of the demo's plan, VOC 0, the reference fingers, the task's reset 
   the tracker (its balance, its 9 cm body lag) from the contact model and the plan's hand placement.
 
 Prints one row per run (object height above its start, time to failure by the paper's rule,
-contacts per hand while the human holds the object, wrist error to the plan).
+contacts per hand while the human holds the object, wrist error to the plan; for the ideal run the
+grip: each hand's summed contact normal force on the object, mean over the frames the human holds it).
 
     python benchmarks/g1_feasibility.py --demo data/demos/box_lift.npz --plan data/plans/box_lift.plan.npz --ideal
     python benchmarks/g1_feasibility.py --runs "" --ideal --script '{"squeeze_depth": 0.06}' \
@@ -27,6 +28,8 @@ import pathlib
 import sys
 import time
 import types
+
+import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -44,7 +47,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument(
         "--ideal-model", default="{}",
         help="JSON contact-model changes for the ideal run: impratio, object_friction, object_condim, "
-        "object_torsion (m), finger_kp_scale (Dex3 servo kp and kd x this, kd x its square root)",
+        "object_torsion (m), finger_kp_scale (Dex3 servo kp x this, kd x its square root), "
+        "noslip_iterations (MuJoCo C's no-slip pass: is a slip the soft contact's creep?), elliptic (1: elliptic cones)",
     )
     ap.add_argument("--steps", type=int, default=None, help="control steps (default: the whole episode)")
     ap.add_argument("--json", default=None, help="also write the rows here")
@@ -61,13 +65,14 @@ def script_config(overrides: dict):
     return ScriptedGraspConfig(**kw)
 
 
-IDEAL_MODEL_KEYS = ("impratio", "object_friction", "object_condim", "object_torsion", "finger_kp_scale")
+IDEAL_MODEL_KEYS = ("impratio", "noslip_iterations", "elliptic", "hand_friction", "object_friction", "object_condim", "object_torsion", "finger_kp_scale")
 
 
 def ideal_model(env, changes: dict):
     """A copy of the env's model with the `--ideal-model` changes (the object's geoms win every contact: priority 1)."""
     import copy
 
+    import mujoco
     import numpy as np
 
     unknown = sorted(set(changes) - set(IDEAL_MODEL_KEYS))
@@ -77,6 +82,10 @@ def ideal_model(env, changes: dict):
     geoms = np.flatnonzero(np.isin(m.geom_bodyid, env.part_body))
     if "impratio" in changes:
         m.opt.impratio = changes["impratio"]
+    if "noslip_iterations" in changes:  # MuJoCo C only (MJX has no noslip solver): is the slip the soft contact's creep?
+        m.opt.noslip_iterations = int(changes["noslip_iterations"])
+    if changes.get("elliptic"):
+        m.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     if "object_friction" in changes:
         m.geom_friction[geoms, 0] = changes["object_friction"]
     if "object_condim" in changes:
@@ -89,6 +98,29 @@ def ideal_model(env, changes: dict):
         m.actuator_biasprm[env.hand_act, 1] *= k
         m.actuator_biasprm[env.hand_act, 2] *= np.sqrt(k)  # the same damping ratio
     return m
+
+
+def hand_grip_forces(m, d, obj_body: int, hand_roots: tuple[int, int]) -> np.ndarray:
+    """`(2,)` N: the summed contact normal force between each hand (the bodies under `hand_roots`, left, right)
+    and the body `obj_body`."""
+    import mujoco
+
+    out = np.zeros(2)
+    force = np.zeros(6)
+    for i in range(d.ncon):
+        con = d.contact[i]
+        b1, b2 = int(m.geom_bodyid[con.geom1]), int(m.geom_bodyid[con.geom2])
+        if obj_body not in (b1, b2):
+            continue
+        other = b2 if b1 == obj_body else b1
+        for h, root in enumerate(hand_roots):
+            b = other
+            while b > 0 and b != root:
+                b = int(m.body_parentid[b])
+            if b == root:
+                mujoco.mj_contactForce(m, d, i, force)
+                out[h] += force[0]
+    return out
 
 
 def ideal_row(env, grasp, steps: int | None, model=None) -> dict:
@@ -114,7 +146,8 @@ def ideal_row(env, grasp, steps: int | None, model=None) -> dict:
     mujoco.mj_forward(m, d)
     offset = np.zeros(len(grasp.cfg.ik_joints))
     T = env.num_frames if steps is None else min(env.num_frames, steps + 1)
-    pos, quat, wrist = [d.xpos[obj].copy()], [d.xquat[obj].copy()], []
+    pos, quat, wrist, grip = [d.xpos[obj].copy()], [d.xquat[obj].copy()], [], [np.zeros(2)]
+    hand_roots = (m.body("left_hand_palm_link").id, m.body("right_hand_palm_link").id)
     for f in range(1, T):
         step, squeeze = grasp.ik_step(f)
         offset = np.clip(offset + grasp.cfg.ik_gain * step, -grasp.cfg.max_offset, grasp.cfg.max_offset)
@@ -131,6 +164,7 @@ def ideal_row(env, grasp, steps: int | None, model=None) -> dict:
             mujoco.mj_step(m, d)
         pos.append(d.xpos[obj].copy())
         quat.append(d.xquat[obj].copy())
+        grip.append(hand_grip_forces(m, d, obj, hand_roots))
         wrist.append(float(np.mean(np.linalg.norm(grasp.wrist_plan[f] - d.xpos[env.wrist_body], axis=-1))))
     pos, quat = np.array(pos), np.array(quat)  # (T, 3), (T, 4): the object's root part, frames 0..T-1
     lift = pos[:, 2] - pos[0, 2]
@@ -138,7 +172,11 @@ def ideal_row(env, grasp, steps: int | None, model=None) -> dict:
     perr = pos_err[0, :, 0]
     bad = np.flatnonzero(M.frame_failed(pos_err, rot_err)[0])  # the paper's 15 cm / 40 deg (single-part objects)
     first = int(bad[0]) if bad.size else None
+    held = np.any(np.asarray(r.contact_mask, bool), axis=(2, 3))[:T]  # (T, 2) the human holds it
+    grip = np.array(grip)  # (T, 2) N
     return {
+        "grip_left_N": float(np.mean(grip[held[:, 0], 0])) if held[:, 0].any() else 0.0,
+        "grip_right_N": float(np.mean(grip[held[:, 1], 1])) if held[:, 1].any() else 0.0,
         "max_lift_m": float(lift.max()),
         "frames_lifted_5cm": int(np.sum(lift > 0.05)),
         "first_failure_frame": first,
@@ -178,6 +216,7 @@ def main(argv=None) -> None:
         model = ideal_model(env, json.loads(args.ideal_model))
         rows["ideal"] = {**ideal_row(env, ScriptedGrasp(env, gcfg), args.steps, model), "seconds": time.monotonic() - t0}
     cols = ("max_lift_m", "frames_lifted_5cm", "first_failure_frame", "first_failure_s", "contacts_left", "contacts_right",
+            "grip_left_N", "grip_right_N",
             "wrist_err_cm", "object_err_cm", "completed", "seconds")
     fmt = lambda v: "–" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))  # noqa: E731
     print(f"{pathlib.Path(args.demo).stem}, plan {args.plan}, script {dataclasses.asdict(gcfg)}")

@@ -100,3 +100,20 @@ def test_finger_closing_presses_every_fingertip_onto_the_box(shipped_env):
     assert np.all(np.abs(at_ref) < 0.005)  # the reference fingertips touch the box
     assert np.all(distances(0.3 * FINGER_CLOSING) < at_ref - 0.015)  # into it
     assert np.all(distances(-0.3 * FINGER_CLOSING) > at_ref + 0.015)  # off it
+
+
+def test_grasp_shift_moves_the_wrist_targets_in_the_object_frame(shipped_env):
+    import mujoco
+
+    from wbm.residual.scripted import ScriptedGrasp, ScriptedGraspConfig
+
+    env, shift = shipped_env, np.array([-0.05, 0.0, 0.02])
+    plain = ScriptedGrasp(env, ScriptedGraspConfig())
+    moved = ScriptedGrasp(env, ScriptedGraspConfig(grasp_shift=tuple(shift)))
+    r = env.reference
+    for f in (0, 100, env.num_frames - 1):
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, np.asarray(r.part_quat_w[f, 0], np.float64))
+        want = rot.reshape(3, 3) @ shift  # (3,) world
+        np.testing.assert_allclose(moved.wrist_plan[f] - plain.wrist_plan[f], np.stack([want, want]), atol=1e-9)
+        np.testing.assert_allclose(moved.plan_palm_from_object[f] - plain.plan_palm_from_object[f], np.stack([want, want]), atol=1e-9)

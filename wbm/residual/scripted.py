@@ -178,6 +178,10 @@ class ScriptedGraspConfig:
     """m: > 0 holds a hand at the clearance until its palm is within this distance of the plan's palm placement
     relative to the object (measured across the squeeze direction), then lets it squeeze (latched per episode):
     a hand that lags the plan does not close in behind the object and push it away."""
+    grasp_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """m, in the object's reference frame: a shift of the plan's wrist targets over the whole episode (moves
+    where the palms land on the object; e.g. the Dex3 thumb, which stands 3-5 cm out of the palm face at any
+    posture, off the face's back edge so that the palm box lies on the face)."""
     squeeze_ramp_frames: int = 10
     """The demo's contact gate, smoothed over this many frames (a ramp in and out)."""
     finger_squeeze: float = 0.15
@@ -202,6 +206,12 @@ def _quat_err_world(q_target: np.ndarray, q: np.ndarray) -> np.ndarray:
     mujoco.mju_mulQuat(dq, np.asarray(q_target, np.float64), qi)
     mujoco.mju_quat2Vel(err, dq, 1.0)
     return err
+
+
+def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, q)
+    return mat.reshape(3, 3)
 
 
 def plan_palm_positions(env) -> np.ndarray:
@@ -245,12 +255,14 @@ class ScriptedGrasp:
         self.ik_body = np.array([c.BODY_JOINTS.index(j) for j in cfg.ik_joints], np.int64)  # (n,) into the 29
         self.frames = np.asarray(env.eval_frames(env.episode_steps + 1))  # record i -> reference frame
         gate = squeeze_gate(r.contact_mask, cfg.squeeze_ramp_frames)  # (T, 2)
-        plan_palm = plan_palm_positions(env)  # (T, 2, 3)
+        obj_rot = np.stack([_quat_to_matrix(q) for q in np.asarray(r.part_quat_w[:, 0], np.float64)])  # (T, 3, 3)
+        shift = obj_rot @ np.asarray(cfg.grasp_shift, np.float64)  # (T, 3) world
+        plan_palm = plan_palm_positions(env) + shift[:, None]  # (T, 2, 3)
         toward = _horizontal_unit(r.part_pos_w[:, None, 0] - plan_palm)  # (T, 2, 3) palm -> object
         self.toward = toward
         self.gate = gate
         self.plan_palm_from_object = plan_palm - r.part_pos_w[:, None, 0]  # (T, 2, 3) world axes
-        self.wrist_plan = np.asarray(r.wrist_pos_w, np.float64)  # (T, 2, 3)
+        self.wrist_plan = np.asarray(r.wrist_pos_w, np.float64) + shift[:, None]  # (T, 2, 3)
         self.wrist_quat = np.asarray(r.wrist_quat_w, np.float64)  # (T, 2, 4)
         self.finger_ref = np.asarray(r.hand_joint_pos, np.float64)  # (T, 14)
         self._tracker = jax.jit(env.tracker_targets)
