@@ -48,7 +48,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--ideal-model", default="{}",
         help="JSON contact-model changes for the ideal run: impratio, object_friction, object_condim, "
         "object_torsion (m), finger_kp_scale (Dex3 servo kp x this, kd x its square root), "
-        "noslip_iterations (MuJoCo C's no-slip pass: is a slip the soft contact's creep?), elliptic (1: elliptic cones)",
+        "noslip_iterations (MuJoCo C's no-slip pass: is a slip the soft contact's creep?), elliptic (1: elliptic cones), "
+        "thumb_contact (0: the thumbs collide with nothing)",
     )
     ap.add_argument("--steps", type=int, default=None, help="control steps (default: the whole episode)")
     ap.add_argument("--json", default=None, help="also write the rows here")
@@ -65,7 +66,7 @@ def script_config(overrides: dict):
     return ScriptedGraspConfig(**kw)
 
 
-IDEAL_MODEL_KEYS = ("impratio", "noslip_iterations", "elliptic", "hand_friction", "object_friction", "object_condim", "object_torsion", "finger_kp_scale")
+IDEAL_MODEL_KEYS = ("impratio", "noslip_iterations", "elliptic", "thumb_contact", "object_friction", "object_condim", "object_torsion", "finger_kp_scale")
 
 
 def ideal_model(env, changes: dict):
@@ -84,6 +85,9 @@ def ideal_model(env, changes: dict):
         m.opt.impratio = changes["impratio"]
     if "noslip_iterations" in changes:  # MuJoCo C only (MJX has no noslip solver): is the slip the soft contact's creep?
         m.opt.noslip_iterations = int(changes["noslip_iterations"])
+    if changes.get("thumb_contact", 1) == 0:  # the thumbs collide with nothing: what the palm and fingers hold alone
+        thumbs = [g for g in range(m.ngeom) if "thumb" in (m.geom(g).name or "")]
+        m.geom_contype[thumbs] = m.geom_conaffinity[thumbs] = 0
     if changes.get("elliptic"):
         m.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     if "object_friction" in changes:
