@@ -186,8 +186,9 @@ class ScriptedGraspConfig:
     """The demo's contact gate, smoothed over this many frames (a ramp in and out)."""
     finger_squeeze: float = 0.15
     """rad past the reference in each finger's closing direction, under the same gate."""
-    action_bound: float = 1.0
-    """The largest |action| (FlashSAC's `action_scale` of the G1 recipe, `g1_flashsac_config`: 1)."""
+    action_bound: float = 10.0
+    """The largest |action| the env takes: FlashSAC's `action_scale` of the G1 recipe (`g1_flashsac_config`: 10,
+    the release's a = 10 tanh(u))."""
 
 
 def _horizontal_unit(v: np.ndarray) -> np.ndarray:
