@@ -539,11 +539,9 @@ def test_flashsac_solves_the_point_mass_with_fewer_env_steps_than_ppo():
     print(f"PPO {ppo_hist[-3:]}\nFlashSAC {sac_hist}")
     assert ppo_steps is not None, f"PPO never reached {RETURN_THRESHOLD}: {ppo_hist}"
     assert sac_steps is not None, f"FlashSAC never reached {RETURN_THRESHOLD}: {sac_hist}"
-    # The issue asks for 4x; measured here (seed 0, 2-core CPU, evaluated every 400 env steps): PPO 43,008 env
-    # steps, FlashSAC 5,200 (8.3x; seeds 1 / 2: 43,008 / 6,000 = 7.2x and 33,792 / 6,400 = 5.3x,
-    # docs/benchmarks.md). The toy preset turns BatchNorm off (`point_mass_flashsac_config`'s docstring has the
-    # ablations): with it on, 24,400 (1.76x) at the release's tau / n-step / sigma and 18,800 (2.29x) at the
-    # best tuned ones.
+    # Issue 27 asks for 4x with the release's networks, BatchNorm on; measured here (seed 0, 2-core CPU,
+    # evaluated every 400 env steps): PPO 43,008 env steps, FlashSAC 6,000 (7.2x; seeds 1 / 2: 7,200 = 6.0x and
+    # 8,400 = 4.02x, docs/benchmarks.md; BatchNorm off: 5,600 / 6,000 / 5,600). Before issue 27's networks, BatchNorm on took 24,400 (1.76x).
     assert ppo_steps >= 4.0 * sac_steps
 
 

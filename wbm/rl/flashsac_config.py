@@ -144,8 +144,8 @@ def flashsac_config() -> FlashSACConfig:
 
 def g1_flashsac_config() -> FlashSACConfig:
     """The release's G1 recipe (facts, "FlashSAC": G1 recipe and replay rows): 2,048 envs, 4 updates per
-    collection, initial std 0.05, log-std in [-12.3, -0.30] (the release's [-10, 2] shifted by -ln 10, its action
-    scale), target sigma 0.07, n-step 7, 10M transitions with fp16 observations (auto: fp16 on GPUs). `action_scale` stays 1 (the release's G1: 10): set it where the env does not scale actions."""
+    collection, initial std 0.05, log-std in [-12.3, -0.30] (facts, "FlashSAC details": G1 actor head;
+    numerically the release's default [-10, 2] less ln 10, its G1 action scale), target sigma 0.07, n-step 7, 10M transitions with fp16 observations (auto: fp16 on GPUs). `action_scale` stays 1 (the release's G1: 10): set it where the env does not scale actions."""
     return FlashSACConfig(
         num_envs=2048,
         updates_per_collection=4,

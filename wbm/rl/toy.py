@@ -171,7 +171,8 @@ def point_mass_flashsac_config() -> FlashSACConfig:
     the release's zero-gain "residual" head): the toy's mean must leave 0 quickly, which one gain per output
     moving at ~lr per Adam step does slowly. Measured (2-core CPU, env steps to a deterministic return of 65
     over 256 envs, evaluated every 400; PPO 43,008 / 43,008 / 33,792 on seeds 0 / 1 / 2): residual head
-    8,800 / 10,800 / 7,200 (4.9x / 3.98x / 4.7x); upstream head: see docs/benchmarks.md (issue 27 table).
+    8,800 / 10,800 / 7,200 (4.9x / 3.98x / 4.7x); upstream head 6,000 / 7,200 / 8,400 (7.2x / 6.0x / 4.02x;
+    docs/benchmarks.md 2026-12-23); BatchNorm off beside it: 5,600 / 6,000 / 5,600.
     """
     return FlashSACConfig(
         num_envs=8,
