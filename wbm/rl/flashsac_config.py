@@ -40,9 +40,10 @@ class FlashSACNetworkConfig:
     expansion: int = 4
     """Each block widens by this factor and narrows back (release: 4)."""
     batch_norm: bool = True
-    """BatchNorm on the input and before each ReLU (release: on). Off: those layers are the identity (their
-    scale, bias and statistics stay at their init and the ONNX export folds nothing); an ablation switch,
-    off in the toy preset (`wbm.rl.toy.point_mass_flashsac_config` says why, with the measured numbers)."""
+    """BatchNorm on the input and after each block matrix (release: on). Off: those layers are the identity
+    (their scale, bias and statistics stay at their init and the ONNX export folds nothing); an ablation
+    switch (toy, 2-core CPU: 5,600 / 6,000 / 5,600 env steps to 65 off against 6,000 / 7,200 / 8,400 on,
+    docs/benchmarks.md 2026-12-23)."""
     bn_rate: float = 0.01
     """BatchNorm running-statistics rate: `running = (1 - rate) running + rate batch` (release: 0.01)."""
     init_std: float = 0.1

@@ -25,7 +25,7 @@ per layer), so that the optimizer never sees them: in training mode
 (`train=True`) a layer normalizes with the batch's moments and returns the
 statistics moved toward them by `bn_rate`; in evaluation mode it uses the
 running statistics and returns them unchanged. `FlashSACNetworkConfig.batch_norm`
-False makes every BatchNorm the identity (the toy preset's ablation).
+False makes every BatchNorm the identity (an ablation switch).
 
 Weight projection (`project_weights`, after every Adam step; upstream
 `normalize_parameters`, the release's `project_unit_parameters`): every
