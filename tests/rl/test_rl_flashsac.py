@@ -540,8 +540,8 @@ def test_flashsac_solves_the_point_mass_with_fewer_env_steps_than_ppo():
     assert ppo_steps is not None, f"PPO never reached {RETURN_THRESHOLD}: {ppo_hist}"
     assert sac_steps is not None, f"FlashSAC never reached {RETURN_THRESHOLD}: {sac_hist}"
     # Issue 27 asks for 4x with the release's networks, BatchNorm on; measured here (seed 0, 2-core CPU,
-    # evaluated every 400 env steps): PPO 43,008 env steps, FlashSAC 6,000 (7.2x; seeds 1 / 2: 7,200 = 6.0x and
-    # 8,400 = 4.02x, docs/benchmarks.md; BatchNorm off: 5,600 / 6,000 / 5,600). Before issue 27's networks, BatchNorm on took 24,400 (1.76x).
+    # evaluated every 400 env steps): PPO 36,864 env steps, FlashSAC 6,000 (6.1x; 249 s). The benchmark (PPO 43,008 /
+    # 43,008 / 33,792): 6,000 / 7,200 / 8,400 on seeds 0 / 1 / 2 = 7.2x / 6.0x / 4.02x, docs/benchmarks.md; BatchNorm off: 5,600 / 6,000 / 5,600). Before issue 27's networks, BatchNorm on took 24,400 (1.76x).
     assert ppo_steps >= 4.0 * sac_steps
 
 
