@@ -40,9 +40,10 @@ class FlashSACNetworkConfig:
     expansion: int = 4
     """Each block widens by this factor and narrows back (release: 4)."""
     batch_norm: bool = True
-    """BatchNorm on the input and before each ReLU (release: on). Off: those layers are the identity (their
-    scale, bias and statistics stay at their init and the ONNX export folds nothing); an ablation switch,
-    off in the toy preset (`wbm.rl.toy.point_mass_flashsac_config` says why, with the measured numbers)."""
+    """BatchNorm on the input and after each block matrix (release: on). Off: those layers are the identity
+    (their scale, bias and statistics stay at their init and the ONNX export folds nothing); an ablation
+    switch (toy, 2-core CPU: 5,600 / 6,000 / 5,600 env steps to 65 off against 6,000 / 7,200 / 8,400 on,
+    docs/benchmarks.md 2026-12-23)."""
     bn_rate: float = 0.01
     """BatchNorm running-statistics rate: `running = (1 - rate) running + rate batch` (release: 0.01)."""
     init_std: float = 0.1
@@ -146,7 +147,7 @@ def g1_flashsac_config() -> FlashSACConfig:
     """The release's G1 recipe (facts, "FlashSAC": G1 recipe and replay rows; `g1_recon_body_flash_sac.yaml`):
     2,048 envs, 4 updates per collection, action scale 10 (the env receives a = 10 tanh(u)), initial std 0.05
     and target sigma 0.07 before the scale (0.5 and 0.7 in action units), log-std in [-12.3, -0.30] (the
-    release's G1 actor, also before the scale), n-step 7, 10M transitions with fp16 observations (auto: fp16 on
+    release's G1 actor: its [-10, 2] on the scaled std, less ln 10), n-step 7, 10M transitions with fp16 observations (auto: fp16 on
     GPUs)."""
     return FlashSACConfig(
         num_envs=2048,
