@@ -90,7 +90,7 @@ def test_budgeted_run_reaches_the_last_voc_stage_and_a_resume_keeps_it(tmp_path)
     reached = next(i for i, s in enumerate(stages) if s == LAST_STAGE) + 1
     assert reached <= 0.9 * first["iterations"]  # VOC 0 with training left at it (published: at 0.55 of the plan)
 
-    second = train_variants(_budgeted(tmp_path, 0.08), env=env)  # its setup reads the checkpoints
+    second = train_variants(_budgeted(tmp_path, 0.25), env=env)  # its setup took > 4 s at load 10
     assert second["resumed"] and second["iterations"] > first["iterations"]
     planned = second["planned_env_steps_per_run"]  # done + what fit this call
     assert planned > first["iterations"] * steps_per_iter and second["iterations"] * steps_per_iter <= planned
