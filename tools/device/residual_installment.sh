@@ -36,7 +36,9 @@ case "$ROBOT" in
   *) echo "residual_installment: ROBOT must be sharpa or g1_dex3, not '$ROBOT'" >&2; exit 2 ;;
 esac
 if [ -n "${DRY_RUN:-}" ]; then
-  MIN=20; ENVS=2
+  # 45: at load ~10 on the 2-core CPU the dry compile took 19.3 min (Sharpa: 1 of 2 iterations in MIN=20) and
+  # over 18.8 min (G1: no iteration in MIN=20), 2026-12-23; the fixed 2 iterations end the run sooner.
+  MIN=45; ENVS=2
   EXTRA=(--iterations 2 "${DRY[@]}" --flashsac.learning-starts 16 --flashsac.batch-size 32 --eval-episodes 2 --eval-steps 4)
 fi
 LOG="$OUT/residual_${ROBOT}_$DEMO.log"
