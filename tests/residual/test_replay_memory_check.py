@@ -21,7 +21,7 @@ H100 = int(59.4 * GiB)
 H200 = int(0.75 * 139 * GiB)
 OBS = {"policy": 551, "critic": 602}  # the Sharpa task's observation sizes
 ENV = types.SimpleNamespace(action_size=56, reward_terms=TERM_NAMES, robot_name="sharpa_bimanual")
-G1_OBS = {"policy": 534, "critic": 555}  # the G1 + Dex3 task's (GPU log of 2026-12-23)
+G1_OBS = {"policy": 578, "critic": 599}  # the G1 + Dex3 task's (the release's G1 recipe with the wrist, object-in-hand and contact observations)
 G1_ENV = types.SimpleNamespace(action_size=43, reward_terms=G1_TERM_NAMES, robot_name="g1_dex3")
 
 
@@ -63,9 +63,9 @@ def test_three_sharpa_buffers_take_60_percent_of_the_device(monkeypatch, device,
     train._check_replay_fits(dataclasses.replace(_sharpa(), buffer_capacity=got), OBS, ENV, 3)  # what auto picks fits
 
 
-# One step: 2,048 x (2 x 2 x (534 + 555) + 4 x (43 + 1 + 13) + 2) = 9,392,128 B. H100: 0.34 x 59.4 GiB / 2 = 1,154.4
-# steps; H200: 0.34 x 104.25 GiB / 2 = 2,026.1.
-@pytest.mark.parametrize("device, capacity", [(H100, 1154 * 2048), (H200, 2026 * 2048)])
+# One step: 2,048 x (2 x 2 x (578 + 599) + 4 x (43 + 1 + 16) + 2) = 10,137,600 B. H100: 0.34 x 59.4 GiB / 2 = 1,069.5
+# steps; H200: 0.34 x 104.25 GiB / 2 = 1,877.1.
+@pytest.mark.parametrize("device, capacity", [(H100, 1069 * 2048), (H200, 1877 * 2048)])
 def test_two_g1_fp16_buffers_take_34_percent_of_the_device(monkeypatch, device, capacity):
     got, need, more, line = _sized(monkeypatch, device, _g1(), G1_OBS, G1_ENV, 2)
     assert got == capacity and need <= 0.34 * device < more
