@@ -123,6 +123,7 @@ from wbm.math import quat_sign_continuous
 from wbm.motion.format import Motion, resample_motion, standing_motion
 from wbm.motion.refine import RefineConfig, RefineReport
 from wbm.motion.stepping import FootTrajectory, SteppingConfig
+from wbm.motion.walking import WalkConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -173,6 +174,8 @@ class PlannerConfig:
     """`wholebody`: step where the wrist targets leave the reach of planted feet (module docstring, "Stepping")."""
     stepping_config: SteppingConfig = SteppingConfig()
     """When and how to step: the IK's trigger and footstep settings (`wbm.motion.stepping`)."""
+    walk_config: WalkConfig = WalkConfig()
+    """`stepping`: when and how to walk where the targets travel (`wbm.motion.walking`; module docstring, "Walking")."""
     refine_iters: int = 2
     """`arms`: damped-least-squares iterations on the arms toward known wrists (0 = none)."""
     refine_damping: float = 1e-3
@@ -569,10 +572,12 @@ class InpaintPlanner:
 
     def _step_where_needed(self, refined, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor,
                            contact: torch.Tensor, wrist_pos_w: torch.Tensor, wrist_rot_w: torch.Tensor,
-                           known: torch.Tensor, hand_joint_pos: np.ndarray | None, n_lead: int, stop: int):
+                           known: torch.Tensor, hand_joint_pos: np.ndarray | None, n_lead: int, stop: int,
+                           skip: Sequence[bool] | None = None):
         """`refined` (the output of `refine_wholebody` with the network's contacts, lead-in and lead-out included)
         with every sequence that must step refined again with footsteps (module docstring, "Stepping"). Inputs as
-        `refine_wholebody`'s; frames [n_lead, stop) are the sequence's own (before: the lead-in, after: the lead-out)."""
+        `refine_wholebody`'s; frames [n_lead, stop) are the sequence's own (before: the lead-in, after: the lead-out);
+        sequences marked in `skip` (they walk, `_walks`) are left as they are."""
         from wbm.motion.stepping import (
             footstep_targets_xy,
             plan_footsteps,
@@ -589,6 +594,8 @@ class InpaintPlanner:
         clip_known = known[:, n_lead:stop].cpu().numpy()
         start = None  # (feet, ankle height, COM) of the standing keyframe, computed where some sequence may step
         for n, report in enumerate(reports):
+            if skip is not None and skip[n]:
+                continue
             clip = report.sliced(n_lead, stop)
             if not (clip.unreachable.any() or clip.qp_failed.any()):
                 continue  # reached with the network's feet: nothing to step for
@@ -616,6 +623,39 @@ class InpaintPlanner:
             out_p[n], out_q[n], out_j[n] = p[0], qt[0], j[0]
             reports[n] = dataclasses.replace(rep, footsteps=tuple(steps))
         return out_p, out_q, out_j, reports
+
+    def _walks(self, wrist_pos: np.ndarray, known: np.ndarray, n_lead: int, num_frames: int) -> list:
+        """Per sequence, the walk its targets ask for (`wbm.motion.walking.plan_walk`; None: no walk): wrist_pos
+        (N, T, 2, 3) and known (N, T, 2) the sequences' own frames; the feet are rendered on `num_frames` frames
+        with the sequence's frame 0 at `n_lead` (module docstring, "Walking")."""
+        from wbm.motion.stepping import footstep_targets_xy
+        from wbm.motion.walking import plan_walk
+
+        if not (self.config.stepping and self.config.refine == "wholebody"):
+            return [None] * wrist_pos.shape[0]
+        walks = []
+        for n in range(wrist_pos.shape[0]):
+            xy = footstep_targets_xy(wrist_pos[n], known[n])
+            walks.append(None if xy is None else plan_walk(xy, self.fps, self.config.stepping_config, self.config.walk_config,
+                                                           num_frames, n_lead))
+        return walks
+
+    @staticmethod
+    def _in_walking_frames(pos: torch.Tensor, rot: torch.Tensor, walks: Sequence) -> tuple[torch.Tensor, torch.Tensor]:
+        """The network's wrist targets: those of each walking sequence moved into its walking body's frame
+        (`wbm.motion.walking.to_body_frame`), so the network plans the upper body in place; others as given."""
+        if all(w is None for w in walks):
+            return pos, rot
+        from wbm.motion.walking import to_body_frame
+
+        pos, rot = pos.clone(), rot.clone()
+        for n, w in enumerate(walks):
+            if w is None:
+                continue
+            p, qt = to_body_frame(pos[n].double().cpu().numpy(), matrix_to_quat(rot[n]).double().cpu().numpy(), w.feet.body)
+            pos[n] = torch.as_tensor(p, dtype=pos.dtype, device=pos.device)
+            rot[n] = quat_to_matrix(torch.as_tensor(qt, dtype=pos.dtype, device=pos.device))
+        return pos, rot
 
     def _refine_arms(self, root_pos, root_rot, q, target_pos, target_rot, known) -> torch.Tensor:
         """One damped-least-squares step of both arms toward the known wrist targets."""
@@ -723,19 +763,23 @@ class InpaintPlanner:
             pos_t, rot_t, known_t, n_lead = self._lead_in(pos_t, rot_t, known_t)
             pos_t, rot_t, known_t, n_out = self._lead_out(pos_t, rot_t, known_t)
             stop = n_lead + T  # frames [n_lead, stop) are the sequence's own
-            feats, root_w = self.generate(pos_t, rot_t, known_t)
-            root_pos, root_rot, q = self.postprocess(feats, root_w, pos_t, rot_t, known_t)
+            walks = self._walks(wp, known, n_lead, pos_t.shape[1])
+            net_pos, net_rot = self._in_walking_frames(pos_t, rot_t, walks)
+            feats, root_w = self.generate(net_pos, net_rot, known_t)
+            root_pos, root_rot, q = self.postprocess(feats, root_w, net_pos, net_rot, known_t)
             if self.config.refine == "wholebody":  # over the lead-in too: the refinement starts where the model does
                 hand = None
                 if hand_joint_pos is not None:
                     hand = np.asarray(hand_joint_pos, dtype=np.float64)
                     hand = np.concatenate([np.repeat(hand[:, :1], n_lead, 1), hand, np.repeat(hand[:, -1:], n_out, 1)], 1)
                 contact = feats[..., feature_slice("foot_contact")] > 0.5  # (N, T', 2), as `postprocess`
-                refined = self.refine_wholebody(root_pos, root_rot, q, contact, pos_t, rot_t, known_t, hand)
+                refined = self.refine_wholebody(root_pos, root_rot, q, contact, pos_t, rot_t, known_t, hand,
+                                                feet=[None if w is None else w.feet for w in walks])
                 if self.config.stepping:
                     refined = self._step_where_needed(refined, root_pos, root_rot, q, contact, pos_t, rot_t, known_t,
-                                                      hand, n_lead, stop)
+                                                      hand, n_lead, stop, skip=[w is not None for w in walks])
                 root_pos, quat, q, reports = refined
+                reports = [r if w is None else dataclasses.replace(r, footsteps=w.footsteps) for r, w in zip(reports, walks)]
                 root_pos, quat, q = root_pos[:, n_lead:stop], quat[:, n_lead:stop], q[:, n_lead:stop]
                 reports = [r.sliced(n_lead, stop) for r in reports]
             else:

@@ -280,8 +280,11 @@ def solve_ik_plan(target_pos: np.ndarray, target_quat: np.ndarray, fps: float, h
         from wbm.motion.stepping import plan_footsteps, plan_with_stepping, stand_feet, stepping_config as default_step
 
         step_cfg = stepping_config or default_step()
+        from wbm.motion.walking import targets_travel, walk_config
+
         try:
-            steps = plan_footsteps(np.asarray(target_pos), fps, stand_feet()[0], step_cfg)
+            walks = targets_travel(np.asarray(target_pos), fps, stand_feet()[0], step_cfg, walk_config())
+            steps = True if walks else plan_footsteps(np.asarray(target_pos), fps, stand_feet()[0], step_cfg)
         except ValueError as e:  # the steps do not fit in the clip: the planted plan stays, with its residuals
             steps = None
             result = dataclasses.replace(result, motion=dataclasses.replace(

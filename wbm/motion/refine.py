@@ -164,6 +164,14 @@ class RefineConfig:
     footstep_swing_weight: float = 100.0
     """With footsteps (`refine(feet=...)`): weight pulling a swing foot along its rendered swing (the plan's, not a
     prior's suggestion: as strong as a planted foot's)."""
+    walk_swing_weight: float = 1.0
+    """With walking footsteps (`FootTrajectory.gait == "walk"`, `wbm.motion.walking`): the swing foot's weight.
+    A walking swing carries the foot up to ~90 cm in 0.34 s; pulled as hard as the stance foot
+    (`footstep_swing_weight`) it dragged the stance foot up to 5.4 mm in a frame on the `walk_curve` probe (1 m/s;
+    wrists 0.51 / 3.1 cm mean / max); weight 1 with `walk_iterations` 3: 0.25 mm, wrists 0.12 / 0.53 cm (0.3:
+    0.18 mm, 0.11 / 0.49 cm; 1 with 2 iterations: 1.4 mm)."""
+    walk_iterations: int = 3
+    """With walking footsteps: QP iterations per frame (4: 0.20 mm, 0.10 / 0.41 cm on `walk_curve`, 25 % slower)."""
     com_target_weight: float = 10.0
     """With footsteps: weight of the soft task pulling the COM's ground projection toward the footsteps' COM
     targets (m; the IK's `com_target_weight`)."""
@@ -625,7 +633,8 @@ class WholeBodyRefiner:
             raise ValueError(f"refine: foot_contact has shape {foot_contact.shape}, expected ({T}, 2)")
         foot_T = pose_matrices(foot_pos, foot_quat)  # (T, 2, 4, 4)
         held_T = contact_hold_poses(foot_T, foot_contact)
-        swing_weight = cfg.swing_foot_weight if feet is None else cfg.footstep_swing_weight
+        walking = feet is not None and getattr(feet, "gait", "shuffle") == "walk"
+        swing_weight = cfg.swing_foot_weight if feet is None else cfg.walk_swing_weight if walking else cfg.footstep_swing_weight
         target_T = pose_matrices(task_pos, task_quat)  # (T, 2, 4, 4) the wrist tasks' targets
         w_wrist = known_ramp_weights(known, cfg.known_ramp_frames)  # (T, 2)
         hand = motion.hand_joint_pos
@@ -658,7 +667,7 @@ class WholeBodyRefiner:
         root_dpos = np.diff(prior_root_pos, axis=0)  # (T-1, 3)
         root_dquat = quat_mul(rq[1:], quat_conj(rq[:-1]))  # (T-1, 4) world-frame turn
         joint_step = np.clip(np.diff(joints, axis=0), -step_lim, step_lim)  # (T-1, 29)
-        iterations = cfg.iterations if feet is None else max(cfg.iterations, cfg.footstep_iterations)
+        iterations = cfg.iterations if feet is None else max(cfg.iterations, cfg.walk_iterations if walking else cfg.footstep_iterations)
         # The COM target task exists only while refining with footsteps: without them the QP is the one it was.
         com_task = None
         if feet is not None and cfg.com_target_weight > 0:

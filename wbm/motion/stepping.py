@@ -202,6 +202,9 @@ class FootTrajectory:
         body: (T, 3) the frame that carries the upper body (x, y, yaw): the COM target less its
             standing offset from the feet, with the feet's mean heading; wrist targets that move
             with the robot move with it (the feet's centre jumps with each swing, the COM does not).
+        gait: "shuffle" (`render_footsteps`: slow steps, the COM over the stance foot) or "walk"
+            (`wbm.motion.walking.render_walk`: a walking gait and the pendulum's COM); the refinement weighs
+            swing feet by it (`RefineConfig.walk_swing_weight`).
     """
 
     foot_pos: np.ndarray
@@ -211,6 +214,7 @@ class FootTrajectory:
     swing: np.ndarray
     centre: np.ndarray
     body: np.ndarray
+    gait: str = "shuffle"
 
 
 def _keyframes(times: Sequence[float], values: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -439,17 +443,31 @@ def plan_with_stepping(
     hand_joint_pos: np.ndarray | None = None,
     config: SteppingConfig | None = None,
     meta: dict | None = None,
+    walk_config=None,
 ) -> SteppingPlan:
     """`ik.plan` (a `WholeBodyIK`) with footsteps planned by `plan_footsteps` and handed to
-    it as foot and COM targets (the swing foot leaves the support polygon). Without any
+    it as foot and COM targets (the swing foot leaves the support polygon). Targets that travel
+    (`wbm.motion.walking.targets_travel`) walk instead: the footsteps and COM of `wbm.motion.walking.plan_walk`
+    (settings `walk_config`, a `WalkConfig`), the hybrid planner's. Without any
     out-of-reach target this is `ik.plan` with the feet planted. The footsteps are in the
     result's motion meta (`footsteps`) and in `SteppingPlan.footsteps`.
     """
     cfg = config or stepping_config()
     target_pos = np.asarray(target_pos, dtype=np.float64)
+    meta = dict(meta or {})
+    from wbm.motion.walking import plan_walk
+
+    walk = plan_walk(target_pos, fps, cfg, walk_config)
+    if walk is not None:  # the targets travel: the walk's footsteps and pendulum COM (`wbm.motion.walking`)
+        meta["footsteps"] = [s.to_json() for s in walk.footsteps]
+        feet = walk.feet
+        result = ik.plan(
+            target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos,
+            foot_pos=feet.foot_pos, foot_quat=feet.foot_quat, com_xy=feet.com_xy, com_active=feet.com_active, meta=meta,
+        )
+        return SteppingPlan(result, walk.footsteps, feet)
     feet0, ankle_z = stand_feet()
     steps = plan_footsteps(target_pos, fps, feet0, cfg)
-    meta = dict(meta or {})
     if not steps:
         return SteppingPlan(ik.plan(target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos, meta=meta), (), None)
     from wbm.motion.format import standing_motion
