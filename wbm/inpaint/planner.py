@@ -79,6 +79,18 @@ clip, the network stepping itself) goes to `stepping_note` in both. Gate (1) kee
 with planted feet as it was: the IK's trigger alone fires on the `side_reach` probe (its right wrist 0.58 m out
 to the side, past `reach_radius_m` 0.55 m), which planted feet reach.
 
+Walking (`stepping` and `wholebody`; issue 32). Before generation, each sequence's known targets are checked
+for travel (`wbm.motion.walking.targets_travel`: the midpoint faster than `WalkConfig.travel_speed_mps` while out
+of the planted feet's reach, or the heading turning more than `turn_trigger_rad`). A sequence that travels gets
+its footsteps and the linear-inverted-pendulum COM from `wbm.motion.walking.plan_walk` (lead-in frames before
+them), and one source of root motion: the walk. The network is handed the wrist targets in the walking body's
+frame (`to_body_frame`: targets that travel with the body stand still there, the in-place motion the library
+taught it), so its root module plans the pelvis in place; that pelvis is carried along the walk's body frame
+(`carry_with_body`) and the refinement follows the footsteps (`refine(feet=...)`, walking weights
+`RefineConfig.walk_swing_weight` / `walk_iterations`) toward the targets in the world. Such a sequence skips the
+reach stepping above; its footsteps go to the report and the motion's meta as the stepping ones do. Sequences
+that do not travel are planned exactly as before (the shipped demos: bit-identical joints).
+
 Hand joints are carried from a hand reference (the retargeted Dex3 joints) or
 the standing keyframe's. Deterministic for a fixed seed (argmax decoding uses no
 randomness; sampling with `temperature > 0` draws from a generator seeded with `seed`).

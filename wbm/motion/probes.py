@@ -24,7 +24,7 @@ joint trajectory behind them, `probe_motion` refuses them):
 | probe | path |
 |---|---|
 | `walk_curve` | 1 s still, 1 s speeding up to 1 m/s, 10 s at 1 m/s along a curve (the heading turns 0.25 rad/s, then -0.25 rad/s: an S of radius 4 m), 1 s slowing down, 1 s still; the hands swing +-5 cm fore and aft in antiphase at 0.9 Hz (walking's arm swing) |
-| `turn_spot` | 1 s still, a turn on the spot of 180 deg in 4 s (minimum jerk), 1 s still; the hands carried as standing |
+| `turn_spot` | 1 s still, a turn on the spot of 180 deg in 4 s (minimum jerk), 1.5 s still; the hands carried as standing |
 """
 
 from __future__ import annotations
@@ -95,7 +95,7 @@ def travel_path(name: str, fps: float = 30.0) -> np.ndarray:
         xy = np.cumsum(np.stack([np.cos(yaw) * ds, np.sin(yaw) * ds], -1), axis=0)
         return np.concatenate([xy, yaw[:, None]], -1)
     if name == "turn_spot":
-        T = int(round(6.0 * fps)) + 1
+        T = int(round(6.5 * fps)) + 1
         t = np.arange(T) / fps
         yaw = math.pi * min_jerk((t - 1.0) / 4.0)
         return np.stack([np.zeros(T), np.zeros(T), yaw], -1)

@@ -46,6 +46,7 @@ Frames: the robot frame of the standing keyframe (pelvis above the origin facing
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -93,8 +94,9 @@ class WalkConfig:
     period_fast_s: float = 0.45
     """... at `fast_speed_mps` and above (G1 at 1 m/s: 45 cm steps; its legs are 0.6 m)."""
     fast_speed_mps: float = 1.0
-    turn_radius_m: float = 0.3
-    """A turn at w rad/s sets the period as a walk at w * this m/s."""
+    turn_radius_m: float = 0.5
+    """A turn at w rad/s sets the period as a walk at w * this m/s (0.3: the `turn_spot` probe's 180 deg in 4 s
+    ended 23 deg short when the clip ended 1 s after the turn; 0.5: 7 deg short; the clip now ends 1.5 s after)."""
     double_support_fraction: float = 0.25
     """Of each period, the double support before the swing."""
     first_shift_s: float = 0.5
@@ -108,7 +110,7 @@ class WalkConfig:
     max_backward_m: float = 0.3
     min_width_m: float = 0.17
     """Landing at least this far to the side of the stance foot (its ankle frame; the soles are ~10 cm wide)."""
-    max_width_m: float = 0.45
+    max_width_m: float = 0.5
     max_turn_out_rad: float = 0.7
     """A landing foot turns at most this much away from the stance foot's heading (a left foot to the left)."""
     max_turn_in_rad: float = 0.3
@@ -206,7 +208,7 @@ def _clamp_to_stance(target: np.ndarray, stance: np.ndarray, side: int, cfg: Wal
 
 def plan_walk_footsteps(path: np.ndarray, fps: float, start_feet: np.ndarray, cfg: WalkConfig) -> list[Footstep]:
     """Footsteps along a support path `(T, 3)` (`support_path`), from `start_feet (2, 3)` (module docstring, 2).
-    Steps that would land after the clip's last frame are not taken."""
+    A step that would land after the clip's last frame is taken at `period_fast_s` if that fits, else not at all."""
     T = path.shape[0]
     duration = (T - 1) / fps
     feet = np.asarray(start_feet, dtype=np.float64).copy()
@@ -232,6 +234,8 @@ def plan_walk_footsteps(path: np.ndarray, fps: float, start_feet: np.ndarray, cf
         ahead = slice(i, min(i + int(round(cfg.period_slow_s * fps)) + 1, T))  # the speed over the coming step
         period = _period(float(speed[ahead].max()), float(np.abs(turn_rate[ahead]).max()), cfg)
         shift = cfg.double_support_fraction * period if continuing else cfg.first_shift_s
+        if t_s + shift + (1.0 - cfg.double_support_fraction) * period > duration + 1e-9:
+            period = cfg.period_fast_s  # near the clip's end: a quicker step may still fit
         t_lift = t_s + shift
         t_land = t_lift + (1.0 - cfg.double_support_fraction) * period
         if t_land > duration + 1e-9:
@@ -374,10 +378,8 @@ def plan_walk(target_pos: np.ndarray, fps: float, step_cfg: SteppingConfig, cfg:
     (`targets_travel`) or no step is needed. The footsteps are in the targets' time; the feet are rendered on
     `num_frames` frames (default T) of which the targets' frame 0 is frame `offset_frames` (a planner's lead-in:
     the robot stands before it)."""
-    from wbm.motion.stepping import start_feet_and_com
-
     cfg = cfg or walk_config()
-    feet0, ankle_z, com0 = start_feet_and_com()
+    feet0, ankle_z, com0 = _standing()
     if not targets_travel(target_pos, fps, feet0, step_cfg, cfg):
         return None
     steps = plan_walk_footsteps(support_path(target_pos, fps, feet0, cfg), fps, feet0, cfg)
@@ -390,6 +392,20 @@ def plan_walk(target_pos: np.ndarray, fps: float, step_cfg: SteppingConfig, cfg:
     return WalkPlan(tuple(steps), feet)
 
 
+@functools.lru_cache(maxsize=1)
+def _standing_cached() -> tuple[np.ndarray, float, np.ndarray]:
+    from wbm.motion.stepping import start_feet_and_com
+
+    return start_feet_and_com()
+
+
+def _standing() -> tuple[np.ndarray, float, np.ndarray]:
+    """`stepping.start_feet_and_com()`, computed once (it costs ~6 ms of FK, and every plan asks)."""
+    feet, ankle_z, com = _standing_cached()
+    return feet.copy(), ankle_z, com.copy()
+
+
+@functools.lru_cache(maxsize=1)
 def standing_com_height() -> float:
     """m: the standing keyframe's COM height (the pendulum's)."""
     from wbm.motion.format import standing_motion

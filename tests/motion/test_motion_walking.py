@@ -1,0 +1,145 @@
+"""Walking from travelling wrist targets (`wbm.motion.walking`): the trigger, the path, the footsteps, the
+pendulum COM; no solver (cheap)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from wbm.math import min_jerk
+
+from wbm.motion import stepping, walking
+from wbm.motion.probes import probe_targets, travel_path
+
+FPS = 30.0
+
+
+@pytest.fixture(scope="module")
+def start():
+    return stepping.start_feet_and_com()
+
+
+def _targets(path: np.ndarray) -> np.ndarray:
+    """(T, 2, 3) the standing wrists carried by a support path `(T, 3)` (relative to the start feet's centre)."""
+    from wbm.motion.kinematics import stand_target_poses
+
+    feet0, _ = stepping.stand_feet()
+    c0 = stepping.feet_centre(feet0)
+    pos0, quat0 = stand_target_poses()
+    out = []
+    for k in range(2):
+        p, _ = stepping.carry_with_body(np.repeat(pos0[None, k], len(path), 0), np.repeat(quat0[None, k], len(path), 0),
+                                        path + np.array([c0[0], c0[1], 0.0]))
+        out.append(p)
+    return np.stack(out, 1)
+
+
+def _check_feet(steps, feet0, cfg):
+    """Every landing within the stance foot's reach (never crossing it) and steps never overlapping in time."""
+    feet = feet0.copy()
+    for a, b in zip(steps, steps[1:]):
+        assert b.t_lift >= a.t_land - 1e-9
+    for s in steps:
+        stance = feet[1 - s.side]
+        rel = stepping._rot2(stance[2]).T @ (np.array(s.end[:2]) - stance[:2])
+        sign = 1.0 if s.side == stepping.LEFT else -1.0
+        assert cfg.min_width_m - 1e-9 <= sign * rel[1] <= cfg.max_width_m + 1e-9
+        assert -cfg.max_backward_m - 1e-9 <= rel[0] <= cfg.max_forward_m + 1e-9
+        feet[s.side] = s.end
+
+
+def test_the_curve_probe_walks_the_whole_path_with_alternating_steps(start):
+    feet0 = start[0]
+    cfg = walking.walk_config()
+    tp, _ = probe_targets("walk_curve", FPS)
+    plan = walking.plan_walk(tp, FPS, stepping.stepping_config(), cfg)
+    assert plan is not None
+    steps = plan.footsteps
+    assert all(a.side != b.side for a, b in zip(steps, steps[1:]))  # one continuous walk: alternating support
+    _check_feet(steps, feet0, cfg)
+    # At 1 m/s the period is the fast one and the feet pass each other by about the speed times it.
+    cruise = [s for s in steps if 4.0 < s.t_lift < 9.0]
+    assert all(abs((s.t_land - s.t_lift) - 0.75 * cfg.period_fast_s) < 0.01 for s in cruise)
+    assert all(0.8 < s.length < 1.0 for s in cruise)
+    # The walk ends with both feet at their places about the path's end (10 m away), turned with it.
+    true_end = travel_path("walk_curve", FPS)[-1]
+    c_end = plan.feet.centre[-1] - stepping.feet_centre(feet0)
+    assert np.linalg.norm(c_end[:2] - true_end[:2]) < 0.04 and abs(c_end[2] - true_end[2]) < 0.06
+    # Planted feet do not move; the COM is at rest on both ends.
+    still = ~plan.feet.swing
+    assert np.abs(np.diff(plan.feet.foot_pos, axis=0))[still[1:] & still[:-1]].max() < 1e-12
+    assert np.linalg.norm(plan.feet.com_xy[0] - start[2]) < 1e-9
+
+
+def test_a_turn_on_the_spot_turns_the_feet_and_stays(start):
+    tp, _ = probe_targets("turn_spot", FPS)
+    plan = walking.plan_walk(tp, FPS, stepping.stepping_config())
+    assert plan is not None
+    c = plan.feet.centre
+    assert abs((c[-1, 2] - c[0, 2]) - math.pi) < 0.06
+    assert np.linalg.norm(c[:, :2] - c[0, :2], axis=-1).max() < 0.06
+    _check_feet(plan.footsteps, start[0], walking.walk_config())
+    assert plan.footsteps[0].side == stepping.LEFT  # a left turn opens with the left foot
+
+
+def test_a_side_step_keeps_the_heading_and_leads_with_the_foot_toward_it(start):
+    t = np.arange(int(6 * FPS) + 1) / FPS
+    y = -1.0 * min_jerk((t - 0.5) / 4.0)  # 1 m to the right in 4 s
+    path = np.stack([np.zeros_like(t), y, np.zeros_like(t)], -1)
+    plan = walking.plan_walk(_targets(path), FPS, stepping.stepping_config())
+    assert plan is not None and plan.footsteps[0].side == stepping.RIGHT
+    assert max(abs(s.turn) for s in plan.footsteps) < 0.02
+    assert abs(plan.feet.centre[-1, 1] - plan.feet.centre[0, 1] + 1.0) < 0.03
+    _check_feet(plan.footsteps, start[0], walking.walk_config())
+
+
+def test_a_walk_that_stops_and_starts_again_stands_in_between(start):
+    t = np.arange(int(9 * FPS) + 1) / FPS
+    x = 1.2 * min_jerk((t - 0.5) / 2.0) + 1.2 * min_jerk((t - 5.0) / 2.0)
+    path = np.stack([x, np.zeros_like(t), np.zeros_like(t)], -1)
+    plan = walking.plan_walk(_targets(path), FPS, stepping.stepping_config())
+    gaps = [b.t_lift - a.t_land for a, b in zip(plan.footsteps, plan.footsteps[1:])]
+    assert max(gaps) > 0.5  # it stood between the walks (walking on, a double support is <= 0.2 s)
+    i = int(np.argmax(gaps))
+    feet = stepping.stand_feet()[0].copy()
+    for s in plan.footsteps[: i + 1]:
+        feet[s.side] = s.end
+    assert abs(stepping.feet_centre(feet)[0] - stepping.feet_centre(stepping.stand_feet()[0])[0] - 1.2) < 0.03
+    assert abs(plan.feet.centre[-1, 0] - plan.feet.centre[0, 0] - 2.4) < 0.03
+
+
+def test_the_com_is_the_pendulum_of_the_zmp():
+    rng = np.random.default_rng(0)
+    zmp = np.cumsum(rng.normal(0, 0.01, (120, 2)), 0)
+    zmp[:10] = zmp[10]
+    zmp[-10:] = zmp[-11]
+    z = 0.67
+    com = walking.lipm_com(zmp, FPS, z)
+    acc = (com[2:] - 2 * com[1:-1] + com[:-2]) * FPS * FPS
+    assert np.abs(com[1:-1] - z / walking.GRAVITY * acc - zmp[1:-1]).max() < 1e-9
+    assert np.allclose(com[[0, -1]], zmp[[0, -1]])
+
+
+def test_table_top_targets_and_the_reach_probes_do_not_walk(start):
+    cfg, scfg = walking.walk_config(), stepping.stepping_config()
+    for name in ("tpose", "overhead", "side_reach"):
+        assert not walking.targets_travel(probe_targets(name, FPS)[0], FPS, start[0], scfg, cfg)
+    # A fast reach within reach (0.5 m/s) does not walk either.
+    t = np.arange(60) / FPS
+    tp = _targets(np.zeros((60, 3)))
+    tp[:, :, 0] += 0.3 * min_jerk(t / 1.0)[:, None]
+    assert not walking.targets_travel(tp, FPS, start[0], scfg, cfg)
+
+
+def test_to_body_frame_undoes_carry_with_body():
+    rng = np.random.default_rng(1)
+    T = 50
+    body = np.cumsum(rng.normal(0, 0.05, (T, 3)), 0)
+    pos = rng.normal(0, 0.5, (T, 2, 3))
+    quat = rng.normal(size=(T, 2, 4))
+    quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+    local_p, local_q = walking.to_body_frame(pos, quat, body)
+    for k in range(2):
+        p, q = stepping.carry_with_body(local_p[:, k], local_q[:, k], body)
+        assert np.abs(p - pos[:, k]).max() < 1e-12
+        assert np.abs(np.abs(np.sum(q * quat[:, k], -1)) - 1).max() < 1e-12
