@@ -455,13 +455,13 @@ def plan_with_stepping(
     cfg = config or stepping_config()
     target_pos = np.asarray(target_pos, dtype=np.float64)
     meta = dict(meta or {})
-    from wbm.motion.walking import plan_walk
+    from wbm.motion.walking import plan_walk, walking_ik
 
     walk = plan_walk(target_pos, fps, cfg, walk_config)
     if walk is not None:  # the targets travel: the walk's footsteps and pendulum COM (`wbm.motion.walking`)
         meta["footsteps"] = [s.to_json() for s in walk.footsteps]
         feet = walk.feet
-        result = ik.plan(
+        result = walking_ik(ik, walk_config).plan(
             target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos,
             foot_pos=feet.foot_pos, foot_quat=feet.foot_quat, com_xy=feet.com_xy, com_active=feet.com_active, meta=meta,
         )

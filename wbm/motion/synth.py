@@ -141,6 +141,8 @@ class _Track:
     steps: tuple | None = None
     """Stepping programs: (footsteps, `stepping.StepTiming`); the wrist keyframes are then in the
     body frame that the steps move (`stepping.FootTrajectory.body`), relative to the start."""
+    walk: "WalkSpec | None" = None
+    """Walking programs: the support path (`WalkSpec`) the body walks; the wrist keyframes are in its body frame."""
 
     def add(self, dt: float, pos=None, quat=None, hand=None) -> None:
         """A keyframe `dt` seconds after the last; None keeps the last value."""
@@ -954,6 +956,89 @@ def program_turn(rng, rest_pos, rest_quat) -> _Track:
     return _stepping_track(rng, rest_pos, rest_quat, goal, num_steps, LEFT if angle > 0 else RIGHT, "shuffle")
 
 
+# ---------------------------------------------------------------------------
+# Locomotion programs (issue 32): the body walks a designed path (`WalkSpec`) with the wrists in a carried pose;
+# the footsteps and COM come from `wbm.motion.walking` (the planners' own walk), so the library shows the
+# network the walks the planners make.
+
+LOCOMOTION_PROGRAMS = ("walk", "side_walk", "pivot")
+
+
+@dataclasses.dataclass(frozen=True)
+class WalkSpec:
+    """A support path relative to the start (robot frame): still until `t0_s`, then a minimum-jerk speed ramp of
+    `ramp_s` to `speed_mps`, `cruise_s` at it, a ramp down, still; travelling at `direction_rad` from the heading
+    (0 forward, +-pi/2 sideways, pi back) while the heading turns at `curvature_per_m` per metre travelled, plus a
+    turn on the spot of `turn_rad` (minimum jerk over the whole span)."""
+
+    t0_s: float
+    ramp_s: float
+    cruise_s: float
+    speed_mps: float
+    direction_rad: float = 0.0
+    curvature_per_m: float = 0.0
+    turn_rad: float = 0.0
+
+    @property
+    def end_s(self) -> float:
+        return self.t0_s + 2.0 * self.ramp_s + self.cruise_s
+
+    def scaled(self, k: float) -> "WalkSpec":
+        """The same path with time stretched by `k`."""
+        return dataclasses.replace(self, t0_s=self.t0_s * k, ramp_s=self.ramp_s * k, cruise_s=self.cruise_s * k,
+                                   speed_mps=self.speed_mps / k)
+
+    def render(self, t: np.ndarray) -> np.ndarray:
+        """(T, 3) path poses (x, y, yaw) at times `t (T,)` s."""
+        from wbm.math import min_jerk
+
+        u = t - self.t0_s
+        v = self.speed_mps * (min_jerk(u / self.ramp_s) - min_jerk((u - self.ramp_s - self.cruise_s) / self.ramp_s))
+        dt = np.diff(t, prepend=t[0])
+        ds = v * dt
+        yaw = np.cumsum(self.curvature_per_m * ds) + self.turn_rad * min_jerk(u / max(self.end_s - self.t0_s, 1e-3))
+        heading = yaw + self.direction_rad
+        xy = np.cumsum(np.stack([np.cos(heading) * ds, np.sin(heading) * ds], -1), axis=0)
+        return np.concatenate([xy, yaw[:, None]], -1)
+
+
+def _walking_track(rng, rest_pos, rest_quat, spec_fn) -> _Track:
+    """Wrists take a carried pose (in the walking body's frame), then the body walks `spec_fn(t0)` and stands."""
+    tr = _start(rest_pos, rest_quat, rng)
+    pos, quat = _carried_pose(rng, rest_pos, rest_quat)
+    tr.add(_move_time(rng, tr, pos, quat, 0.8, 1.2), pos, quat, _hands(tr.hand[-1], {s: _u(rng, 0.0, 0.7) for s in (LEFT, RIGHT)}))
+    spec = spec_fn(tr.times[-1] - tr.times[0])
+    tr.add(spec.end_s - (tr.times[-1] - tr.times[0]) + _u(rng, 1.3, 1.8))  # the walk, then the feet settle
+    tr.walk = spec
+    return tr
+
+
+def program_walk(rng, rest_pos, rest_quat) -> _Track:
+    """Walk forward 1.2-4 m at 0.4-1.0 m/s, straight or along a curve (up to 0.4 rad per metre either way)."""
+    speed = _u(rng, 0.4, 1.0)
+    ramp = _u(rng, 0.8, 1.3)
+    cruise = min(max(_u(rng, 1.2, 4.0) / speed - ramp, 0.3), 3.0)
+    curvature = _u(rng, -0.4, 0.4) if rng.uniform() < 0.6 else 0.0
+    return _walking_track(rng, rest_pos, rest_quat, lambda t0: WalkSpec(t0, ramp, cruise, speed, 0.0, curvature))
+
+
+def program_side_walk(rng, rest_pos, rest_quat) -> _Track:
+    """Side-step (left or right) or back up 0.4-1.2 m at 0.15-0.35 m/s, facing kept."""
+    direction = float(rng.choice([math.pi / 2, -math.pi / 2, math.pi]))
+    speed = _u(rng, 0.15, 0.35)
+    ramp = _u(rng, 0.8, 1.2)
+    cruise = max(_u(rng, 0.4, 1.2) / speed - ramp, 0.2)
+    cruise = min(cruise, 3.0)
+    return _walking_track(rng, rest_pos, rest_quat, lambda t0: WalkSpec(t0, ramp, cruise, speed, direction))
+
+
+def program_pivot(rng, rest_pos, rest_quat) -> _Track:
+    """Turn on the spot by 90-180 deg either way in 2.5-4 s."""
+    angle = math.radians(_u(rng, 90, 180)) * float(rng.choice([-1.0, 1.0]))
+    span = _u(rng, 2.5, 4.0)
+    return _walking_track(rng, rest_pos, rest_quat, lambda t0: WalkSpec(t0, 0.5 * span, 0.0, 0.0, turn_rad=angle))
+
+
 PROGRAM_FUNCS: dict[str, Callable[..., _Track]] = {
     "reach": program_reach,
     "lift": program_lift,
@@ -967,9 +1052,9 @@ PROGRAM_FUNCS: dict[str, Callable[..., _Track]] = {
     "table_pour": program_table_pour,
     "table_handover": program_table_handover,
     "table_lid": program_table_lid,
-    **{name: globals()[f"program_{name}"] for name in COVERAGE_PROGRAMS},
+    **{name: globals()[f"program_{name}"] for name in COVERAGE_PROGRAMS + LOCOMOTION_PROGRAMS},
 }
-ALL_PROGRAMS = PROGRAMS + TABLE_PROGRAMS + COVERAGE_PROGRAMS
+ALL_PROGRAMS = PROGRAMS + TABLE_PROGRAMS + COVERAGE_PROGRAMS + LOCOMOTION_PROGRAMS
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -1020,6 +1105,8 @@ def make_program(program: str, rng: np.random.Generator, fps: float = SYNTH_FPS)
     scale = min(max(span, MIN_DURATION), MAX_DURATION) / span
     tr.times = [t * scale for t in tr.times]
     pos, quat, hand = tr.render(fps)
+    if tr.walk is not None:
+        return _walking_program(program, fps, pos, quat, hand, tr.walk.scaled(scale))
     if tr.steps is None:
         return WristProgram(program, float(fps), pos, quat, hand)
     from wbm.motion import stepping
@@ -1039,6 +1126,34 @@ def make_program(program: str, rng: np.random.Generator, fps: float = SYNTH_FPS)
         pos[:, k] = rot.apply(pos[:, k] - origin) + offset
         quat[:, k] = _to_wxyz(rot * _from_wxyz(quat[:, k]))
     return WristProgram(program, float(fps), pos, quat, hand, foot.foot_pos, foot.foot_quat, foot.com_xy, steps)
+
+
+def _carry(pos: np.ndarray, quat: np.ndarray, body: np.ndarray) -> None:
+    """Wrists `pos (T, 2, 3)`, `quat (T, 2, 4)` (in place) carried with the body frame `body (T, 3)`:
+    x -> R(yaw_t - yaw_0) (x - c_0) + c_t (horizontal)."""
+    b0 = body[0]
+    rot = Rotation.from_euler("z", (body[:, 2] - b0[2])[:, None])  # (T,)
+    offset = np.concatenate([body[:, :2], np.zeros((len(pos), 1))], axis=-1)  # (T, 3)
+    origin = np.array([b0[0], b0[1], 0.0])
+    for k in range(2):
+        pos[:, k] = rot.apply(pos[:, k] - origin) + offset
+        quat[:, k] = _to_wxyz(rot * _from_wxyz(quat[:, k]))
+
+
+def _walking_program(program: str, fps: float, pos: np.ndarray, quat: np.ndarray, hand: np.ndarray,
+                     spec: WalkSpec) -> WristProgram:
+    """A walking program's targets: the path's footsteps and pendulum COM (`wbm.motion.walking`), the wrists
+    (body frame) carried with the walk's body."""
+    from wbm.motion import stepping, walking
+
+    feet, ankle_z = stepping.stand_feet()
+    cfg = walking.walk_config()
+    t = np.arange(len(pos)) / fps
+    path = spec.render(t) + stepping.feet_centre(feet)
+    steps = walking.plan_walk_footsteps(path, fps, feet, cfg)
+    foot = walking.render_walk(steps, feet, ankle_z, _stand_com_xy(), walking.standing_com_height(), len(pos), fps, cfg)
+    _carry(pos, quat, foot.body)
+    return WristProgram(program, float(fps), pos, quat, hand, foot.foot_pos, foot.foot_quat, foot.com_xy, tuple(steps))
 
 
 # ---------------------------------------------------------------------------
@@ -1061,6 +1176,11 @@ class SynthConfig:
     """Clips num_clips + num_table_clips .. (+ num_coverage_clips - 1), numbered on, cycle over
     `coverage_programs` (18 of each: 8 MB, against 20 MB for the 420 clips before them)."""
     coverage_programs: tuple[str, ...] = COVERAGE_PROGRAMS
+    num_locomotion_clips: int = 0
+    """Clips after the coverage ones, numbered on, cycling over `locomotion_programs` (walks: issue 32). 0 by
+    default, so the shipped 600-clip library is what this config makes; `wbm data motions --num-locomotion-clips N`
+    adds them (~8 s each to solve on the 2-core CPU)."""
+    locomotion_programs: tuple[str, ...] = LOCOMOTION_PROGRAMS
     accept_pos_m: float = 0.01
     """Keep a clip only if every frame's wrist position error is below this (m)."""
     accept_rot_rad: float = math.radians(5.0)
@@ -1074,22 +1194,30 @@ def synth_config(**overrides) -> SynthConfig:
     return dataclasses.replace(SynthConfig(), **overrides)
 
 
-_WORKER_IK = None
+_WORKER_IK: dict[str, object] = {}
 
 
-def _worker_ik():
-    global _WORKER_IK
-    if _WORKER_IK is None:
+def _worker_ik(walking: bool = False):
+    """The IK of this process. Hard COM: a clip is kept only if balance holds on every frame without softening;
+    a walk's COM is the pendulum's, outside the stance foot in single support, so walking programs use the soft
+    COM-in-support constraint at the planners' walking weight (`wbm.motion.walking.walking_ik`) and track the
+    pendulum's COM (`com_xy`)."""
+    key = "walk" if walking else "stand"
+    if key not in _WORKER_IK:
         from wbm.motion.ik import WholeBodyIK, ik_config
 
-        # Hard COM: a clip is kept only if balance holds on every frame without softening.
-        _WORKER_IK = WholeBodyIK(ik_config(on_unreachable="report", com_constraint="hard"))
-    return _WORKER_IK
+        from wbm.motion.walking import walk_config
+
+        cfg = ik_config(on_unreachable="report", com_constraint="hard")
+        if walking:
+            cfg = dataclasses.replace(cfg, com_constraint="soft", com_soft_weight=walk_config().ik_com_soft_weight)
+        _WORKER_IK[key] = WholeBodyIK(cfg)
+    return _WORKER_IK[key]
 
 
 def num_library_clips(cfg: SynthConfig) -> int:
-    """Clips in the library of `cfg`: the three blocks together."""
-    return cfg.num_clips + cfg.num_table_clips + cfg.num_coverage_clips
+    """Clips in the library of `cfg`: the four blocks together."""
+    return cfg.num_clips + cfg.num_table_clips + cfg.num_coverage_clips + cfg.num_locomotion_clips
 
 
 def clip_program(index: int, cfg: SynthConfig) -> str:
@@ -1098,21 +1226,26 @@ def clip_program(index: int, cfg: SynthConfig) -> str:
     `num_coverage_clips` (appending a block never renames a clip)."""
     if not 0 <= index < num_library_clips(cfg):
         raise IndexError(
-            f"clip {index} is outside the library's {cfg.num_clips} + {cfg.num_table_clips} + {cfg.num_coverage_clips} clips"
+            f"clip {index} is outside the library's {cfg.num_clips} + {cfg.num_table_clips} + {cfg.num_coverage_clips} + "
+            f"{cfg.num_locomotion_clips} clips"
         )
     if index < cfg.num_clips:
         return cfg.programs[index % len(cfg.programs)]
     index -= cfg.num_clips
     if index < cfg.num_table_clips:
         return cfg.table_programs[index % len(cfg.table_programs)]
-    return cfg.coverage_programs[(index - cfg.num_table_clips) % len(cfg.coverage_programs)]
+    index -= cfg.num_table_clips
+    if index < cfg.num_coverage_clips:
+        return cfg.coverage_programs[index % len(cfg.coverage_programs)]
+    return cfg.locomotion_programs[(index - cfg.num_coverage_clips) % len(cfg.locomotion_programs)]
 
 
 def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
     """Clip `index` of the library (program `clip_program(index, cfg)`), re-drawn until
     the IK meets the acceptance thresholds. Returns the motion and its index entry."""
-    ik = _worker_ik()
     program = clip_program(index, cfg)
+    walks = program in LOCOMOTION_PROGRAMS
+    ik = _worker_ik(walks)
     for attempt in range(cfg.max_attempts):
         rng = np.random.default_rng([cfg.seed, index, attempt])
         prog = make_program(program, rng, cfg.fps)
@@ -1126,7 +1259,7 @@ def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
             com_xy=prog.com_xy,
         )
         rep = res.report
-        if rep.qp_failed.any() or rep.com_soft.any() or rep.pos_err.max() > cfg.accept_pos_m or rep.rot_err.max() > cfg.accept_rot_rad:
+        if rep.qp_failed.any() or (rep.com_soft.any() and not walks) or rep.pos_err.max() > cfg.accept_pos_m or rep.rot_err.max() > cfg.accept_rot_rad:
             continue
         name = f"{index:04d}_{program}"
         meta = {

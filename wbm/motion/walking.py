@@ -110,11 +110,16 @@ class WalkConfig:
     max_backward_m: float = 0.3
     min_width_m: float = 0.17
     """Landing at least this far to the side of the stance foot (its ankle frame; the soles are ~10 cm wide)."""
-    max_width_m: float = 0.5
+    max_width_m: float = 0.45
     max_turn_out_rad: float = 0.7
     """A landing foot turns at most this much away from the stance foot's heading (a left foot to the left)."""
     max_turn_in_rad: float = 0.3
     """... and at most this much toward it."""
+    ik_com_soft_weight: float = 1.0
+    """The IK walks with its COM-in-support constraint soft at this weight (`walking_ik`; the refinement's
+    `com_weight` is 1 too): the pendulum's COM leaves the stance foot in single support. Measured on a side walk
+    of the library (`side_walk`, seed (0, 1, 0); 1.1 m in 10 steps): the IK's default hard-then-soft constraint
+    (soft weight 10) 10.2 cm max wrist error; soft at 10: 10.2 cm; soft at 1: 1.14 cm max, 0.12 cm mean."""
     pos_tol_m: float = 0.02
     """A foot steps only if its place is farther than this ..."""
     yaw_tol_rad: float = 0.06
@@ -245,7 +250,7 @@ def plan_walk_footsteps(path: np.ndarray, fps: float, start_feet: np.ndarray, cf
         places = nominal_feet(future, half_width)
         need = [off_place(k, places[k]) for k in (LEFT, RIGHT)]
         if not any(need):
-            frame = int(math.floor(t_s * fps)) + 1
+            frame = max(frame + 1, int(math.floor(t_s * fps + 1e-9)) + 1)
             continuing = False
             continue
         if continuing and need[1 - steps[-1].side]:
@@ -362,6 +367,16 @@ def to_body_frame(pos: np.ndarray, quat: np.ndarray, body: np.ndarray) -> tuple[
     xy = body[0, :2] + np.stack([cos * rel[..., 0] - sin * rel[..., 1], sin * rel[..., 0] + cos * rel[..., 1]], -1)
     turn = _yaw_quat(np.broadcast_to(-dyaw[:, None], pos.shape[:2]))
     return np.concatenate([xy, pos[..., 2:]], -1), quat_mul(turn, np.asarray(quat, dtype=np.float64))
+
+
+def walking_ik(ik, cfg: WalkConfig | None = None):
+    """The `WholeBodyIK` that plans a walk for `ik`: its config with the COM-in-support constraint soft at
+    `ik_com_soft_weight` (cached per config)."""
+    from wbm.motion.ik import _cached_solver
+
+    cfg = cfg or walk_config()
+    walk_cfg = dataclasses.replace(ik.config, com_constraint="soft", com_soft_weight=cfg.ik_com_soft_weight)
+    return ik if ik.config == walk_cfg else _cached_solver(walk_cfg)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
