@@ -278,3 +278,31 @@ def test_a_broken_hand_reference_beside_a_demo_is_reported_not_fatal(tmp_path):
     assert "box.sharpa_ref.npz" in why and "missing" in why
     with pytest.raises(ValueError, match="box.sharpa_ref.npz"):  # asked for by name, it is an error
         sg.build_scene_graph([tmp_path / "box.sharpa_ref.npz"])
+
+
+def test_a_plans_footsteps_are_drawn_where_they_land_in_the_world(tmp_path):
+    """Footprints (role "footstep") at each landing's sole centre, the robot frame moved into the world."""
+    import dataclasses
+
+    from wbm.motion.plan import load_plan, save_plan
+    from wbm.motion.stepping import SOLE_CENTRE_X, Footstep
+
+    demo_path = write_demo(tmp_path / "box.npz", 8)
+    plan = write_plan(tmp_path / "box.plan.npz", str(demo_path), 8, yaw=math.pi / 2)
+    steps = [Footstep(0, 0.05, 0.15, (0.0, 0.12, 0.0), (0.3, 0.12, 0.5), 0.05),
+             Footstep(1, 0.17, 0.25, (0.0, -0.12, 0.0), (0.6, -0.1, 0.5), 0.05)]
+    motion = dataclasses.replace(plan.motion, meta={**plan.motion.meta, "footsteps": [s.to_json() for s in steps]})
+    save_plan(tmp_path / "walk.plan.npz", dataclasses.replace(plan, motion=motion))
+    assert load_plan(tmp_path / "walk.plan.npz").motion.meta["footsteps"]
+    (layer,) = sg.build_scene_graph([tmp_path / "walk.plan.npz"]).layers
+    prints = [m for m in layer.meshes if m.role == "footstep"]
+    assert len(prints) == 2 and prints[0].rgb != prints[1].rgb
+    for m, s in zip(prints, steps):
+        x, y, yaw = s.end
+        cx, cy = x + SOLE_CENTRE_X * math.cos(yaw), y + SOLE_CENTRE_X * math.sin(yaw)
+        # World = (0.1, -0.2, 0) + Rz(90 deg) (cx, cy): (-cy, cx); the footprint turned by 90 deg + yaw.
+        np.testing.assert_allclose(m.pos_w[0], [0.1 - cy, -0.2 + cx, sg.FOOTPRINT_HALF[2]], atol=1e-9)
+        np.testing.assert_allclose(abs(m.quat_w[0] @ [math.cos((math.pi / 2 + yaw) / 2), 0, 0, math.sin((math.pi / 2 + yaw) / 2)]), 1.0, atol=1e-9)
+    # A plan without footsteps draws none.
+    (plain,) = sg.build_scene_graph([tmp_path / "box.plan.npz"]).layers
+    assert not [m for m in plain.meshes if m.role == "footstep"]

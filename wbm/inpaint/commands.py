@@ -126,9 +126,9 @@ class EvalPlan:
     """Also evaluate inpainting with only every k-th frame known (0 or 1: skip)."""
     held_out_fraction: float = 0.1
     """Must match training's (`wbm train inpaint` uses 0.1)."""
-    probes: tuple[Literal["tpose", "overhead", "side_reach"], ...] = ("tpose", "overhead", "side_reach")
+    probes: tuple[Literal["tpose", "overhead", "side_reach", "walk_curve", "turn_spot"], ...] = ("tpose", "overhead", "side_reach")
     """Out-of-workspace wrist target probes (`wbm.motion.probes`) scored beside the clips, a row per probe and
-    planner (`--probes` with no name: none)."""
+    planner (`--probes` with no name: none); `walk_curve` and `turn_spot` travel (the plans walk)."""
     threads: int = 1
     """CPU threads for torch (on a shared CPU, more threads than free cores make torch many times slower)."""
 

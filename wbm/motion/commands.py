@@ -172,6 +172,8 @@ class Motions:
     """Clips of the table-top programs, numbered on after them (they cycle: table_lift, table_pick_place, table_pour, table_handover, table_lid)."""
     num_coverage_clips: int = 180
     """Clips of the coverage programs, numbered on after the table-top ones (they cycle: arms_spread, side_reach, overhead, behind_reach, cross_reach, full_reach, crouch_reach, lunge_reach, step, turn)."""
+    num_locomotion_clips: int = 0
+    """Clips of the walking programs, numbered on after the coverage ones (they cycle: walk, side_walk, pivot; issue 32)."""
     seed: int = 0
     """Seed of the program randomization (same seed, same library)."""
     fps: float = 30.0
@@ -187,6 +189,7 @@ class Motions:
             num_clips=self.num_clips,
             num_table_clips=self.num_table_clips,
             num_coverage_clips=self.num_coverage_clips,
+            num_locomotion_clips=self.num_locomotion_clips,
             seed=self.seed,
             fps=self.fps,
         )

@@ -488,12 +488,15 @@ def plan_with_stepping(
 
 
 def describe_footsteps(steps: Sequence[Footstep]) -> str:
-    """One line: how many footsteps, each foot's swing (side, lift-landing time, length, turn), and where the
-    support centre went."""
+    """One line: how many footsteps, each foot's swing (side, lift-landing time, length, turn; past 8 steps the
+    first 3 and the last 2), and where the support centre went."""
     if not steps:
         return "no footsteps"
     parts = [f"{'LR'[s.side]} {s.t_lift:.2f}-{s.t_land:.2f} s {100 * s.length:.0f} cm"
              + (f" {math.degrees(s.turn):+.0f} deg" if abs(s.turn) > 1e-6 else "") for s in steps]
+    if len(parts) > 8:  # a walk: the first and last steps, the longest swing
+        longest = max(s.length for s in steps)
+        parts = parts[:3] + [f"... {len(parts) - 5} more (longest {100 * longest:.0f} cm) ..."] + parts[-2:]
     first = {s.side: s.start for s in reversed(steps)}  # each foot's pose before its first step
     last = {s.side: s.end for s in steps}
     move = ""

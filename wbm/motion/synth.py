@@ -1143,7 +1143,7 @@ def _carry(pos: np.ndarray, quat: np.ndarray, body: np.ndarray) -> None:
 def _walking_program(program: str, fps: float, pos: np.ndarray, quat: np.ndarray, hand: np.ndarray,
                      spec: WalkSpec) -> WristProgram:
     """A walking program's targets: the path's footsteps and pendulum COM (`wbm.motion.walking`), the wrists
-    (body frame) carried with the walk's body."""
+    (body frame) carried along the path."""
     from wbm.motion import stepping, walking
 
     feet, ankle_z = stepping.stand_feet()
@@ -1152,7 +1152,9 @@ def _walking_program(program: str, fps: float, pos: np.ndarray, quat: np.ndarray
     path = spec.render(t) + stepping.feet_centre(feet)
     steps = walking.plan_walk_footsteps(path, fps, feet, cfg)
     foot = walking.render_walk(steps, feet, ankle_z, _stand_com_xy(), walking.standing_com_height(), len(pos), fps, cfg)
-    _carry(pos, quat, foot.body)
+    # The wrists travel with the designed path (a person's torso), at rest until it starts, not with the
+    # pendulum's COM (which sways, and moves a little from the first frame on: its preview of the first step).
+    _carry(pos, quat, path)
     return WristProgram(program, float(fps), pos, quat, hand, foot.foot_pos, foot.foot_quat, foot.com_xy, tuple(steps))
 
 

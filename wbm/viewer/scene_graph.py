@@ -17,8 +17,8 @@ What a file shows (dispatch on its `format` field):
 |---|---|---|---|---|---|
 | wbm.demo | | parts, table | MANO skeleton, human contacts + cones (red) | human wrists | contact counts |
 | wbm.hand_ref | the robot hands (Sharpa, or the Dex3 cut from the G1) | the demo's | the demo's skeleton | wrist targets | wrist and fingertip errors |
-| wbm.motion | G1 | | | | |
-| wbm.plan | G1 placed in the demo's world | the demo's, when it is found | the demo's skeleton | wrist targets (large; only where given) and achieved wrists (small) | wrist errors, unreachable |
+| wbm.motion | G1, footprints where its footsteps land (meta `footsteps`) | | | | |
+| wbm.plan | G1 placed in the demo's world, footprints where its footsteps land (left green, right violet) | the demo's, when it is found | the demo's skeleton | wrist targets (large; only where given) and achieved wrists (small) | wrist errors, unreachable |
 | wbm.rollout | robot, reference robot (translucent) | achieved, reference (translucent) | robot contacts + cones (blue) | | every `metric_*` |
 
 Friction cones are drawn as 8-sided pyramids (the CWS reward's discretization,
@@ -31,10 +31,11 @@ would draw needles.
 from __future__ import annotations
 
 import dataclasses
+import math
 import json
 import os
 import pathlib
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -66,6 +67,8 @@ CONE_HEIGHT = 0.03  # m
 CONTACT_RADIUS = 0.004  # m, contact point markers
 DEFAULT_SPACING = 1.5  # m between layers along y
 TABLE_RGB = (0.55, 0.40, 0.28)
+FOOTSTEP_RGB = ((0.20, 0.65, 0.35), (0.75, 0.35, 0.70))  # left, right footprints
+FOOTPRINT_HALF = (0.09, 0.045, 0.002)  # m: a flat box the size of the G1 sole (heel -0.05 to toe 0.125 of the ankle)
 
 # MANO bones (keypoint pairs): each finger from the wrist out, then the palm arch.
 MANO_BONES = tuple(
@@ -95,7 +98,8 @@ class MeshTrack:
       opacity: 1 opaque; `REF_OPACITY` for references.
       pos_w: `(T, 3)` display position (or `(1, 3)`: static).
       quat_w: `(T, 4)` wxyz (or `(1, 4)`).
-      role: "robot", "robot_ref", "object", "object_ref", "table" or "hand_robot" (retargeted hands).
+      role: "robot", "robot_ref", "object", "object_ref", "table", "hand_robot" (retargeted hands) or
+        "footstep" (a planned footstep's landing).
     """
 
     name: str
@@ -339,6 +343,33 @@ def robot_tracks(prefix: str, robot: str, qpos: np.ndarray, offset_w: np.ndarray
     return tuple(out)
 
 
+def footstep_tracks(prefix: str, footsteps: Sequence[dict], world_pos: np.ndarray, world_quat: np.ndarray,
+                    offset_w: np.ndarray) -> tuple[MeshTrack, ...]:
+    """Static footprints where a plan's footsteps land (`motion.meta["footsteps"]`, `Footstep.to_json` dicts in
+    the robot frame), moved into the world by the robot frame's pose `world_pos (3,)`, `world_quat (4,)` wxyz."""
+    from wbm.motion.stepping import SOLE_CENTRE_X, Footstep
+
+    out = []
+    for i, d in enumerate(footsteps):
+        try:
+            step = Footstep.from_json(d)
+        except (KeyError, TypeError, ValueError) as e:
+            raise ViewerInputError(f"footstep {i} of the motion meta: expected side/t_lift/t_land/start/end/clearance ({e})") from e
+        x, y, yaw = step.end
+        centre = np.array([x + SOLE_CENTRE_X * math.cos(yaw), y + SOLE_CENTRE_X * math.sin(yaw), FOOTPRINT_HALF[2]])
+        quat = np.array([math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)])
+        out.append(MeshTrack(
+            name=f"{prefix}/footstep/{i}_{'LR'[step.side]}",
+            geometry=box_geometry(FOOTPRINT_HALF),
+            rgb=FOOTSTEP_RGB[step.side],
+            opacity=0.8,
+            pos_w=(np.asarray(world_pos) + quat_rotate(world_quat, centre) + offset_w)[None],
+            quat_w=quat_mul(np.asarray(world_quat, dtype=np.float64), quat)[None],
+            role="footstep",
+        ))
+    return tuple(out)
+
+
 def human_skeleton(prefix: str, keypoints_w: np.ndarray, offset_w: np.ndarray) -> SkeletonTrack:
     """Both hands' MANO skeletons from `keypoints_w (T, 2, 21, 3)`."""
     T = keypoints_w.shape[0]
@@ -458,7 +489,8 @@ def motion_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str) -> list
             fps=float(motion.fps),
             num_frames=motion.num_frames,
             offset_w=offset_w,
-            meshes=robot_tracks(prefix, "g1_dex3", qpos, offset_w),
+            meshes=robot_tracks(prefix, "g1_dex3", qpos, offset_w)
+            + footstep_tracks(prefix, motion.meta.get("footsteps", []), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), offset_w),
             info={k: v for k, v in dict(motion.meta).items() if isinstance(v, (str, int, float))},
         )
     ]
@@ -496,6 +528,7 @@ def plan_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str) -> list[L
     motion_w = dc.replace(m, root_pos=wp + quat_rotate(wq, m.root_pos), root_quat=quat_mul(np.broadcast_to(wq, m.root_quat.shape), m.root_quat))
     model = viewer_model("g1_dex3")
     meshes = list(robot_tracks(prefix, "g1_dex3", motion_qpos(motion_w, model), offset_w))
+    meshes += footstep_tracks(prefix, m.meta.get("footsteps", []), wp, wq, offset_w)
     target_pos_w = wp + quat_rotate(wq, plan.target_pos)
     target_quat_w = quat_mul(np.broadcast_to(wq, plan.target_quat.shape), plan.target_quat)
     achieved_pos, achieved_quat = body_poses(motion_w, plan.target_frames, model)

@@ -45,6 +45,7 @@ ROLE_LABELS = {
     "object_ref": "reference objects (translucent)",
     "table": "table",
     "hand_robot": "retargeted robot hands",
+    "footstep": "planned footsteps",
     "skeleton": "human hand skeleton",
     "contact_human": "human contacts + cones",
     "contact_robot": "robot contacts + cones",

@@ -1,0 +1,35 @@
+"""The library's walking programs (`wbm.motion.synth.LOCOMOTION_PROGRAMS`): numbered after the coverage block,
+footsteps from `wbm.motion.walking`, solved by the IK within the acceptance thresholds."""
+
+import numpy as np
+
+from robots.g1_dex3 import constants as c
+from wbm.motion import stepping
+from wbm.motion.kinematics import body_poses
+from wbm.motion.synth import LOCOMOTION_PROGRAMS, clip_program, generate_clip, make_program, num_library_clips, synth_config
+
+
+def test_locomotion_clips_come_after_the_coverage_block():
+    cfg = synth_config(num_locomotion_clips=4)
+    first = cfg.num_clips + cfg.num_table_clips + cfg.num_coverage_clips
+    assert num_library_clips(cfg) == first + 4
+    assert [clip_program(first + k, cfg) for k in range(4)] == [*LOCOMOTION_PROGRAMS, LOCOMOTION_PROGRAMS[0]]
+    assert clip_program(first - 1, cfg) == clip_program(first - 1, synth_config())  # appending renames nothing
+
+
+def test_walking_programs_travel_and_their_clips_follow_the_footsteps():
+    cfg = synth_config(num_clips=0, num_table_clips=0, num_coverage_clips=0, num_locomotion_clips=3)
+    rng = np.random.default_rng([0, 0, 0])
+    prog = make_program("walk", rng)
+    assert prog.footsteps and np.linalg.norm(prog.target_pos[-1].mean(0)[:2] - prog.target_pos[0].mean(0)[:2]) > 1.0
+    for index in (0, 2):  # a walk and a pivot (measured: 0.14 / 0.04 cm max wrist error, 6 steps each)
+        motion, entry = generate_clip(index, cfg)
+        steps = [stepping.Footstep.from_json(d) for d in motion.meta["footsteps"]]
+        assert entry["program"] == LOCOMOTION_PROGRAMS[index] and entry["num_footsteps"] == len(steps) >= 4
+        assert entry["wrist_pos_err_max_m"] < cfg.accept_pos_m
+        feet, _ = body_poses(motion, c.FOOT_BODIES)
+        assert stepping.stance_slide(feet, steps, motion.fps).max() < 1e-3
+        last = {s.side: s.end for s in steps}
+        for side, end in last.items():  # each foot ends where its last step put it
+            assert np.linalg.norm(feet[-1, side, :2] - np.array(end[:2])) < 0.01
+    assert abs(steps[-1].end[2]) > np.radians(80)  # the last clip is the pivot: it turned (90-180 deg)
