@@ -83,13 +83,13 @@ def test_a_turn_on_the_spot_turns_the_feet_and_stays(start):
 
 
 def test_a_side_step_keeps_the_heading_and_leads_with_the_foot_toward_it(start):
-    t = np.arange(int(6 * FPS) + 1) / FPS
-    y = -1.0 * min_jerk((t - 0.5) / 4.0)  # 1 m to the right in 4 s
+    t = np.arange(int(7.5 * FPS) + 1) / FPS
+    y = -1.2 * min_jerk((t - 0.5) / 5.0)  # 1.2 m to the right in 5 s (0.24 m/s, up to 0.45 m/s)
     path = np.stack([np.zeros_like(t), y, np.zeros_like(t)], -1)
     plan = walking.plan_walk(_targets(path), FPS, stepping.stepping_config())
     assert plan is not None and plan.footsteps[0].side == stepping.RIGHT
     assert max(abs(s.turn) for s in plan.footsteps) < 0.02
-    assert abs(plan.feet.centre[-1, 1] - plan.feet.centre[0, 1] + 1.0) < 0.03
+    assert abs(plan.feet.centre[-1, 1] - plan.feet.centre[0, 1] + 1.2) < 0.03
     _check_feet(plan.footsteps, start[0], walking.walk_config())
 
 
@@ -124,6 +124,12 @@ def test_table_top_targets_and_the_reach_probes_do_not_walk(start):
     cfg, scfg = walking.walk_config(), stepping.stepping_config()
     for name in ("tpose", "overhead", "side_reach"):
         assert not walking.targets_travel(probe_targets(name, FPS)[0], FPS, start[0], scfg, cfg)
+    # A 0.9 m reach ahead in 4 s (the stepping tests': up to 0.36 m/s) shuffles, it does not walk.
+    reach = _targets(np.zeros((300, 3)))
+    p1 = np.array([[0.9, 0.2, 1.0], [0.9, -0.2, 1.0]])
+    s = min_jerk(np.arange(300) / 120)
+    reach = reach[:1] + s[:, None, None] * (p1 - reach[0])[None]
+    assert not walking.targets_travel(reach, FPS, start[0], scfg, cfg)
     # A fast reach within reach (0.5 m/s) does not walk either.
     t = np.arange(60) / FPS
     tp = _targets(np.zeros((60, 3)))

@@ -1014,20 +1014,20 @@ def _walking_track(rng, rest_pos, rest_quat, spec_fn) -> _Track:
 
 
 def program_walk(rng, rest_pos, rest_quat) -> _Track:
-    """Walk forward 1.2-4 m at 0.4-1.0 m/s, straight or along a curve (up to 0.4 rad per metre either way)."""
+    """Walk forward 1.5-4 m at 0.4-1.0 m/s, straight or along a curve (up to 0.4 rad per metre either way)."""
     speed = _u(rng, 0.4, 1.0)
     ramp = _u(rng, 0.8, 1.3)
-    cruise = min(max(_u(rng, 1.2, 4.0) / speed - ramp, 0.3), 3.0)
+    cruise = min(max(_u(rng, 1.5, 4.0) / speed - ramp, 0.3), 3.0)
     curvature = _u(rng, -0.4, 0.4) if rng.uniform() < 0.6 else 0.0
     return _walking_track(rng, rest_pos, rest_quat, lambda t0: WalkSpec(t0, ramp, cruise, speed, 0.0, curvature))
 
 
 def program_side_walk(rng, rest_pos, rest_quat) -> _Track:
-    """Side-step (left or right) or back up 0.4-1.2 m at 0.15-0.35 m/s, facing kept."""
+    """Side-step (left or right) or back up 1.1-1.6 m at 0.2-0.35 m/s, facing kept."""
     direction = float(rng.choice([math.pi / 2, -math.pi / 2, math.pi]))
-    speed = _u(rng, 0.15, 0.35)
+    speed = _u(rng, 0.2, 0.35)
     ramp = _u(rng, 0.8, 1.2)
-    cruise = max(_u(rng, 0.4, 1.2) / speed - ramp, 0.2)
+    cruise = max(_u(rng, 1.1, 1.6) / speed - ramp, 0.2)
     cruise = min(cruise, 3.0)
     return _walking_track(rng, rest_pos, rest_quat, lambda t0: WalkSpec(t0, ramp, cruise, speed, direction))
 

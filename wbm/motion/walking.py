@@ -2,7 +2,8 @@
 inverted pendulum over them, and the foot trajectories the whole-body solvers follow.
 
 When the wrist targets travel (their midpoint moves faster than `WalkConfig.travel_speed_mps` while they leave
-the reach of the planted feet, `wbm.motion.stepping.SteppingConfig`'s trigger), the plan walks instead of
+the reach of the planted feet, `wbm.motion.stepping.SteppingConfig`'s trigger, along a path that goes
+`travel_min_m` or more; or their heading turns more than `turn_trigger_rad`), the plan walks instead of
 shuffling toward them:
 
 1. **Path** (`support_path`): the support centre (the ankles' midpoint and heading, as
@@ -76,10 +77,14 @@ GRAVITY = 9.81
 class WalkConfig:
     """When and how a plan walks (build with `walk_config()`)."""
 
-    travel_speed_mps: float = 0.3
+    travel_speed_mps: float = 0.15
     """Walk when the wrists' midpoint (smoothed by `path_smooth_s`) moves faster than this on some frame on which
-    the targets are out of the planted feet's reach (`SteppingConfig`); slower targets out of reach shuffle
-    (`stepping.plan_footsteps`). Table-top reaches move the midpoint at up to ~0.5 m/s but stay within reach."""
+    the targets are out of the planted feet's reach (`SteppingConfig`) and the path travels `travel_min_m`; other
+    targets out of reach shuffle (`stepping.plan_footsteps`). The shipped table-top demos move the midpoint at up
+    to 0.35 m/s but stay within reach; the library's slowest side walks at 0.15 m/s."""
+    travel_min_m: float = 1.0
+    """... and walk only if the support path (`support_path`) goes this far from the start: a reach that a few
+    shuffle steps serve (the stepping tests' 0.9 m reach: its path goes 0.8 m, at up to 0.36 m/s) keeps them."""
     turn_trigger_rad: float = 1.0
     """Also walk (turn on the spot) when the targets' heading (`support_path`) turns more than this from the
     first frame's. The shipped table-top demos turn it by up to 0.72 rad (mug_pick_place: one hand reaches across),
@@ -148,16 +153,18 @@ def midpoint_speed(target_pos: np.ndarray, fps: float, cfg: WalkConfig) -> np.nd
 def targets_travel(target_pos: np.ndarray, fps: float, start_feet: np.ndarray, step_cfg: SteppingConfig,
                    cfg: WalkConfig) -> bool:
     """Whether the targets `(T, 2, 3)` ask for a walk (module docstring): some frame out of the planted feet's
-    reach (`SteppingConfig`'s trigger) while the midpoint moves faster than `travel_speed_mps`, or a heading
-    that turns more than `turn_trigger_rad`."""
+    reach (`SteppingConfig`'s trigger) while the midpoint moves faster than `travel_speed_mps` and the path goes
+    `travel_min_m` from the start, or a heading that turns more than `turn_trigger_rad`."""
     xy = np.asarray(target_pos, dtype=np.float64)[..., :2]
+    path = support_path(target_pos, fps, start_feet, cfg)
+    if np.abs(path[:, 2] - path[0, 2]).max() > cfg.turn_trigger_rad:
+        return True
+    if np.linalg.norm(path[:, :2] - path[0, :2], axis=-1).max() < cfg.travel_min_m:
+        return False
     speed = midpoint_speed(target_pos, fps, cfg)
     centre = feet_centre(start_feet)
     moving = np.flatnonzero(speed > cfg.travel_speed_mps)
-    if any(_out_of_reach(xy[t], centre, step_cfg) for t in moving):
-        return True
-    yaw = support_path(target_pos, fps, start_feet, cfg)[:, 2]
-    return bool(np.abs(yaw - yaw[0]).max() > cfg.turn_trigger_rad)
+    return any(_out_of_reach(xy[t], centre, step_cfg) for t in moving)
 
 
 def support_path(target_pos: np.ndarray, fps: float, start_feet: np.ndarray, cfg: WalkConfig) -> np.ndarray:
