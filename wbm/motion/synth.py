@@ -1027,8 +1027,7 @@ def program_side_walk(rng, rest_pos, rest_quat) -> _Track:
     direction = float(rng.choice([math.pi / 2, -math.pi / 2, math.pi]))
     speed = _u(rng, 0.2, 0.35)
     ramp = _u(rng, 0.8, 1.2)
-    cruise = max(_u(rng, 1.1, 1.6) / speed - ramp, 0.2)
-    cruise = min(cruise, 3.0)
+    cruise = max(_u(rng, 1.1, 1.6) / speed - ramp, 0.2)  # up to 7 s: the clip may pass 8 s and be sped up a little
     return _walking_track(rng, rest_pos, rest_quat, lambda t0: WalkSpec(t0, ramp, cruise, speed, direction))
 
 
