@@ -83,8 +83,9 @@ class WalkConfig:
     targets out of reach shuffle (`stepping.plan_footsteps`). The shipped table-top demos move the midpoint at up
     to 0.35 m/s but stay within reach; the library's slowest side walks at 0.15 m/s."""
     travel_min_m: float = 1.0
-    """... and walk only if the support path (`support_path`) goes this far from the start: a reach that a few
-    shuffle steps serve (the stepping tests' 0.9 m reach: its path goes 0.8 m, at up to 0.36 m/s) keeps them."""
+    """... and walk only if the support path (`support_path`) goes this far from the start, or the shuffle steps
+    (`stepping.plan_footsteps`) do not fit in the clip: a reach that a few shuffle steps serve (the stepping tests'
+    0.9 m reach: its path goes 0.8 m, at up to 0.36 m/s) keeps them."""
     turn_trigger_rad: float = 1.0
     """Also walk (turn on the spot) when the targets' heading (`support_path`) turns more than this from the
     first frame's. The shipped table-top demos turn it by up to 0.72 rad (mug_pick_place: one hand reaches across),
@@ -160,7 +161,13 @@ def targets_travel(target_pos: np.ndarray, fps: float, start_feet: np.ndarray, s
     if np.abs(path[:, 2] - path[0, 2]).max() > cfg.turn_trigger_rad:
         return True
     if np.linalg.norm(path[:, :2] - path[0, :2], axis=-1).max() < cfg.travel_min_m:
-        return False
+        from wbm.motion.stepping import plan_footsteps
+
+        try:
+            plan_footsteps(target_pos, fps, start_feet, step_cfg)
+            return False  # the shuffle serves it
+        except ValueError:
+            pass  # its shuffle steps do not fit in the clip: walk (a 0.9 m side walk of the library in 8 s)
     speed = midpoint_speed(target_pos, fps, cfg)
     centre = feet_centre(start_feet)
     moving = np.flatnonzero(speed > cfg.travel_speed_mps)
