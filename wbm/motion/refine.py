@@ -34,7 +34,8 @@ step damping holds back every motion of the prior the wrists do not ask for):
   foot is planted outside its swings and held at its footstep pose, a swing foot follows the rendered swing
   (`footstep_swing_weight`), and the COM's ground projection is pulled toward the footsteps' COM targets (over
   the stance foot before and during each swing; `com_target_weight`, the IK's task); such a refinement takes
-  `footstep_iterations` QP iterations per frame;
+  `footstep_iterations` QP iterations per frame; a walk (`FootTrajectory.gait == "walk"`, `wbm.motion.walking`:
+  the COM is the pendulum's) weighs its swing foot `walk_swing_weight` and takes `walk_iterations`;
 * soft, balance: the COM `com_margin` inside the support polygon of the held feet
   (`com_weight`; without it reaching the last centimetres moved the COM out of support
   on up to 3 % of a shipped demo's frames);
