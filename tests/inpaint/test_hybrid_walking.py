@@ -28,7 +28,7 @@ def _scores(motion, target_pos, steps):
 
 @pytest.mark.parametrize("name", ["turn_spot", "walk_curve"])
 def test_the_hybrid_walks_with_the_targets(shipped_planner, name):
-    """Measured (2-core CPU): turn_spot 0.10 / 0.89 cm, slide 0.01 mm; walk_curve (10 m at 1 m/s) 0.12 / 0.53 cm,
+    """Measured (2-core CPU): turn_spot 0.08 / 0.34 cm, slide 0.006 mm; walk_curve (10 m at 1 m/s) 0.12 / 0.53 cm,
     slide 0.25 mm, the fastest joint at 0.47 of its limit."""
     pos, quat = probe_targets(name)
     (motion,), (report,) = shipped_planner.plan_batch_with_reports(pos[None], quat[None])
@@ -48,4 +48,4 @@ def test_the_ik_gets_the_same_footsteps():
     res = plan_wrist_trajectory(pos, quat, 30.0, config=ik_config(on_unreachable="report"), stepping=True)
     assert _same_steps(res.footsteps, walking.plan_walk(pos, 30.0, stepping.stepping_config()).footsteps)
     err, _, slide = _scores(res.motion, pos, list(res.footsteps))
-    assert err.mean() < 0.02 and slide < 1e-3  # measured 0.36 cm mean, 0.49 mm
+    assert err.mean() < 0.02 and slide < 1e-3  # measured 0.07 cm mean, 0.002 mm
