@@ -95,6 +95,31 @@ def test_dex3_mapping_averages_the_ulnar_fingers(shipped_demos):
     np.testing.assert_allclose(tips[:, :, 0], kp[:, :, 4], atol=1e-9)
 
 
+def test_dex3_contact_placement_centres_the_tips_on_the_contacted_face(shipped_demos):
+    """box_lift: each hand flat on a 24 x 16 cm side face (contact centroid 2.6 cm ahead of and 1.6 cm below
+    the face's centre, patch radius ~5 cm). With `contact_placement` the fingertip targets' centroid sits on
+    the face's centre while held, the wrist moves with them rigidly, and far from contact nothing moves."""
+    from wbm.demo.retarget import dex3_hands, load_hand_model, measure_hand, retarget_targets
+    from wbm.math import quat_to_matrix
+
+    demo = shipped_demos["box_lift"]
+    hands = dex3_hands()
+    geoms = [measure_hand(load_hand_model("dex3", s), hands, s) for s in ("left", "right")]
+    wrist0, quat0, tips0 = retarget_targets(demo, hands, geoms, scale=1.0)
+    wrist1, quat1, tips1 = retarget_targets(demo, hands, geoms, scale=1.0, contact_placement=True)
+    held = demo.contact_mask.any(axis=(2, 3))  # (T, 2)
+    f = 100
+    assert held[f - 10 : f + 10].all()
+    rot = np.asarray(quat_to_matrix(np.asarray(demo.object_quat[f, 0], np.float64)))
+    centroid = (tips1[f].mean(axis=1) - demo.object_pos[f, 0]) @ rot  # (2, 3) part frame
+    np.testing.assert_allclose(centroid, [[0.0, 0.12, 0.0], [0.0, -0.12, 0.0]], atol=2e-3)
+    np.testing.assert_allclose(wrist1[f] - wrist0[f], (tips1[f] - tips0[f]).mean(axis=1), atol=1e-9)
+    np.testing.assert_allclose(quat1, quat0)
+    assert not held[:10].any()
+    np.testing.assert_allclose(tips1[:10], tips0[:10])
+    np.testing.assert_allclose(wrist1[:10], wrist0[:10])
+
+
 def test_ref_file_round_trip_and_errors(shipped_demos, tmp_path):
     demo = shipped_demos["pour"]
     ref = retarget_demo(demo, "dex3", frames=np.arange(0, 20, 5))

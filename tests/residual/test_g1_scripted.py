@@ -5,6 +5,7 @@
 * `FINGER_CLOSING` presses every fingertip onto the object of the plan's side grasp.
 * Through the adapter, the scripted wrist correction brings the wrists onto the plan's where the tracker alone
   leaves them ~12 cm off (issue 25, feasibility (a) and (b); `docs/results.md`).
+* The scripted residual lifts the box on the frozen tracker and completes the episode (feasibility (b)).
 """
 
 from __future__ import annotations
@@ -97,7 +98,9 @@ def test_finger_closing_presses_every_fingertip_onto_the_box(shipped_env):
         return np.array([mujoco.mj_geomDistance(m, d, g, box, 0.3, np.zeros(6)) for g in tips])
 
     at_ref = distances(0.0)
-    assert np.all(np.abs(at_ref) < 0.005)  # the reference fingertips touch the box
+    # The reference fingertips touch the box: the `--contact-placement` ref targets the tip sites on the face,
+    # so the tip geoms sink about their radius into it (measured 5.7-9.2 mm; the old ref: within 5 mm off it).
+    assert np.all((at_ref < 0.005) & (at_ref > -0.012))
     assert np.all(distances(0.3 * FINGER_CLOSING) < at_ref - 0.015)  # into it
     assert np.all(distances(-0.3 * FINGER_CLOSING) > at_ref + 0.015)  # off it
 
@@ -117,3 +120,22 @@ def test_grasp_shift_moves_the_wrist_targets_in_the_object_frame(shipped_env):
         want = rot.reshape(3, 3) @ shift  # (3,) world
         np.testing.assert_allclose(moved.wrist_plan[f] - plain.wrist_plan[f], np.stack([want, want]), atol=1e-9)
         np.testing.assert_allclose(moved.plan_palm_from_object[f] - plain.plan_palm_from_object[f], np.stack([want, want]), atol=1e-9)
+
+
+def test_scripted_residual_lifts_the_box_on_the_frozen_tracker(shipped_env):
+    """Feasibility (b) of issue 25: on the shipped plan (retargeted with `--contact-placement`: each hand's
+    fingertip tripod centred on its face) the scripted residual, inside the action bound, lifts the box from
+    frame 0 at VOC 0 and never breaks the paper's 15 cm / 40 deg rule (measured 14.9 cm, 94 frames >= 5 cm up;
+    the tracker alone: 0.0 cm, the box left on the table fails at frame 124; `docs/results.md`)."""
+    import jax
+
+    from wbm.residual.evaluate import run_mujoco_eval
+    from wbm.residual.scripted import ScriptedGrasp, ScriptedGraspConfig, feasibility_row
+
+    env = shipped_env
+    script = ScriptedGrasp(env, ScriptedGraspConfig(squeeze_depth=0.16, finger_squeeze=0.3))
+    traj = run_mujoco_eval(env, script, 1, jax.random.PRNGKey(0), env.eval_curriculum(0.0))
+    row = feasibility_row(env, traj)
+    assert row["max_lift_m"] > 0.10
+    assert row["frames_lifted_5cm"] >= 50
+    assert row["first_failure_frame"] is None and row["completed"]

@@ -49,6 +49,9 @@ class Retarget:
     """The demo.npz to retarget."""
     robot: Literal["sharpa", "dex3"] = "sharpa"
     """Robot hands: bimanual Sharpa Wave (5 fingers) or the G1's Dex3 (3 fingers)."""
+    contact_placement: bool = False
+    """While a hand touches a part, move its targets so the robot's fingertip centroid lands on the human's
+    contact centroid, moved along the surface toward the part's centre (`wbm.demo.retarget`, "Contact placement")."""
 
     def run(self) -> None:
         from rich.console import Console
@@ -57,7 +60,7 @@ class Retarget:
         from wbm.demo.retarget import ref_path, retarget_demo, save_hand_ref
 
         demo = load_demo(self.demo)
-        ref = retarget_demo(demo, self.robot, demo_path=str(self.demo))
+        ref = retarget_demo(demo, self.robot, demo_path=str(self.demo), contact_placement=self.contact_placement)
         out = ref_path(self.demo, self.robot)
         save_hand_ref(ref, out)
         err = ref.fingertip_error

@@ -43,6 +43,26 @@ between the wrist and the middle MCP), so palm contacts stay put:
 `p_target = c + s (p_human - c)` for the wrist and fingertips, with `s` the
 ratio of the robot's wrist-to-fingertip-centroid distance (open hand) to the
 human's (the human's measured at the demo's first frame).
+
+Contact placement (`contact_placement`, opt-in; meant for Dex3). A hand with fewer,
+larger fingers than the human's cannot put its fingertips where the human's
+five are: Dex3's mapped tips land at the far end of the human's contact patch
+(box_lift: their centroid 4 cm ahead of the human contact centroid, at the
+face's front edge, the thumb tip 2.5 cm under the top edge), and that grasp
+pitches and slides out (docs/results.md, "Why the grasp does not hold"). So
+while a hand touches a part (the demo's contacts of that hand, all parts), the
+hand's targets (wrist and tips) move rigidly so that the centroid of the
+robot's fingertip targets lands on the human's contact centroid, moved along
+the surface toward the part's centre by up to the patch's RMS radius
+(`_toward_part_centre`), the tips pressed `CONTACT_PRESS` along the mean
+contact normal: the thumb opposes the two fingers about the middle of the
+contact region, over the part's centre of mass on a face larger than the hand.
+The shift is the per-frame one, held from the nearest contact frame outside
+contact and faded in and out over `CONTACT_RAMP_FRAMES`. Opt-in because it is
+not yet a grasp that holds: on box_lift the ideal run lifts the box higher
+(up to 22 cm against 13) but it pitches past 40 deg sooner, and on
+mug_pick_place the hand knocks the mug over (docs/results.md, "A tripod on the
+human's contact region").
 """
 
 from __future__ import annotations
@@ -78,6 +98,12 @@ PENETRATION_MARGIN = 0.01  # m of capsule penetration tolerated before the wrist
 PENETRATION_PASSES = 4  # re-solves per frame at most
 PENETRATION_RELAX = 0.9  # the push decays per frame once the hand is free
 POSTURE_WEIGHT = 1e-3  # toward the previous frame's joints: redundant joints stay put (no jumps)
+# m: tips targeted this far into the part along the human's mean contact normal. 0: the ideal box_lift run
+# (docs/results.md, "A tripod on the human's contact region") lifts 5.9-14.3 cm at 0, 6.9-16.0 cm at 0.02; the
+# squeeze of the scripted residual presses instead.
+CONTACT_PRESS = 0.0
+CONTACT_RAMP_FRAMES = 10  # the contact shift fades in and out over this many frames
+CONTACT_TOWARD_CENTRE = True  # the tripod centred over the part's centre within the patch (`_toward_part_centre`)
 
 
 class HandRefError(WbmError, ValueError):
@@ -303,8 +329,9 @@ class HandRef:
         return np.linalg.norm(self.wrist_pos - self.wrist_target_pos - self.wrist_push, axis=-1)
 
 
-def retarget_targets(demo: Demo, hands: RobotHands, geoms: list[HandGeometry], scale: float):
-    """Scaled, aligned targets: wrist `(T, 2, 3)`, `(T, 2, 4)` and fingertips `(T, 2, F, 3)`, world."""
+def retarget_targets(demo: Demo, hands: RobotHands, geoms: list[HandGeometry], scale: float, contact_placement: bool = False):
+    """Scaled, aligned targets: wrist `(T, 2, 3)`, `(T, 2, 4)` and fingertips `(T, 2, F, 3)`, world; with
+    `contact_placement`, moved onto the human's contact region while a hand touches a part (module docstring)."""
     kp = demo.keypoints.astype(np.float64)  # (T, 2, 21, 3)
     wrist_h = kp[:, :, 0]
     centre = 0.5 * (kp[:, :, 0] + kp[:, :, 9])  # palm centre: wrist .. middle MCP
@@ -319,7 +346,59 @@ def retarget_targets(demo: Demo, hands: RobotHands, geoms: list[HandGeometry], s
         quat_t[:, h] = np.asarray(quat_mul(q_h, np.asarray(a)[None]))
         dorsal_w = np.asarray(quat_rotate(q_h, np.array([0.0, 0.0, 1.0])))  # (T, 3) human z = back of the hand
         wrist_t[:, h] += back * dorsal_w
+    if contact_placement:
+        shift, press = contact_shift(demo, tips_t)
+        wrist_t = wrist_t + shift
+        tips_t = tips_t + shift[:, :, None] + press[:, :, None]
     return wrist_t, quat_t, tips_t
+
+
+def _toward_part_centre(demo: Demo, pos_w, nrm_w, w, centroid, normal) -> np.ndarray:
+    """`(T, 2, 3)` the move of the contact centroid toward the touched part's centre (its origin, the centre of mass
+    of the primitive parts), along the contact surface (across the mean normal) and by at most the patch's RMS
+    radius, scaled by |mean normal| (1 on a face: centred on the face over the centre of mass; ~0 where the
+    contacts wrap around a part, whose centroid is already near its axis). A grip centred on the centre of mass
+    holds without a moment (docs/results.md: the shipped grasp, off-centre, pitches the box)."""
+    count = w.sum(axis=(3, 4))  # (T, 2, K) contacts per part
+    part = count.argmax(axis=-1)  # (T, 2) the part most touched
+    centre = np.asarray(demo.object_pos, np.float64)[np.arange(part.shape[0])[:, None], part]  # (T, 2, 3)
+    n_len = np.linalg.norm(normal, axis=-1, keepdims=True)
+    n_hat = normal / np.maximum(n_len, 1e-9)
+    to_centre = centre - centroid
+    to_centre = to_centre - np.sum(to_centre * n_hat, -1, keepdims=True) * n_hat  # along the surface
+    spread = np.sum(np.sum((pos_w - centroid[:, :, None, None]) ** 2, -1, keepdims=True) * w, axis=(2, 3))
+    radius = np.sqrt(spread / np.maximum(w.sum(axis=(2, 3)), 1.0))  # (T, 2, 1) the patch's RMS radius
+    dist = np.linalg.norm(to_centre, axis=-1, keepdims=True)
+    return n_len * to_centre * np.minimum(1.0, radius / np.maximum(dist, 1e-9))
+
+
+def contact_shift(demo: Demo, tips_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`(T, 2, 3)` rigid shifts of each hand's targets that put the centroid of `tips_t` `(T, 2, F, 3)` (world) on
+    the human's contact centroid, and `(T, 2, 3)` the press of the tips along the mean contact normal (world,
+    `CONTACT_PRESS` long), both faded over `CONTACT_RAMP_FRAMES` (module docstring, "Contact placement")."""
+    T = demo.num_frames
+    mask = np.asarray(demo.contact_mask, bool)  # (T, 2, K, C)
+    rot = np.asarray(quat_to_matrix(np.asarray(demo.object_quat, np.float64)))  # (T, K, 3, 3) part -> world
+    pos_w = np.einsum("tkij,thkcj->thkci", rot, np.asarray(demo.contact_pos, np.float64)) + np.asarray(demo.object_pos, np.float64)[:, None, :, None]
+    nrm_w = np.einsum("tkij,thkcj->thkci", rot, np.asarray(demo.contact_normal, np.float64))
+    w = mask[..., None].astype(np.float64)
+    count = w.sum(axis=(2, 3))  # (T, 2, 1)
+    held = count[..., 0] > 0  # (T, 2)
+    centroid = (pos_w * w).sum(axis=(2, 3)) / np.maximum(count, 1.0)
+    normal = (nrm_w * w).sum(axis=(2, 3)) / np.maximum(count, 1.0)
+    if CONTACT_TOWARD_CENTRE:
+        centroid = centroid + _toward_part_centre(demo, pos_w, nrm_w, w, centroid, normal)
+    shift = np.where(held[..., None], centroid - tips_t.mean(axis=2), 0.0)  # (T, 2, 3)
+    press = CONTACT_PRESS * normal  # |mean normal| < 1 where the contacts wrap around: a weaker press
+    for h in range(2):
+        idx = np.flatnonzero(held[:, h])
+        if idx.size == 0:
+            continue
+        nearest = idx[np.abs(np.arange(T)[:, None] - idx[None]).argmin(axis=1)]  # (T,) the nearest contact frame
+        shift[:, h], press[:, h] = shift[nearest, h], press[nearest, h]
+    kernel = np.ones(CONTACT_RAMP_FRAMES) / CONTACT_RAMP_FRAMES
+    gate = np.stack([np.convolve(held[:, h].astype(np.float64), kernel, mode="same") for h in range(2)], -1)  # (T, 2)
+    return gate[..., None] * shift, gate[..., None] * press
 
 
 def retarget_demo(
@@ -329,6 +408,7 @@ def retarget_demo(
     frames=None,
     max_iterations: int = MAX_ITERATIONS,
     avoid_penetration: bool = True,
+    contact_placement: bool = False,
 ) -> HandRef:
     """Retarget both hands of `demo` to `robot` ("sharpa" or "dex3").
 
@@ -344,6 +424,9 @@ def retarget_demo(
     hands whose shape differs from the human's (Dex3's thumb leaves the palm at
     a right angle) then hold the wrist off the surface instead of through it;
     the fingertip targets are unchanged.
+
+    `contact_placement` moves each hand's targets onto the human's contact region while it touches a part
+    (module docstring, "Contact placement"; `wbm data retarget --contact-placement`).
     """
     import mujoco
     import placo
@@ -356,7 +439,7 @@ def retarget_demo(
     models = [load_hand_model(robot, s) for s in SIDES]
     geoms = [measure_hand(models[h], hands, SIDES[h]) for h in range(2)]
     scale = float(np.mean([geoms[h].reach / human_reach(demo, hands, h) for h in range(2)]))
-    wrist_t, quat_t, tips_t = retarget_targets(demo, hands, geoms, scale)
+    wrist_t, quat_t, tips_t = retarget_targets(demo, hands, geoms, scale, contact_placement)
     T = len(frames)
     F = len(hands.human_sources)
     J = len(hands.joint_names["left"])
