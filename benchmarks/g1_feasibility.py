@@ -15,6 +15,8 @@ contacts per hand while the human holds the object, wrist error to the plan; for
 grip: each hand's summed contact normal force on the object, mean over the frames the human holds it).
 
     python benchmarks/g1_feasibility.py --demo data/demos/box_lift.npz --plan data/plans/box_lift.plan.npz --ideal
+    python benchmarks/g1_feasibility.py --runs scripted --episodes 8 --object-noise 0.01 \
+        --script '{"squeeze_depth": 0.16, "finger_squeeze": 0.3}'   # starts that differ: a row per episode
     python benchmarks/g1_feasibility.py --runs "" --ideal --script '{"squeeze_depth": 0.06}' \
         --ideal-model '{"impratio": 10, "object_friction": 2, "object_condim": 4, "object_torsion": 0.1}'
 """
@@ -52,6 +54,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         "thumb_contact (0: the thumbs collide with nothing)",
     )
     ap.add_argument("--steps", type=int, default=None, help="control steps (default: the whole episode)")
+    ap.add_argument("--episodes", type=int, default=1, help="tracker / scripted episodes per run (a row each; MuJoCo C is deterministic, so > 1 needs --object-noise)")
+    ap.add_argument("--object-noise", type=float, default=0.0, help="m: uniform xy offset of the object at each start (the issue's evaluation: 0.01)")
     ap.add_argument("--json", default=None, help="also write the rows here")
     return ap.parse_args(argv)
 
@@ -203,18 +207,19 @@ def main(argv=None) -> None:
 
     env = G1ResidualEnv(g1_residual_config(args.demo, args.plan, tracker=args.tracker))
     gcfg = script_config(json.loads(args.script))
-    cur = env.eval_curriculum(0.0)
+    cur = env.eval_curriculum(args.object_noise)
     rows = {}
     for run in [r for r in args.runs.split(",") if r]:
-        t0 = time.monotonic()
         if run == "tracker":
             policy = lambda obs: np.zeros(env.action_size, np.float32)  # noqa: E731
         elif run == "scripted":
             policy = ScriptedGrasp(env, gcfg)
         else:
             raise SystemExit(f"--runs: unknown run {run!r}; expected tracker or scripted")
-        traj = run_mujoco_eval(env, policy, 1, jax.random.PRNGKey(0), cur, num_steps=args.steps)
-        rows[run] = {**feasibility_row(env, traj), "seconds": time.monotonic() - t0}
+        for e, key in enumerate(jax.random.split(jax.random.PRNGKey(0), args.episodes) if args.episodes > 1 else [jax.random.PRNGKey(0)]):
+            t0 = time.monotonic()
+            traj = run_mujoco_eval(env, policy, 1, key, cur, num_steps=args.steps)
+            rows[run if args.episodes == 1 else f"{run} {e}"] = {**feasibility_row(env, traj), "seconds": time.monotonic() - t0}
     if args.ideal:
         t0 = time.monotonic()
         model = ideal_model(env, json.loads(args.ideal_model))

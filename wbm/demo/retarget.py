@@ -58,11 +58,13 @@ the surface toward the part's centre by up to the patch's RMS radius
 contact normal: the thumb opposes the two fingers about the middle of the
 contact region, over the part's centre of mass on a face larger than the hand.
 The shift is the per-frame one, held from the nearest contact frame outside
-contact and faded in and out over `CONTACT_RAMP_FRAMES`. Opt-in because it is
-not yet a grasp that holds: on box_lift the ideal run lifts the box higher
-(up to 22 cm against 13) but it pitches past 40 deg sooner, and on
-mug_pick_place the hand knocks the mug over (docs/results.md, "A tripod on the
-human's contact region").
+contact and faded in and out over `CONTACT_RAMP_FRAMES`. Measured on two
+demos (docs/results.md, "A tripod on the human's contact region"): on
+box_lift (two hands on faces larger than the hand) the scripted residual on
+the frozen tracker then lifts the box and completes 8 of 8 noisy episodes
+(none did before); on mug_pick_place (one hand wrapped around a cylinder) it
+does not help: the hand knocks the mug, as with the human-tip placement. So it
+is opt-in, and the shipped box_lift ref uses it.
 """
 
 from __future__ import annotations
@@ -98,9 +100,9 @@ PENETRATION_MARGIN = 0.01  # m of capsule penetration tolerated before the wrist
 PENETRATION_PASSES = 4  # re-solves per frame at most
 PENETRATION_RELAX = 0.9  # the push decays per frame once the hand is free
 POSTURE_WEIGHT = 1e-3  # toward the previous frame's joints: redundant joints stay put (no jumps)
-# m: tips targeted this far into the part along the human's mean contact normal. 0: the ideal box_lift run
-# (docs/results.md, "A tripod on the human's contact region") lifts 5.9-14.3 cm at 0, 6.9-16.0 cm at 0.02; the
-# squeeze of the scripted residual presses instead.
+# m: tips targeted this far into the part along the human's mean contact normal. 0: the tip sites on the surface
+# (their geoms 6-9 mm into it); the scripted residual's squeeze presses. Measured at 0 (box_lift lifted on the
+# tracker); the ideal run fails at 0, 0.01 and 0.02 alike (docs/results.md, "A tripod on the human's contact region").
 CONTACT_PRESS = 0.0
 CONTACT_RAMP_FRAMES = 10  # the contact shift fades in and out over this many frames
 CONTACT_TOWARD_CENTRE = True  # the tripod centred over the part's centre within the patch (`_toward_part_centre`)
@@ -353,7 +355,7 @@ def retarget_targets(demo: Demo, hands: RobotHands, geoms: list[HandGeometry], s
     return wrist_t, quat_t, tips_t
 
 
-def _toward_part_centre(demo: Demo, pos_w, nrm_w, w, centroid, normal) -> np.ndarray:
+def _toward_part_centre(demo: Demo, pos_w, w, centroid, normal) -> np.ndarray:
     """`(T, 2, 3)` the move of the contact centroid toward the touched part's centre (its origin, the centre of mass
     of the primitive parts), along the contact surface (across the mean normal) and by at most the patch's RMS
     radius, scaled by |mean normal| (1 on a face: centred on the face over the centre of mass; ~0 where the
@@ -387,7 +389,7 @@ def contact_shift(demo: Demo, tips_t: np.ndarray) -> tuple[np.ndarray, np.ndarra
     centroid = (pos_w * w).sum(axis=(2, 3)) / np.maximum(count, 1.0)
     normal = (nrm_w * w).sum(axis=(2, 3)) / np.maximum(count, 1.0)
     if CONTACT_TOWARD_CENTRE:
-        centroid = centroid + _toward_part_centre(demo, pos_w, nrm_w, w, centroid, normal)
+        centroid = centroid + _toward_part_centre(demo, pos_w, w, centroid, normal)
     shift = np.where(held[..., None], centroid - tips_t.mean(axis=2), 0.0)  # (T, 2, 3)
     press = CONTACT_PRESS * normal  # |mean normal| < 1 where the contacts wrap around: a weaker press
     for h in range(2):
