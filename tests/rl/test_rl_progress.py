@@ -30,3 +30,26 @@ def test_csv_rows_png_and_resume(tmp_path):
     assert [float(r["episode/return"]) for r in rows] == [1.0, 2.0, 30.0, 40.0]
     assert list(rows[0]) == ["step", "curriculum/scale", "episode/return", "loss/value"]
     assert rows[0]["curriculum/scale"] == "" and float(rows[3]["curriculum/scale"]) == 0.1
+
+
+def test_runs_side_by_side_draw_one_line_per_run(tmp_path, monkeypatch):
+    """`plot_runs` puts every run's series into the same panel (a line each, labelled), skipping keys no run has."""
+    from matplotlib.axes import Axes
+
+    from wbm.rl.progress import plot_runs
+
+    drawn = []
+    original = Axes.plot
+
+    def spy(self, *args, **kwargs):
+        drawn.append((self.get_title(), kwargs.get("label"), list(args[1])))
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Axes, "plot", spy)
+    runs = {
+        "cws_s0": [{"step": 100.0, "episode/return": 1.0}, {"step": 200.0, "episode/return": 2.0}],
+        "none_s0": [{"step": 100.0, "episode/return": 5.0}],
+    }
+    assert plot_runs(runs, ["episode/return", "missing/key"], tmp_path / "curves.png")
+    assert [(label, ys) for _, label, ys in drawn] == [("cws_s0", [1.0, 2.0]), ("none_s0", [5.0])]
+    assert (tmp_path / "curves.png").read_bytes()[:4] == b"\x89PNG"

@@ -59,3 +59,21 @@ def test_record_gif_and_mp4(tmp_path, backend):
         assert out.stat().st_size > 1000
     with pytest.raises(render.RenderError, match=r"\.gif or \.mp4"):
         render.record(graph, tmp_path / "clip.avi")
+
+
+def test_view_camera_reaches_the_renderer(tmp_path, backend):
+    """`wbm view --screenshot --camera X Y Z DIST AZ EL` renders from exactly that camera, not the default."""
+    from wbm.viewer.commands import View
+
+    demo = write_demo(tmp_path / "box.npz", 8)
+    graph = build_scene_graph([demo])
+    lo, hi = graph.bounds()
+    x, y, z = (lo + hi) / 2.0
+    camera = (float(x), float(y), float(z), 0.4, 135.0, -30.0)
+    View(files=(demo,), screenshot=tmp_path / "close.png", width=120, height=90, camera=camera).run()
+    with render.OffscreenRenderer(graph, 120, 90, camera=(np.array(camera[:3]), *camera[3:]), shadows=True) as r:
+        expected = r.render(0)
+    close = np.asarray(Image.open(tmp_path / "close.png"))
+    wide = np.asarray(Image.open(render.save_screenshot(graph, tmp_path / "wide.png", width=120, height=90)))
+    assert np.abs(close.astype(int) - expected).max() <= 1
+    assert (np.abs(close.astype(int) - wide).max(axis=-1) > 20).mean() > 0.1  # not the default view (22 % of pixels)

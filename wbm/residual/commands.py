@@ -220,13 +220,15 @@ class TrainResidual:
 
     def run(self) -> None:
         if self.plot_only:
-            from wbm.residual.train import plot_csv
+            from wbm.residual.train import plot_csv, plot_variants
 
             csvs = sorted(self.out.glob("*/progress.csv"))
             if not csvs:
                 raise SystemExit(f"wbm train residual --plot-only: no */progress.csv under {self.out}")
             for c in csvs:
                 print(f"wrote {plot_csv(c)}")
+            if len(csvs) > 1:  # the variants side by side: one line per run in each panel
+                print(f"wrote {plot_variants(csvs, self.out / 'curves.png')}")
             return
         if self.demo is None:
             raise SystemExit("wbm train residual: --demo DEMO.npz is required")

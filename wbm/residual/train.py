@@ -88,7 +88,7 @@ from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig
 from wbm.rl.learner import LearnerConfig, algo_name, fill_fresh, init_train_state, train_iteration, unsaved_fields, validate
 
 TrainState = Any  # wbm.rl.ppo.TrainState or wbm.rl.flashsac.FlashSACState
-from wbm.rl.progress import TrainingLogger, plot_rows, read_csv_rows
+from wbm.rl.progress import TrainingLogger, plot_rows, plot_runs, read_csv_rows
 
 EVAL_OBJECT_NOISE = 0.01  # m. The release evaluates with the objects on their reference (0), where a deterministic
 # policy repeats one rollout: every "4 episodes" of 2026-12-23 measured one (MJX and MuJoCo C). 1 cm, the noise of
@@ -306,6 +306,14 @@ def plot_csv(csv_path: str | os.PathLike, png_path: str | os.PathLike | None = N
     if not plot_rows(read_csv_rows(csv_path), keys, png):
         raise RuntimeError("plot_csv: matplotlib is not installed")
     return png
+
+
+def plot_variants(csv_paths: Sequence[str | os.PathLike], png_path: str | os.PathLike, keys: Sequence[str] = PLOT_KEYS) -> pathlib.Path:
+    """The runs' curves on one plot (a line per run, labelled with its folder's name), from their CSVs."""
+    runs = {pathlib.Path(c).parent.name: read_csv_rows(c) for c in csv_paths}
+    if not plot_runs(runs, keys, png_path):
+        raise RuntimeError("plot_variants: matplotlib is not installed")
+    return pathlib.Path(png_path)
 
 
 def run_logger(run_dir, total_env_steps: int) -> TrainingLogger:

@@ -24,7 +24,7 @@ import math
 import os
 import pathlib
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 # Metrics shown next to the progress bar when present.
 SUMMARY_KEYS = ("episode/return", "episode/length", "loss/value", "policy/kl", "optim/lr", "time/env_steps_per_s")
@@ -195,6 +195,11 @@ def plot_rows(rows: Sequence[dict[str, float]], keys: Sequence[str], path: str |
     points) get markers. Returns False, writing nothing, when matplotlib is not
     installed (the GPU machine has none: redraw on the CPU from the CSV).
     """
+    return plot_runs({"": rows}, keys, path)
+
+
+def plot_runs(runs: Mapping[str, Sequence[dict[str, float]]], keys: Sequence[str], path: str | os.PathLike) -> bool:
+    """`plot_rows` for several runs (label -> rows), one line per run in each panel and a legend when labelled."""
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -202,7 +207,7 @@ def plot_rows(rows: Sequence[dict[str, float]], keys: Sequence[str], path: str |
         return False
     from wbm.fileio import atomic_path
 
-    keys = [k for k in keys if any(k in r for r in rows)]
+    keys = [k for k in keys if any(k in r for rows in runs.values() for r in rows)]
     if not keys:
         return True
     ncols = min(4, len(keys))
@@ -211,12 +216,15 @@ def plot_rows(rows: Sequence[dict[str, float]], keys: Sequence[str], path: str |
     FigureCanvasAgg(fig)
     for i, key in enumerate(keys):
         ax = fig.add_subplot(nrows, ncols, i + 1)
-        pts = [(r["step"], r[key]) for r in rows if "step" in r and key in r and r[key] == r[key]]
         marker = "o" if key.startswith("eval/") else None
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], lw=1.2, marker=marker, ms=3)
+        for label, rows in runs.items():
+            pts = [(r["step"], r[key]) for r in rows if "step" in r and key in r and r[key] == r[key]]
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], lw=1.2, marker=marker, ms=3, label=label or None)
         ax.set_title(key, fontsize=9)
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
+        if i == 0 and any(runs):
+            ax.legend(fontsize=7)
     fig.supxlabel("env steps", fontsize=9)
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, format="png")

@@ -43,6 +43,9 @@ class View:
     """Image height of --record / --screenshot / --browser-screenshot (pixels)."""
     fps: float | None = None
     """Frame rate of --record (default: the timeline's, at most 30 for GIFs)."""
+    camera: tuple[float, float, float, float, float, float] | None = None
+    """Camera of --record / --screenshot: `X Y Z DISTANCE AZIMUTH ELEVATION` (the point looked at in the viewer's
+    world, m; distance m; azimuth and elevation deg, MuJoCo's free camera). Default: every file from the front-left."""
     browser_screenshot: pathlib.Path | None = None
     """Serve, open the page in headless Chromium, and save what the browser shows at --frame to this .png (then exit)."""
 
@@ -57,6 +60,10 @@ class View:
         outputs = [p for p in (self.record, self.screenshot, self.browser_screenshot) if p is not None]
         if len(outputs) > 1:
             raise UsageError("give one of --record, --screenshot and --browser-screenshot")
+        if self.camera is not None and self.record is None and self.screenshot is None:
+            raise UsageError("--camera sets the camera of --record and --screenshot; give one of them")
+        if self.camera is not None and not self.camera[3] > 0.0:
+            raise UsageError(f"--camera: DISTANCE is {self.camera[3]}; expected > 0 (m)")
         graph = build_scene_graph(self.files, spacing=self.spacing, hand_refs=self.hand_refs)
         if not 0 <= self.frame < graph.num_frames:
             raise UsageError(f"--frame {self.frame}: the timeline has frames 0 to {graph.num_frames - 1}")
@@ -90,12 +97,24 @@ class View:
             viewer.close()
         console.print(f"wrote {path}")
 
+    def _camera(self):
+        """`OffscreenRenderer`'s camera `(lookat (3,), distance, azimuth, elevation)` from --camera, or None."""
+        if self.camera is None:
+            return None
+        import numpy as np
+
+        x, y, z, dist, az, el = self.camera
+        return np.array([x, y, z]), float(dist), float(az), float(el)
+
     def _render(self, graph, console) -> None:
         from wbm.viewer.render import gl_backend, record, save_screenshot
 
         console.print(f"offscreen GL backend: {gl_backend()}")
         if self.screenshot is not None:
-            path = save_screenshot(graph, self.screenshot, frame=self.frame, width=self.width, height=self.height, mesh_cell=self.mesh_cell)
+            path = save_screenshot(
+                graph, self.screenshot, frame=self.frame, width=self.width, height=self.height, mesh_cell=self.mesh_cell,
+                camera=self._camera(),
+            )
             console.print(f"wrote {path}")
         if self.record is not None:
             from rich.progress import Progress
@@ -110,5 +129,6 @@ class View:
                     fps=self.fps,
                     mesh_cell=self.mesh_cell,
                     progress=lambda done, total: bar.update(task, completed=done, total=total),
+                    camera=self._camera(),
                 )
             console.print(f"wrote {path}")

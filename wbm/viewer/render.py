@@ -278,9 +278,15 @@ def _ffmpeg() -> str | None:
 
 
 def save_screenshot(
-    graph: SceneGraph, path: str | os.PathLike, frame: int = 0, width: int = 1280, height: int = 800, mesh_cell: float = DEFAULT_MESH_CELL
+    graph: SceneGraph,
+    path: str | os.PathLike,
+    frame: int = 0,
+    width: int = 1280,
+    height: int = 800,
+    mesh_cell: float = DEFAULT_MESH_CELL,
+    camera=None,
 ) -> pathlib.Path:
-    """Render timeline `frame` to a PNG (atomically), with shadows."""
+    """Render timeline `frame` to a PNG (atomically), with shadows; `camera` as `OffscreenRenderer`'s."""
     from PIL import Image
 
     from wbm.fileio import atomic_path
@@ -288,7 +294,7 @@ def save_screenshot(
     path = pathlib.Path(path)
     if path.suffix.lower() != ".png":
         raise RenderError(f"{path}: a screenshot is written as .png, got '{path.suffix}'")
-    with OffscreenRenderer(graph, width, height, mesh_cell=mesh_cell, shadows=True) as r:
+    with OffscreenRenderer(graph, width, height, camera=camera, mesh_cell=mesh_cell, shadows=True) as r:
         image = r.render(int(np.clip(frame, 0, graph.num_frames - 1)))
     with atomic_path(path, suffix=".png") as tmp:
         Image.fromarray(image).save(tmp, format="PNG")
@@ -304,10 +310,12 @@ def record(
     mesh_cell: float = DEFAULT_MESH_CELL,
     shadows: bool = False,
     progress=None,
+    camera=None,
 ) -> pathlib.Path:
     """Render the whole timeline to `.gif` (Pillow) or `.mp4` (ffmpeg), atomically.
 
     Args:
+      camera: as `OffscreenRenderer`'s (default: the whole scene from the front-left).
       fps: output frame rate (default: the timeline's, capped at 30 for GIFs);
         the timeline is sampled at this rate in real time.
       shadows: off by default: they double the render time in software GL.
@@ -333,7 +341,7 @@ def record(
     duration = (graph.num_frames - 1) / graph.fps
     n_out = int(np.floor(duration * out_fps + 1e-9)) + 1
     frames = [min(int(round(k / out_fps * graph.fps)), graph.num_frames - 1) for k in range(n_out)]
-    with OffscreenRenderer(graph, width, height, mesh_cell=mesh_cell, shadows=shadows) as r, atomic_path(path, suffix=suffix) as tmp:
+    with OffscreenRenderer(graph, width, height, camera=camera, mesh_cell=mesh_cell, shadows=shadows) as r, atomic_path(path, suffix=suffix) as tmp:
         if suffix == ".gif":
             images = []
             for k, frame in enumerate(frames):
