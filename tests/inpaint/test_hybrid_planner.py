@@ -105,10 +105,12 @@ def test_the_report_gives_the_per_frame_errors_of_the_plan(shipped_planner, tpos
 
 
 def test_unreachable_frames_are_reported_by_the_planner(shipped_planner):
-    """Targets 1 m in front of the standing wrists from frame 45 on: the report flags those frames, none hidden."""
+    """Targets 1 m above the standing wrists from frame 45 on: the report flags those frames, none hidden.
+
+    (Above, not ahead: since the planner walks, targets 1 m ahead are reached by stepping toward them.)"""
     pos, quat = probe_targets("tpose")
     far = pos.copy()
-    far[45:] = pos[0] + np.array([1.0, 0.0, 0.0])
+    far[45:] = pos[0] + np.array([0.0, 0.0, 1.0])
     quat = np.repeat(quat[:1], len(pos), 0)
     (motion,), (report,) = shipped_planner.plan_batch_with_reports(far[None], quat[None])
     assert report.unreachable[60:].all() and report.pos_err[60:].min() > 0.2
