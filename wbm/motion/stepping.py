@@ -225,6 +225,38 @@ def _keyframes(times: Sequence[float], values: np.ndarray, t: np.ndarray) -> np.
     return values[i0] + s[:, None] * (values[i1] - values[i0])
 
 
+def swing_foot_tracks(
+    steps: Sequence[Footstep], start_feet: np.ndarray, ankle_z: float, t: np.ndarray,
+    glide: tuple[float, float], lift_fraction: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The feet's ground poses, ankle heights and swing flags at times `t (T,)` while `steps` are taken.
+
+    Each swing glides from its start to its end pose (minimum jerk over the fraction `glide = (begin, length)`
+    of the swing) and lifts by its clearance (minimum jerk up over the first `lift_fraction` of the swing and
+    down over the last); a foot not swinging stays where it last landed.
+
+    Returns:
+        pose `(T, 2, 3)` x, y, yaw per foot; z `(T, 2)` ankle heights (m); swing `(T, 2)` bool.
+    """
+    num_frames = len(t)
+    pose = np.repeat(np.asarray(start_feet, dtype=np.float64)[None], num_frames, axis=0)  # (T, 2, 3) x, y, yaw
+    z = np.full((num_frames, 2), float(ankle_z))
+    swing = np.zeros((num_frames, 2), dtype=bool)
+    g0, g_len = glide
+    for step in steps:
+        k = step.side
+        start, end = np.array(step.start), np.array(step.end)
+        end[2] = start[2] + _wrap(end[2] - start[2])
+        u = (t - step.t_lift) / (step.t_land - step.t_lift)
+        during = (u > 0.0) & (u < 1.0)
+        pose[during, k] = start + min_jerk((u[during] - g0) / g_len)[:, None] * (end - start)
+        pose[u >= 1.0, k] = end
+        lift = np.minimum(min_jerk(u[during] / lift_fraction), min_jerk((1.0 - u[during]) / lift_fraction))
+        z[during, k] = ankle_z + step.clearance * lift
+        swing[during, k] = True
+    return pose, z, swing
+
+
 def render_footsteps(
     steps: Sequence[Footstep],
     start_feet: np.ndarray,
@@ -244,26 +276,15 @@ def render_footsteps(
             to the same place relative to the feet after the last.
     """
     t = np.arange(num_frames) / fps
+    pose, z, swing = swing_foot_tracks(steps, start_feet, ankle_z, t, glide=(0.2, 0.6), lift_fraction=0.3)
     feet = np.asarray(start_feet, dtype=np.float64).copy()
-    pose = np.repeat(feet[None], num_frames, axis=0)  # (T, 2, 3) x, y, yaw
-    z = np.full((num_frames, 2), float(ankle_z))
-    swing = np.zeros((num_frames, 2), dtype=bool)
     c0 = feet_centre(feet)
     com_offset = _rot2(c0[2]).T @ (np.asarray(com_start_xy, dtype=np.float64) - c0[:2])  # in the centre's frame
     com_times, com_vals = [0.0], [np.asarray(com_start_xy, dtype=np.float64)]
     for step in steps:
         k = step.side
-        start, end = np.array(step.start), np.array(step.end)
-        end[2] = start[2] + _wrap(end[2] - start[2])
-        u = (t - step.t_lift) / (step.t_land - step.t_lift)
-        during = (u > 0.0) & (u < 1.0)
-        after = u >= 1.0
-        s_xy = min_jerk((u[during] - 0.2) / 0.6)
-        pose[during, k] = start + s_xy[:, None] * (end - start)
-        pose[after, k] = end
-        lift = np.minimum(min_jerk(u[during] / 0.3), min_jerk((1.0 - u[during]) / 0.3))
-        z[during, k] = ankle_z + step.clearance * lift
-        swing[during, k] = True
+        end = np.array(step.end)
+        end[2] = step.start[2] + _wrap(end[2] - step.start[2])
         # COM: over the stance foot's sole from shift start to landing.
         stance = sole_centre_xy(feet[1 - k])
         t_shift = max(step.t_lift - timing.shift_s, com_times[-1])

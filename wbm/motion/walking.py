@@ -54,7 +54,6 @@ import numpy as np
 import scipy.linalg
 import scipy.ndimage
 
-from wbm.math import min_jerk
 from wbm.motion.stepping import (
     LEFT,
     RIGHT,
@@ -68,6 +67,7 @@ from wbm.motion.stepping import (
     feet_centre,
     nominal_feet,
     sole_centre_xy,
+    swing_foot_tracks,
 )
 
 GRAVITY = 9.81
@@ -340,20 +340,7 @@ def render_walk(steps: list[Footstep], start_feet: np.ndarray, ankle_z: float, c
     """Foot and COM targets of walking `steps` over `num_frames` frames (module docstring, 3-4); `com0 (2,)` the
     standing COM's ground projection, `com_height` its height (m)."""
     t = np.arange(num_frames) / fps
-    feet = np.asarray(start_feet, dtype=np.float64).copy()
-    pose = np.repeat(feet[None], num_frames, axis=0)  # (T, 2, 3) x, y, yaw
-    z = np.full((num_frames, 2), float(ankle_z))
-    swing = np.zeros((num_frames, 2), dtype=bool)
-    for s in steps:
-        k = s.side
-        start, end = np.array(s.start), np.array(s.end)
-        end[2] = start[2] + _wrap(end[2] - start[2])
-        u = (t - s.t_lift) / (s.t_land - s.t_lift)
-        during = (u > 0.0) & (u < 1.0)
-        pose[during, k] = start + min_jerk((u[during] - 0.1) / 0.8)[:, None] * (end - start)
-        pose[u >= 1.0, k] = end
-        z[during, k] = ankle_z + s.clearance * np.minimum(min_jerk(u[during] / 0.4), min_jerk((1.0 - u[during]) / 0.4))
-        swing[during, k] = True
+    pose, z, swing = swing_foot_tracks(steps, start_feet, ankle_z, t, glide=(0.1, 0.8), lift_fraction=0.4)
     zmp = _zmp_reference(steps, start_feet, com0, t, cfg)
     com_xy = lipm_com(zmp, fps, com_height)
     c0 = feet_centre(start_feet)
