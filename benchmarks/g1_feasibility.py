@@ -138,7 +138,6 @@ def ideal_row(env, grasp, steps: int | None, model=None) -> dict:
 
     from robots.g1_dex3 import constants as c
     from wbm.residual import metrics as M
-    from wbm.residual.scripted import FINGER_CLOSING
 
     m = env.mj_model if model is None else model
     d = mujoco.MjData(m)
@@ -163,7 +162,7 @@ def ideal_row(env, grasp, steps: int | None, model=None) -> dict:
         body[grasp.ik_body] += offset + squeeze
         close = np.repeat(grasp.gate[f] * grasp.aligned, len(c.HAND_JOINTS_LEFT))
         d.ctrl[env.body_act] = body
-        d.ctrl[env.hand_act] = grasp.finger_ref[f] + grasp.cfg.finger_squeeze * close * FINGER_CLOSING
+        d.ctrl[env.hand_act] = grasp.finger_ref[f] + grasp.cfg.finger_squeeze * close * grasp.closing
         for s in range(env.substeps):  # the pelvis moves linearly from frame f - 1 to f over the substeps
             w = (s + 1) / env.substeps
             d.qpos[0:3] = (1 - w) * r.root_pos_w[f - 1] + w * r.root_pos_w[f]

@@ -1,17 +1,19 @@
 """The `wbm` command: tyro subcommands built from frozen dataclasses.
 
 Each command is a dataclass whose fields are its options (field docstrings are
-the help text) and whose `run()` does the work. A command lives next to the
-code it drives (`wbm/<module>/commands.py`); this file only arranges them into
-the command tree and decides how errors and library noise reach the user.
+the help text) and whose `run()` calls down into the libraries. Commands live in
+`wbm/commands/`, one module per command group, above every library room; this
+file only arranges them into the command tree and decides how errors and
+library noise reach the user.
 Register only commands that work.
 
 Errors: a `WbmError` (every room's error type derives from it) or an OSError
 naming a file prints as one line, `wbm <command>: <message>`, on stderr with
 exit status 2, and so does a command's `SystemExit("message")`; Ctrl-C prints
 `wbm <command>: interrupted` (status 130). Anything else is a bug and keeps its
-traceback. `--debug` (anywhere on the line) or `WBM_DEBUG=1` shows every
-traceback and every library message.
+traceback. `--debug` (anywhere on the line, listed in every command's help) or
+`WBM_DEBUG=1` shows every traceback and every library message; a user error
+still exits with status 2 then.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import importlib.machinery
 import io
 import os
 import sys
+import traceback
 import warnings
 from typing import Annotated, Any, Union
 
@@ -32,20 +35,10 @@ USER_ERROR_STATUS = 2  # as argparse/tyro use for a bad command line
 INTERRUPTED_STATUS = 130  # 128 + SIGINT, what a shell reports for Ctrl-C
 BROKEN_PIPE_STATUS = 141  # 128 + SIGPIPE
 DEBUG_FLAG = "--debug"
+DEBUG_HELP = "Show the traceback of an error and every library message (also: WBM_DEBUG=1); a user error still exits 2."
 # Lines that `mujoco.mjx.warp` prints to stdout on import when the optional warp backend is
 # not installed; wbm never uses that backend unless asked (and MJX raises then).
 WARP_IMPORT_NOISE = ("Failed to import warp", "Failed to import mujoco_warp")
-
-
-@dataclasses.dataclass(frozen=True)
-class Robots:
-    """List the robot configurations with their joint and actuator counts."""
-
-    def run(self) -> None:
-        from robots.registry import robot_table
-        from wbm.terminal import console, print_table
-
-        print_table(robot_table(), console())
 
 
 def command_tree() -> dict[str, Any]:
@@ -54,24 +47,34 @@ def command_tree() -> dict[str, Any]:
     A group is a `(description, {name: command-or-group})` pair. Imports stay
     inside so that `wbm --help` does not import jax, mujoco or torch.
     """
-    from wbm.demo.commands import data_group
-    from wbm.export.commands import ExportOnnx
-    from wbm.inpaint.commands import EvalPlan, TrainInpaint
-    from wbm.motion.commands import ImportMotion, Motions, Plan
-    from wbm.residual.commands import EvalResidual, TrainResidual
-    from wbm.tracker.commands import EvalTracker, TrainTracker
-    from wbm.viewer.commands import View
+    from wbm.commands.data import data_group
+    from wbm.commands.export import ExportOnnx
+    from wbm.commands.inpaint import EvalPlan, TrainInpaint
+    from wbm.commands.plan import Plan
+    from wbm.commands.residual import EvalResidual, TrainResidual
+    from wbm.commands.robots import Robots
+    from wbm.commands.tracker import EvalTracker, TrainTracker
+    from wbm.commands.view import View
 
-    data_description, data_commands = data_group()
     return {
         "robots": Robots,
-        "data": (data_description, {**data_commands, "motions": Motions, "import-motion": ImportMotion}),
+        "data": data_group(),
         "plan": Plan,
         "view": View,
         "train": ("Train models", {"inpaint": TrainInpaint, "tracker": TrainTracker, "residual": TrainResidual}),
         "eval": ("Evaluate planners and policies", {"plan": EvalPlan, "tracker": EvalTracker, "residual": EvalResidual}),
         "export": ("Export policies", {"onnx": ExportOnnx}),
     }
+
+
+def _with_debug_option(command: type) -> type:
+    """`command` with a `--debug` option for its help page. `main` takes the flag off the line before
+    parsing (it may stand anywhere), so the field only documents it."""
+    debug = Annotated[bool, tyro.conf.arg(help=DEBUG_HELP), tyro.conf.FlagCreatePairsOff]
+    return dataclasses.make_dataclass(
+        command.__name__, [("debug", debug, dataclasses.field(default=False))], bases=(command,), frozen=True,
+        namespace={"__doc__": command.__doc__, "__module__": command.__module__},
+    )
 
 
 def _as_union(tree: dict[str, Any]) -> Any:
@@ -81,7 +84,7 @@ def _as_union(tree: dict[str, Any]) -> Any:
             description, subtree = entry
             members.append(Annotated[_as_union(subtree), tyro.conf.subcommand(name=name, description=description)])
         else:
-            members.append(Annotated[entry, tyro.conf.subcommand(name=name)])
+            members.append(Annotated[_with_debug_option(entry), tyro.conf.subcommand(name=name)])
     if len(members) == 1:  # a Union of one member collapses (even Union[X, X]); a hidden None keeps the level
         return Union[members[0], Annotated[None, tyro.conf.Suppress]]
     return Union[tuple(members)]
@@ -100,6 +103,14 @@ def command_name(argv: list[str], tree: dict[str, Any] | None = None) -> str:
             break
         tree = entry[1]
     return " ".join(words)
+
+
+def _leaf(tree: dict[str, Any], words: list[str]) -> type | None:
+    """The command that `words` (as `command_name` found them) name, or None when they stop at a group."""
+    entry: Any = (None, tree)
+    for word in words:
+        entry = entry[1][word]
+    return None if isinstance(entry, tuple) else entry
 
 
 def is_user_error(err: BaseException) -> bool:
@@ -182,9 +193,14 @@ def _main(argv: list[str] | None) -> None:
         "wbm: whole-body dexterous manipulation from human hand-object demonstrations. "
         f"Add {DEBUG_FLAG} (or set WBM_DEBUG=1) to any command to see the traceback of an error."
     )
-    command = tyro.cli(
-        _as_union(tree), prog="wbm", args=args, description=description, config=(tyro.conf.OmitSubcommandPrefixes,)
-    )
+    words = name.split()[1:]
+    leaf = _leaf(tree, words)
+    if leaf is not None:  # parse that command alone: a misspelt option is matched against its own options only
+        command = tyro.cli(_with_debug_option(leaf), prog=name, args=args[len(words):], config=(tyro.conf.OmitSubcommandPrefixes,))
+    else:
+        command = tyro.cli(
+            _as_union(tree), prog="wbm", args=args, description=description, config=(tyro.conf.OmitSubcommandPrefixes,)
+        )
     try:
         command.run()
     except KeyboardInterrupt:
@@ -196,8 +212,10 @@ def _main(argv: list[str] | None) -> None:
             _fail(name, exit_.code, USER_ERROR_STATUS)
         raise
     except Exception as err:
-        if debug or isinstance(err, BrokenPipeError) or not is_user_error(err):
+        if isinstance(err, BrokenPipeError) or not is_user_error(err):
             raise
+        if debug:  # the whole traceback, and still the status of a user error
+            traceback.print_exc()
         _fail(name, user_message(err), USER_ERROR_STATUS)
 
 

@@ -8,34 +8,48 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import io
 import json
 import os
 import pathlib
 import tempfile
-from typing import Any, Iterator
+from typing import Any, Iterator, Mapping
 
 import numpy as np
+
+from wbm.errors import UsageError
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[pathlib.Path]:
     """Yield a temp path next to `path`; on success rename it to `path`, else delete it.
 
-    `suffix` keeps an extension for writers that insist on one (e.g. `savefig`).
+    `suffix` keeps an extension for writers that insist on one (e.g. `savefig`). An OSError
+    about the temp file (a read-only folder, a full disk) is raised naming `path`, the file
+    the user asked for, not the hidden temp name.
     """
     path = check_file_target(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or ".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = pathlib.Path(tmp)
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or ".tmp", dir=path.parent)
+        os.close(fd)
+        tmp = pathlib.Path(tmp_name)
         yield tmp
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
         os.replace(tmp, path)
+    except OSError as err:
+        if not _names_temp(err, path):
+            raise
+        raise type(err)(err.errno, err.strerror, str(path)) from None
     finally:
-        if tmp.exists():
+        if tmp is not None and tmp.exists():
             tmp.unlink()
+
+
+def _names_temp(err: OSError, path: pathlib.Path) -> bool:
+    """Whether `err` names a temp file of `path` (`.<name>.<random><suffix>` beside it)."""
+    names = (err.filename, getattr(err, "filename2", None))
+    return any(n is not None and pathlib.Path(n).name.startswith(f".{path.name}.") for n in names)
 
 
 def check_file_target(path: str | os.PathLike) -> pathlib.Path:
@@ -50,6 +64,47 @@ def check_file_target(path: str | os.PathLike) -> pathlib.Path:
                 raise NotADirectoryError(errno.ENOTDIR, f"{parent} is a file, not a folder", str(path))
             break
     return path
+
+
+def check_output_file(path: str | os.PathLike, suffixes: tuple[str, ...] = (), option: str = "--out") -> pathlib.Path:
+    """`path` as a file the command will be able to write, checked before any work.
+
+    Refuses (naming `path`): a suffix not in `suffixes` (when given; `.npz` for a plan), an
+    existing folder, a path under a file, and a folder the user cannot write (permissions, a
+    read-only file system). Creates nothing.
+    """
+    path = check_file_target(path)  # first: a folder named as the output is named as such
+    if suffixes and path.suffix.lower() not in suffixes:
+        want = " or ".join(suffixes)
+        raise UsageError(f"{option} {path}: the file is written as {want}; give a path ending in {want}")
+    _check_writable(path.parent, path)
+    return path
+
+
+def check_output_folder(path: str | os.PathLike) -> pathlib.Path:
+    """`path` as a folder the command will be able to create or write into, checked before any work."""
+    path = pathlib.Path(path)
+    if path.exists() and not path.is_dir():
+        raise NotADirectoryError(errno.ENOTDIR, "is a file; give a folder for the outputs", str(path))
+    _check_writable(path, path)
+    return path
+
+
+def _check_writable(folder: pathlib.Path, named: pathlib.Path) -> None:
+    """The nearest existing folder at or above `folder` accepts new entries; the error names `named`."""
+    for existing in (folder, *folder.parents):
+        if existing.exists():
+            if existing.is_dir() and not os.access(existing, os.W_OK | os.X_OK):
+                err = errno.EROFS if _read_only_mount(existing) else errno.EACCES
+                raise PermissionError(err, f"cannot write here ({existing}: {os.strerror(err)})", str(named))
+            return
+
+
+def _read_only_mount(folder: pathlib.Path) -> bool:
+    try:
+        return bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
+    except OSError:
+        return False
 
 
 def _umask() -> int:
@@ -71,15 +126,18 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
-def atomic_savez(path: str | os.PathLike, arrays: dict[str, Any], compressed: bool = True) -> None:
-    """Write an npz atomically. Values must be plain arrays (no object dtype: no pickles)."""
-    buf = io.BytesIO()
+def atomic_savez(path: str | os.PathLike, arrays: Mapping[str, Any], compressed: bool = True) -> pathlib.Path:
+    """Write `arrays` as an npz at `path` atomically (the one npz writer of wbm); returns `path`.
+
+    Values must be plain arrays: an object array (a pickle inside the file) is refused naming its field.
+    """
     clean = {k: np.asarray(v) for k, v in arrays.items()}
     for k, v in clean.items():
         if v.dtype == object:
             raise TypeError(f"{path}: field '{k}' has dtype object; store strings as str arrays or JSON")
-    (np.savez_compressed if compressed else np.savez)(buf, **clean)
-    atomic_write_bytes(path, buf.getvalue())
+    with atomic_path(path, suffix=".npz") as tmp, open(tmp, "wb") as f:
+        (np.savez_compressed if compressed else np.savez)(f, **clean)
+    return pathlib.Path(path)
 
 
 # What each wbm file format holds, for messages that name what a file is and what was wanted.
@@ -134,6 +192,8 @@ def npz_format(
         raise error(f"{path}: no such file")
     with open(path, "rb") as f:
         magic = f.read(4)
+    if not magic:  # as the CSV readers say of an empty file
+        raise error(f"{path}: empty file, not {wanted}")
     if magic != b"PK\x03\x04":  # every npz is a zip archive
         other = OTHER_KINDS.get(path.suffix.lower(), "not an npz file")
         raise error(f"{path}: {other}, not {wanted}")

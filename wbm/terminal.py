@@ -19,13 +19,16 @@ def rich_available() -> bool:
     return importlib.util.find_spec("rich") is not None
 
 
-def console(stderr: bool = False):
-    """A rich `Console` that never wraps a printed line off a terminal (a `PlainConsole` without rich)."""
+def console(stderr: bool = False, highlight: bool = True):
+    """A rich `Console` that never wraps a printed line off a terminal (a `PlainConsole` without rich).
+
+    `highlight=False`: numbers and paths keep the colour of their line (log lines of a training run).
+    """
     if not rich_available():
         return PlainConsole(stderr=stderr)
     from rich.console import Console
 
-    return Console(stderr=stderr, soft_wrap=True)
+    return Console(stderr=stderr, soft_wrap=True, highlight=highlight)
 
 
 def progress(console, *columns: Any, **kwargs: Any):
@@ -35,6 +38,11 @@ def progress(console, *columns: Any, **kwargs: Any):
     from rich.progress import Progress
 
     return Progress(*columns, console=console, disable=not console.is_terminal, **kwargs)
+
+
+def count(n: int, noun: str) -> str:
+    """`1 layer`, `2 layers`, `0 layers` (nouns with a plain plural)."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 _MARKUP = re.compile(r"\[/?[a-z0-9 #_.,=-]*\]")
@@ -62,11 +70,43 @@ class NullProgress:
     def __exit__(self, *exc: Any) -> None:
         return None
 
+    def start(self) -> None:
+        return None
+
+    def stop(self) -> None:
+        return None
+
     def add_task(self, *_: Any, **__: Any) -> int:
         return 0
 
     def update(self, *_: Any, **__: Any) -> None:
         return None
+
+
+class IterationBar:
+    """A bar over `total` iterations with an info field, drawn on a terminal only (no leftovers in logs).
+
+    `update(completed, total, info)` moves it; `close()` ends it. On a `PlainConsole` (no rich) it
+    draws nothing.
+    """
+
+    def __init__(self, total: int, description: str, on=None):
+        on = console() if on is None else on
+        columns: tuple = ()
+        if not isinstance(on, PlainConsole):
+            from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
+
+            columns = (TextColumn(f"[bold]{description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                       TextColumn("{task.fields[info]}"))
+        self._progress = progress(on, *columns)
+        self._progress.start()
+        self._task = self._progress.add_task(description, total=total, info="")
+
+    def update(self, completed: int, total: int | None = None, info: str = "") -> None:
+        self._progress.update(self._task, completed=completed, total=total, info=info)
+
+    def close(self) -> None:
+        self._progress.stop()
 
 
 def table_markdown(table) -> str:

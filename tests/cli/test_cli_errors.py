@@ -55,14 +55,26 @@ def test_a_missing_input_is_one_line_exit_2_nothing_written(words, tmp_path, cap
     assert list(tmp_path.iterdir()) == []
 
 
-def test_debug_shows_the_traceback(tmp_path, monkeypatch):
-    from wbm.demo.format import DemoFormatError
-
-    with pytest.raises(DemoFormatError, match="no such file"):
-        cli.main(["data", "stats", f"{MISSING}.npz", "--debug"])
+def test_debug_shows_the_traceback_and_keeps_the_exit_status(monkeypatch, capsys):
+    """`--debug` (or WBM_DEBUG=1) prints the traceback of a user error, then its one line; the status stays 2."""
+    for args in (["data", "stats", f"{MISSING}.npz", "--debug"], ["--debug", "data", "stats", f"{MISSING}.npz"]):
+        with pytest.raises(SystemExit) as e:
+            cli.main(args)
+        err = capsys.readouterr().err
+        assert e.value.code == 2, err
+        assert "Traceback" in err and "DemoFormatError" in err and err.endswith(f"wbm data stats: {MISSING}.npz: no such file\n"), err
     monkeypatch.setenv("WBM_DEBUG", "1")
-    with pytest.raises(DemoFormatError, match="no such file"):
+    with pytest.raises(SystemExit) as e:
         cli.main(["data", "stats", f"{MISSING}.npz"])
+    assert e.value.code == 2 and "Traceback" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("words", [("plan",), ("data", "stats"), ("train", "residual"), ("robots",)], ids=" ".join)
+def test_every_command_lists_debug_in_its_help(words, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main([*words, "--help"])
+    out = capsys.readouterr().out
+    assert e.value.code == 0 and "--debug" in out and "traceback" in out, out
 
 
 def test_an_existing_folder_as_output_is_a_clean_error(tmp_path, capsys):
@@ -88,7 +100,7 @@ def test_a_checkpoint_of_another_kind_is_named(capsys):
 
 
 def test_a_bug_keeps_its_traceback(monkeypatch):
-    from wbm.demo import commands
+    from wbm.commands import data as commands
 
     def broken(self):
         raise ZeroDivisionError("a bug")
@@ -99,7 +111,7 @@ def test_a_bug_keeps_its_traceback(monkeypatch):
 
 
 def test_ctrl_c_is_one_line(monkeypatch, capsys):
-    from wbm.demo import commands
+    from wbm.commands import data as commands
 
     def interrupted(self):
         raise KeyboardInterrupt
@@ -126,7 +138,7 @@ def test_every_project_error_type_is_a_wbm_error():
         if "Error(" not in text or "class " not in text:
             continue
         name = ".".join(path.relative_to(root.parent).with_suffix("").parts)
-        if name in skip or name.endswith("commands") or "torch" in text and "inpaint" not in name:
+        if name in skip or name.startswith("wbm.commands") or "torch" in text and "inpaint" not in name:
             continue
         module = importlib.import_module(name)
         for cls_name, cls in inspect.getmembers(module, inspect.isclass):
@@ -174,3 +186,125 @@ def test_train_residual_with_a_demo_lacking_its_reference_leaves_nothing(tmp_pat
     err = capsys.readouterr().err
     assert e.value.code == 2 and err.startswith("wbm train residual: ") and "no Sharpa hand reference" in err, err
     assert not (tmp_path / "run").exists()
+
+
+# Commands that write, an output in an unwritable folder ({ro}) and the library call that does the work:
+# the output is refused, naming the user's path, before that call (it is replaced by one that fails the test).
+WORK_AFTER_OUTPUT_CHECK = {
+    ("plan",): (["{demo}", "--out", "{ro}/p.plan.npz"], "wbm.motion.hand_traj", "plan_input_kind"),
+    ("view",): (["{demo}", "--screenshot", "{ro}/v.png"], "wbm.viewer.scene_graph", "build_scene_graph"),
+    ("data", "stats"): (["{demo}", "--png", "{ro}/s.png"], "wbm.demo.format", "load_demo"),
+    ("eval", "tracker"): (["{repo}/data/checkpoints/tracker", "--out", "{ro}/eval"], "wbm.tracker.evaluate", "evaluate_tracker"),
+    ("eval", "plan"): (["--out", "{ro}/results.md"], "wbm.inpaint.evaluate", "evaluate_planners"),
+    ("export", "onnx"): (["{repo}/data/checkpoints/tracker", "--out", "{ro}/t.onnx"], "wbm.export.onnx", "export_onnx"),
+    ("data", "synth"): (["--out", "{ro}/demos"], "wbm.demo.synth", "synth_demo"),
+}
+
+
+@pytest.mark.parametrize("words", sorted(WORK_AFTER_OUTPUT_CHECK), ids=" ".join)
+def test_an_unwritable_output_is_refused_before_the_work(words, tmp_path, monkeypatch, capsys):
+    import importlib
+    import os
+    import pathlib
+
+    repo = pathlib.Path(cli.__file__).parents[1]
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode, **kw: False if pathlib.Path(p) == ro else real_access(p, mode, **kw))
+    args, module, work = WORK_AFTER_OUTPUT_CHECK[words]
+
+    def started(*_, **__):
+        raise AssertionError(f"{module}.{work} ran before the output was checked")
+
+    monkeypatch.setattr(importlib.import_module(module), work, started)
+    fill = {"demo": repo / "data" / "demos" / "box_lift.npz", "ro": ro, "repo": repo}
+    with pytest.raises(SystemExit) as e:
+        cli.main([*words, *[a.format(**fill) for a in args]])
+    err = capsys.readouterr().err
+    named = pathlib.Path(args[-1].format(**fill))
+    assert e.value.code == 2 and err == f"wbm {' '.join(words)}: {named}: cannot write here ({ro}: Permission denied)\n", err
+    assert list(ro.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "words, args",
+    [
+        (("plan",), ["{demo}", "--out", "{tmp}/x.txt"]),
+        (("view",), ["{demo}", "--screenshot", "{tmp}/v.jpg"]),
+        (("view",), ["{demo}", "--record", "{tmp}/v.webm"]),
+        (("data", "stats"), ["{demo}", "--png", "{tmp}/s.svg"]),
+    ],
+    ids=["plan txt", "view jpg", "view webm", "data stats svg"],
+)
+def test_an_output_of_the_wrong_kind_is_refused_before_the_work(words, args, tmp_path, monkeypatch, capsys):
+    """`plan --out x.txt` wrote an npz into x.txt; `--screenshot v.jpg` failed only after loading the files."""
+    import pathlib
+
+    import wbm.viewer.scene_graph as scene_graph
+
+    monkeypatch.setattr(scene_graph, "build_scene_graph", lambda *a, **k: pytest.fail("loaded before the check"))
+    fill = {"demo": pathlib.Path(cli.__file__).parents[1] / "data" / "demos" / "box_lift.npz", "tmp": tmp_path}
+    with pytest.raises(SystemExit) as e:
+        cli.main([*words, *[a.format(**fill) for a in args]])
+    err = capsys.readouterr().err
+    bad = args[-1].format(**fill)
+    assert e.value.code == 2 and f"{args[-2]} {bad}: the file is written as ." in err and err.count("\n") == 1, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_default_outputs_go_under_runs_not_the_shipped_data(tmp_path, monkeypatch, capsys):
+    """No command writes into data/ unless told to (`wbm plan` wrote data/demos/<demo>.plan.npz, `wbm data
+    stats` a PNG beside the demo, `wbm export onnx` into data/checkpoints/tracker)."""
+    import dataclasses
+    import pathlib
+
+    from wbm.commands.export import default_onnx_path
+    from wbm.commands.plan import Plan
+
+    for words in _leaves(cli.command_tree()):
+        command = cli.command_tree()
+        for w in words:
+            command = command[w][1] if isinstance(command[w], tuple) else command[w]
+        for f in dataclasses.fields(command):
+            if f.name in ("out", "png") and f.default is not dataclasses.MISSING and f.default is not None:
+                assert pathlib.Path(f.default).parts[0] == "runs", (words, f.name, f.default)
+    demo = pathlib.Path(cli.__file__).parents[1] / "data" / "demos" / "box_lift.npz"
+    assert Plan(demo=demo).out_path() == pathlib.Path("runs/plans/box_lift.plan.npz")
+    assert default_onnx_path(pathlib.Path("data/checkpoints/tracker")) == pathlib.Path("runs/export/tracker.onnx")
+    assert default_onnx_path(pathlib.Path("runs/t/checkpoints/iter_00000100")) == pathlib.Path("runs/export/t_iter_00000100.onnx")
+    monkeypatch.chdir(tmp_path)
+    cli.main(["data", "stats", str(demo)])
+    assert (tmp_path / "runs" / "stats" / "box_lift.stats.png").is_file()
+    assert f"wrote {pathlib.Path('runs/stats/box_lift.stats.png')}" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("flags", [["--env.playback-speed", "1.0"], ["--env.no-hand-self-collision"],
+                                   ["--env.table-collision", "box"]], ids=lambda f: f[0])
+def test_a_sharpa_option_with_the_g1_is_an_error(flags, tmp_path, capsys):
+    """`--env.playback-speed` and `--env.hand-self-collision` were silently ignored with `--robot g1_dex3`."""
+    import pathlib
+
+    demo = pathlib.Path(cli.__file__).parents[1] / "data" / "demos" / "box_lift.npz"
+    with pytest.raises(SystemExit) as e:
+        cli.main(["train", "residual", "--robot", "g1_dex3", "--demo", str(demo), *flags, "--iterations", "1",
+                  "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    named = flags[0].replace("--env.no-", "--env.")
+    assert e.value.code == 2 and named in err and "the G1 task has no such option" in err, err
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_misspelt_option_is_matched_against_its_own_commands_options_only(capsys):
+    """`wbm eval tracker CKPT --episodes 3` suggested `--episodes` of `wbm eval residual` and `--eval-episodes` of
+    `wbm train residual`, options the command does not have."""
+    with pytest.raises(SystemExit) as e:
+        cli.main(["eval", "tracker", "x", "--episodes", "3"])
+    captured = capsys.readouterr()
+    text = captured.out + captured.err
+    assert e.value.code == 2 and "--episodes" in text, text
+    assert "eval residual" not in text and "train residual" not in text, text
+    with pytest.raises(SystemExit):
+        cli.main(["plan", "x.npz", "--standof", "0.3"])
+    captured = capsys.readouterr()
+    assert "--standoff" in captured.out + captured.err  # its own option is still suggested

@@ -37,3 +37,33 @@ def test_ctrl_c_during_data_motions(tmp_path):
     assert not (lib / "index.json").exists()
     with pytest.raises(MotionFormatError, match="run that did not finish"):
         load_motion_library(lib)
+
+
+def test_ctrl_c_while_the_tracker_compiles_ends_at_once_and_leaves_nothing(tmp_path):
+    """Ctrl-C waited for the XLA compile (minutes on a CPU), then exited 139 (a segfault) and left run.json;
+    now it ends within seconds, status 130, one line, and the new run folder is gone."""
+    import shutil
+
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    for clip in sorted((ROOT / "data" / "motions").glob("*.npz"))[:4]:
+        shutil.copy(clip, lib / clip.name)
+    run = tmp_path / "run"
+    env = {k: v for k, v in os.environ.items() if k != "WBM_DEBUG"}
+    env["PYTHONPATH"] = str(ROOT)
+    env["PYTHONUNBUFFERED"] = "1"  # the "tracker: ..." line, printed as the learner starts compiling
+    cmd = [sys.executable, "-m", "wbm", "train", "tracker", "--motions", str(lib), "--out", str(run),
+           "--ppo.num-envs", "2", "--train.iterations", "2", "--jax-cache", "None", "--no-progress-bar"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        first = proc.stdout.readline()
+        assert first.startswith("tracker: "), (first, proc.poll())
+        time.sleep(15.0)  # the learner's init and the compile of its iteration (minutes on a CPU)
+        assert proc.poll() is None, proc.communicate()
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=60)  # a hang guard: the compile alone takes minutes here
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130 and err.endswith("wbm train tracker: interrupted; nothing was written\n"), (proc.returncode, err)
+    assert not run.exists()

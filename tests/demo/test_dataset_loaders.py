@@ -469,11 +469,11 @@ def exact_fingers(p: ManoParams) -> np.ndarray:
 def test_import_commands_write_valid_demos(arctic_root, oakink2_root, tmp_path, monkeypatch, capsys):
     import tyro
 
-    from wbm.demo.commands import ImportArctic, ImportOakInk2
+    from wbm.commands.data import ImportArctic, ImportOakInk2
 
     monkeypatch.chdir(tmp_path)
     tyro.cli(ImportArctic, args=[str(arctic_root), "--subject", "s01", "--sequence", "box_grab_01", "--fps", "15", "--auto-table"]).run()
-    demo = load_demo(tmp_path / "data" / "demos" / "arctic_s01_box_grab_01.npz")
+    demo = load_demo(tmp_path / "runs" / "demos" / "arctic_s01_box_grab_01.npz")  # default outputs go under runs/
     assert demo.fps == 15.0 and demo.num_frames == 4 and demo.table_height == pytest.approx(0.78)
     np.testing.assert_allclose(demo.keypoints, arctic_world_keypoints()[::2], atol=1e-6)
     out = tmp_path / "seg0.npz"

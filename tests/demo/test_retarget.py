@@ -120,6 +120,52 @@ def test_dex3_contact_placement_centres_the_tips_on_the_contacted_face(shipped_d
     np.testing.assert_allclose(wrist1[:10], wrist0[:10])
 
 
+def test_hand_contact_kinds_of_the_shipped_demos(shipped_demos):
+    """box_lift's hands press the box's side faces (mean contact normal 1.00 long); mug_pick_place's right hand
+    wraps the mug (0.77: palm and fingers around the cylinder), its left never touches; bowl_handover's hands
+    wrap the bowl (0.63)."""
+    from wbm.demo.retarget import hand_contact_kinds
+
+    assert hand_contact_kinds(shipped_demos["box_lift"]) == ("face", "face")
+    assert hand_contact_kinds(shipped_demos["mug_pick_place"]) == (None, "wrap")
+    assert hand_contact_kinds(shipped_demos["bowl_handover"]) == ("wrap", "wrap")
+
+
+def test_dex3_wrap_placement_puts_the_mug_in_the_pocket(shipped_demos):
+    """mug_pick_place's right hand wraps the mug (r 4 cm): with `contact_placement` its wrist target puts the mug's
+    axis in the Dex3 pocket while held (the palm face and the thumb's inner side 4 cm from the axis, the tips at
+    the wrap posture), comes in from `WRAP_APPROACH_CLEARANCE` out along the palm normal before the contact, and
+    is the unplaced target far from it; the left hand (never touching) does not move."""
+    from wbm.demo import retarget as rt
+    from wbm.math import quat_to_matrix
+
+    demo = shipped_demos["mug_pick_place"]
+    hands = rt.dex3_hands()
+    geoms = [rt.measure_hand(rt.load_hand_model("dex3", s), hands, s) for s in ("left", "right")]
+    wrist0, quat0, tips0 = rt.retarget_targets(demo, hands, geoms, scale=1.0)
+    wrist1, quat1, tips1 = rt.retarget_targets(demo, hands, geoms, scale=1.0, contact_placement=True)
+    held = demo.contact_mask[:, 1].any(axis=(1, 2))
+    first = int(np.flatnonzero(held)[0])
+    wrap = hands.wrap
+    pocket = np.asarray(wrap.corner["right"]) + 0.04 * np.asarray(wrap.diagonal["right"])  # base frame, r = 4 cm
+    for f in (first + rt.CONTACT_RAMP_FRAMES, 60):
+        assert held[f - rt.CONTACT_RAMP_FRAMES // 2 : f + rt.CONTACT_RAMP_FRAMES // 2 + 1].all()
+        R = np.asarray(quat_to_matrix(quat1[f, 1]))
+        rel = R.T @ (demo.object_pos[f, 0] - wrist1[f, 1])  # the mug's centre in the base frame
+        np.testing.assert_allclose(rel[:2], pocket[:2], atol=2e-3)  # its axis through the pocket (base z: ~ the axis)
+        np.testing.assert_allclose((tips1[f, 1] - wrist1[f, 1]) @ R, geoms[1].wrap_tips_base, atol=1e-6)
+    # Before the contact ramp: the same placement, out along the palm normal.
+    f = first - rt.CONTACT_RAMP_FRAMES
+    R = np.asarray(quat_to_matrix(quat1[f, 1]))
+    rel = R.T @ (demo.object_pos[f, 0] - wrist1[f, 1])
+    np.testing.assert_allclose(rel[:2], pocket[:2] + rt.WRAP_APPROACH_CLEARANCE * np.asarray(wrap.palm_normal["right"])[:2], atol=2e-3)
+    far = first - rt.WRAP_APPROACH_FRAMES - rt.CONTACT_RAMP_FRAMES
+    np.testing.assert_allclose(wrist1[: far + 1, 1], wrist0[: far + 1, 1])
+    np.testing.assert_allclose(tips1[: far + 1, 1], tips0[: far + 1, 1])
+    np.testing.assert_allclose(wrist1[:, 0], wrist0[:, 0])
+    np.testing.assert_allclose(quat1, quat0)
+
+
 def test_ref_file_round_trip_and_errors(shipped_demos, tmp_path):
     demo = shipped_demos["pour"]
     ref = retarget_demo(demo, "dex3", frames=np.arange(0, 20, 5))

@@ -26,7 +26,7 @@ def test_stats_of_shipped_demos(shipped_demos):
     assert [seg[2] for seg in h.segments] == [(-1, 0), (0, 0), (0, -1)]  # right, both, left
 
 
-def test_cli_stats_prints_and_writes_png(tmp_path, capsys):
+def test_cli_stats_prints_and_writes_png(tmp_path, capsys, monkeypatch):
     import shutil
 
     from tests.demo.conftest import DEMO_DIR
@@ -34,8 +34,9 @@ def test_cli_stats_prints_and_writes_png(tmp_path, capsys):
 
     demo = tmp_path / "pour.npz"
     shutil.copy(DEMO_DIR / "pour.npz", demo)
+    monkeypatch.chdir(tmp_path)
     main(["data", "stats", str(demo)])
     out = capsys.readouterr().out
     assert "epsilon pitcher" in out and "interaction frames" in out
-    png = tmp_path / "pour.stats.png"
+    png = tmp_path / "runs" / "stats" / "pour.stats.png"  # default outputs go under runs/, not beside the demo
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import pathlib
 import subprocess
 import sys
 
@@ -14,7 +15,7 @@ import onnx
 import pytest
 from safetensors.numpy import load_file, save_file
 
-from wbm.export.commands import ExportOnnx
+from wbm.commands.export import ExportOnnx
 from wbm.export.onnx import (
     INPUT,
     OUTPUT,
@@ -196,17 +197,20 @@ def test_critic_tensors_are_not_needed(tmp_path):
     build_model(ckpt)
 
 
-def test_command_resolves_a_run_folder_and_checks(tmp_path, capsys):
+def test_command_resolves_a_run_folder_and_checks(tmp_path, capsys, monkeypatch):
+    """The default output is under runs/export/ (named after the run and checkpoint), never in the checkpoint."""
+    monkeypatch.chdir(tmp_path)
     run = tmp_path / "run"
     make_checkpoint(run / "checkpoints" / checkpoint_name(1), seed=1)
     newest = make_checkpoint(run / "checkpoints" / checkpoint_name(5), seed=5)
     ExportOnnx(checkpoint=run).run()
     printed = capsys.readouterr().out
-    assert f"wrote {newest / 'policy.onnx'}" in printed
+    onnx = pathlib.Path("runs/export") / f"run_{checkpoint_name(5)}.onnx"
+    assert f"wrote {onnx}" in printed and not (newest / "policy.onnx").exists()
     diff = float(printed.split("max |onnxruntime - jax| = ")[1].split()[0])
     assert diff < 1e-5
     obs = check_observations(newest, 64)
-    assert compare_with_jax(newest / "policy.onnx", newest, obs) == pytest.approx(diff, abs=1e-7)
+    assert compare_with_jax(tmp_path / onnx, newest, obs) == pytest.approx(diff, abs=1e-7)
 
     ExportOnnx(checkpoint=run / "checkpoints", out=tmp_path / "x.onnx", check=False).run()  # overwrite-safe, no check
     assert "check:" not in capsys.readouterr().out and (tmp_path / "x.onnx").is_file()
@@ -218,6 +222,8 @@ def test_command_resolves_a_run_folder_and_checks(tmp_path, capsys):
 def test_check_fails_on_a_wrong_export(tmp_path, monkeypatch):
     """A graph whose head bias is off by 1e-3 must fail --check (and the file it wrote stays for inspection)."""
     import wbm.export.onnx as export
+
+    monkeypatch.chdir(tmp_path)  # the default output, runs/export/ckpt.onnx
 
     real = export.build_model
 
@@ -236,7 +242,7 @@ def test_check_fails_on_a_wrong_export(tmp_path, monkeypatch):
 
 def test_package_imports_without_onnx_or_jax():
     code = (
-        "import sys, wbm.export, wbm.export.commands; "
+        "import sys, wbm.export, wbm.commands.export; "
         "bad = [m for m in ('onnx', 'onnxruntime', 'jax') if m in sys.modules]; "
         "assert not bad, bad"
     )

@@ -34,15 +34,16 @@ def test_wbm_train_inpaint_writes_a_loadable_run_and_resumes(tmp_path):
     load_inpaint_model(tmp_path / "ship")
 
 
-def test_wbm_plan_uses_the_hybrid_inpainting_planner_by_default(tmp_path, capsys):
+def test_wbm_plan_uses_the_hybrid_inpainting_planner_by_default(tmp_path, capsys, monkeypatch):
     from wbm.motion.metrics import motion_metrics
     from wbm.motion.plan import load_plan
 
     demo = tmp_path / "pour.npz"
     shutil.copy(REPO / "data" / "demos" / "pour.npz", demo)
     shutil.copy(REPO / "data" / "demos" / "pour.dex3_ref.npz", tmp_path / "pour.dex3_ref.npz")
-    main(["plan", str(demo)])
-    plan = load_plan(tmp_path / "pour.plan.npz")
+    monkeypatch.chdir(tmp_path)
+    main(["plan", str(demo), "--checkpoint", str(REPO / "data" / "checkpoints" / "inpaint")])
+    plan = load_plan(tmp_path / "runs" / "plans" / "pour.plan.npz")  # default outputs go under runs/
     assert plan.planner == "inpaint" and plan.hand_reference == "dex3_ref"
     assert np.isfinite(plan.motion.joint_pos).all() and plan.planner_settings["checkpoint"].endswith("inpaint")
     assert plan.planner_settings["refine"] == "wholebody" and plan.planner_settings["wholebody"]["self_collisions"]

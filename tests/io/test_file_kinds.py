@@ -70,3 +70,18 @@ def test_npz_format_reads_only_the_format_field(tmp_path):
     np.savez(p, format=np.asarray(["wbm.motion"]))  # not a 0-d string
     with pytest.raises(ValueError, match="field 'format' is"):
         npz_format(p, "wbm.motion")
+
+
+def test_an_empty_npz_says_empty_file_as_an_empty_csv_does(tmp_path):
+    """0 bytes is "empty file" whatever the suffix (it said "not an npz file" for an .npz)."""
+    from wbm.motion.loaders import load_motion_any
+
+    empty = tmp_path / "clip.npz"
+    empty.write_bytes(b"")
+    with pytest.raises(DemoFormatError) as e:
+        load_demo(empty)
+    assert str(e.value) == f"{empty}: empty file, not a demo (format wbm.demo)"
+    csv = tmp_path / "clip.csv"
+    csv.write_text("")
+    with pytest.raises(MotionFormatError, match="empty file"):
+        load_motion_any(csv)

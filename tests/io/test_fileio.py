@@ -39,3 +39,18 @@ def test_a_folder_or_a_path_under_a_file_is_refused_naming_the_target(tmp_path):
         atomic_write_json(tmp_path / "file" / "a.json", {"v": 1})
     assert e.value.filename == str(tmp_path / "file" / "a.json")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dir", "file"]
+
+
+def test_a_read_only_file_system_is_reported_with_the_users_path(tmp_path, monkeypatch):
+    """The error names `out/p.plan.npz`, not the hidden temp file (`.p.plan.npz.kyyhv474.npz`)."""
+    import errno
+    import tempfile
+
+    def read_only(prefix="", suffix="", dir=None):  # what mkstemp raises on a read-only mount
+        raise OSError(errno.EROFS, "Read-only file system", f"{dir}/{prefix}kyyhv474{suffix}")
+
+    monkeypatch.setattr(tempfile, "mkstemp", read_only)
+    out = tmp_path / "out"
+    with pytest.raises(OSError) as e:
+        atomic_savez(out / "p.plan.npz", {"x": np.zeros(2)})
+    assert (e.value.errno, e.value.filename) == (errno.EROFS, str(out / "p.plan.npz")), e.value

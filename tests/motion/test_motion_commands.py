@@ -1,6 +1,7 @@
 """`wbm plan DEMO --planner ik` and `wbm data motions` end to end on small inputs."""
 
 import math
+import pathlib
 
 import numpy as np
 import pytest
@@ -10,6 +11,8 @@ from wbm.cli import main
 from wbm import math as rot
 from wbm.motion.plan import load_plan
 from wbm.math import min_jerk
+
+SHIPPED_INPAINT = pathlib.Path(__file__).resolve().parents[2] / "data" / "checkpoints" / "inpaint"
 
 
 def _write_demo(path, num_frames=40):
@@ -72,12 +75,14 @@ def _write_dex3_ref(path, demo, closure):
     save_hand_ref(ref, path.with_name(f"{path.stem}.dex3_ref.npz"))
 
 
-def test_wbm_plan_with_and_without_a_dex3_reference(tmp_path):
+def test_wbm_plan_with_and_without_a_dex3_reference(tmp_path, monkeypatch):
     demo_path = tmp_path / "cup.npz"
     demo = _write_demo(demo_path)
+    monkeypatch.chdir(tmp_path)
     main(["plan", str(demo_path), "--planner", "ik"])
-    plan = load_plan(tmp_path / "cup.plan.npz")
-    assert (tmp_path / "cup.plan.npz").stat().st_mode & 0o777 == 0o666 & ~_umask()  # not mkstemp's 0600
+    default_out = tmp_path / "runs" / "plans" / "cup.plan.npz"  # default outputs go under runs/
+    plan = load_plan(default_out)
+    assert default_out.stat().st_mode & 0o777 == 0o666 & ~_umask()  # not mkstemp's 0600
     assert plan.hand_reference == "open" and plan.planner == "ik"
     assert not plan.unreachable.any() and plan.wrist_pos_err.max() < 0.01
     assert plan.demo_path == str(demo_path) and plan.motion.num_frames == demo.num_frames
@@ -97,12 +102,13 @@ def test_wbm_plan_with_and_without_a_dex3_reference(tmp_path):
     np.testing.assert_allclose(plan.target_pos, p_r, atol=1e-6)
 
 
-def test_wbm_plan_strict_refuses_unreachable_demos(tmp_path):
+def test_wbm_plan_strict_refuses_unreachable_demos(tmp_path, monkeypatch):
     demo_path = tmp_path / "far.npz"
     _write_demo(demo_path)
+    monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit):
-        main(["plan", str(demo_path), "--standoff", "1.5", "--strict"])  # objects 1.5 m away
-    assert not (tmp_path / "far.plan.npz").exists()
+        main(["plan", str(demo_path), "--standoff", "1.5", "--strict", "--checkpoint", str(SHIPPED_INPAINT)])  # objects 1.5 m away
+    assert not (tmp_path / "far.plan.npz").exists() and not (tmp_path / "runs").exists()
 
 
 def test_wbm_data_motions(tmp_path):

@@ -136,3 +136,42 @@ def test_eval_tracker_evaluates_given_motions_whole_unless_held_out(tmp_path, mo
     assert a0[1] == (clip,) and k0["held_out"] is False
     assert a1[1] == (clip,) and k1["held_out"] is True
     assert str(a2[1]) == "data/motions" and k2["held_out"] is True  # the default: the library's held-out split
+
+
+def test_the_tracker_trains_on_the_library_and_a_users_imported_clips_mixed(tmp_path):
+    """`wbm train tracker --motions LIB USER`: the CLI takes several folders, and the training table (what
+    `train_tracker` builds, `training_table`) holds the library's train clips and the user's imported LAFAN1
+    and BONES-SEED clips (those the held-out split keeps for training), each whole; the run record names both
+    folders; a clip name found in two of them is an error that names it."""
+    import tyro
+
+    from wbm.cli import _as_union, command_tree
+    from wbm.motion.loaders import is_held_out
+    from wbm.tracker.config import TrackerConfig, tracker_env_config
+    from wbm.tracker.train import _run_record, training_table
+
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    for name in ("0003_squat_reach", "0004_torso_turn"):
+        shutil.copy(MOTIONS / f"{name}.npz", lib / f"{name}.npz")
+    user = tmp_path / "user"
+    names = [n for n in (f"walk_{i:02d}" for i in range(40)) if not is_held_out(n, 0.1)][:2]
+    main(["data", "import-motion", str(_lafan(tmp_path / f"{names[0]}.csv", 61)), str(_bones(tmp_path / f"{names[1]}.csv", 31)),
+          "--out", str(user)])
+
+    cmd = tyro.cli(_as_union(command_tree()), args=["train", "tracker", "--motions", str(lib), str(user)],
+                   config=(tyro.conf.OmitSubcommandPrefixes,))
+    assert cmd.motions == (lib, user)
+    env = tracker_env_config()
+    library, table = training_table(cmd.motions, env)
+    assert set(names) <= set(table.clip_names)
+    assert {n for n in ("0003_squat_reach", "0004_torso_turn") if not is_held_out(n, env.held_out_fraction)} <= set(table.clip_names)
+    assert len(library) == 4
+    own = library.clips[library.names.index(names[0])]
+    assert own.num_frames == round(60 / 30 * env.fps) + 1  # 61 frames at 30 fps, resampled to the task's rate, whole
+    record = _run_record(TrackerConfig(), cmd.motions, table.fingerprint(), table.clip_names)
+    assert record["motions"] == [str(lib), str(user)]
+
+    shutil.copy(user / f"{names[0]}.npz", lib / f"{names[0]}.npz")
+    with pytest.raises(MotionFormatError, match=names[0]):
+        training_table(cmd.motions, env)

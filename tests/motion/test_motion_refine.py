@@ -255,3 +255,18 @@ def test_an_unreachable_target_is_reported_on_every_frame(refiner):
     assert "on 20 of 20 frames" in report.describe()
     m = motion_metrics(out)
     assert m["joint_vel_violations"] == 0 and m["joint_limit_violation_frac"] == 0.0
+
+
+def test_frames_without_a_foot_in_contact_shift_nothing_and_warn_nothing():
+    """`wbm eval plan` on a real clip printed "RuntimeWarning: invalid value encountered in subtract"
+    (refine.py): a frame with both feet in the air has inf lowest-contact heights in and out."""
+    import warnings
+
+    from wbm.motion.refine import sole_height_shift
+
+    z_in = np.array([0.010, np.inf, 0.002])
+    z_out = np.array([0.0099, np.inf, 0.0025])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        dz = sole_height_shift(z_in, z_out)
+    np.testing.assert_allclose(dz, [0.0001, 0.0, -0.0005], atol=1e-15)

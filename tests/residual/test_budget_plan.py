@@ -56,7 +56,7 @@ class ScheduledPointMass:
 def _budgeted(out, minutes: float) -> RunConfig:
     return RunConfig(
         task=sharpa_residual_config(str(BOX_LIFT)),
-        ppo=PPOConfig(
+        learner=PPOConfig(
             num_envs=4, num_steps=4, num_epochs=1, num_minibatches=1, num_iterations=10,
             network=NetworkConfig(actor_hidden=(8,), critic_hidden=(8,)),
         ),

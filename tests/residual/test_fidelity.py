@@ -145,14 +145,14 @@ def test_evaluation_follows_the_release_protocol_with_episodes_that_differ(box_e
     """Frame 0, VOC 0, reference fingers; objects shifted by up to 1 cm by default so that the episodes differ
     (at 0, the release's protocol, they start on their reference and repeat one rollout: every "4 episodes" of
     2026-12-23 measured one); episodes, noise and invalid frames in every table."""
-    from wbm.residual.commands import EvalResidual, TrainResidual
+    from wbm.commands.residual import EvalResidual, TrainResidual
     from wbm.residual.evaluate import summary_markdown
     from wbm.residual.train import EVAL_OBJECT_NOISE, RunConfig, residual_ppo_config
 
     env = box_env
-    run = RunConfig(task=env.cfg, ppo=residual_ppo_config(2), variants=(), out=str(tmp_path))
+    run = RunConfig(task=env.cfg, learner=residual_ppo_config(2), variants=(), out=str(tmp_path))
     assert EVAL_OBJECT_NOISE == 0.01 and run.eval_object_noise == EVAL_OBJECT_NOISE
-    assert EvalResidual(checkpoint=tmp_path).object_noise == EVAL_OBJECT_NOISE == TrainResidual().eval_object_noise
+    assert EvalResidual(checkpoint=tmp_path).eval.object_noise == EVAL_OBJECT_NOISE == TrainResidual().eval_object_noise
     keys = jax.random.split(jax.random.PRNGKey(0), 4)
     init = jax.jit(jax.vmap(env.initial_state, in_axes=(0, None)))
     ra = env.voc_layout.root_qpos_adr[0]
@@ -195,7 +195,7 @@ def test_training_results_table_states_episodes_noise_and_invalid_frames(tmp_pat
 
 def test_ppo_starts_at_the_release_std():
     """Release: initial std 0.1. Before: PPO started at 0.5."""
-    from wbm.residual.commands import PpoOptions
+    from wbm.commands.residual import PpoOptions
     from wbm.residual.train import residual_ppo_config
 
     assert residual_ppo_config(4).network.init_std == 0.1

@@ -20,7 +20,8 @@ from residual_data import BOX_LIFT
 
 def test_demo_to_plan_to_tracker_to_residual_to_eval_to_view(tmp_path):
     from wbm.motion.plan import file_sha256, load_plan, robot_to_world
-    from wbm.residual.commands import EnvOptions, EvalResidual, PpoOptions, TrainResidual
+    from wbm.commands.residual import EnvOptions, EvalResidual, PpoOptions, TrainResidual
+    from wbm.residual.config import ResidualEvalConfig
     from wbm.residual.train import read_csv_rows
     from wbm.rl.checkpoint import latest_checkpoint, read_header
     from wbm.sim.rollout import load_rollout
@@ -67,7 +68,7 @@ def test_demo_to_plan_to_tracker_to_residual_to_eval_to_view(tmp_path):
     # Evaluation in MuJoCo C: metrics and a rollout with the plan as its reference robot.
     dest = tmp_path / "eval"
     steps = 30  # evaluation starts are immediate: 30 frames of the plan
-    EvalResidual(checkpoint=out / "cws_s0", episodes=1, steps=steps, out=dest, rollout_episodes=1).run()
+    EvalResidual(checkpoint=out / "cws_s0", eval=ResidualEvalConfig(episodes=1, steps=steps, rollout_episodes=1), out=dest).run()
     summary = json.loads((dest / "summary.json").read_text())
     for k in ("completion_ratio", "task_success", "add_auc", "sp_sr", "mp_sr", "mppe_cm"):
         assert k in summary
@@ -85,7 +86,7 @@ def test_demo_to_plan_to_tracker_to_residual_to_eval_to_view(tmp_path):
     from PIL import Image
 
     from wbm.viewer import render
-    from wbm.viewer.commands import View
+    from wbm.commands.view import View
     from wbm.viewer.scene_graph import build_scene_graph
 
     try:

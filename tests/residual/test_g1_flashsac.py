@@ -19,7 +19,7 @@ from residual_data import BOX_LIFT
 
 @pytest.mark.slow  # the G1 + Dex3 MJX step compiles for minutes on a 2-core CPU
 def test_g1_flashsac_residual_trains_relabels_and_resumes(tmp_path):
-    from wbm.residual.commands import EnvOptions, FlashSacOptions, TrainResidual
+    from wbm.commands.residual import EnvOptions, FlashSacOptions, TrainResidual
     from wbm.residual.g1_config import G1_TERM_NAMES
     from wbm.residual.train import read_csv_rows
     from wbm.rl.checkpoint import header_config, latest_checkpoint, read_header
@@ -52,4 +52,5 @@ def test_g1_flashsac_residual_trains_relabels_and_resumes(tmp_path):
     assert header["algo"] == "flashsac" and header["action_size"] == 43
     learner = header_config(header)  # options left unset: the release's G1 recipe, not Sharpa's (0.1 / 0.1)
     assert (learner.target_sigma, learner.network.init_std, learner.action_scale) == (0.07, 0.05, 10.0)
+    assert learner.network.log_std_max == pytest.approx(-0.30) and learner.residual_mean_lr_scale == 1.0  # not Sharpa's ln 0.15 / 0.1
     assert (learner.n_step, learner.updates_per_collection, learner.buffer_capacity) == (3, 2, 2 * 32)  # given ones win

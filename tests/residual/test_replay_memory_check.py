@@ -102,13 +102,13 @@ def test_a_run_sizes_its_buffers_to_the_device_only_when_asked(monkeypatch):
 
     monkeypatch.setattr(flashsac, "device_memory_bytes", lambda device=None: H100)
     run = train.RunConfig(
-        task=sharpa_residual_config(str(BOX_LIFT)), ppo=_sharpa(), variants=train.variant_grid(["cws", "position", "none"], [0]),
+        task=sharpa_residual_config(str(BOX_LIFT)), learner=_sharpa(), variants=train.variant_grid(["cws", "position", "none"], [0]),
         out="unused", max_minutes=1.0, replay_to_device=True,
     )
     sized, line = train.replay_sized_run(run, OBS, ENV)
-    assert sized.ppo.buffer_capacity == 654 * 2048 and line.startswith("replay buffer: 1,339,392 transitions per run")
-    assert dataclasses.replace(sized, ppo=run.ppo) == run  # nothing else changes
+    assert sized.learner.buffer_capacity == 654 * 2048 and line.startswith("replay buffer: 1,339,392 transitions per run")
+    assert dataclasses.replace(sized, learner=run.learner) == run  # nothing else changes
     fixed = dataclasses.replace(run, replay_to_device=False)
     assert train.replay_sized_run(fixed, OBS, ENV) == (fixed, None)  # a given number stays (and _check_replay_fits judges it)
-    ppo = dataclasses.replace(run, ppo=train.residual_ppo_config(2048))
+    ppo = dataclasses.replace(run, learner=train.residual_ppo_config(2048))
     assert train.replay_sized_run(ppo, OBS, ENV) == (ppo, None)

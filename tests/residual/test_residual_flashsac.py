@@ -25,7 +25,7 @@ from residual_data import BOX_LIFT
 def _run(out, iterations: int) -> RunConfig:
     return RunConfig(
         task=sharpa_residual_config(str(BOX_LIFT)),
-        ppo=residual_flashsac_config(
+        learner=residual_flashsac_config(
             2, num_steps=4, updates_per_collection=2, batch_size=8, buffer_capacity=2 * 32, learning_starts=9,
             precision="fp32", network=FlashSACNetworkConfig(actor_width=16, critic_width=16, num_atoms=21),
         ),
@@ -74,7 +74,7 @@ def test_flashsac_residual_trains_logs_and_resumes(trained):
 
 
 def test_flashsac_options_take_the_robots_recipe_where_unset():
-    from wbm.residual.commands import RECIPE_OPTIONS, FlashSacOptions
+    from wbm.commands.residual import RECIPE_OPTIONS, FlashSacOptions
 
     g1 = FlashSacOptions().for_robot("g1_dex3")
     assert (g1.updates_per_collection, g1.n_step, g1.init_std, g1.target_sigma) == (4, 7, 0.05, 0.07)
@@ -82,6 +82,16 @@ def test_flashsac_options_take_the_robots_recipe_where_unset():
     sharpa = FlashSacOptions().for_robot("sharpa")
     assert (sharpa.updates_per_collection, sharpa.n_step, sharpa.init_std, sharpa.target_sigma) == (8, 3, 0.1, 0.1)
     assert sharpa.replay_obs_dtype == "float32" and sharpa.capacity_for_robot("sharpa") == (4_194_304, True)
+    # the release's std bounds and residual mean multipliers: Sharpa std <= 0.15, mean at 0.1 x lr; G1 <= e^-0.3, 1
+    assert (sharpa.max_std, sharpa.residual_mean_lr_scale) == (pytest.approx(0.15), 0.1)
+    assert (g1.max_std, g1.residual_mean_lr_scale) == (pytest.approx(math.exp(-0.30)), 1.0)
+    # and the run's learner gets them: `wbm train residual` builds it with `learner_config`
+    sharpa_learner, sized = FlashSacOptions().learner_config("sharpa", 2048)
+    assert sized and sharpa_learner.residual_mean_lr_scale == 0.1 and sharpa_learner.num_envs == 2048
+    assert math.exp(sharpa_learner.network.log_std_max) == pytest.approx(0.15) and sharpa_learner.network.init_std == 0.1
+    g1_learner, _ = FlashSacOptions(max_std=0.5, residual_mean_lr_scale=0.3).learner_config("g1_dex3", 8)
+    assert g1_learner.network.log_std_min == -12.3 and math.exp(g1_learner.network.log_std_max) == pytest.approx(0.5)
+    assert g1_learner.residual_mean_lr_scale == 0.3 and g1_learner.action_scale == 10.0
     assert FlashSacOptions(buffer_capacity=2000).capacity_for_robot("sharpa") == (2000, False)  # exactly that
     given = FlashSacOptions(n_step=5, replay_obs_dtype="float16").for_robot("g1_dex3")
     assert (given.n_step, given.replay_obs_dtype, given.updates_per_collection) == (5, "float16", 4)

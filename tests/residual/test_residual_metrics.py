@@ -145,3 +145,30 @@ def test_summarize_perfect_and_failed_episode():
     assert s["add_auc"] == pytest.approx(0.75)  # 9 of 12 (episode, frame) pairs exact, 3 far off
     assert s["mp_sr"] == pytest.approx(0.5) and s["sp_sr"] == pytest.approx(0.5)
     assert s["rpe_cm"] is None and s["jpe_deg"] is None
+
+
+def test_a_half_lift_completes_by_the_paper_rule_and_the_rise_tells_it_apart():
+    """The box of the second G1 GPU run: the reference lifts 15 cm, the rollout 7 cm and tilts 30 deg. Every
+    frame is within 15 cm / 40 deg, so the rollout 'succeeds'; the rise (7 of 15 cm) and the largest rotation
+    error say what it did. A frame made invalid is left out of both."""
+    T = 50
+    lift = 0.15 * np.sin(np.linspace(0.0, np.pi, T))  # the reference: up 15 cm and down
+    ref_pos = np.zeros((1, T, 1, 3))
+    ref_pos[0, :, 0, 2] = 0.8 + lift
+    pos = ref_pos.copy()
+    pos[0, :, 0, 2] = 0.8 + 7.0 / 15.0 * lift
+    tilt = np.radians(30.0) * np.sin(np.linspace(0.0, np.pi, T))
+    quat = np.zeros((1, T, 1, 4))
+    quat[0, :, 0, 0], quat[0, :, 0, 1] = np.cos(tilt / 2), np.sin(tilt / 2)
+    ref_quat = np.zeros_like(quat)
+    ref_quat[..., 0] = 1.0
+    s = M.summarize(pos, quat, ref_pos, ref_quat, np.zeros((1, 1, 3)), root_parts=[0])
+    assert s["completion_ratio"] == 1.0
+    assert s["object_rise_cm"] == pytest.approx(7.0, abs=0.05)
+    assert s["ref_object_rise_cm"] == pytest.approx(15.0, abs=0.05)
+    assert s["max_rot_err_deg"] == pytest.approx(30.0, abs=0.1)
+    valid = np.ones((1, T), bool)
+    valid[0, T // 2] = False  # the highest, most tilted frame
+    s = M.summarize(pos, quat, ref_pos, ref_quat, np.zeros((1, 1, 3)), root_parts=[0], valid=valid)
+    assert s["object_rise_cm"] < 7.0 and s["max_rot_err_deg"] < 30.0
+    assert s["completion_ratio"] == 0.0  # an invalid frame fails the rollout

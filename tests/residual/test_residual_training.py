@@ -24,7 +24,7 @@ def _run(out, iterations: int) -> RunConfig:
     return RunConfig(
         task=sharpa_residual_config(str(BOX_LIFT)),
         # The default network (512-256-128): its vmapped init froze the 2-core CPU before the fix in wbm.rl.networks.
-        ppo=residual_ppo_config(2, 4, num_minibatches=2, num_epochs=1),
+        learner=residual_ppo_config(2, 4, num_minibatches=2, num_epochs=1),
         variants=variant_grid(["cws", "none"], [0]),
         out=str(out),
         max_iterations=iterations,
@@ -88,12 +88,13 @@ def test_checkpoints_are_small_and_resume(trained):
 
 
 def test_eval_command_in_mujoco_c_writes_a_rollout(trained, tmp_path):
-    from wbm.residual.commands import EvalResidual
+    from wbm.commands.residual import EvalResidual
+    from wbm.residual.config import ResidualEvalConfig
     from wbm.sim.rollout import load_rollout
 
     out, _, _ = trained
     dest = tmp_path / "eval"
-    EvalResidual(checkpoint=out / "cws_s0", episodes=2, steps=4, out=dest, rollout_episodes=1).run()
+    EvalResidual(checkpoint=out / "cws_s0", eval=ResidualEvalConfig(episodes=2, steps=4, rollout_episodes=1), out=dest).run()
     summary = json.loads((dest / "summary.json").read_text())
     for k in ("completion_ratio", "task_success", "frames_before_failure", "add_auc", "sp_sr", "mp_sr", "jpe_deg", "rpe_cm", "mppe_cm"):
         assert k in summary
@@ -136,10 +137,10 @@ def test_sigterm_during_training_saves_a_checkpoint_and_the_run_resumes(box_env,
     import os
     import signal
 
-    from wbm.residual.train import Console
     from wbm.rl.checkpoint import latest_checkpoint
+    from wbm.terminal import PlainConsole
 
-    class TerminateAfterTheThroughputLine(Console):
+    class TerminateAfterTheThroughputLine(PlainConsole):
         def print(self, text: str) -> None:
             super().print(text)
             if "s per iteration" in text:  # printed once, after the second iteration

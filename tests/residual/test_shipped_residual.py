@@ -12,7 +12,7 @@ import pathlib
 
 import numpy as np
 
-from wbm.residual.commands import EvalResidual
+from wbm.residual.config import ResidualEvalConfig
 from wbm.residual.evaluate import evaluate_checkpoint
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
@@ -21,7 +21,7 @@ SHIPPED = REPO / "data" / "checkpoints" / "residual" / "box_lift"
 
 def test_the_shipped_cws_policy_lifts_the_box_in_mujoco_c(tmp_path, monkeypatch):
     monkeypatch.chdir(REPO)  # the checkpoint names its demo relative to the repository
-    summary = evaluate_checkpoint(EvalResidual(checkpoint=SHIPPED, episodes=1, object_noise=0.01, out=tmp_path, rollout_episodes=1))
+    summary = evaluate_checkpoint(SHIPPED, ResidualEvalConfig(episodes=1, object_noise=0.01, rollout_episodes=1), out=tmp_path)
     assert summary["completion_ratio"] == 1.0 and summary["invalid_frames"] == 0
     rollout = np.load(tmp_path / "rollout.npz")
     box_z = rollout["object_pos"][0, :, 0, 2]  # (T,) the box's height

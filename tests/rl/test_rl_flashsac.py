@@ -14,7 +14,7 @@ import pytest
 from wbm.rl import flashsac
 from wbm.rl.checkpoint import load_checkpoint, load_policy, load_train_state, mean_action, save_checkpoint
 from wbm.rl.env import episode_returns
-from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig, validate_flashsac_config
+from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig, flashsac_config, validate_flashsac_config
 from wbm.rl.flashsac_networks import (
     actor_distribution,
     apply_trunk,
@@ -128,6 +128,39 @@ def test_residual_block_normalizes_after_both_matrices_and_the_actor_starts_at_i
         validate_flashsac_config(FlashSACConfig(network=dataclasses.replace(net, actor_head="gained")))
     with pytest.raises(ValueError, match="init_std"):
         validate_flashsac_config(FlashSACConfig(network=dataclasses.replace(net, init_std=1.0)))  # above exp(-0.3)
+
+
+def test_sharpa_recipe_bounds_the_std_and_moves_the_residual_mean_at_a_tenth_of_the_lr():
+    recipe = flashsac_config()
+    assert recipe.network.log_std_max == pytest.approx(math.log(0.15)) and recipe.residual_mean_lr_scale == 0.1
+    validate_flashsac_config(recipe)  # the initial std 0.1 lies inside (e^-10, 0.15)
+    params, stats = init_sac(jax.random.PRNGKey(0), dataclasses.replace(recipe.network, actor_width=8, critic_width=8), 5, 7, 3)
+    x = jax.random.normal(jax.random.PRNGKey(1), (16, 5))
+    big = dataclasses.replace(params.actor, head=dict(params.actor.head, b=params.actor.head["b"] + 100.0))
+    _, log_std, _ = actor_distribution(big, stats.actor, x, recipe.network, False)
+    np.testing.assert_allclose(np.exp(np.asarray(log_std)), 0.15, rtol=1e-5)
+    # one actor update from the same state at scale 1 and 0.1: only the mean half of the residual head's gains
+    # and biases moves 10x less; its directions, the log-std half and the trunk move the same
+    env = PointMass(episode_steps=7)
+    cfg = _tiny(learning_starts=10**9)
+    ts = _collect(cfg, env, 8)
+    ts = dataclasses.replace(ts, params=dataclasses.replace(ts.params, actor=dataclasses.replace(
+        ts.params.actor, head=dict(ts.params.actor.head, gain=jnp.full((4,), 0.3)))))  # off zero: directions get gradients
+    weights, scale, key = flashsac.term_weights(ts.curriculum, env.reward_terms), jnp.ones(()), jax.random.PRNGKey(5)
+    moved = {}
+    for s in (1.0, 0.1):
+        new, _ = flashsac.update_step(dataclasses.replace(cfg, residual_mean_lr_scale=s), ts, key, weights, scale, 2)
+        moved[s] = jax.tree_util.tree_map(lambda a, b: np.asarray(a - b), new.params.actor, ts.params.actor)
+    for name in ("gain", "b"):
+        full, slow = moved[1.0].head[name], moved[0.1].head[name]
+        assert np.all(np.abs(full[:2]) > 1e-6)
+        # atol: float32 rounding of the differences (ulp of 0.3 ~3e-8)
+        np.testing.assert_allclose(slow[:2], 0.1 * full[:2], rtol=1e-4, atol=6e-8)
+        np.testing.assert_allclose(slow[2:], full[2:], rtol=1e-5, atol=6e-8)
+    np.testing.assert_allclose(moved[0.1].head["dir"], moved[1.0].head["dir"], rtol=1e-4, atol=1e-8)
+    np.testing.assert_allclose(moved[0.1].trunk.embed, moved[1.0].trunk.embed, rtol=1e-4, atol=1e-8)
+    with pytest.raises(ValueError, match="residual_mean_lr_scale"):
+        validate_flashsac_config(dataclasses.replace(cfg, residual_mean_lr_scale=0.0))
 
 
 def test_batch_norm_train_and_eval_modes():

@@ -8,13 +8,13 @@ import jax
 import jax.numpy as jnp
 import pytest
 
+from wbm.rl.batch import EnvBatch
 from wbm.rl.checkpoint import mean_action
 from wbm.rl.config import NetworkConfig, PPOConfig
 from wbm.rl.env import episode_returns
 from wbm.rl.networks import actor_mean, critic_value, gaussian_log_prob, init_actor_critic
 from wbm.rl.normalizer import init_running_stats
 from wbm.rl.ppo import (
-    EnvBatch,
     adapt_lr,
     make_train,
     minibatches,

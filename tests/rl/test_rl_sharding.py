@@ -71,7 +71,7 @@ def test_two_device_sharding_matches_one_device():
         JAX_PLATFORMS="cpu",
         PYTHONPATH=str(REPO) + os.pathsep + env.get("PYTHONPATH", ""),
     )
-    cache = REPO / ".cache" / "jax"
+    cache = pathlib.Path(os.environ.get("JAX_COMPILATION_CACHE_DIR", REPO / ".cache" / "jax"))  # the suite's (tests/conftest.py)
     cache.mkdir(parents=True, exist_ok=True)
     proc = subprocess.run(
         [sys.executable, "-c", SCRIPT, str(cache)], env=env, cwd=REPO, capture_output=True, text=True, timeout=600

@@ -22,7 +22,7 @@ from safetensors.numpy import load_file
 from wbm.rl.checkpoint import STATE_FILE, checkpoint_dirs
 from wbm.rl.config import NetworkConfig, PPOConfig
 from wbm.rl.loop import train_loop
-from wbm.rl.ppo import init_env_batch
+from wbm.rl.batch import init_env_batch
 from wbm.rl.toy import PointMass
 
 CONFIG = PPOConfig(
@@ -125,7 +125,7 @@ def test_should_stop_ends_the_loop_with_a_checkpoint_and_resume_continues(tmp_pa
 
 
 def test_rl_config_imports_without_jax():
-    code = "import sys, wbm.rl.config, wbm.tracker.commands; print('jax' in sys.modules)"
+    code = "import sys, wbm.rl.config, wbm.commands.tracker; print('jax' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=str(_root()))
     assert out.stdout.strip() == "False", out.stderr
 

@@ -70,7 +70,7 @@ def test_curves_can_be_redrawn_from_the_csv(trained):
 @pytest.mark.slow
 def test_the_trained_tracker_exports_to_onnx_with_its_joint_metadata(trained, tmp_path):
     pytest.importorskip("onnxruntime")
-    from wbm.export.commands import ExportOnnx
+    from wbm.commands.export import ExportOnnx
 
     run, _, _ = trained
     out = tmp_path / "tracker.onnx"

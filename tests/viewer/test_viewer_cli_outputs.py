@@ -96,3 +96,18 @@ def test_mp4_record_works_or_says_what_it_needs(tmp_path, backend, capsys):
     assert e.value.code == 2 and len([line for line in err if line.startswith("wbm view: ")]) == 1
     assert "needs an ffmpeg executable" in err[-1] and "--record" in err[-1] and str(out.with_suffix(".gif")) in err[-1]
     assert not out.exists()
+
+
+def test_browser_screenshot_without_chromium_says_so_before_serving(tmp_path, monkeypatch, capsys):
+    """Without Chromium `--browser-screenshot` started the viewer (and loaded the files) before saying so."""
+    import wbm.viewer.browser as browser
+    import wbm.viewer.scene_graph as scene_graph
+    import wbm.viewer.server as server
+
+    monkeypatch.setattr(browser, "find_chromium", lambda: None)
+    monkeypatch.setattr(scene_graph, "build_scene_graph", lambda *a, **k: pytest.fail("files loaded first"))
+    monkeypatch.setattr(server, "ViewerServer", lambda *a, **k: pytest.fail("server started first"))
+    with pytest.raises(SystemExit) as e:
+        main(["view", str(tmp_path / "any.npz"), "--browser-screenshot", str(tmp_path / "b.png")])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.startswith("wbm view: no Chromium found") and err.count("\n") == 1, err

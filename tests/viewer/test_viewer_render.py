@@ -63,7 +63,7 @@ def test_record_gif_and_mp4(tmp_path, backend):
 
 def test_view_camera_reaches_the_renderer(tmp_path, backend):
     """`wbm view --screenshot --camera X Y Z DIST AZ EL` renders from exactly that camera, not the default."""
-    from wbm.viewer.commands import View
+    from wbm.commands.view import View
 
     demo = write_demo(tmp_path / "box.npz", 8)
     graph = build_scene_graph([demo])

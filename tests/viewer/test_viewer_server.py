@@ -72,3 +72,11 @@ def test_playback_advances_in_real_time_and_loops(viewer):
     while viewer._playing and time.time() < deadline:
         time.sleep(0.02)
     assert not viewer._playing and viewer.frame == viewer.num_frames - 1
+
+
+def test_the_serving_line_counts_in_words():
+    """One layer is "1 layer", not "1 layers"."""
+    from wbm.viewer.server import serving_line
+
+    assert serving_line("http://127.0.0.1:8080", 1, 1, 30.0) == "wbm view: http://127.0.0.1:8080  (1 layer, 1 frame at 30 fps; Ctrl-C to stop)"
+    assert "(2 layers, 90 frames at 30 fps" in serving_line("http://h", 2, 90, 30.0)

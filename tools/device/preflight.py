@@ -16,6 +16,8 @@ a typo wastes it. The preflight runs the same shell script here with
   (`DEVICE_IMAGE_MODULES`) and the wheels' modules: placo, pinocchio, viser, example-robot-data,
   onnxruntime, rich, matplotlib ... are absent here as they are there (an import fails, and
   `importlib.util.find_spec` answers None, so optional imports take their fallback paths);
+* the script run in a scratch copy of what travels (`stage_tree`), so that leftovers of this checkout
+  (an earlier run's `runs/`) do not change what it does;
 * the G1 URDF from `.g1site/` (built here from the installed example-robot-data when missing), as it travels;
 * the size of what travels (tracked and untracked-not-ignored files plus the carried `.whl` and `.g1site`)
   against the device tool's 64 MiB, after the wheels' test data is dropped (`slim_wheels`: mujoco-mjx's
@@ -113,15 +115,33 @@ def slim_wheel(wheel: pathlib.Path) -> int:
     return before - wheel.stat().st_size
 
 
-def travel_bytes(repo: pathlib.Path = REPO, carried: tuple[str, ...] = CARRIED) -> int:
-    """Bytes a device call sends: git's tracked and untracked-not-ignored files plus the carried paths."""
+def travelling_files(repo: pathlib.Path = REPO, carried: tuple[str, ...] = CARRIED) -> set[pathlib.Path]:
+    """What a device call sends: git's tracked and untracked-not-ignored files plus the carried paths."""
     listed = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=repo,
                             capture_output=True, check=True).stdout.decode().split("\0")
     files = {repo / f for f in listed if f}
     for c in carried:
         root = repo / c
-        files |= {root} if root.is_file() else {p for p in root.rglob("*") if p.is_file()}
-    return sum(f.stat().st_size for f in files if f.is_file() and not f.is_symlink())
+        files |= {root} if root.is_file() else {p for p in root.rglob("*") if p.is_file() or p.is_symlink()}
+    return {f for f in files if f.is_file() or f.is_symlink()}
+
+
+def travel_bytes(repo: pathlib.Path = REPO, carried: tuple[str, ...] = CARRIED) -> int:
+    """Bytes a device call sends (`travelling_files`; links count as nothing)."""
+    return sum(f.stat().st_size for f in travelling_files(repo, carried) if not f.is_symlink())
+
+
+def stage_tree(dest: pathlib.Path, repo: pathlib.Path = REPO) -> pathlib.Path:
+    """A copy of what travels in `dest`, links kept as links: the script runs there, as on the machine, so that
+    ignored leftovers of this checkout (an earlier run's `runs/`, build folders) cannot change what it does."""
+    for f in travelling_files(repo):
+        target = dest / f.relative_to(repo)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if f.is_symlink():
+            target.symlink_to(os.readlink(f))
+        else:
+            shutil.copy2(f, target)
+    return dest
 
 
 def wheel_package_names(script: pathlib.Path = WHEEL_SCRIPT) -> list[str]:
@@ -229,8 +249,11 @@ def preflight(script: pathlib.Path, expect: list[str], wheel_names: list[str] | 
         JAX_COMPILATION_CACHE_DIR=str(REPO / ".cache" / "jax"),
     )
     print(f"preflight: {script} with {source}; {linked} modules visible besides the stdlib; OUT={out}", flush=True)
+    tree = stage_tree(scratch / "tree")
+    inside = script.is_relative_to(REPO)  # a repository script runs from the staged copy; a scratch one as given
     try:
-        done = subprocess.run(["bash", str(script)], cwd=REPO, env=env, timeout=timeout_s)
+        done = subprocess.run(["bash", str(tree / script.relative_to(REPO) if inside else script)], cwd=tree,
+                              env=env, timeout=timeout_s)
         rc = done.returncode
     except subprocess.TimeoutExpired:
         print(f"preflight: {script} ran past {timeout_s:.0f} s", file=sys.stderr)

@@ -29,14 +29,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import tempfile
 from typing import Any
 
 import numpy as np
 
 from wbm.errors import WbmError
-from wbm.fileio import check_file_target, read_npz_of_format
+from wbm.fileio import atomic_savez, read_npz_of_format
 from wbm.geometry.kinematics import flat_parts, num_hinges, object_part_poses, root_part_indices
 from wbm.geometry.spec import GeometryError, ObjectSpec, objects_from_json, objects_to_json
 
@@ -344,31 +342,6 @@ def load_demo(path) -> Demo:
         if np.max(np.abs(dt - 1.0 / demo.fps)) > 1e-3 / demo.fps + 1e-6:
             raise _err(where, "time", f"has steps in [{dt.min():.6f}, {dt.max():.6f}] s, expected uniform 1/fps = {1.0 / demo.fps:.6f} s")
     return demo
-
-
-def atomic_savez(path, arrays: dict[str, np.ndarray]) -> None:
-    """Write a compressed npz atomically (temp file in the same folder, then `os.replace`)."""
-    path = check_file_target(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    for k, v in arrays.items():
-        if v.dtype == object:
-            raise ValueError(f"{path}: field '{k}' is an object array; store strings as 0-d unicode arrays")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; data files are shared
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def save_demo(demo: Demo, path) -> None:

@@ -65,6 +65,21 @@ the frozen tracker then lifts the box and completes 8 of 8 noisy episodes
 (none did before); on mug_pick_place (one hand wrapped around a cylinder) it
 does not help: the hand knocks the mug, as with the human-tip placement. So it
 is opt-in, and the shipped box_lift ref uses it.
+
+Wrap placement (part of `contact_placement`, for robots with a `WrapGrasp`). A
+hand whose contacts face several ways (`hand_contact_kinds`: the mean contact
+normal shorter than `WRAP_NORMAL_MAX`) wraps the part instead: the tripod on
+the contact centroid puts Dex3's thumb beside the palm (it leaves the palm at a
+right angle), with nothing across the part from the fingers. So while it
+touches, the wrist moves so that the part's axis lies in the hand's wrap pocket
+(`wrap_placement`: against the palm face, the thumb behind the part, the
+fingers curled around its front), coming in along the palm normal from
+`WRAP_APPROACH_CLEARANCE` out, the fingertip targets at the wrap posture and
+the joints the tips leave free held (`wrap_joint_holds`). box_lift's hands
+press faces and keep the tripod. Measured on mug_pick_place (docs/results.md,
+"The second demo"): the plan's grasp then touches the mug with the palm, the
+thumb at its back and both fingers at its front; the scripted residual on the
+frozen tracker still does not lift it (the wrists wander 5-8 cm).
 """
 
 from __future__ import annotations
@@ -78,16 +93,16 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
-from wbm.demo.format import FINGERTIPS, Demo, atomic_savez
+from wbm.demo.format import FINGERTIPS, Demo
+from wbm.demo.robot_hands import SIDES
 from wbm.errors import WbmError
-from wbm.fileio import read_npz_of_format
+from wbm.fileio import atomic_savez, read_npz_of_format
 from wbm.math import matrix_to_quat, quat_mul, quat_rotate, quat_to_matrix
 
 FORMAT = "wbm.hand_ref"
 VERSION = 1
 MAX_ITERATIONS = 200  # facts: appendix D
 RESIDUAL_TOL = 1e-6  # facts: appendix D
-SIDES = ("left", "right")
 
 # Task weights of the soft QP. The wrist dominates so that the robot wrist
 # follows the human wrist (the Sharpa wrists and the G1 planner consume it);
@@ -106,6 +121,17 @@ POSTURE_WEIGHT = 1e-3  # toward the previous frame's joints: redundant joints st
 CONTACT_PRESS = 0.0
 CONTACT_RAMP_FRAMES = 10  # the contact shift fades in and out over this many frames
 CONTACT_TOWARD_CENTRE = True  # the tripod centred over the part's centre within the patch (`_toward_part_centre`)
+# A hand whose mean contact normal (median over its contact frames) is shorter than this wraps a part (its
+# contacts face several ways); longer, it presses a face. Measured on the shipped demos: box_lift's hands 1.00
+# (flat on the faces), mug_pick_place's right hand 0.77 (palm and fingers around a cylinder), bowl_handover's
+# 0.63 (both hands).
+WRAP_NORMAL_MAX = 0.9
+WRAP_APPROACH_FRAMES = 15  # the wrap placement blends in (and out) over this many frames before (after) the contact ramp
+# m: before the contact the wrap placement holds the hand this far out along its palm normal, closing over the
+# contact ramp, so that the hand comes in sideways with the thumb behind the part rather than over it. The
+# shipped mug plan's hand came down from above past the mug (5 cm off it) and the tracker's 6-7 cm lag put the
+# index onto it: it spun the mug past 40 deg at frame 26.
+WRAP_APPROACH_CLEARANCE = 0.06
 
 
 class HandRefError(WbmError, ValueError):
@@ -126,6 +152,7 @@ class RobotHands:
         toward the side of its range that has room from the open pose).
       palm_half_thickness: distance (m) from the base frame's palm plane to the palm
         collision surface, measured on the robot's collision model.
+      wrap: how the hand wraps a part (`WrapGrasp`), or None (wrap contacts then get the tripod placement).
     """
 
     name: str
@@ -135,6 +162,31 @@ class RobotHands:
     human_sources: tuple[tuple[int, ...], ...]
     flex_joint: dict[str, str]
     palm_half_thickness: float
+    wrap: "WrapGrasp | None" = None
+
+
+@dataclasses.dataclass(frozen=True)
+class WrapGrasp:
+    """Where a part sits in a hand that wraps it (contact placement of a wrap hand), in the hand's base frame.
+
+    The part's axis goes through the pocket `corner + r * diagonal` (r: the part's radius about the base z axis,
+    from the human's contacts): touching the palm face and the thumb's inner side, the fingers in front of it.
+
+    Attributes:
+      corner: per side, `(3,)` m: where the palm face meets the thumb's inner side (r = 0).
+      diagonal: per side, `(3,)`: the pocket moves by this per metre of part radius (away from the palm face and
+        from the thumb).
+      palm_normal: per side, `(3,)` unit: out of the palm face (the approach comes in along it).
+      posture: per side, the joints (`joint_names` order) that hold the part: fingertip targets are the tips there.
+      held: names (without the side prefix) of joints that the fingertip targets do not determine, driven to their
+        posture value at their velocity limit while the placement applies.
+    """
+
+    corner: dict[str, tuple[float, float, float]]
+    diagonal: dict[str, tuple[float, float, float]]
+    palm_normal: dict[str, tuple[float, float, float]]
+    posture: dict[str, tuple[float, ...]]
+    held: tuple[str, ...] = ()
 
 
 def sharpa_hands() -> RobotHands:
@@ -165,6 +217,28 @@ def dex3_hands() -> RobotHands:
         flex_joint={s: f"{s}_hand_index_0_joint" for s in SIDES},
         # robots.g1_dex3 palm box: centre 3 mm behind the palm plane, half thickness 20 mm
         palm_half_thickness=0.017,
+        wrap=dex3_wrap(),
+    )
+
+
+def dex3_wrap() -> WrapGrasp:
+    """The Dex3 wrap: the part against the palm face with the straight thumb behind it and the two fingers curled
+    around its front (the thumb leaves the palm at a right angle, so it cannot oppose the fingers across the palm:
+    in the mug's shipped ref it touched the mug beside the palm, 72 deg from the fingertips, and held the palm
+    2.4 cm off). Measured on the collision model (`robots.g1_dex3`, base = `*_wrist_yaw_link`): the palm box's
+    face at y = +-0.017 m (right / left), the thumb_1 capsule (r 12 mm) at x = 0.064 m, so its inner side at
+    x = 0.076 m; the fingers' bases at x = 0.119 m. Posture: thumb straight but for 0.15 rad at its tip joint toward
+    the part, fingers flexed 0.6 rad (curl toward +y right, -y left). thumb_0 rolls the thumb about its own axis
+    and moves the tip of a near-straight thumb by millimetres, so the tip task leaves it where it was (-1 rad in the
+    mug's ref, where the thumb's closing then sweeps its tip down the mug and drags the mug down: -5.9 N at the
+    thumb against +4.6 N at the fingers, traced in MuJoCo C); it is held at 0."""
+    return WrapGrasp(
+        corner={"left": (0.076, -0.017, 0.0), "right": (0.076, 0.017, 0.0)},
+        diagonal={"left": (1.0, -1.0, 0.0), "right": (1.0, 1.0, 0.0)},
+        palm_normal={"left": (0.0, -1.0, 0.0), "right": (0.0, 1.0, 0.0)},
+        # thumb_0, thumb_1, thumb_2, middle_0, middle_1, index_0, index_1 (constants.HAND_JOINTS_LEFT order)
+        posture={"left": (0.0, 0.0, 0.15, -0.6, -0.6, -0.6, -0.6), "right": (0.0, 0.0, -0.15, 0.6, 0.6, 0.6, 0.6)},
+        held=("hand_thumb_0_joint",),
     )
 
 
@@ -231,6 +305,7 @@ class HandGeometry:
       reach: wrist -> fingertip-centroid distance (m).
       tips_base: `(F, 3)` fingertips in the base frame.
       lower, upper, vmax: `(J,)` joint position limits (rad) and velocity limits (rad/s).
+      wrap_tips_base: `(F, 3)` fingertips in the base frame at the wrap posture (`RobotHands.wrap`), or None.
     """
 
     canon_in_base: np.ndarray
@@ -239,6 +314,7 @@ class HandGeometry:
     lower: np.ndarray
     upper: np.ndarray
     vmax: np.ndarray
+    wrap_tips_base: np.ndarray | None = None
 
 
 def measure_hand(model, hands: RobotHands, side: str) -> HandGeometry:
@@ -272,7 +348,16 @@ def measure_hand(model, hands: RobotHands, side: str) -> HandGeometry:
     z = -(palm - np.dot(palm, x) * x)
     z /= np.linalg.norm(z)
     y = np.cross(z, x)
-    return HandGeometry(np.stack([x, y, z], axis=1), reach, tips, lower, upper, vmax)
+    wrap_tips = None
+    if hands.wrap is not None:
+        for jn, v in zip(joints, hands.wrap.posture[side]):
+            model.set_joint(jn, float(v))
+        model.update_kinematics()
+        wrap_tips = np.stack([(inv @ np.r_[_frame_pos(model, f), 1.0])[:3] for f in hands.tip_frames[side]])
+        for jn, v in zip(joints, q0):
+            model.set_joint(jn, float(v))
+        model.update_kinematics()
+    return HandGeometry(np.stack([x, y, z], axis=1), reach, tips, lower, upper, vmax, wrap_tips)
 
 
 def human_reach(demo: Demo, hands: RobotHands, side: int, frame: int = 0) -> float:
@@ -352,7 +437,74 @@ def retarget_targets(demo: Demo, hands: RobotHands, geoms: list[HandGeometry], s
         shift, press = contact_shift(demo, tips_t)
         wrist_t = wrist_t + shift
         tips_t = tips_t + shift[:, :, None] + press[:, :, None]
+        if hands.wrap is not None:
+            for h, kind in enumerate(hand_contact_kinds(demo)):
+                if kind == "wrap":  # replaces the tripod shift of this hand
+                    wrist_t[:, h], tips_t[:, h] = wrap_placement(demo, hands, geoms[h], h, wrist_t[:, h] - shift[:, h], quat_t[:, h], tips_t[:, h] - shift[:, h, None] - press[:, h, None])
     return wrist_t, quat_t, tips_t
+
+
+def hand_contact_kinds(demo: Demo) -> tuple[str | None, str | None]:
+    """Per hand (left, right): None (it never touches a part), "face" (its contacts press one face: the mean contact
+    normal, median over its contact frames, at least `WRAP_NORMAL_MAX` long) or "wrap" (they face several ways)."""
+    mask = np.asarray(demo.contact_mask, bool)  # (T, 2, K, C)
+    rot = np.asarray(quat_to_matrix(np.asarray(demo.object_quat, np.float64)))  # (T, K, 3, 3) part -> world
+    nrm_w = np.einsum("tkij,thkcj->thkci", rot, np.asarray(demo.contact_normal, np.float64))
+    kinds: list[str | None] = []
+    for h in range(mask.shape[1]):
+        frames = np.flatnonzero(mask[:, h].any(axis=(1, 2)))
+        if frames.size == 0:
+            kinds.append(None)
+            continue
+        mean_n = np.stack([nrm_w[t, h][mask[t, h]].mean(axis=0) for t in frames])  # (n, 3)
+        kinds.append("face" if np.median(np.linalg.norm(mean_n, axis=-1)) >= WRAP_NORMAL_MAX else "wrap")
+    return kinds[0], kinds[1]
+
+
+def wrap_placement(demo: Demo, hands: RobotHands, geom: HandGeometry, h: int, wrist_t, quat_t, tips_t) -> tuple[np.ndarray, np.ndarray]:
+    """Contact placement of a hand whose contacts wrap a part (`hand_contact_kinds`): `(T, 3)` wrist and `(T, F, 3)`
+    fingertip targets (world) from the hand's unplaced ones `wrist_t (T, 3)`, `tips_t (T, F, 3)` and its wrist
+    orientation targets `quat_t (T, 4)`.
+
+    While the hand touches a part, the wrist moves so that the part's axis goes through the hand's wrap pocket
+    (`RobotHands.wrap`: against the palm face, the thumb behind the part, the fingers in front), at the height (along
+    the base z axis, across the fingers) of the human's contact centroid, and the fingertip targets are the tips at
+    the wrap posture. The part's radius is the human contacts' mean distance from the part's centre across the base z
+    axis. Before the contact the hand holds that placement `WRAP_APPROACH_CLEARANCE` out along its palm normal with
+    the tips at the open posture, and closes in over `CONTACT_RAMP_FRAMES`; the whole placement blends in from the
+    unplaced targets over `WRAP_APPROACH_FRAMES` before that (and out after the release, mirrored). Part-frame
+    quantities are those of the nearest contact frame, carried by the part's pose of each frame.
+    """
+    side, wrap = SIDES[h], hands.wrap
+    T = demo.num_frames
+    mask = np.asarray(demo.contact_mask, bool)[:, h]  # (T, K, C)
+    held = mask.any(axis=(1, 2))  # (T,)
+    idx = np.flatnonzero(held)
+    if idx.size == 0:
+        return wrist_t, tips_t
+    rot = np.asarray(quat_to_matrix(np.asarray(demo.object_quat, np.float64)))  # (T, K, 3, 3)
+    part_pos = np.asarray(demo.object_pos, np.float64)  # (T, K, 3)
+    base_rot = np.asarray(quat_to_matrix(np.asarray(quat_t, np.float64)))  # (T, 3, 3) base -> world
+    nearest = idx[np.abs(np.arange(T)[:, None] - idx[None]).argmin(axis=1)]  # (T,) the nearest contact frame
+    corner, diagonal = np.asarray(wrap.corner[side]), np.asarray(wrap.diagonal[side])
+    normal = np.asarray(wrap.palm_normal[side])
+    ramp = np.ones(CONTACT_RAMP_FRAMES) / CONTACT_RAMP_FRAMES
+    gate = np.convolve(held.astype(np.float64), ramp, mode="same")  # (T,) the contact ramp: clearance and posture
+    near = np.convolve(_wrap_window(held).astype(np.float64), ramp, mode="same")  # (T,) the placement's blend
+    wrist_w, tips_w = np.array(wrist_t, np.float64), np.array(tips_t, np.float64)
+    for t in np.flatnonzero(near > 0.0):
+        n = nearest[t]
+        k = int(mask[n].sum(axis=-1).argmax())  # the part most touched
+        pts = np.asarray(demo.contact_pos[n, h, k], np.float64)[mask[n, k]]  # (c, 3) part frame
+        z_p = rot[n, k].T @ base_rot[n][:, 2]  # the base z axis in the part frame (across the fingers)
+        radius = float(np.mean(np.linalg.norm(pts - np.outer(pts @ z_p, z_p), axis=-1)))
+        axis_point = part_pos[t, k] + rot[t, k] @ (float(pts.mean(axis=0) @ z_p) * z_p)  # at the contacts' height
+        R = base_rot[t]
+        placed = axis_point - R @ (corner + radius * diagonal) - WRAP_APPROACH_CLEARANCE * (1.0 - gate[t]) * (R @ normal)
+        tips_base = (1.0 - gate[t]) * geom.tips_base + gate[t] * geom.wrap_tips_base  # (F, 3) open -> wrap posture
+        wrist_w[t] = (1.0 - near[t]) * wrist_t[t] + near[t] * placed
+        tips_w[t] = (1.0 - near[t]) * tips_t[t] + near[t] * (placed + tips_base @ R.T)
+    return wrist_w, tips_w
 
 
 def _toward_part_centre(demo: Demo, pos_w, w, centroid, normal) -> np.ndarray:
@@ -403,6 +555,31 @@ def contact_shift(demo: Demo, tips_t: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return gate[..., None] * shift, gate[..., None] * press
 
 
+def _wrap_window(held: np.ndarray) -> np.ndarray:
+    """`(T,)` bool: the contact frames `held (T,)` widened by `WRAP_APPROACH_FRAMES` on each side (the wrap placement
+    weighs half or more there)."""
+    return np.convolve(held.astype(np.float64), np.ones(2 * WRAP_APPROACH_FRAMES + 1), mode="same") > 0
+
+
+def wrap_joint_holds(demo: Demo, hands: RobotHands) -> np.ndarray:
+    """`(T, 2, J)` rad: the value each joint is driven to (at its velocity limit) by the wrap placement
+    (`WrapGrasp.held`, where the placement weighs half or more: `_wrap_window`), NaN where the joint is free."""
+    T, J = demo.num_frames, len(hands.joint_names["left"])
+    out = np.full((T, 2, J), np.nan)
+    if hands.wrap is None:
+        return out
+    for h, kind in enumerate(hand_contact_kinds(demo)):
+        if kind != "wrap":
+            continue
+        held = np.asarray(demo.contact_mask, bool)[:, h].any(axis=(1, 2))
+        window = _wrap_window(held)
+        names = hands.joint_names[SIDES[h]]
+        for j, name in enumerate(names):
+            if name.split("_", 1)[1] in hands.wrap.held:
+                out[window, h, j] = hands.wrap.posture[SIDES[h]][j]
+    return out
+
+
 def retarget_demo(
     demo: Demo,
     robot: str,
@@ -419,7 +596,7 @@ def retarget_demo(
     demo's frame spacing times their index gap.
 
     With `avoid_penetration`, a frame whose robot hand (its collision capsules,
-    `wbm.demo.quality`) sinks more than `PENETRATION_MARGIN` into an object
+    `wbm.demo.robot_hands`) sinks more than `PENETRATION_MARGIN` into an object
     part is solved again with the wrist target pushed out along the surface
     normal at the deepest point (up to `PENETRATION_PASSES` times); the push
     carries over to the next frame, decaying by `PENETRATION_RELAX`. Robot
@@ -433,7 +610,7 @@ def retarget_demo(
     import mujoco
     import placo
 
-    from wbm.demo import quality
+    from wbm.demo import robot_hands
 
     hands = ROBOTS[robot]()
     T_all = demo.num_frames
@@ -442,10 +619,11 @@ def retarget_demo(
     geoms = [measure_hand(models[h], hands, SIDES[h]) for h in range(2)]
     scale = float(np.mean([geoms[h].reach / human_reach(demo, hands, h) for h in range(2)]))
     wrist_t, quat_t, tips_t = retarget_targets(demo, hands, geoms, scale, contact_placement)
+    holds = wrap_joint_holds(demo, hands) if contact_placement else np.full((T_all, 2, len(hands.joint_names["left"])), np.nan)
     T = len(frames)
     F = len(hands.human_sources)
     J = len(hands.joint_names["left"])
-    hm = quality.hands_model(robot, (hands.joint_names["left"], hands.joint_names["right"])) if avoid_penetration else None
+    hm = robot_hands.hands_model(robot, (hands.joint_names["left"], hands.joint_names["right"])) if avoid_penetration else None
     scratch = mujoco.MjData(hm.model) if avoid_penetration else None
     parts = demo.parts()
     out_q = np.zeros((T, 2, J))
@@ -490,6 +668,12 @@ def retarget_demo(
                 dt = (t - frames[i - 1]) / demo.fps
                 lo = np.maximum(g.lower, q_prev - g.vmax * dt)
                 hi = np.minimum(g.upper, q_prev + g.vmax * dt)
+            hold = holds[t, h]
+            if np.any(~np.isnan(hold)):  # the wrap placement's held joints: toward their value within the bounds
+                fixed = ~np.isnan(hold)
+                lo, hi = lo.copy(), hi.copy()
+                lo[fixed] = np.clip(hold[fixed], lo[fixed], hi[fixed])
+                hi[fixed] = lo[fixed] + 1e-6
             for j, a, b in zip(joints, lo, hi):
                 model.set_joint_limits(j, float(a), float(b))
             if q_prev is not None:
@@ -506,8 +690,8 @@ def retarget_demo(
                 base = np.asarray(model.get_T_world_frame(hands.base_frame[side]))
                 if not avoid_penetration:
                     break
-                ends, radii = quality.hand_capsules_at(hm, scratch, h, base[:3, 3], matrix_to_quat(base[:3, :3]), q)
-                depth, normal_w = quality.deepest_penetration(ends, radii, parts, demo.object_pos[t], demo.object_quat[t])
+                ends, radii = robot_hands.hand_capsules_at(hm, scratch, h, base[:3, 3], matrix_to_quat(base[:3, :3]), q)
+                depth, normal_w = robot_hands.deepest_penetration(ends, radii, parts, demo.object_pos[t], demo.object_quat[t])
                 if depth <= PENETRATION_MARGIN:
                     break
                 push = push + (depth - 0.5 * PENETRATION_MARGIN) * normal_w

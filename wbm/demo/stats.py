@@ -11,13 +11,12 @@ directions sampled once per part.
 from __future__ import annotations
 
 import dataclasses
-import os
-import tempfile
 
 import numpy as np
 
 from wbm.demo.contacts import contact_events, contact_object, segment_clips
-from wbm.demo.format import Demo, _umask
+from wbm.demo.format import Demo
+from wbm.fileio import atomic_path, check_file_target
 from wbm.geometry.kinematics import part_object_index
 
 NUM_DIRECTIONS = 512
@@ -105,10 +104,7 @@ def save_epsilon_histogram(stats: DemoStats, path, title: str = "") -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from wbm.fileio import check_file_target
-
     path = check_file_target(path)  # before drawing: a folder named as output is an error naming it
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(6, 3.5))
     top = max(float(stats.epsilon.max()), 1e-3)
     bins = np.linspace(0.0, top * 1.05, 31)
@@ -122,15 +118,8 @@ def save_epsilon_histogram(stats: DemoStats, path, title: str = "") -> None:
     ax.set_title(title)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format="png", dpi=100)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, format="png", dpi=100)
     finally:
         plt.close(fig)

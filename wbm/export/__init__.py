@@ -3,7 +3,6 @@
 Modules:
   onnx      `export_onnx(checkpoint, out)`: the deterministic mean action as an
             opset-17 ONNX graph (normalizer + actor MLP) with metadata
-  commands  `wbm export onnx` (`ExportOnnx`)
 
 `onnx` / `onnxruntime` are optional (`pip install wbm[export]`) and imported
 only when an export runs.

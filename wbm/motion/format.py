@@ -33,7 +33,7 @@ import numpy as np
 
 from robots.g1_dex3.constants import BODY_JOINTS, HAND_JOINTS, NUM_BODY_JOINTS, NUM_HAND_JOINTS
 from wbm.errors import WbmError
-from wbm.fileio import atomic_path, read_npz_of_format
+from wbm.fileio import atomic_savez, read_npz_of_format
 from wbm.math.interp import resample_linear
 from wbm.math import resample_quat
 
@@ -180,15 +180,8 @@ def save_motion(path: str | os.PathLike, motion: Motion) -> pathlib.Path:
     if motion.hand_joint_pos is not None:
         arrays["hand_joint_pos"] = np.asarray(motion.hand_joint_pos, dtype=np.float32)
         arrays["hand_joint_names"] = np.asarray(motion.hand_joint_names)
-    write_npz_atomic(path, arrays)
+    atomic_savez(path, arrays, compressed=False)
     return path
-
-
-def write_npz_atomic(path: pathlib.Path, arrays: Mapping[str, np.ndarray], compress: bool = False) -> None:
-    """`np.savez` into a temp file next to `path`, then `os.replace` (never a partial file; the
-    file gets the usual permissions, not the temp file's 0600)."""
-    with atomic_path(path, suffix=".npz") as tmp, open(tmp, "wb") as f:
-        (np.savez_compressed if compress else np.savez)(f, **arrays)
 
 
 def _read_str(data: Mapping[str, np.ndarray], key: str, where: str) -> str:

@@ -48,14 +48,13 @@ from typing import Any
 import numpy as np
 
 from robots.g1_dex3 import constants as c
-from wbm.fileio import read_npz_of_format
+from wbm.fileio import atomic_savez, read_npz_of_format
 from wbm.motion.format import (
     MOTION_VERSION,
     Motion,
     MotionFormatError,
     motion_from_npz_arrays,
     validate_motion,
-    write_npz_atomic,
 )
 from wbm.math import quat_conj, quat_mul, quat_rotate, quat_rotate_inv
 
@@ -434,7 +433,7 @@ def save_plan(path: str | os.PathLike, plan: Plan) -> pathlib.Path:
         arrays["hand_joint_names"] = np.asarray(m.hand_joint_names)
     if plan.target_known is not None:
         arrays["target_known"] = np.asarray(plan.target_known, dtype=bool)
-    write_npz_atomic(path, arrays)
+    atomic_savez(path, arrays, compressed=False)
     return path
 
 

@@ -76,6 +76,15 @@ from wbm.motion.ik import clamp_target, pose_matrices
 from wbm.motion.support import convex_hull_clockwise, foot_sole_points_w
 
 
+def sole_height_shift(z_in: np.ndarray, z_out: np.ndarray) -> np.ndarray:
+    """`(T,)` how far to raise the pelvis so that the lowest sole point in contact is back at its input height:
+    `z_in - z_out` where a foot is in contact, 0 where none is (both inf there: inf - inf would be NaN)."""
+    dz = np.zeros(np.shape(z_in))
+    touching = np.isfinite(z_in)
+    dz[touching] = np.asarray(z_in)[touching] - np.asarray(z_out)[touching]
+    return dz
+
+
 @dataclasses.dataclass(frozen=True)
 class RefineConfig:
     """Weights and iteration counts of the whole-body refinement (build with `refine_config()`)."""
@@ -745,8 +754,7 @@ class WholeBodyRefiner:
                                   joint_pos=qs[:, self._body_idx].copy(), hand_joint_pos=qs[:, self._hand_idx].copy())
         fk = _forward(model, motion_qpos(out, model), None, _body_ids(model, c.FOOT_BODIES + c.WRIST_BODIES))
         feet_p, feet_q, wrist_p, wrist_q = fk["pos"][:, :2], fk["quat"][:, :2], fk["pos"][:, 2:], fk["quat"][:, 2:]
-        z_in = lowest_contact_sole(foot_pos, foot_quat)
-        dz = np.where(np.isfinite(z_in), z_in - lowest_contact_sole(feet_p, feet_q), 0.0)  # (T,)
+        dz = sole_height_shift(lowest_contact_sole(foot_pos, foot_quat), lowest_contact_sole(feet_p, feet_q))  # (T,)
         out.root_pos[:, 2] += dz
         feet_p[..., 2] += dz[:, None]
         wrist_p[..., 2] += dz[:, None]

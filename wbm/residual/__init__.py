@@ -22,5 +22,4 @@ Modules (imported on use; this file imports nothing heavy):
   a wall-clock budget, periodic evaluation.
 * `evaluate` — evaluation rollouts in MJX or MuJoCo C, rollout files, summaries.
 * `metrics` — rollout success, completion ratio, task success (paper sec. 5), ADD-AUC, SP-SR, MP-SR, JPE, RPE, MPPE as pure functions.
-* `commands` — `wbm train residual`, `wbm eval residual`.
 """

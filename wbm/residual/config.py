@@ -16,9 +16,33 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 CONTACT_VARIANTS = ("cws", "force_closure", "position", "none")
+EVAL_OBJECT_NOISE = 0.01  # m. The release evaluates with the objects on their reference (0), where a deterministic
+# policy repeats one rollout: every "4 episodes" of 2026-12-23 measured one (MJX and MuJoCo C). 1 cm, the noise of
+# issue 26's table, makes the episodes differ; `--object-noise 0` is the release's deterministic case.
+
+
+@dataclasses.dataclass(frozen=True)
+class ResidualEvalConfig:
+    """How `wbm.residual.evaluate.evaluate_checkpoint` evaluates a checkpoint (`wbm eval residual`'s options)."""
+
+    sim: Literal["mujoco_c", "mjx"] = "mujoco_c"
+    """Simulator: MuJoCo C (the reference simulator, one episode after another) or MJX (all episodes at once)."""
+    episodes: int = 4
+    """Evaluation episodes."""
+    steps: int | None = None
+    """Cap on the episode length (control steps); default: the whole reference."""
+    object_noise: float = EVAL_OBJECT_NOISE
+    """Uniform x/y offset of the objects at the start (m; 1 cm: the episodes differ); 0 (the release's protocol)
+    makes the episodes identical."""
+    seed: int = 0
+    """Seed of the episodes' initial offsets."""
+    rollout_episodes: int = 4
+    """Episodes written to rollout.npz."""
+    contacts: bool = True
+    """Record the robot's contacts in the rollout."""
 
 
 @dataclasses.dataclass(frozen=True)

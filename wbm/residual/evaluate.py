@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import pathlib
 from collections.abc import Callable
 from typing import Any, Protocol
@@ -30,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from wbm.residual import metrics as M
+from wbm.residual.config import ResidualEvalConfig
 from wbm.residual.tasks import ResidualTask
 from wbm.sim.contacts import contacts_to_world, read_contacts_mjdata, read_contacts_mjx
 
@@ -337,7 +339,7 @@ def summary_markdown(title: str, summaries: dict[str, dict[str, Any]], extra: di
     """A markdown table of the main metrics, one row per run."""
     cols = (
         "task_success", "completion_ratio", "frames_before_failure", "add_auc", "sp_sr", "mp_sr", "jpe_deg", "rpe_cm",
-        "mppe_cm", "invalid_frames", "episodes", "object_noise_m",
+        "mppe_cm", "object_rise_cm", "ref_object_rise_cm", "max_rot_err_deg", "invalid_frames", "episodes", "object_noise_m",
     )
     fmt = lambda v: "–" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))  # noqa: E731
     lines = [f"# {title}", ""]
@@ -392,16 +394,29 @@ def load_checkpoint_env(checkpoint: str | pathlib.Path, demo: str | pathlib.Path
     return env, ckpt
 
 
-def evaluate_checkpoint(opts) -> dict[str, Any]:
-    """`wbm eval residual` (`opts`: an `EvalResidual`); returns the summary it writes."""
+def evaluate_checkpoint(
+    checkpoint: str | os.PathLike,
+    opts: ResidualEvalConfig = ResidualEvalConfig(),
+    demo: str | os.PathLike | None = None,
+    out: str | os.PathLike | None = None,
+) -> dict[str, Any]:
+    """Evaluate `checkpoint` (a checkpoint, a run or its checkpoints/ folder) as `opts` says; writes
+    `<out>/rollout.npz`, `summary.json`, `summary.md` (default `out`: `<run>/eval_<sim>`) and returns the summary.
+
+    `demo`: this demo file instead of the one the checkpoint records. The output folder is checked
+    before any episode runs.
+    """
     import time
 
+    from wbm.fileio import check_output_folder
     from wbm.rl.checkpoint import RUN_CHECKPOINTS, Policy, mean_action
 
+    if opts.episodes < 1:
+        raise ValueError(f"episodes {opts.episodes}, expected >= 1")
     t0 = time.monotonic()
-    env, ckpt = load_checkpoint_env(opts.checkpoint, opts.demo)
+    env, ckpt = load_checkpoint_env(checkpoint, demo)
     run_dir = ckpt.path.parent.parent if ckpt.path.parent.name == RUN_CHECKPOINTS else ckpt.path.parent
-    out = pathlib.Path(opts.out) if opts.out is not None else run_dir / f"eval_{opts.sim}"
+    out = check_output_folder(pathlib.Path(out) if out is not None else run_dir / f"eval_{opts.sim}")
     out.mkdir(parents=True, exist_ok=True)
     cur = env.eval_curriculum(opts.object_noise)
     for k, v in ckpt.metadata.get("task", {}).get("weights", {}).items():

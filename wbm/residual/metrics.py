@@ -19,6 +19,8 @@ errors JPE, RPE and MPPE average over valid frames only).
 | JPE | mean absolute hinge angle error, degrees |
 | RPE | mean over object pairs (i < j) of `||(p_j - p_i) - (p_j^ref - p_i^ref)||` of the objects' root parts, cm, over the demo's interaction frames when it marks any, else all frames |
 | MPPE | 6 keypoints at +-5 cm along each part axis: per frame, the mean keypoint distance of each part, max over parts; mean over frames and episodes, cm |
+| rise / reference rise | per episode, the highest the objects' root parts get above their first frame (world z, max over valid frames and objects), mean over episodes, cm; the same of the reference (not a paper metric: a lift that gets halfway never leaves 15 cm of a 15 cm reference lift, so completion alone cannot tell it from a lift) |
+| max rotation error | per episode, the largest part rotation error over valid frames, mean over episodes, deg (what the 40-deg rule trips on) |
 
 SP-SR and MP-SR take every *part* (an articulated object's base and lid
 both count), the strict reading of "for every object".
@@ -194,6 +196,26 @@ def mean_per_part_position_error_cm(pos, quat, ref_pos, ref_quat, valid=None, of
     return float(100.0 * worst[v].mean()) if np.any(v) else None
 
 
+def object_rise_cm(pos, root_parts, valid=None) -> float | None:
+    """Mean over episodes of the highest rise (cm, world z) of any object's root part above its first frame.
+
+    `pos (E, T, K, 3)`; `root_parts (O,)`; valid `(E, T)`. None when no episode has a valid frame."""
+    z = np.asarray(pos, np.float64)[:, :, np.asarray(root_parts, np.int64), 2]  # (E, T, O)
+    v = _valid(valid, z.shape[:2])[..., None] & np.isfinite(z)
+    rise = np.where(v, z - z[:, :1], -np.inf).max(axis=(1, 2))  # (E,)
+    ok = np.isfinite(rise)
+    return float(100.0 * rise[ok].mean()) if np.any(ok) else None
+
+
+def max_rotation_error_deg(rot_err, valid=None) -> float | None:
+    """Mean over episodes of the largest part rotation error over valid frames (deg). `rot_err (E, T, K)`."""
+    r = np.asarray(rot_err, np.float64)
+    v = _valid(valid, r.shape[:2])[..., None] & np.isfinite(r)
+    worst = np.where(v, r, -np.inf).max(axis=(1, 2))
+    ok = np.isfinite(worst)
+    return float(np.degrees(worst[ok].mean())) if np.any(ok) else None
+
+
 def summarize(
     pos,
     quat,
@@ -241,6 +263,9 @@ def summarize(
         "mppe_cm": mean_per_part_position_error_cm(pos, quat, ref_pos, ref_quat, v),
         "object_pos_err_cm": float(100.0 * np.mean(np.where(v[..., None], pos_err, 0.0)) / max(np.mean(v), 1e-9)),
         "object_rot_err_deg": float(np.degrees(np.mean(np.where(v[..., None], rot_err, 0.0)) / max(np.mean(v), 1e-9))),
+        "object_rise_cm": object_rise_cm(pos, roots, v),
+        "ref_object_rise_cm": object_rise_cm(ref_pos, roots),
+        "max_rot_err_deg": max_rotation_error_deg(rot_err, v),
         "invalid_frames": int(np.sum(~v)),
     }
     return out

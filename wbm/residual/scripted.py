@@ -13,7 +13,8 @@ first"):
   joint-space offset on top of the tracker's targets (an integral in joint
   space, so gravity sag and the tracker's pull are absorbed):
   `offset += gain * J^T (J J^T + lambda^2 I)^-1 e`, `e = [p* - p; w (q* q^-1)]`
-  per wrist. `feet_weight > 0` adds the floating base with both feet held
+  per wrist (`ik_lead` adds `lead (v* - v)` to the position error: a derivative
+  term against the integral's ~1 Hz overshoot, measured on the mug's plan). `feet_weight > 0` adds the floating base with both feet held
   still, so that leg joints can lean the body.
 * **Squeeze.** While the human holds the object (the demo's contacts of that
   hand, smoothed over `squeeze_ramp_frames`), the same least squares maps a
@@ -24,7 +25,10 @@ first"):
   keep `approach_clearance` away from it, and `align_tolerance` holds a
   lagging hand there until it is beside the object.
 * **Fingers.** The retargeted Dex3 reference plus `finger_squeeze` rad in each
-  joint's direction onto the object (`FINGER_CLOSING`), with the same gate.
+  joint's direction onto the object, with the same gate: `FINGER_CLOSING` for a
+  hand whose demo contacts press a face (thumb and fingers on one side),
+  `WRAP_CLOSING` for one that wraps the part (the thumb across it from the
+  fingers), per hand from the demo (`grasp="auto"`).
 
 The script writes **physical targets** (body and finger joint targets after
 the env's composition) and turns them into a residual action with
@@ -75,6 +79,16 @@ FINGER_CLOSING = np.array(
     [_CLOSING_LEFT[j.split("_hand_", 1)[1]] * (1.0 if j.startswith("left_") else -1.0) for j in c.HAND_JOINTS], np.float64
 )
 """`(14,)` in `constants.HAND_JOINTS` order."""
+
+_THUMB_BEND = np.array([j.endswith(("thumb_1_joint", "thumb_2_joint")) for j in c.HAND_JOINTS])
+WRAP_CLOSING = np.where(_THUMB_BEND, -FINGER_CLOSING, FINGER_CLOSING)
+"""`(14,)` the closing of a hand that wraps a part (`wbm.demo.retarget.dex3_wrap`: the straight thumb behind the
+part, the fingers around its front): the thumb bends toward the fingers, the anatomical closing, the other sign
+from the side grasp's. Measured on mug_pick_place's wrap placement (frame 100 of its plan, the nine thumb and
+finger links 0-1.5 cm off the mug): +0.3 rad along it puts them 1.2-2.4 cm into the mug, -0.3 rad takes them
+0.7-4.4 cm off it (`FINGER_CLOSING` would take the thumb off it)."""
+
+GRASP_KINDS = ("auto", "face", "wrap")
 
 
 # ---------------------------------------------------------------------------
@@ -164,6 +178,9 @@ class ScriptedGraspConfig:
     """lambda of the damped least squares (m)."""
     rotation_weight: float = 0.2
     """m per rad: the wrist orientation error's weight against its position error."""
+    ik_lead: float = 0.0
+    """s: the wrist position error the step corrects is `e + ik_lead (v* - v)` (the plan's wrist velocity minus the
+    wrist's): a derivative term against the integral's overshoot. 0: the error alone."""
     feet_weight: float = 0.0
     """> 0: the step also moves the floating base, with both feet held still by tasks of this weight (so leg
     joints can carry the wrists forward, a lean); 0: the base is fixed and only the listed joints move."""
@@ -186,6 +203,10 @@ class ScriptedGraspConfig:
     """The demo's contact gate, smoothed over this many frames (a ramp in and out)."""
     finger_squeeze: float = 0.15
     """rad past the reference in each finger's closing direction, under the same gate."""
+    grasp: str = "auto"
+    """Which closing each hand uses: "face" (`FINGER_CLOSING`: thumb and fingers on one face), "wrap" (`WRAP_CLOSING`:
+    the thumb across the part from the fingers), or "auto": per hand from the demo's contacts
+    (`wbm.demo.retarget.hand_contact_kinds`: wrap where the human's contact normals face several ways)."""
     action_bound: float = 10.0
     """The largest |action| the env takes: FlashSAC's `action_scale` of the G1 recipe (`g1_flashsac_config`: 10,
     the release's a = 10 tanh(u))."""
@@ -240,6 +261,20 @@ def squeeze_gate(contact_mask: np.ndarray, ramp_frames: int) -> np.ndarray:
     return np.stack([np.convolve(held[:, h], kernel, mode="same") for h in range(held.shape[1])], -1)
 
 
+def grasp_kinds(env, grasp: str) -> tuple[str, str]:
+    """`("face" | "wrap",) * 2`: the closing of each hand (`ScriptedGraspConfig.grasp`); "auto" reads the env's demo
+    (`env.cfg.demo`) and takes "face" for a hand that never touches."""
+    if grasp not in GRASP_KINDS:
+        raise ValueError(f"ScriptedGraspConfig.grasp is {grasp!r}; expected one of {GRASP_KINDS}")
+    if grasp != "auto":
+        return grasp, grasp
+    from wbm.demo.format import load_demo
+    from wbm.demo.retarget import hand_contact_kinds
+
+    left, right = hand_contact_kinds(load_demo(env.cfg.demo))
+    return left or "face", right or "face"
+
+
 class ScriptedGrasp:
     """The scripted residual of the module docstring, for one `G1ResidualEnv` in one `MujocoBackend`.
 
@@ -265,6 +300,7 @@ class ScriptedGrasp:
         self.plan_palm_from_object = plan_palm - r.part_pos_w[:, None, 0]  # (T, 2, 3) world axes
         self.wrist_plan = np.asarray(r.wrist_pos_w, np.float64) + shift[:, None]  # (T, 2, 3)
         self.wrist_quat = np.asarray(r.wrist_quat_w, np.float64)  # (T, 2, 4)
+        self.wrist_plan_vel = np.gradient(self.wrist_plan, 1.0 / float(r.fps), axis=0)  # (T, 2, 3) m/s
         self.finger_ref = np.asarray(r.hand_joint_pos, np.float64)  # (T, 14)
         self._tracker = jax.jit(env.tracker_targets)
         self.backend = None
@@ -273,6 +309,9 @@ class ScriptedGrasp:
         self.aligned = np.zeros(2, bool)
         self.palm_site = np.array([m.site(s_).id for s_ in c.PALM_SITES], np.int64)
         self.object_body = int(env.part_body[0])
+        self.kinds = grasp_kinds(env, cfg.grasp)  # (2,) "face" / "wrap" per hand
+        n = len(c.HAND_JOINTS_LEFT)
+        self.closing = np.concatenate([(WRAP_CLOSING if k == "wrap" else FINGER_CLOSING)[n * h : n * (h + 1)] for h, k in enumerate(self.kinds)])  # (14,) left hand, then right
 
     def begin(self, backend, state) -> None:
         """A new episode in `backend` (its model and data are read every step)."""
@@ -310,7 +349,10 @@ class ScriptedGrasp:
         for h, body in enumerate(self.env.wrist_body):
             mujoco.mj_jacBody(m, d, jacp, jacr, int(body))
             rows += [jacp[:, cols].copy(), cfg.rotation_weight * jacr[:, cols]]
-            errs += [target[h] - d.xpos[body], cfg.rotation_weight * _quat_err_world(self.wrist_quat[frame, h], d.xquat[body])]
+            e_pos = target[h] - d.xpos[body]
+            if cfg.ik_lead > 0.0:
+                e_pos = e_pos + cfg.ik_lead * (self.wrist_plan_vel[frame, h] - jacp @ d.qvel)
+            errs += [e_pos, cfg.rotation_weight * _quat_err_world(self.wrist_quat[frame, h], d.xquat[body])]
         if base:
             for body in self.feet:
                 mujoco.mj_jacBody(m, d, jacp, jacr, int(body))
@@ -336,7 +378,7 @@ class ScriptedGrasp:
         desired = np.asarray(self.backend.data.ctrl, np.float64).copy()
         desired[env.body_act] = body
         close = np.repeat(self.gate[frame] * self.aligned, len(c.HAND_JOINTS_LEFT))  # (14,) left hand, then right
-        desired[env.hand_act] = self.finger_ref[frame] + self.cfg.finger_squeeze * close * FINGER_CLOSING
+        desired[env.hand_act] = self.finger_ref[frame] + self.cfg.finger_squeeze * close * self.closing
         return desired, tracker
 
     def act(self, state) -> np.ndarray:

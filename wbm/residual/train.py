@@ -56,7 +56,6 @@ import os
 import pathlib
 import shutil
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -66,7 +65,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wbm.residual.config import CONTACT_VARIANTS, weights_to_dict
+from wbm.residual.config import CONTACT_VARIANTS, EVAL_OBJECT_NOISE, weights_to_dict
 from wbm.residual.curriculum import residual_curriculum
 from wbm.residual.tasks import ResidualTask, TaskConfig, build_task, task_config_to_dict, variant_config
 from wbm.rl.checkpoint import (
@@ -89,10 +88,8 @@ from wbm.rl.learner import LearnerConfig, algo_name, fill_fresh, init_train_stat
 
 TrainState = Any  # wbm.rl.ppo.TrainState or wbm.rl.flashsac.FlashSACState
 from wbm.rl.progress import TrainingLogger, plot_rows, plot_runs, read_csv_rows
+from wbm.terminal import IterationBar, console as make_console
 
-EVAL_OBJECT_NOISE = 0.01  # m. The release evaluates with the objects on their reference (0), where a deterministic
-# policy repeats one rollout: every "4 episodes" of 2026-12-23 measured one (MJX and MuJoCo C). 1 cm, the noise of
-# issue 26's table, makes the episodes differ; `--object-noise 0` is the release's deterministic case.
 PROVISIONAL_PLAN = 1e12  # env steps a fresh budgeted run starts with: progress ~0 until the trainer has measured the
 # throughput. Never compared with: the curriculum stores it as float32 (999,999,995,904), which once hid
 # that a budgeted run had never planned (VOC 1 for a whole GPU run, 2026-12-23).
@@ -321,51 +318,6 @@ def run_logger(run_dir, total_env_steps: int) -> TrainingLogger:
     return TrainingLogger(run_dir, total_env_steps, plot_interval_s=None, progress_bar=False, plot_keys=PLOT_KEYS)
 
 
-class Console:
-    """Prints with rich when it is installed, plain `print` otherwise."""
-
-    def __init__(self):
-        try:
-            from rich.console import Console as RichConsole
-
-            self._c = RichConsole(soft_wrap=True)
-        except ImportError:
-            self._c = None
-
-    def print(self, text: str) -> None:
-        if self._c is not None:
-            self._c.print(text, highlight=False)
-        else:
-            import re
-
-            print(re.sub(r"\[/?[a-z ]+\]", "", text), flush=True)
-
-
-class Bar:
-    """A rich progress bar over iterations (a no-op without rich)."""
-
-    def __init__(self, total: int, description: str):
-        try:
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-            self._p = Progress(
-                TextColumn(f"[bold]{description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                TextColumn("{task.fields[info]}"), disable=not sys.stdout.isatty(),  # no bar leftovers in logs
-            )
-            self._p.start()
-            self._t = self._p.add_task(description, total=total, info="")
-        except ImportError:
-            self._p = None
-
-    def update(self, completed: int, total: int | None = None, info: str = "") -> None:
-        if self._p is not None:
-            self._p.update(self._t, completed=completed, total=total, info=info)
-
-    def close(self) -> None:
-        if self._p is not None:
-            self._p.stop()
-
-
 # ---------------------------------------------------------------------------
 # The run
 # ---------------------------------------------------------------------------
@@ -376,8 +328,8 @@ class RunConfig:
     """What `train_variants` runs."""
 
     task: TaskConfig
-    ppo: LearnerConfig
-    """The learner's config: `PPOConfig` or `FlashSACConfig` (the field's name predates FlashSAC)."""
+    learner: LearnerConfig
+    """The learner's config: `PPOConfig` or `FlashSACConfig`."""
     variants: tuple[Variant, ...]
     out: str
     max_minutes: float | None = None
@@ -401,8 +353,8 @@ class RunConfig:
     resume: bool = True
     keep_checkpoints: int = 2
     replay_to_device: bool = False
-    """FlashSAC: `ppo.buffer_capacity` is a cap and each run's buffer takes what fits the device
-    (`size_replay_to_device`); False: exactly `ppo.buffer_capacity`, failing at start when it does not fit."""
+    """FlashSAC: `learner.buffer_capacity` is a cap and each run's buffer takes what fits the device
+    (`size_replay_to_device`); False: exactly `learner.buffer_capacity`, failing at start when it does not fit."""
     print_every_s: float = 20.0
 
 
@@ -511,10 +463,10 @@ def size_replay_to_device(cfg: FlashSACConfig, obs_sizes, env: ResidualTask, num
 def replay_sized_run(run: "RunConfig", obs_sizes, env: ResidualTask) -> tuple["RunConfig", str | None]:
     """`run` with its FlashSAC buffers sized to the device when `run.replay_to_device` (and the line that
     says so), else `run` and None."""
-    if not run.replay_to_device or algo_name(run.ppo) != "flashsac":
+    if not run.replay_to_device or algo_name(run.learner) != "flashsac":
         return run, None
-    cfg, line = size_replay_to_device(run.ppo, obs_sizes, env, len(run.variants))
-    return dataclasses.replace(run, ppo=cfg), line
+    cfg, line = size_replay_to_device(run.learner, obs_sizes, env, len(run.variants))
+    return dataclasses.replace(run, learner=cfg), line
 
 
 def _check_replay_fits(cfg: LearnerConfig, obs_sizes, env: ResidualTask, num_variants: int) -> None:
@@ -575,7 +527,7 @@ def _save_variants(run: RunConfig, trainer: VariantTrainer, ts: TrainState, obs_
         single = _index(host, v)
         path = root / checkpoint_name(int(single.iteration))
         save_checkpoint(
-            path, run.ppo, single, obs_sizes=obs_sizes, action_size=action_size, metadata=metas[v], include_env_state=False
+            path, run.learner, single, obs_sizes=obs_sizes, action_size=action_size, metadata=metas[v], include_env_state=False
         )
         prune_checkpoints(root, run.keep_checkpoints)
         paths.append(path)
@@ -598,9 +550,9 @@ def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs
         saved = header_config(header, str(path / "config.json"))
         # The replay buffer is not checkpointed (a resume refills it), so its capacity may differ (another card).
         same = lambda c: {k: v for k, v in learner_config_to_dict(c).items() if k != "buffer_capacity"}  # noqa: E731
-        if algo_name(saved) != algo_name(run.ppo) or same(saved) != same(run.ppo):
+        if algo_name(saved) != algo_name(run.learner) or same(saved) != same(run.learner):
             raise CheckpointError(
-                f"{path}: the {algo_name(saved)} config differs from this run's {algo_name(run.ppo)} config; "
+                f"{path}: the {algo_name(saved)} config differs from this run's {algo_name(run.learner)} config; "
                 f"pass --no-resume or another --out"
             )
         if header["obs_sizes"] != obs_sizes or header["action_size"] != action_size:
@@ -630,12 +582,15 @@ def _set_plan(ts: TrainState, plan: float) -> TrainState:
     return dataclasses.replace(ts, curriculum=cur)
 
 
-def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Console | None = None) -> dict[str, Any]:
-    """Train every variant of `run` (module docstring); returns the results written to `<out>/results.json`."""
+def train_variants(run: RunConfig, env: ResidualTask | None = None, console=None) -> dict[str, Any]:
+    """Train every variant of `run` (module docstring); returns the results written to `<out>/results.json`.
+
+    `console`: where the log lines go (a `wbm.terminal.console`, the default, or anything with its `print`).
+    """
     from wbm.residual.evaluate import summarize_trajectory, surface_points, trajectory_from_arrays
 
     t0 = time.monotonic()
-    console = console or Console()
+    console = console or make_console(highlight=False)
     out = pathlib.Path(run.out)
     if not run.variants:
         raise ValueError("train_variants: no variants")
@@ -643,13 +598,13 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
     created_out = not out.exists()
     out.mkdir(parents=True, exist_ok=True)  # once the demo and its reference load: a bad input leaves nothing behind
     V = len(run.variants)
-    cfg = run.ppo
+    cfg = run.learner
     steps_per_iter = cfg.num_envs * cfg.num_steps
     obs_sizes, _ = check_env(env)
     run, line = replay_sized_run(run, obs_sizes, env)
     if line:
         console.print(line)
-        cfg = run.ppo
+        cfg = run.learner
     _check_replay_fits(cfg, obs_sizes, env, V)
     trainer = variant_trainer(cfg, env, residual_curriculum(run.task), V)
     fixed_plan = run.total_env_steps or (None if run.max_iterations is None else run.max_iterations * steps_per_iter)
@@ -732,7 +687,7 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console: Con
         console.print(f"resumed at iteration {iteration} ({planned}; envs restart from fresh resets{refill})")
     loggers = [run_logger(out / v.name, int(max(plan, steps_per_iter))) for v in run.variants]
     deadline = None if run.max_minutes is None else t0 + 60.0 * run.max_minutes - run.reserve_s
-    bar = Bar(planned_iters or 1, "train")
+    bar = IterationBar(planned_iters or 1, "train", console)
     eval_fn = None
     points = surface_points(env) if run.final_eval or run.eval_minutes is not None else None  # for ADD
     timing = {"compile_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "eval_compile_s": 0.0}
@@ -951,8 +906,8 @@ def write_results(out: pathlib.Path, results: dict[str, Any]) -> None:
         "that reach the end with no object error > 15 cm / 40 deg, task success = ratio > 0.7 (paper sec. 5)",
         "",
         "| run | contact reward | seed | episodes | object noise cm | task success | completion ratio | frames before failure | "
-        "ADD-AUC | SP-SR | MP-SR | JPE deg | RPE cm | MPPE cm | invalid frames | final VOC |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "ADD-AUC | SP-SR | MP-SR | JPE deg | RPE cm | MPPE cm | rise cm (ref.) | max rot. err. deg | invalid frames | final VOC |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     fmt = lambda x: "–" if x is None else f"{x:.3f}"  # noqa: E731
     noise_cm = 100 * results.get("eval_object_noise_m", 0.0)
@@ -962,7 +917,9 @@ def write_results(out: pathlib.Path, results: dict[str, Any]) -> None:
             f"| {name} | {r['contact_reward']} | {r['seed']} | {e.get('episodes', '–')} | {noise_cm:g} | "
             f"{fmt(e.get('task_success'))} | {fmt(e.get('completion_ratio'))} | {fmt(e.get('frames_before_failure'))} | "
             f"{fmt(e.get('add_auc'))} | {fmt(e.get('sp_sr'))} | {fmt(e.get('mp_sr'))} | {fmt(e.get('jpe_deg'))} | "
-            f"{fmt(e.get('rpe_cm'))} | {fmt(e.get('mppe_cm'))} | {e.get('invalid_frames', '–')} | {r['final_voc_scale']:.3g} |"
+            f"{fmt(e.get('rpe_cm'))} | {fmt(e.get('mppe_cm'))} | {fmt(e.get('object_rise_cm'))} "
+            f"({fmt(e.get('ref_object_rise_cm'))}) | {fmt(e.get('max_rot_err_deg'))} | {e.get('invalid_frames', '–')} | "
+            f"{r['final_voc_scale']:.3g} |"
         )
     atomic_write_text(out / "results.md", "\n".join(lines) + "\n")
 

@@ -8,6 +8,7 @@ Modules:
   networks    MLP pytrees, Gaussian policy helpers
   flashsac_networks  inverted-residual BatchNorm/RMSNorm trunks, categorical critics
   normalizer  running mean/var
+  batch       `EnvBatch` (running envs and episode counters), `rollout_metrics`: what both learners share
   ppo         `rollout`, `compute_gae`, `ppo_update`, `train_iteration`, `make_train`
   flashsac    replay buffer, n-step categorical critics, `collect_step`, `train_iteration`
   learner     one interface over both (init, iteration, env steps per iteration)

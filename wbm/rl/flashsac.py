@@ -33,7 +33,17 @@ the actor's BatchNorm runs in training mode over `[s; s']`; loss `alpha log
 pi(a|s) - min_i Q_i(s, a)` on the first half (the critics in eval mode).
 The temperature loss is `alpha (H - H*)` with `H = -mean log pi` and
 `H* = 0.5 dim(A) ln(2 pi e sigma^2) + dim(A) ln(scale)` (so the gradient in
-log alpha is `alpha (H - H*)`).
+log alpha is `alpha (H - H*)`). The residual head's mean gains and biases
+step at `residual_mean_lr_scale` x lr (the release's residual mean
+multiplier; Sharpa recipe 0.1).
+
+Why the std needs its recipe's bound (docs/results.md "The std jump"): Adam
+steps every parameter by ~lr whatever its gradient's size, so while the
+critic is nearly flat in the action the entropy term alone (alpha 0.01)
+moves the log-std head by ~lr per actor update toward the squashed
+Gaussian's entropy maximum (std ~0.85), and alpha, moving by ~lr per update
+in log alpha, needs thousands of updates to fall far enough to matter. The
+release bounds the Sharpa std at 0.15 (`flashsac_config`).
 
 Learning rate: cosine from `lr` to `lr_min` over the run's planned length,
 in optimizer steps as upstream's schedulers (each optimizer has its own
@@ -77,6 +87,7 @@ import jax.numpy as jnp
 import optax
 from jax.sharding import Mesh
 
+from wbm.rl.batch import EnvBatch, EpisodeSteps, Metrics, advance_episodes, as_raw_key, init_env_batch, rollout_metrics
 from wbm.rl.curriculum import CurriculumFn, end_of_iteration
 from wbm.rl.env import POLICY, Env, autoreset_step, check_env, critic_group, obs_groups
 from wbm.rl.flashsac_config import FlashSACConfig, validate_flashsac_config
@@ -93,10 +104,8 @@ from wbm.rl.flashsac_networks import (
     squashed_sample,
 )
 from wbm.rl.normalizer import RunningStats, init_running_stats, update_running_stats
-from wbm.rl.ppo import EnvBatch, as_raw_key, init_env_batch, rollout_metrics
 from wbm.rl.sharding import shard_batch
 
-Metrics = dict[str, jax.Array]
 TERM_PREFIX = "term/"
 WEIGHT_PREFIX = "w/"
 RETURN_VAR_FLOOR = 1e-8
@@ -452,12 +461,31 @@ def next_loss_scale(config: FlashSACConfig, ls: LossScale, finite: jax.Array, fp
     return LossScale(scale=scale.astype(jnp.float32), good_steps=jnp.where(grow, 0, good).astype(jnp.int32))
 
 
-def adam_step(optimizer, grads, opt_state, params, lr, finite):
-    """One Adam step, skipped (params and state kept) when the gradient is not finite."""
+def adam_step(optimizer, grads, opt_state, params, lr, finite, scale_updates: Callable | None = None):
+    """One Adam step, skipped (params and state kept) when the gradient is not finite; `scale_updates` maps
+    Adam's normalized updates (a tree like `params`) before the lr multiplies them (`residual_mean_scaling`)."""
     updates, new_opt = optimizer.update(grads, opt_state, params)
+    if scale_updates is not None:
+        updates = scale_updates(updates)
     new_params = jax.tree_util.tree_map(lambda p, u: p - lr * u, params, updates)
     keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), new, old)  # noqa: E731
     return keep(new_params, params), keep(new_opt, opt_state)
+
+
+def residual_mean_scaling(config: FlashSACConfig, actor: Any, action_size: int) -> Callable | None:
+    """The release's residual mean multiplier: Adam's updates of the residual head's mean gains and biases
+    (the first `action_size` of `gain (2A,)` and `b (2A,)`) times `residual_mean_lr_scale`; None when it is 1
+    or the head has no gains (the "upstream" head, where the release applies no multiplier)."""
+    scale = config.residual_mean_lr_scale
+    if scale == 1.0 or "gain" not in actor.head:
+        return None
+    per_output = jnp.concatenate([jnp.full((action_size,), scale, jnp.float32), jnp.ones((action_size,), jnp.float32)])
+
+    def scale_updates(updates):
+        head = dict(updates.head, gain=updates.head["gain"] * per_output, b=updates.head["b"] * per_output)
+        return dataclasses.replace(updates, head=head)
+
+    return scale_updates
 
 
 def _halves(x: jax.Array, axis: int = 0) -> tuple[jax.Array, jax.Array]:
@@ -572,7 +600,10 @@ def update_step(
         (a_stats, log_prob, a_aux), a_grads, a_finite = scaled_grad(
             lambda a: actor_loss(config, a, ts, batch, k_actor, dtype, groups), ts.params.actor, ts.loss_scale["actor"], fp16
         )
-        actor, a_opt = adam_step(adam, a_grads, ts.opt_state["actor"], ts.params.actor, lr, a_finite)
+        actor, a_opt = adam_step(
+            adam, a_grads, ts.opt_state["actor"], ts.params.actor, lr, a_finite,
+            residual_mean_scaling(config, ts.params.actor, action_size),
+        )
         actor = project_weights(actor)
         a_stats = jax.tree_util.tree_map(lambda n, o: jnp.where(a_finite, n, o), a_stats, ts.normalizer.actor)
         entropy = -jnp.mean(log_prob)
@@ -712,22 +743,9 @@ def empty_buffer_like(config: FlashSACConfig, env: Env) -> ReplayBuffer:
     return init_buffer(config, obs_sizes, action_size, len(reward_term_names(env)))
 
 
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class _Steps:
-    """What `ppo.rollout_metrics` reads, `(T, N)` leaves."""
-
-    reward: jax.Array
-    terminated: jax.Array
-    truncated: jax.Array
-    episode_return: jax.Array
-    episode_length: jax.Array
-    metrics: dict[str, jax.Array]
-
-
 def collect_step(
     config: FlashSACConfig, env: Env, ts: FlashSACState, pool: Any = None, mesh: Mesh | None = None
-) -> tuple[FlashSACState, tuple[_Steps, Metrics]]:
+) -> tuple[FlashSACState, tuple[EpisodeSteps, Metrics]]:
     """Env step of all envs, insert, the updates, the next action (module docstring)."""
     key, k_reset, k_update, k_act = jax.random.split(ts.key, 4)
     N = config.num_envs
@@ -744,14 +762,8 @@ def collect_step(
     base, raw = split_reward(state.reward, state.metrics, ts.curriculum, terms)
     buffer = buffer_insert(ts.buffer, obs, obs_groups(final_obs), ts.action, base, raw, state.terminated, done)
     scaler = update_reward_scaler(config, ts.reward_scaler, state.reward, done)
-    episode_return = envs.episode_return + state.reward
-    episode_length = envs.episode_length + 1
-    steps = _Steps(state.reward, state.terminated, state.truncated, episode_return, episode_length, state.metrics)
-    envs = EnvBatch(
-        state=state,
-        episode_return=jnp.where(done, 0.0, episode_return),
-        episode_length=jnp.where(done, 0, episode_length),
-    )
+    envs, episode_return, episode_length = advance_episodes(envs, state)
+    steps = EpisodeSteps(state.reward, state.terminated, state.truncated, episode_return, episode_length, state.metrics)
     ts = dataclasses.replace(ts, buffer=buffer, reward_scaler=scaler, envs=envs, key=key)
 
     weights = term_weights(ts.curriculum, terms)

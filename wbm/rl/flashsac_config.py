@@ -56,7 +56,8 @@ class FlashSACNetworkConfig:
     log_std_min: float = -10.0
     """Lower bound of the log-std (through a tanh; upstream and release default: -10; G1 recipe: -12.3)."""
     log_std_max: float = 2.0
-    """Upper bound of the log-std (upstream and release default: 2; G1 recipe: -0.30, a std of at most 0.74)."""
+    """Upper bound of the log-std (upstream and release default: 2; Sharpa recipe: ln 0.15 = -1.897,
+    `flashsac_config`; G1 recipe: -0.30, a std of at most 0.74)."""
     num_atoms: int = 101
     """Atoms of each critic's categorical distribution (release: 101)."""
     v_min: float = -5.0
@@ -102,6 +103,10 @@ class FlashSACConfig:
     adam_b1: float = 0.9
     adam_b2: float = 0.999
     adam_eps: float = 1e-8
+    residual_mean_lr_scale: float = 1.0
+    """The residual actor head's mean gains and biases move at this x the actor's lr (the release's
+    `residual_mean_learning_rate_multiplier`: 1 by default and in the G1 recipe, 0.1 in the Sharpa recipe,
+    `flashsac_config`); the log-std half and the trunk keep the full lr. No effect on the "upstream" head."""
     init_alpha: float = 0.01
     """Initial entropy temperature; alpha itself is optimized (release: 0.01)."""
     target_sigma: float = 0.1
@@ -138,9 +143,22 @@ def flashsac_network_config() -> FlashSACNetworkConfig:
     return FlashSACNetworkConfig()
 
 
+SHARPA_MAX_STD = 0.15
+"""The Sharpa recipe's largest policy std (the release's `log_std_max: -1.897` = ln 0.15, `sharpa_flash_sac.yaml`)."""
+
+
 def flashsac_config() -> FlashSACConfig:
-    """The release's Sharpa recipe (module docstring)."""
-    return FlashSACConfig(network=flashsac_network_config())
+    """The release's Sharpa recipe (module docstring; `configs/experiment/sharpa_flash_sac.yaml`): the log-std
+    bounded to [-10, ln 0.15] (std at most 0.15, 1.5 x the target sigma) and the residual mean head at 0.1 x lr.
+
+    Without the bound the std leaves 0.1 for ~0.8 within the first few hundred updates whatever alpha
+    (second GPU run, box_lift: 0.117 at 88 critic updates, 0.81 at 408, alpha 0.0099 -> 0.0092); the toy at
+    the GPU's ratios (`benchmarks/flashsac_std.py --preset gpu-ratio`, 2-core CPU): 0.46 / 0.62 at 408
+    updates with [-10, 2] and the mean at lr, 0.136 / 0.135 with this recipe (docs/results.md "The std jump")."""
+    return FlashSACConfig(
+        residual_mean_lr_scale=0.1,
+        network=dataclasses.replace(flashsac_network_config(), log_std_max=math.log(SHARPA_MAX_STD)),
+    )
 
 
 def g1_flashsac_config() -> FlashSACConfig:
@@ -186,7 +204,7 @@ def validate_flashsac_config(config: FlashSACConfig, num_devices: int = 1) -> No
         raise ValueError(f"FlashSACConfig.tau is {config.tau}; expected a value in (0, 1]")
     if not 0.0 < config.lr_min <= config.lr:
         raise ValueError(f"FlashSACConfig.lr_min ({config.lr_min}) and lr ({config.lr}) need 0 < lr_min <= lr")
-    for field in ("init_alpha", "target_sigma", "action_scale", "reward_max_divisor", "loss_scale_init"):
+    for field in ("init_alpha", "target_sigma", "action_scale", "reward_max_divisor", "loss_scale_init", "residual_mean_lr_scale"):
         if not getattr(config, field) > 0.0:
             raise ValueError(f"FlashSACConfig.{field} is {getattr(config, field)}; expected > 0")
     if config.replay_obs_dtype not in REPLAY_OBS_DTYPES:

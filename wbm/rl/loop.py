@@ -25,7 +25,7 @@ from wbm.rl.checkpoint import header_algo, header_config, learner_config_to_dict
 from wbm.rl.curriculum import CurriculumFn
 from wbm.rl.env import Env, check_env
 from wbm.rl.learner import LearnerConfig, algo_name, env_steps_per_iteration, init_train_state, train_iteration, validate
-from wbm.rl.ppo import init_env_batch
+from wbm.rl.batch import init_env_batch
 from wbm.rl.sharding import batch_sharding, env_mesh, replicated
 
 TrainState = Any  # wbm.rl.ppo.TrainState or wbm.rl.flashsac.FlashSACState

@@ -25,9 +25,10 @@ import jax.numpy as jnp
 import optax
 from jax.sharding import Mesh
 
+from wbm.rl.batch import EnvBatch, Metrics, advance_episodes, as_raw_key, init_env_batch, rollout_metrics
 from wbm.rl.config import PPOConfig, validate_config
 from wbm.rl.curriculum import CurriculumFn, end_of_iteration
-from wbm.rl.env import POLICY, Env, State, autoreset_step, check_env, critic_group, obs_groups
+from wbm.rl.env import POLICY, Env, autoreset_step, check_env, critic_group, obs_groups
 from wbm.rl.networks import (
     ActorCriticParams,
     actor_mean,
@@ -39,24 +40,6 @@ from wbm.rl.networks import (
 )
 from wbm.rl.normalizer import RunningStats, init_running_stats, normalize, update_running_stats
 from wbm.rl.sharding import env_mesh, replicate, shard_batch
-
-Metrics = dict[str, jax.Array]
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class EnvBatch:
-    """The batch of running envs.
-
-    Attributes:
-      state: env `State` with `(N, ...)` leaves.
-      episode_return: `(N,)` undiscounted return of the running episode so far.
-      episode_length: `(N,)` int32 steps of the running episode so far.
-    """
-
-    state: State
-    episode_return: jax.Array
-    episode_length: jax.Array
 
 
 @jax.tree_util.register_dataclass
@@ -121,13 +104,6 @@ class TrainState:
     last_episode_length: jax.Array
 
 
-def as_raw_key(key: jax.Array) -> jax.Array:
-    """A raw `(2,)` uint32 key from a typed (`jax.random.key`) or raw (`PRNGKey`) key."""
-    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
-        return jax.random.key_data(key)
-    return key
-
-
 def global_norm(tree: Any) -> jax.Array:
     """sqrt of the sum of squares of all leaves (the norm that gradient clipping bounds)."""
     return jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in jax.tree_util.tree_leaves(tree)))
@@ -190,9 +166,7 @@ def rollout(
         state = shard_batch(state, mesh)
         _, final_critic_in = network_inputs(config, normalizer, obs_groups(final_obs))
         next_value = critic_value(params, final_critic_in, activation)
-        episode_return = envs.episode_return + state.reward
-        episode_length = envs.episode_length + 1
-        done = state.terminated | state.truncated
+        next_envs, episode_return, episode_length = advance_episodes(envs, state)
         transition = Transition(
             obs=groups,
             action=action,
@@ -207,12 +181,7 @@ def rollout(
             episode_length=episode_length,
             metrics=state.metrics,
         )
-        envs = EnvBatch(
-            state=state,
-            episode_return=jnp.where(done, 0.0, episode_return),
-            episode_length=jnp.where(done, 0, episode_length),
-        )
-        return envs, transition
+        return next_envs, transition
 
     envs, transitions = jax.lax.scan(body, envs, jax.random.split(key, config.num_steps))
     return envs, shard_batch(transitions, mesh, batch_dim=1)
@@ -399,35 +368,6 @@ def update_normalizer(
     if not config.normalize_obs:
         return dict(normalizer)
     return {group: update_running_stats(normalizer[group], transitions.obs[group]) for group in normalizer}
-
-
-def rollout_metrics(transitions: Transition, last_return: jax.Array, last_length: jax.Array) -> Metrics:
-    """Rollout statistics: finished-episode means, per-step reward, env metrics as `env/<name>`."""
-    done = (transitions.terminated | transitions.truncated).astype(jnp.float32)
-    count = jnp.sum(done)
-    finished = count > 0
-    mean_return = jnp.sum(transitions.episode_return * done) / jnp.maximum(count, 1.0)
-    mean_length = jnp.sum(transitions.episode_length * done) / jnp.maximum(count, 1.0)
-    metrics = {
-        "episode/return": jnp.where(finished, mean_return, last_return),
-        "episode/length": jnp.where(finished, mean_length, last_length),
-        "episode/count": count,
-        "episode/terminated_frac": jnp.sum(transitions.terminated.astype(jnp.float32)) / jnp.maximum(count, 1.0),
-        "reward/step": jnp.mean(transitions.reward),
-    }
-    for name, value in transitions.metrics.items():
-        metrics[f"env/{name}"] = jnp.mean(value.astype(jnp.float32))
-    return metrics
-
-
-def init_env_batch(config: PPOConfig, env: Env, key: jax.Array, mesh: Mesh | None = None) -> EnvBatch:
-    """`num_envs` fresh resets (env defaults for the curriculum) with zero episode counters."""
-    state = jax.vmap(env.reset)(jax.random.split(as_raw_key(key), config.num_envs))
-    return EnvBatch(
-        state=shard_batch(state, mesh),
-        episode_return=shard_batch(jnp.zeros((config.num_envs,), jnp.float32), mesh),
-        episode_length=shard_batch(jnp.zeros((config.num_envs,), jnp.int32), mesh),
-    )
 
 
 def init_train_state(config: PPOConfig, env: Env, key: jax.Array, mesh: Mesh | None = None) -> TrainState:

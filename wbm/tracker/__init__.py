@@ -1,6 +1,6 @@
 """The pretrained-style G1 whole-body tracker: one policy that tracks any G1 reference in MJX.
 
-Modules (heavy ones import jax/mujoco; `config` and `commands` import nothing heavy):
+Modules (heavy ones import jax/mujoco; `config` imports nothing heavy; the commands are `wbm.commands.tracker`):
 
 * `config` — frozen dataclass configs (`tracker_config()`), defaults from BeyondMimic/mjlab.
 * `reference` — the motion library as a flat 50 Hz frame table (`ReferenceTable`) and its
@@ -12,5 +12,4 @@ Modules (heavy ones import jax/mujoco; `config` and `commands` import nothing he
 * `policy` — `TrackerPolicy`: the shipped policy for other tasks (`build_obs`, `policy`).
 * `train` — `train_tracker` (chunked, resumable), curves, export of the shipped checkpoint.
 * `evaluate` — held-out evaluation in MJX and MuJoCo C, rollouts and a markdown table.
-* `commands` — `wbm train tracker`, `wbm eval tracker`.
 """

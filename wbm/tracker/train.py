@@ -115,11 +115,17 @@ def _make_logger(run_dir: pathlib.Path, total_env_steps: int, progress_bar: bool
     )
 
 
+def _motion_paths(motions) -> list[pathlib.Path]:
+    """`motions` (a folder or file, or a sequence of them) as a list of paths."""
+    return [pathlib.Path(motions)] if isinstance(motions, (str, os.PathLike)) else [pathlib.Path(m) for m in motions]
+
+
 def _run_record(cfg: TrackerConfig, motions, fingerprint: str, clip_names: Sequence[str]) -> dict:
+    paths = [str(p) for p in _motion_paths(motions)]
     return {
         "format": "wbm.tracker.run",
         "version": 1,
-        "motions": str(motions),
+        "motions": paths[0] if len(paths) == 1 else paths,  # one folder: a string, as runs before several were allowed
         "env": env_config_to_dict(cfg.env),
         "library_fingerprint": fingerprint,
         "num_train_clips": len(clip_names),
@@ -145,8 +151,18 @@ def _check_resume(run_dir: pathlib.Path, cfg: TrackerConfig, fingerprint: str) -
         )
 
 
+def training_table(motions, env_cfg):
+    """(the whole library, the reference table of its train split) from `motions` (a folder or file, or a
+    sequence of them, mixed by `load_motion_set`), at the task's fps and tracked bodies."""
+    from wbm.motion.loaders import load_motion_set
+    from wbm.tracker.reference import table_from_library
+
+    library = load_motion_set(motions, fps=env_cfg.fps, held_out_fraction=env_cfg.held_out_fraction)
+    return library, table_from_library(library.train(), env_cfg.fps, env_cfg.tracked_bodies)
+
+
 def train_tracker(
-    motions: str | os.PathLike,
+    motions: str | os.PathLike | Sequence[str | os.PathLike],
     out: str | os.PathLike,
     cfg: TrackerConfig,
     *,
@@ -156,7 +172,9 @@ def train_tracker(
     plot_interval_s: float | None = 300.0,
     log: Callable[[str], None] = print,
 ):
-    """Train (or resume) the tracker on the train split of the motion library in `motions`.
+    """Train (or resume) the tracker on the train split of the motions in `motions`: a library folder, or
+    several folders and files mixed into one library (`wbm.motion.loaders.load_motion_set`: e.g. the
+    shipped library and a user's imported LAFAN1 / BONES-SEED clips; clip names must differ across them).
 
     Trains with `cfg.learner` (`cfg.algo`: PPO by default, or FlashSAC; both log the same
     episode, reward-term and curriculum columns). Returns the final train state.
@@ -165,19 +183,15 @@ def train_tracker(
     t_start = time.monotonic()
     import jax
 
-    from wbm.motion.loaders import load_motion_library
     from wbm.rl.loop import train_loop
     from wbm.tracker.policy import METADATA_KEY, tracker_spec
-    from wbm.tracker.reference import table_from_library
     from wbm.tracker.sampling import SamplingUpdate
     from wbm.tracker.task import TrackingEnv
 
     validate_env_config(cfg.env)
     learner = cfg.learner
     run_dir = pathlib.Path(out)
-    library = load_motion_library(motions, fps=cfg.env.fps, held_out_fraction=cfg.env.held_out_fraction)
-    train_lib = library.train()
-    table = table_from_library(train_lib, cfg.env.fps, cfg.env.tracked_bodies)
+    library, table = training_table(motions, cfg.env)
     run_dir.mkdir(parents=True, exist_ok=True)  # only once the inputs are read: a bad input leaves nothing behind
     fingerprint = table.fingerprint()
     if resume:
@@ -189,7 +203,7 @@ def train_tracker(
     atomic_write_json(run_dir / RUN_FILE, _run_record(cfg, motions, fingerprint, table.clip_names))
     env = TrackingEnv(table, cfg.env)
     log(
-        f"tracker: {table.num_clips} train clips ({len(library) - len(train_lib)} held out), {table.num_frames} frames "
+        f"tracker: {table.num_clips} train clips ({len(library) - table.num_clips} held out), {table.num_frames} frames "
         f"at {cfg.env.fps:g} Hz, {env.bins.num_bins} sampling bins; obs {env.policy_obs_size} (critic "
         f"{env.critic_obs_size}), {cfg.algo}, {learner.num_envs} envs x {learner.num_steps} steps per iteration; "
         f"JAX {jax.__version__} on {jax.default_backend()} ({len(jax.devices())} device(s))"

@@ -5,5 +5,4 @@
 * `server`: serves a `SceneGraph` with viser (timeline, play/pause, metrics).
 * `render`: draws a `SceneGraph` with MuJoCo's offscreen renderer (PNG, GIF, MP4).
 * `browser`: a minimal headless-Chromium DevTools client (screenshots of the page).
-* `commands`: the `wbm view` command.
 """

@@ -57,6 +57,14 @@ def find_chromium() -> str | None:
     return None
 
 
+def require_chromium() -> str:
+    """The Chromium executable, or a `BrowserError` saying what to install (checked before a server starts)."""
+    exe = find_chromium()
+    if exe is None:
+        raise BrowserError(f"no Chromium found (looked for {', '.join(CHROMIUM_NAMES)}); on Debian: apt-get install chromium")
+    return exe
+
+
 class HeadlessChromium:
     """One headless Chromium with one page; use as a context manager.
 
@@ -68,9 +76,7 @@ class HeadlessChromium:
     """
 
     def __init__(self, width: int = 1280, height: int = 800, timeout: float = 30.0, max_lifetime: float = 600.0) -> None:
-        exe = find_chromium()
-        if exe is None:
-            raise BrowserError(f"no Chromium found (looked for {', '.join(CHROMIUM_NAMES)}); on Debian: apt-get install chromium")
+        exe = require_chromium()
         self.timeout = timeout
         self._profile = tempfile.mkdtemp(prefix="wbm-chromium-")
         guard = ["timeout", "-k", "5", str(int(max_lifetime))] if shutil.which("timeout") else []

@@ -26,6 +26,7 @@ import time
 import numpy as np
 import viser
 
+from wbm.terminal import count
 from wbm.viewer.scene_graph import (
     CONTACT_RADIUS,
     DISPLAY_MU,
@@ -411,10 +412,15 @@ class ViewerServer:
         self.server.stop()
 
 
+def serving_line(url: str, num_layers: int, num_frames: int, fps: float) -> str:
+    """What `wbm view` prints once the viewer is up."""
+    return f"wbm view: {url}  ({count(num_layers, 'layer')}, {count(num_frames, 'frame')} at {fps:g} fps; Ctrl-C to stop)"
+
+
 def serve(graph: SceneGraph, host: str = "127.0.0.1", port: int = 8080, mesh_cell: float = DEFAULT_MESH_CELL) -> None:
     """Serve until Ctrl-C."""
     viewer = ViewerServer(graph, host=host, port=port, mesh_cell=mesh_cell)
-    print(f"wbm view: {viewer.url}  ({len(graph.layers)} layers, {viewer.num_frames} frames at {viewer.fps:g} fps; Ctrl-C to stop)", flush=True)
+    print(serving_line(viewer.url, len(graph.layers), viewer.num_frames, viewer.fps), flush=True)
     try:
         while True:
             time.sleep(1.0)

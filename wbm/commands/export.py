@@ -8,6 +8,17 @@ import pathlib
 import tyro
 
 CHECK_TOLERANCE = 1e-4  # max |ONNX - JAX| action difference accepted by --check (float32 rounding is ~1e-6)
+EXPORT_DIR = pathlib.Path("runs/export")
+
+
+def default_onnx_path(checkpoint: pathlib.Path) -> pathlib.Path:
+    """`runs/export/tracker.onnx` for data/checkpoints/tracker; `runs/export/<run>_iter_00000100.onnx` for
+    `<run>/checkpoints/iter_00000100` (iter names alone would collide between runs)."""
+    name = checkpoint.name
+    if name.startswith("iter_"):
+        run = checkpoint.parent.parent if checkpoint.parent.name == "checkpoints" else checkpoint.parent
+        name = f"{run.name}_{name}"
+    return EXPORT_DIR / f"{name}.onnx"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,7 +34,8 @@ class ExportOnnx:
     """A checkpoint folder (iter_* or shipped, e.g. data/checkpoints/tracker), a folder of iter_* checkpoints,
     or a run folder with checkpoints/ (its newest)."""
     out: pathlib.Path | None = None
-    """Output file; default: <checkpoint folder>/policy.onnx."""
+    """Output .onnx file; default: `runs/export/<name>.onnx`, the name of the checkpoint folder (a run's
+    `iter_*` checkpoint: `<run>_<iter>`), so that exporting a shipped checkpoint leaves data/ as shipped."""
     check: bool = True
     """Run the exported file with onnxruntime on 64 random observations and compare with the JAX policy
     (fails above 1e-4 max abs difference)."""
@@ -34,13 +46,15 @@ class ExportOnnx:
 
     def run(self) -> None:
         from wbm.export.onnx import ExportError, check_observations, compare_with_jax, export_onnx, resolve_source
+        from wbm.fileio import check_output_file
         from wbm.rl.checkpoint import CheckpointError
 
         if self.check_count < 1:
             raise SystemExit(f"wbm export onnx: --check-count {self.check_count}, expected >= 1")
         try:
             source = resolve_source(self.checkpoint)
-            out = export_onnx(source, self.out)
+            out = check_output_file(self.out or default_onnx_path(source), (".onnx",))
+            out = export_onnx(source, out)
         except (CheckpointError, ExportError) as err:
             raise SystemExit(f"wbm export onnx: {err}") from None
         print(f"wrote {out} (from {source})")

@@ -143,8 +143,10 @@ class EvalPlan:
             evaluate_probes,
             write_results,
         )
+        from wbm.fileio import check_output_file
         from wbm.terminal import console as make_console, progress as make_progress
 
+        check_output_file(self.out, (".md",))  # before the evaluation (its .json goes beside it)
         torch.set_num_threads(self.threads)
         console = make_console()
         with make_progress(console) as progress:

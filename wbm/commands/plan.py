@@ -1,4 +1,4 @@
-"""`wbm plan` and `wbm data motions` (heavy imports stay inside `run`)."""
+"""`wbm plan` (heavy imports stay inside `run`)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,8 @@ import pathlib
 from typing import Literal
 
 import tyro
+
+PLANS_DIR = pathlib.Path("runs/plans")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,7 +30,7 @@ class Plan:
     placo refinement of the network's output, `wbm.motion.refine`), `arms` = the older damped-least-squares arm
     steps, `none` = the network's raw output."""
     out: pathlib.Path | None = None
-    """Output plan (default: `<input>.plan.npz` beside the input)."""
+    """Output plan, an .npz (default: `runs/plans/<input name>.plan.npz`; the shipped folders stay as shipped)."""
     hand_ref: pathlib.Path | None = None
     """Demo: Dex3 hand joint reference (default: `<demo>.dex3_ref.npz` beside the demo if it exists, else the open hand)."""
     standoff: float | None = None
@@ -65,6 +67,7 @@ class Plan:
         import numpy as np
 
         from wbm.errors import UsageError
+        from wbm.fileio import check_output_file
         from wbm.motion.hand_traj import plan_input_kind
         from wbm.motion.ik import ik_config
         from wbm.motion.plan import save_plan
@@ -72,6 +75,7 @@ class Plan:
         from wbm.terminal import console as make_console
 
         console = make_console()
+        out = check_output_file(self.out_path(), (".npz",))  # before planning: a bad --out costs nothing
         kind = plan_input_kind(self.demo)
         if kind == "demo" and self.robot_frame is not None:
             raise UsageError(f"{self.demo}: --robot-frame places a hand trajectory or a G1 clip; a demo's robot "
@@ -104,7 +108,6 @@ class Plan:
         if bad and self.strict:
             console.print(f"[red]{self.demo}: {summary}; not written (--strict)[/red]")
             raise SystemExit(1)
-        out = self.out or self.demo.with_suffix(".plan.npz")
         save_plan(out, plan)
         colour = "yellow" if bad else "green"
         console.print(f"[{colour}]wrote {out}: {summary}[/{colour}]")
@@ -112,6 +115,10 @@ class Plan:
                       f"{residuals}[/{colour}]", highlight=False)
         if self.stepping:
             console.print(footstep_line(plan.motion.meta), highlight=False, markup=False)
+
+    def out_path(self) -> pathlib.Path:
+        """Where the plan goes: `--out`, else `runs/plans/<input stem>.plan.npz`."""
+        return self.out if self.out is not None else PLANS_DIR / f"{self.demo.stem}.plan.npz"
 
     def _inpaint_planner(self):
         from wbm.inpaint.planner import InpaintPlanner, planner_config
@@ -158,77 +165,3 @@ def footstep_line(meta: dict) -> str:
 
     line = "stepping: " + describe_footsteps([Footstep.from_json(d) for d in meta.get("footsteps", [])])
     return line + (f" ({meta['stepping_note']})" if meta.get("stepping_note") else "")
-
-
-@dataclasses.dataclass(frozen=True)
-class Motions:
-    """Generate the synthetic G1 motion library (IK-solved standing manipulation programs)."""
-
-    out: pathlib.Path = pathlib.Path("data/motions")
-    """Folder that receives `<index>_<program>.npz` clips and `index.json`."""
-    num_clips: int = 280
-    """Clips of the standing programs (they cycle: reach, lift, carry, squat_reach, torso_turn, wave, handover)."""
-    num_table_clips: int = 140
-    """Clips of the table-top programs, numbered on after them (they cycle: table_lift, table_pick_place, table_pour, table_handover, table_lid)."""
-    num_coverage_clips: int = 180
-    """Clips of the coverage programs, numbered on after the table-top ones (they cycle: arms_spread, side_reach, overhead, behind_reach, cross_reach, full_reach, crouch_reach, lunge_reach, step, turn)."""
-    num_locomotion_clips: int = 0
-    """Clips of the walking programs, numbered on after the coverage ones (they cycle: walk, side_walk, pivot; issue 32)."""
-    seed: int = 0
-    """Seed of the program randomization (same seed, same library)."""
-    fps: float = 30.0
-    """Frame rate of the clips."""
-    workers: int = 2
-    """Processes to spread the clips over."""
-
-    def run(self) -> None:
-        from wbm.motion.synth import generate_library, num_library_clips, synth_config
-        from wbm.terminal import console, progress as make_progress
-
-        cfg = synth_config(
-            num_clips=self.num_clips,
-            num_table_clips=self.num_table_clips,
-            num_coverage_clips=self.num_coverage_clips,
-            num_locomotion_clips=self.num_locomotion_clips,
-            seed=self.seed,
-            fps=self.fps,
-        )
-        out = console()
-        with make_progress(out) as progress:
-            task = progress.add_task("solving clips", total=num_library_clips(cfg))
-            index = generate_library(self.out, cfg, workers=self.workers, progress=lambda k, n: progress.update(task, completed=k))
-        size = sum(p.stat().st_size for p in self.out.glob("*.npz"))
-        out.print(
-            f"wrote {index['num_clips']} clips ({index['num_frames']} frames, {size / 1e6:.1f} MB) to {self.out} "
-            f"in {index['generation_seconds']:.0f} s with {self.workers} workers"
-        )
-
-
-@dataclasses.dataclass(frozen=True)
-class ImportMotion:
-    """Convert G1 motion clips (LAFAN1 or BONES-SEED CSV, or motion.npz) into motion.npz files, one per clip.
-
-    Every input is read and checked before anything is written. Prints a summary per clip
-    (length, root height, foot contact and sliding, joint limits and speeds).
-    """
-
-    files: tyro.conf.Positional[tuple[pathlib.Path, ...]]
-    """Motion files: LAFAN1 G1 CSVs (no header, 36 columns), BONES-SEED G1 CSVs (`Frame,...` header) or motion.npz."""
-    out: pathlib.Path = pathlib.Path("data/motions_imported")
-    """Folder that receives `<file stem>.npz` per input (use it as `--motions` of `wbm eval tracker` or a library)."""
-    format: Literal["auto", "lafan1", "bones_seed", "npz"] = "auto"
-    """Input layout; auto: a `.npz` is a motion, a CSV starting with a `Frame` header is BONES-SEED, else LAFAN1."""
-    fps: float | None = None
-    """Resample the clips to this frame rate (default: keep the source rate)."""
-    source_fps: float | None = None
-    """Frame rate of the CSVs (default: the layout's, LAFAN1 30, BONES-SEED 120)."""
-
-    def run(self) -> None:
-        from wbm.motion.loaders import LAYOUT_NAMES, import_motions
-        from wbm.motion.metrics import motion_summary_rows
-        from wbm.terminal import console
-
-        out = console()
-        for path, motion, layout in import_motions(self.files, self.out, self.format, self.fps, self.source_fps):
-            rows = "; ".join(f"{k} {v}" for k, v in motion_summary_rows(motion))
-            out.print(f"wrote {path} (from the {LAYOUT_NAMES[layout]} {motion.meta['source']}): {rows}", markup=False, highlight=False)

@@ -52,9 +52,10 @@ class View:
     def run(self) -> None:
         from rich.console import Console
 
-        from wbm.viewer.scene_graph import build_scene_graph
-
         from wbm.errors import UsageError
+        from wbm.fileio import check_output_file
+        from wbm.terminal import count
+        from wbm.viewer.scene_graph import build_scene_graph
 
         console = Console(stderr=True, soft_wrap=True)
         outputs = [p for p in (self.record, self.screenshot, self.browser_screenshot) if p is not None]
@@ -64,11 +65,21 @@ class View:
             raise UsageError("--camera sets the camera of --record and --screenshot; give one of them")
         if self.camera is not None and not self.camera[3] > 0.0:
             raise UsageError(f"--camera: DISTANCE is {self.camera[3]}; expected > 0 (m)")
+        # The outputs before the files load: a wrong extension or an unwritable folder costs nothing.
+        if self.screenshot is not None:
+            check_output_file(self.screenshot, (".png",), "--screenshot")
+        if self.record is not None:
+            check_output_file(self.record, (".gif", ".mp4"), "--record")
+        if self.browser_screenshot is not None:
+            from wbm.viewer.browser import require_chromium
+
+            check_output_file(self.browser_screenshot, (".png",), "--browser-screenshot")
+            require_chromium()  # before the files load and the server starts
         graph = build_scene_graph(self.files, spacing=self.spacing, hand_refs=self.hand_refs)
         if not 0 <= self.frame < graph.num_frames:
             raise UsageError(f"--frame {self.frame}: the timeline has frames 0 to {graph.num_frames - 1}")
         for i, layer in enumerate(graph.layers):
-            console.print(f"layer {i}: {layer.label} ({layer.kind}, {layer.num_frames} frames at {layer.fps:g} fps)")
+            console.print(f"layer {i}: {layer.label} ({layer.kind}, {count(layer.num_frames, 'frame')} at {layer.fps:g} fps)")
             for why in layer.info.get("skipped hand references", ()):
                 console.print(f"[yellow]warning: skipped a hand reference: {why}[/yellow]")
         if self.record is not None or self.screenshot is not None:

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import pathlib
-from typing import Literal
+from typing import Annotated, Literal
 
 import tyro
+
+from wbm.residual.config import EVAL_OBJECT_NOISE, ResidualEvalConfig
 
 ContactReward = Literal["cws", "force_closure", "position", "none"]
 
@@ -33,6 +36,10 @@ class EnvOptions:
     """Sharpa: demo seconds per reference second (the release plays the reference at 0.5x; the G1 plays its plan at 1x)."""
 
 
+SHARPA_ONLY_ENV_OPTIONS = ("hand_self_collision", "table_collision", "playback_speed")
+"""`EnvOptions` that only the Sharpa task reads (the G1 plays its plan at 1x, with its own collision pairs)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class PpoOptions:
     """PPO options (defaults: wbm.rl's BeyondMimic/rsl_rl settings, initial std 0.1 as the release's FlashSAC)."""
@@ -55,7 +62,10 @@ class PpoOptions:
 
 # The FlashSacOptions left unset (None) by default: each takes the value of the robot's release recipe
 # (`wbm.rl.flashsac_config`: `flashsac_config` Sharpa, `g1_flashsac_config` G1).
-RECIPE_OPTIONS = ("updates_per_collection", "n_step", "init_std", "target_sigma", "action_scale", "replay_obs_dtype")
+RECIPE_OPTIONS = (
+    "updates_per_collection", "n_step", "init_std", "max_std", "target_sigma", "action_scale", "replay_obs_dtype",
+    "residual_mean_lr_scale",
+)
 
 
 def recipe_network(robot: str):
@@ -91,6 +101,12 @@ class FlashSacOptions:
     """Width of each critic's residual stream."""
     init_std: float | None = None
     """Initial policy std before the tanh (release: Sharpa 0.1, G1 0.05)."""
+    max_std: float | None = None
+    """Largest policy std before the tanh, exp(log_std_max) (release: Sharpa 0.15, G1 exp(-0.30) = 0.74; the
+    library's exp(2) = 7.39 lets the Sharpa std run to ~0.8 within the first few hundred updates,
+    docs/results.md "The std jump")."""
+    residual_mean_lr_scale: float | None = None
+    """The residual head's mean gains and biases move at this x lr (release: Sharpa 0.1, G1 1)."""
     target_sigma: float | None = None
     """Per-dimension std of the target entropy (release: Sharpa 0.1, G1 0.07)."""
     action_scale: float | None = None
@@ -107,8 +123,39 @@ class FlashSacOptions:
         from wbm.rl.flashsac_config import flashsac_config, g1_flashsac_config
 
         recipe = g1_flashsac_config() if robot == "g1_dex3" else flashsac_config()
-        value = lambda k: recipe.network.init_std if k == "init_std" else getattr(recipe, k)  # noqa: E731
+        network = {"init_std": recipe.network.init_std, "max_std": math.exp(recipe.network.log_std_max)}
+        value = lambda k: network[k] if k in network else getattr(recipe, k)  # noqa: E731
         return dataclasses.replace(self, **{k: value(k) for k in RECIPE_OPTIONS if getattr(self, k) is None})
+
+    def learner_config(self, robot: str, num_envs: int):
+        """`(FlashSACConfig, replay sized to the device)` of a `robot` run of `num_envs` envs: these options over
+        the robot's recipe (its network, log-std bounds and residual mean multiplier included)."""
+        from wbm.residual.train import residual_flashsac_config
+
+        f = self.for_robot(robot)
+        capacity, replay_to_device = f.capacity_for_robot(robot)
+        learner = residual_flashsac_config(
+            num_envs,
+            num_steps=f.num_steps,
+            updates_per_collection=f.updates_per_collection,
+            batch_size=f.batch_size,
+            buffer_capacity=capacity,
+            learning_starts=f.learning_starts,
+            n_step=f.n_step,
+            lr=f.lr,
+            lr_min=0.5 * f.lr,
+            target_sigma=f.target_sigma,
+            action_scale=f.action_scale,
+            precision=f.precision,
+            replay_obs_dtype=f.replay_obs_dtype,
+            residual_mean_lr_scale=f.residual_mean_lr_scale,
+            # the robot recipe's network (its log-std bounds) with these widths and initial and largest std
+            network=dataclasses.replace(
+                recipe_network(robot), actor_width=f.actor_width, critic_width=f.critic_width,
+                init_std=f.init_std, log_std_max=math.log(f.max_std),
+            ),
+        )
+        return learner, replay_to_device
 
     def capacity_for_robot(self, robot: str) -> tuple[int, bool]:
         """(transitions per run, whether the run sizes them to the device with this as the cap)."""
@@ -172,7 +219,7 @@ class TrainResidual:
     eval_steps: int | None = None
     """Cap on evaluation episode length (control steps); default: the whole reference (a capped rollout
     has not reached the end, so it cannot count as a success)."""
-    eval_object_noise: float = 0.01  # = wbm.residual.train.EVAL_OBJECT_NOISE (not imported here: it imports jax)
+    eval_object_noise: float = EVAL_OBJECT_NOISE
     """m: uniform x/y offset of the objects at the start of each evaluation episode (1 cm: the episodes differ;
     0: the release's protocol, where the deterministic episodes repeat one rollout)."""
     final_eval: bool = True
@@ -236,6 +283,12 @@ class TrainResidual:
             raise SystemExit(f"wbm train residual: --demo {self.demo} is not a file")
         if self.seeds < 1:
             raise SystemExit(f"wbm train residual: --seeds {self.seeds}, expected >= 1")
+        if self.robot == "g1_dex3":  # options of the Sharpa task: an error, not silently ignored
+            given = [f"--env.{f.replace('_', '-')}" for f in SHARPA_ONLY_ENV_OPTIONS
+                     if getattr(self.env, f) != getattr(EnvOptions(), f)]
+            if given:
+                raise SystemExit(f"wbm train residual --robot g1_dex3: {', '.join(given)} set(s) the Sharpa task; "
+                                 f"the G1 task has no such option (leave it out)")
         import jax  # noqa: F401  (after argument checks: keeps `--help` fast)
 
         from wbm.tracker.train import enable_compile_cache
@@ -243,7 +296,7 @@ class TrainResidual:
         enable_compile_cache(self.jax_cache)
 
         from wbm.residual.config import CONTACT_VARIANTS, sharpa_residual_config
-        from wbm.residual.train import RunConfig, residual_flashsac_config, residual_ppo_config, train_variants, variant_grid
+        from wbm.residual.train import RunConfig, residual_ppo_config, train_variants, variant_grid
         from wbm.rl.config import NetworkConfig
 
         names = [self.contact_reward] if self.variants is None else [v.strip() for v in self.variants.split(",") if v.strip()]
@@ -278,32 +331,12 @@ class TrainResidual:
                 network=NetworkConfig(actor_hidden=tuple(p.hidden), critic_hidden=tuple(p.hidden), init_std=p.init_std),
             )
         else:
-            f = self.flashsac.for_robot(self.robot)
-            capacity, replay_to_device = f.capacity_for_robot(self.robot)
-            learner = residual_flashsac_config(
-                self.env.num_envs,
-                num_steps=f.num_steps,
-                updates_per_collection=f.updates_per_collection,
-                batch_size=f.batch_size,
-                buffer_capacity=capacity,
-                learning_starts=f.learning_starts,
-                n_step=f.n_step,
-                lr=f.lr,
-                lr_min=0.5 * f.lr,
-                target_sigma=f.target_sigma,
-                action_scale=f.action_scale,
-                precision=f.precision,
-                replay_obs_dtype=f.replay_obs_dtype,
-                # the robot recipe's network (the G1's log-std bounds) with these widths and initial std
-                network=dataclasses.replace(
-                    recipe_network(self.robot), actor_width=f.actor_width, critic_width=f.critic_width, init_std=f.init_std
-                ),
-            )
+            learner, replay_to_device = self.flashsac.learner_config(self.robot, self.env.num_envs)
         if self.max_minutes is None and self.total_env_steps is None and self.iterations is None:
             raise SystemExit("wbm train residual: give --max-minutes, --total-env-steps or --iterations")
         run = RunConfig(
             task=task,
-            ppo=learner,
+            learner=learner,
             variants=variant_grid(names, range(self.seed, self.seed + self.seeds)),
             out=str(self.out),
             max_minutes=self.max_minutes,
@@ -342,32 +375,19 @@ class EvalResidual:
 
     checkpoint: tyro.conf.Positional[pathlib.Path]
     """A checkpoint folder (iter_*), a run folder (its latest checkpoint), or a run's checkpoints/ folder."""
-    sim: Literal["mujoco_c", "mjx"] = "mujoco_c"
-    """Simulator: MuJoCo C (the reference simulator, one episode after another) or MJX (all episodes at once)."""
-    episodes: int = 4
-    """Evaluation episodes."""
-    steps: int | None = None
-    """Cap on the episode length (control steps); default: the whole reference."""
-    object_noise: float = 0.01  # = wbm.residual.train.EVAL_OBJECT_NOISE
-    """Uniform x/y offset of the objects at the start (m; 1 cm: the episodes differ); 0 (the release's protocol)
-    makes the episodes identical."""
-    seed: int = 0
-    """Seed of the episodes' initial offsets."""
+    eval: Annotated[ResidualEvalConfig, tyro.conf.OmitArgPrefixes] = dataclasses.field(default_factory=ResidualEvalConfig)
+    """How to evaluate (`--sim`, `--episodes`, ...: the library's config, `wbm.residual.config`)."""
     demo: pathlib.Path | None = None
     """Use this demo file instead of the one recorded in the checkpoint (e.g. another checkout)."""
     out: pathlib.Path | None = None
-    """Output folder (default: `<run>/eval_<sim>`)."""
-    rollout_episodes: int = 4
-    """Episodes written to rollout.npz."""
-    contacts: bool = True
-    """Record the robot's contacts in the rollout."""
+    """Output folder (default: `<run>/eval_<sim>`); checked before any episode runs."""
 
     def run(self) -> None:
-        if self.episodes < 1:
-            raise SystemExit(f"wbm eval residual: --episodes {self.episodes}, expected >= 1")
+        if self.eval.episodes < 1:
+            raise SystemExit(f"wbm eval residual: --episodes {self.eval.episodes}, expected >= 1")
         from wbm.residual.evaluate import evaluate_checkpoint
 
         try:
-            evaluate_checkpoint(self)
+            evaluate_checkpoint(self.checkpoint, self.eval, demo=self.demo, out=self.out)
         except (ValueError, OSError) as e:
             raise SystemExit(f"wbm eval residual: {e}") from None

@@ -1,4 +1,4 @@
-"""`wbm data ...` commands (heavy imports stay inside `run`)."""
+"""`wbm data ...`: demos and motions (heavy imports stay inside `run`)."""
 
 from __future__ import annotations
 
@@ -10,14 +10,16 @@ import tyro
 
 TaskName = Literal["box_lift", "mug_pick_place", "bowl_handover", "lid_open_close", "pour"]
 ALL_TASKS: tuple[TaskName, ...] = ("box_lift", "mug_pick_place", "bowl_handover", "lid_open_close", "pour")
+DEMOS_DIR = pathlib.Path("runs/demos")  # default outputs go under runs/: the shipped data/ stays as shipped
+STATS_DIR = pathlib.Path("runs/stats")
 
 
 @dataclasses.dataclass(frozen=True)
 class Synth:
     """Generate synthetic human demonstrations (kinematic hands over primitive objects)."""
 
-    out: pathlib.Path = pathlib.Path("data/demos")
-    """Folder that receives one `<task>.npz` per task."""
+    out: pathlib.Path = pathlib.Path("runs/demos")
+    """Folder that receives one `<task>.npz` per task (`--out data/demos` regenerates the shipped demos)."""
     tasks: tuple[TaskName, ...] = ALL_TASKS
     """Tasks to generate."""
     seed: int = 0
@@ -30,7 +32,9 @@ class Synth:
 
         from wbm.demo.format import save_demo
         from wbm.demo.synth import synth_demo
+        from wbm.fileio import check_output_folder
 
+        check_output_folder(self.out)
         console = Console(soft_wrap=True)
         for task in self.tasks:
             demo = synth_demo(task, self.seed).demo
@@ -51,7 +55,8 @@ class Retarget:
     """Robot hands: bimanual Sharpa Wave (5 fingers) or the G1's Dex3 (3 fingers)."""
     contact_placement: bool = False
     """While a hand touches a part, move its targets so the robot's fingertip centroid lands on the human's
-    contact centroid, moved along the surface toward the part's centre (`wbm.demo.retarget`, "Contact placement")."""
+    contact centroid, moved along the surface toward the part's centre (`wbm.demo.retarget`, "Contact placement");
+    a Dex3 hand whose contacts wrap a part holds it in its wrap pocket instead ("Wrap placement")."""
 
     def run(self) -> None:
         from rich.console import Console
@@ -78,7 +83,7 @@ class Stats:
     demo: tyro.conf.Positional[pathlib.Path]
     """The demo.npz to read (or a motion.npz, plan.npz, LAFAN1 / BONES-SEED G1 CSV)."""
     png: pathlib.Path | None = None
-    """Histogram output of a demo (default: `<demo>.stats.png` beside the demo)."""
+    """Histogram output of a demo, a .png (default: `runs/stats/<demo name>.stats.png`)."""
 
     def run(self) -> None:
         import numpy as np
@@ -86,7 +91,7 @@ class Stats:
 
         from wbm.demo.format import FORMAT, DemoFormatError, load_demo
         from wbm.demo.stats import demo_stats, save_epsilon_histogram
-        from wbm.fileio import npz_format
+        from wbm.fileio import check_output_file, npz_format
         from wbm.terminal import console as make_console, print_table
 
         console = make_console()
@@ -94,6 +99,7 @@ class Stats:
         wanted = "a demo (format wbm.demo), a motion or plan .npz, or a G1 motion CSV"
         if self.demo.suffix.lower() == ".csv" or npz_format(self.demo, (FORMAT, *motion_formats), DemoFormatError, wanted) != FORMAT:
             return self._motion_stats(console)
+        png = check_output_file(self.png or STATS_DIR / f"{self.demo.stem}.stats.png", (".png",), "--png")  # before the work
         demo = load_demo(self.demo)
         s = demo_stats(demo)
         table = Table(title=f"{self.demo} (valid {demo.metadata.get('task', '')})")
@@ -121,7 +127,6 @@ class Stats:
         if demo.interaction is not None:
             table.add_row("interaction frames", f"{int(demo.interaction.sum())}")
         print_table(table, console)
-        png = self.png or self.demo.with_suffix(".stats.png")
         save_epsilon_histogram(s, png, title=str(demo.metadata.get("task", self.demo.name)))
         console.print(f"wrote {png}")
 
@@ -164,7 +169,7 @@ class ImportArctic:
     sequence: str = "box_grab_01"
     """Sequence name `<object>_<action>_<nn>`."""
     out: pathlib.Path | None = None
-    """Output demo.npz (default `data/demos/arctic_<subject>_<sequence>.npz`)."""
+    """Output demo.npz (default `runs/demos/arctic_<subject>_<sequence>.npz`)."""
     fps: float = 30.0
     """Frame rate of the demo (ARCTIC is 30 fps)."""
     processed_dir: pathlib.Path | None = None
@@ -183,7 +188,9 @@ class ImportArctic:
     def run(self) -> None:
         from wbm.demo.datasets import load_arctic_sequence
         from wbm.demo.format import save_demo
+        from wbm.fileio import check_output_file
 
+        out = check_output_file(self.out or DEMOS_DIR / f"arctic_{self.subject}_{self.sequence}.npz", (".npz",))
         demo = load_arctic_sequence(
             self.root,
             self.subject,
@@ -195,7 +202,6 @@ class ImportArctic:
             box_fit=self.box_fit,
             table_height="auto" if self.auto_table else self.table_height,
         )
-        out = self.out or pathlib.Path("data/demos") / f"arctic_{self.subject}_{self.sequence}.npz"
         save_demo(demo, out)
         _print_import(out, demo)
 
@@ -209,7 +215,7 @@ class ImportOakInk2:
     sequence: tyro.conf.Positional[str]
     """Sequence key `scene_xx__yyy/zzz` (or its file stem with `++`)."""
     out: pathlib.Path | None = None
-    """Output demo.npz (default `data/demos/oakink2_<sequence stem>[_seg<n>].npz`)."""
+    """Output demo.npz (default `runs/demos/oakink2_<sequence stem>[_seg<n>].npz`)."""
     fps: float = 30.0
     """Frame rate of the demo (resampled from the 120 fps MoCap)."""
     segment: int | None = None
@@ -233,7 +239,10 @@ class ImportOakInk2:
         from wbm.demo.datasets import load_oakink2_sequence
         from wbm.demo.datasets.oakink2 import seq_token
         from wbm.demo.format import save_demo
+        from wbm.fileio import check_output_file
 
+        seg = "" if self.segment is None else f"_seg{self.segment}"
+        out = check_output_file(self.out or DEMOS_DIR / f"oakink2_{seq_token(self.sequence)}{seg}.npz", (".npz",))
         demo = load_oakink2_sequence(
             self.root,
             self.sequence,
@@ -246,8 +255,6 @@ class ImportOakInk2:
             box_fit=self.box_fit,
             table_height="auto" if self.auto_table else self.table_height,
         )
-        seg = "" if self.segment is None else f"_seg{self.segment}"
-        out = self.out or pathlib.Path("data/demos") / f"oakink2_{seq_token(self.sequence)}{seg}.npz"
         save_demo(demo, out)
         _print_import(out, demo)
 
@@ -262,9 +269,88 @@ def _print_import(out: pathlib.Path, demo) -> None:
     )
 
 
+@dataclasses.dataclass(frozen=True)
+class Motions:
+    """Generate the synthetic G1 motion library (IK-solved standing manipulation programs)."""
+
+    out: pathlib.Path = pathlib.Path("runs/motions")
+    """Folder that receives `<index>_<program>.npz` clips and `index.json` (`--out data/motions` regenerates the shipped library)."""
+    num_clips: int = 280
+    """Clips of the standing programs (they cycle: reach, lift, carry, squat_reach, torso_turn, wave, handover)."""
+    num_table_clips: int = 140
+    """Clips of the table-top programs, numbered on after them (they cycle: table_lift, table_pick_place, table_pour, table_handover, table_lid)."""
+    num_coverage_clips: int = 180
+    """Clips of the coverage programs, numbered on after the table-top ones (they cycle: arms_spread, side_reach, overhead, behind_reach, cross_reach, full_reach, crouch_reach, lunge_reach, step, turn)."""
+    num_locomotion_clips: int = 0
+    """Clips of the walking programs, numbered on after the coverage ones (they cycle: walk, side_walk, pivot; issue 32)."""
+    seed: int = 0
+    """Seed of the program randomization (same seed, same library)."""
+    fps: float = 30.0
+    """Frame rate of the clips."""
+    workers: int = 2
+    """Processes to spread the clips over."""
+
+    def run(self) -> None:
+        from wbm.fileio import check_output_folder
+        from wbm.motion.synth import generate_library, num_library_clips, synth_config
+        from wbm.terminal import console, progress as make_progress
+
+        check_output_folder(self.out)
+        cfg = synth_config(
+            num_clips=self.num_clips,
+            num_table_clips=self.num_table_clips,
+            num_coverage_clips=self.num_coverage_clips,
+            num_locomotion_clips=self.num_locomotion_clips,
+            seed=self.seed,
+            fps=self.fps,
+        )
+        out = console()
+        with make_progress(out) as progress:
+            task = progress.add_task("solving clips", total=num_library_clips(cfg))
+            index = generate_library(self.out, cfg, workers=self.workers, progress=lambda k, n: progress.update(task, completed=k))
+        size = sum(p.stat().st_size for p in self.out.glob("*.npz"))
+        out.print(
+            f"wrote {index['num_clips']} clips ({index['num_frames']} frames, {size / 1e6:.1f} MB) to {self.out} "
+            f"in {index['generation_seconds']:.0f} s with {self.workers} workers"
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class ImportMotion:
+    """Convert G1 motion clips (LAFAN1 or BONES-SEED CSV, or motion.npz) into motion.npz files, one per clip.
+
+    Every input is read and checked before anything is written. Prints a summary per clip
+    (length, root height, foot contact and sliding, joint limits and speeds).
+    """
+
+    files: tyro.conf.Positional[tuple[pathlib.Path, ...]]
+    """Motion files: LAFAN1 G1 CSVs (no header, 36 columns), BONES-SEED G1 CSVs (`Frame,...` header) or motion.npz."""
+    out: pathlib.Path = pathlib.Path("runs/motions_imported")
+    """Folder that receives `<file stem>.npz` per input (use it as `--motions` of `wbm eval tracker` or a library)."""
+    format: Literal["auto", "lafan1", "bones_seed", "npz"] = "auto"
+    """Input layout; auto: a `.npz` is a motion, a CSV starting with a `Frame` header is BONES-SEED, else LAFAN1."""
+    fps: float | None = None
+    """Resample the clips to this frame rate (default: keep the source rate)."""
+    source_fps: float | None = None
+    """Frame rate of the CSVs (default: the layout's, LAFAN1 30, BONES-SEED 120)."""
+
+    def run(self) -> None:
+        from wbm.fileio import check_output_folder
+        from wbm.motion.loaders import LAYOUT_NAMES, import_motions
+        from wbm.motion.metrics import motion_summary_rows
+        from wbm.terminal import console
+
+        check_output_folder(self.out)
+        out = console()
+        for path, motion, layout in import_motions(self.files, self.out, self.format, self.fps, self.source_fps):
+            rows = "; ".join(f"{k} {v}" for k, v in motion_summary_rows(motion))
+            out.print(f"wrote {path} (from the {LAYOUT_NAMES[layout]} {motion.meta['source']}): {rows}", markup=False, highlight=False)
+
+
 def data_group():
     """The `wbm data` command group."""
     return (
         "Demonstrations and motions: generate, import, retarget, validate and summarize demo and motion files.",
-        {"synth": Synth, "retarget": Retarget, "stats": Stats, "import-arctic": ImportArctic, "import-oakink2": ImportOakInk2},
+        {"synth": Synth, "retarget": Retarget, "stats": Stats, "import-arctic": ImportArctic, "import-oakink2": ImportOakInk2,
+         "motions": Motions, "import-motion": ImportMotion},
     )

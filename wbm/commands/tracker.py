@@ -24,8 +24,10 @@ class TrainTracker:
     (when matplotlib is installed) and checkpoints under <out>/checkpoints.
     """
 
-    motions: pathlib.Path = pathlib.Path("data/motions")
-    """Motion library folder; its held-out split (`--env.held-out-fraction`) is never trained on."""
+    motions: tuple[pathlib.Path, ...] = (DEFAULT_MOTIONS,)
+    """Motion library folders (and motion files), mixed into one library: e.g. `data/motions runs/my_clips`
+    for the shipped library and clips from `wbm data import-motion`. Their held-out split
+    (`--env.held-out-fraction`, by clip name) is never trained on."""
     out: pathlib.Path = pathlib.Path("runs/tracker")
     """Run folder."""
     max_minutes: float | None = None
@@ -53,7 +55,7 @@ class TrainTracker:
 
     def run(self) -> None:
         from wbm.tracker.config import TrackerConfig
-        from wbm.tracker.train import enable_compile_cache, export_tracker, replot, train_tracker
+        from wbm.tracker.train import CHECKPOINTS, enable_compile_cache, export_tracker, replot, train_tracker
 
         if self.plot_only:
             drawn = replot(self.out)
@@ -69,10 +71,65 @@ class TrainTracker:
             cfg = TrackerConfig(env=self.env, ppo=self.ppo, train=self.train, algo=self.algo, flashsac=self.flashsac)
             enable_compile_cache(self.jax_cache)
             bar = self.progress_bar and sys.stdout.isatty()
-            train_tracker(self.motions, self.out, cfg, max_minutes=self.max_minutes, resume=self.resume, progress_bar=bar)
+            created, fresh = not self.out.exists(), not (self.out / CHECKPOINTS).exists()
+            run_interruptibly(
+                lambda: train_tracker(self.motions, self.out, cfg, max_minutes=self.max_minutes, resume=self.resume, progress_bar=bar),
+                lambda: _after_interrupt(self.out, created, fresh),
+            )
         if self.ship is not None:
             path = export_tracker(self.out, self.ship)
             print(f"exported the newest policy to {path}")
+
+
+def run_interruptibly(work, on_interrupt) -> None:
+    """Run `work()` in a thread while the main thread waits for Ctrl-C (or SIGTERM).
+
+    Ctrl-C during an XLA compile used to wait for the compile (minutes) and then crash the interpreter on
+    its way out (exit 139, issue 30): the compile runs in C++ threads that nothing can cancel. Here the main
+    thread only waits, so the signal lands at once; `on_interrupt()` says what was kept and the process
+    ends with status 130 without unwinding those threads (checkpoints are written atomically, so an
+    interrupted write leaves the previous one).
+    """
+    import concurrent.futures
+    import os
+    import signal
+    import threading
+
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="train")
+    future = pool.submit(work)
+    previous = signal.signal(signal.SIGTERM, signal.default_int_handler) if threading.current_thread() is threading.main_thread() else None
+    try:
+        while True:
+            try:
+                future.result(timeout=0.2)
+                break
+            except concurrent.futures.TimeoutError:
+                continue
+    except KeyboardInterrupt:
+        message = on_interrupt()
+        sys.stdout.flush()
+        print(f"wbm train tracker: interrupted{'; ' + message if message else ''}", file=sys.stderr, flush=True)
+        os._exit(130)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    pool.shutdown(wait=False)
+
+
+def _after_interrupt(out: pathlib.Path, created: bool, fresh: bool) -> str:
+    """Clean up after Ctrl-C: a run folder this call created and that holds no checkpoint goes (it would
+    only hold run.json); otherwise the newest checkpoint stays for a resume."""
+    import shutil
+
+    from wbm.tracker.train import CHECKPOINTS, RUN_FILE
+
+    if not (out / CHECKPOINTS).exists():
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        elif fresh:
+            (out / RUN_FILE).unlink(missing_ok=True)
+        return "nothing was written"
+    return f"the newest checkpoint under {out / CHECKPOINTS} is kept (rerun the command to resume)"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,9 +160,11 @@ class EvalTracker:
     """Persistent XLA compilation cache; None: off."""
 
     def run(self) -> None:
+        from wbm.fileio import check_output_folder
         from wbm.tracker.evaluate import evaluate_tracker, markdown_table
         from wbm.tracker.train import enable_compile_cache
 
+        check_output_folder(self.out)  # before the evaluation, not after it
         enable_compile_cache(self.jax_cache)
 
         sims = ("mjx", "mujoco_c") if self.sim == "both" else (self.sim,)
