@@ -56,6 +56,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--steps", type=int, default=None, help="control steps (default: the whole episode)")
     ap.add_argument("--episodes", type=int, default=1, help="tracker / scripted episodes per run (a row each; MuJoCo C is deterministic, so > 1 needs --object-noise)")
     ap.add_argument("--object-noise", type=float, default=0.0, help="m: uniform xy offset of the object at each start (the issue's evaluation: 0.01)")
+    ap.add_argument(
+        "--terms", action="store_true",
+        help="also a table of every reward term's episode sum (x dt, unweighted, and x the variant's weight), "
+        "per run: which terms tell a lift from no lift",
+    )
     ap.add_argument("--json", default=None, help="also write the rows here")
     return ap.parse_args(argv)
 
@@ -208,6 +213,10 @@ def main(argv=None) -> None:
     gcfg = script_config(json.loads(args.script))
     cur = env.eval_curriculum(args.object_noise)
     rows = {}
+    from wbm.residual.g1_config import G1_TERM_NAMES
+
+    extra = tuple(f"term/{k}" for k in G1_TERM_NAMES) if args.terms else ()
+    term_sums: dict[str, dict[str, float]] = {}
     for run in [r for r in args.runs.split(",") if r]:
         if run == "tracker":
             policy = lambda obs: np.zeros(env.action_size, np.float32)  # noqa: E731
@@ -217,8 +226,11 @@ def main(argv=None) -> None:
             raise SystemExit(f"--runs: unknown run {run!r}; expected tracker or scripted")
         for e, key in enumerate(jax.random.split(jax.random.PRNGKey(0), args.episodes) if args.episodes > 1 else [jax.random.PRNGKey(0)]):
             t0 = time.monotonic()
-            traj = run_mujoco_eval(env, policy, 1, key, cur, num_steps=args.steps)
-            rows[run if args.episodes == 1 else f"{run} {e}"] = {**feasibility_row(env, traj), "seconds": time.monotonic() - t0}
+            traj = run_mujoco_eval(env, policy, 1, key, cur, num_steps=args.steps, extra_metrics=extra)
+            name = run if args.episodes == 1 else f"{run} {e}"
+            rows[name] = {**feasibility_row(env, traj), "seconds": time.monotonic() - t0}
+            if args.terms:
+                term_sums[name] = {k: float(np.sum(traj.step_metrics[f"term/{k}"][0])) for k in G1_TERM_NAMES}
     if args.ideal:
         t0 = time.monotonic()
         model = ideal_model(env, json.loads(args.ideal_model))
@@ -232,10 +244,25 @@ def main(argv=None) -> None:
     print("|---|" + "---|" * len(cols))
     for name, row in rows.items():
         print(f"| {name} | " + " | ".join(fmt(row.get(k)) for k in cols) + " |")
+    if term_sums:
+        print_term_sums(term_sums, env.cfg.weights)
+        for name, sums in term_sums.items():
+            rows[name]["term_sums"] = sums
     if args.json:
         from wbm.fileio import atomic_write_text
 
         atomic_write_text(pathlib.Path(args.json), json.dumps(rows, indent=2) + "\n")
+
+
+def print_term_sums(term_sums: dict[str, dict[str, float]], weights) -> None:
+    """Per run and term, the episode sum of dt x term (what weight 1 would pay) and of weight x dt x term."""
+    names = [k for k in next(iter(term_sums.values())) if any(abs(s[k]) > 0 for s in term_sums.values())]
+    print("\nReward terms, episode sum of dt x term (weight 1) / x the variant's weight (in brackets):")
+    print("| term | weight | " + " | ".join(term_sums) + " |")
+    print("|---|---|" + "---|" * len(term_sums))
+    for k in names:
+        w = float(getattr(weights, k))
+        print(f"| {k} | {w:g} | " + " | ".join(f"{s[k]:.3f} ({w * s[k]:.3f})" for s in term_sums.values()) + " |")
 
 
 if __name__ == "__main__":

@@ -295,6 +295,19 @@ def test_a_sharpa_option_with_the_g1_is_an_error(flags, tmp_path, capsys):
     assert not (tmp_path / "run").exists()
 
 
+def test_a_g1_option_with_the_sharpa_is_an_error(tmp_path, capsys):
+    """The converse: `--g1.*` sets the G1 task, so a Sharpa run that gives it is refused, not run without it."""
+    import pathlib
+
+    demo = pathlib.Path(cli.__file__).parents[1] / "data" / "demos" / "box_lift.npz"
+    with pytest.raises(SystemExit) as e:
+        cli.main(["train", "residual", "--demo", str(demo), "--g1.object-keypoints", "20", "--iterations", "1",
+                  "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "--g1.* options set the G1 task" in err, err
+    assert not (tmp_path / "run").exists()
+
+
 def test_a_misspelt_option_is_matched_against_its_own_commands_options_only(capsys):
     """`wbm eval tracker CKPT --episodes 3` suggested `--episodes` of `wbm eval residual` and `--eval-episodes` of
     `wbm train residual`, options the command does not have."""

@@ -17,6 +17,7 @@ import pytest
 from robots.g1_dex3 import constants as c
 from wbm.residual.g1_config import G1_TERM_NAMES, G1RewardWeights, g1_residual_config
 from wbm.residual.g1_task import ACTION_SIZE, NUM_BODY, G1TaskInfo, offset_scale, reference_frame, settling_voc_scale
+from wbm.math import quat_mul
 from wbm.residual.terms import contact_reward_terms, robot_support
 from wbm.sim.env import EnvInfo
 
@@ -43,8 +44,9 @@ def _info(env, start_frame: int, step: int, last_action=None, prev_action=None, 
     )
 
 
-def _reference_view(env, f: int, root_dz: float = 0.0):
-    """MuJoCo C view of the robot and objects exactly on reference frame `f` (pelvis lowered by `root_dz`)."""
+def _reference_view(env, f: int, root_dz: float = 0.0, object_tilt: float = 0.0):
+    """MuJoCo C view of the robot and objects exactly on reference frame `f` (pelvis lowered by `root_dz`, each
+    object turned by `object_tilt` rad about its own x axis)."""
     m = env.mj_model
     d = mujoco.MjData(m)
     q = np.asarray(m.qpos0, np.float64).copy()
@@ -56,7 +58,8 @@ def _reference_view(env, f: int, root_dz: float = 0.0):
     ra = env.voc_layout.root_qpos_adr
     for o, part in enumerate(r.root_parts):
         q[ra[o] : ra[o] + 3] = r.part_pos_w[f, part]
-        q[ra[o] + 3 : ra[o] + 7] = r.part_quat_w[f, part]
+        tilt = np.array([np.cos(object_tilt / 2), np.sin(object_tilt / 2), 0.0, 0.0])
+        q[ra[o] + 3 : ra[o] + 7] = quat_mul(r.part_quat_w[f, part], tilt)  # body-frame turn
     d.qpos[:] = q
     mujoco.mj_forward(m, d)
     return env.view_from_mjdata(d)
@@ -210,6 +213,43 @@ def test_reward_terms_hand_computed(g1_env):
     assert bool(ev.terminated) and float(ev.metrics["termination/pelvis"]) == 1.0
     ev = evaluate(lower, _info(env, 0, 1, hold=N), jnp.zeros(ACTION_SIZE), env.eval_curriculum())
     assert not bool(ev.terminated) and float(ev.metrics["deviated"]) == 1.0  # evaluation episodes run on
+
+
+def test_object_keypoints_see_a_tilt_the_position_term_does_not(g1_env):
+    """The opt-in object-keypoint term (Sharpa's, `--g1.object-keypoints`): a box turned 20 deg about its x axis
+    keeps its position (the release's object term stays 1) but moves 4 of its 6 keypoints at +-1 m by
+    2 sin(10 deg) each, so the term is exp(-(4/6) 2 sin(10 deg) / 0.1) = 0.099 of its weight."""
+    env = g1_env
+    dt = env.ctrl_dt
+    evaluate = jax.jit(env.evaluate)
+    cur = _curriculum(env, **{"w/object_keypoints": 20.0})
+    info = _info(env, 0, 60, hold=60)
+    straight = evaluate(_reference_view(env, 0), info, jnp.zeros(ACTION_SIZE), cur)
+    tilted = evaluate(_reference_view(env, 0, object_tilt=np.radians(20.0)), info, jnp.zeros(ACTION_SIZE), cur)
+    assert float(straight.terms["object_keypoints"]) == pytest.approx(20.0 * dt, rel=1e-4)
+    d = (4.0 / 6.0) * 2.0 * np.sin(np.radians(10.0))
+    assert float(tilted.terms["object_keypoints"]) == pytest.approx(20.0 * dt * np.exp(-d / 0.1), rel=1e-3)
+    assert float(tilted.terms["object_pos"]) == pytest.approx(float(straight.terms["object_pos"]), rel=1e-5)
+    assert float(tilted.metrics["err/object_rot"]) == pytest.approx(np.radians(20.0), rel=1e-3)
+    # Default weights (the release's G1 objective): the term is computed, logged, and pays nothing.
+    assert float(evaluate(_reference_view(env, 0), info, jnp.zeros(ACTION_SIZE), _curriculum(env)).terms["object_keypoints"]) == 0.0
+
+
+def test_g1_task_options_reach_every_variant(tmp_path):
+    """`--g1.object-keypoints` / `--g1.max-object-rot-err` set the task of every variant trained side by side,
+    whose contact weights stay the variant's; a bad angle is refused (the Sharpa refusal: tests/cli)."""
+    from wbm.commands.residual import G1TaskOptions
+    from wbm.residual.train import variant_grid, variant_task
+
+    opts = G1TaskOptions(object_keypoints=20.0, max_object_rot_err=0.70)
+    task = g1_residual_config(str(BOX_LIFT), "plan.npz", "cws", **opts.overrides())
+    for v in variant_grid(["cws", "none"], [0]):
+        t = variant_task(task, v)
+        assert t.weights.object_keypoints == 20.0 and t.max_object_rot_err == 0.70
+        assert t.weights.cws == (10.0 if v.contact_reward == "cws" else 0.0)
+    assert G1TaskOptions().overrides() == {}
+    with pytest.raises(SystemExit, match="max-object-rot-err"):
+        G1TaskOptions(max_object_rot_err=4.0).overrides()
 
 
 def test_force_closure_gated_by_the_human_hands(g1_env, g1_reference):

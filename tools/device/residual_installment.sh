@@ -5,6 +5,8 @@
 #   ROBOT=g1_dex3: the whole-body residual on the shipped frozen tracker (data/checkpoints/tracker), cws vs
 #     none; the plan is the committed data/plans/$DEMO.plan.npz (`wbm plan data/demos/$DEMO.npz`: the hybrid
 #     planner needs placo, which the GPU image lacks).
+#   TASK_ARGS: more `wbm train residual` options for every variant, e.g. the G1's object-pose lever
+#     TASK_ARGS="--g1.object-keypoints 20 --g1.max-object-rot-err 0.70" (docs/results.md, "Second G1 GPU run").
 #   device: [ROBOT=g1_dex3] DEMO=box_lift bash tools/device/residual_installment.sh
 #           (carry [".whl"], and ".g1site" for the G1; MIN minutes; timeout_s 590)
 #   here:   for t in <files_at>/${DEMO}_part*.tar; do tar xf $t -C runs/<residual|residual_g1>/$DEMO; done
@@ -43,8 +45,9 @@ if [ -n "${DRY_RUN:-}" ]; then
   MIN=45; ENVS=2
   EXTRA=(--iterations 2 "${DRY[@]}" --flashsac.learning-starts 16 --flashsac.batch-size 32 --eval-episodes 2 --eval-steps 4)
 fi
+read -r -a TASK <<< "${TASK_ARGS:-}"
 LOG="$OUT/residual_${ROBOT}_$DEMO.log"
-python3 -m wbm train residual "${ROBOT_ARGS[@]}" --demo data/demos/$DEMO.npz --out "$RUNS" --variants $VARIANTS \
+python3 -m wbm train residual "${ROBOT_ARGS[@]}" "${TASK[@]}" --demo data/demos/$DEMO.npz --out "$RUNS" --variants $VARIANTS \
     --env.num-envs $ENVS --max-minutes $MIN --reserve-seconds 70 "${EXTRA[@]}" --bundle-dir "$OUT" \
     --jax-cache "${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}" > "$LOG" 2>&1
 rc=$?

@@ -41,6 +41,31 @@ SHARPA_ONLY_ENV_OPTIONS = ("hand_self_collision", "table_collision", "playback_s
 
 
 @dataclasses.dataclass(frozen=True)
+class G1TaskOptions:
+    """G1 + Dex3 task options beyond the release's recipe (`wbm.residual.g1_config`); unset ones keep the release's."""
+
+    object_keypoints: float | None = None
+    """Weight of the object-keypoint term (position and tilt of every part; default 0, the release's G1 objective
+    tracks the object's position alone; the Sharpa recipe's is 20)."""
+    max_object_rot_err: float | None = None
+    """rad: an object part this far from its reference orientation ends the episode (release 1.5; 0.70 is the
+    evaluation's 40-deg failure)."""
+
+    def overrides(self) -> dict:
+        """The `G1ResidualConfig` fields these options set: `weights` (a `G1RewardWeights`) and the termination."""
+        from wbm.residual.g1_config import G1RewardWeights
+
+        out: dict = {}
+        if self.object_keypoints is not None:
+            out["weights"] = dataclasses.replace(G1RewardWeights(), object_keypoints=float(self.object_keypoints))
+        if self.max_object_rot_err is not None:
+            if not 0.0 < self.max_object_rot_err <= math.pi:
+                raise SystemExit(f"wbm train residual: --g1.max-object-rot-err {self.max_object_rot_err}, expected in (0, pi] rad")
+            out["max_object_rot_err"] = float(self.max_object_rot_err)
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
 class PpoOptions:
     """PPO options (defaults: wbm.rl's BeyondMimic/rsl_rl settings, initial std 0.1 as the release's FlashSAC)."""
 
@@ -197,6 +222,7 @@ class TrainResidual:
     seed: int = 0
     """First seed."""
     env: EnvOptions = dataclasses.field(default_factory=EnvOptions)
+    g1: G1TaskOptions = dataclasses.field(default_factory=G1TaskOptions)
     algo: Literal["flashsac", "ppo"] = "flashsac"
     """Learner: FlashSAC (the release's) or PPO (the baseline)."""
     flashsac: FlashSacOptions = dataclasses.field(default_factory=FlashSacOptions)
@@ -289,6 +315,9 @@ class TrainResidual:
             if given:
                 raise SystemExit(f"wbm train residual --robot g1_dex3: {', '.join(given)} set(s) the Sharpa task; "
                                  f"the G1 task has no such option (leave it out)")
+            g1_overrides = self.g1.overrides()
+        elif self.g1 != G1TaskOptions():
+            raise SystemExit("wbm train residual: --g1.* options set the G1 task; add --robot g1_dex3 or leave them out")
         import jax  # noqa: F401  (after argument checks: keeps `--help` fast)
 
         from wbm.tracker.train import enable_compile_cache
@@ -312,7 +341,9 @@ class TrainResidual:
             from wbm.residual.g1_config import g1_residual_config
 
             tracker = self._g1_tracker()  # before planning: a missing tracker fails at once
-            task = g1_residual_config(str(self.demo), str(self._g1_plan()), names[0], tracker=str(tracker), **physics)
+            task = g1_residual_config(
+                str(self.demo), str(self._g1_plan()), names[0], tracker=str(tracker), **physics, **g1_overrides
+            )
         else:
             task = sharpa_residual_config(
                 str(self.demo), names[0], hand_self_collision=self.env.hand_self_collision,

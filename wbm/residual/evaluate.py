@@ -184,11 +184,13 @@ def run_mujoco_eval(
     num_steps: int | None = None,
     record_contacts: bool = True,
     on_episode: Callable[[int], None] | None = None,
+    extra_metrics: tuple[str, ...] = (),
 ) -> EvalTrajectory:
     """Evaluation episodes one after another in MuJoCo C.
 
     `policy` is `policy(obs) -> action (A,)` (unbatched), or a `SimController`: `begin(backend, state)`
-    after each reset, then `act(state)` every step."""
+    after each reset, then `act(state)` every step. `extra_metrics` names env metrics (e.g. `term/cws`)
+    recorded per step beside `STEP_METRICS` (in `step_metrics`)."""
     from wbm.sim.mujoco_c import MujocoBackend
 
     steps = evaluation_steps(env, num_steps)
@@ -207,7 +209,7 @@ def run_mujoco_eval(
             readout = read_contacts_mjdata(be.layout, be.model, d) if record_contacts else None
             rec = _record(env, f32(d.qpos), f32(d.xpos), f32(d.xquat), readout, record_contacts)
             frames.append(jax.tree_util.tree_map(np.asarray, rec))
-            m = {k2: (0.0 if first else float(state.metrics[k2])) for k2 in STEP_METRICS}
+            m = {k2: (0.0 if first else float(state.metrics[k2])) for k2 in (*STEP_METRICS, *extra_metrics)}
             m["reward"] = 0.0 if first else float(state.reward)
             mets.append(m)
             finite.append(bool(env.state_ok(d.qpos, d.qvel)) and not (not first and float(state.metrics["nan_resets"]) > 0))

@@ -39,6 +39,13 @@ class G1RewardWeights:
     """The 29 body joints vs the plan (+ the reset offsets), exp(-sum of squared errors / 1.0^2) (release 5)."""
     object_pos: float = 1.0
     """Object position, exp(-|dp|^2 / 0.2^2), mean over parts (release 1)."""
+    object_keypoints: float = 0.0
+    """Object pose through 6 body-local keypoints at +-1 m per part, exp(-mean keypoint distance / 0.1), mean
+    over parts: the Sharpa task's object term (release Sharpa 20), which sees a tilt as well as a shift. Off by
+    default, as the release's G1 objective (position alone); measured why it is worth a run: the second GPU
+    run's `cws` policy raised the box 7.3-7.5 of its 15 cm and tilted it past 40 deg (frames 149-161) while
+    the position term paid 0.019 per step against CWS's 0.085 and did not see the tilt (docs/results.md,
+    "Second G1 GPU run"; `benchmarks/g1_feasibility.py --terms` prints each term's episode sum)."""
     progress: float = 1.0
     """Fraction of the episode's reference covered, (f - f0) / (T - 1 - f0) (release 1)."""
     palm_pos: float = 1.0
@@ -113,6 +120,10 @@ class G1ResidualConfig(ContactWrenchSettings, VocCurriculumSettings):
     """The soft joint limits span 90 % of each joint's range, centred."""
     position_sigma: float = 0.03
     """m: contact-location reward (as Sharpa's; the `position` variant only)."""
+    object_keypoint_offset: float = 1.0
+    """m: the keypoints of `object_keypoints` sit at +-1 m along each part axis (as Sharpa's, release)."""
+    object_keypoint_scale: float = 0.1
+    """m: its Laplacian kernel's length (as Sharpa's, release)."""
 
     # --- terminations (release `lifecycle/termination.py`) ---
     max_pelvis_pos_err: float = 0.70
@@ -126,7 +137,8 @@ class G1ResidualConfig(ContactWrenchSettings, VocCurriculumSettings):
     max_object_pos_err: float = 0.10
     """m, any object part; masked after a reset."""
     max_object_rot_err: float = 1.5
-    """rad, any object part; masked after a reset."""
+    """rad, any object part; masked after a reset (release 1.5; the evaluation fails a frame at 40 deg =
+    0.70 rad, `wbm.residual.metrics.FAIL_ROT`, which `--g1.max-object-rot-err 0.70` makes a termination)."""
     termination_mask_steps: int = 50
     """The palm and object terminations are off for the first 50 control steps of every episode (release)."""
 
