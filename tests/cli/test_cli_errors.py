@@ -301,7 +301,7 @@ def test_a_g1_option_with_the_sharpa_is_an_error(tmp_path, capsys):
 
     demo = pathlib.Path(cli.__file__).parents[1] / "data" / "demos" / "box_lift.npz"
     with pytest.raises(SystemExit) as e:
-        cli.main(["train", "residual", "--demo", str(demo), "--g1.object-keypoints", "20", "--iterations", "1",
+        cli.main(["train", "residual", "--demo", str(demo), "--g1.object-rot", "5", "--iterations", "1",
                   "--out", str(tmp_path / "run")])
     err = capsys.readouterr().err
     assert e.value.code == 2 and "--g1.* options set the G1 task" in err, err

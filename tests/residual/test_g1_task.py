@@ -215,41 +215,40 @@ def test_reward_terms_hand_computed(g1_env):
     assert not bool(ev.terminated) and float(ev.metrics["deviated"]) == 1.0  # evaluation episodes run on
 
 
-def test_object_keypoints_see_a_tilt_the_position_term_does_not(g1_env):
-    """The opt-in object-keypoint term (Sharpa's, `--g1.object-keypoints`): a box turned 20 deg about its x axis
-    keeps its position (the release's object term stays 1) but moves 4 of its 6 keypoints at +-1 m by
-    2 sin(10 deg) each, so the term is exp(-(4/6) 2 sin(10 deg) / 0.1) = 0.099 of its weight."""
+def test_object_rotation_term_sees_a_tilt_the_position_term_does_not(g1_env):
+    """The opt-in object orientation term (`--g1.object-rot`): a box turned 20 deg about its own x axis keeps its
+    position (the release's object term is unchanged) and earns exp(-0.349^2 / 0.4^2) = 0.47 of the weight."""
     env = g1_env
     dt = env.ctrl_dt
     evaluate = jax.jit(env.evaluate)
-    cur = _curriculum(env, **{"w/object_keypoints": 20.0})
+    cur = _curriculum(env, **{"w/object_rot": 5.0})
     info = _info(env, 0, 60, hold=60)
     straight = evaluate(_reference_view(env, 0), info, jnp.zeros(ACTION_SIZE), cur)
     tilted = evaluate(_reference_view(env, 0, object_tilt=np.radians(20.0)), info, jnp.zeros(ACTION_SIZE), cur)
-    assert float(straight.terms["object_keypoints"]) == pytest.approx(20.0 * dt, rel=1e-4)
-    d = (4.0 / 6.0) * 2.0 * np.sin(np.radians(10.0))
-    assert float(tilted.terms["object_keypoints"]) == pytest.approx(20.0 * dt * np.exp(-d / 0.1), rel=1e-3)
+    assert float(straight.terms["object_rot"]) == pytest.approx(5.0 * dt, rel=1e-4)
+    assert float(tilted.terms["object_rot"]) == pytest.approx(5.0 * dt * np.exp(-(np.radians(20.0) / 0.4) ** 2), rel=1e-3)
     assert float(tilted.terms["object_pos"]) == pytest.approx(float(straight.terms["object_pos"]), rel=1e-5)
     assert float(tilted.metrics["err/object_rot"]) == pytest.approx(np.radians(20.0), rel=1e-3)
     # Default weights (the release's G1 objective): the term is computed, logged, and pays nothing.
-    assert float(evaluate(_reference_view(env, 0), info, jnp.zeros(ACTION_SIZE), _curriculum(env)).terms["object_keypoints"]) == 0.0
+    assert float(evaluate(_reference_view(env, 0), info, jnp.zeros(ACTION_SIZE), _curriculum(env)).terms["object_rot"]) == 0.0
 
 
-def test_g1_task_options_reach_every_variant(tmp_path):
-    """`--g1.object-keypoints` / `--g1.max-object-rot-err` set the task of every variant trained side by side,
-    whose contact weights stay the variant's; a bad angle is refused (the Sharpa refusal: tests/cli)."""
+def test_g1_task_options_reach_every_variant():
+    """`--g1.object-pos/-pos-sigma/-rot/max-object-rot-err` set the task of every variant trained side by side,
+    whose contact weights stay the variant's; a bad value is refused (the Sharpa refusal: tests/cli)."""
     from wbm.commands.residual import G1TaskOptions
     from wbm.residual.train import variant_grid, variant_task
 
-    opts = G1TaskOptions(object_keypoints=20.0, max_object_rot_err=0.70)
+    opts = G1TaskOptions(object_pos=10.0, object_pos_sigma=0.1, object_rot=5.0, max_object_rot_err=0.70)
     task = g1_residual_config(str(BOX_LIFT), "plan.npz", "cws", **opts.overrides())
     for v in variant_grid(["cws", "none"], [0]):
         t = variant_task(task, v)
-        assert t.weights.object_keypoints == 20.0 and t.max_object_rot_err == 0.70
+        assert (t.weights.object_pos, t.weights.object_rot, t.object_pos_sigma, t.max_object_rot_err) == (10.0, 5.0, 0.1, 0.70)
         assert t.weights.cws == (10.0 if v.contact_reward == "cws" else 0.0)
     assert G1TaskOptions().overrides() == {}
-    with pytest.raises(SystemExit, match="max-object-rot-err"):
-        G1TaskOptions(max_object_rot_err=4.0).overrides()
+    for bad in (G1TaskOptions(max_object_rot_err=4.0), G1TaskOptions(object_pos_sigma=0.0)):
+        with pytest.raises(SystemExit, match="expected in"):
+            bad.overrides()
 
 
 def test_force_closure_gated_by_the_human_hands(g1_env, g1_reference):

@@ -42,26 +42,30 @@ SHARPA_ONLY_ENV_OPTIONS = ("hand_self_collision", "table_collision", "playback_s
 
 @dataclasses.dataclass(frozen=True)
 class G1TaskOptions:
-    """G1 + Dex3 task options beyond the release's recipe (`wbm.residual.g1_config`); unset ones keep the release's."""
+    """G1 + Dex3 task options beyond the release's recipe (`wbm.residual.g1_config`); unset ones keep the release's.
+    What the object terms pay for a lift, measured: docs/results.md, "What pays for a lift"."""
 
-    object_keypoints: float | None = None
-    """Weight of the object-keypoint term (position and tilt of every part; default 0, the release's G1 objective
-    tracks the object's position alone; the Sharpa recipe's is 20)."""
+    object_pos: float | None = None
+    """Weight of the object position term (release 1)."""
+    object_pos_sigma: float | None = None
+    """m: its Gaussian kernel (release 0.2)."""
+    object_rot: float | None = None
+    """Weight of the object orientation term, exp(-angle^2 / 0.4^2) (default 0: the release's G1 has none)."""
     max_object_rot_err: float | None = None
     """rad: an object part this far from its reference orientation ends the episode (release 1.5; 0.70 is the
     evaluation's 40-deg failure)."""
 
     def overrides(self) -> dict:
-        """The `G1ResidualConfig` fields these options set: `weights` (a `G1RewardWeights`) and the termination."""
+        """The `G1ResidualConfig` fields these options set (`weights` a `G1RewardWeights`); bad values exit."""
         from wbm.residual.g1_config import G1RewardWeights
 
-        out: dict = {}
-        if self.object_keypoints is not None:
-            out["weights"] = dataclasses.replace(G1RewardWeights(), object_keypoints=float(self.object_keypoints))
-        if self.max_object_rot_err is not None:
-            if not 0.0 < self.max_object_rot_err <= math.pi:
-                raise SystemExit(f"wbm train residual: --g1.max-object-rot-err {self.max_object_rot_err}, expected in (0, pi] rad")
-            out["max_object_rot_err"] = float(self.max_object_rot_err)
+        weights = {k: float(v) for k, v in (("object_pos", self.object_pos), ("object_rot", self.object_rot)) if v is not None}
+        out: dict = {"weights": dataclasses.replace(G1RewardWeights(), **weights)} if weights else {}
+        for name, value, hi in (("object_pos_sigma", self.object_pos_sigma, math.inf), ("max_object_rot_err", self.max_object_rot_err, math.pi)):
+            if value is not None:
+                if not 0.0 < value <= hi:
+                    raise SystemExit(f"wbm train residual: --g1.{name.replace('_', '-')} {value}, expected in (0, {hi:g}]")
+                out[name] = float(value)
         return out
 
 

@@ -39,13 +39,10 @@ class G1RewardWeights:
     """The 29 body joints vs the plan (+ the reset offsets), exp(-sum of squared errors / 1.0^2) (release 5)."""
     object_pos: float = 1.0
     """Object position, exp(-|dp|^2 / 0.2^2), mean over parts (release 1)."""
-    object_keypoints: float = 0.0
-    """Object pose through 6 body-local keypoints at +-1 m per part, exp(-mean keypoint distance / 0.1), mean
-    over parts: the Sharpa task's object term (release Sharpa 20), which sees a tilt as well as a shift. Off by
-    default, as the release's G1 objective (position alone); measured why it is worth a run: the second GPU
-    run's `cws` policy raised the box 7.3-7.5 of its 15 cm and tilted it past 40 deg (frames 149-161) while
-    the position term paid 0.019 per step against CWS's 0.085 and did not see the tilt (docs/results.md,
-    "Second G1 GPU run"; `benchmarks/g1_feasibility.py --terms` prints each term's episode sum)."""
+    object_rot: float = 0.0
+    """Object orientation, exp(-angle^2 / 0.4^2), mean over parts (ours, off: the release's G1 objective has no
+    object orientation term). Why it exists: the second GPU run's `cws` policy tilted the box past 40 deg
+    (frames 149-161), which no G1 term saw (docs/results.md, "Second G1 GPU run"); `--g1.object-rot` turns it on."""
     progress: float = 1.0
     """Fraction of the episode's reference covered, (f - f0) / (T - 1 - f0) (release 1)."""
     palm_pos: float = 1.0
@@ -114,16 +111,17 @@ class G1ResidualConfig(ContactWrenchSettings, VocCurriculumSettings):
     body_sigma: float = 1.0
     """rad, on the summed squared error of the 29 body joints."""
     object_pos_sigma: float = 0.2
+    """m (release 0.2). Measured in MuJoCo C on box_lift (`benchmarks/g1_feasibility.py --terms`, docs/results.md
+    "What pays for a lift"): the scripted residual's full 15 cm lift earns +0.66 per episode over no lift at all
+    at 0.2 (weight 1), +1.15 at 0.1, against +22 from its contacts at CWS weight 10: the object barely pays."""
     palm_pos_sigma: float = 0.2
     palm_rot_sigma: float = 0.4
     soft_limit_factor: float = 0.9
     """The soft joint limits span 90 % of each joint's range, centred."""
     position_sigma: float = 0.03
     """m: contact-location reward (as Sharpa's; the `position` variant only)."""
-    object_keypoint_offset: float = 1.0
-    """m: the keypoints of `object_keypoints` sit at +-1 m along each part axis (as Sharpa's, release)."""
-    object_keypoint_scale: float = 0.1
-    """m: its Laplacian kernel's length (as Sharpa's, release)."""
+    object_rot_sigma: float = 0.4
+    """rad: the object orientation kernel (as the release's pelvis and palm orientation kernels)."""
 
     # --- terminations (release `lifecycle/termination.py`) ---
     max_pelvis_pos_err: float = 0.70

@@ -68,7 +68,7 @@ contact force per Dex3 link and the unweighted contact terms.
 
 Rewards (`G1RewardWeights`, each x dt as the release's): pelvis position and
 orientation, body joints (+ offsets), object position (and, off by default,
-the Sharpa task's object keypoints: position and tilt), progress, wrist ("palm")
+its orientation), progress, wrist ("palm")
 position and orientation, soft joint limits, the contact terms through
 `wbm.residual.terms.contact_reward_terms` with contacts read per Dex3 link
 (force closure gated by the human's contacts and averaged over hands, the
@@ -98,7 +98,7 @@ from wbm.residual.curriculum import evaluation_curriculum, task_curriculum
 from wbm.residual.g1_config import G1_TERM_NAMES, G1ResidualConfig
 from wbm.residual.g1_reference import G1Reference, load_g1_reference
 from wbm.residual.terms import contact_reward_terms, contacts_in_frame, robot_support, rotation_6d, weighted_terms
-from wbm.rewards.tracking import action_l2, action_rate_l2, object_keypoint_laplace, pos_error, rot_error
+from wbm.rewards.tracking import action_l2, action_rate_l2, pos_error, rot_error
 from wbm.sim.contacts import scene_contact_layout
 from wbm.sim.env import Applied, EnvError, EnvInfo, Evaluation, InitialState, MjxEnv, PhysicsConfig, SimView, SubstepView
 from wbm.sim.scene import TABLE_BODY, SceneSpec, build_scene, exclude_body_pairs, part_body_name
@@ -549,9 +549,7 @@ class G1ResidualEnv(MjxEnv):
             "pelvis_rot": gauss(pelvis_rot**2, cfg.pelvis_rot_sigma),
             "body": gauss(jnp.sum(body_err * body_err), cfg.body_sigma),
             "object_pos": jnp.mean(gauss(pos_err**2, cfg.object_pos_sigma)),
-            "object_keypoints": jnp.mean(
-                object_keypoint_laplace(part_pos, part_quat, ref_pos, ref_quat, cfg.object_keypoint_offset, cfg.object_keypoint_scale)
-            ),
+            "object_rot": jnp.mean(gauss(rot_err**2, cfg.object_rot_sigma)),
             "progress": progress.astype(jnp.float32),
             "palm_pos": gauss(jnp.sum(wrist_err**2), cfg.palm_pos_sigma),
             "palm_rot": gauss(jnp.sum(wrist_rot**2), cfg.palm_rot_sigma),
