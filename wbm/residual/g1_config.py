@@ -113,7 +113,8 @@ class G1ResidualConfig(ContactWrenchSettings, VocCurriculumSettings):
     object_pos_sigma: float = 0.2
     """m (release 0.2). Measured in MuJoCo C on box_lift (`benchmarks/g1_feasibility.py --terms`, docs/results.md
     "What pays for a lift"): the scripted residual's full 15 cm lift earns +0.66 per episode over no lift at all
-    at 0.2 (weight 1), +1.15 at 0.1, against +22 from its contacts at CWS weight 10: the object barely pays."""
+    at 0.2 (weight 1), +1.15 at 0.1, against +28.8 from its contacts at CWS weight 10 and -9.65 on the body
+    term: the object barely pays."""
     palm_pos_sigma: float = 0.2
     palm_rot_sigma: float = 0.4
     soft_limit_factor: float = 0.9
