@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from viewer_files import BOX_HALF, box_demo, g1_rollout, wave_motion, write_demo, write_motion, write_plan, write_rollout
+from viewer_files import (BOX_HALF, box_demo, g1_rollout, sharpa_rollout, wave_motion, write_demo, write_motion, write_plan,
+                          write_rollout)
 from wbm.viewer import scene_graph as sg
 from wbm.viewer.robot_geoms import robot_geoms, viewer_model
 
@@ -144,17 +145,9 @@ def test_rollout_episodes_side_by_side(tmp_path):
 
 def test_sharpa_rollout_palms_follow_their_bases(tmp_path):
     from robots.sharpa import constants as sc
-    from wbm.sim.rollout import Rollout
 
-    E, T = 1, 3
-    base_pos = np.zeros((E, T, 2, 3))
-    base_pos[..., 0, :] = [0.4, 0.2, 1.0]
-    base_pos[..., 1, :] = [0.4, -0.2, 1.0]
-    base_pos[..., 2] += 0.05 * np.arange(T)[None, :, None]
-    base_quat = np.zeros((E, T, 2, 4))
-    base_quat[..., :] = [math.cos(0.3), math.sin(0.3), 0.0, 0.0]
-    names = sc.JOINT_NAMES["left"] + sc.JOINT_NAMES["right"]
-    r = Rollout("sharpa_bimanual", "mujoco_c", 20.0, (sc.PALM_BODIES["left"], sc.PALM_BODIES["right"]), base_pos, base_quat, names, np.zeros((E, T, 44)))
+    r = sharpa_rollout(episodes=1, num_frames=3)
+    T, base_pos, base_quat = r.num_frames, r.base_pos, r.base_quat
     (layer,) = sg.build_scene_graph([write_rollout(tmp_path / "s.npz", r)]).layers
     rg = robot_geoms("sharpa_bimanual")
     assert {g.shape for g in rg.geoms} <= {"capsule", "sphere", "box"}  # collision primitives: no meshes

@@ -155,6 +155,23 @@ def g1_rollout(episodes: int = 2, num_frames: int = 5) -> Rollout:
     )
 
 
+def sharpa_rollout(episodes: int = 1, num_frames: int = 3) -> Rollout:
+    """Two Sharpa hands 0.4 m apart at (0.4, +-0.2, 1.0) m, rolled 34 deg about x, rising 5 cm a frame, fingers open;
+    a table below them (hands only: no robot body, no object)."""
+    from robots.sharpa import constants as sc
+
+    E, T = episodes, num_frames
+    base_pos = np.zeros((E, T, 2, 3))
+    base_pos[..., 0, :] = [0.4, 0.2, 1.0]
+    base_pos[..., 1, :] = [0.4, -0.2, 1.0]
+    base_pos[..., 2] += 0.05 * np.arange(T)[None, :, None]
+    base_quat = np.zeros((E, T, 2, 4))
+    base_quat[..., :] = [math.cos(0.3), math.sin(0.3), 0.0, 0.0]
+    names = sc.JOINT_NAMES["left"] + sc.JOINT_NAMES["right"]
+    return Rollout("sharpa_bimanual", "mujoco_c", 20.0, (sc.PALM_BODIES["left"], sc.PALM_BODIES["right"]), base_pos, base_quat,
+                   names, np.zeros((E, T, len(names))), metadata={"table_height": TABLE_HEIGHT})
+
+
 def write_rollout(path: pathlib.Path, rollout: Rollout) -> pathlib.Path:
     save_rollout(rollout, path)
     return path

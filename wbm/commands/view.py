@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import pathlib
 
 import tyro
@@ -45,7 +46,13 @@ class View:
     """Frame rate of --record (default: the timeline's, at most 30 for GIFs)."""
     camera: tuple[float, float, float, float, float, float] | None = None
     """Camera of --record / --screenshot: `X Y Z DISTANCE AZIMUTH ELEVATION` (the point looked at in the viewer's
-    world, m; distance m; azimuth and elevation deg, MuJoCo's free camera). Default: every file from the front-left."""
+    world, m; distance m; azimuth and elevation deg, MuJoCo's free camera): one view of every layer, each labelled
+    above it. Default: a tile per layer (file or episode), seen from the front and framed on its robots, hands and
+    objects, all at one scale, its label in the corner."""
+    zoom: float | None = None
+    """Divide the camera distance of --record / --screenshot by this (> 1: closer; default 1)."""
+    labels: bool = True
+    """Draw each layer's number and file name (and episode) into --record / --screenshot."""
     browser_screenshot: pathlib.Path | None = None
     """Serve, open the page in headless Chromium, and save what the browser shows at --frame to this .png (then exit)."""
 
@@ -61,10 +68,14 @@ class View:
         outputs = [p for p in (self.record, self.screenshot, self.browser_screenshot) if p is not None]
         if len(outputs) > 1:
             raise UsageError("give one of --record, --screenshot and --browser-screenshot")
-        if self.camera is not None and self.record is None and self.screenshot is None:
-            raise UsageError("--camera sets the camera of --record and --screenshot; give one of them")
+        offscreen = self.record is not None or self.screenshot is not None
+        for flag, given in (("--camera", self.camera is not None), ("--zoom", self.zoom is not None), ("--no-labels", not self.labels)):
+            if given and not offscreen:
+                raise UsageError(f"{flag} is an option of --record and --screenshot; give one of them")
         if self.camera is not None and not self.camera[3] > 0.0:
             raise UsageError(f"--camera: DISTANCE is {self.camera[3]}; expected > 0 (m)")
+        if self.zoom is not None and not (math.isfinite(self.zoom) and self.zoom > 0.0):
+            raise UsageError(f"--zoom {self.zoom}: expected a number > 0 (> 1 moves the camera closer)")
         # The outputs before the files load: a wrong extension or an unwritable folder costs nothing.
         if self.screenshot is not None:
             check_output_file(self.screenshot, (".png",), "--screenshot")
@@ -124,7 +135,7 @@ class View:
         if self.screenshot is not None:
             path = save_screenshot(
                 graph, self.screenshot, frame=self.frame, width=self.width, height=self.height, mesh_cell=self.mesh_cell,
-                camera=self._camera(),
+                camera=self._camera(), zoom=self.zoom or 1.0, labels=self.labels,
             )
             console.print(f"wrote {path}")
         if self.record is not None:
@@ -141,5 +152,7 @@ class View:
                     mesh_cell=self.mesh_cell,
                     progress=lambda done, total: bar.update(task, completed=done, total=total),
                     camera=self._camera(),
+                    zoom=self.zoom or 1.0,
+                    labels=self.labels,
                 )
             console.print(f"wrote {path}")

@@ -14,11 +14,21 @@ graph as an extra scene geom: robot meshes by their mesh id,
 object parts and the table as primitives (references translucent), contacts
 as spheres with an arrow along the outward normal (MuJoCo has no cone
 primitive), the hand skeleton as capsules, and wrist frames as RGB arrows.
+
+Framing. Without a camera every layer gets its own tile of the picture (a grid
+chosen to show the layers largest), seen from the front (as the browser
+viewer) and framed on what it shows (robots, hands, objects; the table and the
+layer's origin on the floor left out), all at one scale, with its number and
+label in the tile's top-left corner. One row of layers 1.5 m apart seen whole
+left a Sharpa rollout's hands a few pixels wide. With a camera there is one view
+of the whole scene, each layer's label drawn above it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import math
 import os
 import pathlib
 import shutil
@@ -43,6 +53,12 @@ _MJ_TYPES = {
     "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
 }
 _AXIS_RGBA = np.array([[0.9, 0.1, 0.1, 1.0], [0.1, 0.8, 0.1, 1.0], [0.1, 0.3, 0.95, 1.0]])
+VIEW_DIRECTION = np.array([1.0, -0.1, 0.4])  # from the content toward the camera: the front (+x, where robots face), as the browser's
+FRAMED_ROLES = ("robot", "robot_ref", "hand_robot", "object", "object_ref", "footstep")  # mesh roles a tile is framed on
+FRAME_PAD = 0.05  # m around a layer's content, plus FRAME_PAD_FRACTION of its size
+FRAME_PAD_FRACTION = 0.05
+LABEL_FONT = mujoco.mjtFont.mjFONT_NORMAL
+LABEL_CLEARANCE = 0.15  # m above a layer's content, where its label stands in a single view (as the browser's)
 
 
 class RenderError(WbmError, RuntimeError):
@@ -117,21 +133,158 @@ def render_model(graph: SceneGraph, mesh_cell: float = DEFAULT_MESH_CELL):
     return model, index
 
 
+# ---------------------------------------------------------------------------
+# Framing
+# ---------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Tile:
+    """One view in the picture.
+
+    Attributes:
+      rect: `(left, bottom, width, height)` pixels, OpenGL's origin (bottom-left of the picture).
+      layers: indices of the graph's layers drawn in it.
+      camera: `(lookat (3,), distance m, azimuth deg, elevation deg)`, MuJoCo's free camera.
+      label: drawn in its top-left corner ("" for none).
+    """
+
+    rect: tuple[int, int, int, int]
+    layers: tuple[int, ...]
+    camera: tuple[np.ndarray, float, float, float]
+    label: str = ""
+
+
+def label_text(index: int, layer) -> str:
+    """`"1: rollout.npz - episode 1"`, a layer's label in the picture (MuJoCo's fonts have ASCII only)."""
+    text = f"{index}: {layer.label}".replace("\u00b7", "-")
+    return text.encode("ascii", "replace").decode("ascii")[:99]  # MuJoCo's overlay takes up to 99 characters
+
+
+def view_angles(direction=VIEW_DIRECTION) -> tuple[float, float]:
+    """`(azimuth, elevation)` deg of MuJoCo's free camera looking back along `direction` (content -> camera)."""
+    forward = -np.asarray(direction, np.float64) / np.linalg.norm(direction)
+    return float(np.degrees(np.arctan2(forward[1], forward[0]))), float(np.degrees(np.arcsin(forward[2])))
+
+
+def camera_axes(azimuth: float, elevation: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`(forward, up, right)` unit vectors of MuJoCo's free camera (`mjv_updateCamera`): it stands at
+    `lookat - distance * forward`."""
+    a, e = math.radians(azimuth), math.radians(elevation)
+    forward = np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
+    up = np.array([-math.sin(e) * math.cos(a), -math.sin(e) * math.sin(a), math.cos(e)])
+    return forward, up, np.cross(forward, up)
+
+
+def _box_corners(geometry, cache={}) -> np.ndarray:  # noqa: B006 (a cache by geometry key)
+    """`(8, 3)` corners of a geometry's bounding box in its own frame."""
+    if geometry.key not in cache:
+        v = np.asarray(geometry.vertices, np.float64).reshape(-1, 3)
+        lo, hi = (v.min(axis=0), v.max(axis=0)) if len(v) else (np.zeros(3), np.zeros(3))
+        cache[geometry.key] = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    return cache[geometry.key]
+
+
+def content_bounds(layer) -> tuple[np.ndarray, np.ndarray]:
+    """`(lo (3,), hi (3,))` over all frames of what a layer is framed on: its robot, hand and object
+    meshes (`FRAMED_ROLES`, each by the corners of its bounding box), hand skeletons and frames, padded by
+    `FRAME_PAD` m and `FRAME_PAD_FRACTION` of the size; the table and the layer's origin on the floor are
+    left out (a hand-only rollout is framed on the hands), unless nothing else is there."""
+    pts = [s.points_w.reshape(-1, 3) for s in layer.skeletons] + [f.pos_w.reshape(-1, 3) for f in layer.frames]
+    for m in layer.meshes:
+        if m.role in FRAMED_ROLES:  # (T, 1, 3) + (T, 8, 3): the box corners in the world, every frame
+            corners = _box_corners(m.geometry)[None]
+            pts.append((m.pos_w[:, None] + quat_rotate(m.quat_w[:, None], corners)).reshape(-1, 3))
+    allp = np.concatenate(pts) if pts else np.zeros((0, 3))
+    allp = allp[np.isfinite(allp).all(axis=-1)]
+    if not len(allp):  # nothing to frame on: the table and the origin
+        allp = np.concatenate([m.pos_w.reshape(-1, 3) for m in layer.meshes] + [layer.offset_w[None]])
+    lo, hi = allp.min(axis=0), allp.max(axis=0)
+    pad = FRAME_PAD + FRAME_PAD_FRACTION * float(np.max(hi - lo))
+    return lo - pad, hi + pad
+
+
+def label_point(layer) -> np.ndarray:
+    """`(3,)` where a layer's label stands in a single view: `LABEL_CLEARANCE` above the middle of its content."""
+    lo, hi = content_bounds(layer)
+    return np.array([(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, hi[2] + LABEL_CLEARANCE])
+
+
+def fit_distance(lo: np.ndarray, hi: np.ndarray, azimuth: float, elevation: float, fovy_deg: float, aspect: float) -> float:
+    """The smallest camera distance at which the box `[lo, hi]`, looked at in its centre from
+    `(azimuth, elevation)`, fits a view of vertical field of view `fovy_deg` and `aspect` (width / height)."""
+    forward, up, right = camera_axes(azimuth, elevation)
+    center = (lo + hi) / 2.0
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]) - center
+    tan_v = math.tan(math.radians(fovy_deg) / 2.0)
+    tan_h = tan_v * aspect
+    # A corner p (from the centre) lies at depth d + p.forward; it is in view when |p.right| <= tan_h * depth
+    # and |p.up| <= tan_v * depth.
+    need = np.maximum(np.abs(corners @ right) / tan_h, np.abs(corners @ up) / tan_v) - corners @ forward
+    return float(need.max())
+
+
+def tiles(graph: SceneGraph, width: int, height: int, fovy_deg: float = 45.0, zoom: float = 1.0) -> list[Tile]:
+    """One tile per layer, in the grid (columns x rows) that shows the layers largest; each tile looks at its
+    layer's `content_bounds` from the front, all from the distance that fits the largest (one scale), `/ zoom`."""
+    n = len(graph.layers)
+    azimuth, elevation = view_angles()
+    boxes = [content_bounds(layer) for layer in graph.layers]
+    best = None
+    for cols in range(1, n + 1):
+        rows = -(-n // cols)
+        tile_w, tile_h = width / cols, height / rows
+        dist = max(fit_distance(lo, hi, azimuth, elevation, fovy_deg, tile_w / tile_h) for lo, hi in boxes)
+        scale = tile_h / dist  # pixels per metre at the content
+        if best is None or scale > best[0] * (1.0 + 1e-9):
+            best = (scale, cols, rows, dist)
+    _, cols, rows, dist = best
+    out = []
+    for i, (lo, hi) in enumerate(boxes):
+        row, col = divmod(i, cols)
+        left, right = col * width // cols, (col + 1) * width // cols
+        top, bottom = row * height // rows, (row + 1) * height // rows
+        out.append(Tile((left, height - bottom, right - left, bottom - top), (i,), ((lo + hi) / 2.0, dist / zoom, azimuth, elevation),
+                        label_text(i, graph.layers[i])))
+    return out
+
+
+def project(point: np.ndarray, camera, fovy_deg: float, rect: tuple[int, int, int, int]) -> np.ndarray | None:
+    """Pixel `(x, y)` (OpenGL's origin, bottom-left) of a world point seen by `camera` in viewport `rect`, or None behind it."""
+    lookat, dist, azimuth, elevation = camera
+    forward, up, right = camera_axes(azimuth, elevation)
+    rel = np.asarray(point, np.float64) - (np.asarray(lookat, np.float64) - dist * forward)
+    depth = float(rel @ forward)
+    if depth <= 0.0:
+        return None
+    left, bottom, w, h = rect
+    tan_v = math.tan(math.radians(fovy_deg) / 2.0)
+    x_ndc, y_ndc = (rel @ right) / (depth * tan_v * w / h), (rel @ up) / (depth * tan_v)
+    return np.array([left + (x_ndc + 1.0) * w / 2.0, bottom + (y_ndc + 1.0) * h / 2.0])
+
+
 class OffscreenRenderer:
     """Renders frames of a `SceneGraph` to `(H, W, 3)` uint8 images.
 
     Args:
       graph: what to draw.
       width, height: image size in pixels.
-      camera: `(lookat (3,), distance, azimuth deg, elevation deg)`; default frames the scene
-        from the front-left (as the browser viewer's initial camera).
+      camera: `(lookat (3,), distance, azimuth deg, elevation deg)`: one view of every layer; default
+        (None): a tile per layer, each framed on its content (`tiles`).
+      zoom: the camera's distance is divided by it (> 1: closer).
+      labels: draw each layer's number and label.
       mesh_cell: mesh simplification cell (m), see `meshes.decimate_mesh`; 0 keeps them whole.
       shadows: draw shadows (about half of the render time on a CPU).
     """
 
     def __init__(
-        self, graph: SceneGraph, width: int = 640, height: int = 480, camera=None, mesh_cell: float = DEFAULT_MESH_CELL, shadows: bool = True
+        self, graph: SceneGraph, width: int = 640, height: int = 480, camera=None, mesh_cell: float = DEFAULT_MESH_CELL,
+        shadows: bool = True, zoom: float = 1.0, labels: bool = True,
     ) -> None:
+        if not (math.isfinite(zoom) and zoom > 0.0):
+            raise RenderError(f"zoom {zoom}: expected a number > 0 (> 1 moves the camera closer)")
+        if camera is not None and not float(camera[1]) > 0.0:
+            raise RenderError(f"camera distance {camera[1]}: expected > 0 (m)")
         self.graph = graph
         self.model, self._mesh_index = render_model(graph, mesh_cell)
         self.model.vis.global_.offwidth = max(int(self.model.vis.global_.offwidth), width)
@@ -158,9 +311,19 @@ class OffscreenRenderer:
         self.option = mujoco.MjvOption()
         self.camera = mujoco.MjvCamera()
         self.camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-        lookat, dist, az, el = camera if camera is not None else default_camera(graph)
-        self.camera.lookat[:] = lookat
-        self.camera.distance, self.camera.azimuth, self.camera.elevation = dist, az, el
+        self.fovy = float(self.model.vis.global_.fovy)  # deg, the free camera's vertical field of view
+        if camera is None:
+            self.tiles = tiles(graph, width, height, self.fovy, zoom)
+            self.labels: list[tuple[str, np.ndarray]] = []  # drawn in the tiles' corners
+        else:
+            lookat, dist, az, el = camera
+            single = (np.asarray(lookat, np.float64), float(dist) / zoom, float(az), float(el))
+            self.tiles = [Tile((0, 0, width, height), tuple(range(len(graph.layers))), single)]
+            self.labels = [(label_text(i, layer), label_point(layer)) for i, layer in enumerate(graph.layers)]
+        if not labels:
+            self.tiles = [dataclasses.replace(t, label="") for t in self.tiles]
+            self.labels = []
+        self._set_camera(self.tiles[0].camera)
         self._rect = mujoco.MjrRect(0, 0, width, height)
         self._poses = {}  # per track: (T, 3) positions and (T, 9) matrices of what MuJoCo draws, computed once
 
@@ -195,48 +358,77 @@ class OffscreenRenderer:
         mujoco.mjv_connector(g, int(gtype), width, np.asarray(a, np.float64), np.asarray(b, np.float64))
         scn.ngeom += 1
 
+    def _set_camera(self, camera) -> None:
+        lookat, dist, az, el = camera
+        self.camera.lookat[:] = lookat
+        self.camera.distance, self.camera.azimuth, self.camera.elevation = dist, az, el
+
     def render(self, frame: int) -> np.ndarray:
-        """Timeline `frame` as an `(H, W, 3)` uint8 image."""
-        mujoco.mjv_updateScene(
-            self.model, self.data, self.option, None, self.camera, int(mujoco.mjtCatBit.mjCAT_STATIC), self.scene
-        )  # the floor (and lights); the model's own robot is not drawn
-        for li, lf in enumerate(self.graph.layer_frames(frame)):
-            layer = self.graph.layers[li]
-            for track in layer.meshes:
-                i = min(lf, track.pos_w.shape[0] - 1)
-                pos, mat = self._track_pose(track)
-                rgba = (*track.rgb, track.opacity)
-                geom = track.geometry
-                if geom.shape == "mesh":
-                    g = self._add(mujoco.mjtGeom.mjGEOM_MESH, (1.0, 1.0, 1.0), pos[i], mat[i], rgba)
-                    g.dataid = 2 * self._mesh_index[geom.key][0]
-                elif geom.shape in _MJ_TYPES:
-                    size = list(geom.size) + [0.0] * (3 - len(geom.size))
-                    self._add(_MJ_TYPES[geom.shape], size, pos[i], mat[i], rgba)
-            for c in layer.contacts:
-                i = min(lf, c.mask.shape[0] - 1)
-                for n in np.flatnonzero(c.mask[i]):
-                    rgba = (*c.rgb, 1.0)
-                    p = c.pos_w[i, n]
-                    self._add(mujoco.mjtGeom.mjGEOM_SPHERE, (CONTACT_RADIUS, 0, 0), p, np.eye(3), rgba)
-                    self._connector(mujoco.mjtGeom.mjGEOM_ARROW, 0.002, p, p - CONE_HEIGHT * c.normal_w[i, n], rgba)
-            for s in layer.skeletons:
-                pts = s.points_w[min(lf, s.points_w.shape[0] - 1)]
-                for (a, b), rgb in zip(s.bones, s.bone_rgb):
-                    self._connector(mujoco.mjtGeom.mjGEOM_CAPSULE, 0.003, pts[a], pts[b], (*rgb, 1.0))
-            for f in layer.frames:
-                i = min(lf, f.pos_w.shape[0] - 1)
-                mats = quat_to_matrix(f.quat_w[i])  # (M, 3, 3)
-                for m in range(f.pos_w.shape[1]):
-                    if f.visible is not None and not f.visible[i, m]:
-                        continue
-                    for axis in range(3):
-                        tip = f.pos_w[i, m] + f.axes_length * mats[m][:, axis]
-                        self._connector(mujoco.mjtGeom.mjGEOM_ARROW, 0.05 * f.axes_length, f.pos_w[i, m], tip, _AXIS_RGBA[axis])
-        mujoco.mjr_render(self._rect, self.scene, self.mjr)
+        """Timeline `frame` as an `(H, W, 3)` uint8 image: every tile, its layers and label."""
+        layer_frames = self.graph.layer_frames(frame)
+        for tile in self.tiles:
+            self._set_camera(tile.camera)
+            mujoco.mjv_updateScene(
+                self.model, self.data, self.option, None, self.camera, int(mujoco.mjtCatBit.mjCAT_STATIC), self.scene
+            )  # the floor (and lights); the model's own robot is not drawn
+            for li in tile.layers:
+                self._add_layer(self.graph.layers[li], layer_frames[li])
+            rect = mujoco.MjrRect(*tile.rect)
+            mujoco.mjr_render(rect, self.scene, self.mjr)  # draws (and clears) inside its rect only
+            if tile.label:
+                mujoco.mjr_overlay(LABEL_FONT, mujoco.mjtGridPos.mjGRID_TOPLEFT, rect, tile.label, "", self.mjr)
+        for text, point in self.labels:
+            self._draw_label(text, point)
         rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
         mujoco.mjr_readPixels(rgb, None, self._rect, self.mjr)
         return np.flipud(rgb)
+
+    def _draw_label(self, text: str, point: np.ndarray) -> None:
+        """`text` centred above `point` of the single view (nothing when the point is behind the camera)."""
+        tile = self.tiles[0]
+        pixel = project(point, tile.camera, self.fovy, tile.rect)
+        if pixel is None:
+            return
+        text_w = sum(int(self.mjr.charWidth[ord(ch)]) for ch in text)
+        box_w, box_h = text_w + 16, int(self.mjr.charHeight) + 16  # room for the overlay's margins
+        left = int(np.clip(pixel[0] - box_w / 2.0, 0, max(self.width - box_w, 0)))
+        bottom = int(np.clip(pixel[1], 0, max(self.height - box_h, 0)))
+        rect = mujoco.MjrRect(left, bottom, box_w, box_h)
+        mujoco.mjr_overlay(LABEL_FONT, mujoco.mjtGridPos.mjGRID_BOTTOMLEFT, rect, text, "", self.mjr)
+
+    def _add_layer(self, layer, lf: int) -> None:
+        """The scene geoms of `layer` at its frame `lf`."""
+        for track in layer.meshes:
+            i = min(lf, track.pos_w.shape[0] - 1)
+            pos, mat = self._track_pose(track)
+            rgba = (*track.rgb, track.opacity)
+            geom = track.geometry
+            if geom.shape == "mesh":
+                g = self._add(mujoco.mjtGeom.mjGEOM_MESH, (1.0, 1.0, 1.0), pos[i], mat[i], rgba)
+                g.dataid = 2 * self._mesh_index[geom.key][0]
+            elif geom.shape in _MJ_TYPES:
+                size = list(geom.size) + [0.0] * (3 - len(geom.size))
+                self._add(_MJ_TYPES[geom.shape], size, pos[i], mat[i], rgba)
+        for c in layer.contacts:
+            i = min(lf, c.mask.shape[0] - 1)
+            for n in np.flatnonzero(c.mask[i]):
+                rgba = (*c.rgb, 1.0)
+                p = c.pos_w[i, n]
+                self._add(mujoco.mjtGeom.mjGEOM_SPHERE, (CONTACT_RADIUS, 0, 0), p, np.eye(3), rgba)
+                self._connector(mujoco.mjtGeom.mjGEOM_ARROW, 0.002, p, p - CONE_HEIGHT * c.normal_w[i, n], rgba)
+        for s in layer.skeletons:
+            pts = s.points_w[min(lf, s.points_w.shape[0] - 1)]
+            for (a, b), rgb in zip(s.bones, s.bone_rgb):
+                self._connector(mujoco.mjtGeom.mjGEOM_CAPSULE, 0.003, pts[a], pts[b], (*rgb, 1.0))
+        for f in layer.frames:
+            i = min(lf, f.pos_w.shape[0] - 1)
+            mats = quat_to_matrix(f.quat_w[i])  # (M, 3, 3)
+            for m in range(f.pos_w.shape[1]):
+                if f.visible is not None and not f.visible[i, m]:
+                    continue
+                for axis in range(3):
+                    tip = f.pos_w[i, m] + f.axes_length * mats[m][:, axis]
+                    self._connector(mujoco.mjtGeom.mjGEOM_ARROW, 0.05 * f.axes_length, f.pos_w[i, m], tip, _AXIS_RGBA[axis])
 
     def close(self) -> None:
         if self._ctx is not None:
@@ -251,16 +443,13 @@ class OffscreenRenderer:
         self.close()
 
 
-def default_camera(graph: SceneGraph) -> tuple[np.ndarray, float, float, float]:
-    """`(lookat, distance, azimuth, elevation)` seeing every layer, from the front-left."""
-    lo, hi = graph.bounds()
-    center = (lo + hi) / 2.0
-    extent = float(np.max(hi - lo))
-    direction = np.array([1.0, -0.55, 0.5])  # from the scene toward the camera (as in server.py)
-    forward = -direction / np.linalg.norm(direction)
-    azimuth = float(np.degrees(np.arctan2(forward[1], forward[0])))
-    elevation = float(np.degrees(np.arcsin(forward[2])))
-    return center, max(1.8, 1.25 * extent), azimuth, elevation
+def default_camera(graph: SceneGraph, aspect: float = 1.6, fovy_deg: float = 45.0) -> tuple[np.ndarray, float, float, float]:
+    """`(lookat, distance, azimuth, elevation)` of one view, from the front, that fits every layer's
+    `content_bounds` in a picture of `aspect` (width / height)."""
+    boxes = [content_bounds(layer) for layer in graph.layers]
+    lo, hi = np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
+    azimuth, elevation = view_angles()
+    return (lo + hi) / 2.0, fit_distance(lo, hi, azimuth, elevation, fovy_deg, aspect), azimuth, elevation
 
 
 # ---------------------------------------------------------------------------
@@ -285,8 +474,10 @@ def save_screenshot(
     height: int = 800,
     mesh_cell: float = DEFAULT_MESH_CELL,
     camera=None,
+    zoom: float = 1.0,
+    labels: bool = True,
 ) -> pathlib.Path:
-    """Render timeline `frame` to a PNG (atomically), with shadows; `camera` as `OffscreenRenderer`'s."""
+    """Render timeline `frame` to a PNG (atomically), with shadows; `camera`, `zoom`, `labels` as `OffscreenRenderer`'s."""
     from PIL import Image
 
     from wbm.fileio import atomic_path
@@ -294,7 +485,7 @@ def save_screenshot(
     path = pathlib.Path(path)
     if path.suffix.lower() != ".png":
         raise RenderError(f"{path}: a screenshot is written as .png, got '{path.suffix}'")
-    with OffscreenRenderer(graph, width, height, camera=camera, mesh_cell=mesh_cell, shadows=True) as r:
+    with OffscreenRenderer(graph, width, height, camera=camera, mesh_cell=mesh_cell, shadows=True, zoom=zoom, labels=labels) as r:
         image = r.render(int(np.clip(frame, 0, graph.num_frames - 1)))
     with atomic_path(path, suffix=".png") as tmp:
         Image.fromarray(image).save(tmp, format="PNG")
@@ -311,11 +502,13 @@ def record(
     shadows: bool = False,
     progress=None,
     camera=None,
+    zoom: float = 1.0,
+    labels: bool = True,
 ) -> pathlib.Path:
     """Render the whole timeline to `.gif` (Pillow) or `.mp4` (ffmpeg), atomically.
 
     Args:
-      camera: as `OffscreenRenderer`'s (default: the whole scene from the front-left).
+      camera, zoom, labels: as `OffscreenRenderer`'s (default: a tile per layer, framed on it, labelled).
       fps: output frame rate (default: the timeline's, capped at 30 for GIFs);
         the timeline is sampled at this rate in real time.
       shadows: off by default: they double the render time in software GL.
@@ -341,7 +534,10 @@ def record(
     duration = (graph.num_frames - 1) / graph.fps
     n_out = int(np.floor(duration * out_fps + 1e-9)) + 1
     frames = [min(int(round(k / out_fps * graph.fps)), graph.num_frames - 1) for k in range(n_out)]
-    with OffscreenRenderer(graph, width, height, camera=camera, mesh_cell=mesh_cell, shadows=shadows) as r, atomic_path(path, suffix=suffix) as tmp:
+    with (
+        OffscreenRenderer(graph, width, height, camera=camera, mesh_cell=mesh_cell, shadows=shadows, zoom=zoom, labels=labels) as r,
+        atomic_path(path, suffix=suffix) as tmp,
+    ):
         if suffix == ".gif":
             images = []
             for k, frame in enumerate(frames):
