@@ -78,3 +78,56 @@ def test_without_rich_commands_print_plain_lines(monkeypatch, capsys):
     out.print("[green]trained in 3 s:[/green] runs/x [0.5 M]")
     out.print("stepping: [kept]", markup=False)  # as rich: no markup parsing asked, the text as it is
     assert capsys.readouterr().out == "trained in 3 s: runs/x [0.5 M]\nstepping: [kept]\n"
+
+
+def _eval_plan_results():
+    """`wbm eval plan` results of three planners and one probe, every metric set (4-digit values, as measured)."""
+    import numpy as np
+
+    from wbm.inpaint.evaluate import METRIC_COLUMNS, PlannerResult
+
+    rng = np.random.default_rng(0)
+
+    def result(name, seconds):
+        return PlannerResult(name, {key: float(rng.uniform(0.001, 0.2)) for key, *_ in METRIC_COLUMNS}, 300, seconds)
+
+    results = [result("reference", 0.0), result("ik", 1.5), result("inpaint (keyframes every 10)", 0.4)]
+    return results, {"side_reach": [result("ik", 0.5), result("inpaint", 0.2)]}
+
+
+def test_eval_plan_tables_fit_a_120_column_terminal():
+    """`wbm eval plan` printed its 12-14 column markdown tables on a terminal, which wrapped them mid-cell at
+    120 columns: there they are rich tables of the main columns (every one with --wide) that keep each cell whole;
+    piped and in the results file, markdown with every column."""
+    import io
+
+    from wbm.commands.inpaint import TERMINAL_COLUMNS, TERMINAL_PROBE_COLUMNS, print_result_tables
+    from wbm.inpaint.evaluate import result_tables
+
+    results, probes = _eval_plan_results()
+    tables = result_tables(results, "cpu", probes)
+    assert max(len(line) for t in tables for line in t.markdown().splitlines()) > 150  # what wrapped
+
+    def printed(wide, terminal=True):
+        out = io.StringIO()
+        console = Console(file=out, width=120, force_terminal=terminal, color_system=None, soft_wrap=not terminal)
+        print_result_tables(tables, console, wide=wide)
+        return out.getvalue()
+
+    text = printed(wide=False)
+    lines = text.splitlines()
+    assert max(len(line) for line in lines) <= 120
+    for t in tables:
+        shown = t.select(TERMINAL_PROBE_COLUMNS if t.keys[0] == "probe" else TERMINAL_COLUMNS)
+        for row in shown.rows:
+            # The row's first line holds its first name word and every number whole, each in its own cell.
+            first = row[0].split()[0]
+            line = next(line for line in lines if line.startswith(f"│ {first} ") and all(c in line for c in row[2:]))
+            cells = [c.strip() for c in line.strip("│").split("│")]
+            names = sum(key in ("planner", "probe") for key in shown.keys)
+            assert cells[names:] == list(row[names:]), (cells, row)
+    assert "legs" not in text and "waist" not in text and "--wide" in text
+    wide = printed(wide=True)
+    assert "legs" in wide and "waist" in wide and "--wide" not in wide  # every column
+    piped = printed(wide=False, terminal=False)
+    assert piped.strip() == "\n\n".join(t.markdown() for t in tables)  # whole markdown rows, every column

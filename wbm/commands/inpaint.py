@@ -101,6 +101,46 @@ class TrainInpaint:
             console.print(f"[green]shipped float16 model to {self.ship}[/green]")
 
 
+# The columns `wbm eval plan` shows on a terminal without --wide (keys of `wbm.inpaint.evaluate.ResultTable`): the
+# accuracy table's 12 columns and the probes' 14 are 150-200 characters of markdown, which a 120-column terminal
+# wrapped mid-cell; these fit 120 with every cell whole (tests/cli/test_cli_output.py).
+TERMINAL_COLUMNS = (
+    "planner", "wrist_pos_err_mean_m", "wrist_pos_err_max_m", "wrist_rot_err_mean_rad", "mpjpe_root_rel_m",
+    "joint_err_arms_rad", "foot_slide_mean_cm_per_frame", "ground_penetration_max_m", "com_outside_frac",
+    "joint_vel_violations", "joint_jerk_mean_abs_rad_s3", "speed",
+)
+TERMINAL_PROBE_COLUMNS = (  # probes have no reference motion: no MPJPE
+    "probe", "planner", "wrist_pos_err_mean_m", "wrist_pos_err_max_m", "ik_reached_frames", "wrist_rot_err_mean_rad",
+    "joint_jerk_mean_abs_rad_s3", "foot_slide_mean_cm_per_frame", "speed",
+)
+NAME_KEYS = ("planner", "probe")
+
+
+def print_result_tables(tables, console, wide: bool = False) -> None:
+    """`wbm eval plan`'s tables (`ResultTable`s): on a terminal rich tables of `TERMINAL_COLUMNS` /
+    `TERMINAL_PROBE_COLUMNS` (every column with `wide`), fitted to the terminal's width: numbers are never
+    broken, names and headers wrap at spaces (a word too long for its column folds); elsewhere whole markdown lines with every column, as
+    the results file."""
+    if not console.is_terminal:
+        console.print("\n\n".join(t.markdown() for t in tables), markup=False, highlight=False)
+        return
+    from rich.table import Table
+
+    for t in tables:
+        shown = t if wide else t.select(TERMINAL_PROBE_COLUMNS if t.keys[0] == "probe" else TERMINAL_COLUMNS)
+        table = Table(title=t.title or None, title_justify="left", highlight=False)
+        for i, (key, title) in enumerate(zip(shown.keys, shown.header)):
+            # A number keeps its whole width and a name its longest word (rich would fold them to fit).
+            cells = [row[i].split() if key in NAME_KEYS else [row[i]] for row in shown.rows]
+            widest = max((len(word) for words in cells for word in words), default=1)
+            table.add_column(title, justify="left" if key in NAME_KEYS else "right", overflow="fold", min_width=widest)
+        for row in shown.rows:
+            table.add_row(*row)
+        console.print(table, markup=False)
+    if not wide:
+        console.print("[dim]main columns only: --wide shows every one (the results file has them all)[/dim]")
+
+
 @dataclasses.dataclass(frozen=True)
 class EvalPlan:
     """Compare planners (inpaint vs ik) on motion clips: the shipped library's held-out clips, or your own
@@ -131,6 +171,9 @@ class EvalPlan:
     planner (`--probes` with no name: none); `walk_curve` and `turn_spot` travel (the plans walk)."""
     threads: int = 1
     """CPU threads for torch (on a shared CPU, more threads than free cores make torch many times slower)."""
+    wide: bool = False
+    """On a terminal, print every column of the tables (default: the main ones, which fit 120 columns); piped
+    output and the results file always have every column."""
 
     def run(self) -> None:
         import torch
@@ -141,6 +184,7 @@ class EvalPlan:
             describe,
             evaluate_planners,
             evaluate_probes,
+            result_tables,
             write_results,
         )
         from wbm.fileio import check_output_file
@@ -172,6 +216,6 @@ class EvalPlan:
         else:
             source = f"Held-out clips of `{DEFAULT_MOTIONS}`"
         header = describe(results, windows, str(self.checkpoint), source)
-        table = write_results(self.out, results, windows, self.device, header, probe_results)
-        console.print(table, markup=False, highlight=False)  # markdown: whole lines, even piped
+        write_results(self.out, results, windows, self.device, header, probe_results)
+        print_result_tables(result_tables(results, self.device, probe_results), console, wide=self.wide)
         console.print(f"[green]wrote {self.out} and {self.out.with_suffix('.json')}[/green]")

@@ -364,37 +364,62 @@ def _cell(v: float) -> str:
 PROBE_COLUMNS = ("wrist_pos_err_mean_m", "wrist_pos_err_max_m", "ik_reached_frames", "wrist_pos_err_ik_reached_mean_m",
                  "wrist_pos_err_ik_reached_max_m", "wrist_rot_err_mean_rad", "mpjpe_root_rel_m",
                  "joint_jerk_mean_abs_rad_s3", "joint_vel_violations", "foot_slide_mean_cm_per_frame", "com_outside_frac")
+PROBES_TITLE = ("Probes (`wbm.motion.probes`: out-of-workspace wrist targets in the robot frame, no reference "
+                "motion; IK-reached = frames the IK brings within 2 cm and 10 deg):")
 
 
-def probe_table(probe_results: dict[str, Sequence[PlannerResult]], device: str) -> str:
-    """One markdown table, a row per (probe, planner), with `PROBE_COLUMNS` and the planning speed."""
-    columns = {key: (title, scale) for key, title, _, scale in METRIC_COLUMNS}
-    cols = ["probe (frames)", "planner"] + [columns[k][0] for k in PROBE_COLUMNS] + [f"frames/s ({device}, batch 1)"]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    for probe, results in probe_results.items():
-        for r in results:
-            cells = [f"{probe} ({r.frames})", r.name] + [_cell(r.metrics[k] * columns[k][1]) for k in PROBE_COLUMNS]
-            cells.append("—" if r.seconds == 0 else f"{r.frames_per_second:,.0f}")
-            lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+@dataclasses.dataclass(frozen=True)
+class ResultTable:
+    """One table of results, its cells as printed.
+
+    Attributes:
+      keys: `(C,)` what each column holds: "planner", "probe", a `METRIC_COLUMNS` key, or "speed".
+      header: `(C,)` column titles.
+      rows: `(R, C)` cells.
+      title: a line above the table ("" for none).
+    """
+
+    keys: tuple[str, ...]
+    header: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    title: str = ""
+
+    def select(self, keys: Sequence[str]) -> "ResultTable":
+        """The columns whose key is in `keys`, in this table's order."""
+        cols = [i for i, k in enumerate(self.keys) if k in keys]
+        return ResultTable(tuple(self.keys[i] for i in cols), tuple(self.header[i] for i in cols),
+                           tuple(tuple(row[i] for i in cols) for row in self.rows), self.title)
+
+    def markdown(self) -> str:
+        lines = [self.title, ""] if self.title else []
+        lines += ["| " + " | ".join(self.header) + " |", "|" + "|".join("---" for _ in self.header) + "|"]
+        return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in self.rows])
 
 
-def results_table(results: Sequence[PlannerResult], device: str) -> str:
-    """Two markdown tables of `results` (one row per planner): accuracy against the clips, then motion quality
-    with the planning speed."""
-    out = []
-    for columns, speed in ((ACCURACY_COLUMNS, False), (QUALITY_COLUMNS, True)):
-        cols = ["planner"] + [title for _, title, _, _ in columns]
-        if speed:
-            cols.append(f"planning speed (frames/s, {device}, batch 1)")
-        lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-        for r in results:
-            cells = [r.name] + [_cell(r.metrics[key] * scale) for key, _, _, scale in columns]
-            if speed:
-                cells.append("—" if r.seconds == 0 else f"{r.frames_per_second:,.0f}")
-            lines.append("| " + " | ".join(cells) + " |")
-        out.append("\n".join(lines))
-    return "\n\n".join(out)
+def _speed(r: PlannerResult) -> str:
+    return "\u2014" if r.seconds == 0 else f"{r.frames_per_second:,.0f}"
+
+
+def result_tables(results: Sequence[PlannerResult], device: str,
+                  probe_results: dict[str, Sequence[PlannerResult]] | None = None) -> list[ResultTable]:
+    """The tables of `results` (a row per planner): accuracy against the clips, then motion quality with the
+    planning speed; then, with `probe_results`, a row per (probe, planner) with `PROBE_COLUMNS` and the speed."""
+    speed = f"planning speed (frames/s, {device}, batch 1)"
+    tables = []
+    for columns, with_speed in ((ACCURACY_COLUMNS, False), (QUALITY_COLUMNS, True)):
+        keys = ["planner"] + [key for key, _, _, _ in columns] + (["speed"] if with_speed else [])
+        header = ["planner"] + [title for _, title, _, _ in columns] + ([speed] if with_speed else [])
+        rows = [tuple([r.name] + [_cell(r.metrics[key] * scale) for key, _, _, scale in columns] + ([_speed(r)] if with_speed else []))
+                for r in results]
+        tables.append(ResultTable(tuple(keys), tuple(header), tuple(rows)))
+    if probe_results:
+        columns = {key: (title, scale) for key, title, _, scale in METRIC_COLUMNS}
+        keys = ("probe", "planner", *PROBE_COLUMNS, "speed")
+        header = ("probe (frames)", "planner", *(columns[k][0] for k in PROBE_COLUMNS), f"frames/s ({device}, batch 1)")
+        rows = tuple(tuple([f"{probe} ({r.frames})", r.name] + [_cell(r.metrics[k] * columns[k][1]) for k in PROBE_COLUMNS] + [_speed(r)])
+                     for probe, rs in probe_results.items() for r in rs)
+        tables.append(ResultTable(keys, header, rows, PROBES_TITLE))
+    return tables
 
 
 def _finite_or_none(obj):
@@ -410,14 +435,12 @@ def _finite_or_none(obj):
 
 def write_results(path: str | os.PathLike, results: Sequence[PlannerResult], windows: Sequence[EvalWindow], device: str,
                   header: str = "", probe_results: dict[str, Sequence[PlannerResult]] | None = None) -> str:
-    """Write the markdown tables (and a JSON beside them with the raw numbers, per window too) atomically."""
+    """Write the markdown tables (`result_tables`, every column) and a JSON beside them with the raw numbers, per
+    window too, atomically; returns the tables' markdown."""
     from wbm.fileio import atomic_write_json, atomic_write_text
 
     path = pathlib.Path(path)
-    table = results_table(results, device)
-    if probe_results:
-        table += ("\n\nProbes (`wbm.motion.probes`: out-of-workspace wrist targets in the robot frame, no reference "
-                  "motion; IK-reached = frames the IK brings within 2 cm and 10 deg):\n\n" + probe_table(probe_results, device))
+    table = "\n\n".join(t.markdown() for t in result_tables(results, device, probe_results))
     text = (header.strip() + "\n\n" if header else "") + table + "\n"
     atomic_write_text(path, text)
     atomic_write_json(path.with_suffix(".json"), _finite_or_none({
