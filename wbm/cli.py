@@ -69,7 +69,8 @@ def command_tree() -> dict[str, Any]:
 
 def _with_debug_option(command: type) -> type:
     """`command` with a `--debug` option for its help page. `main` takes the flag off the line before
-    parsing (it may stand anywhere), so the field only documents it."""
+    parsing (it may stand anywhere) and sets the field afterwards, so that a command can let its libraries
+    speak (`wbm view --debug` shows viser's banner)."""
     debug = Annotated[bool, tyro.conf.arg(help=DEBUG_HELP), tyro.conf.FlagCreatePairsOff]
     return dataclasses.make_dataclass(
         command.__name__, [("debug", debug, dataclasses.field(default=False))], bases=(command,), frozen=True,
@@ -201,6 +202,8 @@ def _main(argv: list[str] | None) -> None:
         command = tyro.cli(
             _as_union(tree), prog="wbm", args=args, description=description, config=(tyro.conf.OmitSubcommandPrefixes,)
         )
+    if debug and dataclasses.is_dataclass(command):
+        command = dataclasses.replace(command, debug=True)
     try:
         command.run()
     except KeyboardInterrupt:

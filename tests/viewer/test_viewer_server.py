@@ -80,3 +80,27 @@ def test_the_serving_line_counts_in_words():
 
     assert serving_line("http://127.0.0.1:8080", 1, 1, 30.0) == "wbm view: http://127.0.0.1:8080  (1 layer, 1 frame at 30 fps; Ctrl-C to stop)"
     assert "(2 layers, 90 frames at 30 fps" in serving_line("http://h", 2, 90, 30.0)
+
+
+def test_viser_prints_nothing_unless_debug(tmp_path, capsys, monkeypatch):
+    """`wbm view --browser-screenshot` (and the viewer) printed viser's banner, a panel with the URL that
+    `wbm view` prints itself: viser speaks only with --debug."""
+    graph = build_scene_graph([write_motion(tmp_path / "wave.npz", 5)])
+    for verbose in (False, True):
+        v = ViewerServer(graph, port=free_port(), mesh_cell=0.02, verbose=verbose)
+        port = v.url.rsplit(":", 1)[1]
+        v.close()
+        out = capsys.readouterr()
+        if verbose:
+            assert "viser" in out.out and port in out.out and "Server stopped" in out.out
+        else:
+            assert out.out == "" and out.err == ""
+
+    from wbm.cli import main
+    from wbm.commands.view import View
+
+    seen = []
+    monkeypatch.setattr(View, "run", lambda self: seen.append(self._debug))
+    main(["view", str(tmp_path / "wave.npz")])
+    main(["view", str(tmp_path / "wave.npz"), "--debug"])
+    assert seen == [False, True]  # the CLI hands --debug to the command, which hands it to the server

@@ -106,13 +106,18 @@ class View:
                 f"[yellow]warning: listening on {self.host}: anyone who can reach this machine on port {self.port} "
                 "can see the viewer (it has no authentication)[/yellow]"
             )
-        serve(graph, host=self.host, port=self.port, mesh_cell=self.mesh_cell)
+        serve(graph, host=self.host, port=self.port, mesh_cell=self.mesh_cell, verbose=self._debug)
+
+    @property
+    def _debug(self) -> bool:
+        """`--debug` was given (the `debug` field `wbm.cli` adds to every command; absent when built in code)."""
+        return bool(getattr(self, "debug", False))
 
     def _browser_screenshot(self, graph, console) -> None:
         from wbm.viewer.browser import save_browser_screenshot
         from wbm.viewer.server import ViewerServer
 
-        viewer = ViewerServer(graph, host="127.0.0.1", port=self.port, mesh_cell=self.mesh_cell)
+        viewer = ViewerServer(graph, host="127.0.0.1", port=self.port, mesh_cell=self.mesh_cell, verbose=self._debug)
         try:
             path = save_browser_screenshot(viewer, self.browser_screenshot, frame=self.frame, width=self.width, height=self.height)
         finally:

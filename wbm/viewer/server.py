@@ -19,6 +19,7 @@ when any layer has metrics; the layers' labels and info.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import threading
 import time
@@ -87,6 +88,22 @@ def camera_pose(graph: SceneGraph, aspect: float = 1.6) -> tuple[np.ndarray, np.
     return look_at + dist * direction, look_at
 
 
+@contextlib.contextmanager
+def _quiet_viser(quiet: bool):
+    """Hold back what viser prints through rich's global console (its "viser" banner with the URL when it starts,
+    "Server stopped" when it stops), which its `verbose=False` leaves on; `wbm view` prints its own line with the
+    URL. wbm's own consoles are other `Console` objects and keep printing."""
+    import rich
+
+    console = rich.get_console()
+    was = console.quiet
+    console.quiet = was or quiet
+    try:
+        yield
+    finally:
+        console.quiet = was
+
+
 @dataclasses.dataclass
 class _Batch:
     """One batched mesh node: instances of one geometry, resampled onto the timeline."""
@@ -116,6 +133,7 @@ class ViewerServer:
       mesh_cell: robot meshes are simplified by vertex clustering on a grid of
         this size (m) before they are sent; 0 sends them whole. The G1's 461k
         URDF triangles become 124k at 3 mm (97k at 4 mm, 64k at 6 mm).
+      verbose: let viser print (its banner and connection messages; `wbm view --debug`).
     """
 
     def __init__(
@@ -133,7 +151,9 @@ class ViewerServer:
         self._play_t0 = 0.0
         self._play_frame0 = 0
         self.frame = -1
-        self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        self.verbose = verbose
+        with _quiet_viser(not verbose):
+            self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.scene.set_up_direction("+z")
         self._build_scene()
         self._build_gui()
@@ -409,7 +429,8 @@ class ViewerServer:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
-        self.server.stop()
+        with _quiet_viser(not self.verbose):
+            self.server.stop()
 
 
 def serving_line(url: str, num_layers: int, num_frames: int, fps: float) -> str:
@@ -417,9 +438,10 @@ def serving_line(url: str, num_layers: int, num_frames: int, fps: float) -> str:
     return f"wbm view: {url}  ({count(num_layers, 'layer')}, {count(num_frames, 'frame')} at {fps:g} fps; Ctrl-C to stop)"
 
 
-def serve(graph: SceneGraph, host: str = "127.0.0.1", port: int = 8080, mesh_cell: float = DEFAULT_MESH_CELL) -> None:
-    """Serve until Ctrl-C."""
-    viewer = ViewerServer(graph, host=host, port=port, mesh_cell=mesh_cell)
+def serve(graph: SceneGraph, host: str = "127.0.0.1", port: int = 8080, mesh_cell: float = DEFAULT_MESH_CELL,
+          verbose: bool = False) -> None:
+    """Serve until Ctrl-C (`verbose`: as `ViewerServer`'s)."""
+    viewer = ViewerServer(graph, host=host, port=port, mesh_cell=mesh_cell, verbose=verbose)
     print(serving_line(viewer.url, len(graph.layers), viewer.num_frames, viewer.fps), flush=True)
     try:
         while True:
