@@ -69,8 +69,9 @@ class View:
         if len(outputs) > 1:
             raise UsageError("give one of --record, --screenshot and --browser-screenshot")
         offscreen = self.record is not None or self.screenshot is not None
-        for flag, given in (("--camera", self.camera is not None), ("--zoom", self.zoom is not None), ("--no-labels", not self.labels)):
-            if given and not offscreen:
+        given = {"--camera": self.camera is not None, "--zoom": self.zoom is not None, "--no-labels": not self.labels}
+        for flag in (f for f, on in given.items() if on):
+            if not offscreen:
                 raise UsageError(f"{flag} is an option of --record and --screenshot; give one of them")
         if self.camera is not None and not self.camera[3] > 0.0:
             raise UsageError(f"--camera: DISTANCE is {self.camera[3]}; expected > 0 (m)")

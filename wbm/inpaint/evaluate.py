@@ -409,15 +409,15 @@ def result_tables(results: Sequence[PlannerResult], device: str,
     for columns, with_speed in ((ACCURACY_COLUMNS, False), (QUALITY_COLUMNS, True)):
         keys = ["planner"] + [key for key, _, _, _ in columns] + (["speed"] if with_speed else [])
         header = ["planner"] + [title for _, title, _, _ in columns] + ([speed] if with_speed else [])
-        rows = [tuple([r.name] + [_cell(r.metrics[key] * scale) for key, _, _, scale in columns] + ([_speed(r)] if with_speed else []))
-                for r in results]
+        rows = [tuple([r.name] + [_cell(r.metrics[key] * scale) for key, _, _, scale in columns]
+                      + ([_speed(r)] if with_speed else [])) for r in results]
         tables.append(ResultTable(tuple(keys), tuple(header), tuple(rows)))
     if probe_results:
         columns = {key: (title, scale) for key, title, _, scale in METRIC_COLUMNS}
         keys = ("probe", "planner", *PROBE_COLUMNS, "speed")
         header = ("probe (frames)", "planner", *(columns[k][0] for k in PROBE_COLUMNS), f"frames/s ({device}, batch 1)")
-        rows = tuple(tuple([f"{probe} ({r.frames})", r.name] + [_cell(r.metrics[k] * columns[k][1]) for k in PROBE_COLUMNS] + [_speed(r)])
-                     for probe, rs in probe_results.items() for r in rs)
+        rows = tuple(tuple([f"{probe} ({r.frames})", r.name] + [_cell(r.metrics[k] * columns[k][1]) for k in PROBE_COLUMNS]
+                           + [_speed(r)]) for probe, rs in probe_results.items() for r in rs)
         tables.append(ResultTable(keys, header, rows, PROBES_TITLE))
     return tables
 

@@ -41,7 +41,7 @@ import numpy as np
 from wbm.errors import WbmError
 from wbm.math import quat_mul, quat_rotate, quat_to_matrix
 from wbm.viewer.meshes import decimate_mesh
-from wbm.viewer.scene_graph import CONE_HEIGHT, CONTACT_RADIUS, SceneGraph
+from wbm.viewer.scene_graph import CONE_HEIGHT, CONTACT_RADIUS, VIEW_DIRECTION, SceneGraph
 
 DEFAULT_MESH_CELL = 0.003  # m, as the browser viewer (software GL pays for every triangle)
 
@@ -53,7 +53,6 @@ _MJ_TYPES = {
     "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
 }
 _AXIS_RGBA = np.array([[0.9, 0.1, 0.1, 1.0], [0.1, 0.8, 0.1, 1.0], [0.1, 0.3, 0.95, 1.0]])
-VIEW_DIRECTION = np.array([1.0, -0.1, 0.4])  # from the content toward the camera: the front (+x, where robots face), as the browser's
 FRAMED_ROLES = ("robot", "robot_ref", "hand_robot", "object", "object_ref", "footstep")  # mesh roles a tile is framed on
 FRAME_PAD = 0.05  # m around a layer's content, plus FRAME_PAD_FRACTION of its size
 FRAME_PAD_FRACTION = 0.05
@@ -176,13 +175,19 @@ def camera_axes(azimuth: float, elevation: float) -> tuple[np.ndarray, np.ndarra
     return forward, up, np.cross(forward, up)
 
 
-def _box_corners(geometry, cache={}) -> np.ndarray:  # noqa: B006 (a cache by geometry key)
-    """`(8, 3)` corners of a geometry's bounding box in its own frame."""
-    if geometry.key not in cache:
+def _corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """`(8, 3)` corners of the box `[lo, hi]`."""
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])], np.float64)
+
+
+_GEOMETRY_CORNERS: dict[str, np.ndarray] = {}  # geometry key -> (8, 3) its bounding box corners in its own frame
+
+
+def _geometry_corners(geometry) -> np.ndarray:
+    if geometry.key not in _GEOMETRY_CORNERS:
         v = np.asarray(geometry.vertices, np.float64).reshape(-1, 3)
-        lo, hi = (v.min(axis=0), v.max(axis=0)) if len(v) else (np.zeros(3), np.zeros(3))
-        cache[geometry.key] = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    return cache[geometry.key]
+        _GEOMETRY_CORNERS[geometry.key] = _corners(v.min(axis=0), v.max(axis=0)) if len(v) else np.zeros((8, 3))
+    return _GEOMETRY_CORNERS[geometry.key]
 
 
 def content_bounds(layer) -> tuple[np.ndarray, np.ndarray]:
@@ -193,7 +198,7 @@ def content_bounds(layer) -> tuple[np.ndarray, np.ndarray]:
     pts = [s.points_w.reshape(-1, 3) for s in layer.skeletons] + [f.pos_w.reshape(-1, 3) for f in layer.frames]
     for m in layer.meshes:
         if m.role in FRAMED_ROLES:  # (T, 1, 3) + (T, 8, 3): the box corners in the world, every frame
-            corners = _box_corners(m.geometry)[None]
+            corners = _geometry_corners(m.geometry)[None]
             pts.append((m.pos_w[:, None] + quat_rotate(m.quat_w[:, None], corners)).reshape(-1, 3))
     allp = np.concatenate(pts) if pts else np.zeros((0, 3))
     allp = allp[np.isfinite(allp).all(axis=-1)]
@@ -215,7 +220,7 @@ def fit_distance(lo: np.ndarray, hi: np.ndarray, azimuth: float, elevation: floa
     `(azimuth, elevation)`, fits a view of vertical field of view `fovy_deg` and `aspect` (width / height)."""
     forward, up, right = camera_axes(azimuth, elevation)
     center = (lo + hi) / 2.0
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]) - center
+    corners = _corners(lo, hi) - center
     tan_v = math.tan(math.radians(fovy_deg) / 2.0)
     tan_h = tan_v * aspect
     # A corner p (from the centre) lies at depth d + p.forward; it is in view when |p.right| <= tan_h * depth
@@ -244,13 +249,14 @@ def tiles(graph: SceneGraph, width: int, height: int, fovy_deg: float = 45.0, zo
         row, col = divmod(i, cols)
         left, right = col * width // cols, (col + 1) * width // cols
         top, bottom = row * height // rows, (row + 1) * height // rows
-        out.append(Tile((left, height - bottom, right - left, bottom - top), (i,), ((lo + hi) / 2.0, dist / zoom, azimuth, elevation),
-                        label_text(i, graph.layers[i])))
+        camera = ((lo + hi) / 2.0, dist / zoom, azimuth, elevation)
+        out.append(Tile((left, height - bottom, right - left, bottom - top), (i,), camera, label_text(i, graph.layers[i])))
     return out
 
 
 def project(point: np.ndarray, camera, fovy_deg: float, rect: tuple[int, int, int, int]) -> np.ndarray | None:
-    """Pixel `(x, y)` (OpenGL's origin, bottom-left) of a world point seen by `camera` in viewport `rect`, or None behind it."""
+    """Pixel `(x, y)` (OpenGL's origin, bottom-left) of a world point seen by `camera` in viewport `rect`;
+    None behind the camera."""
     lookat, dist, azimuth, elevation = camera
     forward, up, right = camera_axes(azimuth, elevation)
     rel = np.asarray(point, np.float64) - (np.asarray(lookat, np.float64) - dist * forward)
@@ -485,7 +491,7 @@ def save_screenshot(
     path = pathlib.Path(path)
     if path.suffix.lower() != ".png":
         raise RenderError(f"{path}: a screenshot is written as .png, got '{path.suffix}'")
-    with OffscreenRenderer(graph, width, height, camera=camera, mesh_cell=mesh_cell, shadows=True, zoom=zoom, labels=labels) as r:
+    with OffscreenRenderer(graph, width, height, camera, mesh_cell, shadows=True, zoom=zoom, labels=labels) as r:
         image = r.render(int(np.clip(frame, 0, graph.num_frames - 1)))
     with atomic_path(path, suffix=".png") as tmp:
         Image.fromarray(image).save(tmp, format="PNG")
@@ -535,7 +541,7 @@ def record(
     n_out = int(np.floor(duration * out_fps + 1e-9)) + 1
     frames = [min(int(round(k / out_fps * graph.fps)), graph.num_frames - 1) for k in range(n_out)]
     with (
-        OffscreenRenderer(graph, width, height, camera=camera, mesh_cell=mesh_cell, shadows=shadows, zoom=zoom, labels=labels) as r,
+        OffscreenRenderer(graph, width, height, camera, mesh_cell, shadows=shadows, zoom=zoom, labels=labels) as r,
         atomic_path(path, suffix=suffix) as tmp,
     ):
         if suffix == ".gif":

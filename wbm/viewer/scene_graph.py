@@ -69,6 +69,7 @@ DEFAULT_SPACING = 1.5  # m between layers along y
 TABLE_RGB = (0.55, 0.40, 0.28)
 FOOTSTEP_RGB = ((0.20, 0.65, 0.35), (0.75, 0.35, 0.70))  # left, right footprints
 FOOTPRINT_HALF = (0.09, 0.045, 0.002)  # m: a flat box the size of the G1 sole (heel -0.05 to toe 0.125 of the ankle)
+VIEW_DIRECTION = (1.0, -0.1, 0.4)  # content -> both viewers' first camera: the front (+x, where robots face), left, above
 
 # MANO bones (keypoint pairs): each finger from the wrist out, then the palm arch.
 MANO_BONES = tuple(

@@ -31,6 +31,7 @@ from wbm.terminal import count
 from wbm.viewer.scene_graph import (
     CONTACT_RADIUS,
     DISPLAY_MU,
+    VIEW_DIRECTION,
     MeshTrack,
     SceneGraph,
     cone_geometry,
@@ -57,7 +58,6 @@ ROLE_LABELS = {
     "label": "layer labels",
 }
 CAMERA_FOV_DEG = 45.0  # vertical (viser: 75): a farther, narrower view keeps a row of layers at one scale
-CAMERA_DIRECTION = np.array([1.0, -0.1, 0.4])  # from the front (+x, where the robots face), a little left and above
 PANEL_FRACTION = 0.3  # of the page width covered by viser's control panel (right edge) at 1280 px
 FRAME_MARGIN = 0.35  # m around the content
 LABEL_CLEARANCE = 0.15  # m from a layer's top to its label
@@ -80,7 +80,7 @@ def camera_pose(graph: SceneGraph, aspect: float = 1.6) -> tuple[np.ndarray, np.
     center = (lo + hi) / 2.0
     tan_v = np.tan(np.radians(CAMERA_FOV_DEG) / 2.0)
     tan_h = tan_v * aspect * (1.0 - PANEL_FRACTION)  # the visible part of the page
-    direction = CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION)
+    direction = np.asarray(VIEW_DIRECTION) / np.linalg.norm(VIEW_DIRECTION)
     half_w, half_h, half_d = (hi - lo) / 2.0
     dist = max(half_w / tan_h, half_h / tan_v) + half_d
     # Aim right of the content by the panel's half share, so that the content centres in the visible part.
