@@ -110,7 +110,7 @@ def test_eval_plan_tables_fit_a_120_column_terminal():
 
     def printed(wide, terminal=True):
         out = io.StringIO()
-        console = Console(file=out, width=120, force_terminal=terminal, color_system=None, soft_wrap=not terminal)
+        console = Console(file=out, width=120, force_terminal=terminal, color_system=None, soft_wrap=True)  # as wbm's
         print_result_tables(tables, console, wide=wide)
         return out.getvalue()
 

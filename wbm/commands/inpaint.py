@@ -128,7 +128,9 @@ def print_result_tables(tables, console, wide: bool = False) -> None:
 
     for t in tables:
         shown = t if wide else t.select(TERMINAL_PROBE_COLUMNS if t.keys[0] == "probe" else TERMINAL_COLUMNS)
-        table = Table(title=t.title or None, title_justify="left", highlight=False)
+        if t.title:  # wrapped at words (wbm's consoles leave long lines to the terminal, which cuts them anywhere)
+            console.print(t.title, markup=False, highlight=False, soft_wrap=False)
+        table = Table(highlight=False)
         for i, (key, title) in enumerate(zip(shown.keys, shown.header)):
             # A number keeps its whole width and a name its longest word (rich would fold them to fit).
             cells = [row[i].split() if key in NAME_KEYS else [row[i]] for row in shown.rows]
