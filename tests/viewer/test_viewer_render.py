@@ -180,3 +180,21 @@ def test_zoom_and_the_offscreen_options_are_checked(tmp_path, backend, capsys):
         err = capsys.readouterr().err
         assert e.value.code == 2 and err.strip().startswith(f"wbm view: {message}"), err
     assert not (tmp_path / "x.png").exists()
+
+
+def test_with_a_camera_each_layer_in_view_is_labelled_above_it(tmp_path, backend):
+    """`--camera` gives one view of every layer: the label of a layer in view stands over it (the column of
+    its projection), a layer left or right of the view gets none."""
+    graph = build_scene_graph([write_motion(tmp_path / "a.npz", 5), write_motion(tmp_path / "b.npz", 5)])
+    _, _, az, el = render.default_camera(graph)
+    close = (graph.layers[0].offset_w + [0.0, 0.0, 0.8], 1.5, az, el)  # layer 0 only; layer 1 is 1.5 m to its side
+    kw = dict(camera=close, mesh_cell=0.01, shadows=False)
+    with render.OffscreenRenderer(graph, 320, 200, labels=True, **kw) as r:
+        labelled, labels, fovy = r.render(0), r.labels, r.fovy
+    with render.OffscreenRenderer(graph, 320, 200, labels=False, **kw) as r:
+        plain = r.render(0)
+    assert [text for text, _ in labels] == ["0: a.npz", "1: b.npz"]
+    (column, _), (beside, _) = [_pixels(p, close, fovy, (0, 0, 320, 200), 200) for _, p in labels]
+    assert 0 < column < 320 and not 0 <= beside <= 320
+    rows, cols = np.nonzero(_changed(labelled, plain))
+    assert len(rows) > 100 and abs(cols.mean() - column) < 10 and cols.max() - cols.min() < 120  # one label, centred

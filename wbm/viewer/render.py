@@ -390,10 +390,11 @@ class OffscreenRenderer:
         return np.flipud(rgb)
 
     def _draw_label(self, text: str, point: np.ndarray) -> None:
-        """`text` centred above `point` of the single view (nothing when the point is behind the camera)."""
+        """`text` centred above `point` of the single view, kept inside the picture (nothing when the point is
+        behind the camera or left or right of the view: that layer is not in the picture)."""
         tile = self.tiles[0]
         pixel = project(point, tile.camera, self.fovy, tile.rect)
-        if pixel is None:
+        if pixel is None or not 0.0 <= pixel[0] <= self.width:
             return
         text_w = sum(int(self.mjr.charWidth[ord(ch)]) for ch in text)
         box_w, box_h = text_w + 16, int(self.mjr.charHeight) + 16  # room for the overlay's margins
