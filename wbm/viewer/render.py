@@ -281,6 +281,11 @@ class OffscreenRenderer:
       labels: draw each layer's number and label.
       mesh_cell: mesh simplification cell (m), see `meshes.decimate_mesh`; 0 keeps them whole.
       shadows: draw shadows (about half of the render time on a CPU).
+
+    Attributes:
+      tiles: the `Tile`s drawn (one, the whole picture, with a camera).
+      labels: `(text, point (3,))` of each layer drawn above it in a single view (empty with tiles).
+      fovy: the cameras' vertical field of view (deg, MuJoCo's `vis.global_.fovy`).
     """
 
     def __init__(
