@@ -19,6 +19,7 @@ when any layer has metrics; the layers' labels and info.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import threading
 import time
@@ -30,6 +31,7 @@ from wbm.terminal import count
 from wbm.viewer.scene_graph import (
     CONTACT_RADIUS,
     DISPLAY_MU,
+    VIEW_DIRECTION,
     MeshTrack,
     SceneGraph,
     cone_geometry,
@@ -56,7 +58,6 @@ ROLE_LABELS = {
     "label": "layer labels",
 }
 CAMERA_FOV_DEG = 45.0  # vertical (viser: 75): a farther, narrower view keeps a row of layers at one scale
-CAMERA_DIRECTION = np.array([1.0, -0.1, 0.4])  # from the front (+x, where the robots face), a little left and above
 PANEL_FRACTION = 0.3  # of the page width covered by viser's control panel (right edge) at 1280 px
 FRAME_MARGIN = 0.35  # m around the content
 LABEL_CLEARANCE = 0.15  # m from a layer's top to its label
@@ -79,12 +80,28 @@ def camera_pose(graph: SceneGraph, aspect: float = 1.6) -> tuple[np.ndarray, np.
     center = (lo + hi) / 2.0
     tan_v = np.tan(np.radians(CAMERA_FOV_DEG) / 2.0)
     tan_h = tan_v * aspect * (1.0 - PANEL_FRACTION)  # the visible part of the page
-    direction = CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION)
+    direction = np.asarray(VIEW_DIRECTION) / np.linalg.norm(VIEW_DIRECTION)
     half_w, half_h, half_d = (hi - lo) / 2.0
     dist = max(half_w / tan_h, half_h / tan_v) + half_d
     # Aim right of the content by the panel's half share, so that the content centres in the visible part.
     look_at = center + np.array([0.0, PANEL_FRACTION * dist * tan_v * aspect, 0.0])
     return look_at + dist * direction, look_at
+
+
+@contextlib.contextmanager
+def _quiet_viser(quiet: bool):
+    """Hold back what viser prints through rich's global console (its "viser" banner with the URL when it starts,
+    "Server stopped" when it stops), which its `verbose=False` leaves on; `wbm view` prints its own line with the
+    URL. wbm's own consoles are other `Console` objects and keep printing."""
+    import rich
+
+    console = rich.get_console()
+    was = console.quiet
+    console.quiet = was or quiet
+    try:
+        yield
+    finally:
+        console.quiet = was
 
 
 @dataclasses.dataclass
@@ -116,6 +133,7 @@ class ViewerServer:
       mesh_cell: robot meshes are simplified by vertex clustering on a grid of
         this size (m) before they are sent; 0 sends them whole. The G1's 461k
         URDF triangles become 124k at 3 mm (97k at 4 mm, 64k at 6 mm).
+      verbose: let viser print (its banner and connection messages; `wbm view --debug`).
     """
 
     def __init__(
@@ -133,7 +151,9 @@ class ViewerServer:
         self._play_t0 = 0.0
         self._play_frame0 = 0
         self.frame = -1
-        self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        self.verbose = verbose
+        with _quiet_viser(not verbose):
+            self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.scene.set_up_direction("+z")
         self._build_scene()
         self._build_gui()
@@ -409,7 +429,8 @@ class ViewerServer:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
-        self.server.stop()
+        with _quiet_viser(not self.verbose):
+            self.server.stop()
 
 
 def serving_line(url: str, num_layers: int, num_frames: int, fps: float) -> str:
@@ -417,9 +438,10 @@ def serving_line(url: str, num_layers: int, num_frames: int, fps: float) -> str:
     return f"wbm view: {url}  ({count(num_layers, 'layer')}, {count(num_frames, 'frame')} at {fps:g} fps; Ctrl-C to stop)"
 
 
-def serve(graph: SceneGraph, host: str = "127.0.0.1", port: int = 8080, mesh_cell: float = DEFAULT_MESH_CELL) -> None:
-    """Serve until Ctrl-C."""
-    viewer = ViewerServer(graph, host=host, port=port, mesh_cell=mesh_cell)
+def serve(graph: SceneGraph, host: str = "127.0.0.1", port: int = 8080, mesh_cell: float = DEFAULT_MESH_CELL,
+          verbose: bool = False) -> None:
+    """Serve until Ctrl-C (`verbose`: as `ViewerServer`'s)."""
+    viewer = ViewerServer(graph, host=host, port=port, mesh_cell=mesh_cell, verbose=verbose)
     print(serving_line(viewer.url, len(graph.layers), viewer.num_frames, viewer.fps), flush=True)
     try:
         while True:
