@@ -23,6 +23,11 @@ from wbm.sim.env import EnvInfo
 from residual_data import BOX_LIFT
 
 
+# XLA's CPU backend at LLVM -O0: the G1 reset and step compile in about 2/3 of the CPU time (both are minutes on
+# a shared 2-core CPU) and run slower, which 3 calls do not notice.
+FAST_COMPILE = {"xla_backend_optimization_level": 0}
+
+
 def _info(env, start_frame: int, step: int, last_action=None, prev_action=None, tracker_obs=None, hold: int = 0) -> EnvInfo:
     zeros = jnp.zeros((ACTION_SIZE,), jnp.float32)
     task = G1TaskInfo(
@@ -250,11 +255,12 @@ def test_force_closure_gated_by_the_human_hands(g1_env, g1_reference):
 
 
 def test_mjx_steps_at_batch_2_match_mujoco_c(g1_env, g1_backend):
+    """Compiled without LLVM's optimizations (`FAST_COMPILE`): the same programs, for 1 reset and 2 steps."""
     env = g1_env
     keys = jax.random.split(jax.random.PRNGKey(5), 2)
     cur = env.eval_curriculum()
-    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
-    step = jax.jit(jax.vmap(env.step))
+    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)), compiler_options=FAST_COMPILE)
+    step = jax.jit(jax.vmap(env.step), compiler_options=FAST_COMPILE)
     s = reset(keys, cur)
     zero = jnp.zeros((2, ACTION_SIZE))
     for _ in range(2):
