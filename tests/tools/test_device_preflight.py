@@ -4,6 +4,7 @@ installment hands back a tar that becomes the committed training state and a res
 from __future__ import annotations
 
 import importlib.util
+import os
 import pathlib
 
 import pytest
@@ -56,9 +57,14 @@ def test_the_wheel_script_lists_what_the_cli_needs():
 
 
 @pytest.mark.slow
-def test_tracker_installment_dry_run_then_ingest(tmp_path):
-    """The exact GPU command at dry-run sizes (an MJX compile on the CPU), then its ingestion."""
+def test_tracker_installment_dry_run_then_ingest(tmp_path, monkeypatch):
+    """The exact GPU command at dry-run sizes (an MJX compile on the CPU), then its ingestion.
 
+    The script's `wbm train tracker` compiles at LLVM -O0 (XLA_FLAGS, as the tracker fixtures do): its MJX
+    programs in about half the CPU time, and 2 iterations of 2 envs do not need fast code; the command, its
+    files and their ingestion are the same."""
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
+    monkeypatch.setenv("XLA_FLAGS", flags)  # preflight passes it on to the script
     out = tmp_path / "out"
     script = REPO / "tools" / "device" / "tracker_installment.sh"
     assert preflight.preflight(script, ["tracker_run.tar", "tracker_train.log"], WHEELS, out=out) == 0
