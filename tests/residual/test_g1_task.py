@@ -23,8 +23,8 @@ from wbm.sim.env import EnvInfo
 from residual_data import BOX_LIFT
 
 
-# XLA's CPU backend at LLVM -O0: the G1 reset and step compile in about 2/3 of the CPU time (both are minutes on
-# a shared 2-core CPU) and run slower, which 3 calls do not notice.
+# XLA's CPU backend at LLVM -O0: the G1 reset and step compile in about half the time (200 -> 92 s and 246 -> 125 s
+# on a loaded 2-core CPU, docs/benchmarks.md 2026-12-23) and run slower, which 3 calls do not notice.
 FAST_COMPILE = {"xla_backend_optimization_level": 0}
 
 
