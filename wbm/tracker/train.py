@@ -88,7 +88,9 @@ def enable_compile_cache(path: str | os.PathLike | None) -> None:
 
     pathlib.Path(path).mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    # Cache programs that took >= 1 s (JAX's default) or the lower bound already set (the test suite's 0.2 s:
+    # an in-process command must not raise it for the rest of the session).
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", min(1.0, jax.config.jax_persistent_cache_min_compile_time_secs))
 
 
 def plot_curves(csv_path: str | os.PathLike, png_path: str | os.PathLike, keys: Sequence[str] = CURVE_KEYS) -> bool:
