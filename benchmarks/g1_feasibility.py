@@ -43,6 +43,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--demo", default=str(ROOT / "data" / "demos" / "box_lift.npz"))
     ap.add_argument("--plan", default=str(ROOT / "data" / "plans" / "box_lift.plan.npz"))
     ap.add_argument("--tracker", default=str(ROOT / "data" / "checkpoints" / "tracker"))
+    ap.add_argument("--tracker-command", default=None,
+                    help="feed the tracker this command of the plan (benchmarks/g1_shaping.py) instead of the plan")
     ap.add_argument("--runs", default="tracker,scripted", help="comma-separated: tracker, scripted")
     ap.add_argument("--ideal", action="store_true", help="also the kinematic-pelvis run without the tracker")
     ap.add_argument("--script", default="{}", help="JSON overrides of ScriptedGraspConfig (ik_joints: names of constants groups)")
@@ -209,7 +211,7 @@ def main(argv=None) -> None:
     from wbm.residual.g1_task import G1ResidualEnv
     from wbm.residual.scripted import ScriptedGrasp, feasibility_row
 
-    env = G1ResidualEnv(g1_residual_config(args.demo, args.plan, tracker=args.tracker))
+    env = G1ResidualEnv(g1_residual_config(args.demo, args.plan, tracker=args.tracker, tracker_command=args.tracker_command))
     gcfg = script_config(json.loads(args.script))
     cur = env.eval_curriculum(args.object_noise)
     rows = {}
@@ -239,7 +241,8 @@ def main(argv=None) -> None:
             "grip_left_N", "grip_right_N",
             "wrist_err_cm", "object_err_cm", "completed", "seconds")
     fmt = lambda v: "–" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))  # noqa: E731
-    print(f"{pathlib.Path(args.demo).stem}, plan {args.plan}, script {dataclasses.asdict(gcfg)}")
+    print(f"{pathlib.Path(args.demo).stem}, plan {args.plan}, tracker command {args.tracker_command or 'the plan'}, "
+          f"script {dataclasses.asdict(gcfg)}")
     print("| run | " + " | ".join(cols) + " |")
     print("|---|" + "---|" * len(cols))
     for name, row in rows.items():

@@ -54,6 +54,10 @@ class G1TaskOptions:
     max_object_rot_err: float | None = None
     """rad: an object part this far from its reference orientation ends the episode (release 1.5; 0.70 is the
     evaluation's 40-deg failure)."""
+    tracker_command: pathlib.Path | None = None
+    """Feed the tracker this command of the plan instead of the plan (`python benchmarks/g1_shaping.py`: body joints
+    shaped so that the tracker's wrists land on the plan's); the plan stays the task's target. Saved with the run,
+    so `wbm eval residual` uses it too."""
 
     def overrides(self) -> dict:
         """The `G1ResidualConfig` fields these options set (`weights` a `G1RewardWeights`); bad values exit."""
@@ -66,6 +70,10 @@ class G1TaskOptions:
                 if not 0.0 < value <= hi:
                     raise SystemExit(f"wbm train residual: --g1.{name.replace('_', '-')} {value}, expected in (0, {hi:g}]")
                 out[name] = float(value)
+        if self.tracker_command is not None:
+            if not self.tracker_command.is_file():
+                raise SystemExit(f"wbm train residual: --g1.tracker-command {self.tracker_command} is not a file")
+            out["tracker_command"] = str(self.tracker_command)
         return out
 
 

@@ -370,7 +370,7 @@ def write_summary(path_json: pathlib.Path, data: dict[str, Any]) -> None:
 def load_checkpoint_env(checkpoint: str | pathlib.Path, demo: str | pathlib.Path | None = None):
     """(env, Checkpoint) of a residual checkpoint (either task): the task rebuilt from its metadata.
 
-    A G1 checkpoint also names its plan and its tracker checkpoint; both must exist here.
+    A G1 checkpoint also names its plan, its tracker checkpoint and its tracker command, if any; they must exist here.
     """
     from wbm.residual.tasks import build_task, task_config_from_dict
     from wbm.rl.checkpoint import load_checkpoint
@@ -384,8 +384,8 @@ def load_checkpoint_env(checkpoint: str | pathlib.Path, demo: str | pathlib.Path
         cfg = dataclasses.replace(cfg, demo=str(demo))
     if not pathlib.Path(cfg.demo).is_file():
         raise ValueError(f"{ckpt.path}: its demo {cfg.demo} is not a file here; pass --demo")
-    for field in ("plan", "tracker"):
-        if hasattr(cfg, field) and not pathlib.Path(getattr(cfg, field)).exists():
+    for field in ("plan", "tracker", "tracker_command"):
+        if getattr(cfg, field, None) is not None and not pathlib.Path(getattr(cfg, field)).exists():
             raise ValueError(f"{ckpt.path}: metadata.task.{field} {getattr(cfg, field)} does not exist here")
     env = build_task(cfg)
     from wbm.rl.env import observation_sizes

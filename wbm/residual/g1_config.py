@@ -91,6 +91,12 @@ class G1ResidualConfig(ContactWrenchSettings, VocCurriculumSettings):
     """The plan.npz of the demo (`wbm plan DEMO`): the whole-body reference and the robot frame."""
     tracker: str = DEFAULT_TRACKER
     """The frozen tracker checkpoint (`wbm train tracker`): a checkpoint, its root or a run folder."""
+    tracker_command: str | None = None
+    """A plan-format file of the same plan whose body joints the tracker is fed instead of the plan's
+    (`wbm.residual.shaping`: shaped so that the tracker's wrists land on the plan's): the tracker's window and
+    the reset's body joints read it; the plan stays the target of every reward term (the body joints' included:
+    `G1ResidualEnv.ref_body_joints` says why), of the evaluation and of the residual's own observation. None:
+    the plan itself (`--g1.tracker-command`)."""
     contact_reward: str = "cws"
     weights: G1RewardWeights = dataclasses.field(default_factory=G1RewardWeights)
 

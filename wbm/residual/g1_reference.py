@@ -11,7 +11,12 @@
   (`wbm.motion.plan.robot_to_world`), so the objects and the table stay where
   the demo has them and the robot stands where the planner put it;
 * `<demo>.dex3_ref.npz` (`wbm data retarget DEMO --robot dex3`): the 14 Dex3
-  joints, the finger reference.
+  joints, the finger reference;
+* optionally a **tracker command** (`G1ResidualConfig.tracker_command`): a
+  plan-format file of the same plan, same frames and root, whose body joints
+  the frozen tracker is fed instead of the plan's (`wbm.residual.shaping`
+  writes one). Its anchor pose is the forward kinematics of its joints on the
+  plan's root, which is what the tracker observes of it.
 
 Everything is resampled to `control_hz` (linear / slerp; the plan's motion
 through `wbm.motion.kinematics.reference_from_motion`, which also gives the
@@ -43,6 +48,9 @@ class G1Reference(ObjectReference):
       anchor_pos_w, anchor_quat_w: `(T, 3)`, `(T, 4)` the torso anchor.
       wrist_pos_w, wrist_quat_w: `(T, 2, 3)`, `(T, 2, 4)` the end effectors (`*_wrist_yaw_link`).
       world_from_robot_pos, world_from_robot_quat: `(3,)`, `(4,)` the plan's robot frame in the world.
+      command_path: the tracker command file, or None (the tracker is fed the plan).
+      command_joint_pos: `(T, 29)` the body joints the tracker is fed, or None (the plan's `joint_pos`).
+      command_anchor_pos_w, command_anchor_quat_w: `(T, 3)`, `(T, 4)` their anchor on the plan's root, or None.
     """
 
     plan_path: str
@@ -57,6 +65,65 @@ class G1Reference(ObjectReference):
     wrist_quat_w: np.ndarray
     world_from_robot_pos: np.ndarray
     world_from_robot_quat: np.ndarray
+    command_path: str | None = None
+    command_joint_pos: np.ndarray | None = None
+    command_anchor_pos_w: np.ndarray | None = None
+    command_anchor_quat_w: np.ndarray | None = None
+
+    def tracker_command(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What the tracker is fed: body joints `(T, 29)`, anchor position `(T, 3)` and orientation `(T, 4)`
+        (the command's, or the plan's when there is none)."""
+        if self.command_joint_pos is None:
+            return self.joint_pos, self.anchor_pos_w, self.anchor_quat_w
+        return self.command_joint_pos, self.command_anchor_pos_w, self.command_anchor_quat_w
+
+
+ROOT_POS_TOL = 1e-4  # m: a command's pelvis vs the plan's (both stored as float32)
+ROOT_QUAT_TOL = 1e-5  # 1 - |<q_command, q_plan>|
+JOINT_RANGE_TOL = 0.02  # rad a command joint may pass its range by (the plans' own IK leaves ~1e-3)
+
+
+def check_tracker_command(command, plan, command_path, plan_path) -> None:
+    """Raise `ReferenceError` (naming the command file, the field and the expectation) unless `command` (a
+    `wbm.motion.plan.Plan`) is a tracker command of `plan`: the same frames, rate, robot frame, pelvis and demo,
+    body joints inside the G1's ranges, and, when its meta names the plan's hash (`tracker_command.plan_sha256`,
+    written by `wbm.residual.shaping`), made from this very plan file."""
+    from wbm.motion.kinematics import g1_mj_model
+    from wbm.motion.plan import file_sha256
+
+    where = str(command_path)
+    m, p = command.motion, plan.motion
+    if m.num_frames != p.num_frames or abs(m.fps - p.fps) > 1e-9:
+        raise ReferenceError(
+            f"{where}: {m.num_frames} frames at {m.fps:g} fps, expected the plan's {p.num_frames} at {p.fps:g} ({plan_path})"
+        )
+    for field in ("world_from_robot_pos", "world_from_robot_quat"):
+        if not np.allclose(getattr(command, field), getattr(plan, field), atol=1e-6):
+            raise ReferenceError(f"{where}: {field} {np.round(getattr(command, field), 4).tolist()} differs from the plan's "
+                                 f"{np.round(getattr(plan, field), 4).tolist()} ({plan_path}); expected the plan's robot frame")
+    dp = np.linalg.norm(m.root_pos - p.root_pos, axis=-1)
+    if dp.max() > ROOT_POS_TOL:
+        f = int(np.argmax(dp))
+        raise ReferenceError(f"{where}: root_pos is {1e3 * dp[f]:.1f} mm from the plan's at frame {f}; expected the plan's "
+                             f"pelvis (a tracker command changes the body joints only)")
+    dq = 1.0 - np.abs(np.sum(m.root_quat * p.root_quat, axis=-1))
+    if dq.max() > ROOT_QUAT_TOL:
+        f = int(np.argmax(dq))
+        raise ReferenceError(f"{where}: root_quat differs from the plan's at frame {f}; expected the plan's pelvis "
+                             f"(a tracker command changes the body joints only)")
+    if command.demo_sha256 and plan.demo_sha256 and command.demo_sha256 != plan.demo_sha256:
+        raise ReferenceError(f"{where}: field 'demo_sha256' differs from the plan's ({plan_path}): made for another demo")
+    made_from = dict(m.meta).get("tracker_command", {}).get("plan_sha256")
+    if made_from and made_from != file_sha256(plan_path):
+        raise ReferenceError(f"{where}: meta tracker_command.plan_sha256 does not match {plan_path} (shaped for another "
+                             f"version of the plan); shape it again (`python benchmarks/g1_shaping.py --plan {plan_path}`)")
+    model = g1_mj_model()
+    ranges = np.array([model.joint(j).range for j in c.BODY_JOINTS])  # (29, 2)
+    past = np.maximum(ranges[:, 0] - m.joint_pos, 0.0) + np.maximum(m.joint_pos - ranges[:, 1], 0.0)  # (T, 29)
+    if past.max() > JOINT_RANGE_TOL:
+        f, j = np.unravel_index(int(np.argmax(past)), past.shape)
+        raise ReferenceError(f"{where}: joint_pos of {c.BODY_JOINTS[j]} is {m.joint_pos[f, j]:.3f} rad at frame {f}, "
+                             f"outside its range [{ranges[j, 0]:.3f}, {ranges[j, 1]:.3f}]")
 
 
 def load_g1_reference(
@@ -68,8 +135,13 @@ def load_g1_reference(
     mu: float = 0.1,
     num_edges: int = 8,
     basis_seed: int = 0,
+    tracker_command: str | pathlib.Path | None = None,
+    command=None,
 ) -> G1Reference:
-    """Read a demo, its plan and its Dex3 reference and put them on the control grid (module docstring)."""
+    """Read a demo, its plan and its Dex3 reference and put them on the control grid (module docstring).
+
+    `tracker_command`: a tracker command file of the plan (checked by `check_tracker_command`); or `command`, one in
+    memory (a `wbm.motion.plan.Plan`, e.g. an iteration of `wbm.residual.shaping`)."""
     from wbm.demo.format import load_demo, resample_demo
     from wbm.demo.retarget import ref_path
     from wbm.math.interp import resample_linear
@@ -113,7 +185,7 @@ def load_g1_reference(
         d, control_hz, num_directions=num_directions, mu=mu, num_edges=num_edges, basis_seed=basis_seed
     )
     f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
-    return G1Reference(
+    reference = G1Reference(
         demo_path=str(demo_path),
         **objects,
         plan_path=str(plan_path),
@@ -128,4 +200,37 @@ def load_g1_reference(
         wrist_quat_w=f32(mref.body_quat_w[:, 1:3]),
         world_from_robot_pos=f32(plan.world_from_robot_pos),
         world_from_robot_quat=f32(plan.world_from_robot_quat),
+    )
+    if tracker_command is not None and command is None:
+        from wbm.motion.format import MotionFormatError
+
+        try:
+            command = load_plan(tracker_command)
+        except MotionFormatError as e:
+            raise ReferenceError(f"tracker command: {e}") from None
+    return reference if command is None else with_tracker_command(reference, plan, plan_path, command, tracker_command)
+
+
+def with_tracker_command(reference: G1Reference, plan, plan_path, command, command_path=None) -> G1Reference:
+    """`reference` (of `plan`) with the tracker command `command` (a `wbm.motion.plan.Plan`, checked by
+    `check_tracker_command`): its body joints on the control grid and their anchor on the plan's pelvis."""
+    from wbm.motion.format import Motion
+    from wbm.motion.kinematics import reference_from_motion
+    from wbm.motion.plan import robot_to_world
+
+    check_tracker_command(command, plan, command_path or "<tracker command>", plan_path)
+    p, m = plan.motion, command.motion
+    root_pos_w, root_quat_w = robot_to_world(p.root_pos, p.root_quat, plan.world_from_robot_pos, plan.world_from_robot_quat)
+    motion_w = Motion(fps=p.fps, root_pos=np.asarray(root_pos_w, np.float64), root_quat=np.asarray(root_quat_w, np.float64),
+                      joint_pos=np.asarray(m.joint_pos, np.float64))
+    cmd = reference_from_motion(motion_w, (c.ANCHOR_BODY,), fps=None if abs(p.fps - reference.fps) < 1e-9 else reference.fps)
+    if cmd.joint_pos.shape != reference.joint_pos.shape:
+        raise ReferenceError(f"{command_path}: resampled to {cmd.joint_pos.shape[0]} frames, the plan to {reference.num_frames}")
+    f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
+    return dataclasses.replace(
+        reference,
+        command_path=None if command_path is None else str(command_path),
+        command_joint_pos=f32(cmd.joint_pos),
+        command_anchor_pos_w=f32(cmd.body_pos_w[:, 0]),
+        command_anchor_quat_w=f32(cmd.body_quat_w[:, 0]),
     )

@@ -25,7 +25,11 @@ so the body residual adds 0.15 a to the tracker's raw action (the release's
 `(decoded + 0.15 r) x scale`). The tracker (`wbm.tracker.policy.TrackerPolicy`)
 reads its own observation of the current state and the plan window at steps
 `t + future_steps`, exactly as in its training, and its raw action is fed back
-as its `last_action`: with `a = 0` the robot runs the tracker alone. The
+as its `last_action`: with `a = 0` the robot runs the tracker alone. The window
+is the plan's, or with `tracker_command` a shaped command of the plan
+(`wbm.residual.shaping`: body joints that put the tracker's wrists on the
+plan's); either way the plan stays the target of the rewards, the
+terminations and the residual's own observation. The
 virtual object controller (`wbm.sim.voc`, the release's G1 gains) pulls the
 objects toward their reference.
 
@@ -232,7 +236,7 @@ class G1ResidualEnv(MjxEnv):
         if reference is None:
             reference = load_g1_reference(
                 cfg.demo, cfg.plan, CONTROL_HZ, num_directions=cfg.num_directions, mu=cfg.cone_mu,
-                num_edges=cfg.cone_edges, basis_seed=cfg.basis_seed,
+                num_edges=cfg.cone_edges, basis_seed=cfg.basis_seed, tracker_command=cfg.tracker_command,
             )
         tracker = TrackerPolicy.load(cfg.tracker) if tracker is None else tracker
         if abs(reference.fps - CONTROL_HZ) > 1e-6:
@@ -300,8 +304,12 @@ class G1ResidualEnv(MjxEnv):
         self.ref_root_quat = f32(r.root_quat_w)  # (T, 4)
         self.ref_joint_pos = f32(r.joint_pos)  # (T, 29)
         self.ref_hand = f32(r.hand_joint_pos)  # (T, 14)
-        self.ref_anchor_pos = f32(r.anchor_pos_w)  # (T, 3)
-        self.ref_anchor_quat = f32(r.anchor_quat_w)  # (T, 4)
+        # What the tracker is fed (`cfg.tracker_command`, else the plan): its window and the reset's body joints;
+        # every reward term and the residual's own observation keep the plan.
+        cmd_joint_pos, cmd_anchor_pos, cmd_anchor_quat = r.tracker_command()
+        self.cmd_joint_pos = f32(cmd_joint_pos)  # (T, 29)
+        self.cmd_anchor_pos = f32(cmd_anchor_pos)  # (T, 3)
+        self.cmd_anchor_quat = f32(cmd_anchor_quat)  # (T, 4)
         self.ref_wrist_pos = f32(r.wrist_pos_w)  # (T, 2, 3)
         self.ref_wrist_quat = f32(r.wrist_quat_w)  # (T, 2, 4)
         self.human_points = f32(r.contact_pos_p)  # (T, 2, K, Ch, 3)
@@ -330,7 +338,12 @@ class G1ResidualEnv(MjxEnv):
         return o[:NUM_BODY], o[NUM_BODY:]
 
     def ref_body_joints(self, task: G1TaskInfo, step) -> Array:
-        """`(29,)` body joint reference at `step`: the plan at its frame plus the reset offset."""
+        """`(29,)` body joint reference at `step`: the plan at its frame plus the reset offset. The plan, not the
+        tracker's command (`cfg.tracker_command`): a shaped command over-asks for the tracker's under-response, so
+        on the shaped box_lift rollout the robot's joints sit as far from the command's as from the plan's (body
+        term 0.59 / 0.60) and, on the robot's own pelvis, the command's joints would put the wrists 8.0 cm from the
+        plan's, the plan's joints 4.9 cm (frames 50-200; docs/results.md, "Shaping the tracker's command"): a body
+        term on the command would pay the residual to push the wrists past the plan's."""
         return self.ref_joint_pos[self.frame(task, step)] + self.reference_offset(task, step)[0]
 
     def ref_fingers(self, task: G1TaskInfo, step) -> Array:
@@ -341,8 +354,8 @@ class G1ResidualEnv(MjxEnv):
         """The tracker's reference window at steps `step + future_steps`: joints `(K, 29)`, anchor pos `(K, 3)`,
         quat `(K, 4)`; the current offset is added to every future frame (as the release's SONIC input)."""
         frames = self.frame(task, jnp.asarray(step) + jnp.asarray(self.future_steps))  # (K,)
-        joints = self.ref_joint_pos[frames] + self.reference_offset(task, step)[0][None]
-        return joints, self.ref_anchor_pos[frames], self.ref_anchor_quat[frames]
+        joints = self.cmd_joint_pos[frames] + self.reference_offset(task, step)[0][None]
+        return joints, self.cmd_anchor_pos[frames], self.cmd_anchor_quat[frames]
 
     def _voc_target(self, f) -> VocTarget:
         roots = self.reference.root_parts
@@ -395,7 +408,7 @@ class G1ResidualEnv(MjxEnv):
         held = (~immediate).astype(jnp.float32)
         fingers_open = -self.ref_hand[f0] if cfg.open_fingers else jnp.zeros((NUM_FINGERS,), jnp.float32)  # q = 0
         offset = held * jnp.concatenate([jnp.asarray(self.shoulder_spread), fingers_open])  # (43,)
-        body = self.ref_joint_pos[f0] + offset[:NUM_BODY]
+        body = self.cmd_joint_pos[f0] + offset[:NUM_BODY]
         fingers = self.ref_hand[f0] + offset[NUM_BODY:]
         qpos = (
             jnp.asarray(self.qpos0)
@@ -461,8 +474,8 @@ class G1ResidualEnv(MjxEnv):
         ee_delta = ref_wrist_b - wrist_b[None]
         wq = rs["wrist_quat_w"]  # (2, 4)
         wrist_rot = rotation_6d(quat_mul(quat_conj(wq), self.ref_wrist_quat[f]))  # (2, 6) plan's wrist in the wrist frame
-        body_ref, _, _ = self.tracker_window(t, info.step)
-        body_delta = body_ref - rs["q"][None]  # (K, 29)
+        body_off = self.reference_offset(t, info.step)[0]
+        body_delta = self.ref_joint_pos[frames] + body_off[None] - rs["q"][None]  # (K, 29) to the plan (the tracker's observation has its command)
         hand_off = self.reference_offset(t, info.step)[1]
         hand_delta = self.ref_hand[frames] + hand_off[None] - rs["q_hand"][None]  # (K, 14)
         part_pos = view.xpos[self.part_body]  # (K_parts, 3)
