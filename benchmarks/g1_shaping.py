@@ -60,7 +60,7 @@ def shaping_config(overrides: dict):
 COLUMNS = (
     "iteration", "wrist_err_cm", "wrist_err_max_cm", "pelvis_err_cm", "max_lift_m", "first_failure_frame", "contacts_left",
     "contacts_right", "object_err_cm", "body_term_vs_plan", "body_term_vs_command", "correction_max_rad",
-    "correction_rate_max", "seconds",
+    "correction_rate_max", "step_scale", "kept", "seconds",
 )
 
 

@@ -23,13 +23,16 @@ joints corrected so that its actual wrists land on the plan's:
    of `smooth_s`, its rate limited to `max_rate`, its size to `max_correction`,
    the command clipped to the joints' soft limits; the anchor the tracker
    observes is the forward kinematics of the shaped joints on the plan's pelvis
-   (`wbm.residual.g1_reference.with_tracker_command`); repeat.
+   (`wbm.residual.g1_reference.with_tracker_command`); repeat. An update
+   that makes the mean wrist error worse (the tracker's feet shuffle 5-13 cm,
+   differently from one command to the next) is undone: the next one starts
+   again from the best command with half the step (backtracking).
 
 The correction lives on the plan's own frame grid (the command is a plan-format
 file with the plan's frames, rate, robot frame and pelvis:
 `wbm.residual.g1_reference.check_tracker_command`), so that what is shaped is
 exactly what the task loads from the file (`G1ResidualConfig.tracker_command`).
-The iteration with the lowest mean wrist error is kept.
+The best iteration's command is returned.
 """
 
 from __future__ import annotations
@@ -198,6 +201,15 @@ def _row(env, traj, qpos, pos_err, correction_plan_grid, plan_fps) -> dict[str, 
     return row
 
 
+def _shown(path) -> str:
+    """`path` relative to the working folder when it lies under it (what a shipped file may name), else as given."""
+    path = pathlib.Path(path)
+    try:
+        return str(path.resolve().relative_to(pathlib.Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 def shape_tracker_command(task_cfg, cfg: ShapingConfig = ShapingConfig(), tracker=None, log: Callable[[str], None] | None = print):
     """Shape the tracker command of `task_cfg`'s plan (a `G1ResidualConfig`; its `tracker_command` is ignored).
 
@@ -229,16 +241,20 @@ def shape_tracker_command(task_cfg, cfg: ShapingConfig = ShapingConfig(), tracke
     ranges = np.array([model.joint(j).range for j in c.BODY_JOINTS])  # (29, 2)
     centre, half = ranges.mean(-1), 0.5 * cfg.limit_factor * (ranges[:, 1] - ranges[:, 0])
     lo, hi = np.minimum(centre - half, p.joint_pos), np.maximum(centre + half, p.joint_pos)  # (T_plan, 29)
-    meta = {"tracker_command": {"plan": str(task_cfg.plan), "plan_sha256": file_sha256(task_cfg.plan), "tracker": str(task_cfg.tracker),
-                                "shaping": dataclasses.asdict(cfg)}}
+    meta = {"tracker_command": {"plan": _shown(task_cfg.plan), "plan_sha256": file_sha256(task_cfg.plan),
+                                "tracker": _shown(task_cfg.tracker), "shaping": dataclasses.asdict(cfg)}}
     correction = np.zeros_like(p.joint_pos)  # (T_plan, 29) on the plan's grid
     rows, commands = [], []
+    best, scale = None, 1.0  # best: (row index, its correction, its update); scale: the backtracking factor
     for k in range(cfg.iterations + 1):
         command = command_from_plan(plan, p.joint_pos + correction, meta)
         env = G1ResidualEnv(task_cfg, tracker=tracker, reference=with_tracker_command(base, plan, task_cfg.plan, command))
         traj, qpos = tracker_rollout(env, cfg.steps)
         steps, pos_err, _ = wrist_steps(env, qpos, cfg.joints, cfg.damping, cfg.rotation_weight)
         row = {"iteration": k, **_row(env, traj, qpos, pos_err, correction, p.fps)}
+        better = best is None or (row["valid"] and row["wrist_err_cm"] < rows[best[0]]["wrist_err_cm"])
+        row["step_scale"] = scale
+        row["kept"] = bool(better)
         rows.append(row)
         commands.append(command)
         if log is not None:
@@ -246,21 +262,24 @@ def shape_tracker_command(task_cfg, cfg: ShapingConfig = ShapingConfig(), tracke
                 f"iteration {k}: wrists {row['wrist_err_cm']:.1f} cm mean, {row['wrist_err_max_cm']:.1f} max; pelvis "
                 f"{row['pelvis_err_cm']:.1f} cm; box up {100 * row['max_lift_m']:.1f} cm; first failure "
                 f"{row['first_failure_frame']}; correction max {row['correction_max_rad']:.2f} rad"
+                + ("" if better else f" (worse than iteration {best[0]}: back to it, half the step)")
             )
+        if better:
+            T = qpos.shape[0]
+            ahead = np.minimum(np.arange(T) + cfg.lead_steps, T - 1)
+            update = np.zeros((base.num_frames, len(c.BODY_JOINTS)))  # (T_ctrl, 29)
+            update[:T, cols] = cfg.gain * steps[ahead]
+            update = np.stack([np.interp(t_plan, t_ctrl, update[:, j]) for j in range(update.shape[1])], -1)  # (T_plan, 29)
+            best, scale = (k, correction, smoothed(update, p.fps, cfg.smooth_s)), 1.0
+        else:  # the tracker's feet shuffle differently from one command to the next: a step can overshoot
+            scale *= 0.5
         if k == cfg.iterations:
             break
-        T = qpos.shape[0]
-        ahead = np.minimum(np.arange(T) + cfg.lead_steps, T - 1)
-        update = np.zeros((base.num_frames, len(c.BODY_JOINTS)))  # (T_ctrl, 29)
-        update[:T, cols] = cfg.gain * steps[ahead]
-        update = np.stack([np.interp(t_plan, t_ctrl, update[:, j]) for j in range(update.shape[1])], -1)  # (T_plan, 29)
-        correction = rate_limited(correction + smoothed(update, p.fps, cfg.smooth_s), p.fps, cfg.max_rate)
+        correction = rate_limited(best[1] + scale * best[2], p.fps, cfg.max_rate)
         correction = np.clip(correction, -cfg.max_correction, cfg.max_correction)
         correction = np.clip(p.joint_pos + correction, lo, hi) - p.joint_pos
-    valid = [i for i, row in enumerate(rows) if row["valid"]] or list(range(len(rows)))
-    best = min(valid, key=lambda i: rows[i]["wrist_err_cm"])
-    out_meta = {"tracker_command": {**meta["tracker_command"], "iteration": best, "history": rows}}
-    return command_from_plan(plan, commands[best].motion.joint_pos, out_meta), rows
+    out_meta = {"tracker_command": {**meta["tracker_command"], "iteration": best[0], "history": rows}}
+    return command_from_plan(plan, commands[best[0]].motion.joint_pos, out_meta), rows
 
 
 def save_tracker_command(path: str | pathlib.Path, command) -> pathlib.Path:
