@@ -216,6 +216,7 @@ def shape_tracker_command(task_cfg, cfg: ShapingConfig = ShapingConfig(), tracke
     Returns `(command, rows)`: the best iteration's command (a `wbm.motion.plan.Plan`, its meta naming the plan,
     its hash, the settings and every iteration's row) and one row per rollout (iteration 0: the plan itself).
     """
+    from wbm.motion.kinematics import g1_mj_model
     from wbm.motion.plan import file_sha256, load_plan
     from wbm.residual.g1_reference import load_g1_reference, with_tracker_command
     from wbm.residual.g1_task import CONTROL_HZ, G1ResidualEnv
@@ -237,8 +238,7 @@ def shape_tracker_command(task_cfg, cfg: ShapingConfig = ShapingConfig(), tracke
     t_plan = np.arange(p.num_frames) / p.fps
     t_ctrl = np.arange(base.num_frames) / CONTROL_HZ
     cols = np.array([c.BODY_JOINTS.index(j) for j in cfg.joints], np.int64)
-    model = G1ResidualEnv(task_cfg, tracker=tracker, reference=base).mj_model
-    ranges = np.array([model.joint(j).range for j in c.BODY_JOINTS])  # (29, 2)
+    ranges = np.array([g1_mj_model().joint(j).range for j in c.BODY_JOINTS])  # (29, 2)
     centre, half = ranges.mean(-1), 0.5 * cfg.limit_factor * (ranges[:, 1] - ranges[:, 0])
     lo, hi = np.minimum(centre - half, p.joint_pos), np.maximum(centre + half, p.joint_pos)  # (T_plan, 29)
     meta = {"tracker_command": {"plan": _shown(task_cfg.plan), "plan_sha256": file_sha256(task_cfg.plan),
