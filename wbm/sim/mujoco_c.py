@@ -45,10 +45,18 @@ class MujocoBackend:
       model: the MuJoCo model to simulate; default `env.mj_model`. A different
         model (e.g. the viewer variant of the scene) must have the same
         qpos/qvel/ctrl/body layout.
+      on_substep: called with `(model, data)` after every `mj_step` (e.g. a
+        `wbm.sim.contact_pairs.ContactProbe` that sees every physics step).
     """
 
-    def __init__(self, env: MjxEnv, model: mujoco.MjModel | None = None):
+    def __init__(
+        self,
+        env: MjxEnv,
+        model: mujoco.MjModel | None = None,
+        on_substep: Callable[[mujoco.MjModel, mujoco.MjData], None] | None = None,
+    ):
         self.env = env
+        self.on_substep = on_substep
         self.model = copy.deepcopy(env.mj_model if model is None else model)
         m0 = env.mj_model
         for field in ("nq", "nv", "nu", "nbody", "nsite"):
@@ -111,6 +119,8 @@ class MujocoBackend:
             d.xfrc_applied[:] = np.asarray(applied.xfrc_applied, np.float64)
             d.qfrc_applied[:] = np.asarray(applied.qfrc_applied, np.float64)
             mujoco.mj_step(self.model, d)
+            if self.on_substep is not None:
+                self.on_substep(self.model, d)
         diverged = any(d.warning[w].number != b for w, b in zip(_BAD_WARNINGS, before))
         ok = (not diverged) and bool(self.env.state_ok(d.qpos, d.qvel))
         view = self.env.view_from_mjdata(d, self.model, self.layout)
