@@ -401,21 +401,27 @@ def build_bimanual_spec(variant: Variant = "mjx") -> mujoco.MjSpec:
 # Index helpers for compiled models (names are the contract, not positions).
 
 
-def self_collision_pairs(hand_hand: bool = True, inter_finger: bool = True) -> tuple[tuple[str, str], ...]:
+def self_collision_pairs(
+    hand_hand: bool = True, inter_finger: bool = True, inter_finger_tips: bool = True
+) -> tuple[tuple[str, str], ...]:
     """Geom name pairs of the bimanual model that collide with each other (`constants.HAND_HAND_GEOMS`,
-    `FINGER_DISTAL_GEOMS`, `INTER_FINGER_PAIRS`): 49 hand-hand + 2 x 20 inter-finger = 89."""
+    `FINGER_DISTAL_GEOMS`, `INTER_FINGER_PAIRS`): 49 hand-hand + 2 x 20 inter-finger = 89. Without
+    `inter_finger_tips` only the neighbouring fingers' phalanges (the first geom of each `FINGER_DISTAL_GEOMS`
+    entry) meet: 2 x 5 inter-finger pairs instead of 2 x 20."""
     pairs: list[tuple[str, str]] = []
     if hand_hand:
         left, right = c.HAND_HAND_GEOMS["left"], c.HAND_HAND_GEOMS["right"]
         pairs += [(a, b) for a in left for b in right]
     if inter_finger:
         for side in c.SIDES:
-            distal = c.FINGER_DISTAL_GEOMS[side]
+            distal = {f: g if inter_finger_tips else g[:1] for f, g in c.FINGER_DISTAL_GEOMS[side].items()}
             pairs += [(a, b) for f1, f2 in c.INTER_FINGER_PAIRS for a in distal[f1] for b in distal[f2]]
     return tuple(pairs)
 
 
-def add_self_collision_pairs(spec: mujoco.MjSpec, hand_hand: bool = True, inter_finger: bool = True) -> int:
+def add_self_collision_pairs(
+    spec: mujoco.MjSpec, hand_hand: bool = True, inter_finger: bool = True, inter_finger_tips: bool = True
+) -> int:
     """Add `self_collision_pairs` as explicit `<pair>`s to a spec holding both hands; returns how many.
 
     Robot geoms never collide through contype/conaffinity (`robots.collision.ROBOT`), so the pairs
@@ -423,7 +429,7 @@ def add_self_collision_pairs(spec: mujoco.MjSpec, hand_hand: bool = True, inter_
     equal `solmix`: the larger friction and condim, the mean solref and solimp.
     """
     n = 0
-    for a, b in self_collision_pairs(hand_hand, inter_finger):
+    for a, b in self_collision_pairs(hand_hand, inter_finger, inter_finger_tips):
         ga, gb = spec.geom(a), spec.geom(b)
         if ga is None or gb is None:
             raise ValueError(f"self-collision pair ({a!r}, {b!r}): geom {a if ga is None else b!r} is not in the spec")

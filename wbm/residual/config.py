@@ -270,6 +270,23 @@ class SharpaResidualConfig(ContactWrenchSettings, VocCurriculumSettings):
     hand_self_collision: bool = True
     """Hand-hand and inter-finger collision pairs (`robots.sharpa.model.self_collision_pairs`); the release
     keeps hand self-collision on. Off: the hands and fingers pass through each other."""
+    inter_finger_collision: bool = True
+    """With `hand_self_collision`, the neighbouring fingers of each hand collide through their middle phalanges
+    (the thumb: its proximal), 2 x 5 pairs. Kept: with the shipped box_lift policy plus N(0, 0.3) action noise
+    under the training curriculum (what exploration visits) they touched in 3.7 % of the physics states, up to
+    3 mm deep (`benchmarks/contact_pairs.py`, docs/benchmarks.md "Contact pairs that touch"); never in its
+    evaluation episodes or in the five demos' zero-residual replays."""
+    inter_finger_tip_collision: bool = False
+    """With `inter_finger_collision`, the neighbouring fingers' fingertips too (2 x 15 more pairs; the set the
+    shipped policy trained with). Off: in that noisy run they touched in 3 of 3,863 states, at most 0.6 mm deep,
+    and never in evaluation or the replays; off saves 30 MJX pairs and contact slots and 120 constraint rows
+    (box_lift with `object_floor_collision` off: 137 -> 106 candidate pairs, nefc 804 -> 668), and the shipped
+    policy's MuJoCo C evaluation (8 episodes, 1 cm object noise) is identical to the metric's last digit."""
+    object_floor_collision: bool = False
+    """Collide the objects with the floor. Off, under a "plane" table (`table_collision`), the pairs are dropped:
+    the plane has no edge and no far side, so nothing resting on it reaches the floor (box_lift: 1 pair, 4 contact
+    slots, 16 rows; never touched in any run). With a "box" table they stay whatever this says (a box can fall
+    off a slab)."""
     hand_table_collision: bool = False
     """Collide the hands with the table. Off: the retargeted references penetrate the table
     (up to 2.8 cm in lid_open_close) and the pairs double MJX's candidate pairs (48 -> 94)."""

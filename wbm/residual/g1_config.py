@@ -169,6 +169,14 @@ class G1ResidualConfig(ContactWrenchSettings, VocCurriculumSettings):
     body_object_collision: bool = False
     """Collide the shins, torso and forearms with the objects (off: only the 14 hand links touch objects;
     the contact rewards read the hand links alone). On: 43 candidate pairs on box_lift instead of 30."""
+    object_floor_collision: bool = True
+    """Collide the objects with the floor (1 pair per part; box_lift: 4 MJX contact slots and 16 constraint rows
+    of 54 / 216). Kept although the box never touched the floor in the measured MuJoCo C runs (the tracker alone
+    and the scripted grasp, 4 evaluation episodes each, 1 cm object noise: `benchmarks/contact_pairs.py`,
+    docs/benchmarks.md "Contact pairs that touch"): the table is a slab with an edge, and evaluation episodes
+    run on after a drop, where a box falling through the floor would change the error means (MPPE, SP-SR).
+    Training ends an episode 10 cm off the reference, long before a box could reach the floor, so a run may
+    turn it off."""
 
 
 def g1_config_to_dict(cfg: G1ResidualConfig) -> dict[str, Any]:

@@ -9,7 +9,11 @@ plan put it (`wbm.residual.g1_reference`), the demo's objects at their first
 reference pose and the demo's table. Candidate collision pairs are kept few
 for MJX: the soles alone touch the floor; only the 14 Dex3 links touch the
 objects (`body_object_collision` adds shins, torso and forearms); no robot
-geom touches the table (`hand_table_collision` adds the hands).
+geom touches the table (`hand_table_collision` adds the hands); the objects
+touch the table and the floor (`object_floor_collision`). box_lift: 30 pairs
+(8 soles - floor, 20 Dex3 geoms - box, box - table, box - floor), each group
+measured to touch except box - floor (docs/benchmarks.md "Contact pairs that
+touch").
 
 Control (50 Hz, 4 substeps of 5 ms). The learner gives `a = 10 tanh(u)` (43,)
 (`g1_flashsac_config`: action scale 10) and the env applies it unfiltered
@@ -182,8 +186,11 @@ class G1TaskInfo:
 
 
 
-def build_model(scene: SceneSpec, hand_table_collision: bool, body_object_collision: bool) -> mujoco.MjModel:
-    """The MJX model of the scene with the pairs of the module docstring excluded."""
+def collision_spec(
+    scene: SceneSpec, hand_table_collision: bool, body_object_collision: bool, object_floor_collision: bool = True
+) -> mujoco.MjSpec:
+    """The MJX spec of the scene with the pairs of the module docstring excluded (uncompiled: benchmarks add
+    numerics)."""
     mspec = build_scene(scene, "mjx")
     robot_names = [b.name for b in build_spec("mjx").bodies if b.name and b.name != "world"]
     any_of = lambda names: "^(" + "|".join(re.escape(n) for n in names) + ")$"  # noqa: E731
@@ -194,8 +201,15 @@ def build_model(scene: SceneSpec, hand_table_collision: bool, body_object_collis
     rules = [(r"^world$", any_of(not_feet)), (rf"^{TABLE_BODY}$", any_of(not_hand if hand_table_collision else robot_names))]
     if parts and not body_object_collision:
         rules.append((any_of(parts), any_of(not_hand)))
+    if parts and not object_floor_collision:
+        rules.append((any_of(parts), r"^world$"))
     exclude_body_pairs(mspec, tuple(rules))
-    return mspec.compile()
+    return mspec
+
+
+def build_model(scene: SceneSpec, *switches: bool, **named_switches: bool) -> mujoco.MjModel:
+    """The task's MJX model: `collision_spec` with the same arguments, compiled."""
+    return collision_spec(scene, *switches, **named_switches).compile()
 
 
 def physics_config(cfg: G1ResidualConfig) -> PhysicsConfig:
@@ -242,7 +256,7 @@ class G1ResidualEnv(MjxEnv):
                 f"{cfg.offset_decay_steps}; expected 0 <= voc_ramp_steps <= hold_steps and offset_decay_steps >= 0"
             )
         scene = reference.scene_spec("g1_dex3")
-        model = build_model(scene, cfg.hand_table_collision, cfg.body_object_collision)
+        model = build_model(scene, cfg.hand_table_collision, cfg.body_object_collision, cfg.object_floor_collision)
         physics = physics_config(cfg) if physics is None else physics
         layout = scene_contact_layout(model, scene)
         T = reference.num_frames

@@ -8,11 +8,16 @@ pressed through the slab fly off). Hand-floor pairs
 are excluded (the hands never reach the floor), and so are hand-table pairs
 unless `hand_table_collision` (the retargeted references press the hands
 into the table by up to 2.8 cm, lid_open_close; the pairs would double MJX's
-candidate pairs, 48 -> 94 for box_lift). With `hand_self_collision` (the
-default, as the release) the hands collide with each other and neighbouring
-fingers with each other through 89 explicit pairs
-(`robots.sharpa.model.add_self_collision_pairs`). The reference is played at
-`playback_speed` (release 0.5x: `wbm.residual.reference`).
+candidate pairs, 48 -> 94 for box_lift). Under the plane table the
+object-floor pairs are excluded too (nothing resting on an edgeless plane
+reaches the floor; `object_floor_collision`). With `hand_self_collision` (the
+default, as the release) the hands collide with each other through 49 explicit
+pairs (palm capsules and fingertips) and neighbouring fingers through their
+middle phalanges (2 x 5; `inter_finger_collision`), not their fingertips
+(2 x 15 more with `inter_finger_tip_collision`: measured to touch in 3 of 3,863
+noisy training states; `robots.sharpa.model.add_self_collision_pairs`). box_lift:
+106 candidate pairs (137 with every switch as the shipped policy trained).
+The reference is played at `playback_speed` (release 0.5x: `wbm.residual.reference`).
 
 Control (20 Hz, 5 substeps of 10 ms; facts "Actions, control, termination"):
 the raw action `a (56,)` is smoothed (`s = 0.3 s_prev + 0.7 a`, the release's
@@ -70,6 +75,7 @@ off and only a non-finite state ends an episode (metrics decide failure).
 from __future__ import annotations
 
 import dataclasses
+import re
 from typing import Any
 
 import jax
@@ -105,7 +111,7 @@ from wbm.rewards.wrench import primitive_wrenches
 from wbm.sim.contacts import ContactReadout, scene_contact_layout
 from wbm.sim.env import Applied, EnvInfo, Evaluation, InitialState, MjxEnv, PhysicsConfig, SimView, SubstepView
 from wbm.sim.perturb import PerturbConfig, PerturbState, perturb_init, perturb_update, perturb_xfrc, wrench_matrix_sampler
-from wbm.sim.scene import SceneSpec, build_scene, exclude_body_pairs
+from wbm.sim.scene import SceneSpec, build_scene, exclude_body_pairs, part_body_name
 from wbm.sim.voc import VocTarget, effective_scale, scene_voc_layout, sharpa_voc_config, voc_forces
 from wbm.sim.wrist import build_wrist_layout, wrist_ctrl
 
@@ -190,24 +196,42 @@ class SharpaTaskInfo:
 
 def robot_body_regex() -> str:
     """A regex matching exactly the bimanual Sharpa's bodies (never an object part)."""
-    import re
-
     names = [b.name for b in sharpa_model.build_bimanual_spec().bodies if b.name and b.name != "world"]
     return "^(" + "|".join(re.escape(n) for n in names) + ")$"
 
 
-def build_model(scene: SceneSpec, hand_table_collision: bool, hand_self_collision: bool = True) -> mujoco.MjModel:
-    """The MJX model of the scene with hand-floor (and unless asked, hand-table) pairs excluded and, if asked,
-    the hand-hand and inter-finger pairs of `robots.sharpa.model.add_self_collision_pairs`."""
+def collision_spec(
+    scene: SceneSpec,
+    hand_table_collision: bool,
+    hand_self_collision: bool = True,
+    inter_finger_collision: bool = True,
+    object_floor_collision: bool = True,
+    inter_finger_tip_collision: bool = True,
+) -> mujoco.MjSpec:
+    """The MJX spec of the scene with the pairs of the module docstring (uncompiled: benchmarks add numerics):
+    hand-floor (and unless asked, hand-table) pairs excluded, object-floor pairs too under a "plane" table unless
+    `object_floor_collision`, and if asked the hand-hand and (with `inter_finger_collision`) the inter-finger
+    pairs of `robots.sharpa.model.add_self_collision_pairs`, their fingertips with `inter_finger_tip_collision`.
+    The defaults prune nothing beyond the fixed rules; the task's config holds the measured choices."""
     mspec = build_scene(scene, "mjx")
     robot = robot_body_regex()
     rules = [(robot, r"^world$")]
     if not hand_table_collision:
         rules.append((robot, r"^table$"))
+    if not object_floor_collision and scene.table is not None and scene.table.collision == "plane" and scene.objects:
+        # The plane has no edge and no far side: nothing that collides with it ever reaches the floor below, so
+        # the object-floor pairs (box_lift: 1 pair, 4 MJX contact slots, 16 rows) can never touch.
+        parts = [part_body_name(o, p) for o in scene.objects for p in o.parts]
+        rules.append(("^(" + "|".join(re.escape(n) for n in parts) + ")$", r"^world$"))
     exclude_body_pairs(mspec, tuple(rules))
     if hand_self_collision:
-        sharpa_model.add_self_collision_pairs(mspec)
-    return mspec.compile()
+        sharpa_model.add_self_collision_pairs(mspec, True, inter_finger_collision, inter_finger_tip_collision)
+    return mspec
+
+
+def build_model(scene: SceneSpec, *switches: bool, **named_switches: bool) -> mujoco.MjModel:
+    """The task's MJX model: `collision_spec` with the same arguments, compiled."""
+    return collision_spec(scene, *switches, **named_switches).compile()
 
 
 def task_scene(reference: SharpaReference, cfg: SharpaResidualConfig) -> SceneSpec:
@@ -261,7 +285,10 @@ class SharpaResidualEnv(MjxEnv):
                 f"playback_speed {cfg.playback_speed}"
             )
         scene = task_scene(reference, cfg)
-        model = build_model(scene, cfg.hand_table_collision, cfg.hand_self_collision)
+        model = build_model(
+            scene, cfg.hand_table_collision, cfg.hand_self_collision, cfg.inter_finger_collision,
+            cfg.object_floor_collision, cfg.inter_finger_tip_collision,
+        )
         physics = physics_config(cfg) if physics is None else physics
         layout = scene_contact_layout(model, scene)
         T = reference.num_frames
