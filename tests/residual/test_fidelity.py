@@ -105,10 +105,13 @@ def test_hands_and_fingers_collide_with_each_other(box_env):
 
     m = box_env.mj_model
     assert sharpa_residual_config(str(BOX_LIFT)).hand_self_collision
-    assert m.npair == len(self_collision_pairs()) == 89
+    # 49 hand-hand + 2 x 5 neighbouring phalanges; the fingertips' 2 x 15 are pruned by measurement
+    # (`SharpaResidualConfig.inter_finger_tip_collision`).
+    assert m.npair == len(self_collision_pairs(inter_finger_tips=False)) == 59
     name = lambda g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g))  # noqa: E731
     pairs = {frozenset((name(a), name(b))) for a, b in zip(m.pair_geom1, m.pair_geom2)}
-    assert frozenset(("left_index_fingertip_collision", "left_middle_fingertip_collision")) in pairs
+    assert frozenset(("left_index_MP_fit", "left_middle_MP_fit")) in pairs
+    assert frozenset(("left_index_fingertip_collision", "left_middle_fingertip_collision")) not in pairs
     assert frozenset(("left_palm_radial_collision", "right_palm_ulnar_collision")) in pairs
     # Put the right palm onto the left one: MuJoCo C finds hand-hand contacts.
     d = mujoco.MjData(m)
