@@ -4,6 +4,16 @@
     python benchmarks/sim.py --scenes g1 --num-envs 8192 --iterations 1 2 4 --ls-iterations 2 4 --solver newton cg
     python benchmarks/sim.py --scenes g1 --num-envs 8192 --condim 1 --no-eulerdamp --max-geom-pairs 16
     python benchmarks/sim.py --num-envs 2 --steps 5 --env-steps 2 --repeats 1   # CPU smoke run
+    python benchmarks/sim.py --scenes g1_tracker g1 sharpa --collision all task --modes physics   # pruning, before/after
+
+Scenes: `g1` = G1 + Dex3, the default table and a 10 cm box (the G1 residual
+task's world); `sharpa` = the bimanual Sharpa, a low table and the box; `g1_tracker`
+= the G1 on the floor alone (the tracker's world; physics mode only). Collision
+sets (`--collision`): `all` = every pair the collision bits allow (what these
+scenes measured before 2026-12-24: 101 / 140 / 33 pairs); `trained` = the pairs of
+the tasks as the shipped policies trained in them; `task` = the tasks' defaults
+(`wbm.residual.g1_task.collision_spec`, `wbm.residual.sharpa_task.collision_spec`
+with its plane table, `wbm.tracker.task.tracker_scene`).
 
 Modes (each a separate jitted program, timed after a warm-up call with
 `jax.block_until_ready`):
@@ -50,12 +60,15 @@ from pathlib import Path
 if __package__ in (None, ""):  # run as a script: make the repo root importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-SCENES = ("g1", "sharpa")
+SCENES = ("g1", "sharpa", "g1_tracker")
+COLLISIONS = ("all", "trained", "task")
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scenes", nargs="+", default=list(SCENES), choices=SCENES)
+    ap.add_argument("--scenes", nargs="+", default=["g1", "sharpa"], choices=SCENES)
+    ap.add_argument("--collision", nargs="+", default=["task"], choices=COLLISIONS,
+                    help="candidate pair sets (module docstring); list-valued: a sweep")
     ap.add_argument("--num-envs", type=int, nargs="+", default=[1024, 4096, 8192, 16384])
     ap.add_argument("--impl", nargs="+", default=["auto"], choices=["auto", "jax", "warp"],
                     help="MJX backend; auto = jax, plus warp when `import warp` works")
@@ -105,21 +118,55 @@ def _box():
     return ObjectSpec("box", (PartSpec("body", "box", (0.05, 0.05, 0.05), 0.5),))
 
 
-def scene_model(scene: str, args):
-    """(MjModel, hands' contact links, part body names) of a scene, with the model edits the flags ask for."""
+def scene_model(scene: str, args, collision: str = "task"):
+    """(MjModel, hands' contact links, part body names) of a scene with the collision set `collision`
+    (module docstring) and the model edits the flags ask for."""
     from robots.g1_dex3 import constants as gc
     from robots.sharpa import constants as sc
     from wbm.sim.scene import SceneSpec, TableSpec, build_scene, exclude_body_pairs, part_body_name
 
+    if collision not in COLLISIONS:
+        raise ValueError(f"collision set {collision!r} is not one of {COLLISIONS}")
     box = _box()
-    if scene == "g1":
+    parts = (part_body_name(box, box.root),)
+    if scene == "g1_tracker":
+        from wbm.tracker.config import TrackerEnvConfig
+        from wbm.tracker.task import tracker_scene
+
+        spec = SceneSpec(robot="g1_dex3")
+        mspec = build_scene(spec) if collision == "all" else tracker_scene(TrackerEnvConfig())
+        hands, parts = gc.HAND_CONTACT_LINKS, ()
+    elif scene == "g1":
+        from wbm.residual.g1_config import G1ResidualConfig
+        from wbm.residual.g1_task import collision_spec
+
         spec = SceneSpec(robot="g1_dex3", objects=(box,), table=TableSpec())
         hands = gc.HAND_CONTACT_LINKS
+        if collision == "all":
+            mspec = build_scene(spec)
+        else:
+            cfg = G1ResidualConfig.__dataclass_fields__
+            floor = True if collision == "trained" else cfg["object_floor_collision"].default
+            mspec = collision_spec(spec, cfg["hand_table_collision"].default, cfg["body_object_collision"].default, floor)
     else:
-        table = TableSpec(center_xy=(0.25, 0.0), height=0.2, half_size_xy=(0.2, 0.3))
+        from wbm.residual.config import SharpaResidualConfig
+        from wbm.residual.sharpa_task import collision_spec
+
+        cfg = SharpaResidualConfig.__dataclass_fields__
+        table = TableSpec(center_xy=(0.25, 0.0), height=0.2, half_size_xy=(0.2, 0.3),
+                          collision="box" if collision == "all" else cfg["table_collision"].default)
         spec = SceneSpec(robot="sharpa_bimanual", objects=(box,), table=table)
         hands = (sc.CONTACT_LINKS["left"], sc.CONTACT_LINKS["right"])
-    mspec = build_scene(spec)
+        if collision == "all":
+            mspec = build_scene(spec)
+        else:
+            trained = collision == "trained"
+            mspec = collision_spec(
+                spec, cfg["hand_table_collision"].default, cfg["hand_self_collision"].default,
+                True if trained else cfg["inter_finger_collision"].default,
+                True if trained else cfg["object_floor_collision"].default,
+                True if trained else cfg["inter_finger_tip_collision"].default,
+            )
     # MJX reads these limits as model numerics (they make its contact layout dynamic).
     for name, value in (("max_geom_pairs", args.max_geom_pairs), ("max_contact_points", args.max_contact_points)):
         if value is not None:
@@ -136,11 +183,11 @@ def scene_model(scene: str, args):
         for g in range(model.ngeom):
             if pattern.search(model.geom(g).name or ""):
                 model.geom_contype[g] = model.geom_conaffinity[g] = 0
-    return model, hands, (part_body_name(box, box.root),)
+    return model, hands, parts
 
 
-def make_bench_env(scene: str, args, physics):
-    """The benchmark task of `scene` (an `MjxEnv`)."""
+def make_bench_env(scene: str, args, physics, collision: str = "task"):
+    """The benchmark task of `scene` (an `MjxEnv`) with the collision set `collision`."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -154,7 +201,9 @@ def make_bench_env(scene: str, args, physics):
     from wbm.sim.env import Applied, Evaluation, InitialState, MjxEnv
     from wbm.sim.voc import VocTarget, build_voc_layout, effective_scale, g1_voc_config, sharpa_voc_config, voc_forces
 
-    model, hands, parts = scene_model(scene, args)
+    if scene == "g1_tracker":
+        raise ValueError("scene g1_tracker has no benchmark task (no box): mode physics only")
+    model, hands, parts = scene_model(scene, args, collision)
     box = _box()
     rc = box.root.bounding_radius()
     contact_cfg = chord_contact_config()
@@ -169,7 +218,7 @@ def make_bench_env(scene: str, args, physics):
         def __init__(self):
             key_qpos = np.asarray(model.key_qpos[0], np.float32)
             key_ctrl = np.asarray(model.key_ctrl[0], np.float32) if model.nkey else np.zeros(model.nu, np.float32)
-            if scene == "g1":
+            if scene != "sharpa":
                 key_ctrl = np.asarray(gc.stand_joint_pos(), np.float32)
             layout = build_contact_layout(model, hands, parts)
             super().__init__(model, physics, action_size=int(model.nu), episode_steps=500, contact_layout=layout)
@@ -262,6 +311,7 @@ def make_bench_env(scene: str, args, physics):
 @dataclasses.dataclass
 class Row:
     scene: str
+    collision: str
     impl: str
     mode: str
     envs: int
@@ -297,7 +347,7 @@ def _time_calls(fn, args_, repeats: int, warmup: int):
     return compile_s, times[len(times) // 2]
 
 
-def run_row(scene, impl, solver, iterations, ls_iterations, envs, mode, args) -> Row:
+def run_row(scene, collision, impl, solver, iterations, ls_iterations, envs, mode, args) -> Row:
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -306,8 +356,8 @@ def run_row(scene, impl, solver, iterations, ls_iterations, envs, mode, args) ->
 
     from wbm.sim.env import PhysicsConfig, apply_physics_options
 
-    base, _, _ = scene_model(scene, args)
-    default_substeps = 4 if scene == "g1" else 5  # robots' control rates: G1 50 Hz x 5 ms, Sharpa 20 Hz x 10 ms
+    base, _, _ = scene_model(scene, args, collision)
+    default_substeps = 5 if scene == "sharpa" else 4  # robots' control rates: G1 50 Hz x 5 ms, Sharpa 20 Hz x 10 ms
     physics = PhysicsConfig(
         substeps=args.substeps or default_substeps,
         impl=impl,
@@ -326,7 +376,7 @@ def run_row(scene, impl, solver, iterations, ls_iterations, envs, mode, args) ->
     pairs = sum(1 for _ in collision_driver.geom_pairs(m))
     djax = mjx.make_data(mjx.put_model(m, impl="jax"), impl="jax")  # static sizes (the jax layout)
     row = Row(
-        scene=scene, impl=impl, mode=mode, envs=envs,
+        scene=scene, collision=collision, impl=impl, mode=mode, envs=envs,
         solver={0: "pgs", 1: "cg", 2: "newton"}[int(m.opt.solver)], iterations=int(m.opt.iterations),
         ls_iterations=int(m.opt.ls_iterations), substeps=physics.substeps,
         cone={0: "pyramidal", 1: "elliptic"}[int(m.opt.cone)], candidate_pairs=pairs,
@@ -341,7 +391,7 @@ def run_row(scene, impl, solver, iterations, ls_iterations, envs, mode, args) ->
             template = mjx.make_data(mm, impl="jax")
         qpos0 = jnp.asarray(m.key_qpos[0] if m.nkey else m.qpos0, jnp.float32)
         ctrl0 = jnp.asarray(m.key_ctrl[0] if m.nkey else np.zeros(m.nu), jnp.float32)
-        if scene == "g1":
+        if scene != "sharpa":
             from robots.g1_dex3 import constants as gc
 
             ctrl0 = jnp.asarray(gc.stand_joint_pos(), jnp.float32)
@@ -359,7 +409,7 @@ def run_row(scene, impl, solver, iterations, ls_iterations, envs, mode, args) ->
         row.ms_per_call = 1e3 * t
         row.physics_steps_per_s = envs * args.steps / t
     else:
-        env = make_bench_env(scene, args, physics)
+        env = make_bench_env(scene, args, physics, collision)
 
         def one(state, xs):
             action, k = xs
@@ -391,13 +441,13 @@ def run_row(scene, impl, solver, iterations, ls_iterations, envs, mode, args) ->
 # Main
 # ---------------------------------------------------------------------------
 
-COLUMNS = ["scene", "impl", "mode", "envs", "solver", "iters", "ls", "substeps", "cone", "cand. pairs",
+COLUMNS = ["scene", "collision", "impl", "mode", "envs", "solver", "iters", "ls", "substeps", "cone", "cand. pairs",
            "contact slots", "nefc", "compile s", "ms/call", "physics steps/s", "env steps/s", "status"]
 
 
 def _row_cells(r: Row) -> list:
     fmt = lambda x: "-" if x != x else x  # NaN -> "-"
-    return [r.scene, r.impl, r.mode, r.envs, r.solver, r.iterations, r.ls_iterations, r.substeps, r.cone,
+    return [r.scene, r.collision, r.impl, r.mode, r.envs, r.solver, r.iterations, r.ls_iterations, r.substeps, r.cone,
             r.candidate_pairs, r.contact_slots, r.nefc, fmt(r.compile_s), fmt(r.ms_per_call),
             fmt(r.physics_steps_per_s), fmt(r.env_steps_per_s), r.status]
 
@@ -466,20 +516,22 @@ def main(argv=None) -> int:
         sys.exit(128 + signum)
 
     signal.signal(signal.SIGTERM, on_term)
-    configs = itertools.product(args.scenes, impls, args.solver, args.iterations, args.ls_iterations,
+    configs = itertools.product(args.scenes, args.collision, impls, args.solver, args.iterations, args.ls_iterations,
                                 args.num_envs, args.modes)
     try:
-        for scene, impl, solver, iters, ls, envs, mode in configs:
+        for scene, collision, impl, solver, iters, ls, envs, mode in configs:
             if args.time_budget is not None and time.perf_counter() - start > args.time_budget:
                 print(f"[sim bench] time budget {args.time_budget} s reached; skipping the remaining rows", flush=True)
                 break
-            label = f"{scene} impl={impl} mode={mode} envs={envs} solver={solver} iters={iters} ls={ls}"
+            if scene == "g1_tracker" and mode == "env":
+                continue  # no benchmark task in the tracker's world
+            label = f"{scene} collision={collision} impl={impl} mode={mode} envs={envs} solver={solver} iters={iters} ls={ls}"
             print(f"[sim bench] {label} ...", flush=True)
             try:
-                row = run_row(scene, impl, solver, iters, ls, envs, mode, args)
+                row = run_row(scene, collision, impl, solver, iters, ls, envs, mode, args)
             except Exception as e:  # one failing configuration must not end the sweep
                 traceback.print_exc()
-                row = Row(scene, impl, mode, envs, str(solver), iters or -1, ls or -1, args.substeps or -1,
+                row = Row(scene, collision, impl, mode, envs, str(solver), iters or -1, ls or -1, args.substeps or -1,
                           str(args.cone), -1, -1, -1, status=f"failed: {type(e).__name__}: {str(e)[:120]}")
             rows.append(row)
             print(f"[sim bench]   -> compile {row.compile_s:.1f} s, {row.ms_per_call:.2f} ms/call, "
