@@ -269,7 +269,10 @@ class SharpaResidualConfig(ContactWrenchSettings, VocCurriculumSettings):
     ls_iterations: int = 8
     hand_self_collision: bool = True
     """Hand-hand and inter-finger collision pairs (`robots.sharpa.model.self_collision_pairs`); the release
-    keeps hand self-collision on. Off: the hands and fingers pass through each other."""
+    keeps hand self-collision on. Off: the hands and fingers pass through each other. The 49 hand-hand pairs
+    never touched in the measured runs (the box_lift policy, its noisy twin, the five demos' zero-residual
+    replays: docs/benchmarks.md "Contact pairs that touch") and are kept all the same: the release has them
+    and a two-handed task (a handover) needs them."""
     inter_finger_collision: bool = True
     """With `hand_self_collision`, the neighbouring fingers of each hand collide through their middle phalanges
     (the thumb: its proximal), 2 x 5 pairs. Kept: with the shipped box_lift policy plus N(0, 0.3) action noise

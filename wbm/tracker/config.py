@@ -233,7 +233,11 @@ class TrackerEnvConfig:
     """The anchor (BeyondMimic: torso_link)."""
     floor_contact_bodies: tuple[str, ...] = c.FOOT_BODIES
     """Bodies whose collision geoms touch the floor; every other robot geom is excluded
-    (MJX pays for every candidate pair; a fall terminates the episode anyway)."""
+    (MJX pays for every candidate pair; a fall terminates the episode anyway). Measured with the shipped
+    tracker in MuJoCo C (docs/benchmarks.md "Contact pairs that touch: tracker"): the 8 sole spheres touch in
+    every state; no other geom on the 46 held-out clips and the 5 demos' plans; with the training's pushes x 3
+    (31 of 46 clips fall) only the hands, in 0.05-0.11 % of the states before the termination fires (through
+    the floor, up to 12 cm: those pairs are excluded); shins, torso and forearms never."""
     held_out_fraction: float = 0.1
     """Share of the library kept out of training (`wbm.motion.loaders.is_held_out`)."""
     physics: PhysicsOptions = dataclasses.field(default_factory=PhysicsOptions)
