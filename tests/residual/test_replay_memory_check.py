@@ -63,9 +63,10 @@ def test_three_sharpa_buffers_take_60_percent_of_the_device(monkeypatch, device,
     train._check_replay_fits(dataclasses.replace(_sharpa(), buffer_capacity=got), OBS, ENV, 3)  # what auto picks fits
 
 
-# One step: 2,048 x (2 x 2 x (578 + 599) + 4 x (43 + 1 + 16) + 2) = 10,137,600 B. H100: 0.34 x 59.4 GiB / 2 = 1,069.5
-# steps; H200: 0.34 x 104.25 GiB / 2 = 1,877.1.
-@pytest.mark.parametrize("device, capacity", [(H100, 1069 * 2048), (H200, 1877 * 2048)])
+# One step: 2,048 x (2 x 2 x (578 + 599) + 4 x (43 + 1 + 17) + 2) = 10,145,792 B (17 reward terms since the object
+# orientation term; the H100 run's 2 x 2,189,312 had 16). H100: 0.34 x 59.4 GiB / 2 = 1,068.7 steps; H200: 0.34 x
+# 104.25 GiB / 2 = 1,875.6.
+@pytest.mark.parametrize("device, capacity", [(H100, 1068 * 2048), (H200, 1875 * 2048)])
 def test_two_g1_fp16_buffers_take_34_percent_of_the_device(monkeypatch, device, capacity):
     got, need, more, line = _sized(monkeypatch, device, _g1(), G1_OBS, G1_ENV, 2)
     assert got == capacity and need <= 0.34 * device < more
