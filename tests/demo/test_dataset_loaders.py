@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from wbm.demo.datasets import DatasetFormatError, load_arctic_sequence, load_oakink2_sequence
-from wbm.demo.datasets.files import load_pickle, read_mesh_vertices
+from wbm.demo.datasets.files import load_npy, load_pickle, read_mesh_vertices
 from wbm.demo.datasets.mano import (
     SMPLX21_TO_KEYPOINTS,
     ManoParams,
@@ -178,7 +178,7 @@ def test_arctic_mano_fn_gets_the_raw_parameters(arctic_root, tmp_path):
     with pytest.raises(DatasetFormatError, match=r"box_grab_01\.npy: no such file.*mano_fn"):
         load_arctic_sequence(arctic_root, "s01", "box_grab_01")
     demo = load_arctic_sequence(arctic_root, "s01", "box_grab_01", mano_fn=fake_mano)
-    mano = np.load(arctic_root / "raw_seqs" / "s01" / "box_grab_01.mano.npy", allow_pickle=True).item()
+    mano = load_npy(arctic_root / "raw_seqs" / "s01" / "box_grab_01.mano.npy", "mano params")
     p = seen[RIGHT]
     np.testing.assert_allclose(p.pose_rotvec[:, 0], mano["right"]["rot"], atol=1e-7)
     np.testing.assert_allclose(p.pose_rotvec[:, 1:].reshape(ARCTIC_T, 45), mano["right"]["pose"], atol=1e-7)
@@ -200,7 +200,7 @@ def test_arctic_bad_input_names_file_and_field(arctic_root):
         load_arctic_sequence(arctic_root, "s01", "box_grab_01")
     np.save(raw / "box_grab_01.object.npy", good)
     proc = arctic_root / "processed_seqs" / "s01" / "box_grab_01.npy"
-    d = np.load(proc, allow_pickle=True).item()
+    d = load_npy(proc, "processed sequence")
     d["world_coord"]["joints.right"] = d["world_coord"]["joints.right"][:, :20]
     np.save(proc, d)
     with pytest.raises(DatasetFormatError, match=r"box_grab_01\.npy: field 'world_coord/joints\.right' has shape \(7, 20, 3\)"):
