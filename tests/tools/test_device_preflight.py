@@ -115,7 +115,10 @@ def test_travel_size_counts_tracked_untracked_and_carried_not_ignored(tmp_path):
     (tmp_path / ".whl").mkdir()
     (tmp_path / ".whl" / "w.whl").write_bytes(b"d" * 300)  # ignored but carried
     size = preflight.travel_bytes(tmp_path, carried=(".whl", ".g1site"))
-    assert size == 10 + 20 + len("/runs/\n/.whl/\n") + 300
+    # four small files, each a whole 4 KiB block as the device tool counts them
+    assert size == 4 * preflight.TRAVEL_BLOCK_BYTES
+    (tmp_path / "tracked.txt").write_bytes(b"a" * (preflight.TRAVEL_BLOCK_BYTES + 1))
+    assert preflight.travel_bytes(tmp_path, carried=(".whl", ".g1site")) == 5 * preflight.TRAVEL_BLOCK_BYTES
 
 
 def test_the_readme_venv_and_built_carry_folders_are_ignored():

@@ -57,6 +57,9 @@ DEVICE_IMAGE_MODULES = frozenset(
     }
 )
 TRAVEL_LIMIT_BYTES = 64 * 2**20  # the device tool's limit on the working tree and carried paths of a call
+# The tool counts each file in whole 4 KiB blocks: on 2026-12-24 it refused a call whose byte sum was 63.8 MiB
+# (951 tracked files, .whl, .g1site) and whose 4-KiB-rounded sum was 65.8 MiB.
+TRAVEL_BLOCK_BYTES = 4096
 CARRIED = (".whl", ".g1site")  # what the device commands carry (tools/device/README.md)
 WHEEL_DROP_DIRS = ("test_data",)  # wheel members below a folder of this name: data of a package's own tests
 
@@ -127,8 +130,10 @@ def travelling_files(repo: pathlib.Path = REPO, carried: tuple[str, ...] = CARRI
 
 
 def travel_bytes(repo: pathlib.Path = REPO, carried: tuple[str, ...] = CARRIED) -> int:
-    """Bytes a device call sends (`travelling_files`; links count as nothing)."""
-    return sum(f.stat().st_size for f in travelling_files(repo, carried) if not f.is_symlink())
+    """Bytes a device call counts against its limit (`travelling_files`, each rounded up to whole
+    `TRAVEL_BLOCK_BYTES` blocks; links count as nothing)."""
+    blocks = lambda size: -(-size // TRAVEL_BLOCK_BYTES) * TRAVEL_BLOCK_BYTES
+    return sum(blocks(f.stat().st_size) for f in travelling_files(repo, carried) if not f.is_symlink())
 
 
 def stage_tree(dest: pathlib.Path, repo: pathlib.Path = REPO) -> pathlib.Path:
