@@ -180,7 +180,9 @@ def save_motion(path: str | os.PathLike, motion: Motion) -> pathlib.Path:
     if motion.hand_joint_pos is not None:
         arrays["hand_joint_pos"] = np.asarray(motion.hand_joint_pos, dtype=np.float32)
         arrays["hand_joint_names"] = np.asarray(motion.hand_joint_names)
-    atomic_savez(path, arrays, compressed=False)
+    # Compressed: the shipped 600-clip library is 26.7 MB stored, 16.2 MB deflated (61 %, measured 2026-12-24),
+    # and the whole working tree must fit a GPU call's 64 MiB with the tracker's training state.
+    atomic_savez(path, arrays)
     return path
 
 
