@@ -15,7 +15,7 @@ def test_append_table_writes_only_when_asked(tmp_path, capsys):
     assert "| 4 | 1,234 |" in target.read_text()
 
 
-@pytest.mark.parametrize("name", ["planning", "plan_demos", "rewards", "rl_toy", "sim", "viewer"])
+@pytest.mark.parametrize("name", ["planning", "plan_demos", "rewards", "rl_toy", "sim", "viewer", "motion_coverage"])
 def test_every_script_records_only_with_record(name):
     source = importlib.util.find_spec(f"benchmarks.{name}").origin
     text = open(source).read()
