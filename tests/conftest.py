@@ -45,16 +45,17 @@ SHARED_FIXTURES = {
 }
 
 # The files (with their groups) started first, longest first: a multi-minute test started last leaves the other
-# worker idle. Seconds: --durations of a fresh clone on the 2-core machine (../shared/facts/measurements.md, 2026-12-23).
+# worker idle. Seconds per file (wall, one worker of two, the shared 2-core CPU) in the two full runs of 2026-12-23/24
+# (docs/benchmarks.md, "Test suite"): from an empty compile cache (load 5-10) / with a warm cache (load 2-4).
 LONGEST_FIRST = (
-    "tests/tracker/test_tracker_training.py",  # the `trained` group: FlashSAC tracker 169 s, eval fixture 83 s, ...
-    "tests/residual/test_g1_flashsac.py",  # 285 s
-    "tests/residual/test_g1_chain.py",  # 173 s
-    "tests/residual/test_residual_training.py",  # PPO fixture 166 s
-    "tests/residual/test_residual_flashsac.py",  # FlashSAC fixture 136 s
-    "tests/tools/test_device_preflight.py",  # tracker installment dry run 127 s
-    "tests/rl/test_rl_flashsac.py",  # the FlashSAC-vs-PPO toy 93 s
-    "tests/residual/test_g1_task.py",  # G1 MJX vs MuJoCo C at batch 2, 87 s
+    "tests/rl/test_rl_flashsac.py",  # 2368 / ~720: the FlashSAC-vs-PPO toy (runtime-bound) and eight small learners
+    "tests/residual/test_g1_flashsac.py",  # 1208 / 975
+    "tests/tracker/test_tracker_training.py",  # the `trained` group with test_tracker_eval.py: 1267 / ~540
+    "tests/residual/test_residual_training.py",  # 797 / ~600: the PPO fixture
+    "tests/tools/test_device_preflight.py",  # 1423 / 280: the tracker installment dry run
+    "tests/residual/test_g1_chain.py",  # 668 / 370
+    "tests/residual/test_g1_task.py",  # 1150 / ~230: G1 MJX vs MuJoCo C at batch 2
+    "tests/residual/test_residual_flashsac.py",  # 447 / 362: the FlashSAC fixture
 )
 
 
@@ -67,6 +68,16 @@ def pytest_configure(config):
     jax.config.update("jax_compilation_cache_dir", str(cache))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", int(os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"]))
+
+
+@pytest.fixture
+def least_optimized_xla():
+    """The test's XLA compiles at the least optimization (`tests/xla_effort.py`): for tests that compile for far
+    longer than they run; never for a runtime-bound one (the FlashSAC-vs-PPO toy)."""
+    from xla_effort import least_xla_optimization
+
+    with least_xla_optimization():
+        yield
 
 
 def pytest_xdist_auto_num_workers(config) -> int:

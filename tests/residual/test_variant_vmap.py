@@ -12,6 +12,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from wbm.residual.train import VariantTrainer, _index, _stack
 from wbm.rl.config import NetworkConfig, PPOConfig
@@ -38,6 +39,7 @@ class WeightedPointMass:
         return dataclasses.replace(s, reward=reward)
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: 2 iterations of each trainer (tests/xla_effort.py)
 def test_vmapped_variants_equal_separate_runs():
     env = WeightedPointMass()
     config = PPOConfig(
@@ -65,6 +67,7 @@ def test_vmapped_variants_equal_separate_runs():
     assert not np.allclose(np.asarray(ts.params.log_std[0]), np.asarray(ts.params.log_std[1]))
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: 2 iterations of each trainer (tests/xla_effort.py)
 def test_vmapped_flashsac_variants_equal_separate_runs():
     """The same for FlashSAC: the trainer takes either learner's config."""
     from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig

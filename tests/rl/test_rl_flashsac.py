@@ -130,6 +130,7 @@ def test_residual_block_normalizes_after_both_matrices_and_the_actor_starts_at_i
         validate_flashsac_config(FlashSACConfig(network=dataclasses.replace(net, init_std=1.0)))  # above exp(-0.3)
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: a tiny learner, a few steps (tests/xla_effort.py)
 def test_sharpa_recipe_bounds_the_std_and_moves_the_residual_mean_at_a_tenth_of_the_lr():
     recipe = flashsac_config()
     assert recipe.network.log_std_max == pytest.approx(math.log(0.15)) and recipe.residual_mean_lr_scale == 0.1
@@ -257,6 +258,7 @@ def _collect(cfg, env, steps, key=0):
     return ts
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: a tiny learner, a few steps (tests/xla_effort.py)
 def test_relabeling_equals_recomputing_the_rewards_with_new_weights():
     env = PointMass(episode_steps=7)
     cfg = _tiny(learning_starts=10**9)  # collect only
@@ -357,6 +359,7 @@ def test_n_step_window_stops_at_episode_end():
     np.testing.assert_allclose(np.asarray(batch.discount), 0.125, rtol=1e-6)  # 0.5^3, not 0.5^1
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: a tiny learner, a few steps (tests/xla_effort.py)
 def test_exploration_noise_is_held():
     cfg = _tiny(learning_starts=10**9)
     env = PointMass()
@@ -385,6 +388,7 @@ def test_exploration_noise_is_held():
 # ---------------------------------------------------------------------------
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: a tiny learner, a few steps (tests/xla_effort.py)
 def test_update_step_normalizes_over_current_and_next_and_decays_lr_over_the_plan():
     env = PointMass(episode_steps=7)
     cfg = _tiny(learning_starts=10**9)  # collect only; the update is called by hand
@@ -454,6 +458,7 @@ def _iterate(cfg, env):
     return jax.jit(lambda s: flashsac.train_iteration(cfg, env, s))
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: a tiny learner, a few steps (tests/xla_effort.py)
 def test_resume_equals_an_uninterrupted_run(tmp_path):
     env = PointMass(episode_steps=9)
     cfg = _tiny()
@@ -491,6 +496,7 @@ def test_resume_equals_an_uninterrupted_run(tmp_path):
     assert int(after.updates) > int(ts.updates)
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: a tiny learner, a few steps (tests/xla_effort.py)
 def test_checkpoint_policy_round_trip(tmp_path):
     env = PointMass()
     cfg = _tiny()
@@ -578,6 +584,7 @@ def test_flashsac_solves_the_point_mass_with_fewer_env_steps_than_ppo():
     assert ppo_steps >= 4.0 * sac_steps
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: a tiny learner, a few steps (tests/xla_effort.py)
 def test_train_loop_runs_either_learner_with_the_same_columns_and_resumes(tmp_path):
     """`wbm.rl.loop.train_loop` (the tracker's loop) takes a FlashSACConfig as it takes a PPOConfig."""
     from wbm.rl.config import NetworkConfig, PPOConfig
@@ -607,6 +614,7 @@ def test_train_loop_runs_either_learner_with_the_same_columns_and_resumes(tmp_pa
         train_loop(pcfg, env, jax.random.PRNGKey(0), 4, None, tmp_path / "sac", checkpoint_every=1)
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: a tiny learner, a few steps (tests/xla_effort.py)
 def test_fp16_matmuls_with_the_dynamic_loss_scale_train_finite():
     env = PointMass(episode_steps=9)
     cfg = _tiny(precision="fp16", loss_scale_init=2.0**15, loss_scale_period=4)

@@ -1,0 +1,30 @@
+"""XLA's least optimization for the tests whose small programs compile far longer than they run.
+
+`jax_disable_most_optimizations` (LLVM -O0, LLVM's expensive passes off) is a test-side switch: the library's
+defaults are untouched, and the persistent compilation cache keys these programs apart from the optimized
+ones (the key holds XLA's debug options). Measured (docs/benchmarks.md, "Test suite", third pass): the small
+learners of tests/rl/test_rl_flashsac.py and tests/residual/test_variant_vmap.py 649 -> 392 CPU s; the G1
+FlashSAC residual run (MJX iteration, tests/residual/test_g1_flashsac.py) 780 -> 772, i.e. nothing, so the
+MJX training tests do not use it. Runtime-bound tests (the FlashSAC-vs-PPO toy) must not use it either.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import jax
+
+
+@contextlib.contextmanager
+def least_xla_optimization():
+    """Every XLA compile inside (in any thread: a global flag, read at compile time) at the least optimization.
+
+    A program compiled inside stays in jit's in-memory cache as compiled: a later call of the same jitted
+    function with the same shapes in this process runs it unoptimized (same results up to rounding, slower).
+    """
+    before = jax.config.read("jax_disable_most_optimizations")
+    jax.config.update("jax_disable_most_optimizations", True)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_disable_most_optimizations", before)
