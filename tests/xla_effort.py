@@ -3,7 +3,8 @@
 `jax_disable_most_optimizations` (LLVM -O0, LLVM's expensive passes off) is a test-side switch: the library's
 defaults are untouched, and the persistent compilation cache keys these programs apart from the optimized
 ones (the key holds XLA's debug options). Measured (docs/benchmarks.md, "Test suite", third pass): the small
-learners of tests/rl/test_rl_flashsac.py and tests/residual/test_variant_vmap.py 649 -> 392 CPU s; the G1
+learners of tests/rl/test_rl_flashsac.py and tests/residual/test_variant_vmap.py 649 -> 392 CPU s, of
+tests/rl/test_rl_checkpoint.py and tests/tracker/test_rl_extensions.py 157 -> 83; the G1
 FlashSAC residual run (MJX iteration, tests/residual/test_g1_flashsac.py) 780 -> 772, i.e. nothing, so the
 MJX training tests do not use it. Runtime-bound tests (the FlashSAC-vs-PPO toy) must not use it either.
 """

@@ -14,6 +14,8 @@ from wbm.rl.config import NetworkConfig, PPOConfig
 from wbm.rl.loop import train_loop
 from wbm.rl.toy import PointMass
 
+from xla_effort import least_xla_optimization
+
 CONFIG = PPOConfig(
     num_envs=16,
     num_steps=8,
@@ -36,6 +38,11 @@ def runs(tmp_path_factory):
     env = PointMass()
     key = jax.random.PRNGKey(42)
     full_steps, resumed_steps = [], []
+    with least_xla_optimization():  # compile-bound: 4 + 2 + 2 PPO iterations of the point mass (tests/xla_effort.py)
+        return _runs(root, env, key, full_steps, resumed_steps)
+
+
+def _runs(root, env, key, full_steps, resumed_steps):
     full = train_loop(
         CONFIG, env, key, 4, lambda s, m: full_steps.append((s, m)), root / "full", checkpoint_every=1,
         keep_checkpoints=2, curriculum_fn=shrink_goals, metadata={"task": "point_mass", "joints": ["x", "y"]},
@@ -124,6 +131,7 @@ def test_damaged_checkpoints_give_clear_errors(runs, tmp_path):
         load_checkpoint(tmp_path / "nothing_here")
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # the `runs` programs, compiled as there (tests/xla_effort.py)
 def test_checkpoint_seconds_writes_a_checkpoint_once_the_interval_has_passed(tmp_path):
     """A GPU installment checkpoints by the clock: with an interval of 0 s every iteration is saved,
     although `checkpoint_every` alone would save only at the end."""

@@ -17,6 +17,7 @@ import sys
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from safetensors.numpy import load_file
 
 from wbm.rl.checkpoint import STATE_FILE, checkpoint_dirs
@@ -59,6 +60,7 @@ def histogram_update(curriculum, info):
     return out
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: a few toy PPO iterations (tests/xla_effort.py)
 def test_curriculum_sees_rollout_metrics_and_array_entries_are_not_logged(tmp_path):
     rows = []
     ts = train_loop(
@@ -75,6 +77,7 @@ def test_curriculum_sees_rollout_metrics_and_array_entries_are_not_logged(tmp_pa
     assert not any(k.startswith("curriculum/hist") for r in rows for k in r)
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: a few toy PPO iterations (tests/xla_effort.py)
 def test_checkpoints_without_env_state_resume_from_fresh_resets(tmp_path):
     env = HistogramPointMass()
     key = jax.random.PRNGKey(3)
@@ -107,6 +110,7 @@ def test_checkpoints_without_env_state_resume_from_fresh_resets(tmp_path):
     assert float(np.sum(resumed.curriculum["hist"])) == 4 * CONFIG.num_steps * CONFIG.num_envs
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: a few toy PPO iterations (tests/xla_effort.py)
 def test_should_stop_ends_the_loop_with_a_checkpoint_and_resume_continues(tmp_path):
     env = HistogramPointMass()  # the same programs as the tests above: their compiles are reused
     root = tmp_path / "run"
@@ -136,6 +140,7 @@ def _root():
     return pathlib.Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: a few toy PPO iterations (tests/xla_effort.py)
 def test_a_reset_pool_restarts_every_episode_of_a_rollout_from_its_envs_pool_state():
     from wbm.rl.ppo import init_train_state, rollout
 
