@@ -65,7 +65,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def build(task: str, args):
     """(env, FlashSACConfig) of a task, the learner sized for this profile."""
-    from wbm.residual.train import residual_flashsac_config
+    from wbm.residual.learners import residual_flashsac_config
     from wbm.rl.flashsac_config import flashsac_config, g1_flashsac_config
 
     demo = str(ROOT / "data" / "demos" / f"{args.demo}.npz")

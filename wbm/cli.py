@@ -78,6 +78,17 @@ def _with_debug_option(command: type) -> type:
     )
 
 
+def _cli_default(command: type, with_debug: type, argv: list[str]) -> Any:
+    """The defaults of `command` on the line `argv`: its `cli_default(argv)` where it has one (defaults that
+    depend on an option: `wbm train residual --robot`'s recipe) as a `with_debug` instance, else None
+    (the dataclass's own)."""
+    make = getattr(command, "cli_default", None)
+    if make is None:
+        return None
+    default = make(argv)
+    return with_debug(**{f.name: getattr(default, f.name) for f in dataclasses.fields(default)})
+
+
 def _as_union(tree: dict[str, Any]) -> Any:
     members = []
     for name, entry in tree.items():
@@ -182,12 +193,8 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(BROKEN_PIPE_STATUS) from None
 
 
-def _main(argv: list[str] | None) -> None:
-    args = list(sys.argv[1:] if argv is None else argv)
-    debug = DEBUG_FLAG in args or os.environ.get("WBM_DEBUG", "") not in ("", "0")
-    args = [a for a in args if a != DEBUG_FLAG]
-    if not debug:
-        quiet_libraries()
+def parse(args: list[str]) -> tuple[str, Any]:
+    """`(command name, command)` of a command line without `--debug` (tyro exits 2 on a bad one)."""
     tree = command_tree()
     name = command_name(args, tree)
     description = (
@@ -197,11 +204,24 @@ def _main(argv: list[str] | None) -> None:
     words = name.split()[1:]
     leaf = _leaf(tree, words)
     if leaf is not None:  # parse that command alone: a misspelt option is matched against its own options only
-        command = tyro.cli(_with_debug_option(leaf), prog=name, args=args[len(words):], config=(tyro.conf.OmitSubcommandPrefixes,))
+        command_args = args[len(words):]
+        cls = _with_debug_option(leaf)
+        command = tyro.cli(cls, prog=name, args=command_args, default=_cli_default(leaf, cls, command_args),
+                           config=(tyro.conf.OmitSubcommandPrefixes,))
     else:
         command = tyro.cli(
             _as_union(tree), prog="wbm", args=args, description=description, config=(tyro.conf.OmitSubcommandPrefixes,)
         )
+    return name, command
+
+
+def _main(argv: list[str] | None) -> None:
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = DEBUG_FLAG in args or os.environ.get("WBM_DEBUG", "") not in ("", "0")
+    args = [a for a in args if a != DEBUG_FLAG]
+    if not debug:
+        quiet_libraries()
+    name, command = parse(args)
     if debug and dataclasses.is_dataclass(command):
         command = dataclasses.replace(command, debug=True)
     try:

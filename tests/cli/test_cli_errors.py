@@ -279,32 +279,44 @@ def test_default_outputs_go_under_runs_not_the_shipped_data(tmp_path, monkeypatc
     assert f"wrote {pathlib.Path('runs/stats/box_lift.stats.png')}" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("flags", [["--env.playback-speed", "1.0"], ["--env.no-hand-self-collision"],
-                                   ["--env.table-collision", "box"]], ids=lambda f: f[0])
-def test_a_sharpa_option_with_the_g1_is_an_error(flags, tmp_path, capsys):
-    """`--env.playback-speed` and `--env.hand-self-collision` were silently ignored with `--robot g1_dex3`."""
+@pytest.mark.parametrize(
+    "flags, named",
+    [
+        (["--robot", "g1_dex3", "--sharpa.playback-speed", "1.0"], "--sharpa.playback-speed"),
+        (["--robot", "g1_dex3", "--sharpa.no-hand-self-collision"], "--sharpa.hand-self-collision"),
+        (["--robot", "g1_dex3", "--sharpa.table-collision", "box"], "--sharpa.table-collision"),
+        (["--g1.weights.object-rot", "5"], "--g1.weights.object-rot"),
+        (["--g1.max-object-rot-err", "0.7", "--g1.iterations", "4"], "--g1.max-object-rot-err, --g1.iterations"),
+        (["--ppo.num-envs", "4"], "--ppo.num-envs"),
+        (["--algo", "ppo", "--flashsac.n-step", "5"], "--flashsac.n-step"),
+    ],
+    ids=lambda v: " ".join(v) if isinstance(v, list) else None,
+)
+def test_an_option_of_a_group_the_run_does_not_use_is_an_error_naming_it(flags, named, tmp_path, capsys):
+    """`--env.playback-speed` and `--env.hand-self-collision` were silently ignored with `--robot g1_dex3`; the
+    other robot's task and the learner `--algo` does not pick are refused the same way, naming the options."""
     import pathlib
 
     demo = pathlib.Path(cli.__file__).parents[1] / "data" / "demos" / "box_lift.npz"
     with pytest.raises(SystemExit) as e:
-        cli.main(["train", "residual", "--robot", "g1_dex3", "--demo", str(demo), *flags, "--iterations", "1",
-                  "--out", str(tmp_path / "run")])
+        cli.main(["train", "residual", "--demo", str(demo), *flags, "--iterations", "1", "--out", str(tmp_path / "run")])
     err = capsys.readouterr().err
-    named = flags[0].replace("--env.no-", "--env.")
-    assert e.value.code == 2 and named in err and "the G1 task has no such option" in err, err
+    assert e.value.code == 2 and f"{named}: not used with" in err, err
     assert not (tmp_path / "run").exists()
 
 
-def test_a_g1_option_with_the_sharpa_is_an_error(tmp_path, capsys):
-    """The converse: `--g1.*` sets the G1 task, so a Sharpa run that gives it is refused, not run without it."""
+def test_contact_weights_and_the_learners_iterations_are_the_commands(tmp_path, capsys):
+    """The contact terms' weights are the variant's (`--contact-reward`, `--variants`) and a run's length is
+    `--iterations`/`--max-minutes`: given in the groups, they would be overwritten, so they are refused."""
     import pathlib
 
     demo = pathlib.Path(cli.__file__).parents[1] / "data" / "demos" / "box_lift.npz"
-    with pytest.raises(SystemExit) as e:
-        cli.main(["train", "residual", "--demo", str(demo), "--g1.object-rot", "5", "--iterations", "1",
-                  "--out", str(tmp_path / "run")])
-    err = capsys.readouterr().err
-    assert e.value.code == 2 and "--g1.* options set the G1 task" in err, err
+    for flags, named in ((["--sharpa.weights.cws", "3"], "--sharpa.weights.cws"),
+                         (["--flashsac.num-iterations", "7"], "--flashsac.num-iterations 7")):
+        with pytest.raises(SystemExit) as e:
+            cli.main(["train", "residual", "--demo", str(demo), *flags, "--iterations", "1", "--out", str(tmp_path / "run")])
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and named in err and "leave" in err, err
     assert not (tmp_path / "run").exists()
 
 

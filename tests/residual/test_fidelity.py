@@ -150,7 +150,8 @@ def test_evaluation_follows_the_release_protocol_with_episodes_that_differ(box_e
     2026-12-23 measured one); episodes, noise and invalid frames in every table."""
     from wbm.commands.residual import EvalResidual, TrainResidual
     from wbm.residual.evaluate import summary_markdown
-    from wbm.residual.train import EVAL_OBJECT_NOISE, RunConfig, residual_ppo_config
+    from wbm.residual.learners import residual_ppo_config
+    from wbm.residual.train import EVAL_OBJECT_NOISE, RunConfig
 
     env = box_env
     run = RunConfig(task=env.cfg, learner=residual_ppo_config(2), variants=(), out=str(tmp_path))
@@ -198,11 +199,11 @@ def test_training_results_table_states_episodes_noise_and_invalid_frames(tmp_pat
 
 def test_ppo_starts_at_the_release_std():
     """Release: initial std 0.1. Before: PPO started at 0.5."""
-    from wbm.commands.residual import PpoOptions
-    from wbm.residual.train import residual_ppo_config
+    from wbm.commands.residual import TrainResidual
+    from wbm.residual.learners import residual_ppo_config
 
     assert residual_ppo_config(4).network.init_std == 0.1
-    assert PpoOptions().init_std == 0.1
+    assert TrainResidual().ppo.network.init_std == 0.1
 
 
 def test_reward_weights_are_data_with_every_term_logged():

@@ -20,7 +20,9 @@ from residual_data import BOX_LIFT
 
 def test_demo_to_plan_to_tracker_to_residual_to_eval_to_view(tmp_path):
     from wbm.motion.plan import file_sha256, load_plan, robot_to_world
-    from wbm.commands.residual import EnvOptions, EvalResidual, PpoOptions, TrainResidual
+    from wbm.commands.residual import EvalResidual, TrainResidual
+    from wbm.residual.learners import residual_ppo_config
+    from wbm.rl.config import NetworkConfig
     from wbm.residual.config import ResidualEvalConfig
     from wbm.residual.train import read_csv_rows
     from wbm.rl.checkpoint import latest_checkpoint, read_header
@@ -31,15 +33,14 @@ def test_demo_to_plan_to_tracker_to_residual_to_eval_to_view(tmp_path):
     out = tmp_path / "job"
     # No tracker at the default path and none given: a clear error that says how to get one.
     with pytest.raises(SystemExit, match="wbm train tracker"):
-        TrainResidual(demo=BOX_LIFT, robot="g1_dex3", out=out, tracker=tmp_path / "missing", iterations=1).run()
-    TrainResidual(
+        TrainResidual.for_robot("g1_dex3", demo=BOX_LIFT, out=out, tracker=tmp_path / "missing", iterations=1).run()
+    TrainResidual.for_robot(
+        "g1_dex3",
         demo=BOX_LIFT,
-        robot="g1_dex3",
         out=out,
         tracker=tracker,
-        env=EnvOptions(num_envs=2),
         algo="ppo",  # the cheaper compile (FlashSAC on the Sharpa task: tests/residual/test_residual_flashsac.py)
-        ppo=PpoOptions(num_steps=4, num_minibatches=2, num_epochs=1, hidden=(32,)),
+        ppo=residual_ppo_config(2, 4, num_minibatches=2, num_epochs=1, network=NetworkConfig(actor_hidden=(32,), critic_hidden=(32,), init_std=0.1)),
         iterations=2,
         final_eval=False,  # one more MJX compile; the MuJoCo C evaluation below covers it
         checkpoint_minutes=1e9,

@@ -9,6 +9,8 @@ refills an empty buffer.
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 
@@ -19,22 +21,24 @@ from residual_data import BOX_LIFT
 
 @pytest.mark.slow  # the G1 + Dex3 MJX step compiles for minutes on a 2-core CPU
 def test_g1_flashsac_residual_trains_relabels_and_resumes(tmp_path):
-    from wbm.commands.residual import EnvOptions, FlashSacOptions, TrainResidual
+    from wbm.commands.residual import TrainResidual
     from wbm.residual.g1_config import G1_TERM_NAMES
+    from wbm.residual.learners import flashsac_recipe
     from wbm.residual.train import read_csv_rows
     from wbm.rl.checkpoint import header_config, latest_checkpoint, read_header
     from wbm.tracker.policy import save_untrained_tracker
 
     tracker = save_untrained_tracker(tmp_path / "tracker", seed=0, hidden=(32,))
     out = tmp_path / "job"
-    options = FlashSacOptions(
-        num_steps=4, updates_per_collection=2, batch_size=8, buffer_capacity=2 * 32, learning_starts=9, n_step=3,
-        actor_width=16, critic_width=16, precision="fp32",
+    recipe = flashsac_recipe("g1_dex3", num_envs=2)
+    options = dataclasses.replace(
+        recipe, num_steps=4, updates_per_collection=2, batch_size=8, buffer_capacity=2 * 32, learning_starts=9, n_step=3,
+        precision="fp32", network=dataclasses.replace(recipe.network, actor_width=16, critic_width=16),
     )
     for iterations in (2, 3):
-        TrainResidual(
-            demo=BOX_LIFT, robot="g1_dex3", out=out, tracker=tracker, env=EnvOptions(num_envs=2), algo="flashsac",
-            flashsac=options, iterations=iterations, final_eval=False, checkpoint_minutes=1e9,
+        TrainResidual.for_robot(
+            "g1_dex3", demo=BOX_LIFT, out=out, tracker=tracker, algo="flashsac", flashsac=options, replay_to_device=False,
+            iterations=iterations, final_eval=False, checkpoint_minutes=1e9,
         ).run()
 
     rows = read_csv_rows(out / "cws_s0" / "progress.csv")

@@ -127,19 +127,23 @@ def test_command_round_trips_and_the_plan_as_command_is_the_plan(tmp_path):
 
 
 def test_tracker_command_option_reaches_the_task(tmp_path):
-    from wbm.commands.residual import G1TaskOptions
+    from wbm import cli
+    from wbm.errors import UsageError
     from wbm.residual.g1_config import g1_config_from_dict, g1_config_to_dict, g1_residual_config
 
     f = tmp_path / "x.command.npz"
     f.write_bytes(b"")
-    task = g1_residual_config(str(DEMO), str(PLAN), **G1TaskOptions(tracker_command=f).overrides())
+    line = ["train", "residual", "--robot", "g1_dex3", "--demo", str(DEMO)]
+    _, command = cli.parse([*line, "--g1.tracker-command", str(f)])
+    command.check_options()
+    task = command.task_config("cws", plan=str(PLAN))
     assert task.tracker_command == str(f)
     assert g1_config_from_dict(g1_config_to_dict(task)).tracker_command == str(f)  # saved with the run
     old = g1_config_to_dict(g1_residual_config(str(DEMO), str(PLAN)))
     old.pop("tracker_command")
     assert g1_config_from_dict(old).tracker_command is None  # a run saved before the field: the plan
-    with pytest.raises(SystemExit, match="tracker-command"):
-        G1TaskOptions(tracker_command=tmp_path / "missing.npz").overrides()
+    with pytest.raises(UsageError, match="tracker-command"):
+        cli.parse([*line, "--g1.tracker-command", str(tmp_path / "missing.npz")])[1].check_options()
 
 
 def test_smoothing_is_zero_phase_and_the_rate_limit_holds():

@@ -239,21 +239,27 @@ def test_object_rotation_term_sees_a_tilt_the_position_term_does_not(g1_env):
 
 
 def test_g1_task_options_reach_every_variant():
-    """`--g1.object-pos/-pos-sigma/-rot/max-object-rot-err` set the task of every variant trained side by side,
-    whose contact weights stay the variant's; a bad value is refused (the Sharpa refusal: tests/cli)."""
-    from wbm.commands.residual import G1TaskOptions
+    """`--g1.weights.object-pos/--g1.object-pos-sigma/--g1.weights.object-rot/--g1.max-object-rot-err` set the task
+    of every variant trained side by side, whose contact weights stay the variant's; a bad value is refused (the
+    Sharpa refusal: tests/cli)."""
+    from wbm import cli
+    from wbm.errors import UsageError
     from wbm.residual.train import variant_grid, variant_task
 
-    opts = G1TaskOptions(object_pos=10.0, object_pos_sigma=0.1, object_rot=5.0, max_object_rot_err=0.70)
-    task = g1_residual_config(str(BOX_LIFT), "plan.npz", "cws", **opts.overrides())
+    line = ["train", "residual", "--robot", "g1_dex3", "--demo", str(BOX_LIFT)]
+    _, command = cli.parse([*line, "--g1.weights.object-pos", "10", "--g1.object-pos-sigma", "0.1",
+                            "--g1.weights.object-rot", "5", "--g1.max-object-rot-err", "0.70", "--g1.iterations", "6"])
+    command.check_options()
+    task = command.task_config("cws", plan="plan.npz")
     for v in variant_grid(["cws", "none"], [0]):
         t = variant_task(task, v)
         assert (t.weights.object_pos, t.weights.object_rot, t.object_pos_sigma, t.max_object_rot_err) == (10.0, 5.0, 0.1, 0.70)
-        assert t.weights.cws == (10.0 if v.contact_reward == "cws" else 0.0)
-    assert G1TaskOptions().overrides() == {}
-    for bad in (G1TaskOptions(max_object_rot_err=4.0), G1TaskOptions(object_pos_sigma=0.0)):
-        with pytest.raises(SystemExit, match="expected in"):
-            bad.overrides()
+        assert t.weights.cws == (10.0 if v.contact_reward == "cws" else 0.0) and t.iterations == 6
+    _, plain = cli.parse(line)
+    assert plain.task_config("cws", plan="plan.npz") == g1_residual_config(str(BOX_LIFT), "plan.npz", "cws")  # the library's defaults
+    for bad in (["--g1.max-object-rot-err", "4.0"], ["--g1.object-pos-sigma", "0"]):
+        with pytest.raises(UsageError, match="expected in"):
+            cli.parse([*line, *bad])[1].check_options()
 
 
 def test_force_closure_gated_by_the_human_hands(g1_env, g1_reference):

@@ -11,7 +11,7 @@ import types
 
 import pytest
 
-from wbm.residual import train
+from wbm.residual import learners, train
 from wbm.residual.config import TERM_NAMES
 from wbm.residual.g1_config import G1_TERM_NAMES
 from wbm.rl import flashsac
@@ -26,7 +26,7 @@ G1_ENV = types.SimpleNamespace(action_size=43, reward_terms=G1_TERM_NAMES, robot
 
 
 def _sharpa():
-    return train.residual_flashsac_config(2048)  # the recipe: 4,194,304 transitions, fp32 observations
+    return learners.residual_flashsac_config(2048)  # the recipe: 4,194,304 transitions, fp32 observations
 
 
 def _g1():
@@ -36,7 +36,7 @@ def _g1():
 
 
 def test_buffer_bytes_counts_every_leaf():
-    cfg = train.residual_flashsac_config(2, buffer_capacity=2000)
+    cfg = learners.residual_flashsac_config(2, buffer_capacity=2000)
     per_transition = 4 * (2 * (551 + 602) + 56 + 1 + 16) + 2  # obs and next obs, action, base reward, terms; 2 bools
     assert flashsac.buffer_bytes(cfg, OBS, 56, 16) == 2000 * per_transition + 8  # + ptr and size
 
@@ -83,20 +83,20 @@ def test_auto_takes_the_recipe_where_it_fits(monkeypatch):
 
 def test_auto_on_a_device_too_small_for_any_buffer_fails_naming_the_option(monkeypatch):
     monkeypatch.setattr(flashsac, "device_memory_bytes", lambda device=None: GiB // 10)  # 1.1 steps
-    with pytest.raises(ValueError, match=r"--flashsac.buffer-capacity auto: .* under n_step \+ 1 = 4 steps of 2,048 envs"):
+    with pytest.raises(ValueError, match=r"--replay-to-device: .* under n_step \+ 1 = 4 steps of 2,048 envs"):
         train.size_replay_to_device(_sharpa(), OBS, ENV, 3)
 
 
 def test_buffers_over_the_device_memory_fail_with_what_fits(monkeypatch):
     monkeypatch.setattr(flashsac, "device_memory_bytes", lambda device=None: H100)
-    with pytest.raises(ValueError, match=r"--flashsac.buffer-capacity 1,500,000: 3 replay buffer\(s\) need 39\.8 GiB.*at most 1,339,392 transitions per run fit.*auto"):
-        train._check_replay_fits(train.residual_flashsac_config(2048, buffer_capacity=1_500_000), OBS, ENV, 3)
-    train._check_replay_fits(train.residual_flashsac_config(2048, buffer_capacity=1_300_000), OBS, ENV, 3)  # the GPU run's
-    train._check_replay_fits(train.residual_ppo_config(2048), OBS, ENV, 3)  # PPO keeps no buffer
+    with pytest.raises(ValueError, match=r"--flashsac.buffer-capacity 1,500,000: 3 replay buffer\(s\) need 39\.8 GiB.*at most 1,339,392 transitions per run fit.*--replay-to-device"):
+        train._check_replay_fits(learners.residual_flashsac_config(2048, buffer_capacity=1_500_000), OBS, ENV, 3)
+    train._check_replay_fits(learners.residual_flashsac_config(2048, buffer_capacity=1_300_000), OBS, ENV, 3)  # the GPU run's
+    train._check_replay_fits(learners.residual_ppo_config(2048), OBS, ENV, 3)  # PPO keeps no buffer
 
 
 def test_a_run_sizes_its_buffers_to_the_device_only_when_asked(monkeypatch):
-    """`RunConfig.replay_to_device` (`--flashsac.buffer-capacity auto`): what `train_variants` applies first."""
+    """`RunConfig.replay_to_device` (`--replay-to-device`, the default): what `train_variants` applies first."""
     from residual_data import BOX_LIFT
 
     from wbm.residual.config import sharpa_residual_config
@@ -111,5 +111,5 @@ def test_a_run_sizes_its_buffers_to_the_device_only_when_asked(monkeypatch):
     assert dataclasses.replace(sized, learner=run.learner) == run  # nothing else changes
     fixed = dataclasses.replace(run, replay_to_device=False)
     assert train.replay_sized_run(fixed, OBS, ENV) == (fixed, None)  # a given number stays (and _check_replay_fits judges it)
-    ppo = dataclasses.replace(run, learner=train.residual_ppo_config(2048))
+    ppo = dataclasses.replace(run, learner=learners.residual_ppo_config(2048))
     assert train.replay_sized_run(ppo, OBS, ENV) == (ppo, None)

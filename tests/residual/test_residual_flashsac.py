@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from wbm.residual.config import TERM_NAMES, sharpa_residual_config
-from wbm.residual.train import RunConfig, read_csv_rows, residual_flashsac_config, train_variants, variant_grid
+from wbm.residual.learners import residual_flashsac_config
+from wbm.residual.train import RunConfig, read_csv_rows, train_variants, variant_grid
 from wbm.rl.flashsac_config import FlashSACNetworkConfig
 
 from residual_data import BOX_LIFT
@@ -73,30 +74,28 @@ def test_flashsac_residual_trains_logs_and_resumes(trained):
     assert action.shape == (56,) and np.all(np.abs(action) <= 1.0)
 
 
-def test_flashsac_options_take_the_robots_recipe_where_unset():
-    from wbm.commands.residual import RECIPE_OPTIONS, FlashSacOptions
+def test_the_command_line_takes_the_robots_recipe_where_an_option_is_unset():
+    """`wbm train residual` parses `--flashsac.*` into the library's `FlashSACConfig`, starting from the recipe
+    of the robot `--robot` names: unset options keep the recipe, set ones win (also a value that is the other
+    robot's recipe, which comparing with one default could not tell from unset)."""
+    from wbm import cli
+    from wbm.residual.learners import flashsac_recipe
 
-    g1 = FlashSacOptions().for_robot("g1_dex3")
-    assert (g1.updates_per_collection, g1.n_step, g1.init_std, g1.target_sigma) == (4, 7, 0.05, 0.07)
-    assert g1.replay_obs_dtype == "auto" and g1.capacity_for_robot("g1_dex3") == (10_000_000, True)  # a cap: auto
-    sharpa = FlashSacOptions().for_robot("sharpa")
-    assert (sharpa.updates_per_collection, sharpa.n_step, sharpa.init_std, sharpa.target_sigma) == (8, 3, 0.1, 0.1)
-    assert sharpa.replay_obs_dtype == "float32" and sharpa.capacity_for_robot("sharpa") == (4_194_304, True)
+    _, sharpa = cli.parse(["train", "residual"])
+    _, g1 = cli.parse(["train", "residual", "--robot", "g1_dex3"])
+    s, g = sharpa.flashsac, g1.flashsac
+    assert (g.updates_per_collection, g.n_step, g.network.init_std, g.target_sigma, g.action_scale) == (4, 7, 0.05, 0.07, 10.0)
+    assert (s.updates_per_collection, s.n_step, s.network.init_std, s.target_sigma, s.action_scale) == (8, 3, 0.1, 0.1, 1.0)
+    assert (g.replay_obs_dtype, g.buffer_capacity, s.replay_obs_dtype, s.buffer_capacity) == ("auto", 10_000_000, "float32", 4_194_304)
     # the release's std bounds and residual mean multipliers: Sharpa std <= 0.15, mean at 0.1 x lr; G1 <= e^-0.3, 1
-    assert (sharpa.max_std, sharpa.residual_mean_lr_scale) == (pytest.approx(0.15), 0.1)
-    assert (g1.max_std, g1.residual_mean_lr_scale) == (pytest.approx(math.exp(-0.30)), 1.0)
-    # and the run's learner gets them: `wbm train residual` builds it with `learner_config`
-    sharpa_learner, sized = FlashSacOptions().learner_config("sharpa", 2048)
-    assert sized and sharpa_learner.residual_mean_lr_scale == 0.1 and sharpa_learner.num_envs == 2048
-    assert math.exp(sharpa_learner.network.log_std_max) == pytest.approx(0.15) and sharpa_learner.network.init_std == 0.1
-    g1_learner, _ = FlashSacOptions(max_std=0.5, residual_mean_lr_scale=0.3).learner_config("g1_dex3", 8)
-    assert g1_learner.network.log_std_min == -12.3 and math.exp(g1_learner.network.log_std_max) == pytest.approx(0.5)
-    assert g1_learner.residual_mean_lr_scale == 0.3 and g1_learner.action_scale == 10.0
-    assert FlashSacOptions(buffer_capacity=2000).capacity_for_robot("sharpa") == (2000, False)  # exactly that
-    given = FlashSacOptions(n_step=5, replay_obs_dtype="float16").for_robot("g1_dex3")
-    assert (given.n_step, given.replay_obs_dtype, given.updates_per_collection) == (5, "float16", 4)
-    # the recipe fills every robot-dependent option, and only those are unset by default
-    assert all(getattr(FlashSacOptions(), k) is None for k in RECIPE_OPTIONS)
-    assert not [f for f in dataclasses.fields(FlashSacOptions) if getattr(FlashSacOptions(), f.name) is None and f.name not in RECIPE_OPTIONS]
-    for robot in ("sharpa", "g1_dex3"):
-        assert all(getattr(FlashSacOptions().for_robot(robot), k) is not None for k in RECIPE_OPTIONS)
+    assert (math.exp(s.network.log_std_max), s.residual_mean_lr_scale) == (pytest.approx(0.15), 0.1)
+    assert (g.network.log_std_min, g.network.log_std_max, g.residual_mean_lr_scale) == (-12.3, -0.30, 1.0)
+    assert s.num_envs == g.num_envs == 2048 and s.reset_pool and g.reset_pool and sharpa.replay_to_device
+    assert (s, g) == (flashsac_recipe("sharpa"), flashsac_recipe("g1_dex3"))
+    _, given = cli.parse(["train", "residual", "--robot=g1_dex3", "--flashsac.n-step", "3", "--flashsac.num-envs", "8",
+                          "--flashsac.network.log-std-max", "-0.5", "--flashsac.replay-obs-dtype", "float16"])
+    f = given.flashsac
+    assert (f.n_step, f.num_envs, f.network.log_std_max, f.replay_obs_dtype) == (3, 8, -0.5, "float16")
+    assert (f.updates_per_collection, f.network.init_std, f.action_scale) == (4, 0.05, 10.0)  # the rest: G1's
+    _, ppo = cli.parse(["train", "residual", "--algo", "ppo", "--ppo.num-envs", "4", "--ppo.network.actor-hidden", "32"])
+    assert (ppo.ppo.num_envs, ppo.ppo.network.actor_hidden, ppo.ppo.network.init_std, ppo.ppo.reset_pool) == (4, (32,), 0.1, True)

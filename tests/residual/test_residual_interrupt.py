@@ -16,7 +16,7 @@ def test_ctrl_c_while_compiling_ends_at_once_with_nothing_written(tmp_path):
     out = tmp_path / "run"
     # The README's CPU smoke command.
     cmd = [sys.executable, "-m", "wbm", "train", "residual", "--demo", str(BOX_LIFT), "--variants", "cws,none",
-           "--iterations", "2", "--env.num-envs", "2", "--flashsac.buffer-capacity", "2000",
+           "--iterations", "2", "--flashsac.num-envs", "2", "--flashsac.buffer-capacity", "2000",
            "--flashsac.learning-starts", "16", "--flashsac.batch-size", "32", "--out", str(out)]
     env = dict(os.environ, PYTHONUNBUFFERED="1", JAX_PLATFORMS="cpu")
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)

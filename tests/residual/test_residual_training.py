@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from wbm.residual.config import TERM_NAMES, sharpa_residual_config
-from wbm.residual.train import RunConfig, read_csv_rows, residual_ppo_config, train_variants, variant_grid
+from wbm.residual.learners import residual_ppo_config
+from wbm.residual.train import RunConfig, read_csv_rows, train_variants, variant_grid
 
 from residual_data import BOX_LIFT
 

@@ -6,7 +6,7 @@
 #     none; the plan is the committed data/plans/$DEMO.plan.npz (`wbm plan data/demos/$DEMO.npz`: the hybrid
 #     planner needs placo, which the GPU image lacks).
 #   TASK_ARGS: more `wbm train residual` options for every variant, e.g. the G1's object lever (docs/results.md,
-#     "What pays for a lift"): TASK_ARGS="--g1.object-pos 10 --g1.object-pos-sigma 0.1 --g1.object-rot 5 --g1.max-object-rot-err 0.70",
+#     "What pays for a lift"): TASK_ARGS="--g1.weights.object-pos 10 --g1.object-pos-sigma 0.1 --g1.weights.object-rot 5 --g1.max-object-rot-err 0.70",
 #     or the shaped tracker command TASK_ARGS="--g1.tracker-command data/plans/box_lift.command.npz".
 #   device: [ROBOT=g1_dex3] DEMO=box_lift bash tools/device/residual_installment.sh
 #           (carry [".whl"], and ".g1site" for the G1; MIN minutes; timeout_s 590)
@@ -22,12 +22,12 @@ ROBOT=${ROBOT:-sharpa}; DEMO=${DEMO:-box_lift}; MIN=${MIN:-7.4}; ENVS=${ENVS:-20
 case "$ROBOT" in
   sharpa)
     VARIANTS=${VARIANTS:-cws,position,none}; RUNS=runs/residual/$DEMO; ROBOT_ARGS=()
-    # 2,048 envs; each variant's buffer sized to the device (--flashsac.buffer-capacity auto, the default: 60 %
+    # 2,048 envs; each variant's buffer sized to the device (--replay-to-device, the default: 60 %
     # of what JAX sees shared by the variants, printed at start): 3 x 1,339,392 transitions (11.9 GiB each, fp32
     # observations and next observations, 551 + 602 floats) on an H100 (JAX sees 59.4 GiB), ~3 x 2.35M on an
     # H200; the recipe's 4.19M would need 3 x 37.2 GiB.
     EXTRA=(--eval-episodes 32)
-    DRY=(--flashsac.buffer-capacity 2000) ;;
+    DRY=(--flashsac.buffer-capacity 2000 --no-replay-to-device) ;;
   g1_dex3)
     VARIANTS=${VARIANTS:-cws,none}; RUNS=runs/residual_g1/$DEMO
     ROBOT_ARGS=(--robot g1_dex3 --plan data/plans/$DEMO.plan.npz)
@@ -37,7 +37,7 @@ case "$ROBOT" in
     # not): ~2 x 2.2M on an H100 (10.1 GiB each). The recipe's 10M is 46.1 GiB a variant, and a 7-minute call
     # fills far less.
     EXTRA=(--flashsac.replay-obs-dtype float16 --eval-episodes 32)
-    DRY=(--flashsac.num-steps 4 --flashsac.buffer-capacity 2000 --flashsac.actor-width 16 --flashsac.critic-width 16) ;;
+    DRY=(--flashsac.num-steps 4 --flashsac.buffer-capacity 2000 --no-replay-to-device --flashsac.network.actor-width 16 --flashsac.network.critic-width 16) ;;
   *) echo "residual_installment: ROBOT must be sharpa or g1_dex3, not '$ROBOT'" >&2; exit 2 ;;
 esac
 if [ -n "${DRY_RUN:-}" ]; then
@@ -49,7 +49,7 @@ fi
 read -r -a TASK <<< "${TASK_ARGS:-}"
 LOG="$OUT/residual_${ROBOT}_$DEMO.log"
 python3 -m wbm train residual "${ROBOT_ARGS[@]}" "${TASK[@]}" --demo data/demos/$DEMO.npz --out "$RUNS" --variants $VARIANTS \
-    --env.num-envs $ENVS --max-minutes $MIN --reserve-seconds 70 "${EXTRA[@]}" --bundle-dir "$OUT" \
+    --flashsac.num-envs $ENVS --max-minutes $MIN --reserve-seconds 70 "${EXTRA[@]}" --bundle-dir "$OUT" \
     --jax-cache "${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}" > "$LOG" 2>&1
 rc=$?
 tail -25 "$LOG"

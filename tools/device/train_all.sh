@@ -17,7 +17,7 @@ cp docs/benchmarks.md "$OUT/benchmarks_gpu.md"
 ) &
 for demo in box_lift lid_open_close; do
   XLA_PYTHON_CLIENT_MEM_FRACTION=0.18 python3 -m wbm train residual --demo data/demos/$demo.npz --out runs/residual/$demo \
-      --variants cws,position,none --env.num-envs ${RESIDUAL_ENVS:-1024} --max-minutes $MIN \
+      --variants cws,position,none --flashsac.num-envs ${RESIDUAL_ENVS:-1024} --max-minutes $MIN \
       --reserve-seconds 70 --eval-episodes 32 --bundle-dir "$OUT/residual" > "$OUT/residual_$demo.log" 2>&1 &
 done
 XLA_PYTHON_CLIENT_MEM_FRACTION=0.35 python3 -m wbm train tracker --motions data/motions --out runs/tracker \

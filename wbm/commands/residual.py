@@ -1,206 +1,95 @@
-"""`wbm train residual` and `wbm eval residual` (only stdlib/tyro at import; jax and mujoco inside `run`)."""
+"""`wbm train residual` and `wbm eval residual` (stdlib, tyro and the light configs at import; jax and
+mujoco inside `run`).
+
+`wbm train residual` takes the libraries' configs as its option groups, as `wbm train tracker` does:
+`--sharpa.*` (`SharpaResidualConfig`), `--g1.*` (`G1ResidualConfig`), `--flashsac.*` (`FlashSACConfig`) and
+`--ppo.*` (`PPOConfig`); their defaults are the libraries'. The FlashSAC defaults are the chosen robot's
+release recipe (`wbm.residual.learners.flashsac_recipe`): the CLI reads `--robot` first and starts from
+`TrainResidual.for_robot(robot)`, so an option left out takes the robot's recipe and one given wins. A group
+that does not apply (the other robot's task, the learner not chosen by `--algo`) set on the line is an error
+naming its options.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import math
 import pathlib
+import typing
 from typing import Annotated, Literal
 
 import tyro
 
-from wbm.residual.config import EVAL_OBJECT_NOISE, ResidualEvalConfig
+from wbm.errors import UsageError
+from wbm.residual.config import (
+    CONTACT_TERMS,
+    CONTACT_VARIANTS,
+    EVAL_OBJECT_NOISE,
+    ResidualEvalConfig,
+    SharpaResidualConfig,
+    sharpa_residual_config,
+)
+from wbm.residual.g1_config import DEFAULT_TRACKER, G1ResidualConfig, g1_residual_config
+from wbm.residual.learners import flashsac_recipe, residual_ppo_config
+from wbm.rl.config import PPOConfig
+from wbm.rl.flashsac_config import FlashSACConfig
 
 ContactReward = Literal["cws", "force_closure", "position", "none"]
+Robot = Literal["sharpa", "g1_dex3"]
 
 
 @dataclasses.dataclass(frozen=True)
-class EnvOptions:
-    """Simulation options of the residual task."""
+class SharpaTask(SharpaResidualConfig):
+    """The Sharpa task (`wbm.residual.config.SharpaResidualConfig`, its defaults); the demo and the contact
+    reward are the command's `--demo` and `--contact-reward`/`--variants`."""
 
-    num_envs: int = 2048
-    """Parallel envs per run (one run = one contact-reward variant and seed)."""
-    solver_iterations: int = 8
-    """Newton iterations of the constraint solver (release: 100 / 50; 8 / 8 moves the shipped demos' objects within
-    1.1 cm of 100 / 50 at VOC 1, docs/benchmarks.md; 4 or fewer let the palms' squeeze on a box blow up in MuJoCo C)."""
-    ls_iterations: int = 8
-    """Line-search iterations per solver iteration."""
-    hand_table_collision: bool = False
-    """Collide the hands with the table (off: the references press into it; +46 candidate pairs)."""
-    hand_self_collision: bool = True
-    """Sharpa: hand-hand and inter-finger collision pairs (the release keeps hand self-collision on; +89 pairs)."""
-    table_collision: Literal["plane", "box"] = "plane"
-    """Sharpa: the objects collide with the table as a plane at its top (MJX and MuJoCo C agree) or as the slab
-    (MJX's box-box repeats a tilted box's corner contact 4 times; docs/results.md, issue 26)."""
-    playback_speed: float = 0.5
-    """Sharpa: demo seconds per reference second (the release plays the reference at 0.5x; the G1 plays its plan at 1x)."""
-
-
-SHARPA_ONLY_ENV_OPTIONS = ("hand_self_collision", "table_collision", "playback_speed")
-"""`EnvOptions` that only the Sharpa task reads (the G1 plays its plan at 1x, with its own collision pairs)."""
+    demo: tyro.conf.Suppress[str] = ""
+    contact_reward: tyro.conf.Suppress[str] = "cws"
 
 
 @dataclasses.dataclass(frozen=True)
-class G1TaskOptions:
-    """G1 + Dex3 task options beyond the release's recipe (`wbm.residual.g1_config`); unset ones keep the release's.
-    What the object terms pay for a lift, measured: docs/results.md, "What pays for a lift"."""
+class G1Task(G1ResidualConfig):
+    """The G1 + Dex3 task (`wbm.residual.g1_config.G1ResidualConfig`, the release's recipe). What the object
+    terms pay for a lift, measured: docs/results.md, "What pays for a lift". The demo, plan, tracker and
+    contact reward are the command's `--demo`, `--plan`, `--tracker` and `--contact-reward`/`--variants`."""
 
-    object_pos: float | None = None
-    """Weight of the object position term (release 1)."""
-    object_pos_sigma: float | None = None
-    """m: its Gaussian kernel (release 0.2)."""
-    object_rot: float | None = None
-    """Weight of the object orientation term, exp(-angle^2 / 0.4^2) (default 0: the release's G1 has none)."""
-    max_object_rot_err: float | None = None
-    """rad: an object part this far from its reference orientation ends the episode (release 1.5; 0.70 is the
-    evaluation's 40-deg failure)."""
-    tracker_command: pathlib.Path | None = None
-    """Feed the tracker this command of the plan instead of the plan (`python benchmarks/g1_shaping.py`: body joints
-    shaped so that the tracker's wrists land on the plan's); the plan stays the task's target. Saved with the run,
-    so `wbm eval residual` uses it too."""
-
-    def overrides(self) -> dict:
-        """The `G1ResidualConfig` fields these options set (`weights` a `G1RewardWeights`); bad values exit."""
-        from wbm.residual.g1_config import G1RewardWeights
-
-        weights = {k: float(v) for k, v in (("object_pos", self.object_pos), ("object_rot", self.object_rot)) if v is not None}
-        out: dict = {"weights": dataclasses.replace(G1RewardWeights(), **weights)} if weights else {}
-        for name, value, hi in (("object_pos_sigma", self.object_pos_sigma, math.inf), ("max_object_rot_err", self.max_object_rot_err, math.pi)):
-            if value is not None:
-                if not 0.0 < value <= hi:
-                    raise SystemExit(f"wbm train residual: --g1.{name.replace('_', '-')} {value}, expected in (0, {hi:g}]")
-                out[name] = float(value)
-        if self.tracker_command is not None:
-            if not self.tracker_command.is_file():
-                raise SystemExit(f"wbm train residual: --g1.tracker-command {self.tracker_command} is not a file")
-            out["tracker_command"] = str(self.tracker_command)
-        return out
+    demo: tyro.conf.Suppress[str] = ""
+    plan: tyro.conf.Suppress[str] = ""
+    tracker: tyro.conf.Suppress[str] = DEFAULT_TRACKER
+    contact_reward: tyro.conf.Suppress[str] = "cws"
 
 
-@dataclasses.dataclass(frozen=True)
-class PpoOptions:
-    """PPO options (defaults: wbm.rl's BeyondMimic/rsl_rl settings, initial std 0.1 as the release's FlashSAC)."""
-
-    num_steps: int = 24
-    """Env steps per env per iteration."""
-    num_minibatches: int = 4
-    """Minibatches per epoch (must divide num_steps)."""
-    num_epochs: int = 5
-    """Passes over each rollout."""
-    lr: float = 1e-3
-    """Initial learning rate (adaptive rule)."""
-    entropy_coef: float = 0.005
-    """Entropy bonus."""
-    hidden: tuple[int, ...] = (512, 256, 128)
-    """Hidden widths of the actor and of the critic."""
-    init_std: float = 0.1
-    """Initial policy standard deviation (raw action units; the release starts at 0.1)."""
+COMMAND_TASK_FIELDS = ("demo", "plan", "tracker", "contact_reward")
+"""Task fields the command sets from its own options (hidden in `--sharpa.*` / `--g1.*`)."""
 
 
-# The FlashSacOptions left unset (None) by default: each takes the value of the robot's release recipe
-# (`wbm.rl.flashsac_config`: `flashsac_config` Sharpa, `g1_flashsac_config` G1).
-RECIPE_OPTIONS = (
-    "updates_per_collection", "n_step", "init_std", "max_std", "target_sigma", "action_scale", "replay_obs_dtype",
-    "residual_mean_lr_scale",
-)
+def task_fields(options: SharpaTask | G1Task) -> dict:
+    """The library task fields of `options` but those the command sets itself (`COMMAND_TASK_FIELDS`)."""
+    return {f.name: getattr(options, f.name) for f in dataclasses.fields(options) if f.name not in COMMAND_TASK_FIELDS}
 
 
-def recipe_network(robot: str):
-    """The `FlashSACNetworkConfig` of `robot`'s release recipe (G1: `g1_flashsac_config`, else Sharpa)."""
-    from wbm.rl.flashsac_config import flashsac_config, g1_flashsac_config
+def changed_fields(value, default, prefix: str) -> list[str]:
+    """The options (`--prefix.field`, nested dataclasses walked) where `value` differs from `default`."""
+    out = []
+    for f in dataclasses.fields(default):
+        a, b = getattr(value, f.name), getattr(default, f.name)
+        name = f"{prefix}.{f.name.replace('_', '-')}"
+        if dataclasses.is_dataclass(b) and type(a) is type(b):
+            out += changed_fields(a, b, name)
+        elif a != b:
+            out.append(name)
+    return out
 
-    return (g1_flashsac_config() if robot == "g1_dex3" else flashsac_config()).network
 
-
-@dataclasses.dataclass(frozen=True)
-class FlashSacOptions:
-    """FlashSAC options; unset ones take the release's recipe of the robot (`RECIPE_OPTIONS`: Sharpa / G1)."""
-
-    num_steps: int = 10
-    """Collection steps per iteration (one env step of all envs + updates each); one CSV row per iteration."""
-    updates_per_collection: int | None = None
-    """Gradient updates after each env step of all envs (release: Sharpa 8, G1 4)."""
-    batch_size: int = 2048
-    """Transitions per update."""
-    buffer_capacity: int | Literal["auto"] = "auto"
-    """Replay transitions per run. auto: what fits the device's memory (60 % Sharpa, 34 % G1, shared by the
-    variants; printed at start), at most the recipe's (Sharpa 4.19M, G1 10M); a number: exactly that, stopping
-    at start when it does not fit (each transition ~2 x obs size x 4 B, 2 B in float16; a few thousand on a CPU)."""
-    learning_starts: int = 409_600
-    """Transitions collected before the first update."""
-    n_step: int | None = None
-    """n of the n-step return (release: Sharpa 3, G1 7)."""
-    lr: float = 3e-4
-    """Initial learning rate (cosine to half of it)."""
-    actor_width: int = 256
-    """Width of the actor's residual stream."""
-    critic_width: int = 512
-    """Width of each critic's residual stream."""
-    init_std: float | None = None
-    """Initial policy std before the tanh (release: Sharpa 0.1, G1 0.05)."""
-    max_std: float | None = None
-    """Largest policy std before the tanh, exp(log_std_max) (release: Sharpa 0.15, G1 exp(-0.30) = 0.74; the
-    library's exp(2) = 7.39 lets the Sharpa std run to ~0.8 within the first few hundred updates,
-    docs/results.md "The std jump")."""
-    residual_mean_lr_scale: float | None = None
-    """The residual head's mean gains and biases move at this x lr (release: Sharpa 0.1, G1 1)."""
-    target_sigma: float | None = None
-    """Per-dimension std of the target entropy (release: Sharpa 0.1, G1 0.07)."""
-    action_scale: float | None = None
-    """The env receives action_scale x tanh(u) (release: Sharpa 1, its env scales residuals itself; G1 10, the
-    G1 task's residuals are per unit of a = 10 tanh(u))."""
-    precision: Literal["auto", "fp32", "fp16"] = "auto"
-    """fp16 matmuls with a dynamic loss scale on GPUs (auto), fp32 on CPUs."""
-    replay_obs_dtype: Literal["auto", "float32", "float16"] | None = None
-    """Storage of the replay's observations: float16 halves the buffer (fp16 rounding); auto: float16 on GPUs
-    (release: Sharpa float32, G1 float16)."""
-
-    def for_robot(self, robot: str) -> "FlashSacOptions":
-        """These options with every unset field taken from `robot`'s recipe."""
-        from wbm.rl.flashsac_config import flashsac_config, g1_flashsac_config
-
-        recipe = g1_flashsac_config() if robot == "g1_dex3" else flashsac_config()
-        network = {"init_std": recipe.network.init_std, "max_std": math.exp(recipe.network.log_std_max)}
-        value = lambda k: network[k] if k in network else getattr(recipe, k)  # noqa: E731
-        return dataclasses.replace(self, **{k: value(k) for k in RECIPE_OPTIONS if getattr(self, k) is None})
-
-    def learner_config(self, robot: str, num_envs: int):
-        """`(FlashSACConfig, replay sized to the device)` of a `robot` run of `num_envs` envs: these options over
-        the robot's recipe (its network, log-std bounds and residual mean multiplier included)."""
-        from wbm.residual.train import residual_flashsac_config
-
-        f = self.for_robot(robot)
-        capacity, replay_to_device = f.capacity_for_robot(robot)
-        learner = residual_flashsac_config(
-            num_envs,
-            num_steps=f.num_steps,
-            updates_per_collection=f.updates_per_collection,
-            batch_size=f.batch_size,
-            buffer_capacity=capacity,
-            learning_starts=f.learning_starts,
-            n_step=f.n_step,
-            lr=f.lr,
-            lr_min=0.5 * f.lr,
-            target_sigma=f.target_sigma,
-            action_scale=f.action_scale,
-            precision=f.precision,
-            replay_obs_dtype=f.replay_obs_dtype,
-            residual_mean_lr_scale=f.residual_mean_lr_scale,
-            # the robot recipe's network (its log-std bounds) with these widths and initial and largest std
-            network=dataclasses.replace(
-                recipe_network(robot), actor_width=f.actor_width, critic_width=f.critic_width,
-                init_std=f.init_std, log_std_max=math.log(f.max_std),
-            ),
-        )
-        return learner, replay_to_device
-
-    def capacity_for_robot(self, robot: str) -> tuple[int, bool]:
-        """(transitions per run, whether the run sizes them to the device with this as the cap)."""
-        from wbm.rl.flashsac_config import flashsac_config, g1_flashsac_config
-
-        if self.buffer_capacity != "auto":
-            return int(self.buffer_capacity), False
-        return (g1_flashsac_config() if robot == "g1_dex3" else flashsac_config()).buffer_capacity, True
+def robot_in_argv(argv: list[str]) -> Robot | None:
+    """The value of `--robot` on a command line (the last one wins, as argparse's), or None."""
+    robot = None
+    for i, arg in enumerate(argv):
+        if arg == "--robot" and i + 1 < len(argv):
+            robot = argv[i + 1]
+        elif arg.startswith("--robot="):
+            robot = arg.split("=", 1)[1]
+    return robot if robot in typing.get_args(Robot) else None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -216,7 +105,7 @@ class TrainResidual:
     required unless --plot-only."""
     out: pathlib.Path = pathlib.Path("runs/residual")
     """Output folder of the whole job."""
-    robot: Literal["sharpa", "g1_dex3"] = "sharpa"
+    robot: Robot = "sharpa"
     """Robot: the bimanual Sharpa, or the G1 + Dex3 whole body (a residual on the frozen tracker following the
     demo's plan)."""
     plan: pathlib.Path | None = None
@@ -233,12 +122,23 @@ class TrainResidual:
     """Seeds per variant (seed, seed + 1, ...)."""
     seed: int = 0
     """First seed."""
-    env: EnvOptions = dataclasses.field(default_factory=EnvOptions)
-    g1: G1TaskOptions = dataclasses.field(default_factory=G1TaskOptions)
+    sharpa: SharpaTask = dataclasses.field(default_factory=SharpaTask)
+    """The Sharpa task (`--robot sharpa`): physics, rewards, terminations (`wbm.residual.config`)."""
+    g1: G1Task = dataclasses.field(default_factory=G1Task)
+    """The G1 + Dex3 task (`--robot g1_dex3`; `wbm.residual.g1_config`)."""
     algo: Literal["flashsac", "ppo"] = "flashsac"
     """Learner: FlashSAC (the release's) or PPO (the baseline)."""
-    flashsac: FlashSacOptions = dataclasses.field(default_factory=FlashSacOptions)
-    ppo: PpoOptions = dataclasses.field(default_factory=PpoOptions)
+    flashsac: FlashSACConfig = dataclasses.field(default_factory=lambda: flashsac_recipe("sharpa"))
+    """FlashSAC (`--algo flashsac`): the robot's release recipe (Sharpa: 8 updates per collection, n-step 3,
+    std 0.1 to at most 0.15, target sigma 0.1, action scale 1; G1: 4, 7, 0.05 to 0.74, 0.07, 10); the run's
+    length is the command's (`--iterations`, `--max-minutes`), not `--flashsac.num-iterations`."""
+    ppo: PPOConfig = dataclasses.field(default_factory=residual_ppo_config)
+    """PPO (`--algo ppo`): `wbm.rl`'s BeyondMimic/rsl_rl settings with initial std 0.1, as the release's FlashSAC."""
+    replay_to_device: bool = True
+    """FlashSAC: size each run's replay buffer to the device's memory (60 % Sharpa, 34 % G1, shared by the
+    variants; printed at start) with `--flashsac.buffer-capacity` as the cap (the recipe's: Sharpa 4.19M, G1
+    10M). Off: exactly `--flashsac.buffer-capacity`, stopping at start when it does not fit (each transition
+    ~2 x obs size x 4 B, 2 B in float16)."""
     max_minutes: float | None = None
     """Wall-clock budget of this invocation, compile and final evaluation included; the VOC schedule is scaled
     to the env steps that fit."""
@@ -272,6 +172,60 @@ class TrainResidual:
     jax_cache: pathlib.Path | None = pathlib.Path(".cache/jax")
     """Persistent XLA compilation cache: a resumed run on the same machine loads its programs instead of
     compiling them again; None: off."""
+    recipe: tyro.conf.Suppress[Robot] = "sharpa"
+    """The robot whose recipe the defaults of `flashsac` are (`for_robot`); must be `robot`."""
+
+    @classmethod
+    def for_robot(cls, robot: Robot, **fields) -> "TrainResidual":
+        """The command for `robot` with its recipe's defaults, `fields` set (the CLI starts from this)."""
+        return cls(robot=robot, recipe=robot, flashsac=flashsac_recipe(robot), **fields)
+
+    @classmethod
+    def cli_default(cls, argv: list[str]) -> "TrainResidual":
+        """The defaults of the command line `argv`: those of the robot it names (`wbm.cli` asks)."""
+        return cls.for_robot(robot_in_argv(argv) or "sharpa")
+
+    def check_options(self) -> None:
+        """An option of a group that does not apply to this robot or learner is an error naming it."""
+        if self.recipe != self.robot:
+            raise UsageError(
+                f"TrainResidual(robot={self.robot!r}) holds the {self.recipe} FlashSAC recipe; build it with "
+                f"TrainResidual.for_robot({self.robot!r}, ...)"
+            )
+        unused = [("g1", self.g1, G1Task()) if self.robot == "sharpa" else ("sharpa", self.sharpa, SharpaTask())]
+        unused.append(("ppo", self.ppo, residual_ppo_config()) if self.algo == "flashsac" else ("flashsac", self.flashsac, flashsac_recipe(self.robot)))
+        for prefix, value, default in unused:
+            given = changed_fields(value, default, f"--{prefix}")
+            if given:
+                why = f"--robot {self.robot}" if prefix in ("g1", "sharpa") else f"--algo {self.algo}"
+                raise UsageError(f"{', '.join(given)}: not used with {why} (leave {'it' if len(given) == 1 else 'them'} out)")
+        task = self.g1 if self.robot == "g1_dex3" else self.sharpa
+        prefix = "g1" if self.robot == "g1_dex3" else "sharpa"
+        contact = [f"--{prefix}.weights.{k.replace('_', '-')}" for k in CONTACT_TERMS
+                   if getattr(task.weights, k) != getattr(type(task)().weights, k)]
+        if contact:
+            raise UsageError(f"{', '.join(contact)}: the contact weights are those of --contact-reward / --variants (leave them out)")
+        learner = self.flashsac if self.algo == "flashsac" else self.ppo
+        default_iterations = (flashsac_recipe(self.robot) if self.algo == "flashsac" else residual_ppo_config()).num_iterations
+        if learner.num_iterations != default_iterations:
+            raise UsageError(
+                f"--{self.algo}.num-iterations {learner.num_iterations}: a residual run's length is --iterations, "
+                "--total-env-steps or --max-minutes; leave it out"
+            )
+        if self.robot == "g1_dex3":
+            for name, hi in (("object_pos_sigma", math.inf), ("max_object_rot_err", math.pi)):
+                value = getattr(self.g1, name)
+                if not 0.0 < value <= hi:
+                    raise UsageError(f"--g1.{name.replace('_', '-')} {value}, expected in (0, {hi:g}]")
+            if self.g1.tracker_command is not None and not pathlib.Path(self.g1.tracker_command).is_file():
+                raise UsageError(f"--g1.tracker-command {self.g1.tracker_command} is not a file")
+
+    def task_config(self, contact_reward: str, plan: str = "", tracker: str = DEFAULT_TRACKER):
+        """The library's task config of these options (`SharpaResidualConfig` or `G1ResidualConfig`; the G1's
+        with `plan` and `tracker`)."""
+        if self.robot == "g1_dex3":
+            return g1_residual_config(str(self.demo), plan, contact_reward, tracker=tracker, **task_fields(self.g1))
+        return sharpa_residual_config(str(self.demo), contact_reward, **task_fields(self.sharpa))
 
     def _g1_tracker(self) -> pathlib.Path:
         from wbm.residual.g1_config import DEFAULT_TRACKER
@@ -321,62 +275,25 @@ class TrainResidual:
             raise SystemExit(f"wbm train residual: --demo {self.demo} is not a file")
         if self.seeds < 1:
             raise SystemExit(f"wbm train residual: --seeds {self.seeds}, expected >= 1")
-        if self.robot == "g1_dex3":  # options of the Sharpa task: an error, not silently ignored
-            given = [f"--env.{f.replace('_', '-')}" for f in SHARPA_ONLY_ENV_OPTIONS
-                     if getattr(self.env, f) != getattr(EnvOptions(), f)]
-            if given:
-                raise SystemExit(f"wbm train residual --robot g1_dex3: {', '.join(given)} set(s) the Sharpa task; "
-                                 f"the G1 task has no such option (leave it out)")
-            g1_overrides = self.g1.overrides()
-        elif self.g1 != G1TaskOptions():
-            raise SystemExit("wbm train residual: --g1.* options set the G1 task; add --robot g1_dex3 or leave them out")
-        import jax  # noqa: F401  (after argument checks: keeps `--help` fast)
-
-        from wbm.tracker.train import enable_compile_cache
-
-        enable_compile_cache(self.jax_cache)
-
-        from wbm.residual.config import CONTACT_VARIANTS, sharpa_residual_config
-        from wbm.residual.train import RunConfig, residual_ppo_config, train_variants, variant_grid
-        from wbm.rl.config import NetworkConfig
-
+        self.check_options()
         names = [self.contact_reward] if self.variants is None else [v.strip() for v in self.variants.split(",") if v.strip()]
         bad = [n for n in names if n not in CONTACT_VARIANTS]
         if bad or not names:
             raise SystemExit(f"wbm train residual: --variants {self.variants!r}: expected a comma-separated subset of {CONTACT_VARIANTS}")
-        physics = dict(
-            iterations=self.env.solver_iterations,
-            ls_iterations=self.env.ls_iterations,
-            hand_table_collision=self.env.hand_table_collision,
-        )
-        if self.robot == "g1_dex3":
-            from wbm.residual.g1_config import g1_residual_config
-
-            tracker = self._g1_tracker()  # before planning: a missing tracker fails at once
-            task = g1_residual_config(
-                str(self.demo), str(self._g1_plan()), names[0], tracker=str(tracker), **physics, **g1_overrides
-            )
-        else:
-            task = sharpa_residual_config(
-                str(self.demo), names[0], hand_self_collision=self.env.hand_self_collision,
-                playback_speed=self.env.playback_speed, table_collision=self.env.table_collision, **physics,
-            )
-        replay_to_device = False  # FlashSAC with --flashsac.buffer-capacity auto
-        if self.algo == "ppo":
-            p = self.ppo
-            learner = residual_ppo_config(
-                self.env.num_envs,
-                p.num_steps,
-                num_minibatches=p.num_minibatches,
-                num_epochs=p.num_epochs,
-                lr=p.lr,
-                entropy_coef=p.entropy_coef,
-                network=NetworkConfig(actor_hidden=tuple(p.hidden), critic_hidden=tuple(p.hidden), init_std=p.init_std),
-            )
-        else:
-            learner, replay_to_device = self.flashsac.learner_config(self.robot, self.env.num_envs)
         if self.max_minutes is None and self.total_env_steps is None and self.iterations is None:
             raise SystemExit("wbm train residual: give --max-minutes, --total-env-steps or --iterations")
+        import jax  # noqa: F401  (after argument checks: keeps `--help` fast)
+
+        from wbm.residual.train import RunConfig, train_variants, variant_grid
+        from wbm.tracker.train import enable_compile_cache
+
+        enable_compile_cache(self.jax_cache)
+        if self.robot == "g1_dex3":
+            tracker = self._g1_tracker()  # before planning: a missing tracker fails at once
+            task = self.task_config(names[0], plan=str(self._g1_plan()), tracker=str(tracker))
+        else:
+            task = self.task_config(names[0])
+        learner = self.flashsac if self.algo == "flashsac" else self.ppo
         run = RunConfig(
             task=task,
             learner=learner,
@@ -393,7 +310,7 @@ class TrainResidual:
             eval_object_noise=self.eval_object_noise,
             final_eval=self.final_eval,
             resume=self.resume,
-            replay_to_device=replay_to_device,
+            replay_to_device=self.replay_to_device and self.algo == "flashsac",
         )
         try:
             train_variants(run)

@@ -42,7 +42,7 @@ class G1RewardWeights:
     object_rot: float = 0.0
     """Object orientation, exp(-angle^2 / 0.4^2), mean over parts (ours, off: the release's G1 objective has no
     object orientation term). Why it exists: the second GPU run's `cws` policy tilted the box past 40 deg
-    (frames 149-161), which no G1 term saw (docs/results.md, "Second G1 GPU run"); `--g1.object-rot` turns it on."""
+    (frames 149-161), which no G1 term saw (docs/results.md, "Second G1 GPU run"); `--g1.weights.object-rot` turns it on."""
     progress: float = 1.0
     """Fraction of the episode's reference covered, (f - f0) / (T - 1 - f0) (release 1)."""
     palm_pos: float = 1.0

@@ -8,7 +8,7 @@ physics step); they differ only in data: the reward weights in their
 curriculum (`wbm.residual.config.weights_to_dict`) and their PRNG key. With
 several variants the learner's iteration is `jax.vmap`ped over
 (train state); with one, it runs unbatched (the plain single-variant path).
-The learner is the config's (`wbm.rl.learner`): FlashSAC (`residual_flashsac_config`,
+The learner is the config's (`wbm.rl.learner`): FlashSAC (`wbm.residual.learners.flashsac_recipe`,
 the default of `wbm train residual`) or PPO (`residual_ppo_config`, the baseline);
 everything below is the same for both.
 Either way `train_variants` drives it from the host:
@@ -81,14 +81,13 @@ from wbm.rl.checkpoint import (
     read_header,
     save_checkpoint,
 )
-from wbm.rl.config import NetworkConfig, PPOConfig
 from wbm.rl.env import check_env
-from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig
+from wbm.rl.flashsac_config import FlashSACConfig
 from wbm.rl.learner import LearnerConfig, algo_name, fill_fresh, init_train_state, train_iteration, unsaved_fields, validate
-
-TrainState = Any  # wbm.rl.ppo.TrainState or wbm.rl.flashsac.FlashSACState
 from wbm.rl.progress import TrainingLogger, plot_rows, plot_runs, read_csv_rows
 from wbm.terminal import IterationBar, console as make_console
+
+TrainState = Any  # wbm.rl.ppo.TrainState or wbm.rl.flashsac.FlashSACState
 
 PROVISIONAL_PLAN = 1e12  # env steps a fresh budgeted run starts with: progress ~0 until the trainer has measured the
 # throughput. Never compared with: the curriculum stores it as float32 (999,999,995,904), which once hid
@@ -164,37 +163,6 @@ def variant_grid(contact_rewards: Sequence[str], seeds: Sequence[int]) -> tuple[
     if len(set(contact_rewards)) != len(contact_rewards) or len(set(seeds)) != len(seeds):
         raise ValueError(f"variants {list(contact_rewards)} x seeds {list(seeds)} repeat an entry")
     return tuple(Variant(c, int(s)) for c in contact_rewards for s in seeds)
-
-
-def residual_ppo_config(num_envs: int, num_steps: int = 24, **overrides: Any) -> PPOConfig:
-    """PPO for the residual task: the `wbm.rl` defaults (BeyondMimic/rsl_rl) with initial std 0.1.
-
-    Std 0.1 as the release's learner starts (facts, FlashSAC "Sharpa recipe"):
-    the policy starts near the reference; in MuJoCo C with VOC 1, raw-action
-    noise of std 1 ends most box_lift episodes within ~10 steps (a wrist pushed
-    > 0.15 m off).
-    `num_iterations` is not used by the adaptive learning rate; the run length is
-    the trainer's plan. `reset_pool`: one batch of fresh resets per iteration
-    instead of one per step (a reset is an MJX forward pass, ~1/6 of a control step).
-    """
-    network = overrides.pop("network", NetworkConfig(init_std=0.1))
-    overrides.setdefault("reset_pool", True)
-    return PPOConfig(num_envs=num_envs, num_steps=num_steps, num_iterations=100_000, network=network, **overrides)
-
-
-def residual_flashsac_config(num_envs: int, **overrides: Any) -> FlashSACConfig:
-    """FlashSAC for the residual task: the release's Sharpa recipe (`wbm.rl.flashsac_config`).
-
-    `action_scale` 1 (Sharpa): the env already maps one action unit to the release's residual scales
-    (0.05 m, 0.15 rad, 0.15 rad); the G1 recipe's 10 comes in through `overrides` (`g1_flashsac_config`).
-    `num_iterations` only seeds the cosine lr's horizon: once the trainer has its plan, `_set_plan` writes it
-    into the state's `planned_env_steps`, and the lr decays over the planned run. `reset_pool` as in
-    `residual_ppo_config`.
-    """
-    overrides.setdefault("network", FlashSACNetworkConfig())
-    overrides.setdefault("reset_pool", True)
-    overrides.setdefault("num_iterations", 100_000)
-    return FlashSACConfig(num_envs=num_envs, **overrides)
 
 
 def variant_task(task: TaskConfig, variant: Variant) -> TaskConfig:
@@ -451,8 +419,8 @@ def size_replay_to_device(cfg: FlashSACConfig, obs_sizes, env: ResidualTask, num
         why = f"{'the recipe' if capacity == cap else 'what fits'}: {fraction:.0%} of the device's {have / 2**30:.1f} GiB for {num_variants} run(s), recipe {cap:,}"
     if capacity < (cfg.n_step + 1) * cfg.num_envs:
         raise ValueError(
-            f"--flashsac.buffer-capacity auto: the device's {have / 2**30:.1f} GiB hold {capacity:,} transitions per run, under "
-            f"n_step + 1 = {cfg.n_step + 1} steps of {cfg.num_envs:,} envs; use fewer --env.num-envs or variants, or "
+            f"--replay-to-device: the device's {have / 2**30:.1f} GiB hold {capacity:,} transitions per run, under "
+            f"n_step + 1 = {cfg.n_step + 1} steps of {cfg.num_envs:,} envs; use fewer --flashsac.num-envs or variants, or "
             f"--flashsac.replay-obs-dtype float16"
         )
     sized = dataclasses.replace(cfg, buffer_capacity=capacity)
@@ -482,7 +450,7 @@ def _check_replay_fits(cfg: LearnerConfig, obs_sizes, env: ResidualTask, num_var
         raise ValueError(
             f"--flashsac.buffer-capacity {cfg.buffer_capacity:,}: {num_variants} replay buffer(s) need {need / 2**30:.1f} GiB, "
             f"over {fraction:.0%} of this device's {have / 2**30:.1f} GiB; at most {fits:,} transitions per run fit "
-            f"(--flashsac.buffer-capacity auto sizes it to the device)"
+            f"(--replay-to-device sizes it to the device, at most this)"
         )
 
 
