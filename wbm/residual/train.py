@@ -59,6 +59,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import jax
@@ -67,6 +68,7 @@ import numpy as np
 
 from wbm.residual.config import CONTACT_VARIANTS, EVAL_OBJECT_NOISE, weights_to_dict
 from wbm.residual.curriculum import residual_curriculum
+from wbm.residual.evaluate import summarize_trajectory, surface_points, trajectory_from_arrays
 from wbm.residual.tasks import ResidualTask, TaskConfig, build_task, task_config_to_dict, variant_config
 from wbm.rl.checkpoint import (
     RUN_CHECKPOINTS,
@@ -550,15 +552,102 @@ def _set_plan(ts: TrainState, plan: float) -> TrainState:
     return dataclasses.replace(ts, curriculum=cur)
 
 
+@dataclasses.dataclass
+class _Job:
+    """What one `train_variants` call fixes before it compiles (its phases below share it)."""
+
+    run: RunConfig
+    env: ResidualTask
+    cfg: LearnerConfig
+    trainer: VariantTrainer
+    console: Any
+    out: pathlib.Path
+    created_out: bool
+    t0: float
+    fixed_plan: int | None
+    """Env steps per run of a fixed plan; None: the budget's, made after the first timed iteration."""
+    keys: jax.Array
+    curricula: dict[str, jax.Array]
+    obs_sizes: dict[str, int]
+    metas: list[dict[str, Any]]
+    points: Any
+    """The objects' surface points for ADD (None without an evaluation)."""
+
+    @property
+    def num_variants(self) -> int:
+        return len(self.run.variants)
+
+    @property
+    def steps_per_iter(self) -> int:
+        return self.cfg.num_envs * self.cfg.num_steps
+
+    @property
+    def evaluates(self) -> bool:
+        return self.run.final_eval or self.run.eval_minutes is not None
+
+
+@dataclasses.dataclass
+class _Progress:
+    """The host state of the training loop: the train state, the plan and the clocks."""
+
+    ts: TrainState
+    resumed: bool
+    iteration: int
+    plan: float
+    plan_provisional: bool
+    planned_iters: int | None
+    loggers: list[TrainingLogger]
+    deadline: float | None
+    t_compile: float
+    eval_future: Any
+    eval_fn: Any = None
+    timing: dict[str, float] = dataclasses.field(
+        default_factory=lambda: {"compile_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "eval_compile_s": 0.0}
+    )
+    iter_time: float | None = None
+    budget_plan: tuple[float, int] | None = None
+    """(time, iteration) when the budget's plan was made: the rate of what follows checks the plan."""
+    pending: tuple[Any, int] | None = None
+    """(metrics, iteration) of the call whose metrics are not logged yet."""
+    last_updates: dict[str, Any] = dataclasses.field(default_factory=lambda: {"t": time.monotonic(), "n": None})
+    last_ckpt: float = dataclasses.field(default_factory=time.monotonic)
+    last_eval: float = dataclasses.field(default_factory=time.monotonic)
+    last_print: float = dataclasses.field(default_factory=time.monotonic)
+    ckpts: list[pathlib.Path] = dataclasses.field(default_factory=list)
+    """The checkpoints written when the loop ended."""
+
+    def set_plan(self, planned_iters: int, steps_per_iter: int) -> None:
+        """Plan `planned_iters` iterations: the state's curriculum and lr horizon, and the loggers' totals."""
+        self.planned_iters = planned_iters
+        self.plan = float(planned_iters * steps_per_iter)
+        self.ts = _set_plan(self.ts, self.plan)
+        for lg in self.loggers:
+            lg.total_env_steps = int(self.plan)
+
+
 def train_variants(run: RunConfig, env: ResidualTask | None = None, console=None) -> dict[str, Any]:
     """Train every variant of `run` (module docstring); returns the results written to `<out>/results.json`.
 
     `console`: where the log lines go (a `wbm.terminal.console`, the default, or anything with its `print`).
     """
-    from wbm.residual.evaluate import summarize_trajectory, surface_points, trajectory_from_arrays
+    job = _prepare(run, env, console or make_console(highlight=False))
+    progress = _resume_or_start(job, *_compile(job))
+    interrupted = _iterate(job, progress)
+    if interrupted:
+        for lg in progress.loggers:
+            lg.close()
+        job.console.print(
+            f"[yellow]interrupted at iteration {int(np.asarray(progress.ts.iteration)[0])}: checkpoints saved under "
+            f"{job.out}/*/{RUN_CHECKPOINTS}; "
+            f"run the same command again to resume[/yellow]"
+        )
+        raise KeyboardInterrupt
+    return _finish(job, progress)
 
+
+def _prepare(run: RunConfig, env: ResidualTask | None, console) -> _Job:
+    """Build the env (unless given), size the replay to the device, check the plan; print what will run."""
     t0 = time.monotonic()
-    console = console or make_console(highlight=False)
     out = pathlib.Path(run.out)
     if not run.variants:
         raise ValueError("train_variants: no variants")
@@ -602,210 +691,228 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console=None
         f"{cfg.num_envs} envs, obs {obs_sizes}, actions {env.action_size}, {env.num_frames} reference frames, "
         f"device {jax.devices()[0].device_kind}"
     )
+    evaluates = run.final_eval or run.eval_minutes is not None
+    return _Job(
+        run=run, env=env, cfg=cfg, trainer=trainer, console=console, out=out, created_out=created_out, t0=t0,
+        fixed_plan=fixed_plan, keys=keys, curricula=curricula, obs_sizes=obs_sizes, metas=metas,
+        points=surface_points(env) if evaluates else None,
+    )
 
-    # Compile the iteration (and the evaluation) in threads while a third one compiles and runs the init: XLA
-    # compiles release the GIL, so on a multi-core host the three overlap. The main thread only waits, so
-    # that Ctrl-C (or SIGTERM) during the minutes of compilation ends the run at once with nothing written.
-    from concurrent.futures import ThreadPoolExecutor
 
+def _setup(job: _Job, pool: ThreadPoolExecutor):
+    """(train state, resumed, the evaluation's compile future): compiles the iteration and the evaluation in
+    `pool` while this thread loads the checkpoints or runs the init."""
+    run, trainer = job.run, job.trainer
+    shapes = trainer.state_shapes(job.keys, job.curricula)
+    iter_future = pool.submit(trainer.compile_iterate, shapes)
+    eval_future = pool.submit(_compile_eval, job.env, job.cfg, run, shapes, job.num_variants) if job.evaluates else None
+    ts = _load_variants(run, trainer, job.keys, job.curricula, job.obs_sizes, job.env.action_size) if run.resume else None
+    resumed = ts is not None
+    if ts is None:
+        ts = jax.block_until_ready(trainer.init(job.keys, job.curricula))
+    iter_future.result()
+    return ts, resumed, eval_future
+
+
+def _compile(job: _Job):
+    """`_setup` in threads: XLA compiles release the GIL, so on a multi-core host the iteration's compile, the
+    evaluation's and the init overlap. The main thread only waits, so that Ctrl-C (or SIGTERM) during the
+    minutes of compilation ends the run at once with nothing written. Returns `_setup`'s and the start time."""
     t_compile = time.monotonic()
-    console.print(
-        f"compiling the training step{' and the evaluation' if run.final_eval or run.eval_minutes is not None else ''} "
+    job.console.print(
+        f"compiling the training step{' and the evaluation' if job.evaluates else ''} "
         f"(minutes for MJX on a CPU; Ctrl-C stops with nothing written)..."
     )
     pool = ThreadPoolExecutor(max_workers=3, thread_name_prefix="compile")
-
-    def setup():
-        shapes = trainer.state_shapes(keys, curricula)
-        iter_future = pool.submit(trainer.compile_iterate, shapes)
-        eval_future = None
-        if run.final_eval or run.eval_minutes is not None:
-            eval_future = pool.submit(_compile_eval, env, cfg, run, shapes, V)
-        ts = _load_variants(run, trainer, keys, curricula, obs_sizes, env.action_size) if run.resume else None
-        resumed = ts is not None
-        if ts is None:
-            ts = jax.block_until_ready(trainer.init(keys, curricula))
-        iter_future.result()
-        return ts, resumed, eval_future
-
     with _interrupts_as_keyboard_interrupt():
         try:
-            ts, resumed, eval_future = _wait_interruptibly(pool.submit(setup))
+            ts, resumed, eval_future = _wait_interruptibly(pool.submit(_setup, job, pool))
         except KeyboardInterrupt:
-            if created_out:
-                shutil.rmtree(out, ignore_errors=True)
-            console.print("[yellow]interrupted while compiling: nothing was written[/yellow]")
+            if job.created_out:
+                shutil.rmtree(job.out, ignore_errors=True)
+            job.console.print("[yellow]interrupted while compiling: nothing was written[/yellow]")
             # The compiling threads cannot be cancelled (XLA holds them in C++) and would keep the process alive.
             os._exit(130)
     pool.shutdown(wait=False)
+    return ts, resumed, eval_future, t_compile
+
+
+def _resume_or_start(job: _Job, ts: TrainState, resumed: bool, eval_future, t_compile: float) -> _Progress:
+    """The loop's state at the first iteration of this call: the plan (fixed, or provisional until the first
+    timed iteration, also on a resume: module docstring), the loggers, the deadline."""
+    run, steps_per_iter = job.run, job.steps_per_iter
     iteration = int(np.asarray(ts.iteration)[0])
-    # Budgeted (no fixed plan): the plan is provisional until the first timed iteration, also on a resume
-    # (module docstring); until then the curriculum runs on the saved plan (a resume) or PROVISIONAL_PLAN.
-    plan_provisional = fixed_plan is None
+    # Budgeted (no fixed plan): until the first timed iteration the curriculum runs on the saved plan (a resume)
+    # or PROVISIONAL_PLAN.
+    plan_provisional = job.fixed_plan is None
     if plan_provisional:
         plan = float(np.asarray(ts.curriculum["plan_env_steps"])[0]) if resumed else PROVISIONAL_PLAN
         planned_iters = None
     else:
-        plan = float(fixed_plan)
+        plan = float(job.fixed_plan)
         ts = _set_plan(ts, plan)
         planned_iters = int(math.ceil(plan / steps_per_iter))
     if resumed:
-        refill = "; the replay buffer refills through the warm-up" if algo_name(cfg) == "flashsac" else ""
+        refill = "; the replay buffer refills through the warm-up" if algo_name(job.cfg) == "flashsac" else ""
         planned = "re-planned after the first timed iteration" if plan_provisional else f"plan {plan:.3g} env steps per run"
-        console.print(f"resumed at iteration {iteration} ({planned}; envs restart from fresh resets{refill})")
-    loggers = [run_logger(out / v.name, int(max(plan, steps_per_iter))) for v in run.variants]
-    deadline = None if run.max_minutes is None else t0 + 60.0 * run.max_minutes - run.reserve_s
-    bar = IterationBar(planned_iters or 1, "train", console)
-    eval_fn = None
-    points = surface_points(env) if run.final_eval or run.eval_minutes is not None else None  # for ADD
-    timing = {"compile_s": 0.0, "train_s": 0.0, "eval_s": 0.0, "eval_compile_s": 0.0}
+        job.console.print(f"resumed at iteration {iteration} ({planned}; envs restart from fresh resets{refill})")
+    return _Progress(
+        ts=ts, resumed=resumed, iteration=iteration, plan=plan, plan_provisional=plan_provisional,
+        planned_iters=planned_iters,
+        loggers=[run_logger(job.out / v.name, int(max(plan, steps_per_iter))) for v in run.variants],
+        deadline=None if run.max_minutes is None else job.t0 + 60.0 * run.max_minutes - run.reserve_s,
+        t_compile=t_compile, eval_future=eval_future,
+    )
 
-    def evaluate(ts, label: str) -> list[dict[str, Any]]:
-        nonlocal eval_fn
-        t = time.monotonic()
-        if eval_fn is None:
-            eval_fn, timing["eval_compile_s"] = eval_future.result()  # compiled in the background
-        ekeys, ecur = _eval_inputs(env, run, ts.curriculum)
-        arrays = jax.device_get(eval_fn(ts.params, ts.normalizer, ekeys, ecur))
-        dt = time.monotonic() - t
-        timing["eval_s"] += dt
-        summaries = []
-        for v in range(V):
-            traj = trajectory_from_arrays(_index(arrays, v))
-            summaries.append(summarize_trajectory(env, traj, points))
-        console.print(f"eval ({label}, {dt:.0f} s): " + eval_line(run.variants, summaries, run.eval_episodes, run.eval_object_noise))
-        return summaries
 
-    last_ckpt = last_eval = last_print = time.monotonic()
-    iter_time = None
-    budget_plan = None  # (time, iteration) when the budget's plan was made
-    pending = None  # (metrics, iteration) of the call whose metrics are not logged yet
+def _evaluate(job: _Job, p: _Progress, label: str) -> list[dict[str, Any]]:
+    """Evaluate every variant's policy in `p.ts` (the compile done in the background) and print the line."""
+    t = time.monotonic()
+    if p.eval_fn is None:
+        p.eval_fn, p.timing["eval_compile_s"] = p.eval_future.result()
+    ekeys, ecur = _eval_inputs(job.env, job.run, p.ts.curriculum)
+    arrays = jax.device_get(p.eval_fn(p.ts.params, p.ts.normalizer, ekeys, ecur))
+    dt = time.monotonic() - t
+    p.timing["eval_s"] += dt
+    summaries = [summarize_trajectory(job.env, trajectory_from_arrays(_index(arrays, v)), job.points) for v in range(job.num_variants)]
+    run = job.run
+    job.console.print(f"eval ({label}, {dt:.0f} s): " + eval_line(run.variants, summaries, run.eval_episodes, run.eval_object_noise))
+    return summaries
 
-    last_updates = {"t": time.monotonic(), "n": None}
 
-    def log(pending_item) -> None:
-        metrics, it = pending_item
-        host = jax.device_get(metrics)
-        now = time.monotonic()
-        updates = host.get("sac/updates")
-        update_rate = None
-        if updates is not None:  # FlashSAC: gradient updates per second of one run
-            n = float(np.asarray(updates)[0])
-            if last_updates["n"] is not None:
-                update_rate = (n - last_updates["n"]) / max(now - last_updates["t"], 1e-9)
-            last_updates.update(t=now, n=n)
-        for v in range(V):
-            row = {k: float(np.asarray(x)[v]) for k, x in host.items()}
-            row["iteration"] = float(it)
-            row["time/elapsed_s"] = now - t0
-            if update_rate is not None:
-                row["time/updates_per_s"] = update_rate
-            loggers[v](it * steps_per_iter, row)
+def _log_eval(job: _Job, p: _Progress, summaries: list[dict[str, Any]]) -> None:
+    for v, s in enumerate(summaries):
+        p.loggers[v](p.iteration * job.steps_per_iter, {f"eval/{k}": float(x) for k, x in s.items() if isinstance(x, (int, float))})
 
+
+def _log_pending(job: _Job, p: _Progress) -> None:
+    """Write the metrics of the last dispatched iteration (if not written yet) to every run's CSV."""
+    if p.pending is None:
+        return
+    metrics, it = p.pending
+    p.pending = None
+    host = jax.device_get(metrics)
+    now = time.monotonic()
+    updates = host.get("sac/updates")
+    update_rate = None
+    if updates is not None:  # FlashSAC: gradient updates per second of one run
+        n = float(np.asarray(updates)[0])
+        if p.last_updates["n"] is not None:
+            update_rate = (n - p.last_updates["n"]) / max(now - p.last_updates["t"], 1e-9)
+        p.last_updates.update(t=now, n=n)
+    for v in range(job.num_variants):
+        row = {k: float(np.asarray(x)[v]) for k, x in host.items()}
+        row["iteration"] = float(it)
+        row["time/elapsed_s"] = now - job.t0
+        if update_rate is not None:
+            row["time/updates_per_s"] = update_rate
+        p.loggers[v](it * job.steps_per_iter, row)
+
+
+def _time_first_iterations(job: _Job, p: _Progress, metrics, t_call: float) -> None:
+    """After the first iteration: the compile time; after the second: the time of one iteration, from which a
+    budgeted run makes its plan (room kept for the periodic evaluations)."""
+    if p.timing["compile_s"] == 0.0:
+        jax.block_until_ready(metrics)
+        p.timing["compile_s"] = time.monotonic() - p.t_compile
+        job.console.print(f"compiled and ran the first iteration in {p.timing['compile_s']:.0f} s")
+    elif p.iter_time is None:
+        jax.block_until_ready(metrics)
+        p.iter_time = time.monotonic() - t_call
+        if p.plan_provisional:
+            left = p.deadline - time.monotonic()
+            n_evals = 0 if job.run.eval_minutes is None else int(left / 60.0 / job.run.eval_minutes)
+            left -= n_evals * 5.0 + (30.0 if n_evals else 0.0)  # periodic evaluations (first one compiles)
+            p.set_plan(p.iteration + max(1, int(0.97 * left / p.iter_time)), job.steps_per_iter)
+            p.plan_provisional = False
+            p.budget_plan = (time.monotonic(), p.iteration)
+        V, steps = job.num_variants, job.steps_per_iter
+        job.console.print(
+            f"{p.iter_time:.2f} s per iteration = {V * steps / p.iter_time:,.0f} env steps/s "
+            f"({V} x {job.cfg.num_envs} envs); plan {p.planned_iters} iterations = {p.plan:.3g} env steps per run"
+        )
+
+
+def _replan_if_late(job: _Job, p: _Progress, now: float) -> None:
+    """One timed iteration can be optimistic (host logging, checkpoints, evaluations, a shared CPU): a plan that
+    the measured rate would not finish by the deadline shrinks to what fits, so the VOC schedule still runs its
+    course (the stage reached so far stays)."""
+    if p.budget_plan is None or p.iteration < p.budget_plan[1] + 3:
+        return
+    rate = (now - p.budget_plan[0]) / (p.iteration - p.budget_plan[1])
+    if now + (p.planned_iters - p.iteration) * rate > p.deadline:
+        p.set_plan(p.iteration + max(1, int(0.97 * (p.deadline - now) / rate)), job.steps_per_iter)
+        job.console.print(
+            f"[yellow]{rate:.2f} s per iteration so far: re-planned to {p.planned_iters} iterations = "
+            f"{p.plan:.3g} env steps per run[/yellow]"
+        )
+
+
+def _periodic(job: _Job, p: _Progress, now: float) -> None:
+    """The status line, checkpoints and evaluations that fall due at `now`."""
+    run = job.run
+    if now - p.last_print >= run.print_every_s and p.pending is not None:
+        _log_pending(job, p)
+        job.console.print(_status(p.iteration, p.planned_iters, now - job.t0, run.variants, p.loggers))
+        p.last_print = now
+    if now - p.last_ckpt >= 60.0 * run.checkpoint_minutes:
+        _log_pending(job, p)
+        _save_variants(run, job.trainer, p.ts, job.obs_sizes, job.metas, job.env.action_size)
+        for lg in p.loggers:
+            lg.plot()
+        p.last_ckpt = time.monotonic()
+    if run.eval_minutes is not None and now - p.last_eval >= 60.0 * run.eval_minutes and p.iter_time is not None:
+        _log_pending(job, p)
+        _log_eval(job, p, _evaluate(job, p, f"iteration {p.iteration}"))
+        p.last_eval = time.monotonic()
+
+
+def _iterate(job: _Job, p: _Progress) -> bool:
+    """Iterate until the plan or the deadline (or Ctrl-C / SIGTERM), then checkpoint every run (`p.ckpts`);
+    returns whether it was interrupted."""
+    bar = IterationBar(p.planned_iters or 1, "train", job.console)
     interrupted = False
     with _interrupts_as_keyboard_interrupt():
         try:
             while True:
-                if planned_iters is not None and iteration >= planned_iters:
+                if p.planned_iters is not None and p.iteration >= p.planned_iters:
                     break
-                if deadline is not None and time.monotonic() >= deadline:
-                    console.print("[yellow]wall-clock budget reached[/yellow]")
+                if p.deadline is not None and time.monotonic() >= p.deadline:
+                    job.console.print("[yellow]wall-clock budget reached[/yellow]")
                     break
                 t_call = time.monotonic()
-                ts, metrics = trainer.iterate(ts)
-                if pending is not None:
-                    log(pending)
-                pending = (metrics, iteration + 1)
-                iteration += 1
-                if timing["compile_s"] == 0.0:
-                    jax.block_until_ready(metrics)
-                    timing["compile_s"] = time.monotonic() - t_compile
-                    console.print(f"compiled and ran the first iteration in {timing['compile_s']:.0f} s")
-                elif iter_time is None:
-                    jax.block_until_ready(metrics)
-                    iter_time = time.monotonic() - t_call
-                    if plan_provisional:
-                        left = deadline - time.monotonic()
-                        n_evals = 0 if run.eval_minutes is None else int(left / 60.0 / run.eval_minutes)
-                        left -= n_evals * 5.0 + (30.0 if n_evals else 0.0)  # periodic evaluations (first one compiles)
-                        planned_iters = iteration + max(1, int(0.97 * left / iter_time))
-                        plan = float(planned_iters * steps_per_iter)
-                        ts = _set_plan(ts, plan)
-                        plan_provisional = False
-                        budget_plan = (time.monotonic(), iteration)  # the rate of what follows checks the plan
-                        for lg in loggers:
-                            lg.total_env_steps = int(plan)
-                    console.print(
-                        f"{iter_time:.2f} s per iteration = {V * steps_per_iter / iter_time:,.0f} env steps/s "
-                        f"({V} x {cfg.num_envs} envs); plan {planned_iters} iterations = {plan:.3g} env steps per run"
-                    )
+                p.ts, metrics = job.trainer.iterate(p.ts)
+                _log_pending(job, p)
+                p.pending = (metrics, p.iteration + 1)
+                p.iteration += 1
+                _time_first_iterations(job, p, metrics, t_call)
                 now = time.monotonic()
-                if budget_plan is not None and iteration >= budget_plan[1] + 3:
-                    # One timed iteration can be optimistic (host logging, checkpoints, evaluations, a shared
-                    # CPU): a plan that the measured rate would not finish by the deadline shrinks to what fits,
-                    # so the VOC schedule still runs its course (the stage reached so far stays).
-                    rate = (now - budget_plan[0]) / (iteration - budget_plan[1])
-                    if now + (planned_iters - iteration) * rate > deadline:
-                        planned_iters = iteration + max(1, int(0.97 * (deadline - now) / rate))
-                        plan = float(planned_iters * steps_per_iter)
-                        ts = _set_plan(ts, plan)
-                        for lg in loggers:
-                            lg.total_env_steps = int(plan)
-                        console.print(
-                            f"[yellow]{rate:.2f} s per iteration so far: re-planned to {planned_iters} iterations = "
-                            f"{plan:.3g} env steps per run[/yellow]"
-                        )
-                bar.update(iteration, planned_iters)
-                if now - last_print >= run.print_every_s and pending is not None:
-                    log(pending)
-                    pending = None
-                    console.print(_status(iteration, planned_iters, now - t0, run.variants, loggers))
-                    last_print = now
-                if now - last_ckpt >= 60.0 * run.checkpoint_minutes:
-                    if pending is not None:
-                        log(pending)
-                        pending = None
-                    _save_variants(run, trainer, ts, obs_sizes, metas, env.action_size)
-                    for lg in loggers:
-                        lg.plot()
-                    last_ckpt = time.monotonic()
-                if run.eval_minutes is not None and now - last_eval >= 60.0 * run.eval_minutes and iter_time is not None:
-                    if pending is not None:
-                        log(pending)
-                        pending = None
-                    for v, s in enumerate(evaluate(ts, f"iteration {iteration}")):
-                        loggers[v](iteration * steps_per_iter, {f"eval/{k}": float(x) for k, x in s.items() if isinstance(x, (int, float))})
-                    last_eval = time.monotonic()
-            if pending is not None:
-                log(pending)
-                pending = None
+                _replan_if_late(job, p, now)
+                bar.update(p.iteration, p.planned_iters)
+                _periodic(job, p, now)
+            _log_pending(job, p)
         except KeyboardInterrupt:
-            # `ts` is the state after the last dispatched iteration (each `iterate` returns a whole new state).
+            # `p.ts` is the state after the last dispatched iteration (each `iterate` returns a whole new state).
             interrupted = True
-            if pending is not None:
-                log(pending)
+            _log_pending(job, p)
         finally:
             bar.close()
-        ckpts = _save_variants(run, trainer, ts, obs_sizes, metas, env.action_size)
-    if interrupted:
-        for lg in loggers:
-            lg.close()
-        console.print(
-            f"[yellow]interrupted at iteration {int(np.asarray(ts.iteration)[0])}: checkpoints saved under "
-            f"{out}/*/{RUN_CHECKPOINTS}; "
-            f"run the same command again to resume[/yellow]"
-        )
-        raise KeyboardInterrupt
-    timing["train_s"] = time.monotonic() - t0 - timing["eval_s"]
+        p.ckpts = _save_variants(job.run, job.trainer, p.ts, job.obs_sizes, job.metas, job.env.action_size)
+    return interrupted
+
+
+def _finish(job: _Job, p: _Progress) -> dict[str, Any]:
+    """The final evaluation, `<out>/results.json` and `results.md`; returns the results."""
+    run, env, cfg, V, steps_per_iter = job.run, job.env, job.cfg, job.num_variants, job.steps_per_iter
+    p.timing["train_s"] = time.monotonic() - job.t0 - p.timing["eval_s"]
     final = [None] * V
     if run.final_eval:
-        final = evaluate(ts, "final")
-        for v, s in enumerate(final):
-            loggers[v](iteration * steps_per_iter, {f"eval/{k}": float(x) for k, x in s.items() if isinstance(x, (int, float))})
-    for lg in loggers:
+        final = _evaluate(job, p, "final")
+        _log_eval(job, p, final)
+    for lg in p.loggers:
         lg.close()
-    wall = time.monotonic() - t0
-    cur_host = jax.device_get(ts.curriculum)
+    wall = time.monotonic() - job.t0
+    cur_host = jax.device_get(p.ts.curriculum)
     results = {
         "demo": run.task.demo,
         "robot": env.robot_name,
@@ -814,17 +921,17 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console=None
         "runs_side_by_side": V,
         "num_envs_per_run": cfg.num_envs,
         "num_steps": cfg.num_steps,
-        "iterations": iteration,
-        "env_steps_per_run": iteration * steps_per_iter,
-        "planned_env_steps_per_run": None if plan_provisional else plan,  # None: the budget ended before the plan
+        "iterations": p.iteration,
+        "env_steps_per_run": p.iteration * steps_per_iter,
+        "planned_env_steps_per_run": None if p.plan_provisional else p.plan,  # None: the budget ended before the plan
         "wall_minutes": wall / 60.0,
         "gpu_minutes_per_run": wall / 60.0 / V,
-        "env_steps_per_s_total": (V * steps_per_iter / iter_time) if iter_time else None,
+        "env_steps_per_s_total": (V * steps_per_iter / p.iter_time) if p.iter_time else None,
         "replay_capacity_per_run": cfg.buffer_capacity if algo_name(cfg) == "flashsac" else None,
         "eval_episodes": run.eval_episodes if run.final_eval else 0,
         "eval_object_noise_m": run.eval_object_noise,
-        "resumed": resumed,
-        **timing,
+        "resumed": p.resumed,
+        **p.timing,
         "physics": {
             "substeps": env.substeps,
             "solver": run.task.solver,
@@ -837,7 +944,7 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console=None
             v.name: {
                 "contact_reward": v.contact_reward,
                 "seed": v.seed,
-                "checkpoint": str(ckpts[i]),
+                "checkpoint": str(p.ckpts[i]),
                 "final_voc_scale": float(np.asarray(cur_host["voc_scale"])[i]),
                 "final_voc_stage": int(np.asarray(cur_host["voc_stage"])[i]),
                 "eval": final[i],
@@ -845,8 +952,8 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console=None
             for i, v in enumerate(run.variants)
         },
     }
-    write_results(out, results)
-    console.print(f"[green]done in {wall / 60:.1f} min: {out / 'results.json'}[/green]")
+    write_results(job.out, results)
+    job.console.print(f"[green]done in {wall / 60:.1f} min: {job.out / 'results.json'}[/green]")
     return results
 
 
