@@ -31,6 +31,8 @@ from typing import Annotated, Any, Union
 
 import tyro
 
+from wbm.errors import WbmError
+
 USER_ERROR_STATUS = 2  # as argparse/tyro use for a bad command line
 INTERRUPTED_STATUS = 130  # 128 + SIGINT, what a shell reports for Ctrl-C
 BROKEN_PIPE_STATUS = 141  # 128 + SIGPIPE
@@ -44,8 +46,9 @@ WARP_IMPORT_NOISE = ("Failed to import warp", "Failed to import mujoco_warp")
 def command_tree() -> dict[str, Any]:
     """The command tree: a name maps to a command dataclass or to a group.
 
-    A group is a `(description, {name: command-or-group})` pair. Imports stay
-    inside so that `wbm --help` does not import jax, mujoco or torch.
+    A group is a `(description, {name: command-or-group})` pair. The command
+    modules import inside: at the top they would double `import wbm.cli`
+    (0.26 -> 0.49 s, best of 5 on the 2-core CPU at load 5, 2026-12-24).
     """
     from wbm.commands.data import data_group
     from wbm.commands.export import ExportOnnx
@@ -127,8 +130,6 @@ def _leaf(tree: dict[str, Any], words: list[str]) -> type | None:
 
 def is_user_error(err: BaseException) -> bool:
     """A project error (`WbmError`) or a file-system error naming its file; anything else is a bug."""
-    from wbm.errors import WbmError
-
     return isinstance(err, WbmError) or (isinstance(err, OSError) and err.filename is not None)
 
 

@@ -42,7 +42,7 @@ def test_buffer_bytes_counts_every_leaf():
 
 
 def _sized(monkeypatch, device_bytes, cfg, obs, env, runs):
-    monkeypatch.setattr(flashsac, "device_memory_bytes", lambda device=None: device_bytes)
+    monkeypatch.setattr(train, "device_memory_bytes", lambda device=None: device_bytes)
     sized, line = train.size_replay_to_device(cfg, obs, env, runs)
     need = runs * flashsac.buffer_bytes(sized, obs, env.action_size, len(env.reward_terms))
     more = dataclasses.replace(sized, buffer_capacity=sized.buffer_capacity + cfg.num_envs)
@@ -82,13 +82,13 @@ def test_auto_takes_the_recipe_where_it_fits(monkeypatch):
 
 
 def test_auto_on_a_device_too_small_for_any_buffer_fails_naming_the_option(monkeypatch):
-    monkeypatch.setattr(flashsac, "device_memory_bytes", lambda device=None: GiB // 10)  # 1.1 steps
+    monkeypatch.setattr(train, "device_memory_bytes", lambda device=None: GiB // 10)  # 1.1 steps
     with pytest.raises(ValueError, match=r"--replay-to-device: .* under n_step \+ 1 = 4 steps of 2,048 envs"):
         train.size_replay_to_device(_sharpa(), OBS, ENV, 3)
 
 
 def test_buffers_over_the_device_memory_fail_with_what_fits(monkeypatch):
-    monkeypatch.setattr(flashsac, "device_memory_bytes", lambda device=None: H100)
+    monkeypatch.setattr(train, "device_memory_bytes", lambda device=None: H100)
     with pytest.raises(ValueError, match=r"--flashsac.buffer-capacity 1,500,000: 3 replay buffer\(s\) need 39\.8 GiB.*at most 1,339,392 transitions per run fit.*--replay-to-device"):
         train._check_replay_fits(learners.residual_flashsac_config(2048, buffer_capacity=1_500_000), OBS, ENV, 3)
     train._check_replay_fits(learners.residual_flashsac_config(2048, buffer_capacity=1_300_000), OBS, ENV, 3)  # the GPU run's
@@ -101,7 +101,7 @@ def test_a_run_sizes_its_buffers_to_the_device_only_when_asked(monkeypatch):
 
     from wbm.residual.config import sharpa_residual_config
 
-    monkeypatch.setattr(flashsac, "device_memory_bytes", lambda device=None: H100)
+    monkeypatch.setattr(train, "device_memory_bytes", lambda device=None: H100)
     run = train.RunConfig(
         task=sharpa_residual_config(str(BOX_LIFT)), learner=_sharpa(), variants=train.variant_grid(["cws", "position", "none"], [0]),
         out="unused", max_minutes=1.0, replay_to_device=True,

@@ -8,6 +8,8 @@ from typing import Literal
 
 import tyro
 
+from wbm.terminal import console as make_console, print_table, progress as make_progress
+
 TaskName = Literal["box_lift", "mug_pick_place", "bowl_handover", "lid_open_close", "pour"]
 ALL_TASKS: tuple[TaskName, ...] = ("box_lift", "mug_pick_place", "bowl_handover", "lid_open_close", "pour")
 DEMOS_DIR = pathlib.Path("runs/demos")  # default outputs go under runs/: the shipped data/ stays as shipped
@@ -92,7 +94,6 @@ class Stats:
         from wbm.demo.format import FORMAT, DemoFormatError, load_demo
         from wbm.demo.stats import demo_stats, save_epsilon_histogram
         from wbm.fileio import check_output_file, npz_format
-        from wbm.terminal import console as make_console, print_table
 
         console = make_console()
         motion_formats = ("wbm.motion", "wbm.plan")
@@ -135,7 +136,6 @@ class Stats:
 
         from wbm.motion.loaders import detect_layout, load_motion_any
         from wbm.motion.metrics import motion_summary_rows
-        from wbm.terminal import print_table
 
         motion = load_motion_any(self.demo)
         table = Table(title=f"{self.demo} (valid G1 motion, {detect_layout(self.demo)})")
@@ -293,7 +293,6 @@ class Motions:
     def run(self) -> None:
         from wbm.fileio import check_output_folder
         from wbm.motion.synth import generate_library, num_library_clips, synth_config
-        from wbm.terminal import console, progress as make_progress
 
         check_output_folder(self.out)
         cfg = synth_config(
@@ -304,7 +303,7 @@ class Motions:
             seed=self.seed,
             fps=self.fps,
         )
-        out = console()
+        out = make_console()
         with make_progress(out) as progress:
             task = progress.add_task("solving clips", total=num_library_clips(cfg))
             index = generate_library(self.out, cfg, workers=self.workers, progress=lambda k, n: progress.update(task, completed=k))
@@ -338,10 +337,9 @@ class ImportMotion:
         from wbm.fileio import check_output_folder
         from wbm.motion.loaders import LAYOUT_NAMES, import_motions
         from wbm.motion.metrics import motion_summary_rows
-        from wbm.terminal import console
 
         check_output_folder(self.out)
-        out = console()
+        out = make_console()
         for path, motion, layout in import_motions(self.files, self.out, self.format, self.fps, self.source_fps):
             rows = "; ".join(f"{k} {v}" for k, v in motion_summary_rows(motion))
             out.print(f"wrote {path} (from the {LAYOUT_NAMES[layout]} {motion.meta['source']}): {rows}", markup=False, highlight=False)

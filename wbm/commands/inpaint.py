@@ -6,6 +6,9 @@ import dataclasses
 import pathlib
 from typing import Literal
 
+from wbm.inpaint.config import train_config
+from wbm.terminal import console as make_console, progress as make_progress, rich_available
+
 
 @dataclasses.dataclass(frozen=True)
 class TrainInpaint:
@@ -41,10 +44,8 @@ class TrainInpaint:
 
         import torch
 
-        from wbm.inpaint.config import train_config
         from wbm.inpaint.model import save_inpaint_model
         from wbm.inpaint.train import CsvLog, plot_losses, train_inpaint
-        from wbm.terminal import console as make_console, progress as make_progress, rich_available
 
         columns: tuple = ()
         if rich_available():  # the GPU image has no rich: the run then logs to log.csv and prints the summary only
@@ -190,7 +191,6 @@ class EvalPlan:
             write_results,
         )
         from wbm.fileio import check_output_file
-        from wbm.terminal import console as make_console, progress as make_progress
 
         check_output_file(self.out, (".md",))  # before the evaluation (its .json goes beside it)
         torch.set_num_threads(self.threads)

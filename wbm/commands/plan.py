@@ -8,6 +8,9 @@ from typing import Literal
 
 import tyro
 
+from wbm.errors import UsageError
+from wbm.terminal import console as make_console
+
 PLANS_DIR = pathlib.Path("runs/plans")
 
 
@@ -66,13 +69,11 @@ class Plan:
     def run(self) -> None:
         import numpy as np
 
-        from wbm.errors import UsageError
         from wbm.fileio import check_output_file
         from wbm.motion.hand_traj import plan_input_kind
         from wbm.motion.ik import ik_config
         from wbm.motion.plan import save_plan
         from wbm.motion.refine import describe_residuals
-        from wbm.terminal import console as make_console
 
         console = make_console()
         out = check_output_file(self.out_path(), (".npz",))  # before planning: a bad --out costs nothing

@@ -228,8 +228,6 @@ class TrainResidual:
         return sharpa_residual_config(str(self.demo), contact_reward, **task_fields(self.sharpa))
 
     def _g1_tracker(self) -> pathlib.Path:
-        from wbm.residual.g1_config import DEFAULT_TRACKER
-
         path = self.tracker or pathlib.Path(DEFAULT_TRACKER)
         if not path.exists():
             where = "--tracker" if self.tracker else f"the shipped tracker ({DEFAULT_TRACKER})"

@@ -11,7 +11,13 @@ import tyro
 
 from wbm.rl.config import PPOConfig
 from wbm.rl.flashsac_config import FlashSACConfig
-from wbm.tracker.config import TrackerEnvConfig, TrainOptions, tracker_flashsac_config, tracker_ppo_config
+from wbm.tracker.config import (
+    TrackerConfig,
+    TrackerEnvConfig,
+    TrainOptions,
+    tracker_flashsac_config,
+    tracker_ppo_config,
+)
 
 DEFAULT_MOTIONS = pathlib.Path("data/motions")
 
@@ -54,7 +60,6 @@ class TrainTracker:
     """Iterations (the one length setting of a tracker run), seed and checkpoints."""
 
     def run(self) -> None:
-        from wbm.tracker.config import TrackerConfig
         from wbm.tracker.train import CHECKPOINTS, enable_compile_cache, export_tracker, replot, train_tracker
 
         if self.plot_only:

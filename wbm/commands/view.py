@@ -8,6 +8,9 @@ import pathlib
 
 import tyro
 
+from wbm.errors import UsageError
+from wbm.terminal import count
+
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 
@@ -59,9 +62,7 @@ class View:
     def run(self) -> None:
         from rich.console import Console
 
-        from wbm.errors import UsageError
         from wbm.fileio import check_output_file
-        from wbm.terminal import count
         from wbm.viewer.scene_graph import build_scene_graph
 
         console = Console(stderr=True, soft_wrap=True)

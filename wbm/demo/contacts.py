@@ -24,7 +24,7 @@ import dataclasses
 import numpy as np
 
 from wbm.geometry.distance import part_surface_query
-from wbm.geometry.kinematics import part_object_index
+from wbm.geometry.kinematics import flat_parts, part_object_index
 from wbm.math import transform_point_inv
 
 CONTACT_DISTANCE = 0.02  # m (facts: appendix D)
@@ -158,8 +158,6 @@ def extract_contacts(
       part_pos_w: `(T, K, 3)`, part_quat_w: `(T, K, 4)` part poses, world.
       objects: the demo's `ObjectSpec`s (their parts flattened are the K parts).
     """
-    from wbm.geometry.kinematics import flat_parts
-
     raw = query_contacts(probe_points(keypoints_w), part_pos_w, part_quat_w, flat_parts(objects), threshold)
     bridged, source = bridge_breaks(raw.mask, bridge)  # (T, 2, K, C)
     src = np.maximum(source, 0)

@@ -37,6 +37,7 @@ from wbm.errors import WbmError
 from wbm.fileio import atomic_savez, read_npz_of_format
 from wbm.geometry.kinematics import flat_parts, num_hinges, object_part_poses, root_part_indices
 from wbm.geometry.spec import GeometryError, ObjectSpec, objects_from_json, objects_to_json
+from wbm.math import quat_slerp, resample_linear
 
 FORMAT = "wbm.demo"
 VERSION = 1
@@ -412,8 +413,6 @@ def _resample_quat_np(q: np.ndarray, fps_in: float, fps_out: float) -> np.ndarra
     numpy rather than the jnp kernel: eager jnp compiles for every new array
     shape (seconds on this CPU), and resampling a file is offline work.
     """
-    from wbm.math import quat_slerp
-
     T = q.shape[0]
     num_out = int(np.floor((T - 1) / fps_in * fps_out + 1e-9)) + 1
     u = np.arange(num_out) / fps_out * fps_in
@@ -430,8 +429,6 @@ def resample_demo(demo: Demo, fps: float) -> Demo:
     by slerp; contacts (points, normals, masks) and the interaction mask take
     the nearest source frame, so a contact never blends two slots.
     """
-    from wbm.math import resample_linear
-
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"resample_demo: fps is {fps!r}, expected a finite number > 0")
     f0 = demo.fps

@@ -33,6 +33,7 @@ import numpy as np
 from wbm.demo.format import Demo
 from wbm.demo.retarget import HandRef
 from wbm.demo.robot_hands import SEGMENT_SAMPLES, SIDES, HandsModel, geom_capsules, hands_model
+from wbm.demo.synth import human_penetration
 from wbm.geometry.distance import part_hull_volume_ratio, part_surface_query
 from wbm.math import transform_point_inv
 
@@ -293,8 +294,6 @@ def human_penetration_check(demo: Demo, frames=None, limit: float = PENETRATION_
     through (`retarget_demo(avoid_penetration=True)`), so a corrupted
     recording is caught on the human side too.
     """
-    from wbm.demo.synth import human_penetration
-
     frames = np.arange(demo.num_frames) if frames is None else np.asarray(frames)
     pen = human_penetration(demo, frames=frames)  # (T', 2)
     if pen.max() <= limit:

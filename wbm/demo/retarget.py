@@ -93,6 +93,10 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
+from robots.g1_dex3 import constants as gc, placo_model
+from robots.g1_dex3.constants import HAND_JOINTS
+from robots.sharpa import constants as sc
+from wbm.demo import robot_hands
 from wbm.demo.format import FINGERTIPS, Demo
 from wbm.demo.robot_hands import SIDES
 from wbm.errors import WbmError
@@ -190,8 +194,6 @@ class WrapGrasp:
 
 
 def sharpa_hands() -> RobotHands:
-    from robots.sharpa import constants as sc
-
     return RobotHands(
         name="sharpa",
         joint_names={s: sc.JOINT_NAMES[s] for s in SIDES},
@@ -205,8 +207,6 @@ def sharpa_hands() -> RobotHands:
 
 
 def dex3_hands() -> RobotHands:
-    from robots.g1_dex3 import constants as gc
-
     return RobotHands(
         name="dex3",
         joint_names={"left": gc.HAND_JOINTS_LEFT, "right": gc.HAND_JOINTS_RIGHT},
@@ -247,8 +247,6 @@ ROBOTS = {"sharpa": sharpa_hands, "dex3": dex3_hands}
 
 def _dex3_hand_urdf(side: str) -> str:
     """The Dex3 hand of `side` alone: the G1 URDF (with its fingertip sites) cut at the wrist yaw link."""
-    from robots.g1_dex3 import placo_model
-
     root = ET.fromstring(placo_model.placo_urdf_text())
     base = f"{side}_wrist_yaw_link"
     by_parent: dict[str, list[ET.Element]] = {}
@@ -610,8 +608,6 @@ def retarget_demo(
     import mujoco
     import placo
 
-    from wbm.demo import robot_hands
-
     hands = ROBOTS[robot]()
     T_all = demo.num_frames
     frames = np.arange(T_all) if frames is None else np.asarray(frames, dtype=np.int64)
@@ -878,8 +874,6 @@ def load_dex3_hand_reference(path: str | pathlib.Path, num_frames: int):
     Raises:
         HandRefError: another robot's reference, other joints, or a frame count unlike the demo's.
     """
-    from robots.g1_dex3.constants import HAND_JOINTS
-
     ref = load_hand_ref(path)
     if ref.robot != "dex3":
         raise HandRefError(f"{path}: robot is '{ref.robot}', expected 'dex3' (the G1's hands)")

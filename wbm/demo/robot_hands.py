@@ -13,6 +13,8 @@ import dataclasses
 
 import numpy as np
 
+from robots.collision import ROBOT_BIT
+from robots.g1_dex3 import model as g1_model
 from wbm.geometry.distance import part_surface_query
 from wbm.math import quat_rotate, transform_point_inv
 
@@ -60,8 +62,6 @@ def _dex3_hands_spec():
     """
     import mujoco
 
-    from robots.g1_dex3 import model as g1_model
-
     spec = mujoco.MjSpec()
     spec.modelname = "dex3_hands"
     for side in SIDES:
@@ -100,8 +100,6 @@ def _dex3_hands_spec():
 def hands_model(robot: str, joint_names: tuple[tuple[str, ...], tuple[str, ...]]) -> HandsModel:
     """The robot's two-hand MuJoCo model (`robots/`), indexed for the joints of a `HandRef`."""
     import mujoco
-
-    from robots.collision import ROBOT_BIT
 
     if robot == "sharpa":
         from robots.sharpa import constants as sc

@@ -18,6 +18,7 @@ from wbm.demo.contacts import contact_events, contact_object, segment_clips
 from wbm.demo.format import Demo
 from wbm.fileio import atomic_path, check_file_target
 from wbm.geometry.kinematics import part_object_index
+from wbm.rewards.wrench import ferrari_canny_epsilon, primitive_wrenches, sample_basis
 
 NUM_DIRECTIONS = 512
 FRICTION_MU = 0.1  # facts: release default of the cone
@@ -57,8 +58,6 @@ def human_epsilon(demo: Demo, num_directions: int = NUM_DIRECTIONS, seed: int = 
     """Ferrari–Canny epsilon from the demo's contacts: `(T, K)` both hands, `(T, 2, K)` per hand."""
     import jax
     import jax.numpy as jnp
-
-    from wbm.rewards.wrench import ferrari_canny_epsilon, primitive_wrenches, sample_basis
 
     T, H, K, C = demo.contact_mask.shape
     rc = np.array([p.bounding_radius() for p in demo.parts()], dtype=np.float32)  # (K,)

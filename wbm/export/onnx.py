@@ -49,8 +49,19 @@ import numpy as np
 import wbm
 from wbm.errors import WbmError
 from wbm.fileio import atomic_write_bytes
-from wbm.rl.checkpoint import CONFIG_FILE, POLICY_FILE, CheckpointError, header_algo, read_header, resolve_checkpoint
+from wbm.rl.checkpoint import (
+    CONFIG_FILE,
+    CheckpointError,
+    POLICY_FILE,
+    header_algo,
+    load_checkpoint,
+    load_policy,
+    read_header,
+    resolve_checkpoint,
+)
 from wbm.rl.config import config_from_dict
+from wbm.rl.flashsac_networks import BN_EPS, RMS_EPS, head_matrix
+from wbm.rl.networks import ACTIVATIONS
 from wbm.rl.normalizer import VAR_EPS
 
 FORMAT = "wbm.export.onnx"
@@ -171,9 +182,6 @@ def _read_flashsac_policy(path: pathlib.Path, header: Mapping[str, Any]) -> dict
     half of `dir x gain`), `head_bias (A,)`,
     and `mean`, `var` `(D,)` the input BatchNorm's statistics.
     """
-    from wbm.rl.checkpoint import load_checkpoint
-    from wbm.rl.flashsac_networks import BN_EPS, head_matrix
-
     ckpt = load_checkpoint(path)  # checks every tensor's name, shape and dtype
     config, A = ckpt.config, ckpt.action_size
     actor = jax_free(ckpt.params.actor)
@@ -255,7 +263,6 @@ def _activation(g: _Graph, x: str, name: str, prefix: str) -> str:
         one_plus_t = g.op("Add", [t, g.const(f"{prefix}/one", 1.0)], f"{prefix}/1pt")
         cdf = g.op("Mul", [one_plus_t, g.const(f"{prefix}/half", 0.5)], f"{prefix}/cdf")
         return g.op("Mul", [x, cdf], f"{prefix}/gelu")
-    from wbm.rl.networks import ACTIVATIONS
 
     raise ExportError(
         f"activation {name!r} has no ONNX form here (wbm.rl.networks supports {sorted(ACTIVATIONS)}; "
@@ -323,8 +330,6 @@ def _action_props(props: dict[str, str], metadata: Mapping[str, Any]) -> None:
 
 def _flashsac_graph(g: _Graph, policy: Mapping[str, Any]) -> None:
     """The folded FlashSAC actor (module docstring), `INPUT -> OUTPUT`."""
-    from wbm.rl.flashsac_networks import RMS_EPS
-
     h = g.op("MatMul", [INPUT, g.const("actor/embed", policy["embed"])], "actor/embed/matmul")
     h = g.op("Add", [h, g.const("actor/embed_bias", policy["embed_bias"])], "actor/embed/out")
     for i, (up, up_bias, down, down_bias) in enumerate(policy["blocks"]):
@@ -437,8 +442,6 @@ def check_observations(checkpoint: str | os.PathLike, count: int = 64, seed: int
 
 def compare_with_jax(onnx_path: str | os.PathLike, checkpoint: str | os.PathLike, obs: np.ndarray) -> float:
     """Max |ONNX action - JAX mean action| over `obs (N, D)` (the JAX side is `wbm.rl.checkpoint.load_policy`)."""
-    from wbm.rl.checkpoint import load_policy
-
     obs = np.asarray(obs, np.float32)
     expected = np.asarray(load_policy(checkpoint)(obs))
     (got,) = onnx_session(onnx_path).run([OUTPUT], {INPUT: obs})

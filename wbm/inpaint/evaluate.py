@@ -56,7 +56,13 @@ import numpy as np
 
 from robots.g1_dex3 import constants as c
 from wbm.errors import UsageError
-from wbm.motion.format import Motion
+from wbm.fileio import atomic_write_json, atomic_write_text
+from wbm.motion.format import Motion, slice_motion
+from wbm.motion.kinematics import body_poses
+from wbm.motion.loaders import load_motion_library, load_motion_set
+from wbm.motion.metrics import SUPPORT_HEIGHT, motion_errors, motion_metrics
+from wbm.motion.plan import motion_to_robot_frame, robot_frame_from_motion
+from wbm.motion.probes import probe_targets
 
 EVAL_FPS = 30.0  # the inpainting model's rate; clips are resampled to it
 MIN_WINDOW_FRAMES = 8
@@ -154,8 +160,6 @@ def _aggregate(per_window: Sequence[dict[str, float]]) -> dict[str, float]:
 
 def held_out_clips(motions_dir: str | os.PathLike, fps: float, held_out_fraction: float, max_clips: int | None):
     """Names and clips of the held-out split of a library folder (the default evaluation)."""
-    from wbm.motion.loaders import load_motion_library
-
     lib = load_motion_library(motions_dir, fps=fps, held_out_fraction=held_out_fraction).test()
     if len(lib) == 0:
         raise UsageError(f"{motions_dir}: no held-out clips at held_out_fraction={held_out_fraction}")
@@ -174,8 +178,6 @@ def evaluation_clips(
     """The clips `wbm eval plan` scores, at 30 fps: without `motions`, the held-out clips of
     `data/motions`; with `motions` (files / folders), all of them, or their held-out split
     when `held_out`."""
-    from wbm.motion.loaders import load_motion_set
-
     if motions is None or (not isinstance(motions, (str, os.PathLike)) and len(motions) == 0):
         return held_out_clips(DEFAULT_MOTIONS, EVAL_FPS, held_out_fraction, max_clips)
     lib = load_motion_set(motions, fps=EVAL_FPS, held_out_fraction=held_out_fraction)
@@ -193,10 +195,6 @@ def evaluation_clips(
 
 def evaluation_windows(names: Sequence[str], clips: Sequence[Motion], window_frames: int = 300) -> list[EvalWindow]:
     """Cut each clip into windows of `window_frames` frames, each moved into its own robot frame (module docstring)."""
-    from wbm.motion.format import slice_motion
-    from wbm.motion.kinematics import body_poses
-    from wbm.motion.plan import motion_to_robot_frame, robot_frame_from_motion
-
     if window_frames < MIN_WINDOW_FRAMES:
         raise UsageError(f"window_frames {window_frames}: expected at least {MIN_WINDOW_FRAMES}")
     windows = []
@@ -221,9 +219,6 @@ def score_window(motion: Motion, window: EvalWindow, ik_reached: np.ndarray | No
     polygon, `SUPPORT_HEIGHT`: a user's clip stands with its soles 1-3 cm up, and a 1 cm test would measure no
     slide there. With `ik_reached (T,)` bool, the frames the IK reaches: their count and the wrist position
     error on them (`*_ik_reached_*`, NaN when there are none)."""
-    from wbm.motion.kinematics import body_poses
-    from wbm.motion.metrics import SUPPORT_HEIGHT, motion_errors, motion_metrics
-
     out = motion_metrics(motion, window.target_pos, window.target_quat, contact_height=SUPPORT_HEIGHT)
     if window.reference is not None:
         out.update(motion_errors(motion, window.reference))
@@ -328,8 +323,6 @@ def evaluate_planners(
 
 def probe_windows(probes: Sequence[str]) -> list[EvalWindow]:
     """One window per probe (`wbm.motion.probes`): its targets in the robot frame (= the world), no reference."""
-    from wbm.motion.probes import probe_targets
-
     windows = []
     for name in probes:
         tp, tq = probe_targets(name, EVAL_FPS)
@@ -437,8 +430,6 @@ def write_results(path: str | os.PathLike, results: Sequence[PlannerResult], win
                   header: str = "", probe_results: dict[str, Sequence[PlannerResult]] | None = None) -> str:
     """Write the markdown tables (`result_tables`, every column) and a JSON beside them with the raw numbers, per
     window too, atomically; returns the tables' markdown."""
-    from wbm.fileio import atomic_write_json, atomic_write_text
-
     path = pathlib.Path(path)
     table = "\n\n".join(t.markdown() for t in result_tables(results, device, probe_results))
     text = (header.strip() + "\n\n" if header else "") + table + "\n"

@@ -52,7 +52,8 @@ from wbm.inpaint.geometry import (
     yaw_of_matrix,
 )
 from wbm.math import quat_sign_continuous
-from wbm.motion.format import Motion
+from wbm.motion.format import Motion, resample_motion
+from wbm.motion.support import foot_sole_points_local
 
 KEY_BODIES: tuple[str, ...] = (
     c.ANCHOR_BODY,
@@ -119,8 +120,6 @@ class ClipArrays:
 
 def _sole_points_local() -> torch.Tensor:
     """(2, 4, 3) sole points of the left and right foot in their `*_ankle_roll_link` frames."""
-    from wbm.motion.support import foot_sole_points_local
-
     left = foot_sole_points_local()
     return torch.as_tensor(np.stack([left, left * np.array([1.0, -1.0, 1.0])]), dtype=torch.float64)
 
@@ -143,8 +142,6 @@ def root_yaw_unwrapped(root_rot: torch.Tensor) -> torch.Tensor:
 
 def motion_to_arrays(motion: Motion, fk: TorchFK | None = None, fps: float = 30.0) -> ClipArrays:
     """Features (see the module docstring) of `motion`, resampled to `fps` first."""
-    from wbm.motion.format import resample_motion
-
     fk = TorchFK() if fk is None else fk
     motion = resample_motion(motion, fps)
     dt = 1.0 / fps

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from robots.g1_dex3 import constants as c
+from robots.g1_dex3.model import compile_model
 from wbm.inpaint.geometry import axis_angle_matrix
 
 
@@ -119,8 +120,6 @@ def kinematic_tree_from_model(model, fixed_bodies: tuple[str, ...] = c.PALM_BODI
 @functools.lru_cache(maxsize=1)
 def g1_kinematic_tree() -> KinematicTree:
     """The tree of `robots.g1_dex3.model.compile_model("mjx")`, cached per process."""
-    from robots.g1_dex3.model import compile_model
-
     return kinematic_tree_from_model(compile_model("mjx"))
 
 

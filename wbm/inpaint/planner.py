@@ -108,6 +108,8 @@ import numpy as np
 import torch
 
 from robots.g1_dex3 import constants as c
+from wbm.demo.format import load_demo
+from wbm.demo.retarget import default_dex3_ref, load_dex3_hand_reference
 from wbm.inpaint.config import CONTEXT_FRAMES, FRAMES_PER_TOKEN
 from wbm.inpaint.features import (
     FEATURE_DIM,
@@ -131,11 +133,31 @@ from wbm.inpaint.geometry import (
     yaw_of_matrix,
 )
 from wbm.inpaint.model import DEFAULT_CHECKPOINT, InpaintModel, load_inpaint_model
-from wbm.math import quat_sign_continuous
+from wbm.math import quat_sign_continuous, resample_quat
+from wbm.math.interp import resample_linear
 from wbm.motion.format import Motion, resample_motion, standing_motion
+from wbm.motion.ik import ik_config
+from wbm.motion.metrics import body_joint_limits
+from wbm.motion.plan import (
+    DEFAULT_STANDOFF,
+    Plan,
+    file_sha256,
+    human_wrist_to_g1_wrist,
+    robot_frame_from_demo,
+    world_to_robot,
+)
 from wbm.motion.refine import RefineConfig, RefineReport
-from wbm.motion.stepping import FootTrajectory, SteppingConfig
-from wbm.motion.walking import WalkConfig
+from wbm.motion.stepping import (
+    FootTrajectory,
+    SteppingConfig,
+    footstep_targets_xy,
+    plan_footsteps,
+    render_footsteps,
+    shift_footsteps,
+    start_feet_and_com,
+)
+from wbm.motion.support import foot_sole_points_local
+from wbm.motion.walking import WalkConfig, plan_walk, to_body_frame
 
 
 @dataclasses.dataclass(frozen=True)
@@ -296,7 +318,6 @@ class FootLeveller:
                              f"{self.tree.body_names}")
         self._leg_joints = torch.tensor([int(self.tree.joint_index[k]) for ch in chains for k in ch],
                                         device=fk.offset_pos.device)  # (12,) BODY_JOINTS of the left, then right leg
-        from wbm.motion.support import foot_sole_points_local
 
         # Depth of a level sole below its foot frame origin (the lowest sole point when level).
         self.sole_depth = float(-foot_sole_points_local()[:, 2].min())
@@ -377,7 +398,6 @@ class InpaintPlanner:
             raise ValueError(f"overlap_tokens must be in [0, chunk_tokens), got {cfg.overlap_tokens}")
         if cfg.decode_steps < 1:
             raise ValueError(f"decode_steps must be >= 1, got {cfg.decode_steps}")
-        from wbm.motion.metrics import body_joint_limits
 
         lo, hi = body_joint_limits()
         self._lo = torch.as_tensor(lo, dtype=torch.float32, device=self.device)
@@ -590,14 +610,6 @@ class InpaintPlanner:
         with every sequence that must step refined again with footsteps (module docstring, "Stepping"). Inputs as
         `refine_wholebody`'s; frames [n_lead, stop) are the sequence's own (before: the lead-in, after: the lead-out);
         sequences marked in `skip` (they walk, `_walks`) are left as they are."""
-        from wbm.motion.stepping import (
-            footstep_targets_xy,
-            plan_footsteps,
-            render_footsteps,
-            shift_footsteps,
-            start_feet_and_com,
-        )
-
         out_p, out_q, out_j, reports = refined
         cfg = self.config.stepping_config
         T = root_pos.shape[1]
@@ -640,9 +652,6 @@ class InpaintPlanner:
         """Per sequence, the walk its targets ask for (`wbm.motion.walking.plan_walk`; None: no walk): wrist_pos
         (N, T, 2, 3) and known (N, T, 2) the sequences' own frames; the feet are rendered on `num_frames` frames
         with the sequence's frame 0 at `n_lead` (module docstring, "Walking")."""
-        from wbm.motion.stepping import footstep_targets_xy
-        from wbm.motion.walking import plan_walk
-
         if not (self.config.stepping and self.config.refine == "wholebody"):
             return [None] * wrist_pos.shape[0]
         walks = []
@@ -658,7 +667,6 @@ class InpaintPlanner:
         (`wbm.motion.walking.to_body_frame`), so the network plans the upper body in place; others as given."""
         if all(w is None for w in walks):
             return pos, rot
-        from wbm.motion.walking import to_body_frame
 
         pos, rot = pos.clone(), rot.clone()
         for n, w in enumerate(walks):
@@ -901,20 +909,6 @@ def plan_from_demo(
     `world_to_robot`; hand joints come from the same Dex3 reference (else the open hand).
     The demo is resampled to the model's fps for planning and the motion back to the demo's.
     """
-    from wbm.demo.format import load_demo
-    from wbm.demo.retarget import default_dex3_ref, load_dex3_hand_reference
-    from wbm.motion.ik import ik_config
-    from wbm.motion.plan import (
-        DEFAULT_STANDOFF,
-        Plan,
-        file_sha256,
-        human_wrist_to_g1_wrist,
-        robot_frame_from_demo,
-        world_to_robot,
-    )
-    from wbm.math import resample_quat
-    from wbm.math.interp import resample_linear
-
     planner = planner or InpaintPlanner.load()
     standoff = DEFAULT_STANDOFF if standoff is None else standoff
     demo_path = pathlib.Path(demo_path)

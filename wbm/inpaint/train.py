@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from wbm.fileio import atomic_path, atomic_write_json
+from wbm.fileio import atomic_path, atomic_write_json, atomic_write_text
 from wbm.inpaint.config import CONTEXT_FRAMES, FRAMES_PER_TOKEN, TrainConfig, config_to_dict, train_config_from_dict
 from wbm.inpaint.features import (
     FEATURE_DIM,
@@ -48,9 +48,11 @@ from wbm.inpaint.features import (
     root_in_frame,
     wrist_conditions,
 )
+from wbm.inpaint.fk import TorchFK
 from wbm.inpaint.geometry import rot6d_to_matrix
 from wbm.inpaint.model import InpaintModel, load_inpaint_model, save_inpaint_model
 from wbm.inpaint.pose import sample_token_mask
+from wbm.motion.loaders import load_motion_library
 
 STATE_JSON = "train_state.json"
 STATE_TENSORS = "train_state.safetensors"
@@ -80,9 +82,6 @@ def pad_motion_hold(motion, min_frames: int):
 def clips_from_library(motions_dir: str | os.PathLike, fps: float, held_out_fraction: float, held_out: bool = False,
                        min_frames: int = 64) -> list[ClipArrays]:
     """Feature arrays of the train (or held-out) clips of the library in `motions_dir`."""
-    from wbm.inpaint.fk import TorchFK
-    from wbm.motion.loaders import load_motion_library
-
     library = load_motion_library(motions_dir, fps=fps, held_out_fraction=held_out_fraction).subset(held_out)
     if len(library) == 0:
         raise ValueError(f"{motions_dir}: no {'held-out' if held_out else 'training'} clips (held_out_fraction={held_out_fraction})")
@@ -507,7 +506,6 @@ class CsvLog:
         w = csv.DictWriter(buf, fieldnames=keys)
         w.writeheader()
         w.writerows(self.rows)
-        from wbm.fileio import atomic_write_text
 
         atomic_write_text(self.path, buf.getvalue())
 

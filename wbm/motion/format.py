@@ -31,6 +31,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from robots.g1_dex3 import constants as c
 from robots.g1_dex3.constants import BODY_JOINTS, HAND_JOINTS, NUM_BODY_JOINTS, NUM_HAND_JOINTS
 from wbm.errors import WbmError
 from wbm.fileio import atomic_savez, read_npz_of_format
@@ -274,8 +275,6 @@ def resample_motion(motion: Motion, fps: float) -> Motion:
 
 def standing_motion(num_frames: int, fps: float = 30.0) -> Motion:
     """The standing keyframe (`constants.STAND_*`, hands included) held for `num_frames` frames."""
-    from robots.g1_dex3 import constants as c
-
     return Motion(
         fps=float(fps),
         root_pos=np.tile(np.array(c.STAND_ROOT_POS, dtype=np.float64), (num_frames, 1)),

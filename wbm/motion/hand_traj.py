@@ -46,8 +46,9 @@ import numpy as np
 
 from robots.g1_dex3 import constants as c
 from wbm.errors import WbmError
-from wbm.fileio import atomic_write_text, read_npz_of_format
+from wbm.fileio import atomic_savez, atomic_write_text, npz_format, read_npz_of_format
 from wbm.math import quat_normalize, quat_rotate, quat_sign_continuous, quat_slerp
+from wbm.motion.kinematics import body_poses, g1_mj_model, stand_target_poses
 
 HAND_TRAJ_FORMAT = "wbm.hand_traj"
 HAND_TRAJ_VERSION = 1
@@ -217,8 +218,6 @@ def validate_hand_trajectory(traj: HandTrajectory, where: str, lines: Sequence[i
 
 def dex3_joint_ranges() -> tuple[np.ndarray, np.ndarray]:
     """Dex3 joint ranges `(14,)`, `(14,)` rad, from the compiled G1 model."""
-    from wbm.motion.kinematics import g1_mj_model
-
     model = g1_mj_model()
     rng = np.array([model.jnt_range[model.joint(name).id] for name in c.HAND_JOINTS])
     return rng[:, 0], rng[:, 1]
@@ -351,8 +350,6 @@ def load_hand_traj(path: str | os.PathLike) -> HandTrajectory:
 
 def save_hand_traj_npz(path: str | os.PathLike, traj: HandTrajectory) -> pathlib.Path:
     """Validate and write `traj` as a hand-trajectory npz, atomically."""
-    from wbm.fileio import atomic_savez
-
     path = pathlib.Path(path)
     traj = validate_hand_trajectory(traj, str(path))
     arrays = {"format": np.asarray(HAND_TRAJ_FORMAT), "version": np.asarray(HAND_TRAJ_VERSION, dtype=np.int64),
@@ -393,8 +390,6 @@ def save_hand_traj_csv(path: str | os.PathLike, traj: HandTrajectory, sides: tup
 
 def hand_traj_from_motion(motion, source: str = "") -> HandTrajectory:
     """The G1 `*_wrist_yaw_link` poses of a motion (MuJoCo FK, its world) and its Dex3 joints as a hand trajectory."""
-    from wbm.motion.kinematics import body_poses
-
     pos, quat = body_poses(motion, c.WRIST_BODIES)
     time = np.arange(motion.num_frames) / float(motion.fps)
     return HandTrajectory(time, pos, quat, motion.hand_joint_pos, "g1", source)
@@ -420,7 +415,7 @@ def resample_hand_trajectory(traj: HandTrajectory, fps: float = PLAN_FPS) -> Wri
     interpolated linearly and the orientation by slerp; a grid time on a sample (the first, or a grid point
     that falls on one) takes that sample. Untracked samples therefore leave the grid frames around them
     unknown, which the planners fill in (the inpainting model's known mask)."""
-    from wbm.motion.plan import human_wrist_to_g1_wrist
+    from wbm.motion.plan import human_wrist_to_g1_wrist  # inside: wbm.motion.plan imports this module
 
     time = traj.time
     F = int(math.floor((time[-1] - time[0]) * fps + 1e-4)) + 1  # 1e-4 frames: times written rounded
@@ -449,8 +444,6 @@ def standing_wrist_standoff() -> float:
     """Horizontal distance (m) from the standing G1's pelvis forward to its wrists' midpoint (0.097 m: every
     library clip starts there); the default placement puts the robot's standing wrists at the trajectory's
     first wrist midpoint."""
-    from wbm.motion.kinematics import stand_target_poses
-
     pos, _ = stand_target_poses()
     return float(pos.mean(axis=0)[0])
 
@@ -521,8 +514,6 @@ def plan_input_kind(path: str | os.PathLike) -> str:
 
     A CSV is a hand trajectory when its header names `time` or a wrist column, else a G1 motion CSV;
     an npz by its `format` field."""
-    from wbm.fileio import npz_format
-
     path = pathlib.Path(path)
     if path.suffix.lower() == ".csv" and path.is_file():
         return "hand_traj" if is_hand_traj_csv(path) else "motion"
@@ -557,7 +548,7 @@ def targets_to_plan(path: str | os.PathLike, kind: str, standoff: float | None =
     Placement: `robot_frame` (x, y, yaw rad) when given; else a hand trajectory by
     `robot_frame_from_hand_targets(standoff)`, a motion by its own pelvis at the first frame (heading only, as
     `wbm eval plan`), or by `robot_frame_from_hand_targets` when `standoff` is given."""
-    from wbm.motion.plan import robot_frame_from_motion
+    from wbm.motion.plan import robot_frame_from_motion  # inside: wbm.motion.plan imports this module
 
     path = pathlib.Path(path)
     if kind == "hand_traj":

@@ -44,7 +44,8 @@ from typing import Literal, Sequence
 
 import numpy as np
 
-from robots.g1_dex3 import constants as c
+from robots.g1_dex3 import constants as c, model as g1_model
+from robots.g1_dex3.placo_model import load_robot, placo_q_from_pose, placo_q_indices, placo_urdf_text
 from wbm.errors import WbmError
 from wbm.math import matrix_to_quat, quat_angle_between, quat_normalize, quat_sign_continuous, quat_to_matrix
 from wbm.motion.format import Motion
@@ -198,8 +199,6 @@ def _cylinder_origin(segment: Sequence[float]) -> tuple[np.ndarray, np.ndarray, 
 
 def _ik_urdf_text() -> str:
     """placo's G1 URDF (sites, no meshes) with the IK collision primitives added."""
-    from robots.g1_dex3.placo_model import placo_urdf_text
-
     root = ET.fromstring(placo_urdf_text(with_visuals=False))
     links = {link.get("name"): link for link in root.iter("link")}
     for key, prim in IK_COLLISION_PRIMITIVES.items():
@@ -232,9 +231,6 @@ def load_ik_robot(self_collisions: bool = True):
     """A placo RobotWrapper of the G1 + Dex3 with site frames and (optionally)
     the IK collision primitives and pair list loaded."""
     import placo
-
-    from robots.g1_dex3 import model as g1_model
-    from robots.g1_dex3.placo_model import load_robot
 
     if not self_collisions:
         return load_robot()
@@ -406,8 +402,6 @@ class WholeBodyIK:
 
     def __init__(self, config: IKConfig | None = None):
         import placo
-
-        from robots.g1_dex3.placo_model import placo_q_from_pose, placo_q_indices
 
         self.config = config = config or ik_config()
         self.robot = robot = load_ik_robot(config.self_collisions)

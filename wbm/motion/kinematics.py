@@ -28,15 +28,14 @@ from typing import Sequence
 import numpy as np
 
 from robots.g1_dex3 import constants as c
+from robots.g1_dex3.model import compile_model, qpos_indices, qvel_indices
 from wbm.math import quat_conj, quat_mul, quat_rotate_inv, quat_to_rotvec
-from wbm.motion.format import Motion, resample_motion
+from wbm.motion.format import Motion, resample_motion, standing_motion
 
 
 @functools.lru_cache(maxsize=1)
 def g1_mj_model():
     """The compiled MuJoCo G1 (`"mjx"` variant: no meshes), cached per process."""
-    from robots.g1_dex3.model import compile_model
-
     return compile_model("mjx")
 
 
@@ -119,8 +118,6 @@ def _hand_joint_pos(motion: Motion) -> np.ndarray:
 
 def motion_qpos(motion: Motion, model=None) -> np.ndarray:
     """MuJoCo qpos `(T, nq)` of the G1 model for every frame of `motion`."""
-    from robots.g1_dex3.model import qpos_indices
-
     model = g1_mj_model() if model is None else model
     num_frames = motion.num_frames
     free = model.jnt_qposadr[model.joint(c.FREE_JOINT).id]
@@ -224,8 +221,6 @@ def reference_from_motion(
         fps: resample to this rate first (slerp for the root orientation), e.g. the tracker's 50 Hz.
         model: a compiled G1 MjModel; defaults to `robots.g1_dex3.model.compile_model("mjx")`.
     """
-    from robots.g1_dex3.model import qvel_indices
-
     if fps is not None:
         motion = resample_motion(motion, fps)
     model = g1_mj_model() if model is None else model
@@ -274,7 +269,5 @@ def stand_target_poses(target_frames: Sequence[str] = c.WRIST_BODIES) -> tuple[n
     MuJoCo FK (no placo): the planners' rest targets, also needed where placo is
     not installed (the GPU machine).
     """
-    from wbm.motion.format import standing_motion
-
     pos, quat = body_poses(standing_motion(1), target_frames)
     return pos[0], quat[0]

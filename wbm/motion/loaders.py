@@ -36,7 +36,7 @@ import numpy as np
 
 from robots.g1_dex3.constants import BODY_JOINTS, NUM_BODY_JOINTS
 from wbm.math import euler_xyz_to_quat, quat_normalize, quat_xyzw_to_wxyz
-from wbm.motion.format import Motion, MotionFormatError, load_motion, resample_motion
+from wbm.motion.format import Motion, MotionFormatError, load_motion, resample_motion, save_motion, validate_motion
 
 LAFAN1_FPS = 30.0
 BONES_SEED_FPS = 120.0
@@ -426,8 +426,6 @@ def import_motions(
     stems are distinct). `fps` resamples the clips; `source_fps` is the CSVs' own rate
     (default: their layout's). Returns `(written path, motion, layout)` per input, in order.
     """
-    from wbm.motion.format import save_motion, validate_motion
-
     paths = [pathlib.Path(p) for p in paths]
     if not paths:
         raise MotionFormatError("no motion files given")

@@ -56,7 +56,9 @@ from wbm.motion.format import (
     motion_from_npz_arrays,
     validate_motion,
 )
-from wbm.math import quat_conj, quat_mul, quat_rotate, quat_rotate_inv
+from wbm.math import quat_angle_between, quat_conj, quat_mul, quat_rotate, quat_rotate_inv, quat_yaw
+from wbm.motion.ik import WholeBodyIK, ik_config as default_ik_config
+from wbm.motion.kinematics import body_poses, stand_target_poses
 
 PLAN_FORMAT = "wbm.plan"
 PLAN_VERSION = MOTION_VERSION  # one version number for the shared fields
@@ -160,8 +162,6 @@ def robot_frame_from_demo(
 def robot_frame_from_motion(motion: Motion, frame: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """World pose of the robot frame a planner sees for a G1 motion starting at `frame`:
     pos (3,) = the pelvis's ground projection (z = 0), quat (4,) = its heading (yaw only, wxyz)."""
-    from wbm.math import quat_yaw
-
     root = np.asarray(motion.root_pos[frame], dtype=np.float64)
     yaw = float(quat_yaw(np.asarray(motion.root_quat[frame], dtype=np.float64)))
     return np.array([root[0], root[1], 0.0]), np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
@@ -221,8 +221,6 @@ def plan_from_wrists(
             footsteps go to the motion's meta (`footsteps`), why none were taken to `stepping_note` (the hybrid
             planner's gate: `wbm.inpaint.planner`, "Stepping").
     """
-    from wbm.motion.ik import ik_config as default_ik_config
-
     if planner not in PLANNERS:
         raise ValueError(f"planner {planner!r} is not one of {PLANNERS}")
     num_frames = np.asarray(wrist_pos_w).shape[0]
@@ -271,8 +269,6 @@ def solve_ik_plan(target_pos: np.ndarray, target_quat: np.ndarray, fps: float, h
                   stepping: bool = False, stepping_config=None, meta: dict | None = None):
     """The placo IK on robot-frame wrist targets `(T, 2, 3)`, `(T, 2, 4)`; where the plan with planted feet leaves
     frames unreachable and `stepping`, the plan with footsteps (`plan_from_wrists`). -> `wbm.motion.ik.IKResult`."""
-    from wbm.motion.ik import WholeBodyIK
-
     solver = WholeBodyIK(cfg)
     result = solver.plan(target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos, meta=meta)
     if stepping and not result.report.ok:
@@ -321,10 +317,7 @@ def plan_wrist_targets(
 
     Unknown targets are stored as the planned wrists (error 0) and `target_known` marks them.
     """
-    from wbm.motion.hand_traj import fill_unknown_targets
-    from wbm.motion.ik import ik_config as default_ik_config
-    from wbm.motion.kinematics import body_poses, stand_target_poses
-    from wbm.math import quat_angle_between
+    from wbm.motion.hand_traj import fill_unknown_targets  # inside: wbm.motion.hand_traj imports this module
 
     cfg = ik_config or default_ik_config()
     known = np.asarray(targets.known, dtype=bool)

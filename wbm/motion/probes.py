@@ -36,8 +36,10 @@ import numpy as np
 
 from robots.g1_dex3 import constants as c
 from wbm.errors import UsageError
-from wbm.math import min_jerk
+from wbm.math import min_jerk, quat_mul
 from wbm.motion.format import Motion, standing_motion
+from wbm.motion.kinematics import body_poses, stand_target_poses
+from wbm.motion.stepping import _yaw_quat, feet_centre, stand_feet
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,10 +107,6 @@ def travel_path(name: str, fps: float = 30.0) -> np.ndarray:
 def travel_probe_targets(name: str, fps: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
     """Wrist targets of a travelling probe: pos (T, 2, 3), quat (T, 2, 4) wxyz, robot frame: the standing wrists
     (and for `walk_curve` the arm swing) carried by `travel_path`."""
-    from wbm.motion.kinematics import stand_target_poses
-    from wbm.motion.stepping import _yaw_quat, stand_feet, feet_centre
-    from wbm.math import quat_mul
-
     path = travel_path(name, fps)
     T = path.shape[0]
     rest_pos, rest_quat = stand_target_poses(c.WRIST_BODIES)
@@ -155,8 +153,6 @@ def probe_motion(name: str, fps: float = 30.0) -> Motion:
 def probe_targets(name: str, fps: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
     """Wrist targets of probe `name` (one of `ALL_PROBE_NAMES`): pos (T, 2, 3), quat (T, 2, 4) wxyz of
     `*_wrist_yaw_link`, robot frame."""
-    from wbm.motion.kinematics import body_poses
-
     if name in TRAVEL_PROBE_NAMES:
         return travel_probe_targets(name, fps)
 

@@ -69,10 +69,20 @@ from typing import Any
 import numpy as np
 
 from robots.g1_dex3 import constants as c
-from wbm.math import (matrix_to_quat, min_jerk, quat_angle_between, quat_conj, quat_mul, quat_normalize,
-                      quat_sign_continuous)
+from robots.g1_dex3.placo_model import placo_q_from_pose, placo_q_indices
+from wbm.math import (
+    matrix_to_quat,
+    min_jerk,
+    quat_angle_between,
+    quat_conj,
+    quat_mul,
+    quat_normalize,
+    quat_sign_continuous,
+    quat_slerp,
+)
 from wbm.motion.format import Motion
-from wbm.motion.ik import clamp_target, pose_matrices
+from wbm.motion.ik import add_self_collision_avoidance, clamp_target, load_ik_robot, pose_matrices
+from wbm.motion.kinematics import _body_ids, _forward, g1_mj_model, motion_qpos
 from wbm.motion.support import convex_hull_clockwise, foot_sole_points_w
 
 
@@ -340,8 +350,6 @@ def fill_unknown_targets(pos: np.ndarray, quat: np.ndarray, known: np.ndarray) -
     """Targets `pos (T, K, 3)`, `quat (T, K, 4)` wxyz with every unknown frame of `known (T, K)` filled: between two
     known frames linearly (positions) and by slerp (orientations) in time, before the first / after the last
     known frame held at it; a column with nothing known is left as given."""
-    from wbm.math import quat_slerp
-
     known = np.asarray(known, dtype=bool)
     T = known.shape[0]
     prev, nxt = _nearest_known(known)
@@ -524,9 +532,6 @@ class WholeBodyRefiner:
     def __init__(self, config: RefineConfig | None = None):
         import placo
 
-        from robots.g1_dex3.placo_model import placo_q_indices
-        from wbm.motion.ik import add_self_collision_avoidance, load_ik_robot
-
         self.config = cfg = config or refine_config()
         if cfg.iterations < 1 or cfg.first_frame_iterations < 1:
             raise ValueError(f"RefineConfig: iterations ({cfg.iterations}) and first_frame_iterations "
@@ -604,9 +609,6 @@ class WholeBodyRefiner:
         Returns:
             the refined motion (same fps, hands and meta) and its `RefineReport`.
         """
-        from robots.g1_dex3.placo_model import placo_q_from_pose
-        from wbm.motion.kinematics import _body_ids, _forward, g1_mj_model, motion_qpos
-
         cfg, robot, solver = self.config, self.robot, self.solver
         T = motion.num_frames
         target_pos = np.asarray(target_pos, dtype=np.float64)

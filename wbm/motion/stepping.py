@@ -28,7 +28,10 @@ from typing import Sequence
 
 import numpy as np
 
-from wbm.math import min_jerk, min_jerk_segments, quat_from_axis_angle, quat_mul
+from robots.g1_dex3 import constants as c
+from wbm.math import min_jerk, min_jerk_segments, quat_from_axis_angle, quat_mul, quat_yaw
+from wbm.motion.format import standing_motion
+from wbm.motion.kinematics import body_poses, com_positions
 
 LEFT, RIGHT = 0, 1
 SOLE_CENTRE_X = 0.0375
@@ -320,11 +323,6 @@ def render_footsteps(
 
 def stand_feet() -> tuple[np.ndarray, float]:
     """Foot poses (2, 3) (x, y, yaw) of the standing keyframe and its ankle height (m)."""
-    from robots.g1_dex3 import constants as c
-    from wbm.math import quat_yaw
-    from wbm.motion.format import standing_motion
-    from wbm.motion.kinematics import body_poses
-
     pos, quat = body_poses(standing_motion(1), c.FOOT_BODIES)
     yaw = np.asarray(quat_yaw(quat[0]), dtype=np.float64)
     return np.concatenate([pos[0, :, :2], yaw[:, None]], axis=-1), float(pos[0, :, 2].mean())
@@ -491,8 +489,6 @@ def plan_with_stepping(
     steps = plan_footsteps(target_pos, fps, feet0, cfg)
     if not steps:
         return SteppingPlan(ik.plan(target_pos, target_quat, fps, hand_joint_pos=hand_joint_pos, meta=meta), (), None)
-    from wbm.motion.format import standing_motion
-    from wbm.motion.kinematics import com_positions
 
     com0 = com_positions(standing_motion(1))[0, :2]
     feet = render_footsteps(steps, feet0, ankle_z, com0, target_pos.shape[0], fps, cfg.timing)
@@ -599,8 +595,5 @@ def footstep_targets_xy(target_pos: np.ndarray, known: np.ndarray | None = None)
 
 def start_feet_and_com() -> tuple[np.ndarray, float, np.ndarray]:
     """The standing keyframe's foot poses (2, 3) (x, y, yaw), ankle height (m) and COM ground projection (2,)."""
-    from wbm.motion.format import standing_motion
-    from wbm.motion.kinematics import com_positions
-
     feet, ankle_z = stand_feet()
     return feet, ankle_z, com_positions(standing_motion(1))[0, :2]

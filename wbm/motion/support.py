@@ -11,13 +11,12 @@ import functools
 
 import numpy as np
 
+from robots.g1_dex3.model import COLLISION_PRIMITIVES
 from wbm.math import quat_to_matrix
 
 
 @functools.lru_cache(maxsize=1)
 def _sole_points_local() -> tuple:
-    from robots.g1_dex3.model import COLLISION_PRIMITIVES
-
     return tuple(
         (p.pos[0], p.pos[1], p.pos[2] - p.size[0])
         for p in COLLISION_PRIMITIVES

@@ -85,8 +85,13 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from robots.g1_dex3 import constants as c
-from wbm.math import min_jerk_segments
-from wbm.motion.format import Motion, save_motion
+from wbm.fileio import atomic_write_text
+from wbm.math import min_jerk, min_jerk_segments
+from wbm.motion import stepping, walking
+from wbm.motion.format import Motion, save_motion, standing_motion
+from wbm.motion.kinematics import com_positions, stand_target_poses
+from wbm.motion.loaders import INCOMPLETE_MARKER, is_held_out
+from wbm.motion.plan import robot_frame_from_demo
 
 SYNTH_FPS = 30.0
 PROGRAMS = ("reach", "lift", "carry", "squat_reach", "torso_turn", "wave", "handover")
@@ -522,8 +527,6 @@ def _place_scene(tr_scene: _Track, objects0, rest_pos, rest_quat, rng, p_return:
     keyframe, play it, hold, maybe return to the standing pose. `objects0` (K, 3):
     the objects' first positions (they choose the robot frame); `idle`: a wrist that
     stays at the standing pose instead."""
-    from wbm.motion.plan import robot_frame_from_demo
-
     robot_pos_w, robot_quat_w = robot_frame_from_demo(
         tr_scene.pos[0][None], np.asarray(objects0, dtype=np.float64)[None], _u(rng, *STANDOFF_RANGE)
     )
@@ -916,8 +919,6 @@ def _carried_pose(rng, rest_pos, rest_quat):
 def _stepping_track(rng, rest_pos, rest_quat, goal_centre, num_steps: int, lead: int, gait: str) -> _Track:
     """Wrists (in the body frame that `stepping.render_footsteps` moves) take a carried pose,
     then the feet take `num_steps` steps to `goal_centre` (x, y, yaw relative to the start)."""
-    from wbm.motion import stepping
-
     tr = _start(rest_pos, rest_quat, rng)
     pos, quat = _carried_pose(rng, rest_pos, rest_quat)
     tr.add(_move_time(rng, tr, pos, quat, 0.8, 1.2), pos, quat, _hands(tr.hand[-1], {s: _u(rng, 0.0, 0.7) for s in (LEFT, RIGHT)}))
@@ -990,8 +991,6 @@ class WalkSpec:
 
     def render(self, t: np.ndarray) -> np.ndarray:
         """(T, 3) path poses (x, y, yaw) at times `t (T,)` s."""
-        from wbm.math import min_jerk
-
         u = t - self.t0_s
         v = self.speed_mps * (min_jerk(u / self.ramp_s) - min_jerk((u - self.ramp_s - self.cruise_s) / self.ramp_s))
         dt = np.diff(t, prepend=t[0])
@@ -1085,16 +1084,11 @@ class WristProgram:
 
 @functools.lru_cache(maxsize=1)
 def _stand_com_xy() -> np.ndarray:
-    from wbm.motion.format import standing_motion
-    from wbm.motion.kinematics import com_positions
-
     return com_positions(standing_motion(1))[0, :2].copy()
 
 
 def make_program(program: str, rng: np.random.Generator, fps: float = SYNTH_FPS) -> WristProgram:
     """Draw one randomized program and render it at `fps` (durations within 2-8 s)."""
-    from wbm.motion.kinematics import stand_target_poses
-
     if program not in PROGRAM_FUNCS:
         raise ValueError(f"unknown program {program!r}; expected one of {ALL_PROGRAMS}")
     rest_pos, rest_quat = stand_target_poses(c.WRIST_BODIES)
@@ -1108,7 +1102,6 @@ def make_program(program: str, rng: np.random.Generator, fps: float = SYNTH_FPS)
         return _walking_program(program, fps, pos, quat, hand, tr.walk.scaled(scale))
     if tr.steps is None:
         return WristProgram(program, float(fps), pos, quat, hand)
-    from wbm.motion import stepping
 
     steps, timing = tr.steps
     t0 = tr.times[0]
@@ -1143,8 +1136,6 @@ def _walking_program(program: str, fps: float, pos: np.ndarray, quat: np.ndarray
                      spec: WalkSpec) -> WristProgram:
     """A walking program's targets: the path's footsteps and pendulum COM (`wbm.motion.walking`), the wrists
     (body frame) carried along the path."""
-    from wbm.motion import stepping, walking
-
     feet, ankle_z = stepping.stand_feet()
     cfg = walking.walk_config()
     t = np.arange(len(pos)) / fps
@@ -1318,15 +1309,11 @@ def generate_library(
 
     `workers > 1` spreads clips over processes (spawned: placo and JAX are not fork-safe).
     """
-    from wbm.motion.loaders import is_held_out
-
     cfg = cfg or synth_config()
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # Until index.json is written the folder carries the INCOMPLETE_MARKER, which
     # `load_motion_library` refuses: an interrupted run cannot pass for a whole library.
-    from wbm.fileio import atomic_write_text
-    from wbm.motion.loaders import INCOMPLETE_MARKER
 
     atomic_write_text(out / INCOMPLETE_MARKER, "wbm data motions is writing this library; index.json comes last\n")
     (out / "index.json").unlink(missing_ok=True)
@@ -1377,6 +1364,4 @@ def generate_library(
 
 
 def _write_json_atomic(path: pathlib.Path, obj: dict) -> None:
-    from wbm.fileio import atomic_write_text
-
     atomic_write_text(path, json.dumps(obj, indent=1) + "\n")

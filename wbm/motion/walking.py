@@ -54,11 +54,15 @@ import numpy as np
 import scipy.linalg
 import scipy.ndimage
 
+from wbm.math import quat_mul
+from wbm.motion.format import standing_motion
+from wbm.motion.ik import _cached_solver
+from wbm.motion.kinematics import com_positions
 from wbm.motion.stepping import (
-    LEFT,
-    RIGHT,
     FootTrajectory,
     Footstep,
+    LEFT,
+    RIGHT,
     SteppingConfig,
     _out_of_reach,
     _rot2,
@@ -67,6 +71,7 @@ from wbm.motion.stepping import (
     feet_centre,
     nominal_feet,
     sole_centre_xy,
+    start_feet_and_com,
     swing_foot_tracks,
 )
 
@@ -358,8 +363,6 @@ def render_walk(steps: list[Footstep], start_feet: np.ndarray, ankle_z: float, c
 def to_body_frame(pos: np.ndarray, quat: np.ndarray, body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Targets `pos (T, K, 3)`, `quat (T, K, 4)` wxyz moved from the world into the frame that `body (T, 3)`
     carries (the inverse of `stepping.carry_with_body`: a target that moves with the body stands still)."""
-    from wbm.math import quat_mul
-
     pos = np.asarray(pos, dtype=np.float64)
     body = np.asarray(body, dtype=np.float64)
     dyaw = body[:, 2] - body[0, 2]
@@ -373,8 +376,6 @@ def to_body_frame(pos: np.ndarray, quat: np.ndarray, body: np.ndarray) -> tuple[
 def walking_ik(ik, cfg: WalkConfig | None = None):
     """The `WholeBodyIK` that plans a walk for `ik`: its config with the COM-in-support constraint soft at
     `ik_com_soft_weight` (cached per config)."""
-    from wbm.motion.ik import _cached_solver
-
     cfg = cfg or walk_config()
     walk_cfg = dataclasses.replace(ik.config, com_constraint="soft", com_soft_weight=cfg.ik_com_soft_weight)
     return ik if ik.config == walk_cfg else _cached_solver(walk_cfg)
@@ -410,8 +411,6 @@ def plan_walk(target_pos: np.ndarray, fps: float, step_cfg: SteppingConfig, cfg:
 
 @functools.lru_cache(maxsize=1)
 def _standing_cached() -> tuple[np.ndarray, float, np.ndarray]:
-    from wbm.motion.stepping import start_feet_and_com
-
     return start_feet_and_com()
 
 
@@ -424,7 +423,4 @@ def _standing() -> tuple[np.ndarray, float, np.ndarray]:
 @functools.lru_cache(maxsize=1)
 def standing_com_height() -> float:
     """m: the standing keyframe's COM height (the pendulum's)."""
-    from wbm.motion.format import standing_motion
-    from wbm.motion.kinematics import com_positions
-
     return float(com_positions(standing_motion(1))[0, 2])

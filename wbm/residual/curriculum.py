@@ -34,6 +34,8 @@ from typing import Any
 
 import jax.numpy as jnp
 
+from wbm.residual.config import weights_to_dict
+from wbm.residual.g1_config import G1ResidualConfig
 from wbm.rl.curriculum import CurriculumInfo
 from wbm.sim.voc import VOC_RUN_STEPS_M, VOC_SCALE_STEPS_M, VOC_SCALES, VocCurriculum, converged_update, is_converged, voc_stage_advance
 
@@ -141,8 +143,6 @@ class ResidualCurriculum:
 
 def residual_curriculum(cfg) -> ResidualCurriculum:
     """The curriculum of a task config (gate settings from its `voc_*` fields; the G1's schedule from its own)."""
-    from wbm.residual.g1_config import G1ResidualConfig
-
     g1 = isinstance(cfg, G1ResidualConfig)
     return ResidualCurriculum(
         voc=VocCurriculum(
@@ -163,8 +163,6 @@ def residual_curriculum(cfg) -> ResidualCurriculum:
 def task_curriculum(weights) -> dict[str, Any]:
     """The curriculum a residual env starts from: VOC schedule state, the reward weights (`w/*`) and the
     run/eval switches, all scalars (`weights`: a `RewardWeights` or `G1RewardWeights`)."""
-    from wbm.residual.config import weights_to_dict
-
     cur = dict(VocCurriculum.initial())
     cur.update({k: jnp.asarray(v, jnp.float32) for k, v in weights_to_dict(weights).items()})
     cur.update(

@@ -30,10 +30,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from wbm.fileio import atomic_write_text, check_output_folder
+from wbm.geometry.distance import sample_surface
+from wbm.geometry.kinematics import flat_parts
+from wbm.geometry.spec import objects_to_json
 from wbm.residual import metrics as M
 from wbm.residual.config import ResidualEvalConfig
-from wbm.residual.tasks import ResidualTask
+from wbm.residual.tasks import ResidualTask, build_task, task_config_from_dict
+from wbm.rl.checkpoint import Policy, RUN_CHECKPOINTS, load_checkpoint, mean_action
+from wbm.rl.env import observation_sizes
 from wbm.sim.contacts import contacts_to_world, read_contacts_mjdata, read_contacts_mjx
+from wbm.sim.rollout import Rollout, save_rollout
 
 Array = jax.Array
 
@@ -236,9 +243,6 @@ def run_mujoco_eval(
 
 def surface_points(env: ResidualTask, num_points: int = SURFACE_POINTS, seed: int = 0) -> np.ndarray:
     """`(K, P, 3)` points on each part's surface, part frame (for ADD)."""
-    from wbm.geometry.distance import sample_surface
-    from wbm.geometry.kinematics import flat_parts
-
     return np.stack([sample_surface(p, num_points, seed + k)[0] for k, p in enumerate(flat_parts(env.reference.objects))])
 
 
@@ -289,9 +293,6 @@ def save_eval_rollout(
     metadata: dict[str, Any],
 ) -> None:
     """`traj` as a `wbm.sim.rollout` file beside its reference (what `wbm view` plays)."""
-    from wbm.geometry.spec import objects_to_json
-    from wbm.sim.rollout import Rollout, save_rollout
-
     E, T = traj.num_episodes, traj.num_frames
     ref = reference_arrays(env, T)
     tile = lambda x: np.broadcast_to(np.asarray(x, np.float32)[None], (E, *np.shape(x))).copy()  # noqa: E731
@@ -357,8 +358,6 @@ def summary_markdown(title: str, summaries: dict[str, dict[str, Any]], extra: di
 
 
 def write_summary(path_json: pathlib.Path, data: dict[str, Any]) -> None:
-    from wbm.fileio import atomic_write_text
-
     atomic_write_text(path_json, json.dumps(data, indent=2, sort_keys=True, default=float) + "\n")
 
 
@@ -372,9 +371,6 @@ def load_checkpoint_env(checkpoint: str | pathlib.Path, demo: str | pathlib.Path
 
     A G1 checkpoint also names its plan, its tracker checkpoint and its tracker command, if any; they must exist here.
     """
-    from wbm.residual.tasks import build_task, task_config_from_dict
-    from wbm.rl.checkpoint import load_checkpoint
-
     ckpt = load_checkpoint(checkpoint)  # a checkpoint, a run's checkpoints/ folder or the run folder
     meta = ckpt.metadata
     if meta.get("robot") not in ("sharpa_bimanual", "g1_dex3") or "task" not in meta:
@@ -388,7 +384,6 @@ def load_checkpoint_env(checkpoint: str | pathlib.Path, demo: str | pathlib.Path
         if getattr(cfg, field, None) is not None and not pathlib.Path(getattr(cfg, field)).exists():
             raise ValueError(f"{ckpt.path}: metadata.task.{field} {getattr(cfg, field)} does not exist here")
     env = build_task(cfg)
-    from wbm.rl.env import observation_sizes
 
     sizes = observation_sizes(env)
     if sizes != ckpt.obs_sizes:
@@ -409,9 +404,6 @@ def evaluate_checkpoint(
     before any episode runs.
     """
     import time
-
-    from wbm.fileio import check_output_folder
-    from wbm.rl.checkpoint import RUN_CHECKPOINTS, Policy, mean_action
 
     if opts.episodes < 1:
         raise ValueError(f"episodes {opts.episodes}, expected >= 1")
@@ -463,7 +455,6 @@ def evaluate_checkpoint(
         meta["table"] = dataclasses.asdict(env.scene.table)  # `wbm view` draws it
     save_eval_rollout(env, part, out / "rollout.npz", opts.sim, summary, meta)
     write_summary(out / "summary.json", summary)
-    from wbm.fileio import atomic_write_text
 
     title = f"{ckpt.metadata.get('variant', ckpt.path.name)} on {pathlib.Path(env.cfg.demo).stem} ({opts.sim})"
     atomic_write_text(out / "summary.md", summary_markdown(title, {summary.get("variant") or "run": summary}))

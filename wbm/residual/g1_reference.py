@@ -31,6 +31,12 @@ import pathlib
 import numpy as np
 
 from robots.g1_dex3 import constants as c
+from wbm.demo.format import load_demo, resample_demo
+from wbm.demo.retarget import load_dex3_hand_reference, ref_path
+from wbm.math.interp import resample_linear
+from wbm.motion.format import Motion
+from wbm.motion.kinematics import g1_mj_model, reference_from_motion
+from wbm.motion.plan import file_sha256, load_plan, robot_to_world
 from wbm.residual.reference import ObjectReference, ReferenceError, object_reference_fields
 
 REFERENCE_BODIES = (c.ANCHOR_BODY,) + c.WRIST_BODIES  # anchor, then the two end effectors
@@ -88,9 +94,6 @@ def check_tracker_command(command, plan, command_path, plan_path) -> None:
     `wbm.motion.plan.Plan`) is a tracker command of `plan`: the same frames, rate, robot frame, pelvis and demo,
     body joints inside the G1's ranges, and, when its meta names the plan's hash (`tracker_command.plan_sha256`,
     written by `wbm.residual.shaping`), made from this very plan file."""
-    from wbm.motion.kinematics import g1_mj_model
-    from wbm.motion.plan import file_sha256
-
     where = str(command_path)
     m, p = command.motion, plan.motion
     if m.num_frames != p.num_frames or abs(m.fps - p.fps) > 1e-9:
@@ -142,13 +145,6 @@ def load_g1_reference(
 
     `tracker_command`: a tracker command file of the plan (checked by `check_tracker_command`); or `command`, one in
     memory (a `wbm.motion.plan.Plan`, e.g. an iteration of `wbm.residual.shaping`)."""
-    from wbm.demo.format import load_demo, resample_demo
-    from wbm.demo.retarget import ref_path
-    from wbm.math.interp import resample_linear
-    from wbm.demo.retarget import load_dex3_hand_reference
-    from wbm.motion.kinematics import reference_from_motion
-    from wbm.motion.plan import file_sha256, load_plan, robot_to_world
-
     demo_path, plan_path = pathlib.Path(demo_path), pathlib.Path(plan_path)
     demo = load_demo(demo_path)
     plan = load_plan(plan_path)
@@ -214,10 +210,6 @@ def load_g1_reference(
 def with_tracker_command(reference: G1Reference, plan, plan_path, command, command_path=None) -> G1Reference:
     """`reference` (of `plan`) with the tracker command `command` (a `wbm.motion.plan.Plan`, checked by
     `check_tracker_command`): its body joints on the control grid and their anchor on the plan's pelvis."""
-    from wbm.motion.format import Motion
-    from wbm.motion.kinematics import reference_from_motion
-    from wbm.motion.plan import robot_to_world
-
     check_tracker_command(command, plan, command_path or "<tracker command>", plan_path)
     p, m = plan.motion, command.motion
     root_pos_w, root_quat_w = robot_to_world(p.root_pos, p.root_quat, plan.world_from_robot_pos, plan.world_from_robot_quat)

@@ -30,9 +30,15 @@ import pathlib
 
 import numpy as np
 
+from robots.sharpa import constants as sc
+from wbm.demo.format import load_demo, resample_demo
+from wbm.demo.retarget import load_hand_ref, ref_path
 from wbm.errors import WbmError
 from wbm.geometry.kinematics import root_part_indices
 from wbm.geometry.spec import ObjectSpec
+from wbm.math.interp import resample_linear, resample_quat
+from wbm.rewards.wrench import primitive_wrenches, sample_basis, support
+from wbm.sim.scene import SceneSpec, TableSpec
 
 
 class ReferenceError(WbmError, ValueError):
@@ -96,8 +102,6 @@ class ObjectReference:
 
     def scene_spec(self, robot: str):
         """The scene of this reference: `robot` (a `wbm.sim.scene` robot name), the objects at frame 0, the table."""
-        from wbm.sim.scene import SceneSpec, TableSpec
-
         poses = tuple(
             tuple(float(x) for x in np.concatenate([self.part_pos_w[0, r], self.part_quat_w[0, r]])) for r in self.root_parts
         )
@@ -128,8 +132,6 @@ def human_support(points_p, normals_p, mask, basis, part_rc, mu: float, num_edge
     """
     import jax
 
-    from wbm.rewards.wrench import primitive_wrenches, support
-
     basis = np.asarray(basis, np.float32)
     rc = np.asarray(part_rc, np.float32)
 
@@ -154,11 +156,6 @@ def load_sharpa_reference(
     basis_seed: int = 0,
 ) -> SharpaReference:
     """Read a demo and its Sharpa hand reference and put both on the control grid (module docstring)."""
-    from wbm.demo.format import load_demo, resample_demo
-    from wbm.demo.retarget import load_hand_ref, ref_path
-    from wbm.math.interp import resample_linear, resample_quat
-    from robots.sharpa import constants as sc
-
     demo_path = pathlib.Path(demo_path)
     if not (np.isfinite(playback_speed) and playback_speed > 0):
         raise ReferenceError(f"{demo_path}: playback_speed is {playback_speed!r}, expected a finite number > 0")
@@ -220,8 +217,6 @@ def object_reference_fields(
     (`control_hz / playback_speed` demo frames per demo second). The basis is sampled with rc = 1, as every
     caller of the public release does: rc enters only through the wrench columns (module docstring)."""
     import jax
-
-    from wbm.rewards.wrench import sample_basis
 
     T = d.num_frames
     parts = d.parts()

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from wbm.residual.tasks import ResidualTask
+from wbm.sim.contacts import read_contacts_mjdata, read_contacts_mjx
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,7 +96,6 @@ def record_mjx(
     """
     if (policy is None) == (actions is None):
         raise ValueError("record_mjx: pass exactly one of policy and actions")
-    from wbm.sim.contacts import read_contacts_mjx
 
     reset = jax.jit(env.reset)
     step = jax.jit(env.step)
@@ -114,7 +114,6 @@ def record_mjx(
 
 def replay_mujoco(env: ResidualTask, key: jax.Array, curriculum: Any, actions: np.ndarray) -> Track:
     """`actions (T, A)` applied open loop to `env` in MuJoCo C from the reset of `key` (the MJX reset's twin)."""
-    from wbm.sim.contacts import read_contacts_mjdata
     from wbm.sim.mujoco_c import MujocoBackend
 
     be = MujocoBackend(env)

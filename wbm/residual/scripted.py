@@ -58,6 +58,9 @@ import mujoco
 import numpy as np
 
 from robots.g1_dex3 import constants as c
+from wbm.demo.format import load_demo
+from wbm.demo.retarget import hand_contact_kinds
+from wbm.residual import metrics as M
 
 # Direction of each Dex3 joint that presses its link onto an object held against the palm side (the
 # side grasp of the demos' plans: thumb, index and middle all on one face), left hand; the right hand
@@ -268,8 +271,6 @@ def grasp_kinds(env, grasp: str) -> tuple[str, str]:
         raise ValueError(f"ScriptedGraspConfig.grasp is {grasp!r}; expected one of {GRASP_KINDS}")
     if grasp != "auto":
         return grasp, grasp
-    from wbm.demo.format import load_demo
-    from wbm.demo.retarget import hand_contact_kinds
 
     left, right = hand_contact_kinds(load_demo(env.cfg.demo))
     return left or "face", right or "face"
@@ -406,8 +407,6 @@ def feasibility_row(env, traj, fps: float | None = None) -> dict[str, Any]:
     `contacts_left` / `contacts_right` (hand links touching the object, mean over the frames the human holds it),
     `wrist_err_cm` (mean over the episode), `object_err_cm` (mean), `completed` (the paper's rollout success).
     """
-    from wbm.residual import metrics as M
-
     r = env.reference
     fps = float(r.fps) if fps is None else fps
     frames = np.asarray(env.eval_frames(traj.num_frames))  # (T,) record -> reference frame

@@ -47,6 +47,13 @@ import mujoco
 import numpy as np
 
 from robots.g1_dex3 import constants as c
+from wbm.math import quat_conj, quat_mul, quat_to_rotvec
+from wbm.motion.kinematics import g1_mj_model
+from wbm.motion.plan import file_sha256, load_plan, save_plan
+from wbm.residual.evaluate import run_mujoco_eval
+from wbm.residual.g1_reference import load_g1_reference, with_tracker_command
+from wbm.residual.scripted import feasibility_row
+from wbm.tracker.policy import TrackerPolicy
 
 COMMAND_SUFFIX = ".command.npz"
 
@@ -100,8 +107,6 @@ class _Recorder:
 def tracker_rollout(env, steps: int | None = None, object_noise: float = 0.0, key=None):
     """The frozen tracker alone (zero residual) from frame 0 at VOC 0 in MuJoCo C: `(EvalTrajectory, qpos (T, nq))`,
     record `i` at reference frame `i`."""
-    from wbm.residual.evaluate import run_mujoco_eval
-
     rec = _Recorder(env.action_size)
     key = jax.random.PRNGKey(0) if key is None else key
     traj = run_mujoco_eval(env, rec, 1, key, env.eval_curriculum(object_noise), num_steps=steps)
@@ -111,8 +116,6 @@ def tracker_rollout(env, steps: int | None = None, object_noise: float = 0.0, ke
 
 def _rotation_error_w(q_target: np.ndarray, q: np.ndarray) -> np.ndarray:
     """`(..., 3)` rotation vector of `q_target q^-1` (world frame), wxyz."""
-    from wbm.math import quat_conj, quat_mul, quat_to_rotvec
-
     return np.asarray(quat_to_rotvec(quat_mul(np.asarray(q_target), quat_conj(np.asarray(q)))), np.float64)
 
 
@@ -179,8 +182,6 @@ def command_path_for(plan_path: str | pathlib.Path, folder: str | pathlib.Path |
 
 def _row(env, traj, qpos, pos_err, correction_plan_grid, plan_fps) -> dict[str, Any]:
     """What one shaping iteration's rollout shows (printed, and stored in the command's meta)."""
-    from wbm.residual.scripted import feasibility_row
-
     row = feasibility_row(env, traj)
     r = env.reference
     T = qpos.shape[0]
@@ -216,11 +217,7 @@ def shape_tracker_command(task_cfg, cfg: ShapingConfig = ShapingConfig(), tracke
     Returns `(command, rows)`: the best iteration's command (a `wbm.motion.plan.Plan`, its meta naming the plan,
     its hash, the settings and every iteration's row) and one row per rollout (iteration 0: the plan itself).
     """
-    from wbm.motion.kinematics import g1_mj_model
-    from wbm.motion.plan import file_sha256, load_plan
-    from wbm.residual.g1_reference import load_g1_reference, with_tracker_command
     from wbm.residual.g1_task import CONTROL_HZ, G1ResidualEnv
-    from wbm.tracker.policy import TrackerPolicy
 
     if cfg.iterations < 0:
         raise ValueError(f"ShapingConfig.iterations is {cfg.iterations}; expected >= 0")
@@ -284,6 +281,4 @@ def shape_tracker_command(task_cfg, cfg: ShapingConfig = ShapingConfig(), tracke
 
 def save_tracker_command(path: str | pathlib.Path, command) -> pathlib.Path:
     """Write a tracker command (plan format) atomically."""
-    from wbm.motion.plan import save_plan
-
     return save_plan(path, command)

@@ -66,9 +66,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from wbm.fileio import atomic_path, atomic_write_text
 from wbm.residual.config import CONTACT_VARIANTS, EVAL_OBJECT_NOISE, weights_to_dict
 from wbm.residual.curriculum import residual_curriculum
-from wbm.residual.evaluate import summarize_trajectory, surface_points, trajectory_from_arrays
+from wbm.residual.evaluate import (
+    make_mjx_eval,
+    summarize_trajectory,
+    surface_points,
+    trajectory_from_arrays,
+    write_summary,
+)
 from wbm.residual.tasks import ResidualTask, TaskConfig, build_task, task_config_to_dict, variant_config
 from wbm.rl.checkpoint import (
     RUN_CHECKPOINTS,
@@ -84,6 +91,7 @@ from wbm.rl.checkpoint import (
     save_checkpoint,
 )
 from wbm.rl.env import check_env
+from wbm.rl.flashsac import buffer_bytes, device_memory_bytes
 from wbm.rl.flashsac_config import FlashSACConfig
 from wbm.rl.learner import LearnerConfig, algo_name, fill_fresh, init_train_state, train_iteration, unsaved_fields, validate
 from wbm.rl.progress import TrainingLogger, plot_rows, plot_runs, read_csv_rows
@@ -255,8 +263,6 @@ def variant_trainer(config: LearnerConfig, env: ResidualTask, curriculum_fn: Cal
 @functools.lru_cache(maxsize=4)
 def make_eval_fn(env: ResidualTask, config: LearnerConfig, num_episodes: int, num_steps: int | None, num_variants: int):
     """Jitted MJX evaluation of V variants: `(params, normalizer, keys, curricula) -> arrays (V, E, T, ...)`."""
-    from wbm.residual.evaluate import make_mjx_eval
-
     run = make_mjx_eval(env, lambda p, n, o: mean_action(config, p, n, o), num_episodes, num_steps)
     return jax.jit(jax.vmap(run))
 
@@ -389,8 +395,6 @@ def replay_capacity_that_fits(
 ) -> int:
     """Transitions per run (a multiple of `cfg.num_envs`, as `init_buffer` keeps) whose `num_variants`
     buffers (`wbm.rl.flashsac.buffer_bytes`) take at most `fraction` of `device_bytes`; 0 when none fit."""
-    from wbm.rl.flashsac import buffer_bytes
-
     n = cfg.num_envs
     one = buffer_bytes(dataclasses.replace(cfg, buffer_capacity=n), obs_sizes, action_size, num_terms)
     per_step = buffer_bytes(dataclasses.replace(cfg, buffer_capacity=2 * n), obs_sizes, action_size, num_terms) - one
@@ -401,16 +405,12 @@ def replay_capacity_that_fits(
 
 def _replay_numbers(env: ResidualTask):
     """(device bytes or None, the robot's replay memory fraction, reward terms)."""
-    from wbm.rl.flashsac import device_memory_bytes
-
     return device_memory_bytes(), replay_memory_fraction(env.robot_name), len(getattr(env, "reward_terms", ()))
 
 
 def size_replay_to_device(cfg: FlashSACConfig, obs_sizes, env: ResidualTask, num_variants: int) -> tuple[FlashSACConfig, str]:
     """`cfg` with each run's buffer sized to the device: what fits the robot's `REPLAY_MEMORY_FRACTION`
     shared by the `num_variants` runs, at most `cfg.buffer_capacity` (the recipe's); and a line saying so."""
-    from wbm.rl.flashsac import buffer_bytes
-
     have, fraction, num_terms = _replay_numbers(env)
     cap = cfg.buffer_capacity // cfg.num_envs * cfg.num_envs
     if have is None:
@@ -443,7 +443,6 @@ def _check_replay_fits(cfg: LearnerConfig, obs_sizes, env: ResidualTask, num_var
     """A FlashSAC run whose buffers cannot fit fails here, naming the option, not minutes later in an allocation."""
     if algo_name(cfg) != "flashsac":
         return
-    from wbm.rl.flashsac import buffer_bytes
 
     have, fraction, num_terms = _replay_numbers(env)
     need = num_variants * buffer_bytes(cfg, obs_sizes, env.action_size, num_terms)
@@ -965,9 +964,6 @@ def device_minutes(device_kind: str) -> str:
 
 def write_results(out: pathlib.Path, results: dict[str, Any]) -> None:
     """`results.json` and `results.md` (a table for docs/results.md) of a training run."""
-    from wbm.fileio import atomic_write_text
-    from wbm.residual.evaluate import write_summary
-
     write_summary(out / "results.json", results)
     lines = [
         f"## {pathlib.Path(results['demo']).stem}: residual {results['robot']}, {results['runs_side_by_side']} runs side by side",
@@ -1012,8 +1008,6 @@ def export_bundle(out: str | os.PathLike, dest: str | os.PathLike, max_part_byte
     """
     import shutil
     import tarfile
-
-    from wbm.fileio import atomic_path
 
     out, dest = pathlib.Path(out), pathlib.Path(dest)
     dest.mkdir(parents=True, exist_ok=True)

@@ -31,6 +31,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from wbm.rl.checkpoint import tree_path_name
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
@@ -70,8 +72,6 @@ def end_of_iteration(
     sampling tables are not logged) and returns the next curriculum: `curriculum_fn`'s, cast to the
     current dtypes, or the same one without a function.
     """
-    from wbm.rl.checkpoint import tree_path_name
-
     for path, value in jax.tree_util.tree_flatten_with_path(curriculum)[0]:
         if jnp.ndim(value) == 0:
             metrics[f"curriculum/{tree_path_name(path)}"] = jnp.asarray(value, jnp.float32)

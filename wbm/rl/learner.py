@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from wbm.rl import ppo
 from wbm.rl.config import PPOConfig, validate_config
 from wbm.rl.flashsac_config import FlashSACConfig, validate_flashsac_config
 
@@ -49,7 +50,6 @@ def init_train_state(config: LearnerConfig, env, key, mesh=None):
         from wbm.rl import flashsac
 
         return flashsac.init_train_state(config, env, key, mesh)
-    from wbm.rl import ppo
 
     return ppo.init_train_state(config, env, key, mesh)
 
@@ -59,7 +59,6 @@ def train_iteration(config: LearnerConfig, env, ts, mesh=None, curriculum_fn=Non
         from wbm.rl import flashsac
 
         return flashsac.train_iteration(config, env, ts, mesh, curriculum_fn)
-    from wbm.rl import ppo
 
     return ppo.train_iteration(config, env, ts, mesh, curriculum_fn)
 

@@ -26,6 +26,8 @@ import pathlib
 import time
 from collections.abc import Mapping, Sequence
 
+from wbm.fileio import atomic_path
+
 # Metrics shown next to the progress bar when present.
 SUMMARY_KEYS = ("episode/return", "episode/length", "loss/value", "policy/kl", "optim/lr", "time/env_steps_per_s")
 
@@ -205,7 +207,6 @@ def plot_runs(runs: Mapping[str, Sequence[dict[str, float]]], keys: Sequence[str
         from matplotlib.figure import Figure
     except ImportError:
         return False
-    from wbm.fileio import atomic_path
 
     keys = [k for k in keys if any(k in r for rows in runs.values() for r in rows)]
     if not keys:

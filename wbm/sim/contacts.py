@@ -57,6 +57,7 @@ import mujoco
 import numpy as np
 
 from wbm.math import quat_rotate, quat_rotate_inv
+from wbm.sim.scene import part_body_name
 
 Array = jax.Array
 
@@ -597,8 +598,6 @@ def scene_contact_layout(model: mujoco.MjModel, scene, per_link: int = 1, dist_t
     Parts are the objects' parts flattened in order (object 0's parts, then
     object 1's, ...), the `K` axis of demo files (`wbm.geometry.spec`).
     """
-    from wbm.sim.scene import part_body_name
-
     if scene.robot is None:
         raise ValueError("scene_contact_layout: the scene has no robot (SceneSpec.robot is None)")
     parts = tuple(part_body_name(o, p) for o in scene.objects for p in o.parts)

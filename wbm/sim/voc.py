@@ -56,6 +56,7 @@ import mujoco
 import numpy as np
 
 from wbm.math import quat_conj, quat_mul, quat_rotate, quat_to_matrix, quat_to_rotvec
+from wbm.sim.scene import object_hinge_joint_name, part_body_name
 
 Array = jax.Array
 
@@ -604,8 +605,6 @@ def scene_voc_layout(model: mujoco.MjModel, scene) -> VocLayout:
     then object 1's: the demo's articulation order), so `VocTarget.joint_pos`
     is a row of the demo's `articulation (T, A)`.
     """
-    from wbm.sim.scene import object_hinge_joint_name, part_body_name
-
     roots = tuple(part_body_name(o, o.root) for o in scene.objects)
     hinges = tuple(object_hinge_joint_name(o, h.name) for o in scene.objects for h in o.hinges)
     return build_voc_layout(model, roots, hinges)

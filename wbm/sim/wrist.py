@@ -32,7 +32,7 @@ import numpy as np
 
 from robots.sharpa import constants as sc
 from robots.sharpa import model as sharpa_model
-from robots.sharpa.wrist_control import WristGains, WristInertia, wrist_inertia
+from robots.sharpa.wrist_control import WristGains, WristInertia, wrist_gains, wrist_inertia
 from wbm.math import quat_conj, quat_mul, quat_rotate, quat_rotate_inv, quat_to_matrix, quat_to_rotvec
 
 Array = jax.Array
@@ -123,8 +123,6 @@ def _hand_bodies(model: mujoco.MjModel, side: str) -> np.ndarray:
 
 def build_wrist_layout(model: mujoco.MjModel, gains: WristGains | None = None) -> WristLayout:
     """Indices and inertias of both Sharpa wrists in `model` (any scene holding the bimanual robot)."""
-    from robots.sharpa.wrist_control import wrist_gains
-
     inertias: list[WristInertia] = [wrist_inertia(model, s) for s in sc.SIDES]
     bodies = np.stack([_hand_bodies(model, s) for s in sc.SIDES])  # (2, NB): both hands have the same tree
     return WristLayout(

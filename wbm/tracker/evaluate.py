@@ -29,6 +29,16 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from robots.g1_dex3 import constants as c
+from robots.g1_dex3.model import qpos_indices
+from wbm.errors import UsageError
+from wbm.fileio import atomic_write_json, atomic_write_text
+from wbm.motion.format import Motion
+from wbm.motion.loaders import load_motion_set
+from wbm.motion.metrics import motion_metrics
+from wbm.sim.rollout import Rollout, save_rollout
+from wbm.tracker.config import env_config_from_dict, eval_env_config
+from wbm.tracker.policy import TrackerPolicy
+from wbm.tracker.reference import table_from_library
 
 SIMULATORS = ("mjx", "mujoco_c")
 STEP_METRICS = (
@@ -78,9 +88,6 @@ def _failure(metrics: dict[str, np.ndarray], t: int, success: bool) -> str:
 
 
 def _foot_slide(env, qpos: np.ndarray) -> float:
-    from wbm.motion.format import Motion
-    from wbm.motion.metrics import motion_metrics
-
     if qpos.shape[0] < 2:
         return 0.0
     quat = qpos[:, 3:7] / np.linalg.norm(qpos[:, 3:7], axis=1, keepdims=True)
@@ -114,9 +121,6 @@ def clip_result(env, clip: int, simulator: str, qpos: np.ndarray, metrics: dict[
 
 def rollout_file(env, clip: int, simulator: str, qpos: np.ndarray, metrics: dict[str, np.ndarray], result: ClipResult, metadata: dict):
     """A `wbm.sim.rollout.Rollout` of the tracked frames with the reference beside it."""
-    from robots.g1_dex3.model import qpos_indices
-    from wbm.sim.rollout import Rollout
-
     n = result.steps_tracked + 1
     q = qpos[:n]
     ref = env.reference_qpos(clip)[:n]
@@ -256,13 +260,6 @@ def evaluate_tracker(
     writes `out/results.md`, `out/results.json` and `out/rollouts/<simulator>/<clip>.npz`."""
     import jax
 
-    from wbm.errors import UsageError
-    from wbm.fileio import atomic_write_json, atomic_write_text
-    from wbm.motion.loaders import load_motion_set
-    from wbm.sim.rollout import save_rollout
-    from wbm.tracker.config import env_config_from_dict, eval_env_config
-    from wbm.tracker.policy import TrackerPolicy
-    from wbm.tracker.reference import table_from_library
     from wbm.tracker.task import TrackingEnv
 
     for sim in simulators:

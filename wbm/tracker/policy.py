@@ -35,8 +35,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from robots.g1_dex3 import constants as c
-from wbm.rl.checkpoint import CheckpointError, load_checkpoint, mean_action
-from wbm.tracker.observations import layout_size, layout_slices, policy_layout, policy_observation
+from wbm.rl.checkpoint import CheckpointError, load_checkpoint, mean_action, save_checkpoint
+from wbm.rl.config import NetworkConfig, ppo_config
+from wbm.rl.networks import init_actor_critic
+from wbm.rl.normalizer import init_running_stats
+from wbm.rl.ppo import TrainState
+from wbm.tracker.config import tracker_env_config
+from wbm.tracker.observations import critic_extra_layout, layout_size, layout_slices, policy_layout, policy_observation
 from wbm.tracker.reference import window_indices
 
 METADATA_KEY = "tracker"
@@ -206,7 +211,6 @@ def tracker_spec(env) -> TrackerSpec:
 
 def default_tracker_spec(cfg=None) -> TrackerSpec:
     """The spec a tracker trained with `cfg` (default `tracker_env_config()`) stores, without building its env."""
-    from wbm.tracker.config import tracker_env_config
     from wbm.tracker.task import action_scale, default_joint_pos
 
     cfg = tracker_env_config() if cfg is None else cfg
@@ -229,13 +233,6 @@ def save_untrained_tracker(path: str | os.PathLike, seed: int = 0, hidden: tuple
     use where no trained tracker is shipped. Its actions are small random
     offsets (the policy head's init gain), not a balance controller.
     """
-    from wbm.rl.checkpoint import save_checkpoint
-    from wbm.rl.config import NetworkConfig, ppo_config
-    from wbm.rl.networks import init_actor_critic
-    from wbm.rl.normalizer import init_running_stats
-    from wbm.rl.ppo import TrainState
-    from wbm.tracker.observations import critic_extra_layout
-
     spec = default_tracker_spec()
     config = dataclasses.replace(ppo_config(), network=NetworkConfig(actor_hidden=tuple(hidden), critic_hidden=tuple(hidden)))
     obs_sizes = {"policy": spec.obs_size, "critic": spec.obs_size + layout_size(critic_extra_layout(len(spec.tracked_bodies)))}

@@ -25,7 +25,10 @@ import time
 from collections.abc import Callable, Sequence
 
 from wbm.fileio import atomic_path, atomic_write_json
-from wbm.rl.checkpoint import RUN_CHECKPOINTS
+from wbm.motion.loaders import load_motion_set
+from wbm.rl.checkpoint import CONFIG_FILE, POLICY_FILE, RUN_CHECKPOINTS, read_header, resolve_checkpoint
+from wbm.rl.loop import train_loop
+from wbm.rl.progress import TrainingLogger, plot_rows, read_csv_rows
 from wbm.tracker.config import (
     TrackerConfig,
     TrackerConfigError,
@@ -34,6 +37,9 @@ from wbm.tracker.config import (
     env_config_to_dict,
     validate_env_config,
 )
+from wbm.tracker.policy import METADATA_KEY, tracker_spec
+from wbm.tracker.reference import table_from_library
+from wbm.tracker.sampling import SamplingUpdate
 
 RUN_FILE = "run.json"
 CSV_FILE = "progress.csv"
@@ -100,16 +106,12 @@ def plot_curves(csv_path: str | os.PathLike, png_path: str | os.PathLike, keys: 
     has no rows (the GPU machine has no matplotlib; rerun this on the CPU
     afterwards: `wbm train tracker --plot-only`).
     """
-    from wbm.rl.progress import plot_rows, read_csv_rows
-
     rows = read_csv_rows(csv_path)
     return bool(rows) and plot_rows(rows, keys, png_path)
 
 
 def _make_logger(run_dir: pathlib.Path, total_env_steps: int, progress_bar: bool, plot_interval_s: float | None):
     """The run's `wbm.rl.progress.TrainingLogger`: CSV, `CURVE_KEYS` curves, the tracker's summary."""
-    from wbm.rl.progress import TrainingLogger
-
     return TrainingLogger(
         run_dir, total_env_steps, csv_name=CSV_FILE, plot_name=PNG_FILE, plot_interval_s=plot_interval_s,
         plot_keys=CURVE_KEYS, progress_bar=progress_bar,
@@ -156,9 +158,6 @@ def _check_resume(run_dir: pathlib.Path, cfg: TrackerConfig, fingerprint: str) -
 def training_table(motions, env_cfg):
     """(the whole library, the reference table of its train split) from `motions` (a folder or file, or a
     sequence of them, mixed by `load_motion_set`), at the task's fps and tracked bodies."""
-    from wbm.motion.loaders import load_motion_set
-    from wbm.tracker.reference import table_from_library
-
     library = load_motion_set(motions, fps=env_cfg.fps, held_out_fraction=env_cfg.held_out_fraction)
     return library, table_from_library(library.train(), env_cfg.fps, env_cfg.tracked_bodies)
 
@@ -185,9 +184,6 @@ def train_tracker(
     t_start = time.monotonic()
     import jax
 
-    from wbm.rl.loop import train_loop
-    from wbm.tracker.policy import METADATA_KEY, tracker_spec
-    from wbm.tracker.sampling import SamplingUpdate
     from wbm.tracker.task import TrackingEnv
 
     validate_env_config(cfg.env)
@@ -279,8 +275,6 @@ def export_tracker(run_or_checkpoint: str | os.PathLike, ship: str | os.PathLike
     The folder holds `config.json` (the checkpoint header without training-only state),
     `policy.safetensors` and, when the run has one, `curves.png`.
     """
-    from wbm.rl.checkpoint import CONFIG_FILE, POLICY_FILE, read_header, resolve_checkpoint
-
     src = pathlib.Path(run_or_checkpoint)
     run_dir = src if (src / CHECKPOINTS).is_dir() else None
     ckpt = resolve_checkpoint(src)

@@ -24,6 +24,7 @@ import time
 import urllib.request
 
 from wbm.errors import WbmError
+from wbm.fileio import atomic_write_bytes
 
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 # The flags that work headless as root here (see the env notes); SwiftShader
@@ -241,8 +242,6 @@ def save_browser_screenshot(viewer, path, frame: int = 0, width: int = 1280, hei
     opens its page in headless Chromium, waits for the scene to settle, writes the PNG
     atomically and returns its path."""
     import pathlib
-
-    from wbm.fileio import atomic_write_bytes
 
     path = pathlib.Path(path)
     if path.suffix.lower() != ".png":

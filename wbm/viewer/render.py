@@ -39,7 +39,9 @@ import mujoco
 import numpy as np
 
 from wbm.errors import WbmError
+from wbm.fileio import atomic_path
 from wbm.math import quat_mul, quat_rotate, quat_to_matrix
+from wbm.sim.scene import SceneSpec, build_scene
 from wbm.viewer.meshes import decimate_mesh
 from wbm.viewer.scene_graph import CONE_HEIGHT, CONTACT_RADIUS, VIEW_DIRECTION, SceneGraph
 
@@ -113,8 +115,6 @@ def render_model(graph: SceneGraph, mesh_cell: float = DEFAULT_MESH_CELL):
     MuJoCo moves each mesh into its own frame (centroid, principal axes) by that
     offset, which the renderer composes with the node's pose.
     """
-    from wbm.sim.scene import SceneSpec, build_scene
-
     spec = build_scene(SceneSpec(robot=None), "viewer")
     keys = []
     for layer in graph.layers:
@@ -492,8 +492,6 @@ def save_screenshot(
     """Render timeline `frame` to a PNG (atomically), with shadows; `camera`, `zoom`, `labels` as `OffscreenRenderer`'s."""
     from PIL import Image
 
-    from wbm.fileio import atomic_path
-
     path = pathlib.Path(path)
     if path.suffix.lower() != ".png":
         raise RenderError(f"{path}: a screenshot is written as .png, got '{path.suffix}'")
@@ -527,8 +525,6 @@ def record(
       progress: optional callback `(done, total)`.
     """
     from PIL import Image
-
-    from wbm.fileio import atomic_path
 
     path = pathlib.Path(path)
     suffix = path.suffix.lower()

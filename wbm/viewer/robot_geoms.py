@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from wbm.math import matrix_to_quat
+from wbm.sim.scene import SceneSpec, build_scene
 from wbm.viewer.meshes import primitive_mesh
 
 _MJ_SHAPES = {
@@ -70,8 +71,6 @@ class RobotGeoms:
 @functools.lru_cache(maxsize=4)
 def viewer_model(robot: str | None) -> mujoco.MjModel:
     """The robot alone on the floor (`build_scene(SceneSpec(robot), "viewer")`), cached."""
-    from wbm.sim.scene import SceneSpec, build_scene
-
     return build_scene(SceneSpec(robot=robot), "viewer").compile()
 
 

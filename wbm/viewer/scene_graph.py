@@ -39,12 +39,30 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from robots.g1_dex3 import constants as g1c
+from wbm.demo.format import load_demo
+from wbm.demo.retarget import ROBOTS, load_hand_ref, ref_path
 from wbm.errors import WbmError
 from wbm.fileio import npz_format
 from wbm.geometry.spec import ObjectSpec, PartSpec, objects_from_json
-from wbm.math import quat_mul, quat_rotate
+from wbm.math import quat_conj, quat_mul, quat_rotate
+from wbm.motion.hand_traj import HAND_TRAJ_FORMAT, is_hand_traj_csv
+from wbm.motion.kinematics import body_poses, motion_qpos
+from wbm.motion.loaders import load_motion_any
+from wbm.motion.plan import load_plan
+from wbm.motion.stepping import Footstep, SOLE_CENTRE_X
+from wbm.sim.rollout import load_rollout
+from wbm.sim.scene import TableSpec
 from wbm.viewer.meshes import box_mesh, cone_mesh, primitive_mesh
-from wbm.viewer.robot_geoms import Geometry, geom_poses, robot_geoms, robot_qpos
+from wbm.viewer.robot_geoms import (
+    Geometry,
+    body_poses_at,
+    geom_poses,
+    robot_geoms,
+    robot_qpos,
+    subtree_geoms,
+    viewer_model,
+)
 
 FORMATS = ("wbm.demo", "wbm.hand_ref", "wbm.motion", "wbm.plan", "wbm.rollout")
 MOTION_CSV = "g1_motion_csv"  # LAFAN1 / BONES-SEED layouts (`wbm.motion.loaders`), shown as a motion
@@ -348,8 +366,6 @@ def footstep_tracks(prefix: str, footsteps: Sequence[dict], world_pos: np.ndarra
                     offset_w: np.ndarray) -> tuple[MeshTrack, ...]:
     """Static footprints where a plan's footsteps land (`motion.meta["footsteps"]`, `Footstep.to_json` dicts in
     the robot frame), moved into the world by the robot frame's pose `world_pos (3,)`, `world_quat (4,)` wxyz."""
-    from wbm.motion.stepping import SOLE_CENTRE_X, Footstep
-
     out = []
     for i, d in enumerate(footsteps):
         try:
@@ -419,8 +435,6 @@ def demo_contacts_w(demo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def read_format(path: str | os.PathLike) -> str:
     """The kind of a file the viewer shows: the `format` field of an npz (one of `FORMATS`), or
     `MOTION_CSV` for a G1 motion CSV (LAFAN1 or BONES-SEED layout); `ViewerInputError` otherwise."""
-    from wbm.motion.hand_traj import HAND_TRAJ_FORMAT, is_hand_traj_csv
-
     path = pathlib.Path(path)
     hand_traj = f"{path}: a hand trajectory has no robot to show; plan it (`wbm plan {path}`) and view the plan"
     if path.suffix.lower() == ".csv" and path.is_file():
@@ -437,8 +451,6 @@ def read_format(path: str | os.PathLike) -> str:
 
 def _table_from(metadata: dict[str, Any]):
     """A `TableSpec` from file metadata: `table` (TableSpec fields) or `table_height`."""
-    from wbm.sim.scene import TableSpec
-
     table = metadata.get("table")
     if isinstance(table, dict):
         fields = {f.name for f in dataclasses.fields(TableSpec)}
@@ -449,8 +461,6 @@ def _table_from(metadata: dict[str, Any]):
 
 
 def demo_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str, demo=None) -> list[Layer]:
-    from wbm.demo.format import load_demo
-
     demo = load_demo(path) if demo is None else demo
     meshes = list(object_tracks(prefix, demo.parts(), demo.object_pos, demo.object_quat, offset_w))
     table = _table_from(demo.metadata)
@@ -477,10 +487,6 @@ def demo_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str, demo=None
 
 def motion_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str) -> list[Layer]:
     """A motion.npz, or a G1 motion CSV in the LAFAN1 or BONES-SEED layout (read as is, at its own fps)."""
-    from wbm.motion.kinematics import motion_qpos
-    from wbm.motion.loaders import load_motion_any
-    from wbm.viewer.robot_geoms import viewer_model
-
     motion = load_motion_any(path)
     qpos = motion_qpos(motion, viewer_model("g1_dex3"))
     return [
@@ -517,11 +523,6 @@ def plan_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str) -> list[L
     targets it was planned from and the achieved wrists; the demo's objects and
     hands when its file is found (as stored, else beside the plan)."""
     import dataclasses as dc
-
-    from wbm.demo.format import load_demo
-    from wbm.motion.kinematics import body_poses, motion_qpos
-    from wbm.motion.plan import load_plan
-    from wbm.viewer.robot_geoms import viewer_model
 
     plan = load_plan(path)
     wp, wq = plan.world_from_robot_pos, plan.world_from_robot_quat
@@ -586,16 +587,12 @@ def _rollout_table(path: pathlib.Path, metadata: dict[str, Any]):
     if table is None and isinstance(metadata.get("demo"), str):
         demo_path = _find_demo(path, metadata["demo"])
         if demo_path is not None:
-            from wbm.demo.format import load_demo
-
             table = _table_from(load_demo(demo_path).metadata)
     return table
 
 
 def rollout_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str, spacing_w: np.ndarray) -> list[Layer]:
     """One layer per episode, each `spacing_w` further along."""
-    from wbm.sim.rollout import load_rollout
-
     r = load_rollout(path)
     objects: tuple[ObjectSpec, ...] = objects_from_json(r.objects_json, where=f"{path}: field 'objects'")
     parts = tuple(p for o in objects for p in o.parts)
@@ -650,8 +647,6 @@ def rollout_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str, spacin
 
 def hand_ref_paths(demo_path: pathlib.Path) -> list[pathlib.Path]:
     """Retargeted hand references written beside a demo (`<demo>.<robot>_ref.npz`, `wbm.demo.retarget.ref_path`)."""
-    from wbm.demo.retarget import ROBOTS, ref_path
-
     return [ref_path(demo_path, robot) for robot in sorted(ROBOTS) if ref_path(demo_path, robot).is_file()]
 
 
@@ -664,11 +659,6 @@ def hand_ref_tracks(prefix: str, ref, offset_w: np.ndarray) -> tuple[MeshTrack, 
     (The Dex3 hands are the G1's hand subtrees, so no separate model is needed.)
     """
     import mujoco
-
-    from robots.g1_dex3 import constants as g1c
-    from wbm.demo.retarget import ROBOTS
-    from wbm.math import quat_conj
-    from wbm.viewer.robot_geoms import body_poses_at, subtree_geoms, viewer_model
 
     robot, bases = HAND_REF_MODELS[ref.robot]
     model = viewer_model(robot)
@@ -717,9 +707,6 @@ def hand_ref_tracks(prefix: str, ref, offset_w: np.ndarray) -> tuple[MeshTrack, 
 def hand_ref_layers(path: pathlib.Path, offset_w: np.ndarray, prefix: str, demo=None) -> list[Layer]:
     """A retargeted hand reference: the robot hands with the demo's objects and human hands
     (the demo as given, else the reference's `demo` field, else `<stem>.npz` beside it)."""
-    from wbm.demo.format import load_demo
-    from wbm.demo.retarget import load_hand_ref
-
     ref = load_hand_ref(path)
     meshes = list(hand_ref_tracks(prefix, ref, offset_w))
     skeletons: tuple[SkeletonTrack, ...] = ()
@@ -769,8 +756,6 @@ def file_layers(
     fmt = read_format(path)
     offset_w = np.asarray(offset_w, dtype=np.float64)
     if fmt == "wbm.demo":
-        from wbm.demo.format import load_demo
-
         demo = load_demo(path)
         layers = demo_layers(path, offset_w, prefix, demo=demo)
         if hand_refs:
