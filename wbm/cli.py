@@ -31,6 +31,8 @@ from typing import Annotated, Any, Union
 
 import tyro
 
+from wbm.errors import WbmError
+
 USER_ERROR_STATUS = 2  # as argparse/tyro use for a bad command line
 INTERRUPTED_STATUS = 130  # 128 + SIGINT, what a shell reports for Ctrl-C
 BROKEN_PIPE_STATUS = 141  # 128 + SIGPIPE
@@ -44,8 +46,9 @@ WARP_IMPORT_NOISE = ("Failed to import warp", "Failed to import mujoco_warp")
 def command_tree() -> dict[str, Any]:
     """The command tree: a name maps to a command dataclass or to a group.
 
-    A group is a `(description, {name: command-or-group})` pair. Imports stay
-    inside so that `wbm --help` does not import jax, mujoco or torch.
+    A group is a `(description, {name: command-or-group})` pair. The command
+    modules import inside: at the top they would double `import wbm.cli`
+    (0.26 -> 0.49 s, best of 5 on the 2-core CPU at load 5, 2026-12-24).
     """
     from wbm.commands.data import data_group
     from wbm.commands.export import ExportOnnx
@@ -76,6 +79,17 @@ def _with_debug_option(command: type) -> type:
         command.__name__, [("debug", debug, dataclasses.field(default=False))], bases=(command,), frozen=True,
         namespace={"__doc__": command.__doc__, "__module__": command.__module__},
     )
+
+
+def _cli_default(command: type, with_debug: type, argv: list[str]) -> Any:
+    """The defaults of `command` on the line `argv`: its `cli_default(argv)` where it has one (defaults that
+    depend on an option: `wbm train residual --robot`'s recipe) as a `with_debug` instance, else None
+    (the dataclass's own)."""
+    make = getattr(command, "cli_default", None)
+    if make is None:
+        return None
+    default = make(argv)
+    return with_debug(**{f.name: getattr(default, f.name) for f in dataclasses.fields(default)})
 
 
 def _as_union(tree: dict[str, Any]) -> Any:
@@ -116,8 +130,6 @@ def _leaf(tree: dict[str, Any], words: list[str]) -> type | None:
 
 def is_user_error(err: BaseException) -> bool:
     """A project error (`WbmError`) or a file-system error naming its file; anything else is a bug."""
-    from wbm.errors import WbmError
-
     return isinstance(err, WbmError) or (isinstance(err, OSError) and err.filename is not None)
 
 
@@ -182,12 +194,8 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(BROKEN_PIPE_STATUS) from None
 
 
-def _main(argv: list[str] | None) -> None:
-    args = list(sys.argv[1:] if argv is None else argv)
-    debug = DEBUG_FLAG in args or os.environ.get("WBM_DEBUG", "") not in ("", "0")
-    args = [a for a in args if a != DEBUG_FLAG]
-    if not debug:
-        quiet_libraries()
+def parse(args: list[str]) -> tuple[str, Any]:
+    """`(command name, command)` of a command line without `--debug` (tyro exits 2 on a bad one)."""
     tree = command_tree()
     name = command_name(args, tree)
     description = (
@@ -197,11 +205,24 @@ def _main(argv: list[str] | None) -> None:
     words = name.split()[1:]
     leaf = _leaf(tree, words)
     if leaf is not None:  # parse that command alone: a misspelt option is matched against its own options only
-        command = tyro.cli(_with_debug_option(leaf), prog=name, args=args[len(words):], config=(tyro.conf.OmitSubcommandPrefixes,))
+        command_args = args[len(words):]
+        cls = _with_debug_option(leaf)
+        command = tyro.cli(cls, prog=name, args=command_args, default=_cli_default(leaf, cls, command_args),
+                           config=(tyro.conf.OmitSubcommandPrefixes,))
     else:
         command = tyro.cli(
             _as_union(tree), prog="wbm", args=args, description=description, config=(tyro.conf.OmitSubcommandPrefixes,)
         )
+    return name, command
+
+
+def _main(argv: list[str] | None) -> None:
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = DEBUG_FLAG in args or os.environ.get("WBM_DEBUG", "") not in ("", "0")
+    args = [a for a in args if a != DEBUG_FLAG]
+    if not debug:
+        quiet_libraries()
+    name, command = parse(args)
     if debug and dataclasses.is_dataclass(command):
         command = dataclasses.replace(command, debug=True)
     try:
