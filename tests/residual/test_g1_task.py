@@ -221,7 +221,7 @@ def test_reward_terms_hand_computed(g1_env):
 
 
 def test_object_rotation_term_sees_a_tilt_the_position_term_does_not(g1_env):
-    """The opt-in object orientation term (`--g1.object-rot`): a box turned 20 deg about its own x axis keeps its
+    """The opt-in object orientation term (`--g1.weights.object-rot`): a box turned 20 deg about its own x axis keeps its
     position (the release's object term is unchanged) and earns exp(-0.349^2 / 0.4^2) = 0.47 of the weight."""
     env = g1_env
     dt = env.ctrl_dt
