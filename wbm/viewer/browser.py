@@ -211,11 +211,17 @@ def png_to_array(png: bytes):
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
 
 
-# viser warns in a notification (role "alert") when WebGL runs in software, as it does here.
+# viser warns in a notification (role "alert") when WebGL runs in software, as it does here. Installed before
+# the page loads, it hides the notice whenever it appears, so that one settled screenshot is the answer: hiding it
+# after the scene had settled needed a second settling round (5 s of a 37-s `--browser-screenshot`, 2026-12-24;
+# most of the rest is software WebGL's first draw of the meshes: one screenshot of 12-15 s on the 2-core CPU).
 HIDE_SOFTWARE_GL_NOTICE = """
-document.querySelectorAll('[role="alert"]').forEach(e => {
-  if (e.textContent.includes('Software WebGL')) e.style.display = 'none';
-});
+(() => {
+  const hide = () => document.querySelectorAll('[role="alert"]').forEach(e => {
+    if (e.textContent.includes('Software WebGL')) e.style.display = 'none';
+  });
+  new MutationObserver(hide).observe(document, {childList: true, subtree: true, characterData: true});
+})();
 """
 
 
@@ -248,9 +254,9 @@ def save_browser_screenshot(viewer, path, frame: int = 0, width: int = 1280, hei
         raise BrowserError(f"{path}: --browser-screenshot writes a .png, got '{path.suffix}'")
     viewer.show_frame(frame)
     with HeadlessChromium(width, height, timeout=60.0) as browser:
+        # a notice about the headless browser, not about the scene
+        browser.call("Page.addScriptToEvaluateOnNewDocument", source=HIDE_SOFTWARE_GL_NOTICE)
         browser.navigate(viewer.url)
-        wait_for_stable_page(browser, timeout=timeout)
-        browser.evaluate(HIDE_SOFTWARE_GL_NOTICE)  # a notice about the headless browser, not about the scene
         png = wait_for_stable_page(browser, timeout=timeout)
     atomic_write_bytes(path, png)
     return path
