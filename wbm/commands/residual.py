@@ -177,8 +177,10 @@ class TrainResidual:
 
     @classmethod
     def for_robot(cls, robot: Robot, **fields) -> "TrainResidual":
-        """The command for `robot` with its recipe's defaults, `fields` set (the CLI starts from this)."""
-        return cls(robot=robot, recipe=robot, flashsac=flashsac_recipe(robot), **fields)
+        """The command for `robot` with its recipe's defaults, `fields` set (a given `flashsac` config replaces
+        the recipe's whole; the CLI starts from this)."""
+        fields.setdefault("flashsac", flashsac_recipe(robot))
+        return cls(robot=robot, recipe=robot, **fields)
 
     @classmethod
     def cli_default(cls, argv: list[str]) -> "TrainResidual":
