@@ -105,11 +105,14 @@ def main(argv=None) -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--motions", nargs="+", default=[str(ROOT / "data" / "motions")],
-                    help="motion libraries (folders) or files (.npz, LAFAN1 / BONES-SEED G1 .csv); one table block each")
+                    help="motion libraries (folders) or files (.npz, LAFAN1 / BONES-SEED G1 .csv); rows for each")
     ap.add_argument("--record", action="store_true", help="also append the tables to docs/benchmarks.md")
     args = ap.parse_args(argv)
     program_rows, histogram_rows = coverage_rows(args.motions)
-    shown = lambda s: str(pathlib.Path(s).resolve().relative_to(ROOT)) if pathlib.Path(s).resolve().is_relative_to(ROOT) else s
+    def shown(source: str) -> str:  # a path inside the repository as the user would type it
+        path = pathlib.Path(source).resolve()
+        return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else source
+
     for rows in (program_rows, histogram_rows):
         for r in rows:
             r[0] = shown(r[0])

@@ -1,4 +1,4 @@
-"""benchmarks/motion_coverage.py measures what a clip does: a walk at a known speed and a joint swung at a known rate."""
+"""benchmarks/motion_coverage.py measures what a clip does: a walk at a known speed, a joint swung at a known rate."""
 
 import numpy as np
 
