@@ -96,6 +96,12 @@ def coverage_rows(sources: list[str]) -> tuple[list[list], list[list]]:
     return program_rows, histogram_rows
 
 
+def _shown(source: str) -> str:
+    """A library path inside the repository as a user would type it (relative to the root), else as given."""
+    path = pathlib.Path(source).resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else source
+
+
 def _bin_names(edges: tuple[float, ...], unit: str) -> list[str]:
     return [f"{lo:g}-{hi:g} {unit}" for lo, hi in zip(edges, edges[1:])] + [f">= {edges[-1]:g} {unit}"]
 
@@ -109,13 +115,9 @@ def main(argv=None) -> None:
     ap.add_argument("--record", action="store_true", help="also append the tables to docs/benchmarks.md")
     args = ap.parse_args(argv)
     program_rows, histogram_rows = coverage_rows(args.motions)
-    def shown(source: str) -> str:  # a path inside the repository as the user would type it
-        path = pathlib.Path(source).resolve()
-        return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else source
-
     for rows in (program_rows, histogram_rows):
         for r in rows:
-            r[0] = shown(r[0])
+            r[0] = _shown(r[0])
     append_table(
         "Motion library coverage per program",
         ["library", "program", "clips", "seconds", "root speed peak p50 (m/s)", "root speed peak max (m/s)",
