@@ -51,7 +51,7 @@ def command_tree() -> dict[str, Any]:
     (0.26 -> 0.49 s, best of 5 on the 2-core CPU at load 5, 2026-12-24).
     """
     from wbm.commands.data import data_group
-    from wbm.commands.export import ExportOnnx
+    from wbm.commands.export import ExportOnnx, ExportPolicy
     from wbm.commands.inpaint import EvalPlan, TrainInpaint
     from wbm.commands.plan import Plan
     from wbm.commands.residual import EvalResidual, TrainResidual
@@ -66,7 +66,7 @@ def command_tree() -> dict[str, Any]:
         "view": View,
         "train": ("Train models", {"inpaint": TrainInpaint, "tracker": TrainTracker, "residual": TrainResidual}),
         "eval": ("Evaluate planners and policies", {"plan": EvalPlan, "tracker": EvalTracker, "residual": EvalResidual}),
-        "export": ("Export policies", {"onnx": ExportOnnx}),
+        "export": ("Export policies", {"onnx": ExportOnnx, "policy": ExportPolicy}),
     }
 
 

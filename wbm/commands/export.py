@@ -1,9 +1,11 @@
-"""`wbm export onnx` (only stdlib/tyro at import; jax and onnx inside `run`)."""
+"""`wbm export onnx` and `wbm export policy` (only stdlib/tyro at import; jax and onnx inside `run`)."""
 
 from __future__ import annotations
 
 import dataclasses
 import pathlib
+
+from typing import Literal
 
 import tyro
 
@@ -71,3 +73,47 @@ class ExportOnnx:
                 f"wbm export onnx --check: {out} disagrees with the JAX policy of {source}: "
                 f"max abs diff {diff:.3g} > {CHECK_TOLERANCE:g}"
             )
+
+
+@dataclasses.dataclass(frozen=True)
+class ExportPolicy:
+    """Write a policy-only copy of a checkpoint: what a shipped policy is (data/checkpoints/...).
+
+    The copy holds config.json and policy.safetensors (no optimizer, no replay: it evaluates, views and
+    exports to ONNX, but does not resume); by default its weights are stored as float16, half the file,
+    widened to float32 on load. Judge the copy with `wbm eval` (a rounded weight may change a rollout);
+    `--check` prints how far its deterministic actions move on random observations.
+    """
+
+    checkpoint: tyro.conf.Positional[pathlib.Path]
+    """A checkpoint folder, a folder of iter_* checkpoints, or a run folder with checkpoints/ (its newest)."""
+    out: pathlib.Path
+    """The folder to write (replaced atomically if it exists)."""
+    weights: Literal["float16", "float32"] = "float16"
+    """How the actor's weights are stored (the normalizer statistics stay float32)."""
+    check: bool = True
+    """Compare the copy's deterministic actions with the source's on 64 random observations and print the
+    largest difference (fails only on a non-finite action)."""
+
+    def run(self) -> None:
+        import numpy as np
+
+        from wbm.export.onnx import check_observations, resolve_source
+        from wbm.rl.checkpoint import CheckpointError, load_policy, write_policy_copy
+
+        try:
+            source = resolve_source(self.checkpoint)
+            if self.out.resolve() == source.resolve():
+                raise CheckpointError(f"{self.out}: is the source checkpoint itself; choose another --out")
+            out = write_policy_copy(source, self.out, self.weights)
+        except CheckpointError as err:
+            raise SystemExit(f"wbm export policy: {err}") from None
+        size = (out / "policy.safetensors").stat().st_size
+        print(f"wrote {out} ({self.weights} weights, policy file {size / 1e6:.2f} MB; from {source})")
+        if not self.check:
+            return
+        obs = check_observations(source, 64, 0)
+        expected, got = np.asarray(load_policy(source)(obs)), np.asarray(load_policy(out)(obs))
+        if not np.isfinite(got).all():
+            raise SystemExit(f"wbm export policy --check: {out} gives non-finite actions")
+        print(f"check: max |copy - source| action = {np.abs(got - expected).max():.3g} over {len(obs)} observations")

@@ -57,6 +57,7 @@ from wbm.rl.checkpoint import (
     load_checkpoint,
     load_policy,
     read_header,
+    read_policy_tensors,
     resolve_checkpoint,
 )
 from wbm.rl.config import config_from_dict
@@ -122,9 +123,6 @@ def read_policy(checkpoint: str | os.PathLike) -> dict[str, Any]:
     `var` (`(D,)`, None without obs normalization). Only the actor and the policy
     normalizer are read: a checkpoint whose critic tensors are gone still exports.
     """
-    from safetensors import SafetensorError
-    from safetensors.numpy import load_file
-
     path = pathlib.Path(checkpoint)
     header = read_header(path)
     source = str(path / CONFIG_FILE)
@@ -136,14 +134,8 @@ def read_policy(checkpoint: str | os.PathLike) -> dict[str, Any]:
         raise CheckpointError(f"{source}: obs_sizes has no 'policy' group (has {sorted(obs_sizes)})")
     obs_size, action_size = int(obs_sizes["policy"]), int(header["action_size"])
 
-    file = path / POLICY_FILE
-    try:
-        tensors = load_file(str(file))
-    except FileNotFoundError:
-        raise CheckpointError(f"{file}: not found") from None
-    except SafetensorError as err:
-        raise CheckpointError(f"{file}: not a readable safetensors file ({err})") from err
-    source = str(file)
+    tensors = read_policy_tensors(path, header)  # float16 weights widened
+    source = str(path / POLICY_FILE)
 
     sizes = (obs_size, *config.network.actor_hidden, action_size)
     layers = []

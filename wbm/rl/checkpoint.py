@@ -19,6 +19,11 @@ the same parent, then `os.replace`):
                                   `include_replay` (`"replay": false`): a resumed run
                                   refills it through the warm-up
 
+A policy copy (`write_policy_copy`: what is shipped in data/checkpoints) has
+config.json and policy.safetensors only; with `"policy_weights": "float16"` in
+its header the `params/...` tensors are stored as float16 (half the file) and
+widened to float32 on load, the `normalizer/...` statistics staying float32.
+
 Tensor names are the pytree paths joined by "/" (`params/actor/0/w`,
 `normalizer/policy/mean`, `opt_state/1/0/mu/actor/0/w`, `envs/state/info/...`).
 Loading fills a template pytree (from `jax.eval_shape`) and checks every
@@ -39,6 +44,7 @@ from typing import Any
 
 import jax
 import numpy as np
+from safetensors import SafetensorError
 from safetensors.numpy import load_file, save_file
 
 from wbm.errors import WbmError
@@ -57,6 +63,7 @@ POLICY_FILE = "policy.safetensors"
 STATE_FILE = "train_state.safetensors"
 RUN_CHECKPOINTS = "checkpoints"  # a training run folder keeps its iter_* checkpoints here
 _DIR_RE = re.compile(r"^iter_(\d+)$")
+POLICY_WEIGHTS = ("float32", "float16")  # how a policy file may store its params/... tensors
 
 
 class CheckpointError(WbmError, ValueError):
@@ -348,7 +355,7 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     config = header_config(header, str(path / CONFIG_FILE))
     obs_sizes = {str(k): int(v) for k, v in header["obs_sizes"].items()}
     action_size = int(header["action_size"])
-    tensors = load_file(str(path / POLICY_FILE))
+    tensors = read_policy_tensors(path, header)
     source = str(path / POLICY_FILE)
     params = unflatten_tree(_params_template(config, obs_sizes, action_size), tensors, "params", source)
     normalizer = unflatten_tree(_normalizer_template(obs_sizes, config, action_size), tensors, "normalizer", source)
@@ -363,6 +370,65 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         normalizer=normalizer,
         metadata=dict(header.get("metadata", {})),
     )
+
+
+def read_policy_tensors(path: str | os.PathLike, header: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """The tensors of a checkpoint's policy file, `params/...` widened to float32 when stored as float16."""
+    file = pathlib.Path(path) / POLICY_FILE
+    weights = header.get("policy_weights", "float32")
+    if weights not in POLICY_WEIGHTS:
+        raise CheckpointError(f"{pathlib.Path(path) / CONFIG_FILE}: policy_weights is {weights!r}; expected one of {list(POLICY_WEIGHTS)}")
+    try:
+        tensors = load_file(str(file))
+    except FileNotFoundError:
+        raise CheckpointError(f"{file}: not found") from None
+    except SafetensorError as err:
+        raise CheckpointError(f"{file}: not a readable safetensors file ({err})") from err
+    if weights == "float16":
+        for name, value in tensors.items():
+            if name.startswith("params/"):
+                if value.dtype != np.float16:
+                    raise CheckpointError(f"{file}: tensor {name!r} is {value.dtype}; its config.json says float16 weights")
+                tensors[name] = value.astype(np.float32)
+    return tensors
+
+
+def write_policy_copy(
+    source: str | os.PathLike, dest: str | os.PathLike, weights: str = "float16"
+) -> pathlib.Path:
+    """A policy-only copy of checkpoint `source` at `dest` (config.json + policy.safetensors), written atomically.
+
+    What `wbm eval`, `wbm view` and `wbm export onnx` read, without the training state (which a shipped
+    policy does not resume). `weights="float16"` stores the actor's `params/...` tensors as float16:
+    half the file (the FlashSAC G1 actor: 4.9 -> 2.5 MB), rounding each weight by at most 2^-11 of
+    itself. The normalizer / BatchNorm statistics stay float32 (observation variances span more than
+    float16's range). The header keeps everything else, `"files"` naming the policy alone.
+    """
+    if weights not in POLICY_WEIGHTS:
+        raise CheckpointError(f"write_policy_copy: weights {weights!r}; expected one of {list(POLICY_WEIGHTS)}")
+    source = resolve_checkpoint(source)
+    header = read_header(source)
+    tensors = read_policy_tensors(source, header)
+    if weights == "float16":
+        for name, value in tensors.items():
+            if name.startswith("params/"):
+                if not np.issubdtype(value.dtype, np.floating):
+                    raise CheckpointError(f"{source / POLICY_FILE}: tensor {name!r} is {value.dtype}, not a float")
+                big = np.abs(value).max(initial=0.0)
+                if big > np.finfo(np.float16).max:
+                    raise CheckpointError(f"{source / POLICY_FILE}: tensor {name!r} reaches {big:.3g}, beyond float16")
+                tensors[name] = value.astype(np.float16)
+    header = {**header, "policy_weights": weights, "files": {"policy": POLICY_FILE}, "copied_from": str(source)}
+
+    def write_json(p):
+        p.write_text(json.dumps(header, indent=2) + "\n")
+
+    st_meta = {"format": FORMAT, "version": str(VERSION)}
+    dest = pathlib.Path(dest)
+    _write_dir_atomically(
+        dest, {CONFIG_FILE: write_json, POLICY_FILE: lambda p: save_file(tensors, str(p), metadata=st_meta)}
+    )
+    return dest
 
 
 def load_train_state(path: str | os.PathLike, template: Any) -> Any:
