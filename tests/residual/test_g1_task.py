@@ -19,7 +19,7 @@ from wbm.residual.g1_config import G1_TERM_NAMES, G1RewardWeights, g1_residual_c
 from wbm.residual.g1_task import ACTION_SIZE, NUM_BODY, G1TaskInfo, offset_scale, reference_frame, settling_voc_scale
 from wbm.math import quat_mul
 from wbm.residual.terms import contact_reward_terms, robot_support
-from wbm.sim.env import EnvInfo
+from wbm.sim.env import EnvError, EnvInfo
 
 from residual_data import BOX_LIFT
 
@@ -297,6 +297,39 @@ def test_force_closure_gated_by_the_human_hands(g1_env, g1_reference):
     for k in ("contacts/left", "contacts/right", "residual/body", "residual/fingers", "err/wrist_pos", "object/lift"):
         assert np.all(np.isfinite(out[f"metrics/{k}"])), k
     assert np.all(out["metrics/residual/body"] == 0.0)  # zero action: zero residual
+
+
+def test_without_human_contacts_force_closure_is_each_hands_own(g1_env, g1_reference):
+    """The video-reference case (`--g1.no-human-contacts`): the task knows no human contact and scores each hand's
+    own force closure, summed over the hands; the variants that score the human's contacts are refused."""
+    from wbm.residual.g1_task import G1ResidualEnv
+    from wbm.sim.contacts import ContactReadout
+
+    env, r = g1_env, g1_reference
+    cfg = g1_residual_config(str(BOX_LIFT), env.cfg.plan, "force_closure", tracker=env.cfg.tracker, human_contacts=False)
+    blind = G1ResidualEnv(cfg, tracker=env.tracker, reference=r)
+    assert not np.any(np.asarray(blind.human_mask)) and not np.any(np.asarray(blind.sigma_h))
+    assert r.contact_mask.any()  # the fixture's reference keeps its contacts
+    both = r.contact_mask.any(-1).all(axis=(1, 2))
+    fg = int(np.flatnonzero(both)[np.flatnonzero(both).size // 2])
+    # The robot's contacts set to the human grasp of frame fg, fitted to the readout's slots per hand and part.
+    view = _reference_view(env, fg)
+    slots = view.contacts.mask.shape[-1]
+    pad = lambda x: np.concatenate([x, np.zeros((*x.shape[:2], max(slots - x.shape[2], 0), *x.shape[3:]), x.dtype)], 2)[:, :, :slots]  # noqa: E731
+    grasp = ContactReadout(
+        points_p=jnp.asarray(pad(r.contact_pos_p[fg])), normals_p=jnp.asarray(pad(r.contact_normal_p[fg])),
+        mask=jnp.asarray(pad(r.contact_mask[fg])), dist=jnp.zeros_like(view.contacts.dist), force=jnp.ones_like(view.contacts.force),
+    )
+    view = dataclasses.replace(view, contacts=grasp)
+    sigma_r = np.asarray(robot_support(grasp.points_p, grasp.normals_p, grasp.mask, r.basis, r.part_rc, cfg.cone_mu, cfg.cone_edges))
+    per_hand = float(np.mean(sigma_r > cfg.force_closure_eps, -1).max(-1).sum())  # (best part per hand) summed
+    assert per_hand > 0.2
+    assert float(blind.contact_terms(view, fg)["force_closure"]) == pytest.approx(per_hand, abs=1e-6)
+    assert float(env.contact_terms(view, fg)["force_closure"]) > 0.0  # the human-gated one, with the human's hands
+    for variant in ("cws", "position"):
+        bad = g1_residual_config(str(BOX_LIFT), env.cfg.plan, variant, tracker=env.cfg.tracker, human_contacts=False)
+        with pytest.raises(EnvError, match="human_contacts is off .* score the human's contacts"):
+            G1ResidualEnv(bad, tracker=env.tracker, reference=r)
 
 
 def test_mjx_steps_at_batch_2_match_mujoco_c(g1_env, g1_backend):

@@ -99,6 +99,13 @@ class G1ResidualConfig(ContactWrenchSettings, VocCurriculumSettings):
     the plan itself (`--g1.tracker-command`)."""
     contact_reward: str = "cws"
     weights: G1RewardWeights = dataclasses.field(default_factory=G1RewardWeights)
+    human_contacts: bool = True
+    """Use the demo's human contacts. Off is the video-reference case (a demo with poses and no contacts): the
+    task is given none (the reference's contact masks and support zeroed, so the critic's contact terms and
+    every logged contact score see none either), and force closure is each hand's own grasp summed over the
+    hands (`per_hand`: the release's "force closure 5 per hand", which needs no human contact) instead of the
+    human-gated mean. Only the `force_closure` and `none` variants can run so: CWS, missed, unintended and
+    position are scored against the human's contacts."""
 
     # --- actions (release `runtime/actions/sonic.py`; the learner gives a = 10 tanh(u)) ---
     body_residual_scale: float = 0.15

@@ -253,6 +253,17 @@ class G1ResidualEnv(MjxEnv):
                 num_edges=cfg.cone_edges, basis_seed=cfg.basis_seed, tracker_command=cfg.tracker_command,
             )
         tracker = TrackerPolicy.load(cfg.tracker) if tracker is None else tracker
+        if not cfg.human_contacts:
+            needs_human = [k for k in ("cws", "missed", "unintended", "position") if getattr(cfg.weights, k) != 0.0]
+            if needs_human:
+                raise EnvError(
+                    f"G1ResidualConfig: human_contacts is off (--g1.no-human-contacts) but the weights of "
+                    f"{needs_human} are not 0: those terms score the human's contacts; run the force_closure or "
+                    f"none variant"
+                )
+            reference = dataclasses.replace(  # the video-reference case: the task knows no human contact
+                reference, contact_mask=np.zeros_like(reference.contact_mask), sigma_h=np.zeros_like(reference.sigma_h)
+            )
         if abs(reference.fps - CONTROL_HZ) > 1e-6:
             raise EnvError(f"G1ResidualEnv: the reference is at {reference.fps} fps, expected the control rate {CONTROL_HZ}")
         if cfg.hold_steps < 0 or not 0 <= cfg.voc_ramp_steps <= cfg.hold_steps or cfg.offset_decay_steps < 0:
@@ -537,7 +548,7 @@ class G1ResidualEnv(MjxEnv):
         sigma_r = robot_support(c_.points_p, c_.normals_p, c_.mask, self.basis, self.part_rc, cfg.cone_mu, cfg.cone_edges)
         return contact_reward_terms(
             cfg, self.sigma_h[f], sigma_r, self.human_points[f], self.human_mask[f], c_.points_p, c_.mask,
-            force_closure="human_gated",
+            force_closure="human_gated" if cfg.human_contacts else "per_hand",
         )
 
     def evaluate(self, view: SimView, info: EnvInfo, action: Array, curriculum: Any) -> Evaluation:
