@@ -400,8 +400,8 @@ def write_policy_copy(
 
     What `wbm eval`, `wbm view` and `wbm export onnx` read, without the training state (which a shipped
     policy does not resume). `weights="float16"` stores the actor's `params/...` tensors as float16:
-    half the file (the FlashSAC G1 actor: 4.9 -> 2.5 MB), rounding each weight by at most 2^-11 of
-    itself. The normalizer / BatchNorm statistics stay float32 (observation variances span more than
+    half the file (the FlashSAC G1 actor: 4.9 -> 2.5 MB), each weight rounded to 11 significant bits
+    (weights under 6e-5 in magnitude to fewer). The normalizer / BatchNorm statistics stay float32 (observation variances span more than
     float16's range). The header keeps everything else, `"files"` naming the policy alone.
     """
     if weights not in POLICY_WEIGHTS:
