@@ -33,6 +33,7 @@ BAD_INPUT = {
     ("eval", "tracker"): [MISSING, "--out", "{out}/eval"],
     ("eval", "residual"): [MISSING, "--out", "{out}/eval"],
     ("export", "onnx"): [MISSING, "--out", "{out}/p.onnx"],
+    ("export", "policy"): [MISSING, "--out", "{out}/copy"],
 }
 NO_INPUT = {("robots",), ("data", "synth"), ("data", "motions")}  # they only write
 
@@ -197,6 +198,7 @@ WORK_AFTER_OUTPUT_CHECK = {
     ("eval", "tracker"): (["{repo}/data/checkpoints/tracker", "--out", "{ro}/eval"], "wbm.tracker.evaluate", "evaluate_tracker"),
     ("eval", "plan"): (["--out", "{ro}/results.md"], "wbm.inpaint.evaluate", "evaluate_planners"),
     ("export", "onnx"): (["{repo}/data/checkpoints/tracker", "--out", "{ro}/t.onnx"], "wbm.export.onnx", "export_onnx"),
+    ("export", "policy"): (["{repo}/data/checkpoints/tracker", "--out", "{ro}/copy"], "wbm.rl.checkpoint", "write_policy_copy"),
     ("data", "synth"): (["--out", "{ro}/demos"], "wbm.demo.synth", "synth_demo"),
 }
 

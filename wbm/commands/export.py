@@ -98,10 +98,12 @@ class ExportPolicy:
         import numpy as np
 
         from wbm.export.onnx import check_observations, resolve_source
+        from wbm.fileio import check_output_folder
         from wbm.rl.checkpoint import CheckpointError, load_policy, write_policy_copy
 
         try:
             source = resolve_source(self.checkpoint)
+            check_output_folder(self.out)
             if self.out.resolve() == source.resolve():
                 raise CheckpointError(f"{self.out}: is the source checkpoint itself; choose another --out")
             out = write_policy_copy(source, self.out, self.weights)
