@@ -14,8 +14,11 @@ from wbm.tracker.config import SamplingOptions
 from wbm.tracker.sampling import (
     BIN_METRIC,
     FAILED_METRIC,
+    SamplingLayout,
     SamplingUpdate,
     build_bins,
+    carried_sampling_state,
+    carry_fail_rates,
     initial_sampling_state,
     sample_start,
     sampling_probabilities,
@@ -96,3 +99,44 @@ def test_the_update_names_missing_metrics(table):
     bins = build_bins(table, cfg)
     with pytest.raises(KeyError, match="sampling/bin_plus_one"):
         SamplingUpdate(bins, cfg)(initial_sampling_state(bins, cfg), CurriculumInfo(jnp.int32(1), jnp.float32(0.0), {}))
+
+
+def test_a_grown_library_carries_each_known_clips_rates_by_id_and_starts_new_clips_at_the_carried_mean():
+    saved = SamplingLayout(clip_ids=("walk", "wave", "squat"), clip_bins=(2, 1, 3))
+    rate = np.array([0.1, 0.2, 0.5, 0.3, 0.4, 0.6], np.float32)  # walk: 0.1 0.2 | wave: 0.5 | squat: 0.3 0.4 0.6
+    # "wave" removed, "jump" added in front (every index shifts), "squat" now before "walk"
+    now = SamplingLayout(clip_ids=("jump", "squat", "walk"), clip_bins=(2, 3, 2))
+    carried, report = carry_fail_rates(saved, rate, now)
+    mean = np.mean([0.1, 0.2, 0.3, 0.4, 0.6])
+    np.testing.assert_allclose(carried, [mean, mean, 0.3, 0.4, 0.6, 0.1, 0.2], rtol=1e-6)
+    assert (report.carried, report.new, report.dropped) == (2, (0,), 1)
+    assert "2 clips carried" in report.describe(("jump", "squat", "walk")) and "jump" in report.describe(("jump", "squat", "walk"))
+
+
+def test_a_clip_whose_bins_changed_or_that_repeats_is_matched_only_where_it_fits():
+    saved = SamplingLayout(clip_ids=("a", "a", "b"), clip_bins=(1, 1, 2))
+    rate = np.array([0.1, 0.3, 0.5, 0.7], np.float32)
+    now = SamplingLayout(clip_ids=("a", "b", "a", "a"), clip_bins=(1, 3, 1, 1))  # b now has 3 bins: not the same clip
+    carried, report = carry_fail_rates(saved, rate, now)
+    np.testing.assert_allclose(carried, [0.1, 0.2, 0.2, 0.2, 0.3, 0.2], rtol=1e-6)  # a's copies in order; b and a's 3rd new
+    assert report.new == (1, 3) and report.dropped == 1
+    with pytest.raises(ValueError, match="6 bins"):
+        carry_fail_rates(SamplingLayout(("a",), (6,)), rate, now)
+
+
+def test_carried_rates_give_new_clips_focused_probability(table):
+    """After a carry, a new clip's bins hold the mean rate, so draws reach it beyond the uniform share."""
+    cfg = SamplingOptions()
+    bins = build_bins(table, cfg)
+    layout = SamplingLayout.of(bins, table.clip_ids)
+    assert layout.clip_bins == (2, 6) and layout.num_bins == bins.num_bins
+    saved = SamplingLayout(clip_ids=(table.clip_ids[1],), clip_bins=(6,))  # only the squat-reach was known
+    carried, _ = carry_fail_rates(saved, np.linspace(0.1, 0.6, 6, dtype=np.float32), layout)
+    state = carried_sampling_state(bins, cfg, carried)
+    np.testing.assert_array_equal(np.asarray(state["sampling_fail_rate"][2:]), np.linspace(0.1, 0.6, 6, dtype=np.float32))
+    keys = jax.random.split(jax.random.PRNGKey(3), 4000)
+    clips, _ = jax.vmap(lambda k: sample_start(bins, state["sampling_cdf"], k))(keys)
+    share = float(np.mean(np.asarray(clips) == 0))
+    uniform_share = cfg.uniform_ratio * bins.bin_size[:2].sum() / bins.bin_size.sum()
+    assert share > 3 * uniform_share, (share, uniform_share)
+    assert int(state["forced_clip"]) == -1

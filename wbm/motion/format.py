@@ -24,6 +24,7 @@ names is reordered to the canonical order on load.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import pathlib
@@ -254,6 +255,21 @@ def load_motion(path: str | os.PathLike) -> Motion:
     path = pathlib.Path(path)
     data = read_npz_of_format(path, (MOTION_FORMAT, "wbm.plan"), MotionFormatError)  # a plan carries a motion
     return motion_from_npz_arrays(data, str(path))
+
+
+def motion_id(motion: Motion) -> str:
+    """A stable id of a clip's content: 16 hex digits of the SHA-1 of its rate, frame count, root positions and
+    body (and hand) joint angles, so a clip is recognised by what it is, whatever its name or index.
+
+    The root orientation is left out: a resampled quaternion goes through slerp (`np.sin`, `np.arccos`), whose
+    last bits may differ across CPUs; the linear interpolation of positions and angles is exact IEEE arithmetic,
+    so the same file at the same rate gives the same id on every machine.
+    """
+    h = hashlib.sha1(f"wbm.motion_id/1 {float(motion.fps)!r} {motion.num_frames}".encode())
+    for arr in (motion.root_pos, motion.joint_pos, motion.hand_joint_pos):
+        if arr is not None:
+            h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
+    return h.hexdigest()[:16]
 
 
 def resample_motion(motion: Motion, fps: float) -> Motion:

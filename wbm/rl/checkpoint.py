@@ -19,6 +19,11 @@ the same parent, then `os.replace`):
                                   `include_replay` (`"replay": false`): a resumed run
                                   refills it through the warm-up
 
+A resume onto an env whose curriculum has another layout (the tracker's library grew: its per-clip
+sampling tables are longer) reads everything but `curriculum/...` and `envs/...` and takes the curriculum
+from the caller (`wbm.rl.loop.train_loop(resume_curriculum=...)`; the tracker's is
+`wbm.tracker.train`'s, which matches clips by the `sampling_layout` in the metadata).
+
 Tensor names are the pytree paths joined by "/" (`params/actor/0/w`,
 `normalizer/policy/mean`, `opt_state/1/0/mu/actor/0/w`, `envs/state/info/...`).
 Loading fills a template pytree (from `jax.eval_shape`) and checks every

@@ -5,11 +5,13 @@ from __future__ import annotations
 import collections
 import dataclasses
 import os
+import pathlib
 import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
 import jax
+import numpy as np
 from jax.sharding import Mesh
 
 from wbm.rl.checkpoint import (
@@ -20,6 +22,7 @@ from wbm.rl.checkpoint import (
     prune_checkpoints,
     read_header,
     save_checkpoint,
+    tree_path_name,
 )
 from wbm.rl.checkpoint import header_algo, header_config, learner_config_to_dict
 from wbm.rl.curriculum import CurriculumFn
@@ -31,6 +34,7 @@ from wbm.rl.sharding import batch_sharding, env_mesh, replicated
 TrainState = Any  # wbm.rl.ppo.TrainState or wbm.rl.flashsac.FlashSACState
 
 ProgressFn = Callable[[int, dict[str, float]], None]
+ResumeCurriculumFn = Callable[[pathlib.Path, dict[str, Any]], Any]
 
 
 RATE_WINDOW_READS = 20
@@ -59,6 +63,14 @@ def _config_differences(saved: LearnerConfig, current: LearnerConfig) -> list[st
     return out
 
 
+def _check_same_structure(carried: Any, template: Any, source: str) -> None:
+    """`carried` (a resume's new curriculum) has the leaves, shapes and dtypes of the env's default curriculum."""
+    a = [(tree_path_name(p), np.shape(x), np.asarray(x).dtype) for p, x in jax.tree_util.tree_flatten_with_path(carried)[0]]
+    b = [(tree_path_name(p), tuple(x.shape), np.dtype(x.dtype)) for p, x in jax.tree_util.tree_flatten_with_path(template)[0]]
+    if a != b:
+        raise CheckpointError(f"{source}: the curriculum carried onto this env is {a}; the env's is {b}")
+
+
 def train_loop(
     config: LearnerConfig,
     env: Env,
@@ -77,6 +89,7 @@ def train_loop(
     checkpoint_env_state: bool = True,
     should_stop: Callable[[], bool] | None = None,
     checkpoint_seconds: float | None = None,
+    resume_curriculum: ResumeCurriculumFn | None = None,
 ) -> TrainState:
     """Trains until `num_iterations` iterations are done (default `config.num_iterations`).
 
@@ -112,6 +125,13 @@ def train_loop(
     fresh resets (keyed by the checkpoint's PRNG key and iteration, so it is
     repeatable, but not the uninterrupted run).
 
+    `resume_curriculum(checkpoint_dir, header)` lets a resume continue on an env whose curriculum
+    layout changed (the tracker's library grew: its per-clip sampling state has other shapes). It
+    returns None when the checkpoint's curriculum fits as saved, or this env's curriculum (a pytree
+    of host or device arrays) built from the checkpoint's; then everything else of the train state
+    is loaded as saved but the env batch, which starts from fresh resets (its states and per-env
+    curriculum copies belong to the old layout). It may raise to refuse the resume.
+
     `should_stop()` (e.g. a wall-clock budget) is asked after every dispatched
     chunk; when it returns True the loop stops early, writes a checkpoint (with
     `checkpoint_dir`) and returns, and a later call with `resume` continues.
@@ -146,13 +166,19 @@ def train_loop(
                     f"{latest}: cannot resume, the config differs ({'; '.join(differences)}); "
                     f"pass resume=False or another checkpoint_dir"
                 )
+            carried = None if resume_curriculum is None else resume_curriculum(latest, header)
             if header["obs_sizes"] != obs_sizes or header["action_size"] != action_size:
                 raise CheckpointError(
                     f"{latest}: cannot resume, the env has obs sizes {obs_sizes} and action size {action_size}; "
                     f"the checkpoint has {header['obs_sizes']} and {header['action_size']}"
                 )
             template = jax.eval_shape(init_fn, key)
-            host_state = load_train_state(latest, template)
+            if carried is None:
+                host_state = load_train_state(latest, template)
+            else:  # the envs and the curriculum of the checkpoint are left unread (see resume_curriculum)
+                host_state = load_train_state(latest, dataclasses.replace(template, envs=None, curriculum=None))
+                host_state = dataclasses.replace(host_state, envs=None, curriculum=jax.device_get(carried))
+                _check_same_structure(carried, template.curriculum, str(latest))
             shardings = train_state_shardings(template, mesh)
             missing = {f: None for f in ("envs", "buffer") if hasattr(host_state, f) and getattr(host_state, f) is None}
             ts = jax.device_put(host_state, dataclasses.replace(shardings, **missing))

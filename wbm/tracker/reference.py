@@ -23,7 +23,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from wbm.errors import WbmError
-from wbm.motion.format import Motion
+from wbm.motion.format import Motion, motion_id, resample_motion
 from wbm.motion.kinematics import reference_from_motion
 from wbm.motion.loaders import MotionLibrary
 
@@ -57,6 +57,8 @@ class ReferenceTable:
       fps: frames per second (the control rate).
       body_names: (L,) bodies of the `body_*` fields.
       clip_names: (C,) clip names.
+      clip_ids: (C,) `wbm.motion.format.motion_id` of each clip at `fps` (what a resumed run matches its
+        per-clip sampling state by).
       clip_start: (C,) int32 first global frame of each clip.
       clip_length: (C,) int32 frames of each clip (>= 2).
       frame_clip: (F,) int32 clip of each frame.
@@ -66,6 +68,7 @@ class ReferenceTable:
     fps: float
     body_names: tuple[str, ...]
     clip_names: tuple[str, ...]
+    clip_ids: tuple[str, ...]
     clip_start: np.ndarray
     clip_length: np.ndarray
     frame_clip: np.ndarray
@@ -87,9 +90,14 @@ class ReferenceTable:
         return slice(int(self.clip_start[clip]), int(self.clip_start[clip] + self.clip_length[clip]))
 
     def fingerprint(self) -> str:
-        """SHA-1 of the clip names and lengths (a resumed run must see the same library)."""
-        text = json.dumps([list(self.clip_names), self.clip_length.tolist(), self.fps, list(self.body_names)])
-        return hashlib.sha1(text.encode()).hexdigest()
+        """`library_fingerprint` of this table (the run records it; a changed one is a changed library)."""
+        return library_fingerprint(self.clip_names, self.clip_length, self.fps, self.body_names)
+
+
+def library_fingerprint(clip_names: Sequence[str], clip_lengths, fps: float, body_names: Sequence[str]) -> str:
+    """SHA-1 of the clip names and lengths (frames at `fps`), the rate and the tracked bodies."""
+    text = json.dumps([list(clip_names), [int(n) for n in clip_lengths], float(fps), list(body_names)])
+    return hashlib.sha1(text.encode()).hexdigest()
 
 
 def build_reference_table(
@@ -99,8 +107,9 @@ def build_reference_table(
     if len(names) != len(clips) or not clips:
         raise ReferenceError(f"build_reference_table: {len(names)} names for {len(clips)} clips (need >= 1 clip)")
     parts: dict[str, list[np.ndarray]] = {k: [] for k in FRAME_FIELDS}
-    lengths = []
+    lengths, ids = [], []
     for name, motion in zip(names, clips):
+        ids.append(motion_id(motion if abs(motion.fps - fps) < 1e-9 else resample_motion(motion, fps)))
         ref = reference_from_motion(motion, tuple(body_names), fps=None if abs(motion.fps - fps) < 1e-9 else fps)
         if ref.num_frames < 2:
             raise ReferenceError(f"clip {name!r}: {ref.num_frames} frame(s) at {fps:g} Hz; a tracked clip needs >= 2")
@@ -119,6 +128,7 @@ def build_reference_table(
         fps=float(fps),
         body_names=tuple(body_names),
         clip_names=tuple(names),
+        clip_ids=tuple(ids),
         clip_start=start,
         clip_length=length,
         frame_clip=np.repeat(np.arange(len(length), dtype=np.int32), length),

@@ -175,3 +175,100 @@ class SamplingUpdate:
         state = dict(curriculum)
         state["sampling_fail_rate"] = rate.astype(jnp.float32)
         return _with_summaries(state, self.bins, self.cfg)
+
+
+# ---- carrying the sampling state onto a grown (or shrunk) library ------------------------------------------
+
+LAYOUT_KEY = "sampling_layout"
+"""Checkpoint metadata entry: the `SamplingLayout` its `sampling_fail_rate` was kept for."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SamplingLayout:
+    """Which clip each run of bins of the sampling state belongs to: clip ids (`ReferenceTable.clip_ids`) in
+    table order and the bins of each (`BinTable`). Stored in every tracker checkpoint's metadata, so a resume
+    onto another library can carry each known clip's failure rates by its id rather than by its index."""
+
+    clip_ids: tuple[str, ...]
+    clip_bins: tuple[int, ...]
+
+    @staticmethod
+    def of(bins: BinTable, clip_ids) -> SamplingLayout:
+        counts = np.bincount(bins.bin_clip, minlength=len(clip_ids))
+        return SamplingLayout(tuple(clip_ids), tuple(int(n) for n in counts))
+
+    @property
+    def num_bins(self) -> int:
+        return int(sum(self.clip_bins))
+
+    def to_json(self) -> dict:
+        return {"clip_ids": list(self.clip_ids), "clip_bins": list(self.clip_bins)}
+
+    @staticmethod
+    def from_json(data, where: str) -> SamplingLayout:
+        ids, counts = (data.get("clip_ids"), data.get("clip_bins")) if isinstance(data, dict) else (None, None)
+        if not isinstance(ids, list) or not isinstance(counts, list) or len(ids) != len(counts):
+            raise ValueError(f"{where}: metadata['{LAYOUT_KEY}'] must hold equal-length lists clip_ids and clip_bins")
+        return SamplingLayout(tuple(str(i) for i in ids), tuple(int(n) for n in counts))
+
+
+@dataclasses.dataclass(frozen=True)
+class CarryReport:
+    """What `carry_fail_rates` did: clips whose rates were carried, clips that are new, clips dropped."""
+
+    carried: int
+    new: tuple[int, ...]
+    """Indices (into the new table) of the clips that start from `new_rate`."""
+    dropped: int
+    new_rate: float
+
+    def describe(self, clip_names) -> str:
+        names = [clip_names[i] for i in self.new]
+        shown = ", ".join(names[:5]) + (f", ... ({len(names)} in all)" if len(names) > 5 else "")
+        return (f"{self.carried} clips carried their sampling state, {len(names)} new "
+                f"(start at the carried mean fail rate {self.new_rate:.3g}{': ' + shown if names else ''}), "
+                f"{self.dropped} dropped")
+
+
+def carry_fail_rates(saved: SamplingLayout, saved_rate, layout: SamplingLayout) -> tuple[np.ndarray, CarryReport]:
+    """The failure rates `(B,)` of `layout` from those `(B_saved,)` kept for `saved`.
+
+    A clip of `layout` whose id is in `saved` with the same number of bins takes its rates bin for bin (a clip
+    listed several times matches its copies in order); every other clip starts from the mean rate of the
+    carried bins (0 when none is carried), so a new clip is sampled like an average known one until its own
+    failures are counted, rather than only through the uniform share. Clips of `saved` not in `layout` are dropped.
+    """
+    saved_rate = np.asarray(saved_rate, np.float32)
+    if saved_rate.shape != (saved.num_bins,):
+        raise ValueError(f"carry_fail_rates: {saved_rate.shape} saved rates for a layout of {saved.num_bins} bins")
+    offsets = np.concatenate([[0], np.cumsum(saved.clip_bins)]).astype(int)
+    where: dict[tuple[str, int], int] = {}
+    seen: dict[str, int] = {}
+    for c, cid in enumerate(saved.clip_ids):
+        where[(cid, seen.get(cid, 0))] = c
+        seen[cid] = seen.get(cid, 0) + 1
+    pieces: list[np.ndarray | None] = []
+    used, new, seen = set(), [], {}
+    for c, (cid, nb) in enumerate(zip(layout.clip_ids, layout.clip_bins)):
+        k = seen.get(cid, 0)
+        seen[cid] = k + 1
+        old = where.get((cid, k))
+        if old is not None and saved.clip_bins[old] == nb:
+            pieces.append(saved_rate[offsets[old] : offsets[old + 1]])
+            used.add(old)
+        else:
+            pieces.append(None)
+            new.append(c)
+    carried = [p for p in pieces if p is not None]
+    fill = float(np.mean(np.concatenate(carried))) if carried else 0.0
+    rate = np.concatenate(
+        [p if p is not None else np.full((nb,), fill, np.float32) for p, nb in zip(pieces, layout.clip_bins)]
+    ).astype(np.float32)
+    report = CarryReport(carried=len(used), new=tuple(new), dropped=len(saved.clip_ids) - len(used), new_rate=fill)
+    return rate, report
+
+
+def carried_sampling_state(bins: BinTable, cfg: SamplingOptions, fail_rate) -> dict[str, Array]:
+    """The curriculum entries of a resume onto `bins` with the carried `fail_rate` `(B,)` (sampling, not forced)."""
+    state = {"sampling_fail_rate": jnp.asarray(fail_rate, jnp.float32), "forced_clip": jnp.asarray(-1, jnp.int32)}
+    return _with_summaries(state, bins, cfg)

@@ -6,10 +6,20 @@ A run folder holds:
                                        the env batch: a resume starts fresh resets)
     <out>/progress.csv                 one row per PPO iteration
     <out>/curves.png                   the main curves (if matplotlib is installed)
-    <out>/run.json                     the tracker config and the library fingerprint
+    <out>/run.json                     the tracker config, the library fingerprint, the train clips'
+                                       names and ids (`wbm.motion.format.motion_id`)
 
 Rerunning the same command resumes from the newest checkpoint; `max_minutes`
 stops cleanly (a checkpoint is written) so one call fits a 10-minute job.
+
+A resume may see another library than the checkpoint's (clips added or removed; the task config must be
+the same). The policy, optimizer, normalizer, counters and PRNG key continue unchanged (the observation does
+not depend on the library: a checkpoint whose observation contract differs is refused, naming the fields);
+the per-clip sampling state is carried by clip id (`wbm.tracker.sampling.carry_fail_rates`: known clips keep
+their failure rates, new ones start at the carried mean, removed ones are dropped) and the env batch starts
+from fresh resets. Each checkpoint's metadata records the clip ids its sampling state was kept for
+(`sampling_layout`); a checkpoint written before that is matched by clip name and length, checked against its
+library fingerprint, and gets the layout added to its config.json on that first resume.
 `export_tracker` copies the newest checkpoint's policy into a small folder
 (`data/checkpoints/tracker/`: config.json + policy.safetensors + curves.png)
 that `TrackerPolicy.load` reads.
@@ -26,7 +36,15 @@ from collections.abc import Callable, Sequence
 
 from wbm.fileio import atomic_path, atomic_write_json
 from wbm.motion.loaders import load_motion_set
-from wbm.rl.checkpoint import CONFIG_FILE, POLICY_FILE, RUN_CHECKPOINTS, read_header, resolve_checkpoint
+from wbm.rl.checkpoint import (
+    CONFIG_FILE,
+    POLICY_FILE,
+    RUN_CHECKPOINTS,
+    STATE_FILE,
+    latest_checkpoint,
+    read_header,
+    resolve_checkpoint,
+)
 from wbm.rl.loop import train_loop
 from wbm.rl.progress import TrainingLogger, plot_rows, read_csv_rows
 from wbm.tracker.config import (
@@ -38,8 +56,8 @@ from wbm.tracker.config import (
     validate_env_config,
 )
 from wbm.tracker.policy import METADATA_KEY, tracker_spec
-from wbm.tracker.reference import table_from_library
-from wbm.tracker.sampling import SamplingUpdate
+from wbm.tracker.reference import library_fingerprint, table_from_library
+from wbm.tracker.sampling import LAYOUT_KEY, SamplingLayout, SamplingUpdate, carried_sampling_state, carry_fail_rates
 
 RUN_FILE = "run.json"
 CSV_FILE = "progress.csv"
@@ -124,9 +142,11 @@ def _motion_paths(motions) -> list[pathlib.Path]:
     return [pathlib.Path(motions)] if isinstance(motions, (str, os.PathLike)) else [pathlib.Path(m) for m in motions]
 
 
-def _run_record(cfg: TrackerConfig, motions, fingerprint: str, clip_names: Sequence[str]) -> dict:
+def _run_record(
+    cfg: TrackerConfig, motions, fingerprint: str, clip_names: Sequence[str], clip_ids: Sequence[str] = ()
+) -> dict:
     paths = [str(p) for p in _motion_paths(motions)]
-    return {
+    record = {
         "format": "wbm.tracker.run",
         "version": 1,
         "motions": paths[0] if len(paths) == 1 else paths,  # one folder: a string, as runs before several were allowed
@@ -135,12 +155,16 @@ def _run_record(cfg: TrackerConfig, motions, fingerprint: str, clip_names: Seque
         "num_train_clips": len(clip_names),
         "train_clips": list(clip_names),
     }
+    if clip_ids:
+        record["train_clip_ids"] = list(clip_ids)
+    return record
 
 
-def _check_resume(run_dir: pathlib.Path, cfg: TrackerConfig, fingerprint: str) -> None:
+def _check_resume(run_dir: pathlib.Path, cfg: TrackerConfig) -> dict | None:
+    """The run's saved record (None for a new run), after checking that its task config is `cfg`'s."""
     path = run_dir / RUN_FILE
     if not path.is_file():
-        return
+        return None
     saved = json.loads(path.read_text())
     env = env_config_from_dict(saved["env"], where=str(path))
     diffs = config_differences(env, cfg.env)
@@ -148,11 +172,91 @@ def _check_resume(run_dir: pathlib.Path, cfg: TrackerConfig, fingerprint: str) -
         raise TrackerConfigError(
             f"{path}: cannot resume, the task config differs ({'; '.join(diffs)}); use another --out or --no-resume"
         )
-    if saved.get("library_fingerprint") != fingerprint:
+    return saved
+
+
+def _record_layout_of_old_checkpoint(run_dir: pathlib.Path, saved_run: dict | None, table, bins) -> None:
+    """Give the newest checkpoint a `sampling_layout` when it predates them and the library changed.
+
+    Its clips are the saved run's `train_clips`, matched here by name; their frame counts are taken from
+    `table` and the match is accepted only when those reproduce the checkpoint's library fingerprint (so the
+    names and lengths are the ones it was trained on). Done before run.json is rewritten: the old names are
+    read from it.
+    """
+    ckpt = latest_checkpoint(run_dir / CHECKPOINTS)
+    if ckpt is None:
+        return
+    header = read_header(ckpt)
+    meta = header.get("metadata", {})
+    if LAYOUT_KEY in meta or meta.get("library_fingerprint") == table.fingerprint():
+        return
+    where = f"{ckpt / CONFIG_FILE}"
+    names = list((saved_run or {}).get("train_clips", []))
+    index = {n: i for i, n in enumerate(table.clip_names)}
+    missing = [n for n in names if n not in index]
+    if not names or missing:
         raise TrackerConfigError(
-            f"{path}: cannot resume, the motion library differs from the one this run was trained on "
-            f"({saved.get('num_train_clips')} clips); use the same --motions or another --out"
+            f"{where}: cannot carry the sampling state onto this library: the checkpoint predates per-clip ids, so its "
+            f"clips are matched by the names in {run_dir / RUN_FILE}, and {len(missing) if names else 'all'} of its "
+            f"{len(names)} train clips are not in --motions ({', '.join(missing[:5])}); resume once on a library that "
+            f"holds them (its checkpoints then record clip ids), or use another --out"
         )
+    rows = [index[n] for n in names]
+    fingerprint = library_fingerprint(names, table.clip_length[rows], table.fps, table.body_names)
+    if fingerprint != meta.get("library_fingerprint"):
+        raise TrackerConfigError(
+            f"{where}: cannot carry the sampling state: its clips, matched by name, have other frame counts in "
+            f"--motions than when it was trained (library fingerprint {fingerprint}, checkpoint "
+            f"{meta.get('library_fingerprint')}); use the library it was trained on or another --out"
+        )
+    layout = SamplingLayout.of(bins, table.clip_ids)
+    old = SamplingLayout(tuple(layout.clip_ids[i] for i in rows), tuple(layout.clip_bins[i] for i in rows))
+    saved_bins = len(header.get("curriculum", {}).get("sampling_fail_rate", []))
+    if saved_bins != old.num_bins:
+        raise TrackerConfigError(f"{where}: {saved_bins} sampling bins; its clips matched by name have {old.num_bins}")
+    header["metadata"] = {**meta, LAYOUT_KEY: old.to_json()}
+    atomic_write_json(ckpt / CONFIG_FILE, header)
+
+
+def _observation_differences(saved: dict, now: dict) -> list[str]:
+    """Fields of two `TrackerSpec.to_json()` (the observation/action contract) that differ, compared as JSON."""
+    saved, now = json.loads(json.dumps(saved)), json.loads(json.dumps(now))  # tuples as the lists a header holds
+
+    def short(v) -> str:
+        text = json.dumps(v)
+        return text if len(text) <= 80 else text[:77] + "..."
+
+    return [f"{k}: checkpoint {short(saved.get(k))}, now {short(now.get(k))}" for k in sorted(set(saved) | set(now)) if saved.get(k) != now.get(k)]
+
+
+def _resume_curriculum(env, table, cfg: TrackerConfig, log: Callable[[str], None]):
+    """The `train_loop` hook that carries a checkpoint's sampling state onto `table` (module docstring)."""
+    layout = SamplingLayout.of(env.bins, table.clip_ids)
+    spec = tracker_spec(env).to_json()
+
+    def carry(ckpt: pathlib.Path, header: dict):
+        where = str(ckpt / CONFIG_FILE)
+        meta = header.get("metadata", {})
+        diffs = _observation_differences(meta.get(METADATA_KEY, {}), spec)
+        if diffs:
+            raise TrackerConfigError(f"{where}: cannot resume, the observation differs ({'; '.join(diffs)}); use another --out")
+        if LAYOUT_KEY not in meta:
+            if meta.get("library_fingerprint") == table.fingerprint():
+                return None
+            raise TrackerConfigError(f"{where}: the library changed and the checkpoint has no {LAYOUT_KEY!r}")
+        saved = SamplingLayout.from_json(meta[LAYOUT_KEY], where)
+        if saved == layout:
+            return None
+        from safetensors import safe_open
+
+        with safe_open(str(ckpt / STATE_FILE), "numpy") as f:
+            curriculum = {k.split("/", 1)[1]: f.get_tensor(k) for k in f.keys() if k.startswith("curriculum/")}
+        rate, report = carry_fail_rates(saved, curriculum["sampling_fail_rate"], layout)
+        log(f"tracker: the library differs from {ckpt.name}'s: {report.describe(table.clip_names)}; the envs start afresh")
+        curriculum.update(carried_sampling_state(env.bins, cfg.env.sampling, rate))
+        return curriculum
+
+    return carry
 
 
 def training_table(motions, env_cfg):
@@ -192,14 +296,15 @@ def train_tracker(
     library, table = training_table(motions, cfg.env)
     run_dir.mkdir(parents=True, exist_ok=True)  # only once the inputs are read: a bad input leaves nothing behind
     fingerprint = table.fingerprint()
-    if resume:
-        _check_resume(run_dir, cfg, fingerprint)
-    elif (run_dir / CHECKPOINTS).exists():
+    saved_run = _check_resume(run_dir, cfg) if resume else None
+    if not resume and (run_dir / CHECKPOINTS).exists():
         shutil.rmtree(run_dir / CHECKPOINTS)
         for name in (CSV_FILE, PNG_FILE):
             (run_dir / name).unlink(missing_ok=True)
-    atomic_write_json(run_dir / RUN_FILE, _run_record(cfg, motions, fingerprint, table.clip_names))
     env = TrackingEnv(table, cfg.env)
+    if resume:
+        _record_layout_of_old_checkpoint(run_dir, saved_run, table, env.bins)
+    atomic_write_json(run_dir / RUN_FILE, _run_record(cfg, motions, fingerprint, table.clip_names, table.clip_ids))
     log(
         f"tracker: {table.num_clips} train clips ({len(library) - table.num_clips} held out), {table.num_frames} frames "
         f"at {cfg.env.fps:g} Hz, {env.bins.num_bins} sampling bins; obs {env.policy_obs_size} (critic "
@@ -213,6 +318,7 @@ def train_tracker(
         "env_config": env_config_to_dict(cfg.env),
         "library_fingerprint": fingerprint,
         "train_clips": table.num_clips,
+        LAYOUT_KEY: SamplingLayout.of(env.bins, table.clip_ids).to_json(),
     }
     logger = _make_logger(run_dir, cfg.train.iterations * steps_per_iter, progress_bar, plot_interval_s)
     budget_s = None if max_minutes is None else 60.0 * max_minutes
@@ -262,6 +368,7 @@ def train_tracker(
             checkpoint_env_state=cfg.train.save_env_state,
             should_stop=should_stop,
             checkpoint_seconds=None if cfg.train.checkpoint_minutes is None else 60.0 * cfg.train.checkpoint_minutes,
+            resume_curriculum=_resume_curriculum(env, table, cfg, log),
         )
     finally:
         logger.close()
@@ -280,6 +387,7 @@ def export_tracker(run_or_checkpoint: str | os.PathLike, ship: str | os.PathLike
     ckpt = resolve_checkpoint(src)
     header = read_header(ckpt)
     header = {k: v for k, v in header.items() if k not in ("curriculum",)}
+    header["metadata"] = {k: v for k, v in header.get("metadata", {}).items() if k != LAYOUT_KEY}  # training-only
     header["files"] = {"policy": POLICY_FILE}
     header["env_state"] = False
     header["exported_from"] = str(ckpt)
