@@ -15,6 +15,7 @@ frame of IK jitter is not a "peak"):
 
     python benchmarks/motion_coverage.py                          # the shipped library
     python benchmarks/motion_coverage.py --motions data/motions runs/motions_walk --record
+    python benchmarks/motion_coverage.py --motions data/motions data/motions,data/motions_general   # a mix as one
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ def coverage_rows(sources: list[str]) -> tuple[list[list], list[list]]:
 
     program_rows, histogram_rows = [], []
     for source in sources:
-        library = load_motion_set(source)
+        library = load_motion_set(source.split(","))  # "A,B": the folders mixed into one library (as training does)
         groups: dict[str, list[dict]] = {}
         for name, motion in zip(library.names, library.clips):
             groups.setdefault(_group(motion, name), []).append(clip_kinematics(motion))
@@ -98,6 +99,8 @@ def coverage_rows(sources: list[str]) -> tuple[list[list], list[list]]:
 
 def _shown(source: str) -> str:
     """A library path inside the repository as a user would type it (relative to the root), else as given."""
+    if "," in source:
+        return " + ".join(_shown(part) for part in source.split(","))
     path = pathlib.Path(source).resolve()
     return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else source
 
@@ -111,7 +114,8 @@ def main(argv=None) -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--motions", nargs="+", default=[str(ROOT / "data" / "motions")],
-                    help="motion libraries (folders) or files (.npz, LAFAN1 / BONES-SEED G1 .csv); rows for each")
+                    help="motion libraries (folders) or files (.npz, LAFAN1 / BONES-SEED G1 .csv); rows for each "
+                    "(A,B: the folders mixed into one library)")
     ap.add_argument("--record", action="store_true", help="also append the tables to docs/benchmarks.md")
     args = ap.parse_args(argv)
     program_rows, histogram_rows = coverage_rows(args.motions)

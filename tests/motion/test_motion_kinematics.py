@@ -142,3 +142,19 @@ def test_numpy_rotations_match_wbm_math():
     e = np.random.default_rng(1).uniform(-3, 3, size=(16, 3))
     np.testing.assert_allclose(rot.quat_to_matrix(rot.euler_xyz_to_quat(e)), wm.quat_to_matrix(wm.euler_xyz_to_quat(e)), atol=1e-5)
     np.testing.assert_allclose(rot.quat_slerp(q1, q2, np.full(16, 0.3)), wm.quat_slerp(q1, q2, np.full(16, 0.3)), atol=1e-5)
+
+
+def test_upper_body_effort_is_gravity_standing_and_grows_with_speed():
+    """Inverse dynamics of the waist and arms: standing still needs only gravity's torque (small, nonzero); the
+    same clip played 3 times faster needs more (accelerations x 9)."""
+    import pathlib
+
+    from wbm.motion.format import load_motion
+    from wbm.motion.kinematics import UPPER_BODY_JOINTS, upper_body_effort
+
+    still = upper_body_effort(standing_motion(8))
+    assert still.shape == (8, len(UPPER_BODY_JOINTS)) and 0.0 < still.max() < 0.5
+    np.testing.assert_allclose(still, np.broadcast_to(still[0], still.shape), atol=1e-9)  # no motion: the same torque every frame
+    wave = load_motion(pathlib.Path(__file__).resolve().parents[2] / "data" / "motions" / "0005_wave.npz")
+    slow, fast = upper_body_effort(wave).max(), upper_body_effort(dataclasses.replace(wave, fps=3 * wave.fps)).max()
+    assert fast > 1.5 * slow, (slow, fast)

@@ -9,7 +9,7 @@ import pytest
 from wbm import math as rot
 from wbm.motion.loaders import load_motion_library
 from wbm.math import min_jerk
-from wbm.motion.synth import ALL_PROGRAMS, g1_wrist_quat, generate_library, make_program, synth_config
+from wbm.motion.synth import ALL_PROGRAMS, FAST_PROGRAMS, g1_wrist_quat, generate_library, make_program, synth_config
 
 
 @pytest.mark.parametrize("program", ALL_PROGRAMS)
@@ -22,11 +22,13 @@ def test_programs_are_smooth_bounded_and_deterministic(program):
     np.testing.assert_allclose(np.linalg.norm(a.target_quat, axis=-1), 1.0, atol=1e-12)
     # Starts at rest: the first frames do not move (the tracker starts standing still).
     np.testing.assert_allclose(a.target_pos[1], a.target_pos[0], atol=1e-12)
-    # Smooth: bounded wrist speed and no orientation jumps between frames.
+    # Smooth: bounded wrist speed and no orientation jumps between frames (the fast-limb programs: min-jerk peaks
+    # of their fastest pace, 3.5 m/s and 14 rad/s mean, x 1.875).
+    fast = program in FAST_PROGRAMS
     speed = np.linalg.norm(np.diff(a.target_pos, axis=0), axis=-1) * a.fps
-    assert speed.max() < 1.5  # m/s
+    assert speed.max() < (6.6 if fast else 1.5)  # m/s
     step = rot.quat_angle_between(a.target_quat[1:], a.target_quat[:-1])
-    assert step.max() < math.radians(10)
+    assert step.max() < (26.3 / a.fps if fast else math.radians(10))
     assert not np.array_equal(make_program(program, np.random.default_rng([5, 2])).target_pos, a.target_pos)
 
 

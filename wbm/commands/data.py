@@ -283,6 +283,11 @@ class Motions:
     """Clips of the coverage programs, numbered on after the table-top ones (they cycle: arms_spread, side_reach, overhead, behind_reach, cross_reach, full_reach, crouch_reach, lunge_reach, step, turn)."""
     num_locomotion_clips: int = 0
     """Clips of the walking programs, numbered on after the coverage ones (they cycle: walk, side_walk, pivot; issue 32)."""
+    num_fast_clips: int = 0
+    """Clips of the fast-limb programs, numbered on after the walking ones (they cycle: arm_swing, punch, fast_reach, dance, squat_pump, step_reach; issue 29)."""
+    first_clip: int = 0
+    """Generate only the clips from this index on (named and seeded as in the whole library), e.g. `--first-clip 600`:
+    the walking and fast-limb blocks appended after the shipped library, into their own folder."""
     seed: int = 0
     """Seed of the program randomization (same seed, same library)."""
     fps: float = 30.0
@@ -300,13 +305,16 @@ class Motions:
             num_table_clips=self.num_table_clips,
             num_coverage_clips=self.num_coverage_clips,
             num_locomotion_clips=self.num_locomotion_clips,
+            num_fast_clips=self.num_fast_clips,
             seed=self.seed,
             fps=self.fps,
         )
         out = make_console()
         with make_progress(out) as progress:
-            task = progress.add_task("solving clips", total=num_library_clips(cfg))
-            index = generate_library(self.out, cfg, workers=self.workers, progress=lambda k, n: progress.update(task, completed=k))
+            task = progress.add_task("solving clips", total=num_library_clips(cfg) - self.first_clip)
+            index = generate_library(
+                self.out, cfg, workers=self.workers, progress=lambda k, n: progress.update(task, completed=k), first_clip=self.first_clip
+            )
         size = sum(p.stat().st_size for p in self.out.glob("*.npz"))
         out.print(
             f"wrote {index['num_clips']} clips ({index['num_frames']} frames, {size / 1e6:.1f} MB) to {self.out} "

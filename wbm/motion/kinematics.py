@@ -271,3 +271,43 @@ def stand_target_poses(target_frames: Sequence[str] = c.WRIST_BODIES) -> tuple[n
     """
     pos, quat = body_poses(standing_motion(1), target_frames)
     return pos[0], quat[0]
+
+
+UPPER_BODY_JOINTS = tuple(j for j in c.BODY_JOINTS if j.startswith(("waist_", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist")))
+"""The joints above the pelvis: no foot contact force acts on them, so inverse dynamics without contacts is exact."""
+
+
+def upper_body_effort(motion: Motion, model=None) -> np.ndarray:
+    """`(T, len(UPPER_BODY_JOINTS))` the torque each waist and arm joint needs to play `motion`, as a fraction of
+    its actuator limit (`jnt_actfrcrange`, the URDF efforts: shoulders and elbows 25 N m, wrist pitch/yaw 5).
+
+    MuJoCo inverse dynamics (`mj_inverse`: inertia, Coriolis, gravity) with the floating base moving as the clip
+    says; velocities and accelerations by central differences (`finite_difference`). The contacts are switched
+    off: a foot's contact Jacobian has no column for a joint above the pelvis, so these rows do not depend on
+    the contact forces. (The legs' torques do; they are not estimated here.)
+    """
+    import mujoco
+
+    model = g1_mj_model() if model is None else model
+    ref = reference_from_motion(motion, (c.ROOT_BODY,), model=model)
+    qpos = motion_qpos(motion, model)
+    qvel = np.zeros((motion.num_frames, model.nv))
+    free = model.jnt_dofadr[model.joint(c.FREE_JOINT).id]
+    qvel[:, free : free + 3] = ref.root_lin_vel_w
+    qvel[:, free + 3 : free + 6] = ref.root_ang_vel_b
+    qvel[:, qvel_indices(model)] = np.concatenate([ref.joint_vel, ref.hand_joint_vel], axis=1)
+    qacc = finite_difference(qvel, motion.dt)
+    dofs = np.array([model.jnt_dofadr[model.joint(j).id] for j in UPPER_BODY_JOINTS])
+    limit = np.array([model.jnt_actfrcrange[model.joint(j).id, 1] for j in UPPER_BODY_JOINTS])
+    saved = model.opt.disableflags
+    model.opt.disableflags = saved | mujoco.mjtDisableBit.mjDSBL_CONTACT
+    data = mujoco.MjData(model)
+    out = np.empty((motion.num_frames, len(dofs)))
+    try:
+        for t in range(motion.num_frames):
+            data.qpos[:], data.qvel[:], data.qacc[:] = qpos[t], qvel[t], qacc[t]
+            mujoco.mj_inverse(model, data)
+            out[t] = np.abs(data.qfrc_inverse[dofs]) / limit
+    finally:
+        model.opt.disableflags = saved
+    return out

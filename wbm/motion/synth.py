@@ -51,6 +51,20 @@ the arm's reach (`ARM_REACH_M`), palms rolled about the fingers up to
 | `step` | 2-4 alternating steps of 10-30 cm forward, back or diagonally (the feet pass), wrists carried with the body |
 | `turn` | a turn in place of 20-90 deg in 2 or 4 steps, wrists carried with the body |
 
+Then, when asked for (`num_locomotion_clips`, `num_fast_clips`; 0 in the shipped library), the walking
+programs (`LOCOMOTION_PROGRAMS`: walk, side_walk, pivot) and the fast-limb programs (`FAST_PROGRAMS`, issue 29:
+the speeds of human motion: moves of 0.2-0.5 s at a pace drawn per clip, 1.5-3.5 m/s mean wrist speed and
+6-14 rad/s mean turn, kept only where the IK follows and the arms' torques stay within the actuators' limits):
+
+| program | what the wrists (and feet) do |
+|---|---|
+| `arm_swing` | one or both arms (in or out of phase) swing between forward-up and back-down, 3-8 half swings of 0.25-0.45 s |
+| `punch` | fists up in a guard, 2-6 straight, hook or uppercut punches of 0.2-0.35 s, each pulled back |
+| `fast_reach` | 2-5 quick reaches of 0.25-0.5 s anywhere in the arm's workspace, palms turning, short holds |
+| `dance` | 6-14 figures on a 90-140 bpm beat (arms up, out, diagonal, across the body, a clap, a forearm twist) |
+| `squat_pump` | 2-4 quick squats (or side lunges) reaching low, back up or to an overhead reach |
+| `step_reach` | 2-4 steps (forward, back, sideways, turning up to 45 deg) while the wrists make quick reaches |
+
 The stepping programs (`wbm.motion.stepping`) give the IK foot targets (min-jerk
 swing, 3-6 cm clearance, double support in which the COM moves over the coming
 stance foot, tracked as a soft COM task) and the clip's meta lists the
@@ -89,7 +103,7 @@ from wbm.fileio import atomic_write_text
 from wbm.math import min_jerk, min_jerk_segments
 from wbm.motion import stepping, walking
 from wbm.motion.format import Motion, save_motion, standing_motion
-from wbm.motion.kinematics import com_positions, stand_target_poses
+from wbm.motion.kinematics import UPPER_BODY_JOINTS, com_positions, stand_target_poses, upper_body_effort
 from wbm.motion.loaders import INCOMPLETE_MARKER, is_held_out
 from wbm.motion.plan import robot_frame_from_demo
 
@@ -1037,6 +1051,268 @@ def program_pivot(rng, rest_pos, rest_quat) -> _Track:
     return _walking_track(rng, rest_pos, rest_quat, lambda t0: WalkSpec(t0, 0.5 * span, 0.0, 0.0, turn_rad=angle))
 
 
+# ---------------------------------------------------------------------------
+# Fast-limb programs (issue 29): the speeds of human motion. The programs above move a wrist at most 0.7 m/s on
+# average (`MAX_MEAN_SPEED_M_S`), so no joint of the shipped library passes 8.8 rad/s; real human clips retargeted
+# to the G1 peak at 10-27 rad/s at their fastest joints. These move the wrists like a person swinging, punching,
+# dancing: moves of 0.2-0.5 s between poses (min-jerk, so every keyframe is a stop, as at a swing's ends) at a
+# pace each clip draws (`_Pace`: mean wrist speed and turn); the IK keeps its URDF joint velocity limits (arms
+# 37 rad/s, wrist pitch/yaw 22), the feet planted (or on their footsteps) and the COM over the support polygon as
+# a hard constraint; a clip is kept only within the acceptance thresholds and only if its arms' torques (inverse
+# dynamics) are within the actuators' limits, so a pace the G1 cannot make is re-drawn rather than shipped.
+
+FAST_PROGRAMS = ("arm_swing", "punch", "fast_reach", "dance", "squat_pump", "step_reach")
+FAST_MEAN_SPEED_RANGE_M_S = (1.5, 3.5)
+"""Each fast clip draws its pace: moves last at least distance / a mean wrist speed drawn here (min-jerk peak
+1.875 x: 2.8-6.6 m/s; a person's arm swing peaks at 3-6 m/s, a punch higher) ..."""
+FAST_MEAN_TURN_RANGE_RAD_S = (6.0, 14.0)
+"""... and at least angle / a mean turn drawn here (peak 11-26 rad/s). A pace the arms cannot make (the IK lags
+past the acceptance, or a joint needs more than its torque, `SynthConfig.max_arm_effort`) is re-drawn."""
+FAST_MIN_MOVE_S = 0.2
+"""Shortest move: 6 frames at 30 fps, so the IK (one solve per frame) still sees the min-jerk profile."""
+_ARM_COLUMNS = [i for i, j in enumerate(UPPER_BODY_JOINTS) if not j.startswith("waist_")]
+FAST_SPAN_S = 7.0
+"""Fast programs stop adding moves past this, so `make_program` never speeds them up to fit `MAX_DURATION`."""
+
+
+@dataclasses.dataclass(frozen=True)
+class _Pace:
+    """A fast clip's speed limits: mean wrist speed (m/s) and mean wrist turn (rad/s) of a move."""
+
+    speed: float
+    turn: float
+
+    @staticmethod
+    def draw(rng) -> "_Pace":
+        return _Pace(_u(rng, *FAST_MEAN_SPEED_RANGE_M_S), _u(rng, *FAST_MEAN_TURN_RANGE_RAD_S))
+
+    def move_time(self, rng, tr: _Track, pos: np.ndarray, quat: np.ndarray, lo: float, hi: float) -> float:
+        """A duration drawn in [lo, hi] s, stretched so that no wrist moves from the track's last keyframe to
+        (pos (2, 3), quat (2, 4)) faster than this pace."""
+        dist = float(np.linalg.norm(pos - tr.pos[-1], axis=-1).max())
+        angle = max(float((_from_wxyz(tr.quat[-1][k]).inv() * _from_wxyz(quat[k])).magnitude()) for k in range(2))
+        return max(_u(rng, lo, hi), FAST_MIN_MOVE_S, dist / self.speed, angle / self.turn)
+
+
+def _fast_to(rng, tr: _Track, pace: _Pace, poses: dict[int, tuple[np.ndarray, np.ndarray]], lo: float, hi: float,
+             hold=(0.0, 0.15), hand=None) -> None:
+    """A fast move of the wrists in `poses` ({side: (pos, quat)}; the others hold), then a short hold."""
+    pos, quat = tr.pos[-1].copy(), tr.quat[-1].copy()
+    for k, (p, q) in poses.items():
+        pos[k], quat[k] = p, q
+    tr.add(pace.move_time(rng, tr, pos, quat, lo, hi), pos, quat, hand)
+    if hold[1] > 0:
+        tr.add(_u(rng, *hold))
+
+
+def _fast_return(rng, tr: _Track, rest_pos, rest_quat) -> None:
+    tr.add(_move_time(rng, tr, rest_pos, rest_quat, 0.5, 0.8), rest_pos, rest_quat, _relaxed_hand())
+    tr.add(_u(rng, 0.2, 0.4))
+
+
+def _time_left(tr: _Track, reserve_s: float = 1.0) -> bool:
+    """Room for another move before `FAST_SPAN_S`, `reserve_s` kept for the way back to rest."""
+    return tr.times[-1] - tr.times[0] < FAST_SPAN_S - reserve_s
+
+
+def program_arm_swing(rng, rest_pos, rest_quat) -> _Track:
+    """Arms swung fast between a forward-up and a back-down pose, 3-8 half swings of 0.25-0.45 s; both arms in
+    phase, in anti-phase (as in running) or one arm alone."""
+    tr, pace = _start(rest_pos, rest_quat, rng), _Pace.draw(rng)
+    mode = rng.choice(["one", "same", "opposite"], p=[0.3, 0.3, 0.4])
+    sides = [int(rng.integers(0, 2))] if mode == "one" else [LEFT, RIGHT]
+    front = (_u(rng, -10, 35), _u(rng, 10, 75), _u(rng, 0.75, 0.95))
+    back = (_u(rng, 100, 150), _u(rng, -70, -30), _u(rng, 0.75, 0.95))
+    half = _u(rng, 0.25, 0.45)
+    rolls = {s: (_u(rng, -60, 60), _u(rng, -60, 60)) for s in sides}
+    for k in range(int(rng.integers(3, 9))):
+        poses = {}
+        for i, s in enumerate(sides):
+            forward = (k % 2 == 0) != (mode == "opposite" and i == 1)
+            az, el, frac = front if forward else back
+            d = _arm_dir(s, az, el)
+            poses[s] = (_shoulder(s) + frac * ARM_REACH_M * d, _palm_about(d, s, rolls[s][0 if forward else 1]))
+        _fast_to(rng, tr, pace, poses, half * 0.9, half * 1.1, hold=(0.0, 0.05))
+        if not _time_left(tr):
+            break
+    _fast_return(rng, tr, rest_pos, rest_quat)
+    return tr
+
+
+def program_punch(rng, rest_pos, rest_quat) -> _Track:
+    """A guard (fists by the chin), then 2-6 punches of 0.2-0.35 s out to 85-100 % of reach in front (straight,
+    a hook across, or an uppercut), each pulled back to the guard; fists closed."""
+    tr, pace = _start(rest_pos, rest_quat, rng), _Pace.draw(rng)
+    fist = hand_pose(_u(rng, 0.8, 1.0))
+    guard = {}
+    for s in (LEFT, RIGHT):
+        sign = 1.0 if s == LEFT else -1.0
+        p = np.array([_u(rng, 0.18, 0.26), sign * _u(rng, 0.08, 0.16), _u(rng, 1.1, 1.25)])
+        guard[s] = (p, _palm_about([0.2, -sign * 0.3, 1.0], s, _u(rng, -30, 30)))
+    _fast_to(rng, tr, pace, guard, 0.6, 0.9, hold=(0.2, 0.4), hand=fist)
+    side = int(rng.integers(0, 2))
+    for _ in range(int(rng.integers(2, 7))):
+        side = 1 - side if rng.uniform() < 0.7 else side
+        sign = 1.0 if side == LEFT else -1.0
+        kind = rng.choice(["straight", "hook", "uppercut"], p=[0.5, 0.25, 0.25])
+        if kind == "straight":
+            d = _arm_dir(side, _u(rng, -15, 10), _u(rng, -10, 15))
+        elif kind == "hook":
+            d = _arm_dir(side, _u(rng, -45, -25), _u(rng, -5, 15))
+        else:
+            d = _arm_dir(side, _u(rng, -10, 10), _u(rng, 30, 55))
+        target = _shoulder(side) + _u(rng, 0.85, 1.0) * ARM_REACH_M * d
+        _fast_to(rng, tr, pace, {side: (target, _palm_about(d, side, _u(rng, -100, -60) * sign))}, 0.2, 0.35, hold=(0.0, 0.1))
+        _fast_to(rng, tr, pace, {side: guard[side]}, 0.25, 0.4, hold=(0.05, 0.25))
+        if not _time_left(tr):
+            break
+    _fast_return(rng, tr, rest_pos, rest_quat)
+    return tr
+
+
+def program_fast_reach(rng, rest_pos, rest_quat) -> _Track:
+    """2-5 quick reaches of 0.25-0.5 s anywhere in the arm's workspace (in front, out, up, across, low), palms
+    turned on the way, each held 0.1-0.3 s; one hand, or both to their own targets."""
+    tr, pace = _start(rest_pos, rest_quat, rng), _Pace.draw(rng)
+    sides = _sides(rng, 0.4)
+    for _ in range(int(rng.integers(2, 6))):
+        poses = {s: _arm_pose(rng, s, _u(rng, -40, 130), _u(rng, -60, 75), _u(rng, 0.7, 0.97), (-180.0, 180.0)) for s in sides}
+        _fast_to(rng, tr, pace, poses, 0.25, 0.5, hold=(0.1, 0.3), hand=_hands(tr.hand[-1], {s: _u(rng, 0.0, 0.9) for s in sides}))
+        if not _time_left(tr):
+            break
+    _fast_return(rng, tr, rest_pos, rest_quat)
+    return tr
+
+
+def _dance_pose(rng, name: str, flip: bool) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Both wrists' poses of one figure of the dance vocabulary (`flip` mirrors the asymmetric ones)."""
+    first, second = (RIGHT, LEFT) if flip else (LEFT, RIGHT)
+    if name == "up":  # arms up in a V
+        return {s: _arm_pose(rng, s, _u(rng, 20, 70), _u(rng, 55, 80), _u(rng, 0.85, 0.97), (-60.0, 60.0)) for s in (LEFT, RIGHT)}
+    if name == "out":  # arms out to the sides
+        return {s: _arm_pose(rng, s, _u(rng, 80, 100), _u(rng, -10, 20), _u(rng, 0.85, 0.97), (-90.0, 90.0)) for s in (LEFT, RIGHT)}
+    if name == "diagonal":  # one arm up, the other down
+        return {first: _arm_pose(rng, first, _u(rng, 30, 80), _u(rng, 50, 75), 0.95, (-60.0, 60.0)),
+                second: _arm_pose(rng, second, _u(rng, 30, 80), _u(rng, -65, -40), 0.95, (-60.0, 60.0))}
+    if name == "cross":  # one arm across the body at chest height: the waist turns
+        sign = 1.0 if first == LEFT else -1.0
+        p = np.array([_u(rng, 0.25, 0.38), -sign * _u(rng, 0.1, 0.3), _u(rng, 0.85, 1.2)])
+        return {first: (p, _palm_about(p - _shoulder(first), first, _u(rng, -90, 90))),
+                second: _arm_pose(rng, second, _u(rng, 90, 130), _u(rng, -40, 0), 0.9, (-90.0, 90.0))}
+    if name == "clap":  # hands together overhead or in front
+        high = rng.uniform() < 0.5
+        # within reach of both shoulders (z 1.05, 0.14 m out, `ARM_REACH_M` 0.37)
+        c0 = np.array([_u(rng, 0.08, 0.16), 0.0, _u(rng, 1.28, 1.36)]) if high else np.array([_u(rng, 0.24, 0.3), 0.0, _u(rng, 0.95, 1.1)])
+        out = {}
+        for s in (LEFT, RIGHT):
+            sign = 1.0 if s == LEFT else -1.0
+            fingers = [0.0, 0.0, 1.0] if high else [1.0, 0.0, 0.3]
+            out[s] = (c0 + np.array([0.0, sign * 0.06, 0.0]), g1_wrist_quat(fingers, [0.0, -sign, 0.0], s))
+        return out
+    raise ValueError(f"unknown dance figure {name!r}")
+
+
+def _twisted(tr: _Track, rng) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """The last wrist poses with both palms rolled 120-180 deg about the fingers (a forearm twist: the wrist roll
+    joints, light to move, turn fastest)."""
+    out = {}
+    for s in (LEFT, RIGHT):
+        roll = Rotation.from_rotvec([math.radians(_u(rng, 120, 180)) * float(rng.choice([-1.0, 1.0])), 0.0, 0.0])
+        out[s] = (tr.pos[-1][s].copy(), _to_wxyz(_from_wxyz(tr.quat[-1][s]) * roll))
+    return out
+
+
+DANCE_FIGURES = ("up", "out", "diagonal", "cross", "clap", "twist")
+
+
+def program_dance(rng, rest_pos, rest_quat) -> _Track:
+    """A phrase of 6-14 figures on the beat of a 90-140 bpm tune (a figure per beat or per half beat, the move
+    taking 45-85 % of it): arms up, out, diagonal, across the body (the waist turns), a clap, a forearm twist;
+    asymmetric figures mirrored at random. (Hands to the knees at this pace failed the IK too often: `squat_pump`
+    has the squats.)"""
+    # Figure after figure of whole-arm moves at a swing's pace needs more than the arms' torques (measured: 1.2-2.0 x
+    # the limits on 8 of 8 draws) or than the IK can follow: a dance keeps to a slower pace and lets a stretched
+    # move eat into its beat.
+    tr, pace = _start(rest_pos, rest_quat, rng), _Pace(_u(rng, 1.0, 1.8), _u(rng, 5.0, 10.0))
+    beat = 60.0 / _u(rng, 90, 140)
+    names = list(DANCE_FIGURES)
+    prev = None
+    for _ in range(int(rng.integers(6, 15))):
+        name = str(rng.choice([n for n in names if n != prev]))
+        prev = name
+        step = beat * (0.5 if rng.uniform() < 0.25 else 1.0)
+        move = step * _u(rng, 0.45, 0.85)
+        t0 = tr.times[-1]
+        poses = _twisted(tr, rng) if name == "twist" else _dance_pose(rng, name, rng.uniform() < 0.5)
+        _fast_to(rng, tr, pace, poses, move, move, hold=(0.0, 0.0), hand=hand_pose(_u(rng, 0.0, 0.6)))
+        rest = step - (tr.times[-1] - t0)
+        if rest > 1e-3:
+            tr.add(rest)  # the rest of the beat (a stretched move leaves less)
+        if not _time_left(tr):
+            break
+    _fast_return(rng, tr, rest_pos, rest_quat)
+    return tr
+
+
+def program_squat_pump(rng, rest_pos, rest_quat) -> _Track:
+    """2-4 quick squats with reaching (0.35-0.6 s down to hands 0.2-0.5 m above the floor, in front or out to one
+    side as in a lunge, 0.3-0.55 s back up, sometimes to an overhead reach)."""
+    tr, pace = _start(rest_pos, rest_quat, rng), _Pace.draw(rng)
+    for _ in range(int(rng.integers(2, 5))):
+        sides = _sides(rng, 0.6)
+        lunge = len(sides) == 1 and rng.uniform() < 0.5
+        poses = {}
+        for s in sides:
+            sign = 1.0 if s == LEFT else -1.0
+            if lunge:  # low and far out to the side
+                az = math.radians(_u(rng, 30, 80))
+                r = _u(rng, 0.45, 0.6)
+                p = np.array([r * math.cos(az), sign * r * math.sin(az), _u(rng, 0.25, 0.5)])
+            else:
+                p = np.array([_u(rng, 0.28, 0.45), sign * _u(rng, 0.1, 0.3), _u(rng, 0.2, 0.45)])
+            poses[s] = (p, _palm_about(p - _shoulder(s), s, _u(rng, -90, 90)))
+        _fast_to(rng, tr, pace, poses, 0.35, 0.6, hold=(0.05, 0.25), hand=_hands(tr.hand[-1], {s: _u(rng, 0.0, 0.8) for s in sides}))
+        if rng.uniform() < 0.4:
+            up = {s: _arm_pose(rng, s, _u(rng, 0, 60), _u(rng, 55, 80), _u(rng, 0.85, 0.97), (-60.0, 60.0)) for s in (LEFT, RIGHT)}
+        else:
+            up = {s: (rest_pos[s], rest_quat[s]) for s in (LEFT, RIGHT)}
+        _fast_to(rng, tr, pace, up, 0.3, 0.55, hold=(0.05, 0.3))
+        if not _time_left(tr, 1.5):
+            break
+    _fast_return(rng, tr, rest_pos, rest_quat)
+    return tr
+
+
+def program_step_reach(rng, rest_pos, rest_quat) -> _Track:
+    """2-4 steps (forward, back, to the side or turning up to 45 deg) while the wrists make 2-4 quick reaches of
+    0.3-0.6 s in the walking body's frame (a person stepping to grab something)."""
+    tr, pace = _start(rest_pos, rest_quat, rng), _Pace.draw(rng)
+    feet, _ = stepping.stand_feet()
+    timing = stepping.StepTiming(
+        shift_s=_u(rng, 0.45, 0.65), swing_s=_u(rng, 0.45, 0.6), settle_s=_u(rng, 0.45, 0.7), clearance_m=_u(rng, 0.03, 0.06)
+    )
+    num_steps = int(rng.choice([2, 4]))
+    heading = math.radians(rng.choice([0.0, 180.0, 90.0, -90.0, 30.0, -30.0]) + _u(rng, -10, 10))
+    length = _u(rng, 0.1, 0.25)
+    distance = length if num_steps == 2 else 1.5 * length
+    yaw = math.radians(_u(rng, -45, 45)) if rng.uniform() < 0.4 else 0.0
+    goal = stepping.feet_centre(feet) + np.array([distance * math.cos(heading), distance * math.sin(heading), yaw])
+    lead = LEFT if math.sin(heading) > 0.1 or yaw > 0 else RIGHT if math.sin(heading) < -0.1 or yaw < 0 else int(rng.integers(0, 2))
+    gait = "shuffle" if abs(math.sin(heading)) > 0.5 or abs(yaw) > 0 else "walk"
+    targets = stepping.step_targets(feet, goal, num_steps, lead, gait)
+    steps = stepping.schedule_footsteps(targets, feet, tr.times[-1], timing)
+    end = stepping.steps_end_time(steps, timing)
+    sides = _sides(rng, 0.3)
+    while tr.times[-1] < end - 0.4:
+        poses = {s: _arm_pose(rng, s, _u(rng, -30, 110), _u(rng, -45, 60), _u(rng, 0.75, 0.97), (-150.0, 150.0)) for s in sides}
+        _fast_to(rng, tr, pace, poses, 0.3, 0.6, hold=(0.1, 0.4), hand=_hands(tr.hand[-1], {s: _u(rng, 0.0, 0.8) for s in sides}))
+    if tr.times[-1] < end:
+        tr.add(end - tr.times[-1])
+    _fast_return(rng, tr, rest_pos, rest_quat)
+    tr.steps = (tuple(steps), timing)
+    return tr
+
+
 PROGRAM_FUNCS: dict[str, Callable[..., _Track]] = {
     "reach": program_reach,
     "lift": program_lift,
@@ -1050,9 +1326,9 @@ PROGRAM_FUNCS: dict[str, Callable[..., _Track]] = {
     "table_pour": program_table_pour,
     "table_handover": program_table_handover,
     "table_lid": program_table_lid,
-    **{name: globals()[f"program_{name}"] for name in COVERAGE_PROGRAMS + LOCOMOTION_PROGRAMS},
+    **{name: globals()[f"program_{name}"] for name in COVERAGE_PROGRAMS + LOCOMOTION_PROGRAMS + FAST_PROGRAMS},
 }
-ALL_PROGRAMS = PROGRAMS + TABLE_PROGRAMS + COVERAGE_PROGRAMS + LOCOMOTION_PROGRAMS
+ALL_PROGRAMS = PROGRAMS + TABLE_PROGRAMS + COVERAGE_PROGRAMS + LOCOMOTION_PROGRAMS + FAST_PROGRAMS
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -1173,12 +1449,25 @@ class SynthConfig:
     default, so the shipped 600-clip library is what this config makes; `wbm data motions --num-locomotion-clips N`
     adds them (~8 s each to solve on the 2-core CPU)."""
     locomotion_programs: tuple[str, ...] = LOCOMOTION_PROGRAMS
+    num_fast_clips: int = 0
+    """Clips after the locomotion ones, numbered on, cycling over `fast_programs` (arm swings, punches, fast
+    reaches, dance phrases, squat pumps, stepping while reaching: issue 29). 0 by default, as the locomotion block."""
+    fast_programs: tuple[str, ...] = FAST_PROGRAMS
     accept_pos_m: float = 0.01
     """Keep a clip only if every frame's wrist position error is below this (m)."""
     accept_rot_rad: float = math.radians(5.0)
     """... and every frame's wrist orientation error below this (rad)."""
+    max_arm_effort: float = 1.0
+    """Fast-limb clips only: keep a clip only if no arm joint needs more than this fraction of its actuator limit
+    (`wbm.motion.kinematics.upper_body_effort`: inverse dynamics of the solved clip), so a move too quick for the
+    G1's arms (25 N m at the shoulders and elbows, 5 N m at the wrists' pitch and yaw) is re-drawn. The waist is
+    measured (`waist_effort_max` in the index) but not gated: its demand comes from the IK's posture as much as
+    from the timing (the IK bends at the waist where a person bends at the hips: the slow shipped
+    `0003_squat_reach` already needs 0.90 of the waist pitch's 35 N m, and a fast squat 1.7-2.6)."""
     max_attempts: int = 12
-    """Re-draws of one clip's program before giving up."""
+    """Re-draws of one clip's program before giving up ..."""
+    max_fast_attempts: int = 36
+    """... and of a fast-limb program's (a draw is 1-2 s; the measured acceptance of `dance` is 1 in 3-6 draws)."""
     held_out_fraction: float = 0.1
 
 
@@ -1208,18 +1497,19 @@ def _worker_ik(walking: bool = False):
 
 
 def num_library_clips(cfg: SynthConfig) -> int:
-    """Clips in the library of `cfg`: the four blocks together."""
-    return cfg.num_clips + cfg.num_table_clips + cfg.num_coverage_clips + cfg.num_locomotion_clips
+    """Clips in the library of `cfg`: the five blocks together."""
+    return cfg.num_clips + cfg.num_table_clips + cfg.num_coverage_clips + cfg.num_locomotion_clips + cfg.num_fast_clips
 
 
 def clip_program(index: int, cfg: SynthConfig) -> str:
     """Program of clip `index`: `programs` cycle over the first `num_clips` clips, then
     `table_programs` over the next `num_table_clips`, then `coverage_programs` over the next
-    `num_coverage_clips` (appending a block never renames a clip)."""
+    `num_coverage_clips`, `locomotion_programs` over `num_locomotion_clips`, `fast_programs` over
+    `num_fast_clips` (appending a block never renames a clip)."""
     if not 0 <= index < num_library_clips(cfg):
         raise IndexError(
             f"clip {index} is outside the library's {cfg.num_clips} + {cfg.num_table_clips} + {cfg.num_coverage_clips} + "
-            f"{cfg.num_locomotion_clips} clips"
+            f"{cfg.num_locomotion_clips} + {cfg.num_fast_clips} clips"
         )
     if index < cfg.num_clips:
         return cfg.programs[index % len(cfg.programs)]
@@ -1229,7 +1519,10 @@ def clip_program(index: int, cfg: SynthConfig) -> str:
     index -= cfg.num_table_clips
     if index < cfg.num_coverage_clips:
         return cfg.coverage_programs[index % len(cfg.coverage_programs)]
-    return cfg.locomotion_programs[(index - cfg.num_coverage_clips) % len(cfg.locomotion_programs)]
+    index -= cfg.num_coverage_clips
+    if index < cfg.num_locomotion_clips:
+        return cfg.locomotion_programs[index % len(cfg.locomotion_programs)]
+    return cfg.fast_programs[(index - cfg.num_locomotion_clips) % len(cfg.fast_programs)]
 
 
 def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
@@ -1238,7 +1531,8 @@ def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
     program = clip_program(index, cfg)
     walks = program in LOCOMOTION_PROGRAMS
     ik = _worker_ik(walks)
-    for attempt in range(cfg.max_attempts):
+    attempts = cfg.max_fast_attempts if program in FAST_PROGRAMS else cfg.max_attempts
+    for attempt in range(attempts):
         rng = np.random.default_rng([cfg.seed, index, attempt])
         prog = make_program(program, rng, cfg.fps)
         res = ik.plan(
@@ -1252,6 +1546,9 @@ def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
         )
         rep = res.report
         if rep.qp_failed.any() or (rep.com_soft.any() and not walks) or rep.pos_err.max() > cfg.accept_pos_m or rep.rot_err.max() > cfg.accept_rot_rad:
+            continue
+        effort = upper_body_effort(res.motion) if program in FAST_PROGRAMS else None
+        if effort is not None and effort[:, _ARM_COLUMNS].max() > cfg.max_arm_effort:
             continue
         name = f"{index:04d}_{program}"
         meta = {
@@ -1278,9 +1575,12 @@ def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
         }
         if prog.footsteps:
             entry["num_footsteps"] = len(prog.footsteps)
+        if effort is not None:  # fractions of the actuator limits (the waist's is measured, not gated)
+            entry["arm_effort_max"] = round(float(effort[:, _ARM_COLUMNS].max()), 4)
+            entry["waist_effort_max"] = round(float(np.delete(effort, _ARM_COLUMNS, axis=1).max()), 4)
         return motion, entry
     raise RuntimeError(
-        f"synthetic clip {index} ({program}): no draw out of {cfg.max_attempts} met the IK acceptance "
+        f"synthetic clip {index} ({program}): no draw out of {attempts} met the IK acceptance "
         f"(< {100 * cfg.accept_pos_m:.1f} cm, < {math.degrees(cfg.accept_rot_rad):.0f} deg); widen the thresholds or fix the program"
     )
 
@@ -1303,10 +1603,14 @@ def generate_library(
     cfg: SynthConfig | None = None,
     workers: int = 1,
     progress: Callable[[int, int], None] | None = None,
+    first_clip: int = 0,
 ) -> dict:
     """Generate the `num_library_clips(cfg)` clips into `out_dir` (one
     `motion.npz` each) and write `out_dir/index.json`. Returns the index (also with timing).
 
+    `first_clip > 0` generates only clips `first_clip ..` (numbered, seeded and named as in the whole library):
+    the blocks appended after a library that lives in another folder, e.g. the walking and fast-limb blocks
+    after the shipped 600 clips of data/motions (train on both folders: `wbm train tracker --motions A B`).
     `workers > 1` spreads clips over processes (spawned: placo and JAX are not fork-safe).
     """
     cfg = cfg or synth_config()
@@ -1318,7 +1622,9 @@ def generate_library(
     atomic_write_text(out / INCOMPLETE_MARKER, "wbm data motions is writing this library; index.json comes last\n")
     (out / "index.json").unlink(missing_ok=True)
     start = time.perf_counter()
-    jobs = [(i, cfg, str(out)) for i in range(num_library_clips(cfg))]
+    if not 0 <= first_clip < num_library_clips(cfg):
+        raise ValueError(f"generate_library: first_clip {first_clip} is outside the library's {num_library_clips(cfg)} clips")
+    jobs = [(i, cfg, str(out)) for i in range(first_clip, num_library_clips(cfg))]
     entries: list[dict] = []
     if workers <= 1:
         for k, job in enumerate(jobs):
@@ -1350,6 +1656,7 @@ def generate_library(
         "version": LIBRARY_VERSION,
         "generator": "wbm.motion.synth",
         "config": dataclasses.asdict(cfg),
+        "first_clip": first_clip,
         "fps": cfg.fps,
         "num_clips": len(entries),
         "num_frames": int(sum(e["num_frames"] for e in entries)),
