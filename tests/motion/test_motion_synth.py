@@ -23,12 +23,12 @@ def test_programs_are_smooth_bounded_and_deterministic(program):
     # Starts at rest: the first frames do not move (the tracker starts standing still).
     np.testing.assert_allclose(a.target_pos[1], a.target_pos[0], atol=1e-12)
     # Smooth: bounded wrist speed and no orientation jumps between frames (the fast-limb programs: min-jerk peaks
-    # of their fastest pace, 3.5 m/s and 14 rad/s mean, x 1.875).
+    # of their fastest pace, 4.5 m/s and 18 rad/s mean, x 1.875).
     fast = program in FAST_PROGRAMS
     speed = np.linalg.norm(np.diff(a.target_pos, axis=0), axis=-1) * a.fps
-    assert speed.max() < (6.6 if fast else 1.5)  # m/s
+    assert speed.max() < (8.5 if fast else 1.5)  # m/s
     step = rot.quat_angle_between(a.target_quat[1:], a.target_quat[:-1])
-    assert step.max() < (26.3 / a.fps if fast else math.radians(10))
+    assert step.max() < (33.8 / a.fps if fast else math.radians(10))
     assert not np.array_equal(make_program(program, np.random.default_rng([5, 2])).target_pos, a.target_pos)
 
 

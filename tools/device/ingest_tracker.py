@@ -17,11 +17,21 @@ import sys
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
 
+def trained_motions(run_dir: pathlib.Path) -> list[pathlib.Path]:
+    """The motion folders a run trained on (its run.json `motions`: one path or a list; relative to the repository,
+    as the device script passes them)."""
+    import json
+
+    motions = json.loads((run_dir / "run.json").read_text())["motions"]
+    return [p if p.is_absolute() else REPO / p for p in map(pathlib.Path, [motions] if isinstance(motions, str) else motions)]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("files_at", type=pathlib.Path, help="the folder holding tracker_run.tar")
     ap.add_argument("--gpu", required=True, help="the card that trained it, as the device tool named it")
-    ap.add_argument("--motions", type=pathlib.Path, default=REPO / "data/motions")
+    ap.add_argument("--motions", type=pathlib.Path, nargs="+", default=None,
+                    help="the library to evaluate on (default: the folders the run trained on, from its run.json)")
     ap.add_argument("--run-dir", type=pathlib.Path, default=REPO / "runs/tracker")
     ap.add_argument("--state-dir", type=pathlib.Path, default=REPO / "data/training/tracker")
     ap.add_argument("--ship", type=pathlib.Path, default=REPO / "data/checkpoints/tracker")
@@ -45,7 +55,8 @@ def main(argv=None) -> int:
     if not a.no_eval:
         from wbm.tracker.evaluate import evaluate_tracker, summarize
 
-        by_sim = evaluate_tracker(a.ship, a.motions, REPO / "runs/tracker_eval", ("mujoco_c",), a.clips, write_rollouts=False)
+        motions = a.motions or trained_motions(run_dir)
+        by_sim = evaluate_tracker(a.ship, motions, REPO / "runs/tracker_eval", ("mujoco_c",), a.clips, write_rollouts=False)
         summary = summarize(by_sim["mujoco_c"])
     number = inst.installments_so_far(a.results) + 1
     row = inst.installment_row(number, datetime.date.today().isoformat(), a.gpu, progress, summary)

@@ -10,6 +10,10 @@ set -u
 MIN=${MIN:-7.5}; ENVS=${ENVS:-4096}; ITERS=100000; CKPT_MIN=1; SNAP_S=60
 if [ -n "${DRY_RUN:-}" ]; then MIN=2.5; ENVS=2; ITERS=2; CKPT_MIN=0.01; SNAP_S=5; fi
 STATE=data/training/tracker
+# The library: the shipped clips plus, when the folder is there, the walking and fast-limb blocks appended after
+# them (`wbm data motions --first-clip 600 ...`). A resume onto a grown library carries the committed per-clip
+# sampling state by clip id (wbm/tracker/train.py); the policy, optimizer and normalizer continue unchanged.
+MOTIONS=${MOTIONS:-data/motions$([ -d data/motions_general ] && echo " data/motions_general")}
 rm -rf runs/tracker && mkdir -p runs
 # A dry run starts fresh: the committed state is at the GPU's env count, which a resume must keep (2 CPU envs
 # against 4,096 stop it at once: "cannot resume, the config differs").
@@ -22,7 +26,8 @@ snapshot() {  # atomic: the tar that comes back is always a whole one
 }
 ( while sleep $SNAP_S; do snapshot; done ) &
 SNAP_PID=$!
-python3 -m wbm train tracker --motions data/motions --out runs/tracker --ppo.num-envs $ENVS \
+echo "motions: $MOTIONS"
+python3 -m wbm train tracker --motions $MOTIONS --out runs/tracker --ppo.num-envs $ENVS \
     --train.iterations $ITERS --train.checkpoint-minutes $CKPT_MIN --train.keep-checkpoints 1 \
     --max-minutes $MIN --no-progress-bar --jax-cache "${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}" \
     > "$OUT/tracker_train.log" 2>&1

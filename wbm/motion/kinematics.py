@@ -282,9 +282,11 @@ def upper_body_effort(motion: Motion, model=None) -> np.ndarray:
     its actuator limit (`jnt_actfrcrange`, the URDF efforts: shoulders and elbows 25 N m, wrist pitch/yaw 5).
 
     MuJoCo inverse dynamics (`mj_inverse`: inertia, Coriolis, gravity) with the floating base moving as the clip
-    says; velocities and accelerations by central differences (`finite_difference`). The contacts are switched
-    off: a foot's contact Jacobian has no column for a joint above the pelvis, so these rows do not depend on
-    the contact forces. (The legs' torques do; they are not estimated here.)
+    says; velocities and accelerations by central differences (`finite_difference`). The constraints are
+    switched off: a foot's contact Jacobian has no column for a joint above the pelvis, so these rows do not
+    depend on the contact forces (the legs' torques do; they are not estimated here), and a joint held at its
+    limit is held by its actuator (with limits on, a float32 clip a hair past a limit read 5.3 x where its
+    float64 original read 0.11).
     """
     import mujoco
 
@@ -300,7 +302,7 @@ def upper_body_effort(motion: Motion, model=None) -> np.ndarray:
     dofs = np.array([model.jnt_dofadr[model.joint(j).id] for j in UPPER_BODY_JOINTS])
     limit = np.array([model.jnt_actfrcrange[model.joint(j).id, 1] for j in UPPER_BODY_JOINTS])
     saved = model.opt.disableflags
-    model.opt.disableflags = saved | mujoco.mjtDisableBit.mjDSBL_CONTACT
+    model.opt.disableflags = saved | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
     data = mujoco.MjData(model)
     out = np.empty((motion.num_frames, len(dofs)))
     try:

@@ -53,8 +53,9 @@ the arm's reach (`ARM_REACH_M`), palms rolled about the fingers up to
 
 Then, when asked for (`num_locomotion_clips`, `num_fast_clips`; 0 in the shipped library), the walking
 programs (`LOCOMOTION_PROGRAMS`: walk, side_walk, pivot) and the fast-limb programs (`FAST_PROGRAMS`, issue 29:
-the speeds of human motion: moves of 0.2-0.5 s at a pace drawn per clip, 1.5-3.5 m/s mean wrist speed and
-6-14 rad/s mean turn, kept only where the IK follows and the arms' torques stay within the actuators' limits):
+the speeds of human motion: moves of 0.2-0.5 s at a pace drawn per clip, 2-4.5 m/s mean wrist speed and
+8-18 rad/s mean turn, rendered at 60 fps (`SynthConfig.fast_fps`), kept only where the IK follows and the arms'
+torques stay within the actuators' limits):
 
 | program | what the wrists (and feet) do |
 |---|---|
@@ -780,12 +781,26 @@ MAX_MEAN_TURN_RAD_S = 2.5
 """... and at least angle / this (peak 4.7 rad/s = 9 deg per frame at 30 fps)."""
 
 
+@dataclasses.dataclass(frozen=True)
+class _Pace:
+    """Speed limits of a clip's moves: mean wrist speed (m/s), mean wrist turn (rad/s), shortest move (s)."""
+
+    speed: float
+    turn: float
+    min_s: float = 0.0
+
+    def move_time(self, rng, tr: "_Track", pos: np.ndarray, quat: np.ndarray, lo: float, hi: float) -> float:
+        """A duration drawn in [lo, hi] s, stretched so that no wrist moves from the track's last keyframe to
+        (pos (2, 3), quat (2, 4)) faster than this pace."""
+        dist = float(np.linalg.norm(pos - tr.pos[-1], axis=-1).max())
+        angle = max(float((_from_wxyz(tr.quat[-1][k]).inv() * _from_wxyz(quat[k])).magnitude()) for k in range(2))
+        return max(_u(rng, lo, hi), self.min_s, dist / self.speed, angle / self.turn)
+
+
 def _move_time(rng, tr: _Track, pos: np.ndarray, quat: np.ndarray, lo: float, hi: float) -> float:
     """A duration drawn in [lo, hi] s, stretched so that no wrist moves from the track's last
     keyframe to (pos (2, 3), quat (2, 4)) faster than the mean speed limits above."""
-    dist = float(np.linalg.norm(pos - tr.pos[-1], axis=-1).max())
-    angle = max(float((_from_wxyz(tr.quat[-1][k]).inv() * _from_wxyz(quat[k])).magnitude()) for k in range(2))
-    return max(_u(rng, lo, hi), dist / MAX_MEAN_SPEED_M_S, angle / MAX_MEAN_TURN_RAD_S)
+    return _Pace(MAX_MEAN_SPEED_M_S, MAX_MEAN_TURN_RAD_S).move_time(rng, tr, pos, quat, lo, hi)
 
 
 def _sides(rng, p_both: float = 0.4) -> list[int]:
@@ -1062,12 +1077,14 @@ def program_pivot(rng, rest_pos, rest_quat) -> _Track:
 # dynamics) are within the actuators' limits, so a pace the G1 cannot make is re-drawn rather than shipped.
 
 FAST_PROGRAMS = ("arm_swing", "punch", "fast_reach", "dance", "squat_pump", "step_reach")
-FAST_MEAN_SPEED_RANGE_M_S = (1.5, 3.5)
+FAST_MEAN_SPEED_RANGE_M_S = (2.0, 4.5)
 """Each fast clip draws its pace: moves last at least distance / a mean wrist speed drawn here (min-jerk peak
-1.875 x: 2.8-6.6 m/s; a person's arm swing peaks at 3-6 m/s, a punch higher) ..."""
-FAST_MEAN_TURN_RANGE_RAD_S = (6.0, 14.0)
-"""... and at least angle / a mean turn drawn here (peak 11-26 rad/s). A pace the arms cannot make (the IK lags
-past the acceptance, or a joint needs more than its torque, `SynthConfig.max_arm_effort`) is re-drawn."""
+1.875 x: 3.8-8.4 m/s; a person's arm swing peaks at 3-6 m/s, a punch higher) ..."""
+FAST_MEAN_TURN_RANGE_RAD_S = (8.0, 18.0)
+"""... and at least angle / a mean turn drawn here (peak 15-34 rad/s: a forearm's roll, light to turn). A pace the
+arms cannot make (the IK lags past the acceptance, or a joint needs more than its torque,
+`SynthConfig.max_arm_effort`) is re-drawn. (At 1.5-3.5 m/s and 6-14 rad/s, 12 of 96 clips had a joint at
+10 rad/s and the draws were seldom refused: the pace, not the arms, was the limit.)"""
 FAST_MIN_MOVE_S = 0.2
 """Shortest move: 6 frames at 30 fps, so the IK (one solve per frame) still sees the min-jerk profile."""
 _ARM_COLUMNS = [i for i, j in enumerate(UPPER_BODY_JOINTS) if not j.startswith("waist_")]
@@ -1075,23 +1092,9 @@ FAST_SPAN_S = 7.0
 """Fast programs stop adding moves past this, so `make_program` never speeds them up to fit `MAX_DURATION`."""
 
 
-@dataclasses.dataclass(frozen=True)
-class _Pace:
-    """A fast clip's speed limits: mean wrist speed (m/s) and mean wrist turn (rad/s) of a move."""
-
-    speed: float
-    turn: float
-
-    @staticmethod
-    def draw(rng) -> "_Pace":
-        return _Pace(_u(rng, *FAST_MEAN_SPEED_RANGE_M_S), _u(rng, *FAST_MEAN_TURN_RANGE_RAD_S))
-
-    def move_time(self, rng, tr: _Track, pos: np.ndarray, quat: np.ndarray, lo: float, hi: float) -> float:
-        """A duration drawn in [lo, hi] s, stretched so that no wrist moves from the track's last keyframe to
-        (pos (2, 3), quat (2, 4)) faster than this pace."""
-        dist = float(np.linalg.norm(pos - tr.pos[-1], axis=-1).max())
-        angle = max(float((_from_wxyz(tr.quat[-1][k]).inv() * _from_wxyz(quat[k])).magnitude()) for k in range(2))
-        return max(_u(rng, lo, hi), FAST_MIN_MOVE_S, dist / self.speed, angle / self.turn)
+def _fast_pace(rng, speed=FAST_MEAN_SPEED_RANGE_M_S, turn=FAST_MEAN_TURN_RANGE_RAD_S) -> _Pace:
+    """A fast clip's pace, drawn in the ranges above."""
+    return _Pace(_u(rng, *speed), _u(rng, *turn), FAST_MIN_MOVE_S)
 
 
 def _fast_to(rng, tr: _Track, pace: _Pace, poses: dict[int, tuple[np.ndarray, np.ndarray]], lo: float, hi: float,
@@ -1118,13 +1121,13 @@ def _time_left(tr: _Track, reserve_s: float = 1.0) -> bool:
 def program_arm_swing(rng, rest_pos, rest_quat) -> _Track:
     """Arms swung fast between a forward-up and a back-down pose, 3-8 half swings of 0.25-0.45 s; both arms in
     phase, in anti-phase (as in running) or one arm alone."""
-    tr, pace = _start(rest_pos, rest_quat, rng), _Pace.draw(rng)
+    tr, pace = _start(rest_pos, rest_quat, rng), _fast_pace(rng)
     mode = rng.choice(["one", "same", "opposite"], p=[0.3, 0.3, 0.4])
     sides = [int(rng.integers(0, 2))] if mode == "one" else [LEFT, RIGHT]
     front = (_u(rng, -10, 35), _u(rng, 10, 75), _u(rng, 0.75, 0.95))
     back = (_u(rng, 100, 150), _u(rng, -70, -30), _u(rng, 0.75, 0.95))
-    half = _u(rng, 0.25, 0.45)
-    rolls = {s: (_u(rng, -60, 60), _u(rng, -60, 60)) for s in sides}
+    half = _u(rng, 0.2, 0.35)
+    rolls = {s: (_u(rng, -90, 90), _u(rng, -90, 90)) for s in sides}  # the forearms turn as they swing
     for k in range(int(rng.integers(3, 9))):
         poses = {}
         for i, s in enumerate(sides):
@@ -1142,7 +1145,7 @@ def program_arm_swing(rng, rest_pos, rest_quat) -> _Track:
 def program_punch(rng, rest_pos, rest_quat) -> _Track:
     """A guard (fists by the chin), then 2-6 punches of 0.2-0.35 s out to 85-100 % of reach in front (straight,
     a hook across, or an uppercut), each pulled back to the guard; fists closed."""
-    tr, pace = _start(rest_pos, rest_quat, rng), _Pace.draw(rng)
+    tr, pace = _start(rest_pos, rest_quat, rng), _fast_pace(rng)
     fist = hand_pose(_u(rng, 0.8, 1.0))
     guard = {}
     for s in (LEFT, RIGHT):
@@ -1162,8 +1165,8 @@ def program_punch(rng, rest_pos, rest_quat) -> _Track:
         else:
             d = _arm_dir(side, _u(rng, -10, 10), _u(rng, 30, 55))
         target = _shoulder(side) + _u(rng, 0.85, 1.0) * ARM_REACH_M * d
-        _fast_to(rng, tr, pace, {side: (target, _palm_about(d, side, _u(rng, -100, -60) * sign))}, 0.2, 0.35, hold=(0.0, 0.1))
-        _fast_to(rng, tr, pace, {side: guard[side]}, 0.25, 0.4, hold=(0.05, 0.25))
+        _fast_to(rng, tr, pace, {side: (target, _palm_about(d, side, _u(rng, -150, -80) * sign))}, 0.2, 0.28, hold=(0.0, 0.1))
+        _fast_to(rng, tr, pace, {side: guard[side]}, 0.2, 0.32, hold=(0.05, 0.25))
         if not _time_left(tr):
             break
     _fast_return(rng, tr, rest_pos, rest_quat)
@@ -1173,11 +1176,11 @@ def program_punch(rng, rest_pos, rest_quat) -> _Track:
 def program_fast_reach(rng, rest_pos, rest_quat) -> _Track:
     """2-5 quick reaches of 0.25-0.5 s anywhere in the arm's workspace (in front, out, up, across, low), palms
     turned on the way, each held 0.1-0.3 s; one hand, or both to their own targets."""
-    tr, pace = _start(rest_pos, rest_quat, rng), _Pace.draw(rng)
+    tr, pace = _start(rest_pos, rest_quat, rng), _fast_pace(rng)
     sides = _sides(rng, 0.4)
     for _ in range(int(rng.integers(2, 6))):
         poses = {s: _arm_pose(rng, s, _u(rng, -40, 130), _u(rng, -60, 75), _u(rng, 0.7, 0.97), (-180.0, 180.0)) for s in sides}
-        _fast_to(rng, tr, pace, poses, 0.25, 0.5, hold=(0.1, 0.3), hand=_hands(tr.hand[-1], {s: _u(rng, 0.0, 0.9) for s in sides}))
+        _fast_to(rng, tr, pace, poses, 0.2, 0.35, hold=(0.1, 0.3), hand=_hands(tr.hand[-1], {s: _u(rng, 0.0, 0.9) for s in sides}))
         if not _time_left(tr):
             break
     _fast_return(rng, tr, rest_pos, rest_quat)
@@ -1233,7 +1236,7 @@ def program_dance(rng, rest_pos, rest_quat) -> _Track:
     # Figure after figure of whole-arm moves at a swing's pace needs more than the arms' torques (measured: 1.2-2.0 x
     # the limits on 8 of 8 draws) or than the IK can follow: a dance keeps to a slower pace and lets a stretched
     # move eat into its beat.
-    tr, pace = _start(rest_pos, rest_quat, rng), _Pace(_u(rng, 1.0, 1.8), _u(rng, 5.0, 10.0))
+    tr, pace = _start(rest_pos, rest_quat, rng), _fast_pace(rng, (1.0, 1.8), (8.0, 16.0))
     beat = 60.0 / _u(rng, 90, 140)
     names = list(DANCE_FIGURES)
     prev = None
@@ -1257,7 +1260,7 @@ def program_dance(rng, rest_pos, rest_quat) -> _Track:
 def program_squat_pump(rng, rest_pos, rest_quat) -> _Track:
     """2-4 quick squats with reaching (0.35-0.6 s down to hands 0.2-0.5 m above the floor, in front or out to one
     side as in a lunge, 0.3-0.55 s back up, sometimes to an overhead reach)."""
-    tr, pace = _start(rest_pos, rest_quat, rng), _Pace.draw(rng)
+    tr, pace = _start(rest_pos, rest_quat, rng), _fast_pace(rng)
     for _ in range(int(rng.integers(2, 5))):
         sides = _sides(rng, 0.6)
         lunge = len(sides) == 1 and rng.uniform() < 0.5
@@ -1271,12 +1274,12 @@ def program_squat_pump(rng, rest_pos, rest_quat) -> _Track:
             else:
                 p = np.array([_u(rng, 0.28, 0.45), sign * _u(rng, 0.1, 0.3), _u(rng, 0.2, 0.45)])
             poses[s] = (p, _palm_about(p - _shoulder(s), s, _u(rng, -90, 90)))
-        _fast_to(rng, tr, pace, poses, 0.35, 0.6, hold=(0.05, 0.25), hand=_hands(tr.hand[-1], {s: _u(rng, 0.0, 0.8) for s in sides}))
+        _fast_to(rng, tr, pace, poses, 0.3, 0.5, hold=(0.05, 0.25), hand=_hands(tr.hand[-1], {s: _u(rng, 0.0, 0.8) for s in sides}))
         if rng.uniform() < 0.4:
             up = {s: _arm_pose(rng, s, _u(rng, 0, 60), _u(rng, 55, 80), _u(rng, 0.85, 0.97), (-60.0, 60.0)) for s in (LEFT, RIGHT)}
         else:
             up = {s: (rest_pos[s], rest_quat[s]) for s in (LEFT, RIGHT)}
-        _fast_to(rng, tr, pace, up, 0.3, 0.55, hold=(0.05, 0.3))
+        _fast_to(rng, tr, pace, up, 0.25, 0.45, hold=(0.05, 0.3))
         if not _time_left(tr, 1.5):
             break
     _fast_return(rng, tr, rest_pos, rest_quat)
@@ -1286,7 +1289,7 @@ def program_squat_pump(rng, rest_pos, rest_quat) -> _Track:
 def program_step_reach(rng, rest_pos, rest_quat) -> _Track:
     """2-4 steps (forward, back, to the side or turning up to 45 deg) while the wrists make 2-4 quick reaches of
     0.3-0.6 s in the walking body's frame (a person stepping to grab something)."""
-    tr, pace = _start(rest_pos, rest_quat, rng), _Pace.draw(rng)
+    tr, pace = _start(rest_pos, rest_quat, rng), _fast_pace(rng)
     feet, _ = stepping.stand_feet()
     timing = stepping.StepTiming(
         shift_s=_u(rng, 0.45, 0.65), swing_s=_u(rng, 0.45, 0.6), settle_s=_u(rng, 0.45, 0.7), clearance_m=_u(rng, 0.03, 0.06)
@@ -1305,7 +1308,7 @@ def program_step_reach(rng, rest_pos, rest_quat) -> _Track:
     sides = _sides(rng, 0.3)
     while tr.times[-1] < end - 0.4:
         poses = {s: _arm_pose(rng, s, _u(rng, -30, 110), _u(rng, -45, 60), _u(rng, 0.75, 0.97), (-150.0, 150.0)) for s in sides}
-        _fast_to(rng, tr, pace, poses, 0.3, 0.6, hold=(0.1, 0.4), hand=_hands(tr.hand[-1], {s: _u(rng, 0.0, 0.8) for s in sides}))
+        _fast_to(rng, tr, pace, poses, 0.25, 0.45, hold=(0.1, 0.4), hand=_hands(tr.hand[-1], {s: _u(rng, 0.0, 0.8) for s in sides}))
     if tr.times[-1] < end:
         tr.add(end - tr.times[-1])
     _fast_return(rng, tr, rest_pos, rest_quat)
@@ -1453,6 +1456,10 @@ class SynthConfig:
     """Clips after the locomotion ones, numbered on, cycling over `fast_programs` (arm swings, punches, fast
     reaches, dance phrases, squat pumps, stepping while reaching: issue 29). 0 by default, as the locomotion block."""
     fast_programs: tuple[str, ...] = FAST_PROGRAMS
+    fast_fps: float = 60.0
+    """Frame rate of the fast-limb clips: a 0.2 s move is 12 frames, so the IK (one solve a frame) follows its
+    profile and a 5-frame average does not flatten its peak (measured on 12 clips: 7 with a joint at >= 10 rad/s
+    at 60 fps, 2 at 30 fps)."""
     accept_pos_m: float = 0.01
     """Keep a clip only if every frame's wrist position error is below this (m)."""
     accept_rot_rad: float = math.radians(5.0)
@@ -1531,14 +1538,15 @@ def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
     program = clip_program(index, cfg)
     walks = program in LOCOMOTION_PROGRAMS
     ik = _worker_ik(walks)
-    attempts = cfg.max_fast_attempts if program in FAST_PROGRAMS else cfg.max_attempts
+    fast = program in FAST_PROGRAMS
+    attempts, fps = (cfg.max_fast_attempts, cfg.fast_fps) if fast else (cfg.max_attempts, cfg.fps)
     for attempt in range(attempts):
         rng = np.random.default_rng([cfg.seed, index, attempt])
-        prog = make_program(program, rng, cfg.fps)
+        prog = make_program(program, rng, fps)
         res = ik.plan(
             prog.target_pos,
             prog.target_quat,
-            cfg.fps,
+            fps,
             hand_joint_pos=prog.hand_joint_pos,
             foot_pos=prog.foot_pos,
             foot_quat=prog.foot_quat,
@@ -1547,7 +1555,7 @@ def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
         rep = res.report
         if rep.qp_failed.any() or (rep.com_soft.any() and not walks) or rep.pos_err.max() > cfg.accept_pos_m or rep.rot_err.max() > cfg.accept_rot_rad:
             continue
-        effort = upper_body_effort(res.motion) if program in FAST_PROGRAMS else None
+        effort = upper_body_effort(res.motion) if fast else None
         if effort is not None and effort[:, _ARM_COLUMNS].max() > cfg.max_arm_effort:
             continue
         name = f"{index:04d}_{program}"
@@ -1575,7 +1583,8 @@ def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
         }
         if prog.footsteps:
             entry["num_footsteps"] = len(prog.footsteps)
-        if effort is not None:  # fractions of the actuator limits (the waist's is measured, not gated)
+        if effort is not None:  # fast: its own rate; fractions of the actuator limits (the waist's measured, not gated)
+            entry["fps"] = fps
             entry["arm_effort_max"] = round(float(effort[:, _ARM_COLUMNS].max()), 4)
             entry["waist_effort_max"] = round(float(np.delete(effort, _ARM_COLUMNS, axis=1).max()), 4)
         return motion, entry

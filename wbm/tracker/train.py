@@ -20,6 +20,7 @@ their failure rates, new ones start at the carried mean, removed ones are droppe
 from fresh resets. Each checkpoint's metadata records the clip ids its sampling state was kept for
 (`sampling_layout`); a checkpoint written before that is matched by clip name and length, checked against its
 library fingerprint, and gets the layout added to its config.json on that first resume.
+
 `export_tracker` copies the newest checkpoint's policy into a small folder
 (`data/checkpoints/tracker/`: config.json + policy.safetensors + curves.png)
 that `TrackerPolicy.load` reads.
