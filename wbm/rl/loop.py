@@ -125,12 +125,12 @@ def train_loop(
     fresh resets (keyed by the checkpoint's PRNG key and iteration, so it is
     repeatable, but not the uninterrupted run).
 
-    `resume_curriculum(checkpoint_dir, header)` lets a resume continue on an env whose curriculum
-    layout changed (the tracker's library grew: its per-clip sampling state has other shapes). It
-    returns None when the checkpoint's curriculum fits as saved, or this env's curriculum (a pytree
-    of host or device arrays) built from the checkpoint's; then everything else of the train state
-    is loaded as saved but the env batch, which starts from fresh resets (its states and per-env
-    curriculum copies belong to the old layout). It may raise to refuse the resume.
+    `resume_curriculum(checkpoint, header)` (the checkpoint folder resumed from) lets a resume continue
+    on an env whose curriculum layout changed (the tracker's library grew: its per-clip sampling state
+    has other shapes). It returns None when the checkpoint's curriculum fits as saved, or this env's
+    curriculum (a pytree of host or device arrays) built from the checkpoint's; then everything else of
+    the train state is loaded as saved but the env batch, which starts from fresh resets (its states and
+    per-env curriculum copies belong to the old layout). It may raise to refuse the resume.
 
     `should_stop()` (e.g. a wall-clock budget) is asked after every dispatched
     chunk; when it returns True the loop stops early, writes a checkpoint (with
