@@ -273,7 +273,10 @@ def stand_target_poses(target_frames: Sequence[str] = c.WRIST_BODIES) -> tuple[n
     return pos[0], quat[0]
 
 
-UPPER_BODY_JOINTS = tuple(j for j in c.BODY_JOINTS if j.startswith(("waist_", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist")))
+UPPER_BODY_JOINTS = tuple(
+    j for j in c.BODY_JOINTS
+    if j.startswith(("waist_", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist"))
+)
 """The joints above the pelvis: no foot contact force acts on them, so inverse dynamics without contacts is exact."""
 
 

@@ -227,7 +227,8 @@ def _observation_differences(saved: dict, now: dict) -> list[str]:
         text = json.dumps(v)
         return text if len(text) <= 80 else text[:77] + "..."
 
-    return [f"{k}: checkpoint {short(saved.get(k))}, now {short(now.get(k))}" for k in sorted(set(saved) | set(now)) if saved.get(k) != now.get(k)]
+    keys = sorted(set(saved) | set(now))
+    return [f"{k}: checkpoint {short(saved.get(k))}, now {short(now.get(k))}" for k in keys if saved.get(k) != now.get(k)]
 
 
 def _resume_curriculum(env, table, cfg: TrackerConfig, log: Callable[[str], None]):
