@@ -23,6 +23,10 @@ rates and recomputes the cdf:
     p_b = (1 - u) s_b n_b / sum(s n) + u n_b / sum(n)          (n_b: start frames of bin b)
 
 (uniform over frames while no failure was seen).
+
+A resume onto another library (clips added or removed) carries the rates per clip, matched by clip id
+(`SamplingLayout`, kept in each checkpoint's metadata; `carry_fail_rates`): a known clip keeps its bins'
+rates, a new clip starts at the mean carried rate, a removed clip is dropped.
 """
 
 from __future__ import annotations
@@ -120,8 +124,7 @@ def probabilities_to_cdf(p) -> Array:
 
 def initial_sampling_state(bins: BinTable, cfg: SamplingOptions) -> dict[str, Array]:
     """The curriculum entries at the start of training: no failures seen, uniform over frames."""
-    rate = jnp.zeros((bins.num_bins,), jnp.float32)
-    return _with_summaries({"sampling_fail_rate": rate, "forced_clip": jnp.asarray(-1, jnp.int32)}, bins, cfg)
+    return carried_sampling_state(bins, cfg, np.zeros((bins.num_bins,), np.float32))
 
 
 def _with_summaries(state: dict[str, Array], bins: BinTable, cfg: SamplingOptions) -> dict[str, Array]:
