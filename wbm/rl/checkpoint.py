@@ -24,6 +24,11 @@ config.json and policy.safetensors only; with `"policy_weights": "float16"` in
 its header the `params/...` tensors are stored as float16 (half the file) and
 widened to float32 on load, the `normalizer/...` statistics staying float32.
 
+A resume onto an env whose curriculum has another layout (the tracker's library grew: its per-clip
+sampling tables are longer) reads everything but `curriculum/...` and `envs/...` and takes the curriculum
+from the caller (`wbm.rl.loop.train_loop(resume_curriculum=...)`; the tracker's is
+`wbm.tracker.train`'s, which matches clips by the `sampling_layout` in the metadata).
+
 Tensor names are the pytree paths joined by "/" (`params/actor/0/w`,
 `normalizer/policy/mean`, `opt_state/1/0/mu/actor/0/w`, `envs/state/info/...`).
 Loading fills a template pytree (from `jax.eval_shape`) and checks every
