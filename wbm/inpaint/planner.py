@@ -566,13 +566,14 @@ class InpaintPlanner:
 
     def refine_wholebody(self, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor, contact: torch.Tensor,
                          wrist_pos_w: torch.Tensor, wrist_rot_w: torch.Tensor, known: torch.Tensor,
-                         hand_joint_pos: np.ndarray | None = None, feet: Sequence[FootTrajectory | None] | None = None
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[RefineReport]]:
+                         hand_joint_pos: np.ndarray | None = None, feet: Sequence[FootTrajectory | None] | None = None,
+                         solve_frames: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[RefineReport]]:
         """The `wholebody` refinement (`wbm.motion.refine.WholeBodyRefiner`) of post-processed sequences, one per
         batch entry: root_pos (N, T, 3), root_rot (N, T, 3, 3), q (N, T, 29), contact (N, T, 2) the model's foot
         contact flags, wrist targets (N, T, 2, 3) / (N, T, 2, 3, 3), known (N, T, 2), hand_joint_pos optional
         (N, T, 14); `feet` optional per sequence: footsteps (T frames) the feet follow instead of the contact flags,
-        with the network's pelvis carried along with them (module docstring, "Stepping"). -> root_pos (N, T, 3),
+        with the network's pelvis carried along with them (module docstring, "Stepping"); `solve_frames`: only the first
+        frames are solved (`WholeBodyRefiner.refine`; the caller drops the rest, the lead-out). -> root_pos (N, T, 3),
         root_quat (N, T, 4) wxyz, q (N, T, 29) float64 and a report per sequence."""
         if self._refiner is None:
             from wbm.motion.refine import WholeBodyRefiner
@@ -597,7 +598,7 @@ class InpaintPlanner:
 
                 prior_pos, prior_quat = carry_with_body(prior_pos, prior_quat, feet_n.body)
             motion = Motion(fps=self.fps, root_pos=prior_pos, root_quat=prior_quat, joint_pos=qq[n], hand_joint_pos=hand)
-            refined, report = self._refiner.refine(motion, tp[n], tq[n], kn[n], ct[n], feet=feet_n)
+            refined, report = self._refiner.refine(motion, tp[n], tq[n], kn[n], ct[n], feet=feet_n, solve_frames=solve_frames)
             out_p[n], out_q[n], out_j[n] = refined.root_pos, refined.root_quat, refined.joint_pos
             reports.append(report)
         return out_p, out_q, out_j, reports
@@ -643,7 +644,7 @@ class InpaintPlanner:
             sl = slice(n, n + 1)
             hand = None if hand_joint_pos is None else hand_joint_pos[sl]
             p, qt, j, (rep,) = self.refine_wholebody(root_pos[sl], root_rot[sl], q[sl], contact[sl], wrist_pos_w[sl],
-                                                     wrist_rot_w[sl], known[sl], hand, feet=[feet])
+                                                     wrist_rot_w[sl], known[sl], hand, feet=[feet], solve_frames=stop)
             out_p[n], out_q[n], out_j[n] = p[0], qt[0], j[0]
             reports[n] = dataclasses.replace(rep, footsteps=tuple(steps))
         return out_p, out_q, out_j, reports
@@ -793,8 +794,9 @@ class InpaintPlanner:
                     hand = np.asarray(hand_joint_pos, dtype=np.float64)
                     hand = np.concatenate([np.repeat(hand[:, :1], n_lead, 1), hand, np.repeat(hand[:, -1:], n_out, 1)], 1)
                 contact = feats[..., feature_slice("foot_contact")] > 0.5  # (N, T', 2), as `postprocess`
+                # The lead-out frames are dropped below: not solved (the refinement runs forward in time).
                 refined = self.refine_wholebody(root_pos, root_rot, q, contact, pos_t, rot_t, known_t, hand,
-                                                feet=[None if w is None else w.feet for w in walks])
+                                                feet=[None if w is None else w.feet for w in walks], solve_frames=stop)
                 if self.config.stepping:
                     refined = self._step_where_needed(refined, root_pos, root_rot, q, contact, pos_t, rot_t, known_t,
                                                       hand, n_lead, stop, skip=[w is not None for w in walks])

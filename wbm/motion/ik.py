@@ -255,6 +255,104 @@ def add_self_collision_avoidance(solver, margin: float, trigger: float):
     return col
 
 
+def _primitive_extent(geometry) -> float:
+    """m: the farthest point of a collision primitive (hpp-fcl Box, Cylinder or Sphere) from its frame's origin."""
+    kind = type(geometry).__name__
+    if kind == "Box":
+        return float(np.linalg.norm(geometry.halfSide))
+    if kind == "Cylinder":
+        return math.hypot(geometry.halfLength, geometry.radius)
+    if kind == "Sphere":
+        return float(geometry.radius)
+    raise ValueError(f"SelfCollisionGate: collision primitive {kind} has no extent rule (Box, Cylinder, Sphere)")
+
+
+def pair_shrink_levers(robot) -> np.ndarray:
+    """`(P, nq)` per collision pair of `robot.distances()` (placo order) and configuration coordinate: a bound
+    (m/rad) of how fast the pair's distance can shrink as that joint turns. The relative pose of two primitives
+    depends only on the joints above one of them and not the other (the shared ones move both rigidly); a joint
+    turning by dq moves a point at most r |dq|, r <= the chain length from the joint to the primitive's farthest
+    point (the joint offsets on the way, the primitive's offset and its extent), whatever the configuration. So
+    d(q) >= d(q_ref) - levers @ |q - q_ref| (the floating base and the hand joints: 0, above both or neither)."""
+    model, geoms = robot.model, robot.collision_model.geometryObjects
+    parents = list(model.parents)
+
+    def chain_lengths(g) -> dict[int, float]:  # joint id -> chain length from that joint to g's farthest point
+        out, j = {}, g.parentJoint
+        length = float(np.linalg.norm(g.placement.translation)) + _primitive_extent(g.geometry)
+        while j > 0:
+            out[j] = length
+            length += float(np.linalg.norm(model.jointPlacements[j].translation))
+            j = parents[j]
+        return out
+
+    levers = np.zeros((len(robot.distances()), model.nq))
+    for p, d in enumerate(robot.distances()):
+        a, b = chain_lengths(geoms[d.objA]), chain_lengths(geoms[d.objB])
+        for mine, other in ((a, b), (b, a)):
+            for j, r in mine.items():
+                if j not in other and model.nqs[j] == 1:  # a revolute joint above this primitive only
+                    levers[p, model.idx_qs[j]] += r
+                elif j not in other:
+                    raise ValueError(f"SelfCollisionGate: joint {model.names[j]} ({model.nqs[j]} coordinates) "
+                                     "above one primitive of a pair: only revolute joints have a lever rule")
+    return levers
+
+
+class SelfCollisionGate:
+    """The self-collision constraint (`add_self_collision_avoidance`) in a solve only where some pair may be closer
+    than the trigger. placo's constraint computes every pair's distance on each solve (~100 us for the IK's 45
+    pairs, 40 % of a refinement QP) and adds no row when none is within the trigger: without the constraint such a
+    QP is the same problem. The gate keeps the distances at a reference configuration and `pair_shrink_levers`:
+    while every pair's lower bound stays at least `trigger` (+ 1 mm for the distance solver's tolerance) the
+    constraint is left out; where some pair is certainly within it (its upper bound d_ref + shrink below the
+    trigger) it is in; in between the distances are computed again at the solve point (a new reference), except
+    within `HOLD_SOLVES` solves of a computation that found a pair within the trigger (the constraint stays in: such
+    stretches last, and a computation there costs as much as the solve it would save). Simulated on the logged
+    solves of the five shipped demos' hybrid refinements (1,069 solves; cost of the ungated solves = 1): hold 0
+    0.89, 4 0.85, 8 0.83, 16 0.83; a gate that knew every distance 0.63 (the lever bound is loose). The plans are
+    bit-identical with and without the gate.
+
+    Call `before_solve()` with the robot's kinematics at the configuration the next `solve` linearizes at."""
+
+    TOLERANCE_M = 1e-3
+    HOLD_SOLVES = 8
+
+    def __init__(self, solver, robot, margin: float, trigger: float):
+        self.solver, self.robot = solver, robot
+        self.margin, self.trigger = margin, trigger
+        self.levers = pair_shrink_levers(robot)
+        self.constraint = add_self_collision_avoidance(solver, margin, trigger)
+        self._q_ref = self._d_ref = None
+        self._since_close = self.HOLD_SOLVES  # solves since a computation found a pair within the trigger
+        self.refreshes = self.solves_without = 0  # counters (what the gate saved)
+
+    def _enable(self, on: bool) -> None:
+        if on and self.constraint is None:
+            self.constraint = add_self_collision_avoidance(self.solver, self.margin, self.trigger)
+        elif not on and self.constraint is not None:
+            self.solver.remove_constraint(self.constraint)
+            self.constraint = None
+
+    def before_solve(self) -> None:
+        q = self.robot.state.q
+        self._since_close += 1
+        if self._d_ref is not None:
+            shrink = self.levers @ np.abs(q - self._q_ref)
+            if (self._d_ref - shrink >= self.trigger + self.TOLERANCE_M).all():
+                self.solves_without += 1
+                return self._enable(False)
+            if self._since_close < self.HOLD_SOLVES or (self._d_ref + shrink < self.trigger - self.TOLERANCE_M).any():
+                return self._enable(True)
+        self.refreshes += 1
+        self._q_ref = q.copy()
+        self._d_ref = np.array([d.min_distance for d in self.robot.distances()])
+        far = bool((self._d_ref >= self.trigger + self.TOLERANCE_M).all())
+        self.solves_without += far
+        self._since_close = self.HOLD_SOLVES if far else 0
+        self._enable(not far)
+
+
 # ---------------------------------------------------------------------------
 # Report
 # ---------------------------------------------------------------------------
@@ -370,7 +468,15 @@ def clamp_rotation(R_c: np.ndarray, R_t: np.ndarray, max_rad: float) -> np.ndarr
 
 def clamp_target(T_c: np.ndarray, T_t: np.ndarray, max_m: float, max_rad: float) -> np.ndarray:
     """The target pose `T_t (4, 4)` moved at most `max_m` (m) and turned at most `max_rad` from the current pose
-    `T_c (4, 4)`: what one QP iteration of the IK and the refinement is asked to reach."""
+    `T_c (4, 4)`: what one QP iteration of the IK and the refinement is asked to reach (`T_t` itself where it is
+    within both: the check in plain floats, as it runs per wrist and QP iteration and numpy's per-call cost was
+    most of it)."""
+    (c0, c1, c2, cx), (c4, c5, c6, cy), (c8, c9, c10, cz), _ = T_c.tolist()
+    (t0, t1, t2, tx), (t4, t5, t6, ty), (t8, t9, t10, tz), _ = T_t.tolist()
+    near = (tx - cx) ** 2 + (ty - cy) ** 2 + (tz - cz) ** 2 <= max_m * max_m
+    trace = c0 * t0 + c1 * t1 + c2 * t2 + c4 * t4 + c5 * t5 + c6 * t6 + c8 * t8 + c9 * t9 + c10 * t10  # of R_c^T R_t
+    if near and 0.5 * (trace - 1.0) >= math.cos(max_rad):
+        return T_t
     dp = T_t[:3, 3] - T_c[:3, 3]
     n = float(np.sqrt(dp @ dp))
     T = T_t.copy()

@@ -81,7 +81,7 @@ from wbm.math import (
     quat_slerp,
 )
 from wbm.motion.format import Motion
-from wbm.motion.ik import add_self_collision_avoidance, clamp_target, load_ik_robot, pose_matrices
+from wbm.motion.ik import SelfCollisionGate, clamp_target, load_ik_robot, pose_matrices
 from wbm.motion.kinematics import _body_ids, _forward, g1_mj_model, motion_qpos
 from wbm.motion.support import convex_hull_clockwise, foot_sole_points_w
 
@@ -571,8 +571,9 @@ class WholeBodyRefiner:
             self.com_constraint = solver.add_com_polygon_constraint(square, cfg.com_margin)
             self.com_constraint.configure("com_in_support", "soft", cfg.com_weight)
         solver.add_regularization_task(cfg.step_damping_weight)
-        if cfg.self_collisions:
-            add_self_collision_avoidance(solver, cfg.collision_margin, cfg.collision_trigger)
+        # The self-collision constraint only in the solves where some pair may be within its trigger (the same QP).
+        self.collision_gate = (SelfCollisionGate(solver, robot, cfg.collision_margin, cfg.collision_trigger)
+                               if cfg.self_collisions else None)
         self.solver = solver
         for j in c.BODY_JOINTS:  # the limits the metrics check (`wbm.motion.metrics.body_joint_velocity_limits`)
             robot.set_velocity_limit(j, cfg.velocity_limit_scale * c.JOINT_GAINS[j].velocity_limit)
@@ -592,6 +593,7 @@ class WholeBodyRefiner:
         known: np.ndarray | None = None,
         foot_contact: np.ndarray | None = None,
         feet=None,
+        solve_frames: int | None = None,
     ) -> tuple[Motion, RefineReport]:
         """Refine `motion` toward the wrist targets (module docstring).
 
@@ -605,12 +607,19 @@ class WholeBodyRefiner:
             feet: a `wbm.motion.stepping.FootTrajectory` of T frames (footsteps, motion's world frame): the feet
                 follow it instead of `foot_contact` and the prior's feet (module docstring); its COM targets
                 become a soft task. The prior should move along with it (`wbm.motion.stepping.carry_with_body`).
+            solve_frames: solve only frames [0, solve_frames) (default all); the later ones hold the last solved
+                configuration. The loop runs forward in time, so the solved frames are those of a refinement of all
+                T frames (the prior's smoothing still sees all of them): for a caller that drops the tail (the
+                planner's lead-out).
 
         Returns:
             the refined motion (same fps, hands and meta) and its `RefineReport`.
         """
         cfg, robot, solver = self.config, self.robot, self.solver
         T = motion.num_frames
+        T_solve = T if solve_frames is None else int(solve_frames)
+        if not 1 <= T_solve <= T:
+            raise ValueError(f"refine: solve_frames must be in [1, {T}] for a {T}-frame motion, got {solve_frames}")
         target_pos = np.asarray(target_pos, dtype=np.float64)
         target_quat = np.asarray(target_quat, dtype=np.float64)
         if target_pos.shape != (T, 2, 3) or target_quat.shape != (T, 2, 4):
@@ -687,8 +696,13 @@ class WholeBodyRefiner:
             com_task = solver.add_com_task(np.array([*com_xy[0], 0.0]))
             com_task.configure("com_target", "soft", cfg.com_target_weight)
             com_task.mask.set_axises("xy")
+        # Per-frame task inputs prepared at once (the loop's Python cost was as large as the QPs'): the posture
+        # targets as lists, and which held foot poses change (set only then).
+        posture_rows = joints.tolist()
+        foot_moved = np.ones((T, 2), dtype=bool)
+        foot_moved[1:] = (held_T[1:] != held_T[:-1]).any(axis=(-1, -2))
         try:
-            for t in range(T):
+            for t in range(T_solve):
                 q_prev = robot.state.q.copy()
                 q_prev[self._hand_idx] = hand[t]
                 q = q_prev.copy()
@@ -701,14 +715,15 @@ class WholeBodyRefiner:
                 if com_task is not None:  # off the stepping phase: follow the current COM (no pull)
                     xy = com_xy[t] if feet.com_active[t] else robot.com_world()[:2]
                     com_task.target_world = np.array([*xy, 0.0])
-                self.posture_task.set_joints(dict(zip(c.BODY_JOINTS, joints[t].tolist())))
+                self.posture_task.set_joints(dict(zip(c.BODY_JOINTS, posture_rows[t])))
                 self.root_task.T_world_frame = root_T[t]
                 for k in range(2):
                     wf = cfg.planted_foot_weight if foot_contact[t, k] else swing_weight
                     if weights_now[2 + k] != wf:
                         self.foot_tasks[k].configure(f"{c.FOOT_BODIES[k]}_contact", "soft", wf, wf)
                         weights_now[2 + k] = wf
-                    self.foot_tasks[k].T_world_frame = held_T[t, k]
+                    if foot_moved[t, k]:
+                        self.foot_tasks[k].T_world_frame = held_T[t, k]
                     ww = float(w_wrist[t, k])
                     if weights_now[k] != ww:
                         self.wrist_tasks[k].configure(f"{c.WRIST_BODIES[k]}_target", "soft",
@@ -725,12 +740,16 @@ class WholeBodyRefiner:
                         self.com_constraint.configure("com_in_support", "soft", cfg.com_weight if grounded.any() else 0.0)
                 first = t == 0
                 n_iter = cfg.first_frame_iterations if first else iterations
-                solver.enable_velocity_limits(cfg.velocity_limits and not first)
-                # The velocity limits bound each QP step by dt * limit: the QP's share of the frame, split over its iterations.
-                solver.dt = 1.0 / motion.fps if first or not cfg.velocity_limits else (1.0 - frac) / (motion.fps * n_iter)
+                if t <= 1:  # the first frame and then all others
+                    solver.enable_velocity_limits(cfg.velocity_limits and not first)
+                    # The velocity limits bound each QP step by dt * limit: the QP's share of the frame, split over its
+                    # iterations.
+                    solver.dt = 1.0 / motion.fps if first or not cfg.velocity_limits else (1.0 - frac) / (motion.fps * n_iter)
                 try:
                     for it in range(n_iter):
                         self._set_wrist_targets(target_T[t])
+                        if self.collision_gate is not None:
+                            self.collision_gate.before_solve()
                         solver.solve(True)
                         if it < n_iter - 1:  # the next frame updates after its own warm start (the poses: MuJoCo FK below)
                             robot.update_kinematics()
@@ -741,6 +760,7 @@ class WholeBodyRefiner:
         finally:
             if com_task is not None:
                 solver.remove_task(com_task)
+        qs[T_solve:] = qs[T_solve - 1]
 
         # One QP step per frame leaves the held feet a second-order ~0.1-0.3 mm off their poses (measured on the
         # probes; the foot weight does not change it). Vertically that lifts or sinks a planted sole: shift the
