@@ -164,15 +164,17 @@ def _forward(
         cvel = np.empty((num_frames, num_bodies, 6))
         ref = np.empty((num_frames, num_bodies, 3))
         tree_root = model.body_rootid[body_ids]
+    # MjData's arrays fetched once: each attribute access builds a new numpy view (~1 us; 4-6 per frame).
+    data_qpos, xpos, xquat, subtree_com, site_xpos = data.qpos, data.xpos, data.xquat, data.subtree_com, data.site_xpos
     for t in range(num_frames):
-        data.qpos[:] = qpos[t]
+        data_qpos[:] = qpos[t]
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)
-        out["pos"][t] = data.xpos[body_ids]
-        out["quat"][t] = data.xquat[body_ids]
-        out["com"][t] = data.subtree_com[root]
+        out["pos"][t] = xpos[body_ids]
+        out["quat"][t] = xquat[body_ids]
+        out["com"][t] = subtree_com[root]
         if site_ids is not None:
-            out["site_pos"][t] = data.site_xpos[site_ids]
+            out["site_pos"][t] = site_xpos[site_ids]
         if qvel is not None:
             data.qvel[:] = qvel[t]
             mujoco.mj_comVel(model, data)

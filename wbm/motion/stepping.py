@@ -360,14 +360,15 @@ def stepping_config(**overrides) -> SteppingConfig:
     return dataclasses.replace(SteppingConfig(), **overrides)
 
 
-def _out_of_reach(target_xy: np.ndarray, centre: np.ndarray, cfg: SteppingConfig) -> bool:
-    """target_xy (2, 2) left/right wrist targets; centre (3,) support centre pose."""
-    mid = target_xy.mean(axis=0)
-    rel = mid - centre[:2]
-    dist = float(np.linalg.norm(rel))
-    far = dist > cfg.reach_radius_m or float(np.linalg.norm(target_xy - centre[:2], axis=-1).max()) > cfg.reach_radius_m
-    turned = dist > cfg.min_turn_distance_m and abs(_wrap(math.atan2(rel[1], rel[0]) - centre[2])) > cfg.heading_tol_rad
-    return far or turned
+def out_of_reach_frames(target_xy: np.ndarray, centre: np.ndarray, cfg: SteppingConfig) -> np.ndarray:
+    """(T,) bool: the frames whose left/right wrist targets `target_xy (T, 2, 2)` are out of the reach of the support
+    centre pose `centre (3,)` (`SteppingConfig.reach_radius_m`, `heading_tol_rad`); all frames at once, as the
+    planners ask this of every frame of a clip."""
+    rel = target_xy.mean(axis=1) - centre[:2]  # (T, 2)
+    dist = np.linalg.norm(rel, axis=-1)
+    far = (dist > cfg.reach_radius_m) | (np.linalg.norm(target_xy - centre[:2], axis=-1).max(-1) > cfg.reach_radius_m)
+    off = np.abs(np.mod(np.arctan2(rel[:, 1], rel[:, 0]) - centre[2] + math.pi, 2.0 * math.pi) - math.pi)  # wrapped
+    return far | ((dist > cfg.min_turn_distance_m) & (off > cfg.heading_tol_rad))
 
 
 def _goal_centre(target_xy: np.ndarray, centre: np.ndarray, cfg: SteppingConfig) -> np.ndarray:
@@ -418,9 +419,10 @@ def plan_footsteps(target_pos: np.ndarray, fps: float, start_feet: np.ndarray, c
     window = max(1, int(round(cfg.lookahead_s * fps)))
     while t < num_frames:
         centre = feet_centre(feet)
-        if not _out_of_reach(xy[t], centre, cfg):
-            t += 1
-            continue
+        out = np.flatnonzero(out_of_reach_frames(xy[t:], centre, cfg))  # the stance holds until the first of these
+        if out.size == 0:
+            break
+        t += int(out[0])
         ahead = xy[t : t + window]
         far = int(np.argmax(np.linalg.norm(ahead.mean(axis=1) - centre[:2], axis=-1)))
         goal = _goal_centre(ahead[far], centre, cfg)

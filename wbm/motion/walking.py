@@ -64,7 +64,7 @@ from wbm.motion.stepping import (
     LEFT,
     RIGHT,
     SteppingConfig,
-    _out_of_reach,
+    out_of_reach_frames,
     _rot2,
     _wrap,
     _yaw_quat,
@@ -175,8 +175,7 @@ def targets_travel(target_pos: np.ndarray, fps: float, start_feet: np.ndarray, s
             pass  # its shuffle steps do not fit in the clip: walk (a 0.9 m side walk of the library in 8 s)
     speed = midpoint_speed(target_pos, fps, cfg)
     centre = feet_centre(start_feet)
-    moving = np.flatnonzero(speed > cfg.travel_speed_mps)
-    return any(_out_of_reach(xy[t], centre, step_cfg) for t in moving)
+    return bool((out_of_reach_frames(xy, centre, step_cfg) & (speed > cfg.travel_speed_mps)).any())
 
 
 def support_path(target_pos: np.ndarray, fps: float, start_feet: np.ndarray, cfg: WalkConfig) -> np.ndarray:
