@@ -57,6 +57,23 @@ class KinematicTree:
         except ValueError:
             raise KeyError(f"{name!r} is not a body of the G1 kinematic tree; bodies: {self.body_names}") from None
 
+    def subtree(self, bodies: tuple[str, ...]) -> "KinematicTree":
+        """The tree of the root-to-body paths of `bodies` only (each path parents first, shared bodies once): its
+        FK gives those bodies exactly as the whole tree's (the same operations), for a fraction of the work."""
+        keep: list[int] = [0]
+        for name in bodies:
+            path, k = [], self.index(name)
+            while k > 0:
+                path.append(k)
+                k = int(self.parent[k])
+            keep += [k for k in path[::-1] if k not in keep]
+        sub = np.array(keep)
+        return KinematicTree(
+            body_names=tuple(self.body_names[k] for k in keep),
+            parent=np.array([-1] + [keep.index(int(self.parent[k])) for k in keep[1:]]),
+            offset_pos=self.offset_pos[sub], offset_rot=self.offset_rot[sub], joint_index=self.joint_index[sub],
+            joint_axis=self.joint_axis[sub], joint_anchor=self.joint_anchor[sub])
+
 
 def kinematic_tree_from_model(model, fixed_bodies: tuple[str, ...] = c.PALM_BODIES) -> KinematicTree:
     """Read the body tree of a compiled G1 `MjModel`: every body moved by a body

@@ -121,7 +121,7 @@ from wbm.inpaint.features import (
     sole_heights,
     wrist_conditions,
 )
-from wbm.inpaint.fk import KinematicTree, TorchFK
+from wbm.inpaint.fk import TorchFK
 from wbm.inpaint.geometry import (
     matrix_to_quat,
     matrix_to_rot6d,
@@ -296,20 +296,7 @@ class FootLeveller:
 
     def __init__(self, fk: TorchFK, lower: torch.Tensor, upper: torch.Tensor, iters: int = 2, damping: float = 1e-5,
                  rot_weight: float = 0.1, blend_frames: float = 8.0):
-        tree = fk.tree
-        keep: list[int] = [0]
-        for foot in c.FOOT_BODIES:  # each pelvis-to-foot path, parents first
-            path, k = [], tree.index(foot)
-            while k > 0:
-                path.append(k)
-                k = int(tree.parent[k])
-            keep += path[::-1]
-        sub = np.array(keep)
-        self.tree = KinematicTree(
-            body_names=tuple(tree.body_names[k] for k in keep),
-            parent=np.array([-1] + [keep.index(int(tree.parent[k])) for k in keep[1:]]),
-            offset_pos=tree.offset_pos[sub], offset_rot=tree.offset_rot[sub], joint_index=tree.joint_index[sub],
-            joint_axis=tree.joint_axis[sub], joint_anchor=tree.joint_anchor[sub])
+        self.tree = fk.tree.subtree(c.FOOT_BODIES)  # each pelvis-to-foot path, parents first
         self.fk = TorchFK(self.tree).to(fk.offset_pos.device)  # leg FK: 13 bodies instead of the whole tree
         self.foot_idx = [self.tree.index(b) for b in c.FOOT_BODIES]
         chains = [self.fk.chain(b) for b in c.FOOT_BODIES]  # leg-tree indices of each leg's hinges, pelvis first
@@ -415,6 +402,8 @@ class InpaintPlanner:
         wrists = [fk.tree.index(b) for b in c.WRIST_BODIES]
         self._stand_wrist_pos, self._stand_wrist_rot = sp[wrists], sr[wrists]  # (2, 3), (2, 3, 3)
         self._wrist_idx = [fk.tree.index(b) for b in c.WRIST_BODIES]
+        # `wrist_errors`: the FK of the pelvis-to-wrist paths only (13 of the tree's bodies, the same wrist poses).
+        self._wrist_fk = TorchFK(fk.tree.subtree(c.WRIST_BODIES)).to(self.device)
         arms = (c.ARM_JOINTS_LEFT, c.ARM_JOINTS_RIGHT)
         self._arm_chain = [[k for k in fk.chain(b) if fk.tree.joint_index[k] >= 0 and c.BODY_JOINTS[fk.tree.joint_index[k]] in arm]
                            for b, arm in zip(c.WRIST_BODIES, arms)]
@@ -861,14 +850,15 @@ class InpaintPlanner:
 
     def wrist_errors(self, motion: Motion, target_pos: np.ndarray, target_quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per-frame wrist position (m) and orientation (rad) errors `(T, 2)` of `motion` to its targets."""
-        fk = self.model.fk
+        fk = self._wrist_fk
         dt = torch.float64
         with torch.no_grad():
             pos, rot = fk(torch.as_tensor(motion.root_pos, dtype=dt, device=self.device),
                           quat_to_matrix(torch.as_tensor(motion.root_quat, dtype=dt, device=self.device)),
                           torch.as_tensor(motion.joint_pos, dtype=dt, device=self.device))
-        p = pos[:, self._wrist_idx].cpu().numpy()
-        R = rot[:, self._wrist_idx].cpu().numpy()
+        wrists = [fk.tree.index(b) for b in c.WRIST_BODIES]
+        p = pos[:, wrists].cpu().numpy()
+        R = rot[:, wrists].cpu().numpy()
         Rt = quat_to_matrix(torch.as_tensor(np.asarray(target_quat), dtype=dt)).numpy()
         cos = np.clip((np.einsum("tkij,tkij->tk", R, Rt) - 1.0) / 2.0, -1.0, 1.0)
         return np.linalg.norm(p - np.asarray(target_pos), axis=-1), np.arccos(cos)

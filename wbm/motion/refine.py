@@ -109,7 +109,13 @@ class RefineConfig:
     (a 30-frame lag at posture 1e-4 / damping 3e-3): refined toward its own wrists, a library clip drifted
     0.15 rad (right shoulder pitch) and 2.4 cm (pelvis) from itself."""
     first_frame_iterations: int = 20
-    """QP iterations on the first frame (from the input's first frame, no velocity limit)."""
+    """QP iterations on the first frame (from the input's first frame, no velocity limit), at most: they stop once
+    an iteration moves no configuration coordinate more than `first_frame_tolerance`."""
+    first_frame_tolerance: float = 1e-3
+    """rad / m (0 = all `first_frame_iterations`). The first frame converges linearly (steps 3e-2, 6e-3, 1.4e-3,
+    8e-4, ... 2e-4 at the 20th on box_lift: the step damping), so the 20 iterations were not converged either;
+    stopping at 1e-3 takes 4-6 of them on the five shipped demos and moves their refined joints by at most
+    7 mrad (the lead-in's first frames; wrist error mean / max and jerk unchanged to the table's digits)."""
     wrist_position_weight: float = 1.0
     """Soft weight of each known wrist position (error in m)."""
     wrist_orientation_weight: float = 0.1
@@ -751,9 +757,14 @@ class WholeBodyRefiner:
                 try:
                     for it in range(n_iter):
                         self._set_wrist_targets(target_T[t])
+                        # (a copy: placo reuses the array's memory)
+                        q_it = robot.state.q.copy() if first and cfg.first_frame_tolerance > 0 else None
                         solver.solve(True)
-                        if it < n_iter - 1:  # the next frame updates after its own warm start (the poses: MuJoCo FK below)
-                            robot.update_kinematics()
+                        if it == n_iter - 1:
+                            break  # the next frame updates after its own warm start (the poses: MuJoCo FK below)
+                        if q_it is not None and np.abs(robot.state.q - q_it).max() <= cfg.first_frame_tolerance:
+                            break  # converged
+                        robot.update_kinematics()
                 except RuntimeError:  # placo raises QPError (a RuntimeError) on an infeasible problem
                     robot.state.q = q_prev
                     qp_failed[t] = True
