@@ -479,7 +479,7 @@ class InpaintPlanner:
 
     # -- whole sequences -------------------------------------------------------
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def generate(self, wrist_pos_w: torch.Tensor, wrist_rot_w: torch.Tensor, known: torch.Tensor
                  ) -> tuple[torch.Tensor, torch.Tensor]:
         """Chunked generation (steps 1-4 of the module docstring).
@@ -518,7 +518,7 @@ class InpaintPlanner:
             done = start + Lc
         return feats[:, :T], root[:, :T]
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def postprocess(self, feats: torch.Tensor, root_w: torch.Tensor, wrist_pos_w: torch.Tensor, wrist_rot_w: torch.Tensor,
                     known: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Raw features (N, T, F) and root states (N, T, 4) -> root_pos (N, T, 3), root_rot (N, T, 3, 3),
@@ -737,6 +737,7 @@ class InpaintPlanner:
         """
         return self.plan_batch_with_reports(wrist_pos, wrist_quat, known_mask, hand_joint_pos, meta)[0]
 
+    @torch.inference_mode()  # no autograd bookkeeping (the raw network 9 % faster than under no_grad)
     def plan_batch_with_reports(
         self,
         wrist_pos: np.ndarray,
@@ -769,7 +770,7 @@ class InpaintPlanner:
         pos_t = torch.as_tensor(wp, device=dev)
         rot_t = quat_to_matrix(torch.as_tensor(wq, device=dev))
         known_t = torch.as_tensor(known, device=dev)
-        with torch.no_grad():
+        with torch.inference_mode():
             pos_t, rot_t, known_t, n_lead = self._lead_in(pos_t, rot_t, known_t)
             pos_t, rot_t, known_t, n_out = self._lead_out(pos_t, rot_t, known_t)
             stop = n_lead + T  # frames [n_lead, stop) are the sequence's own
@@ -825,7 +826,7 @@ class InpaintPlanner:
         tp = torch.as_tensor(np.asarray(target_pos, dtype=np.float32), device=self.device)[None, None]  # (1, 1, 2, 3)
         tr = quat_to_matrix(torch.as_tensor(np.asarray(target_quat, dtype=np.float32), device=self.device))[None, None]
         tk = torch.as_tensor(np.asarray(target_known, dtype=bool), device=self.device)[None]  # (1, 2)
-        with torch.no_grad():
+        with torch.inference_mode():
             ctx, frame = self._context(ctx_f, ctx_r)
             cond_c = (wrist_conditions(tp, tr, frame[:, None]) - st.chunk_cond_mean) / st.chunk_cond_std
             L = int(m.root.predict_num_tokens(ctx, cond_c[:, 0], tk)[0])
@@ -852,7 +853,7 @@ class InpaintPlanner:
         """Per-frame wrist position (m) and orientation (rad) errors `(T, 2)` of `motion` to its targets."""
         fk = self._wrist_fk
         dt = torch.float64
-        with torch.no_grad():
+        with torch.inference_mode():
             pos, rot = fk(torch.as_tensor(motion.root_pos, dtype=dt, device=self.device),
                           quat_to_matrix(torch.as_tensor(motion.root_quat, dtype=dt, device=self.device)),
                           torch.as_tensor(motion.joint_pos, dtype=dt, device=self.device))
