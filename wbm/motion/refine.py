@@ -694,8 +694,11 @@ class WholeBodyRefiner:
         prior_step = np.zeros((T, robot.model.nq))  # (T, nq); row t: the step into frame t (row 0 unused)
         prior_step[1:, self._body_idx] = np.clip(np.diff(joints, axis=0), -step_lim, step_lim)
         prior_step[1:, 0:3] = np.diff(prior_root_pos, axis=0)
-        q_lo, q_hi = np.full(robot.model.nq, -np.inf), np.full(robot.model.nq, np.inf)
-        q_lo[self._body_idx], q_hi[self._body_idx] = self._body_lo, self._body_hi
+        # Bounds of each frame's start: the joint limits on the body joints, the frame's hand (Dex3) joints exactly
+        # (lo = hi: the QP does not move them), none elsewhere.
+        q_lo, q_hi = np.full((T, robot.model.nq), -np.inf), np.full((T, robot.model.nq), np.inf)
+        q_lo[:, self._body_idx], q_hi[:, self._body_idx] = self._body_lo, self._body_hi
+        q_lo[:, self._hand_idx] = q_hi[:, self._hand_idx] = hand
         iterations = cfg.iterations if feet is None else max(cfg.iterations, cfg.walk_iterations if walking else cfg.footstep_iterations)
         # The COM target task exists only while refining with footsteps: without them the QP is the one it was.
         com_task = None
@@ -704,20 +707,24 @@ class WholeBodyRefiner:
             com_task = solver.add_com_task(np.array([*com_xy[0], 0.0]))
             com_task.configure("com_target", "soft", cfg.com_target_weight)
             com_task.mask.set_axises("xy")
-        # Per-frame task inputs prepared at once (the loop's Python cost was as large as the QPs'): the posture
-        # targets as lists, and which held foot poses change (set only then).
+        # Per-frame task inputs prepared at once as Python values (the loop's Python cost was as large as the QPs'):
+        # the posture targets, the foot and wrist weights, which held foot poses change (set only then) and the
+        # support polygon's key (the held feet: flags and contact phase starts).
         posture_rows = joints.tolist()
         foot_moved = np.ones((T, 2), dtype=bool)
         foot_moved[1:] = (held_T[1:] != held_T[:-1]).any(axis=(-1, -2))
+        foot_moved = foot_moved.tolist()
+        foot_weight = np.where(foot_contact, cfg.planted_foot_weight, swing_weight).tolist()
+        wrist_weight = w_wrist.astype(np.float64).tolist()
+        polygon_keys = list(zip(*foot_contact.T.tolist(), *phase_start.T.tolist()))
+        q_last = robot.state.q.copy()  # the configuration of the previous frame (qs[t - 1]), here the start
         try:
             for t in range(T_solve):
-                q_prev = robot.state.q.copy()
-                q_prev[self._hand_idx] = hand[t]
                 if t > 0:  # the prior's step (module docstring); then the QP corrects within the rest of the limits
-                    q = np.minimum(np.maximum(q_prev + prior_step[t], q_lo), q_hi)
-                    q[3:7] = _turn_xyzw(root_dquat[t - 1], q_prev[3:7])
+                    q = np.minimum(np.maximum(q_last + prior_step[t], q_lo[t]), q_hi[t])
+                    q[3:7] = _turn_xyzw(root_dquat[t - 1], q_last[3:7])
                 else:
-                    q = q_prev.copy()
+                    q = q_last
                 robot.state.q = q
                 robot.update_kinematics()
                 if com_task is not None:  # off the stepping phase: follow the current COM (no pull)
@@ -726,19 +733,19 @@ class WholeBodyRefiner:
                 self.posture_task.set_joints(dict(zip(c.BODY_JOINTS, posture_rows[t])))
                 self.root_task.T_world_frame = root_T[t]
                 for k in range(2):
-                    wf = cfg.planted_foot_weight if foot_contact[t, k] else swing_weight
+                    wf = foot_weight[t][k]
                     if weights_now[2 + k] != wf:
                         self.foot_tasks[k].configure(f"{c.FOOT_BODIES[k]}_contact", "soft", wf, wf)
                         weights_now[2 + k] = wf
-                    if foot_moved[t, k]:
+                    if foot_moved[t][k]:
                         self.foot_tasks[k].T_world_frame = held_T[t, k]
-                    ww = float(w_wrist[t, k])
+                    ww = wrist_weight[t][k]
                     if weights_now[k] != ww:
                         self.wrist_tasks[k].configure(f"{c.WRIST_BODIES[k]}_target", "soft",
                                                       ww * cfg.wrist_position_weight, ww * cfg.wrist_orientation_weight)
                         weights_now[k] = ww
                 if self.com_constraint is not None:
-                    key = (bool(foot_contact[t, 0]), bool(foot_contact[t, 1]), int(phase_start[t, 0]), int(phase_start[t, 1]))
+                    key = polygon_keys[t]
                     if key != polygon_key:  # the held feet changed: a new support polygon
                         polygon_key = key
                         grounded = foot_contact[t]
@@ -766,9 +773,11 @@ class WholeBodyRefiner:
                             break  # converged
                         robot.update_kinematics()
                 except RuntimeError:  # placo raises QPError (a RuntimeError) on an infeasible problem
+                    q_prev = q_last.copy()  # the previous frame, with this frame's hands
+                    q_prev[self._hand_idx] = hand[t]
                     robot.state.q = q_prev
                     qp_failed[t] = True
-                qs[t] = robot.state.q
+                qs[t] = q_last = robot.state.q
         finally:
             if com_task is not None:
                 solver.remove_task(com_task)
