@@ -183,6 +183,12 @@ def npz_format(
     failing on fields it lacks. Raises `error` naming the file; `wanted` words what was
     expected (default: the kinds of `expected`).
     """
+    return _npz_format_and(path, expected, error, wanted, read_all=False)[0]
+
+
+def _npz_format_and(path, expected, error, wanted, read_all: bool) -> tuple[str, dict[str, np.ndarray]]:
+    """`npz_format`'s checks, and with `read_all` every array of the npz from the same opening (a second
+    `np.load` read the zip directory again: ~0.5 ms of a demo's ~4 ms load)."""
     expected = (expected,) if isinstance(expected, str) else tuple(expected)
     path = pathlib.Path(path)
     wanted = wanted or _wanted(expected)
@@ -197,21 +203,33 @@ def npz_format(
     if magic != b"PK\x03\x04":  # every npz is a zip archive
         other = OTHER_KINDS.get(path.suffix.lower(), "not an npz file")
         raise error(f"{path}: {other}, not {wanted}")
+    arrays: dict[str, np.ndarray] = {}
     try:
-        with np.load(path, allow_pickle=False) as z:
+        z = np.load(path, allow_pickle=False)
+    except Exception as e:  # zipfile.BadZipFile, EOFError, a cut file ...
+        raise error(f"{path}: not a readable npz file ({type(e).__name__}: {e})") from None
+    with z:
+        try:
             if "format" not in z.files:
                 raise error(f"{path}: an npz whose field 'format' is missing, not {wanted}")
             fmt = z["format"]
-    except error:
-        raise
-    except ValueError:  # an object array needs pickles; wbm never reads them
-        raise error(f"{path}: its field 'format' is an object array, which wbm does not read") from None
-    except Exception as e:  # zipfile.BadZipFile, EOFError, a cut file ...
-        raise error(f"{path}: not a readable npz file ({type(e).__name__}: {e})") from None
-    fmt = str(fmt[()]) if fmt.shape == () and fmt.dtype.kind == "U" else repr(fmt)
-    if fmt not in expected:
-        raise error(f"{path}: this is {describe_format(fmt)}, not {wanted}")
-    return fmt
+        except error:
+            raise
+        except ValueError:  # an object array needs pickles; wbm never reads them
+            raise error(f"{path}: its field 'format' is an object array, which wbm does not read") from None
+        except Exception as e:  # a member cut short ...
+            raise error(f"{path}: not a readable npz file ({type(e).__name__}: {e})") from None
+        fmt = str(fmt[()]) if fmt.shape == () and fmt.dtype.kind == "U" else repr(fmt)
+        if fmt not in expected:
+            raise error(f"{path}: this is {describe_format(fmt)}, not {wanted}")
+        for k in z.files if read_all else ():
+            try:
+                arrays[k] = z[k]
+            except ValueError:  # an object array needs pickles; wbm never reads them
+                raise error(f"{path}: field '{k}' holds object arrays, which wbm does not read") from None
+            except Exception as e:  # a member cut short ...
+                raise error(f"{path}: field '{k}' is not readable ({type(e).__name__}: {e})") from None
+    return fmt, arrays
 
 
 def read_npz_of_format(
@@ -219,15 +237,5 @@ def read_npz_of_format(
 ) -> dict[str, np.ndarray]:
     """The arrays of a pickle-free npz whose `format` field is one of `expected` (checked
     first, by `npz_format`). Raises `error` naming the file."""
-    npz_format(path, expected, error)
-    with np.load(path, allow_pickle=False) as z:
-        arrays = {}
-        for k in z.files:
-            try:
-                arrays[k] = z[k]
-            except ValueError:  # an object array needs pickles; wbm never reads them
-                raise error(f"{path}: field '{k}' holds object arrays, which wbm does not read") from None
-            except Exception as e:  # a member cut short ...
-                raise error(f"{path}: field '{k}' is not readable ({type(e).__name__}: {e})") from None
-    return arrays
+    return _npz_format_and(path, expected, error, None, read_all=True)[1]
 

@@ -164,14 +164,15 @@ def _forward(
         cvel = np.empty((num_frames, num_bodies, 6))
         ref = np.empty((num_frames, num_bodies, 3))
         tree_root = model.body_rootid[body_ids]
-    # MjData's arrays fetched once: each attribute access builds a new numpy view (~1 us; 4-6 per frame).
+    # MjData's arrays fetched once (each attribute access builds a new numpy view) and copied whole per frame, the
+    # bodies picked after the loop: one gather instead of one per frame.
     data_qpos, xpos, xquat, subtree_com, site_xpos = data.qpos, data.xpos, data.xquat, data.subtree_com, data.site_xpos
+    all_pos, all_quat = np.empty((num_frames,) + xpos.shape), np.empty((num_frames,) + xquat.shape)
     for t in range(num_frames):
         data_qpos[:] = qpos[t]
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)
-        out["pos"][t] = xpos[body_ids]
-        out["quat"][t] = xquat[body_ids]
+        all_pos[t], all_quat[t] = xpos, xquat
         out["com"][t] = subtree_com[root]
         if site_ids is not None:
             out["site_pos"][t] = site_xpos[site_ids]
@@ -180,6 +181,7 @@ def _forward(
             mujoco.mj_comVel(model, data)
             cvel[t] = data.cvel[body_ids]
             ref[t] = data.subtree_com[tree_root]
+    out["pos"], out["quat"] = all_pos[:, body_ids], all_quat[:, body_ids]
     if qvel is not None:
         # cvel is the spatial velocity [w; v] at the tree's subtree COM, world
         # axes; move its linear part to the body origin: v_o = v_c + w x (x_o - x_c).
