@@ -57,3 +57,19 @@ def test_hinge_frames_give_the_jacobian_of_the_wrist():
         numeric = (fk(root_pos, root_rot, dq)[0][w] - pos[w]) / eps
         analytic = torch.linalg.cross(axes[k], pos[w] - anchors[k])
         np.testing.assert_allclose(analytic.numpy(), numeric.numpy(), atol=1e-5)
+
+
+def test_a_subtree_gives_its_bodies_as_the_whole_tree():
+    """`KinematicTree.subtree`: the pelvis-to-wrist paths only (18 of the 32 bodies), whose FK gives the wrists
+    exactly as the whole tree."""
+    fk = TorchFK()
+    sub = TorchFK(fk.tree.subtree(c.WRIST_BODIES))
+    assert len(sub.body_names) < len(fk.body_names) and sub.body_names[0] == fk.body_names[0]
+    root_pos, root_quat, q = _random_poses(compile_model("mjx"), np.random.default_rng(2), 5)
+    dt = torch.float64
+    args = (torch.as_tensor(root_pos, dtype=dt), quat_to_matrix(torch.as_tensor(root_quat, dtype=dt)), torch.as_tensor(q, dtype=dt))
+    (p_all, r_all), (p_sub, r_sub) = fk(*args), sub(*args)
+    for name in c.WRIST_BODIES:
+        i, j = fk.tree.index(name), sub.tree.index(name)
+        torch.testing.assert_close(p_sub[:, j], p_all[:, i], rtol=0, atol=0)
+        torch.testing.assert_close(r_sub[:, j], r_all[:, i], rtol=0, atol=0)

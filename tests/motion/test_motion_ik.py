@@ -173,3 +173,14 @@ def test_clamp_target_turns_and_moves_at_most_the_step():
     near = T_c.copy()
     near[:3, 3] += 0.01
     np.testing.assert_array_equal(clamp_target(T_c, near, 0.05, 0.3), near)
+    # Near in one and far in the other (the plain-float check must send both to the clamp).
+    turned = near.copy()
+    turned[:3, :3] = T_c[:3, :3] @ Rotation.from_rotvec([0.0, 0.0, 0.5]).as_matrix()
+    out = clamp_target(T_c, turned, 0.05, 0.3)
+    np.testing.assert_allclose(Rotation.from_matrix(T_c[:3, :3].T @ out[:3, :3]).as_rotvec(), [0.0, 0.0, 0.3], atol=1e-9)
+    np.testing.assert_array_equal(out[:3, 3], turned[:3, 3])
+    moved = T_c.copy()
+    moved[:3, 3] += [0.2, 0.0, 0.0]
+    out = clamp_target(T_c, moved, 0.05, 0.3)
+    np.testing.assert_allclose(out[:3, 3], T_c[:3, 3] + [0.05, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_array_equal(out[:3, :3], T_c[:3, :3])

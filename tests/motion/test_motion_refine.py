@@ -270,3 +270,56 @@ def test_frames_without_a_foot_in_contact_shift_nothing_and_warn_nothing():
         warnings.simplefilter("error")
         dz = sole_height_shift(z_in, z_out)
     np.testing.assert_allclose(dz, [0.0001, 0.0, -0.0005], atol=1e-15)
+
+
+def test_the_first_frame_stops_iterating_at_the_first_step_within_the_tolerance():
+    """`first_frame_tolerance`: the first frame (a library clip toward its own wrists moved 3 cm, as the network's
+    first frame is a few cm off) stops after fewer than `first_frame_iterations` QP iterations, exactly where the
+    same refinement with that many iterations and no tolerance ends, and its last step moved the joints by no more
+    than the tolerance."""
+    prior = load_motion(MOTIONS / "0000_reach.npz")
+    pos, quat = body_poses(prior, c.WRIST_BODIES)
+    pos = pos + np.array([0.03, 0.0, 0.0])
+    tol = 1e-3
+    out, report = WholeBodyRefiner(refine_config(first_frame_tolerance=tol)).refine(prior, pos, quat, solve_frames=1)
+    n = int(report.qp_iterations[0])
+    assert 2 < n < refine_config().first_frame_iterations
+
+    def first_frame(iterations):
+        cfg = refine_config(first_frame_tolerance=0.0, first_frame_iterations=iterations)
+        o, r = WholeBodyRefiner(cfg).refine(prior, pos, quat, solve_frames=1)
+        assert r.qp_iterations[0] == iterations
+        return o.joint_pos[0]
+
+    np.testing.assert_array_equal(out.joint_pos[0], first_frame(n))
+    assert np.abs(first_frame(n) - first_frame(n - 1)).max() <= tol
+
+
+def test_solve_frames_solves_the_head_as_the_whole_refinement_and_holds_the_tail(refiner):
+    """The loop runs forward in time: refining only the first frames (the planner's lead-out is dropped) gives them
+    exactly as refining all; the tail holds the last solved configuration and runs no QP."""
+    pos, quat = probe_targets("tpose")
+    prior = standing_motion(len(pos))
+    n = len(pos) - 12
+    full, _ = refiner.refine(prior, pos, quat)
+    head, report = refiner.refine(prior, pos, quat, solve_frames=n)
+    np.testing.assert_array_equal(head.joint_pos[:n], full.joint_pos[:n])
+    np.testing.assert_array_equal(head.root_pos[:n], full.root_pos[:n])
+    assert (head.joint_pos[n:] == head.joint_pos[n - 1]).all()
+    assert (report.qp_iterations[1:n] == 1).all() and (report.qp_iterations[n:] == 0).all()
+    with pytest.raises(ValueError, match="solve_frames"):
+        refiner.refine(prior, pos, quat, solve_frames=0)
+
+
+def test_gaussian_smooth_np_is_the_reflected_sum_of_shifted_frames():
+    """The scipy correlation equals the Gaussian-weighted sum of the frames reflected about the ends (x[1] before
+    x[0]), the window cut at 3 std or the clip's length."""
+    rng = np.random.default_rng(1)
+    for T, sigma in ((40, 2.0), (9, 5.0), (2, 1.0)):
+        x = rng.normal(size=(T, 3))
+        r = min(int(np.ceil(3 * sigma)), T - 1)
+        k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+        k /= k.sum()
+        i = np.abs(np.arange(T)[:, None] + np.arange(-r, r + 1)[None, :])
+        i = np.where(i > T - 1, 2 * (T - 1) - i, i)
+        np.testing.assert_allclose(gaussian_smooth_np(x, sigma), np.einsum("k,tkd->td", k, x[i]), atol=1e-14)

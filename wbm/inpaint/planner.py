@@ -402,7 +402,7 @@ class InpaintPlanner:
         wrists = [fk.tree.index(b) for b in c.WRIST_BODIES]
         self._stand_wrist_pos, self._stand_wrist_rot = sp[wrists], sr[wrists]  # (2, 3), (2, 3, 3)
         self._wrist_idx = [fk.tree.index(b) for b in c.WRIST_BODIES]
-        # `wrist_errors`: the FK of the pelvis-to-wrist paths only (13 of the tree's bodies, the same wrist poses).
+        # `wrist_errors`: the FK of the pelvis-to-wrist paths only (18 of the tree's 32 bodies, the same wrist poses).
         self._wrist_fk = TorchFK(fk.tree.subtree(c.WRIST_BODIES)).to(self.device)
         arms = (c.ARM_JOINTS_LEFT, c.ARM_JOINTS_RIGHT)
         self._arm_chain = [[k for k in fk.chain(b) if fk.tree.joint_index[k] >= 0 and c.BODY_JOINTS[fk.tree.joint_index[k]] in arm]

@@ -290,6 +290,7 @@ class RefineReport:
         thresholds: (unreachable_pos_m, unreachable_rot_rad).
         footsteps: the `wbm.motion.stepping.Footstep`s the feet followed (empty: feet from the prior's contacts).
         stepping_note: why a plan that could have stepped did not ('' when it stepped or had no reason to).
+        qp_iterations: (T,) int, the QP iterations each frame ran (0 on frames not solved: `solve_frames`).
     """
 
     pos_err: np.ndarray
@@ -301,13 +302,15 @@ class RefineReport:
     thresholds: tuple[float, float]
     footsteps: tuple = ()
     stepping_note: str = ""
+    qp_iterations: np.ndarray | None = None
 
     def sliced(self, start: int, stop: int | None = None) -> "RefineReport":
         """The report of frames [start, stop)."""
         sl = slice(start, stop)
         return dataclasses.replace(self, pos_err=self.pos_err[sl], rot_err=self.rot_err[sl], known=self.known[sl],
                                    unreachable=self.unreachable[sl], qp_failed=self.qp_failed[sl],
-                                   foot_err=self.foot_err[sl])
+                                   foot_err=self.foot_err[sl],
+                                   qp_iterations=None if self.qp_iterations is None else self.qp_iterations[sl])
 
     def describe(self) -> str:
         line = describe_residuals(self.pos_err, self.rot_err, self.known, *self.thresholds)
@@ -683,6 +686,7 @@ class WholeBodyRefiner:
         robot.update_kinematics()
         qs = np.empty((T, robot.model.nq))
         qp_failed = np.zeros(T, dtype=bool)
+        qp_iterations = np.zeros(T, dtype=np.int64)
         weights_now = [None, None, None, None]  # last (wrist L, wrist R, foot L, foot R) weight set
         polygon_key = None
         phase_start = contact_phase_starts(foot_contact)  # (T, 2)
@@ -767,6 +771,7 @@ class WholeBodyRefiner:
                         # (a copy: placo reuses the array's memory)
                         q_it = robot.state.q.copy() if first and cfg.first_frame_tolerance > 0 else None
                         solver.solve(True)
+                        qp_iterations[t] = it + 1
                         if it == n_iter - 1:
                             break  # the next frame updates after its own warm start (the poses: MuJoCo FK below)
                         if q_it is not None and np.abs(robot.state.q - q_it).max() <= cfg.first_frame_tolerance:
@@ -806,6 +811,6 @@ class WholeBodyRefiner:
         bad = ((pos_err > cfg.unreachable_pos_m) | (rot_err > cfg.unreachable_rot_rad)) & known
         foot_err = np.where(foot_contact, np.linalg.norm(feet_p - held_T[..., :3, 3], axis=-1), 0.0)
         report = RefineReport(pos_err=pos_err, rot_err=rot_err, known=known, unreachable=bad.any(axis=1),
-                              qp_failed=qp_failed, foot_err=foot_err,
+                              qp_failed=qp_failed, foot_err=foot_err, qp_iterations=qp_iterations,
                               thresholds=(cfg.unreachable_pos_m, cfg.unreachable_rot_rad))
         return out, report
