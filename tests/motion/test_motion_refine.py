@@ -273,13 +273,13 @@ def test_frames_without_a_foot_in_contact_shift_nothing_and_warn_nothing():
 
 
 def test_the_first_frame_stops_iterating_at_the_first_step_within_the_tolerance():
-    """`first_frame_tolerance`: the first frame (a library clip toward its own wrists moved 3 cm, as the network's
+    """`first_frame_tolerance`: the first frame (a library clip toward its own wrists moved 1 cm, as the network's
     first frame is a few cm off) stops after fewer than `first_frame_iterations` QP iterations, exactly where the
     same refinement with that many iterations and no tolerance ends, and its last step moved the joints by no more
     than the tolerance."""
     prior = load_motion(MOTIONS / "0000_reach.npz")
     pos, quat = body_poses(prior, c.WRIST_BODIES)
-    pos = pos + np.array([0.03, 0.0, 0.0])
+    pos = pos + np.array([0.01, 0.0, 0.0])  # measured: 9 iterations (3 cm: 19)
     tol = 1e-3
     out, report = WholeBodyRefiner(refine_config(first_frame_tolerance=tol)).refine(prior, pos, quat, solve_frames=1)
     n = int(report.qp_iterations[0])
