@@ -925,12 +925,17 @@ def plan_from_demo(
         tp = resample_linear(target_pos.reshape(T, -1), fps, planner.fps).reshape(-1, 2, 3)
         tq = np.stack([resample_quat(target_quat[:, k], fps, planner.fps) for k in range(2)], 1)
         th = resample_linear(hand, fps, planner.fps)
-    motion = planner.plan_batch(tp[None], tq[None], None, th[None], meta={"demo": str(demo_path), "standoff": standoff})[0]
+    motions, reports = planner.plan_batch_with_reports(tp[None], tq[None], None, th[None],
+                                                       meta={"demo": str(demo_path), "standoff": standoff})
+    motion, report = motions[0], reports[0]
     if fps != planner.fps:
         motion = resample_motion(motion, fps)
         motion = dataclasses.replace(motion, root_pos=motion.root_pos[:T], root_quat=motion.root_quat[:T],
                                      joint_pos=motion.joint_pos[:T], hand_joint_pos=hand)
-    pos_err, rot_err = planner.wrist_errors(motion, target_pos, target_quat)
+    if report is not None and fps == planner.fps:  # the refinement's: the MuJoCo FK of these frames, these targets
+        pos_err, rot_err = report.pos_err, report.rot_err
+    else:
+        pos_err, rot_err = planner.wrist_errors(motion, target_pos, target_quat)
     thresholds = ik_config()
     settings = dict(dataclasses.asdict(planner.config), checkpoint=planner.checkpoint, standoff=standoff)
     return Plan(
