@@ -445,13 +445,13 @@ def _known_wrist_tracks(pos: np.ndarray, quat: np.ndarray, known: np.ndarray) ->
 
 
 def frames_to_moving(pos: np.ndarray, quat: np.ndarray, known: np.ndarray, fps: float, speed_m_s: float,
-                     speed_rad_s: float) -> np.ndarray:
+                     speed_rad_s: float, tracks: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Per frame the distance (frames, `(T,)`; T where there is none) to the nearest moving frame: one where some
     wrist target (`pos (T, K, 3)`, `quat (T, K, 4)` wxyz, the unknown frames of `known (T, K)` filled as the
     refinement's tasks are) moves faster than `speed_m_s` or turns faster than `speed_rad_s` (central
-    differences). 0 on the moving frames."""
+    differences). 0 on the moving frames. `tracks`: `_known_wrist_tracks` of the targets where the caller has them."""
     T = np.asarray(known).shape[0]
-    p, q = _known_wrist_tracks(pos, quat, known)
+    p, q = _known_wrist_tracks(pos, quat, known) if tracks is None else tracks
     if T < 2 or p.shape[1] == 0:
         return np.full(T, float(T))
     v = np.linalg.norm(np.gradient(p, axis=0), axis=-1) * fps  # (T, K') m/s
@@ -464,15 +464,15 @@ def frames_to_moving(pos: np.ndarray, quat: np.ndarray, known: np.ndarray, fps: 
 
 
 def target_frequency(pos: np.ndarray, quat: np.ndarray, known: np.ndarray, fps: float, window_frames: float,
-                     rot_m: float, floor_m_s: float) -> np.ndarray:
+                     rot_m: float, floor_m_s: float, tracks: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """The wrist targets' local frequency (Hz, `(T,)`): f = sqrt(A / (V + floor^2)) / (2 pi), A and V the
     Gaussian-weighted (std `window_frames`) means of |x''|^2 and |x'|^2 of the targets x (`pos (T, K, 3)` in m and
     the sign-continuous `quat (T, K, 4)` wxyz components times `rot_m`; the unknown frames of `known (T, K)` filled
     as the refinement's tasks are, wrists with nothing known left out). A sine of frequency f gives f (with a
     window spanning its period), a minimum-jerk move of duration D 0.551 / D, targets that hold still
-    (V << `floor_m_s`^2) 0."""
+    (V << `floor_m_s`^2) 0. `tracks`: as `frames_to_moving`'s."""
     T = np.asarray(known).shape[0]
-    p, q = _known_wrist_tracks(pos, quat, known)
+    p, q = _known_wrist_tracks(pos, quat, known) if tracks is None else tracks
     if T < 3 or p.shape[1] == 0:
         return np.zeros(T)
     x = np.concatenate([p.reshape(T, -1), rot_m * q.reshape(T, -1)], 1)  # (T, F)
@@ -507,11 +507,12 @@ def prior_smoothing_sigmas(pos: np.ndarray, quat: np.ndarray, known: np.ndarray,
     if hi <= lo:
         return np.full(T, lo)
     f_c = np.full(T, np.inf)  # Hz
+    tracks = _known_wrist_tracks(pos, quat, known)  # filled once for both terms
     if cfg.prior_target_band_factor > 0:
         f_c = cfg.prior_target_band_factor * target_frequency(pos, quat, known, fps, cfg.target_band_window_frames,
-                                                              cfg.target_band_rot_m, cfg.target_band_floor_m_s)
+                                                              cfg.target_band_rot_m, cfg.target_band_floor_m_s, tracks)
     if cfg.prior_still_targets:  # a held frame's 3-std window stays out of the targets' motion
-        d = frames_to_moving(pos, quat, known, fps, cfg.still_speed_m_s, cfg.still_speed_rad_s)
+        d = frames_to_moving(pos, quat, known, fps, cfg.still_speed_m_s, cfg.still_speed_rad_s, tracks)
         f_c = np.minimum(f_c, GAUSSIAN_HALF_POWER * fps / np.maximum(d / 3.0, 1e-9))
     if cfg.prior_body_speed_hz > 0:
         legs_waist = gaussian_smooth_np(np.asarray(body_joint_pos, dtype=np.float64)[:, _LEG_WAIST_COLS], lo)  # (T, 15)
@@ -674,9 +675,10 @@ class WholeBodyRefiner:
         rq = np.asarray(quat_normalize(np.asarray(motion.root_quat, dtype=np.float64)))
         rq = quat_sign_continuous(rq)
         sig = prior_smoothing_sigmas(target_pos, target_quat, known, joints, motion.fps, cfg)  # (T,)
-        joints = varying_gaussian_smooth_np(joints, sig)
-        prior_root_pos = varying_gaussian_smooth_np(prior_root_pos, sig)
-        rq = np.asarray(quat_normalize(varying_gaussian_smooth_np(rq, sig)))
+        # One pass over the joints, pelvis position and orientation together (the same per-frame weights).
+        smoothed = varying_gaussian_smooth_np(np.concatenate([joints, prior_root_pos, rq], axis=1), sig)  # (T, 36)
+        joints, prior_root_pos = smoothed[:, :29], smoothed[:, 29:32]
+        rq = np.asarray(quat_normalize(smoothed[:, 32:]))
         root_T = pose_matrices(prior_root_pos, rq)
 
         q0 = placo_q_from_pose(robot, prior_root_pos[0], rq[0],
