@@ -499,8 +499,18 @@ class InpaintPlanner:
         gen = torch.Generator().manual_seed(cfg.seed)
         feats = torch.zeros(N, T_pad, FEATURE_DIM, device=self.device)
         root = torch.zeros(N, T_pad, 4, device=self.device)
+        ends = [s + Lc for s in starts]
+
+        def read_later(j: int, a: int, b: int) -> bool:
+            """Whether frames [a, b) are read after chunk j: by a later chunk's context or its overlap's old part."""
+            return any((starts[i] - CONTEXT_FRAMES < b and a < starts[i]) or (starts[i] < b and a < ends[i - 1])
+                       for i in range(j + 1, len(starts)))
+
+        # The cross-fades that nothing later reads are done at the end in one call (each was ~1,000 small torch ops
+        # for 8 frames: a fifth of the plan's); the blend is per frame, so batching them changes no value.
+        pending = []  # (start, done, f_old, r_old, f_new, r_new, w) of the deferred cross-fades
         done = 0  # frames [0, done) are written
-        for start in starts:
+        for j, start in enumerate(starts):
             if start == 0:
                 ctx_f, ctx_r = self._stand_feats.expand(N, -1, -1), self._stand_root.expand(N, -1, -1)
             else:
@@ -510,12 +520,20 @@ class InpaintPlanner:
             overlap = done - start
             if overlap > 0:
                 w = torch.arange(1, overlap + 1, device=self.device, dtype=torch.float32) / (overlap + 1)  # (O,) new chunk's weight
-                f_old, r_old = feats[:, start:done], root[:, start:done]
-                f_mix, r_mix = blend_chunks(f_old, r_old, f_new[:, :overlap], r_new[:, :overlap], w)
-                feats[:, start:done], root[:, start:done] = f_mix, r_mix
+                old = (feats[:, start:done].clone(), root[:, start:done].clone(), f_new[:, :overlap], r_new[:, :overlap], w)
+                if read_later(j, start, done):
+                    feats[:, start:done], root[:, start:done] = blend_chunks(*old)
+                else:
+                    pending.append((start, done) + old)
             feats[:, max(done, start) : start + Lc] = f_new[:, max(overlap, 0):]
             root[:, max(done, start) : start + Lc] = r_new[:, max(overlap, 0):]
             done = start + Lc
+        if pending:
+            f_mix, r_mix = blend_chunks(*(torch.cat([p[k] for p in pending], 1 if k < 6 else 0) for k in range(2, 7)))
+            at = 0
+            for a, b, *_ in pending:
+                feats[:, a:b], root[:, a:b] = f_mix[:, at : at + b - a], r_mix[:, at : at + b - a]
+                at += b - a
         return feats[:, :T], root[:, :T]
 
     @torch.inference_mode()
