@@ -21,21 +21,16 @@ def axis_angle_matrix(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
     x, y, z = axis.unbind(-1)
     c, s = torch.cos(angle), torch.sin(angle)
     C = 1.0 - c
-    rows = [
-        torch.stack([c + x * x * C, x * y * C - z * s, x * z * C + y * s], -1),
-        torch.stack([y * x * C + z * s, c + y * y * C, y * z * C - x * s], -1),
-        torch.stack([z * x * C - y * s, z * y * C + x * s, c + z * z * C], -1),
-    ]
-    return torch.stack(rows, -2)
+    return torch.stack([c + x * x * C, x * y * C - z * s, x * z * C + y * s,
+                        y * x * C + z * s, c + y * y * C, y * z * C - x * s,
+                        z * x * C - y * s, z * y * C + x * s, c + z * z * C], -1).unflatten(-1, (3, 3))
 
 
 def rotz(yaw: torch.Tensor) -> torch.Tensor:
     """Rotation `(..., 3, 3)` about +z by `yaw (...)` rad."""
     c, s = torch.cos(yaw), torch.sin(yaw)
     o, z = torch.ones_like(yaw), torch.zeros_like(yaw)
-    return torch.stack(
-        [torch.stack([c, -s, z], -1), torch.stack([s, c, z], -1), torch.stack([z, z, o], -1)], -2
-    )
+    return torch.stack([c, -s, z, s, c, z, z, z, o], -1).unflatten(-1, (3, 3))  # one stack: these run per chunk
 
 
 def yaw_of_matrix(rot: torch.Tensor) -> torch.Tensor:
@@ -67,27 +62,20 @@ def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
     """wxyz `(..., 4)` (normalized here) -> `(..., 3, 3)`."""
     q = torch.nn.functional.normalize(q, dim=-1)
     w, x, y, z = q.unbind(-1)
-    rows = [
-        torch.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        torch.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        torch.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ]
-    return torch.stack(rows, -2)
+    return torch.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1).unflatten(-1, (3, 3))
 
 
 def matrix_to_quat(m: torch.Tensor) -> torch.Tensor:
     """`(..., 3, 3)` -> wxyz `(..., 4)` with w >= 0 (branch on the largest diagonal term)."""
-    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m.flatten(-2).unbind(-1)  # one op instead of 16 indexings
     tr = m00 + m11 + m22
     cands = torch.stack(
-        [
-            torch.stack([1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1),
-            torch.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m00 - m11 - m22, m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1),
-            torch.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0], 1 - m00 + m11 - m22, m[..., 1, 2] + m[..., 2, 1]], -1),
-            torch.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1], 1 - m00 - m11 + m22], -1),
-        ],
-        -2,
-    )  # (..., 4 candidates, 4)
+        [1 + tr, m21 - m12, m02 - m20, m10 - m01,
+         m21 - m12, 1 + m00 - m11 - m22, m01 + m10, m02 + m20,
+         m02 - m20, m01 + m10, 1 - m00 + m11 - m22, m12 + m21,
+         m10 - m01, m02 + m20, m12 + m21, 1 - m00 - m11 + m22], -1).unflatten(-1, (4, 4))  # (..., 4 candidates, 4)
     choice = torch.stack([tr, m00, m11, m22], -1).argmax(-1)  # (...)
     q = torch.take_along_dim(cands, choice[..., None, None].expand(*choice.shape, 1, 4), dim=-2)[..., 0, :]
     q = torch.nn.functional.normalize(q, dim=-1)

@@ -546,6 +546,7 @@ class WholeBodyRefiner:
             raise ValueError(f"RefineConfig: iterations ({cfg.iterations}) and first_frame_iterations "
                              f"({cfg.first_frame_iterations}) must be >= 1")
         self.robot = robot = load_ik_robot(cfg.self_collisions)
+        self._fk_ids = _body_ids(g1_mj_model(), c.FOOT_BODIES + c.WRIST_BODIES)  # MuJoCo ids (looked up once: ~1 ms)
         self._body_idx = placo_q_indices(robot, c.BODY_JOINTS)
         self._hand_idx = placo_q_indices(robot, c.HAND_JOINTS)
         limits = np.array([robot.get_joint_limits(j) for j in c.HAND_JOINTS])  # (14, 2)
@@ -644,7 +645,7 @@ class WholeBodyRefiner:
         # Near a known frame an unknown one is pulled (with the ramp's weight) toward the interpolated targets.
         task_pos, task_quat = fill_unknown_targets(target_pos, target_quat, known)
         model = g1_mj_model()
-        fk = _forward(model, motion_qpos(motion, model), None, _body_ids(model, c.FOOT_BODIES))  # one pass
+        fk = _forward(model, motion_qpos(motion, model), None, self._fk_ids[:2])  # one pass
         foot_pos, foot_quat = fk["pos"], fk["quat"]  # (T, 2, 3), (T, 2, 4) of the input
         if feet is not None:  # footsteps: planted outside the swings, at the footstep poses
             if feet.foot_pos.shape != (T, 2, 3) or feet.foot_quat.shape != (T, 2, 4) or feet.swing.shape != (T, 2) \
@@ -802,7 +803,7 @@ class WholeBodyRefiner:
         root_quat = quat_sign_continuous(quat_xyzw[:, [3, 0, 1, 2]])
         out = dataclasses.replace(motion, root_pos=qs[:, 0:3].copy(), root_quat=root_quat,
                                   joint_pos=qs[:, self._body_idx].copy(), hand_joint_pos=qs[:, self._hand_idx].copy())
-        fk = _forward(model, motion_qpos(out, model), None, _body_ids(model, c.FOOT_BODIES + c.WRIST_BODIES))
+        fk = _forward(model, motion_qpos(out, model), None, self._fk_ids)
         feet_p, feet_q, wrist_p, wrist_q = fk["pos"][:, :2], fk["quat"][:, :2], fk["pos"][:, 2:], fk["quat"][:, 2:]
         dz = sole_height_shift(lowest_contact_sole(foot_pos, foot_quat), lowest_contact_sole(feet_p, feet_q))  # (T,)
         out.root_pos[:, 2] += dz
