@@ -785,7 +785,8 @@ class WholeBodyRefiner:
                     q_prev[self._hand_idx] = hand[t]
                     robot.state.q = q_prev
                     qp_failed[t] = True
-                qs[t] = q_last = robot.state.q
+                qs[t] = robot.state.q
+                q_last = qs[t]  # (not placo's array: its memory is reused by the next solve)
         finally:
             if com_task is not None:
                 solver.remove_task(com_task)
