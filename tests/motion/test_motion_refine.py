@@ -323,3 +323,44 @@ def test_gaussian_smooth_np_is_the_reflected_sum_of_shifted_frames():
         i = np.abs(np.arange(T)[:, None] + np.arange(-r, r + 1)[None, :])
         i = np.where(i > T - 1, 2 * (T - 1) - i, i)
         np.testing.assert_allclose(gaussian_smooth_np(x, sigma), np.einsum("k,tkd->td", k, x[i]), atol=1e-14)
+
+
+class _FailingSolver:
+    """A placo solver whose `fail_at`-th solve raises, as placo does on an infeasible QP."""
+
+    def __init__(self, solver, fail_at: int):
+        object.__setattr__(self, "_solver", solver)
+        object.__setattr__(self, "_calls", 0)
+        object.__setattr__(self, "_fail_at", fail_at)
+
+    def __getattr__(self, name):
+        return getattr(self._solver, name)
+
+    def __setattr__(self, name, value):
+        setattr(self._solver, name, value)
+
+    def solve(self, apply):
+        object.__setattr__(self, "_calls", self._calls + 1)
+        if self._calls == self._fail_at:
+            raise RuntimeError("QPError: infeasible (injected)")
+        return self._solver.solve(apply)
+
+
+def test_a_failed_qp_keeps_the_previous_frame_with_its_own_hands():
+    """A frame whose QP fails keeps the previous frame's body configuration with its own hand joints, is reported,
+    and the next frames go on from it (the T-pose probe from a standing prior, hands moving)."""
+    pos, quat = probe_targets("tpose")
+    prior = standing_motion(len(pos))
+    hand = np.asarray(prior.hand_joint_pos) + 0.02 * np.sin(np.arange(len(pos)) / 5.0)[:, None]
+    prior = dataclasses.replace(prior, hand_joint_pos=hand)
+    ok, _ = WholeBodyRefiner().refine(prior, pos, quat)
+    refiner = WholeBodyRefiner()
+    refiner.solver = _FailingSolver(refiner.solver, fail_at=60)
+    out, report = refiner.refine(prior, pos, quat)
+    k = int(np.flatnonzero(report.qp_failed)[0])
+    assert report.qp_failed.sum() == 1 and k > 1 and "failed QPs" in report.describe()
+    np.testing.assert_array_equal(out.joint_pos[k], out.joint_pos[k - 1])
+    np.testing.assert_array_equal(out.hand_joint_pos[k], ok.hand_joint_pos[k])
+    assert not np.array_equal(out.hand_joint_pos[k], out.hand_joint_pos[k - 1])
+    assert np.abs(out.joint_pos[k + 1] - out.joint_pos[k]).max() > 1e-4  # the next frames move on
+    np.testing.assert_array_equal(out.joint_pos[: k], ok.joint_pos[: k])
