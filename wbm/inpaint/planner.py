@@ -507,7 +507,8 @@ class InpaintPlanner:
                        for i in range(j + 1, len(starts)))
 
         # The cross-fades that nothing later reads are done at the end in one call (each was ~1,000 small torch ops
-        # for 8 frames: a fifth of the plan's); the blend is per frame, so batching them changes no value.
+        # for 8 frames: a fifth of the plan's); the blend is per frame, so batching them moves its values by float32
+        # rounding only (<= 8e-7 on the demos).
         pending = []  # (start, done, f_old, r_old, f_new, r_new, w) of the deferred cross-fades
         done = 0  # frames [0, done) are written
         for j, start in enumerate(starts):

@@ -50,8 +50,10 @@ the feet in contact is exactly as high as in the prior (one QP step leaves them 
 second-order ~0.1-0.3 mm off).
 
 The hand (Dex3) joints are copied from the input and masked out of the QP. The first
-frame is solved from the prior's first frame with `first_frame_iterations` steps and
-no velocity limit.
+frame is solved from the prior's first frame with up to `first_frame_iterations` steps
+(until a step moves nothing more than `first_frame_tolerance`) and no velocity limit.
+Frames after `solve_frames` are not solved (the loop runs forward in time: a caller that
+drops them, the planner's lead-out, gets the frames it keeps as from a full refinement).
 
 Outputs: the refined motion and a `RefineReport` with the per-frame wrist errors;
 frames whose known error stays above the IK's unreachable thresholds (`IKConfig`,
@@ -115,7 +117,8 @@ class RefineConfig:
     """rad / m (0 = all `first_frame_iterations`). The first frame converges linearly (steps 3e-2, 6e-3, 1.4e-3,
     8e-4, ... 2e-4 at the 20th on box_lift: the step damping), so the 20 iterations were not converged either;
     stopping at 1e-3 takes 4-6 of them on the five shipped demos and moves their refined joints by at most
-    7 mrad (the lead-in's first frames; wrist error mean / max and jerk unchanged to the table's digits)."""
+    7 mrad on the lead-in's first frames and 0.34 mrad / 0.04 mm (pelvis) on the frames the planner keeps (wrist error
+    mean / max and jerk unchanged to the table's digits)."""
     wrist_position_weight: float = 1.0
     """Soft weight of each known wrist position (error in m)."""
     wrist_orientation_weight: float = 0.1
