@@ -121,7 +121,7 @@ from wbm.inpaint.features import (
     sole_heights,
     wrist_conditions,
 )
-from wbm.inpaint.fk import KinematicTree, TorchFK
+from wbm.inpaint.fk import TorchFK
 from wbm.inpaint.geometry import (
     matrix_to_quat,
     matrix_to_rot6d,
@@ -296,20 +296,7 @@ class FootLeveller:
 
     def __init__(self, fk: TorchFK, lower: torch.Tensor, upper: torch.Tensor, iters: int = 2, damping: float = 1e-5,
                  rot_weight: float = 0.1, blend_frames: float = 8.0):
-        tree = fk.tree
-        keep: list[int] = [0]
-        for foot in c.FOOT_BODIES:  # each pelvis-to-foot path, parents first
-            path, k = [], tree.index(foot)
-            while k > 0:
-                path.append(k)
-                k = int(tree.parent[k])
-            keep += path[::-1]
-        sub = np.array(keep)
-        self.tree = KinematicTree(
-            body_names=tuple(tree.body_names[k] for k in keep),
-            parent=np.array([-1] + [keep.index(int(tree.parent[k])) for k in keep[1:]]),
-            offset_pos=tree.offset_pos[sub], offset_rot=tree.offset_rot[sub], joint_index=tree.joint_index[sub],
-            joint_axis=tree.joint_axis[sub], joint_anchor=tree.joint_anchor[sub])
+        self.tree = fk.tree.subtree(c.FOOT_BODIES)  # each pelvis-to-foot path, parents first
         self.fk = TorchFK(self.tree).to(fk.offset_pos.device)  # leg FK: 13 bodies instead of the whole tree
         self.foot_idx = [self.tree.index(b) for b in c.FOOT_BODIES]
         chains = [self.fk.chain(b) for b in c.FOOT_BODIES]  # leg-tree indices of each leg's hinges, pelvis first
@@ -415,6 +402,8 @@ class InpaintPlanner:
         wrists = [fk.tree.index(b) for b in c.WRIST_BODIES]
         self._stand_wrist_pos, self._stand_wrist_rot = sp[wrists], sr[wrists]  # (2, 3), (2, 3, 3)
         self._wrist_idx = [fk.tree.index(b) for b in c.WRIST_BODIES]
+        # `wrist_errors`: the FK of the pelvis-to-wrist paths only (18 of the tree's 32 bodies, the same wrist poses).
+        self._wrist_fk = TorchFK(fk.tree.subtree(c.WRIST_BODIES)).to(self.device)
         arms = (c.ARM_JOINTS_LEFT, c.ARM_JOINTS_RIGHT)
         self._arm_chain = [[k for k in fk.chain(b) if fk.tree.joint_index[k] >= 0 and c.BODY_JOINTS[fk.tree.joint_index[k]] in arm]
                            for b, arm in zip(c.WRIST_BODIES, arms)]
@@ -490,7 +479,7 @@ class InpaintPlanner:
 
     # -- whole sequences -------------------------------------------------------
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def generate(self, wrist_pos_w: torch.Tensor, wrist_rot_w: torch.Tensor, known: torch.Tensor
                  ) -> tuple[torch.Tensor, torch.Tensor]:
         """Chunked generation (steps 1-4 of the module docstring).
@@ -510,8 +499,19 @@ class InpaintPlanner:
         gen = torch.Generator().manual_seed(cfg.seed)
         feats = torch.zeros(N, T_pad, FEATURE_DIM, device=self.device)
         root = torch.zeros(N, T_pad, 4, device=self.device)
+        ends = [s + Lc for s in starts]
+
+        def read_later(j: int, a: int, b: int) -> bool:
+            """Whether frames [a, b) are read after chunk j: by a later chunk's context or its overlap's old part."""
+            return any((starts[i] - CONTEXT_FRAMES < b and a < starts[i]) or (starts[i] < b and a < ends[i - 1])
+                       for i in range(j + 1, len(starts)))
+
+        # The cross-fades that nothing later reads are done at the end in one call (each was ~1,000 small torch ops
+        # for 8 frames: a fifth of the plan's); the blend is per frame, so batching them moves its values by float32
+        # rounding only (<= 8e-7 on the demos).
+        pending = []  # (start, done, f_old, r_old, f_new, r_new, w) of the deferred cross-fades
         done = 0  # frames [0, done) are written
-        for start in starts:
+        for j, start in enumerate(starts):
             if start == 0:
                 ctx_f, ctx_r = self._stand_feats.expand(N, -1, -1), self._stand_root.expand(N, -1, -1)
             else:
@@ -521,15 +521,23 @@ class InpaintPlanner:
             overlap = done - start
             if overlap > 0:
                 w = torch.arange(1, overlap + 1, device=self.device, dtype=torch.float32) / (overlap + 1)  # (O,) new chunk's weight
-                f_old, r_old = feats[:, start:done], root[:, start:done]
-                f_mix, r_mix = blend_chunks(f_old, r_old, f_new[:, :overlap], r_new[:, :overlap], w)
-                feats[:, start:done], root[:, start:done] = f_mix, r_mix
+                old = (feats[:, start:done].clone(), root[:, start:done].clone(), f_new[:, :overlap], r_new[:, :overlap], w)
+                if read_later(j, start, done):
+                    feats[:, start:done], root[:, start:done] = blend_chunks(*old)
+                else:
+                    pending.append((start, done) + old)
             feats[:, max(done, start) : start + Lc] = f_new[:, max(overlap, 0):]
             root[:, max(done, start) : start + Lc] = r_new[:, max(overlap, 0):]
             done = start + Lc
+        if pending:
+            f_mix, r_mix = blend_chunks(*(torch.cat([p[k] for p in pending], 1 if k < 6 else 0) for k in range(2, 7)))
+            at = 0
+            for a, b, *_ in pending:
+                feats[:, a:b], root[:, a:b] = f_mix[:, at : at + b - a], r_mix[:, at : at + b - a]
+                at += b - a
         return feats[:, :T], root[:, :T]
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def postprocess(self, feats: torch.Tensor, root_w: torch.Tensor, wrist_pos_w: torch.Tensor, wrist_rot_w: torch.Tensor,
                     known: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Raw features (N, T, F) and root states (N, T, 4) -> root_pos (N, T, 3), root_rot (N, T, 3, 3),
@@ -566,13 +574,14 @@ class InpaintPlanner:
 
     def refine_wholebody(self, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor, contact: torch.Tensor,
                          wrist_pos_w: torch.Tensor, wrist_rot_w: torch.Tensor, known: torch.Tensor,
-                         hand_joint_pos: np.ndarray | None = None, feet: Sequence[FootTrajectory | None] | None = None
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[RefineReport]]:
+                         hand_joint_pos: np.ndarray | None = None, feet: Sequence[FootTrajectory | None] | None = None,
+                         solve_frames: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[RefineReport]]:
         """The `wholebody` refinement (`wbm.motion.refine.WholeBodyRefiner`) of post-processed sequences, one per
         batch entry: root_pos (N, T, 3), root_rot (N, T, 3, 3), q (N, T, 29), contact (N, T, 2) the model's foot
         contact flags, wrist targets (N, T, 2, 3) / (N, T, 2, 3, 3), known (N, T, 2), hand_joint_pos optional
         (N, T, 14); `feet` optional per sequence: footsteps (T frames) the feet follow instead of the contact flags,
-        with the network's pelvis carried along with them (module docstring, "Stepping"). -> root_pos (N, T, 3),
+        with the network's pelvis carried along with them (module docstring, "Stepping"); `solve_frames`: only the first
+        frames are solved (`WholeBodyRefiner.refine`; the caller drops the rest, the lead-out). -> root_pos (N, T, 3),
         root_quat (N, T, 4) wxyz, q (N, T, 29) float64 and a report per sequence."""
         if self._refiner is None:
             from wbm.motion.refine import WholeBodyRefiner
@@ -597,7 +606,7 @@ class InpaintPlanner:
 
                 prior_pos, prior_quat = carry_with_body(prior_pos, prior_quat, feet_n.body)
             motion = Motion(fps=self.fps, root_pos=prior_pos, root_quat=prior_quat, joint_pos=qq[n], hand_joint_pos=hand)
-            refined, report = self._refiner.refine(motion, tp[n], tq[n], kn[n], ct[n], feet=feet_n)
+            refined, report = self._refiner.refine(motion, tp[n], tq[n], kn[n], ct[n], feet=feet_n, solve_frames=solve_frames)
             out_p[n], out_q[n], out_j[n] = refined.root_pos, refined.root_quat, refined.joint_pos
             reports.append(report)
         return out_p, out_q, out_j, reports
@@ -643,7 +652,7 @@ class InpaintPlanner:
             sl = slice(n, n + 1)
             hand = None if hand_joint_pos is None else hand_joint_pos[sl]
             p, qt, j, (rep,) = self.refine_wholebody(root_pos[sl], root_rot[sl], q[sl], contact[sl], wrist_pos_w[sl],
-                                                     wrist_rot_w[sl], known[sl], hand, feet=[feet])
+                                                     wrist_rot_w[sl], known[sl], hand, feet=[feet], solve_frames=stop)
             out_p[n], out_q[n], out_j[n] = p[0], qt[0], j[0]
             reports[n] = dataclasses.replace(rep, footsteps=tuple(steps))
         return out_p, out_q, out_j, reports
@@ -747,6 +756,7 @@ class InpaintPlanner:
         """
         return self.plan_batch_with_reports(wrist_pos, wrist_quat, known_mask, hand_joint_pos, meta)[0]
 
+    @torch.inference_mode()  # no autograd bookkeeping (the raw network 9 % faster than under no_grad)
     def plan_batch_with_reports(
         self,
         wrist_pos: np.ndarray,
@@ -779,7 +789,7 @@ class InpaintPlanner:
         pos_t = torch.as_tensor(wp, device=dev)
         rot_t = quat_to_matrix(torch.as_tensor(wq, device=dev))
         known_t = torch.as_tensor(known, device=dev)
-        with torch.no_grad():
+        with torch.inference_mode():
             pos_t, rot_t, known_t, n_lead = self._lead_in(pos_t, rot_t, known_t)
             pos_t, rot_t, known_t, n_out = self._lead_out(pos_t, rot_t, known_t)
             stop = n_lead + T  # frames [n_lead, stop) are the sequence's own
@@ -793,8 +803,9 @@ class InpaintPlanner:
                     hand = np.asarray(hand_joint_pos, dtype=np.float64)
                     hand = np.concatenate([np.repeat(hand[:, :1], n_lead, 1), hand, np.repeat(hand[:, -1:], n_out, 1)], 1)
                 contact = feats[..., feature_slice("foot_contact")] > 0.5  # (N, T', 2), as `postprocess`
+                # The lead-out frames are dropped below: not solved (the refinement runs forward in time).
                 refined = self.refine_wholebody(root_pos, root_rot, q, contact, pos_t, rot_t, known_t, hand,
-                                                feet=[None if w is None else w.feet for w in walks])
+                                                feet=[None if w is None else w.feet for w in walks], solve_frames=stop)
                 if self.config.stepping:
                     refined = self._step_where_needed(refined, root_pos, root_rot, q, contact, pos_t, rot_t, known_t,
                                                       hand, n_lead, stop, skip=[w is not None for w in walks])
@@ -834,7 +845,7 @@ class InpaintPlanner:
         tp = torch.as_tensor(np.asarray(target_pos, dtype=np.float32), device=self.device)[None, None]  # (1, 1, 2, 3)
         tr = quat_to_matrix(torch.as_tensor(np.asarray(target_quat, dtype=np.float32), device=self.device))[None, None]
         tk = torch.as_tensor(np.asarray(target_known, dtype=bool), device=self.device)[None]  # (1, 2)
-        with torch.no_grad():
+        with torch.inference_mode():
             ctx, frame = self._context(ctx_f, ctx_r)
             cond_c = (wrist_conditions(tp, tr, frame[:, None]) - st.chunk_cond_mean) / st.chunk_cond_std
             L = int(m.root.predict_num_tokens(ctx, cond_c[:, 0], tk)[0])
@@ -859,14 +870,15 @@ class InpaintPlanner:
 
     def wrist_errors(self, motion: Motion, target_pos: np.ndarray, target_quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per-frame wrist position (m) and orientation (rad) errors `(T, 2)` of `motion` to its targets."""
-        fk = self.model.fk
+        fk = self._wrist_fk
         dt = torch.float64
-        with torch.no_grad():
+        with torch.inference_mode():
             pos, rot = fk(torch.as_tensor(motion.root_pos, dtype=dt, device=self.device),
                           quat_to_matrix(torch.as_tensor(motion.root_quat, dtype=dt, device=self.device)),
                           torch.as_tensor(motion.joint_pos, dtype=dt, device=self.device))
-        p = pos[:, self._wrist_idx].cpu().numpy()
-        R = rot[:, self._wrist_idx].cpu().numpy()
+        wrists = [fk.tree.index(b) for b in c.WRIST_BODIES]
+        p = pos[:, wrists].cpu().numpy()
+        R = rot[:, wrists].cpu().numpy()
         Rt = quat_to_matrix(torch.as_tensor(np.asarray(target_quat), dtype=dt)).numpy()
         cos = np.clip((np.einsum("tkij,tkij->tk", R, Rt) - 1.0) / 2.0, -1.0, 1.0)
         return np.linalg.norm(p - np.asarray(target_pos), axis=-1), np.arccos(cos)
@@ -932,12 +944,17 @@ def plan_from_demo(
         tp = resample_linear(target_pos.reshape(T, -1), fps, planner.fps).reshape(-1, 2, 3)
         tq = np.stack([resample_quat(target_quat[:, k], fps, planner.fps) for k in range(2)], 1)
         th = resample_linear(hand, fps, planner.fps)
-    motion = planner.plan_batch(tp[None], tq[None], None, th[None], meta={"demo": str(demo_path), "standoff": standoff})[0]
+    motions, reports = planner.plan_batch_with_reports(tp[None], tq[None], None, th[None],
+                                                       meta={"demo": str(demo_path), "standoff": standoff})
+    motion, report = motions[0], reports[0]
     if fps != planner.fps:
         motion = resample_motion(motion, fps)
         motion = dataclasses.replace(motion, root_pos=motion.root_pos[:T], root_quat=motion.root_quat[:T],
                                      joint_pos=motion.joint_pos[:T], hand_joint_pos=hand)
-    pos_err, rot_err = planner.wrist_errors(motion, target_pos, target_quat)
+    if report is not None and fps == planner.fps:  # the refinement's: the MuJoCo FK of these frames, these targets
+        pos_err, rot_err = report.pos_err, report.rot_err
+    else:
+        pos_err, rot_err = planner.wrist_errors(motion, target_pos, target_quat)
     thresholds = ik_config()
     settings = dict(dataclasses.asdict(planner.config), checkpoint=planner.checkpoint, standoff=standoff)
     return Plan(

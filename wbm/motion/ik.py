@@ -370,7 +370,15 @@ def clamp_rotation(R_c: np.ndarray, R_t: np.ndarray, max_rad: float) -> np.ndarr
 
 def clamp_target(T_c: np.ndarray, T_t: np.ndarray, max_m: float, max_rad: float) -> np.ndarray:
     """The target pose `T_t (4, 4)` moved at most `max_m` (m) and turned at most `max_rad` from the current pose
-    `T_c (4, 4)`: what one QP iteration of the IK and the refinement is asked to reach."""
+    `T_c (4, 4)`: what one QP iteration of the IK and the refinement is asked to reach (`T_t` itself where it is
+    within both: the check in plain floats, as it runs per wrist and QP iteration and numpy's per-call cost was
+    most of it)."""
+    (c0, c1, c2, cx), (c4, c5, c6, cy), (c8, c9, c10, cz), _ = T_c.tolist()
+    (t0, t1, t2, tx), (t4, t5, t6, ty), (t8, t9, t10, tz), _ = T_t.tolist()
+    near = (tx - cx) ** 2 + (ty - cy) ** 2 + (tz - cz) ** 2 <= max_m * max_m
+    trace = c0 * t0 + c1 * t1 + c2 * t2 + c4 * t4 + c5 * t5 + c6 * t6 + c8 * t8 + c9 * t9 + c10 * t10  # of R_c^T R_t
+    if near and 0.5 * (trace - 1.0) >= math.cos(max_rad):
+        return T_t
     dp = T_t[:3, 3] - T_c[:3, 3]
     n = float(np.sqrt(dp @ dp))
     T = T_t.copy()

@@ -50,8 +50,10 @@ the feet in contact is exactly as high as in the prior (one QP step leaves them 
 second-order ~0.1-0.3 mm off).
 
 The hand (Dex3) joints are copied from the input and masked out of the QP. The first
-frame is solved from the prior's first frame with `first_frame_iterations` steps and
-no velocity limit.
+frame is solved from the prior's first frame with up to `first_frame_iterations` steps
+(until a step moves nothing more than `first_frame_tolerance`) and no velocity limit.
+Frames after `solve_frames` are not solved (the loop runs forward in time: a caller that
+drops them, the planner's lead-out, gets the frames it keeps as from a full refinement).
 
 Outputs: the refined motion and a `RefineReport` with the per-frame wrist errors;
 frames whose known error stays above the IK's unreachable thresholds (`IKConfig`,
@@ -67,6 +69,7 @@ import math
 from typing import Any
 
 import numpy as np
+import scipy.ndimage
 
 from robots.g1_dex3 import constants as c
 from robots.g1_dex3.placo_model import placo_q_from_pose, placo_q_indices
@@ -108,7 +111,14 @@ class RefineConfig:
     (a 30-frame lag at posture 1e-4 / damping 3e-3): refined toward its own wrists, a library clip drifted
     0.15 rad (right shoulder pitch) and 2.4 cm (pelvis) from itself."""
     first_frame_iterations: int = 20
-    """QP iterations on the first frame (from the input's first frame, no velocity limit)."""
+    """QP iterations on the first frame (from the input's first frame, no velocity limit), at most: they stop once
+    an iteration moves no configuration coordinate more than `first_frame_tolerance`."""
+    first_frame_tolerance: float = 1e-3
+    """rad / m (0 = all `first_frame_iterations`). The first frame converges linearly (steps 3e-2, 6e-3, 1.4e-3,
+    8e-4, ... 2e-4 at the 20th on box_lift: the step damping), so the 20 iterations were not converged either;
+    stopping at 1e-3 takes 4-6 of them on the five shipped demos and moves their refined joints by at most
+    7 mrad on the lead-in's first frames and 0.34 mrad / 0.04 mm (pelvis) on the frames the planner keeps (wrist error
+    mean / max and jerk unchanged to the table's digits)."""
     wrist_position_weight: float = 1.0
     """Soft weight of each known wrist position (error in m)."""
     wrist_orientation_weight: float = 0.1
@@ -283,6 +293,7 @@ class RefineReport:
         thresholds: (unreachable_pos_m, unreachable_rot_rad).
         footsteps: the `wbm.motion.stepping.Footstep`s the feet followed (empty: feet from the prior's contacts).
         stepping_note: why a plan that could have stepped did not ('' when it stepped or had no reason to).
+        qp_iterations: (T,) int, the QP iterations each frame ran (0 on frames not solved: `solve_frames`).
     """
 
     pos_err: np.ndarray
@@ -294,13 +305,15 @@ class RefineReport:
     thresholds: tuple[float, float]
     footsteps: tuple = ()
     stepping_note: str = ""
+    qp_iterations: np.ndarray | None = None
 
     def sliced(self, start: int, stop: int | None = None) -> "RefineReport":
         """The report of frames [start, stop)."""
         sl = slice(start, stop)
         return dataclasses.replace(self, pos_err=self.pos_err[sl], rot_err=self.rot_err[sl], known=self.known[sl],
                                    unreachable=self.unreachable[sl], qp_failed=self.qp_failed[sl],
-                                   foot_err=self.foot_err[sl])
+                                   foot_err=self.foot_err[sl],
+                                   qp_iterations=None if self.qp_iterations is None else self.qp_iterations[sl])
 
     def describe(self) -> str:
         line = describe_residuals(self.pos_err, self.rot_err, self.known, *self.thresholds)
@@ -393,14 +406,12 @@ def gaussian_smooth_np(x: np.ndarray, sigma: float) -> np.ndarray:
     T = x.shape[0]
     if sigma <= 0 or T < 2:
         return x
-    radius = min(int(math.ceil(3.0 * sigma)), T - 1)
+    radius = min(int(math.ceil(3.0 * sigma)), T - 1)  # <= T - 1: one reflection at each end
     k = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
     k /= k.sum()
-    idx = np.arange(-radius, T + radius)
-    idx = np.abs(idx)  # reflect at 0
-    idx = np.where(idx > T - 1, 2 * (T - 1) - idx, idx)  # reflect at T-1
-    padded = x[idx]  # (T + 2r, ...)
-    return sum(w * padded[j : j + T] for j, w in enumerate(k))
+    # scipy's "mirror" mode reflects about the end frames (x[1] before x[0]); 80x faster than summing the 2r + 1
+    # shifted copies in numpy (the 30-frame window of `target_frequency`: 3 ms -> 0.04 ms), equal to 3e-16.
+    return scipy.ndimage.correlate1d(x, k, axis=0, mode="mirror")
 
 
 def varying_gaussian_smooth_np(x: np.ndarray, sigma: np.ndarray) -> np.ndarray:
@@ -437,13 +448,13 @@ def _known_wrist_tracks(pos: np.ndarray, quat: np.ndarray, known: np.ndarray) ->
 
 
 def frames_to_moving(pos: np.ndarray, quat: np.ndarray, known: np.ndarray, fps: float, speed_m_s: float,
-                     speed_rad_s: float) -> np.ndarray:
+                     speed_rad_s: float, tracks: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Per frame the distance (frames, `(T,)`; T where there is none) to the nearest moving frame: one where some
     wrist target (`pos (T, K, 3)`, `quat (T, K, 4)` wxyz, the unknown frames of `known (T, K)` filled as the
     refinement's tasks are) moves faster than `speed_m_s` or turns faster than `speed_rad_s` (central
-    differences). 0 on the moving frames."""
+    differences). 0 on the moving frames. `tracks`: `_known_wrist_tracks` of the targets where the caller has them."""
     T = np.asarray(known).shape[0]
-    p, q = _known_wrist_tracks(pos, quat, known)
+    p, q = _known_wrist_tracks(pos, quat, known) if tracks is None else tracks
     if T < 2 or p.shape[1] == 0:
         return np.full(T, float(T))
     v = np.linalg.norm(np.gradient(p, axis=0), axis=-1) * fps  # (T, K') m/s
@@ -456,15 +467,15 @@ def frames_to_moving(pos: np.ndarray, quat: np.ndarray, known: np.ndarray, fps: 
 
 
 def target_frequency(pos: np.ndarray, quat: np.ndarray, known: np.ndarray, fps: float, window_frames: float,
-                     rot_m: float, floor_m_s: float) -> np.ndarray:
+                     rot_m: float, floor_m_s: float, tracks: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """The wrist targets' local frequency (Hz, `(T,)`): f = sqrt(A / (V + floor^2)) / (2 pi), A and V the
     Gaussian-weighted (std `window_frames`) means of |x''|^2 and |x'|^2 of the targets x (`pos (T, K, 3)` in m and
     the sign-continuous `quat (T, K, 4)` wxyz components times `rot_m`; the unknown frames of `known (T, K)` filled
     as the refinement's tasks are, wrists with nothing known left out). A sine of frequency f gives f (with a
     window spanning its period), a minimum-jerk move of duration D 0.551 / D, targets that hold still
-    (V << `floor_m_s`^2) 0."""
+    (V << `floor_m_s`^2) 0. `tracks`: as `frames_to_moving`'s."""
     T = np.asarray(known).shape[0]
-    p, q = _known_wrist_tracks(pos, quat, known)
+    p, q = _known_wrist_tracks(pos, quat, known) if tracks is None else tracks
     if T < 3 or p.shape[1] == 0:
         return np.zeros(T)
     x = np.concatenate([p.reshape(T, -1), rot_m * q.reshape(T, -1)], 1)  # (T, F)
@@ -499,11 +510,12 @@ def prior_smoothing_sigmas(pos: np.ndarray, quat: np.ndarray, known: np.ndarray,
     if hi <= lo:
         return np.full(T, lo)
     f_c = np.full(T, np.inf)  # Hz
+    tracks = _known_wrist_tracks(pos, quat, known)  # filled once for both terms
     if cfg.prior_target_band_factor > 0:
         f_c = cfg.prior_target_band_factor * target_frequency(pos, quat, known, fps, cfg.target_band_window_frames,
-                                                              cfg.target_band_rot_m, cfg.target_band_floor_m_s)
+                                                              cfg.target_band_rot_m, cfg.target_band_floor_m_s, tracks)
     if cfg.prior_still_targets:  # a held frame's 3-std window stays out of the targets' motion
-        d = frames_to_moving(pos, quat, known, fps, cfg.still_speed_m_s, cfg.still_speed_rad_s)
+        d = frames_to_moving(pos, quat, known, fps, cfg.still_speed_m_s, cfg.still_speed_rad_s, tracks)
         f_c = np.minimum(f_c, GAUSSIAN_HALF_POWER * fps / np.maximum(d / 3.0, 1e-9))
     if cfg.prior_body_speed_hz > 0:
         legs_waist = gaussian_smooth_np(np.asarray(body_joint_pos, dtype=np.float64)[:, _LEG_WAIST_COLS], lo)  # (T, 15)
@@ -537,6 +549,7 @@ class WholeBodyRefiner:
             raise ValueError(f"RefineConfig: iterations ({cfg.iterations}) and first_frame_iterations "
                              f"({cfg.first_frame_iterations}) must be >= 1")
         self.robot = robot = load_ik_robot(cfg.self_collisions)
+        self._fk_ids = _body_ids(g1_mj_model(), c.FOOT_BODIES + c.WRIST_BODIES)  # MuJoCo ids (looked up once: ~1 ms)
         self._body_idx = placo_q_indices(robot, c.BODY_JOINTS)
         self._hand_idx = placo_q_indices(robot, c.HAND_JOINTS)
         limits = np.array([robot.get_joint_limits(j) for j in c.HAND_JOINTS])  # (14, 2)
@@ -592,6 +605,7 @@ class WholeBodyRefiner:
         known: np.ndarray | None = None,
         foot_contact: np.ndarray | None = None,
         feet=None,
+        solve_frames: int | None = None,
     ) -> tuple[Motion, RefineReport]:
         """Refine `motion` toward the wrist targets (module docstring).
 
@@ -605,12 +619,19 @@ class WholeBodyRefiner:
             feet: a `wbm.motion.stepping.FootTrajectory` of T frames (footsteps, motion's world frame): the feet
                 follow it instead of `foot_contact` and the prior's feet (module docstring); its COM targets
                 become a soft task. The prior should move along with it (`wbm.motion.stepping.carry_with_body`).
+            solve_frames: solve only frames [0, solve_frames) (default all); the later ones hold the last solved
+                configuration. The loop runs forward in time, so the solved frames are those of a refinement of all
+                T frames (the prior's smoothing still sees all of them): for a caller that drops the tail (the
+                planner's lead-out).
 
         Returns:
             the refined motion (same fps, hands and meta) and its `RefineReport`.
         """
         cfg, robot, solver = self.config, self.robot, self.solver
         T = motion.num_frames
+        T_solve = T if solve_frames is None else int(solve_frames)
+        if not 1 <= T_solve <= T:
+            raise ValueError(f"refine: solve_frames must be in [1, {T}] for a {T}-frame motion, got {solve_frames}")
         target_pos = np.asarray(target_pos, dtype=np.float64)
         target_quat = np.asarray(target_quat, dtype=np.float64)
         if target_pos.shape != (T, 2, 3) or target_quat.shape != (T, 2, 4):
@@ -627,7 +648,7 @@ class WholeBodyRefiner:
         # Near a known frame an unknown one is pulled (with the ramp's weight) toward the interpolated targets.
         task_pos, task_quat = fill_unknown_targets(target_pos, target_quat, known)
         model = g1_mj_model()
-        fk = _forward(model, motion_qpos(motion, model), None, _body_ids(model, c.FOOT_BODIES))  # one pass
+        fk = _forward(model, motion_qpos(motion, model), None, self._fk_ids[:2])  # one pass
         foot_pos, foot_quat = fk["pos"], fk["quat"]  # (T, 2, 3), (T, 2, 4) of the input
         if feet is not None:  # footsteps: planted outside the swings, at the footstep poses
             if feet.foot_pos.shape != (T, 2, 3) or feet.foot_quat.shape != (T, 2, 4) or feet.swing.shape != (T, 2) \
@@ -658,9 +679,10 @@ class WholeBodyRefiner:
         rq = np.asarray(quat_normalize(np.asarray(motion.root_quat, dtype=np.float64)))
         rq = quat_sign_continuous(rq)
         sig = prior_smoothing_sigmas(target_pos, target_quat, known, joints, motion.fps, cfg)  # (T,)
-        joints = varying_gaussian_smooth_np(joints, sig)
-        prior_root_pos = varying_gaussian_smooth_np(prior_root_pos, sig)
-        rq = np.asarray(quat_normalize(varying_gaussian_smooth_np(rq, sig)))
+        # One pass over the joints, pelvis position and orientation together (the same per-frame weights).
+        smoothed = varying_gaussian_smooth_np(np.concatenate([joints, prior_root_pos, rq], axis=1), sig)  # (T, 36)
+        joints, prior_root_pos = smoothed[:, :29], smoothed[:, 29:32]
+        rq = np.asarray(quat_normalize(smoothed[:, 32:]))
         root_T = pose_matrices(prior_root_pos, rq)
 
         q0 = placo_q_from_pose(robot, prior_root_pos[0], rq[0],
@@ -670,15 +692,23 @@ class WholeBodyRefiner:
         robot.update_kinematics()
         qs = np.empty((T, robot.model.nq))
         qp_failed = np.zeros(T, dtype=bool)
+        qp_iterations = np.zeros(T, dtype=np.int64)
         weights_now = [None, None, None, None]  # last (wrist L, wrist R, foot L, foot R) weight set
         polygon_key = None
         phase_start = contact_phase_starts(foot_contact)  # (T, 2)
-        held_soles = foot_sole_points_w(held_T[..., :3, 3], np.asarray(matrix_to_quat(held_T[..., :3, :3])))  # (T, 2, 4, 3)
         frac = cfg.prior_step_fraction if cfg.velocity_limits else 1.0
         step_lim = frac * cfg.velocity_limit_scale * self._body_vel_lim / motion.fps  # (29,) rad per frame
-        root_dpos = np.diff(prior_root_pos, axis=0)  # (T-1, 3)
         root_dquat = quat_mul(rq[1:], quat_conj(rq[:-1]))  # (T-1, 4) world-frame turn
-        joint_step = np.clip(np.diff(joints, axis=0), -step_lim, step_lim)  # (T-1, 29)
+        # The prior's step of every frame as one placo-q vector (body joints clipped to the step limit, pelvis
+        # position; zero elsewhere), applied below as q + step clipped to the joint limits (+-inf off the body joints).
+        prior_step = np.zeros((T, robot.model.nq))  # (T, nq); row t: the step into frame t (row 0 unused)
+        prior_step[1:, self._body_idx] = np.clip(np.diff(joints, axis=0), -step_lim, step_lim)
+        prior_step[1:, 0:3] = np.diff(prior_root_pos, axis=0)
+        # Bounds of each frame's start: the joint limits on the body joints, the frame's hand (Dex3) joints exactly
+        # (lo = hi: the QP does not move them), none elsewhere.
+        q_lo, q_hi = np.full((T, robot.model.nq), -np.inf), np.full((T, robot.model.nq), np.inf)
+        q_lo[:, self._body_idx], q_hi[:, self._body_idx] = self._body_lo, self._body_hi
+        q_lo[:, self._hand_idx] = q_hi[:, self._hand_idx] = hand
         iterations = cfg.iterations if feet is None else max(cfg.iterations, cfg.walk_iterations if walking else cfg.footstep_iterations)
         # The COM target task exists only while refining with footsteps: without them the QP is the one it was.
         com_task = None
@@ -687,60 +717,83 @@ class WholeBodyRefiner:
             com_task = solver.add_com_task(np.array([*com_xy[0], 0.0]))
             com_task.configure("com_target", "soft", cfg.com_target_weight)
             com_task.mask.set_axises("xy")
+        # Per-frame task inputs prepared at once as Python values (the loop's Python cost was as large as the QPs'):
+        # the posture targets, the foot and wrist weights, which held foot poses change (set only then) and the
+        # support polygon's key (the held feet: flags and contact phase starts).
+        posture_rows = joints.tolist()
+        foot_moved = np.ones((T, 2), dtype=bool)
+        foot_moved[1:] = (held_T[1:] != held_T[:-1]).any(axis=(-1, -2))
+        foot_moved = foot_moved.tolist()
+        foot_weight = np.where(foot_contact, cfg.planted_foot_weight, swing_weight).tolist()
+        wrist_weight = w_wrist.astype(np.float64).tolist()
+        polygon_keys = list(zip(*foot_contact.T.tolist(), *phase_start.T.tolist()))
+        q_last = robot.state.q.copy()  # the configuration of the previous frame (qs[t - 1]), here the start
         try:
-            for t in range(T):
-                q_prev = robot.state.q.copy()
-                q_prev[self._hand_idx] = hand[t]
-                q = q_prev.copy()
+            for t in range(T_solve):
                 if t > 0:  # the prior's step (module docstring); then the QP corrects within the rest of the limits
-                    q[self._body_idx] = np.clip(q[self._body_idx] + joint_step[t - 1], self._body_lo, self._body_hi)
-                    q[0:3] += root_dpos[t - 1]
-                    q[3:7] = _turn_xyzw(root_dquat[t - 1], q[3:7])
+                    q = np.minimum(np.maximum(q_last + prior_step[t], q_lo[t]), q_hi[t])
+                    q[3:7] = _turn_xyzw(root_dquat[t - 1], q_last[3:7])
+                else:
+                    q = q_last
                 robot.state.q = q
                 robot.update_kinematics()
                 if com_task is not None:  # off the stepping phase: follow the current COM (no pull)
                     xy = com_xy[t] if feet.com_active[t] else robot.com_world()[:2]
                     com_task.target_world = np.array([*xy, 0.0])
-                self.posture_task.set_joints(dict(zip(c.BODY_JOINTS, joints[t].tolist())))
+                self.posture_task.set_joints(dict(zip(c.BODY_JOINTS, posture_rows[t])))
                 self.root_task.T_world_frame = root_T[t]
                 for k in range(2):
-                    wf = cfg.planted_foot_weight if foot_contact[t, k] else swing_weight
+                    wf = foot_weight[t][k]
                     if weights_now[2 + k] != wf:
                         self.foot_tasks[k].configure(f"{c.FOOT_BODIES[k]}_contact", "soft", wf, wf)
                         weights_now[2 + k] = wf
-                    self.foot_tasks[k].T_world_frame = held_T[t, k]
-                    ww = float(w_wrist[t, k])
+                    if foot_moved[t][k]:
+                        self.foot_tasks[k].T_world_frame = held_T[t, k]
+                    ww = wrist_weight[t][k]
                     if weights_now[k] != ww:
                         self.wrist_tasks[k].configure(f"{c.WRIST_BODIES[k]}_target", "soft",
                                                       ww * cfg.wrist_position_weight, ww * cfg.wrist_orientation_weight)
                         weights_now[k] = ww
                 if self.com_constraint is not None:
-                    key = (bool(foot_contact[t, 0]), bool(foot_contact[t, 1]), int(phase_start[t, 0]), int(phase_start[t, 1]))
+                    key = polygon_keys[t]
                     if key != polygon_key:  # the held feet changed: a new support polygon
                         polygon_key = key
                         grounded = foot_contact[t]
                         if grounded.any():
-                            pts = held_soles[t][grounded].reshape(-1, 3)[:, :2]
+                            soles = foot_sole_points_w(held_T[t, :, :3, 3], np.asarray(matrix_to_quat(held_T[t, :, :3, :3])))
+                            pts = soles[grounded].reshape(-1, 3)[:, :2]  # (4 or 8, 2)
                             self.com_constraint.polygon = [np.asarray(p) for p in convex_hull_clockwise(pts)]
                         self.com_constraint.configure("com_in_support", "soft", cfg.com_weight if grounded.any() else 0.0)
                 first = t == 0
                 n_iter = cfg.first_frame_iterations if first else iterations
-                solver.enable_velocity_limits(cfg.velocity_limits and not first)
-                # The velocity limits bound each QP step by dt * limit: the QP's share of the frame, split over its iterations.
-                solver.dt = 1.0 / motion.fps if first or not cfg.velocity_limits else (1.0 - frac) / (motion.fps * n_iter)
+                if t <= 1:  # the first frame and then all others
+                    solver.enable_velocity_limits(cfg.velocity_limits and not first)
+                    # The velocity limits bound each QP step by dt * limit: the QP's share of the frame, split over its
+                    # iterations.
+                    solver.dt = 1.0 / motion.fps if first or not cfg.velocity_limits else (1.0 - frac) / (motion.fps * n_iter)
                 try:
                     for it in range(n_iter):
                         self._set_wrist_targets(target_T[t])
+                        # (a copy: placo reuses the array's memory)
+                        q_it = robot.state.q.copy() if first and cfg.first_frame_tolerance > 0 else None
                         solver.solve(True)
-                        if it < n_iter - 1:  # the next frame updates after its own warm start (the poses: MuJoCo FK below)
-                            robot.update_kinematics()
+                        qp_iterations[t] = it + 1
+                        if it == n_iter - 1:
+                            break  # the next frame updates after its own warm start (the poses: MuJoCo FK below)
+                        if q_it is not None and np.abs(robot.state.q - q_it).max() <= cfg.first_frame_tolerance:
+                            break  # converged
+                        robot.update_kinematics()
                 except RuntimeError:  # placo raises QPError (a RuntimeError) on an infeasible problem
+                    q_prev = q_last.copy()  # the previous frame, with this frame's hands
+                    q_prev[self._hand_idx] = hand[t]
                     robot.state.q = q_prev
                     qp_failed[t] = True
                 qs[t] = robot.state.q
+                q_last = qs[t]  # (not placo's array: its memory is reused by the next solve)
         finally:
             if com_task is not None:
                 solver.remove_task(com_task)
+        qs[T_solve:] = qs[T_solve - 1]
 
         # One QP step per frame leaves the held feet a second-order ~0.1-0.3 mm off their poses (measured on the
         # probes; the foot weight does not change it). Vertically that lifts or sinks a planted sole: shift the
@@ -754,7 +807,7 @@ class WholeBodyRefiner:
         root_quat = quat_sign_continuous(quat_xyzw[:, [3, 0, 1, 2]])
         out = dataclasses.replace(motion, root_pos=qs[:, 0:3].copy(), root_quat=root_quat,
                                   joint_pos=qs[:, self._body_idx].copy(), hand_joint_pos=qs[:, self._hand_idx].copy())
-        fk = _forward(model, motion_qpos(out, model), None, _body_ids(model, c.FOOT_BODIES + c.WRIST_BODIES))
+        fk = _forward(model, motion_qpos(out, model), None, self._fk_ids)
         feet_p, feet_q, wrist_p, wrist_q = fk["pos"][:, :2], fk["quat"][:, :2], fk["pos"][:, 2:], fk["quat"][:, 2:]
         dz = sole_height_shift(lowest_contact_sole(foot_pos, foot_quat), lowest_contact_sole(feet_p, feet_q))  # (T,)
         out.root_pos[:, 2] += dz
@@ -765,6 +818,6 @@ class WholeBodyRefiner:
         bad = ((pos_err > cfg.unreachable_pos_m) | (rot_err > cfg.unreachable_rot_rad)) & known
         foot_err = np.where(foot_contact, np.linalg.norm(feet_p - held_T[..., :3, 3], axis=-1), 0.0)
         report = RefineReport(pos_err=pos_err, rot_err=rot_err, known=known, unreachable=bad.any(axis=1),
-                              qp_failed=qp_failed, foot_err=foot_err,
+                              qp_failed=qp_failed, foot_err=foot_err, qp_iterations=qp_iterations,
                               thresholds=(cfg.unreachable_pos_m, cfg.unreachable_rot_rad))
         return out, report
