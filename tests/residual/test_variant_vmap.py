@@ -2,7 +2,7 @@
 
 A toy env whose reward weight is read from the curriculum, as the Sharpa task
 reads its `w/*` entries, keeps the compile cheap; the mechanism under test is
-`wbm.residual.train.VariantTrainer`.
+`wbm.residual.train.VariantTrainer`, and what a second run in the same process (a resume) reuses of it.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from wbm.residual.train import VariantTrainer, _index, _stack
+from wbm.residual.train import VariantTrainer, _index, _stack, _unbatched
 from wbm.rl.config import NetworkConfig, PPOConfig
 from wbm.rl.toy import PointMass
 
@@ -94,3 +94,73 @@ def test_vmapped_flashsac_variants_equal_separate_runs():
         for a, b in zip(jax.tree_util.tree_leaves(_index(ts.params, v)), jax.tree_util.tree_leaves(_index(ts1.params, 0))):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-4, atol=2e-5)
     assert float(metrics["env/reward/reach"][0]) > 0.0 and float(metrics["env/reward/reach"][1]) == 0.0
+
+
+@pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: one small iteration (tests/xla_effort.py)
+def test_a_trainer_traces_and_compiles_its_programs_once():
+    """A second `train_variants` call on the same trainer (a resume in one process) traces and compiles nothing
+    again: a retrace of the same program after others may lower to another module and miss the persistent cache
+    (`VariantTrainer.__init__`). The resume's checkpoint template is the batched abstract state without its
+    variant axis, i.e. what `jax.eval_shape` of one variant's init gives."""
+    from wbm.rl.learner import init_train_state
+
+    env = WeightedPointMass()
+    config = PPOConfig(
+        num_envs=4, num_steps=4, num_epochs=1, num_minibatches=1, num_iterations=10,
+        network=NetworkConfig(actor_hidden=(8,), critic_hidden=(8,)),
+    )
+    curricula = _stack([env.default_curriculum()] * 2)
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in (0, 1)])
+    trainer = VariantTrainer(config, env, None, 2)
+    shapes = trainer.state_shapes(keys, curricula)
+    assert trainer.state_shapes(keys, curricula) is shapes
+    trainer.lower_iterate(shapes)()
+    compiled = trainer._iterate_aot
+    trainer.lower_iterate(trainer.state_shapes(keys, curricula))()  # lowers and compiles nothing
+    assert trainer._iterate_aot is compiled
+    ts, metrics = trainer.iterate(trainer.init(keys, curricula))
+    assert np.asarray(metrics["reward/step"]).shape == (2,)
+    one = jax.eval_shape(lambda k: init_train_state(config, env, k), keys[0])
+    template = _unbatched(shapes)
+    assert jax.tree_util.tree_structure(template) == jax.tree_util.tree_structure(one)
+    for a, b in zip(jax.tree_util.tree_leaves(template), jax.tree_util.tree_leaves(one)):
+        assert (a.shape, a.dtype) == (b.shape, b.dtype)
+    assert all(x.shape[0] == 2 for x in jax.tree_util.tree_leaves(shapes))
+
+
+def test_a_task_env_is_built_again_only_when_its_config_or_input_files_change(tmp_path, monkeypatch):
+    """`task_env` (what `train_variants` builds when given no env): an equal config whose files are unchanged
+    gives the same env object (so `variant_trainer` finds its compiled programs); another config, or a changed
+    demo, its retargeted hands beside it, or a file of the tracker folder, builds a new one."""
+    import os
+
+    import wbm.residual.train as train
+    from wbm.residual.g1_config import g1_residual_config
+
+    demo = tmp_path / "box.npz"
+    hands = tmp_path / "box.dex3_ref.npz"
+    plan = tmp_path / "plan.npz"
+    tracker = tmp_path / "tracker"
+    (tracker / "iter_1").mkdir(parents=True)
+    weights = tracker / "iter_1" / "params.safetensors"
+    other = tmp_path / "boxes.npz"  # another demo: not one of box.npz's files
+    for f in (demo, hands, plan, weights, other):
+        f.write_bytes(b"x")
+    built = []
+    monkeypatch.setattr(train, "build_task", lambda task: built.append(task) or object())
+    cfg = lambda reward="cws": g1_residual_config(str(demo), str(plan), reward, tracker=str(tracker))  # noqa: E731
+    train._stamped_task_env.cache_clear()
+    try:
+        first = train.task_env(cfg())
+        assert train.task_env(cfg()) is first and len(built) == 1
+        other.write_bytes(b"xy")
+        assert train.task_env(cfg()) is first and len(built) == 1
+        for i, f in enumerate((hands, demo, weights)):
+            f.write_bytes(b"x" * (3 + i))  # another size: a new stamp whatever the clock's resolution
+            assert train.task_env(cfg()) is not first and len(built) == 2 + i
+            first = train.task_env(cfg())
+        os.utime(plan, ns=(1, 1))
+        assert train.task_env(cfg()) is not first and len(built) == 5
+        assert train.task_env(cfg("none")) is not train.task_env(cfg()) and len(built) == 6
+    finally:
+        train._stamped_task_env.cache_clear()  # no stand-in env left for a later test

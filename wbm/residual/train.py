@@ -231,26 +231,99 @@ class VariantTrainer:
             add = lambda t: jax.tree_util.tree_map(lambda x: x[None], t)  # noqa: E731
             self._init = jax.jit(lambda k, c: add(init(k[0], _index(c, 0))))
             self._iterate = jax.jit(lambda ts: add(iterate(_index(ts, 0))), donate_argnums=donate)
-        self.init_single = init
 
+        # Both kept for the trainer's life: a second `train_variants` call on it (a resume in the same process)
+        # traces nothing again. A new trace of the same program need not give the same module: jax's tracing
+        # cache (an LRU of 2,048 (function, argument types) entries shared by the process) hands back the jaxprs
+        # of an earlier trace with their inner jaxprs, and lowering merges private functions by jaxpr identity,
+        # so a retrace after other programs can hold an extra private function (a second `_where`) and miss
+        # the persistent compilation cache (docs/benchmarks.md, "Issue 31, fourth pass").
+        self._shapes: dict[Any, TrainState] = {}
         self._iterate_aot = None
+        self._iterate_signature = None
 
     def init(self, keys: jax.Array, curricula: dict[str, jax.Array]) -> TrainState:
         """Train states `(V, ...)` from keys `(V, 2)` and curricula with `(V,)` leaves."""
         return self._init(keys, curricula)
 
     def state_shapes(self, keys: jax.Array, curricula: dict[str, jax.Array]) -> TrainState:
-        """The abstract train state (`jax.eval_shape` of `init`)."""
-        return jax.eval_shape(self._init, keys, curricula)
+        """The abstract train state (`jax.eval_shape` of `init`; traced once per argument types)."""
+        signature = _abstract_signature((keys, curricula))
+        if signature not in self._shapes:
+            self._shapes[signature] = jax.eval_shape(self._init, keys, curricula)
+        return self._shapes[signature]
 
-    def compile_iterate(self, shapes: TrainState) -> None:
-        """Compile the iteration ahead of time for states of `shapes` (may run in a thread while `init` compiles)."""
-        self._iterate_aot = self._iterate.lower(shapes).compile()
+    def lower_iterate(self, shapes: TrainState) -> Callable[[], None]:
+        """Trace and lower the iteration for states of `shapes` in this thread; returns its XLA compile, to run in
+        another (it releases the GIL) while `init` compiles. Nothing is lowered, and the compile does nothing,
+        when the iteration is compiled for these shapes already."""
+        signature = _abstract_signature(shapes)
+        if self._iterate_aot is not None and self._iterate_signature == signature:
+            return lambda: None
+        lowered = self._iterate.lower(shapes)
+
+        def compile_lowered() -> None:
+            self._iterate_aot = lowered.compile()
+            self._iterate_signature = signature
+
+        return compile_lowered
 
     def iterate(self, ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
         """One learner iteration of every variant; metrics `(V,)` each."""
         fn = self._iterate if self._iterate_aot is None else self._iterate_aot
         return fn(ts)
+
+
+def _abstract_signature(tree: Any) -> tuple:
+    """(tree structure, (shape, dtype) of every leaf): what a jitted program's compile depends on here."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    return treedef, tuple((tuple(np.shape(x)), str(x.dtype)) for x in leaves)
+
+
+def _unbatched(shapes: Any) -> Any:
+    """The abstract state of one variant: `shapes` without the leading `(V,)` axis of every leaf."""
+    return jax.tree_util.tree_map(lambda s: jax.ShapeDtypeStruct(s.shape[1:], s.dtype), shapes)
+
+
+# The config fields that name the files a task reads; a demo's retargeted hands lie beside it (`<demo stem>.*`).
+TASK_INPUT_FIELDS = ("demo", "plan", "tracker", "tracker_command")
+
+
+def task_input_stamps(task: TaskConfig) -> tuple[tuple[str, int, int], ...]:
+    """(path, size, mtime ns) of every file the env of `task` reads (a folder: every file under it)."""
+    stamps = []
+    for name in TASK_INPUT_FIELDS:
+        value = getattr(task, name, None)
+        if value is None:
+            continue
+        path = pathlib.Path(value)
+        if path.is_dir():
+            files = [f for f in path.rglob("*") if f.is_file()]
+        else:
+            stem = path.name.split(".", 1)[0]
+            files = [f for f in path.parent.glob("*") if f.name.split(".", 1)[0] == stem and f.is_file()]
+        for f in sorted(files):
+            st = f.stat()
+            stamps.append((str(f.resolve()), st.st_size, st.st_mtime_ns))
+    return tuple(stamps)
+
+
+@functools.lru_cache(maxsize=2)
+def _stamped_task_env(task: TaskConfig, stamps: tuple) -> ResidualTask:
+    return build_task(task)
+
+
+def task_env(task: TaskConfig) -> ResidualTask:
+    """The env of `task`: the same object again for an equal config whose input files are unchanged, so that a
+    resume or a second run in the same process finds its compiled programs (`variant_trainer`, `make_eval_fn`)."""
+    return _stamped_task_env(task, task_input_stamps(task))
+
+
+@functools.lru_cache(maxsize=4)
+def _checked_env(env: ResidualTask) -> tuple[dict[str, int], int]:
+    """`check_env` once per env object: its three traces (reset, step, reset) took 27-47 s wall for the G1 on the
+    shared 2-core CPU (docs/benchmarks.md, "Issue 31, fourth pass")."""
+    return check_env(env)
 
 
 @functools.lru_cache(maxsize=4)
@@ -369,13 +442,14 @@ def _eval_inputs(env: ResidualTask, run: RunConfig, curriculum: dict[str, Any]):
     return keys, ecur
 
 
-def _compile_eval(env: ResidualTask, config: LearnerConfig, run: RunConfig, shapes: TrainState, num_variants: int):
-    """(AOT-compiled evaluation, compile seconds) for train states of `shapes`."""
+def _lower_eval(env: ResidualTask, config: LearnerConfig, run: RunConfig, shapes: TrainState, num_variants: int):
+    """The evaluation for train states of `shapes`, traced and lowered in this thread; returns its XLA compile
+    (to run in another), which returns (AOT-compiled evaluation, seconds since the lowering began)."""
     t = time.monotonic()
     fn = make_eval_fn(env, config, run.eval_episodes, run.eval_steps, num_variants)
     keys, ecur = _eval_inputs(env, run, jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes.curriculum))
-    compiled = fn.lower(shapes.params, shapes.normalizer, keys, ecur).compile()
-    return compiled, time.monotonic() - t
+    lowered = fn.lower(shapes.params, shapes.normalizer, keys, ecur)
+    return lambda: (lowered.compile(), time.monotonic() - t)
 
 
 # Share of the device's memory (what JAX's allocator may hold: 75 % of the card by default, 59.4 GiB on an
@@ -512,7 +586,7 @@ def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs
     if len(found) != len(latest):
         missing = sorted(set(latest) - set(found))
         raise CheckpointError(f"{run.out}: runs {sorted(found)} have checkpoints but {missing} do not; resume needs all or none")
-    template = jax.eval_shape(lambda k, c: _ts_without_envs(trainer.init_single(k, c)), keys[0], _index(curricula, 0))
+    template = _unbatched(_ts_without_envs(trainer.state_shapes(keys, curricula)))  # no second trace of the init
     states, iterations = [], set()
     for name, path in found.items():
         header = read_header(path)
@@ -650,13 +724,13 @@ def _prepare(run: RunConfig, env: ResidualTask | None, console) -> _Job:
     out = pathlib.Path(run.out)
     if not run.variants:
         raise ValueError("train_variants: no variants")
-    env = build_task(run.task) if env is None else env
+    env = task_env(run.task) if env is None else env
     created_out = not out.exists()
     out.mkdir(parents=True, exist_ok=True)  # once the demo and its reference load: a bad input leaves nothing behind
     V = len(run.variants)
     cfg = run.learner
     steps_per_iter = cfg.num_envs * cfg.num_steps
-    obs_sizes, _ = check_env(env)
+    obs_sizes = dict(_checked_env(env)[0])
     run, line = replay_sized_run(run, obs_sizes, env)
     if line:
         console.print(line)
@@ -700,11 +774,16 @@ def _prepare(run: RunConfig, env: ResidualTask | None, console) -> _Job:
 
 def _setup(job: _Job, pool: ThreadPoolExecutor):
     """(train state, resumed, the evaluation's compile future): compiles the iteration and the evaluation in
-    `pool` while this thread loads the checkpoints or runs the init."""
+    `pool` while this thread loads the checkpoints or runs the init.
+
+    Every program is traced and lowered in this thread, one after the other; only XLA's compiles run side by
+    side. Two traces at once share jax's tracing cache (one for the process, its threads included) in an order
+    that the thread switches decide, so the lowered module, the persistent compilation cache's key, could
+    differ from one run of the same command to the next (`VariantTrainer.__init__`)."""
     run, trainer = job.run, job.trainer
     shapes = trainer.state_shapes(job.keys, job.curricula)
-    iter_future = pool.submit(trainer.compile_iterate, shapes)
-    eval_future = pool.submit(_compile_eval, job.env, job.cfg, run, shapes, job.num_variants) if job.evaluates else None
+    iter_future = pool.submit(trainer.lower_iterate(shapes))
+    eval_future = pool.submit(_lower_eval(job.env, job.cfg, run, shapes, job.num_variants)) if job.evaluates else None
     ts = _load_variants(run, trainer, job.keys, job.curricula, job.obs_sizes, job.env.action_size) if run.resume else None
     resumed = ts is not None
     if ts is None:
