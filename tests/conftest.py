@@ -49,11 +49,13 @@ SHARED_FIXTURES = {
 # (docs/benchmarks.md, "Test suite"): from an empty compile cache (load 5-10) / with a warm cache (load 2-4).
 LONGEST_FIRST = (
     "tests/rl/test_rl_flashsac.py",  # 2368 / ~720: the FlashSAC-vs-PPO toy (runtime-bound) and eight small learners
-    "tests/residual/test_g1_flashsac.py",  # 1208 / 975
     "tests/tracker/test_tracker_training.py",  # the `trained` group with test_tracker_eval.py: 1267 / ~540
     "tests/residual/test_residual_training.py",  # 797 / ~600: the PPO fixture
     "tests/tools/test_device_preflight.py",  # 1423 / 280: the tracker installment dry run
     "tests/residual/test_g1_chain.py",  # 668 / 370
+    # 1208 / 975 until its resume stopped compiling again (2026-12-24, fourth pass: 1,097 -> 561 CPU s, 1,583 ->
+    # 597 s wall alone with -n 0 from an empty cache)
+    "tests/residual/test_g1_flashsac.py",
     "tests/residual/test_g1_task.py",  # 1150 / ~230: G1 MJX vs MuJoCo C at batch 2
     "tests/residual/test_residual_flashsac.py",  # 447 / 362: the FlashSAC fixture
 )
