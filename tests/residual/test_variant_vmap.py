@@ -131,7 +131,8 @@ def test_a_trainer_traces_and_compiles_its_programs_once():
 def test_a_task_env_is_built_again_only_when_its_config_or_input_files_change(tmp_path, monkeypatch):
     """`task_env` (what `train_variants` builds when given no env): an equal config whose files are unchanged
     gives the same env object (so `variant_trainer` finds its compiled programs); another config, or a changed
-    demo, its retargeted hands beside it, or a file of the tracker folder, builds a new one."""
+    demo, its retargeted hands beside it, plan or file of the tracker folder, builds a new one; another demo's file
+    in the same folder does not."""
     import os
 
     import wbm.residual.train as train
