@@ -137,6 +137,18 @@ def test_table_top_targets_and_the_reach_probes_do_not_walk(start):
     assert not walking.targets_travel(tp, FPS, start[0], scfg, cfg)
 
 
+def test_a_standing_twist_does_not_walk_a_turn_does(start):
+    """A waist twist of the standing wrists to 1.3 rad and back keeps the feet planted (the library's torso-turn and
+    table pick-and-place programs twist up to 1.53 rad with planted feet); facing 2.2 rad away turns on the spot."""
+    cfg, scfg = walking.walk_config(), stepping.stepping_config()
+    t = np.arange(150) / FPS  # 5 s
+    for peak, held, walks in ((1.3, False, False), (-1.5, True, False), (2.2, True, True)):
+        s = min_jerk(np.clip(t / 2.0, 0, 1)) if held else np.sin(np.pi * t / t[-1]) ** 2
+        path = np.zeros((len(t), 3))
+        path[:, 2] = peak * s
+        assert walking.targets_travel(_targets(path), FPS, start[0], scfg, cfg) == walks, (peak, held)
+
+
 def test_to_body_frame_undoes_carry_with_body():
     rng = np.random.default_rng(1)
     T = 50

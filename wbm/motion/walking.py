@@ -91,10 +91,15 @@ class WalkConfig:
     """... and walk only if the support path (`support_path`) goes this far from the start, or the shuffle steps
     (`stepping.plan_footsteps`) do not fit in the clip: a reach that a few shuffle steps serve (the stepping tests'
     0.9 m reach: its path goes 0.8 m, at up to 0.36 m/s) keeps them."""
-    turn_trigger_rad: float = 1.0
-    """Also walk (turn on the spot) when the targets' heading (`support_path`) turns more than this from the
-    first frame's. The shipped table-top demos turn it by up to 0.72 rad (mug_pick_place: one hand reaches across),
-    which a waist turn follows; 180 deg on the spot is `wbm.motion.probes`' `turn_spot`."""
+    turn_trigger_rad: float = 1.6
+    """Also walk (turn on the spot) when the targets' heading (`support_path`: the wrists' facing) turns more than
+    this from the first frame's: beyond what a person standing reaches by twisting (trunk and hips together,
+    about 90 deg), so a plan steps where a person would. Below it the waist and arms take the turn with the feet
+    planted (the G1's waist yaw alone spans +-2.62 rad). Measured facing ranges: the shipped table-top demos
+    0.72 rad at most (mug_pick_place: one hand reaches across); the library's planted-feet programs up to 1.53
+    (`table_pick_place`, 19 of 28 clips above 1 rad; `torso_turn` 1.38, 21 of 40), which the earlier 1.0 turned
+    on the spot (two held-out clips: COM outside support on 26-28 % of their frames, jerk ~285 rad/s^3 against
+    the clips' ~22); the stepping `pivot` programs 1.58-3.26; `wbm.motion.probes`' `turn_spot` 3.14."""
     path_smooth_s: float = 0.3
     """Std (s) of the Gaussian over the path (position and heading): arm swing at a step's 1-2 Hz is left to the
     arms."""
