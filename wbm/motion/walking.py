@@ -205,7 +205,10 @@ def support_path(target_pos: np.ndarray, fps: float, start_feet: np.ndarray, cfg
         yaw = np.full(len(mid), c0[2])
     else:
         t = np.arange(len(mid))
-        d = np.unwrap(direction[valid])
+        # The wrists' line gives the facing only up to a half turn: when the arms cross (a reach across the
+        # body) it flips by pi without the body turning. So the heading follows the branch nearest the last
+        # frame's (period pi): a real turn moves it a little per frame and is followed through any angle.
+        d = np.unwrap(direction[valid], period=np.pi)
         yaw = np.interp(t, valid, d)
         yaw = _smooth(yaw, sigma)
         yaw = c0[2] + yaw - yaw[0]
