@@ -149,6 +149,21 @@ def test_a_standing_twist_does_not_walk_a_turn_does(start):
         assert walking.targets_travel(_targets(path), FPS, start[0], scfg, cfg) == walks, (peak, held)
 
 
+def test_wrists_that_cross_are_no_turn(start):
+    """Arms crossed in front of the body (each wrist ends where the other began, 10 cm further forward): the wrists'
+    left-right line is reversed, the body has not turned, and the plan does not walk."""
+    cfg, scfg = walking.walk_config(), stepping.stepping_config()
+    tp = _targets(np.zeros((120, 3)))
+    s = min_jerk(np.clip(np.arange(120) / FPS / 2.0, 0, 1))[:, None]  # 2 s, then held
+    ahead = np.array([0.1, 0.0, 0.0])
+    left, right = tp[0, stepping.LEFT].copy(), tp[0, stepping.RIGHT].copy()
+    tp[:, stepping.LEFT] = left + s * (right + ahead - left)
+    tp[:, stepping.RIGHT] = right + s * (left + ahead - right)
+    path = walking.support_path(tp, FPS, start[0], cfg)
+    assert np.abs(path[:, 2] - path[0, 2]).max() < 0.2
+    assert not walking.targets_travel(tp, FPS, start[0], scfg, cfg)
+
+
 def test_to_body_frame_undoes_carry_with_body():
     rng = np.random.default_rng(1)
     T = 50
