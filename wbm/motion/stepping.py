@@ -100,7 +100,8 @@ class Footstep:
                    tuple(float(v) for v in d["start"]), tuple(float(v) for v in d["end"]), float(d["clearance"]))
 
 
-def _wrap(a: float) -> float:
+def _wrap(a):
+    """An angle (or an array of them) wrapped to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
@@ -367,7 +368,7 @@ def out_of_reach_frames(target_xy: np.ndarray, centre: np.ndarray, cfg: Stepping
     rel = target_xy.mean(axis=1) - centre[:2]  # (T, 2)
     dist = np.linalg.norm(rel, axis=-1)
     far = (dist > cfg.reach_radius_m) | (np.linalg.norm(target_xy - centre[:2], axis=-1).max(-1) > cfg.reach_radius_m)
-    off = np.abs(np.mod(np.arctan2(rel[:, 1], rel[:, 0]) - centre[2] + math.pi, 2.0 * math.pi) - math.pi)  # wrapped
+    off = np.abs(_wrap(np.arctan2(rel[:, 1], rel[:, 0]) - centre[2]))
     return far | ((dist > cfg.min_turn_distance_m) & (off > cfg.heading_tol_rad))
 
 
