@@ -14,11 +14,33 @@ STATE=data/training/tracker
 # them (`wbm data motions --first-clip 600 ...`). A resume onto a grown library carries the committed per-clip
 # sampling state by clip id (wbm/tracker/train.py); the policy, optimizer and normalizer continue unchanged.
 MOTIONS=${MOTIONS:-data/motions$([ -d data/motions_general ] && echo " data/motions_general")}
-rm -rf runs/tracker && mkdir -p runs
-# A dry run starts fresh: the committed state is at the GPU's env count, which a resume must keep (2 CPU envs
-# against 4,096 stop it at once: "cannot resume, the config differs").
-if [ -d "$STATE/checkpoints" ] && [ -z "${DRY_RUN:-}" ]; then
-  cp -r "$STATE" runs/tracker; echo "resuming from $STATE: $(ls $STATE/checkpoints)"
+latest_iteration() { ls "$1/checkpoints" 2>/dev/null | sed -n 's/^iter_0*\([0-9]\)/\1/p' | sort -n | tail -1; }
+# The committed state's policy file is a link to the identical shipped policy (the ingest links them to keep the
+# tree small); a link that points outside the copy breaks in runs/, and the device tool may not carry links at all:
+# copy dereferenced, and take the shipped policy for a checkpoint that arrived without one.
+copy_state() {  # copy_state DEST
+  rm -rf "$1" && mkdir -p "$(dirname "$1")" && cp -rL "$STATE" "$1" 2>/dev/null || cp -r "$STATE" "$1"
+  for ck in "$1"/checkpoints/*/; do
+    [ -f "$ck/policy.safetensors" ] || { rm -f "$ck/policy.safetensors"; cp data/checkpoints/tracker/policy.safetensors "$ck/"; }
+  done
+}
+mkdir -p runs
+if [ -n "${DRY_RUN:-}" ]; then
+  # A dry run trains fresh (the committed state is at the GPU's env count, which a resume must keep: 2 CPU envs
+  # against 4,096 stop it at once), but checks that the committed state copies whole and loads.
+  rm -rf runs/tracker
+  if [ -d "$STATE/checkpoints" ]; then
+    copy_state runs/tracker_state_check
+    python3 -c "import sys; from wbm.rl.checkpoint import load_checkpoint; c = load_checkpoint(sys.argv[1]); print('committed state loads:', c.path.name, c.env_steps, 'env steps')" runs/tracker_state_check/checkpoints || exit 1
+    rm -rf runs/tracker_state_check
+  fi
+elif [ "$(latest_iteration runs/tracker)" -gt "$(latest_iteration "$STATE")" ] 2>/dev/null; then
+  # A second call on the same warm machine continues the run the first one left here (runs/ is not in the tree).
+  echo "continuing the run on this machine at iteration $(latest_iteration runs/tracker) (committed: $(latest_iteration "$STATE"))"
+elif [ -d "$STATE/checkpoints" ]; then
+  copy_state runs/tracker; echo "resuming from $STATE: $(ls $STATE/checkpoints)"
+else
+  rm -rf runs/tracker
 fi
 snapshot() {  # atomic: the tar that comes back is always a whole one
   [ -d runs/tracker/checkpoints ] || return 0
