@@ -4,7 +4,8 @@ The G1 + Dex3 residual task with the release's learner (tests/residual/test_g1_c
 chain with PPO): the replay stores the raw per-term rewards and re-weights them at sampling time, so
 every logged weighted term is its curriculum weight times its raw term; the first iteration only
 collects (warm-up of 9 transitions, 8 per iteration), the second updates, and the resumed third
-refills an empty buffer.
+refills an empty buffer. The checkpoint records its tracker's weights, and an evaluation on another tracker
+is refused.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ import dataclasses
 
 import json
 import math
+import pathlib
+import shutil
 
 import pytest
 
@@ -26,7 +29,9 @@ def test_g1_flashsac_residual_trains_relabels_and_resumes(tmp_path):
     from wbm.residual.learners import flashsac_recipe
     from wbm.residual.train import read_csv_rows
     from wbm.rl.checkpoint import header_config, latest_checkpoint, read_header
-    from wbm.tracker.policy import save_untrained_tracker
+    from wbm.errors import UsageError
+    from wbm.residual.evaluate import load_checkpoint_env
+    from wbm.tracker.policy import TrackerPolicy, save_untrained_tracker
 
     tracker = save_untrained_tracker(tmp_path / "tracker", seed=0, hidden=(32,))
     out = tmp_path / "job"
@@ -58,3 +63,10 @@ def test_g1_flashsac_residual_trains_relabels_and_resumes(tmp_path):
     assert (learner.target_sigma, learner.network.init_std, learner.action_scale) == (0.07, 0.05, 10.0)
     assert learner.network.log_std_max == pytest.approx(-0.30) and learner.residual_mean_lr_scale == 1.0  # not Sharpa's ln 0.15 / 0.1
     assert (learner.n_step, learner.updates_per_collection, learner.buffer_capacity) == (3, 2, 2 * 32)  # given ones win
+
+    # The checkpoint names its frozen tracker's weights; a tracker retrained in place is refused, not run under it.
+    assert header["metadata"]["tracker_sha256"] == TrackerPolicy.load(tracker).weights_sha256
+    other = save_untrained_tracker(tmp_path / "other", seed=1, hidden=(32,))
+    shutil.copyfile(pathlib.Path(other) / "policy.safetensors", pathlib.Path(tracker) / "policy.safetensors")
+    with pytest.raises(UsageError, match="trained on the tracker whose weights"):
+        load_checkpoint_env(out / "cws_s0")

@@ -36,7 +36,7 @@ from wbm.geometry.kinematics import flat_parts
 from wbm.geometry.spec import objects_to_json
 from wbm.residual import metrics as M
 from wbm.residual.config import ResidualEvalConfig
-from wbm.residual.tasks import ResidualTask, build_task, task_config_from_dict
+from wbm.residual.tasks import ResidualTask, build_task, check_trained_tracker, task_config_from_dict
 from wbm.rl.checkpoint import Policy, RUN_CHECKPOINTS, load_checkpoint, mean_action
 from wbm.rl.env import observation_sizes
 from wbm.sim.contacts import contacts_to_world, read_contacts_mjdata, read_contacts_mjx
@@ -384,6 +384,8 @@ def load_checkpoint_env(checkpoint: str | pathlib.Path, demo: str | pathlib.Path
         if getattr(cfg, field, None) is not None and not pathlib.Path(getattr(cfg, field)).exists():
             raise ValueError(f"{ckpt.path}: metadata.task.{field} {getattr(cfg, field)} does not exist here")
     env = build_task(cfg)
+    if hasattr(env, "tracker"):
+        check_trained_tracker(meta, env, f"{ckpt.path}/config.json")
 
     sizes = observation_sizes(env)
     if sizes != ckpt.obs_sizes:

@@ -13,6 +13,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from wbm.errors import UsageError
 from wbm.residual.config import SharpaResidualConfig, config_from_dict, config_to_dict, contact_reward_weights
 from wbm.residual.g1_config import G1ResidualConfig, g1_config_from_dict, g1_config_to_dict
 
@@ -91,3 +92,23 @@ def task_config_from_dict(robot: str, data: dict[str, Any], source: str) -> Task
 def variant_config(cfg: TaskConfig, contact_reward: str) -> TaskConfig:
     """`cfg` with the contact reward `contact_reward` and its weights."""
     return dataclasses.replace(cfg, contact_reward=contact_reward, weights=contact_reward_weights(contact_reward, cfg.weights))
+
+
+# The residual checkpoint's metadata key for the weights fingerprint of the tracker it was trained on.
+TRACKER_SHA256_KEY = "tracker_sha256"
+
+
+def check_trained_tracker(metadata: dict[str, Any], env: ResidualTask, where: str) -> None:
+    """Refuse to run a residual on a tracker other than the frozen one it was trained on.
+
+    The residual's actions are corrections to that tracker's; a tracker retrained in place (the shipped
+    `data/checkpoints/tracker` after a GPU installment) would put them under another policy without a sign.
+    Checkpoints from before the fingerprint was recorded carry none and are not checked.
+    """
+    trained_on = metadata.get(TRACKER_SHA256_KEY)
+    if trained_on is not None and trained_on != env.tracker.weights_sha256:
+        raise UsageError(
+            f"{where}: this residual was trained on the tracker whose weights have sha256 {trained_on[:12]}..., but "
+            f"{env.cfg.tracker} holds {env.tracker.weights_sha256[:12]}... (a retrained tracker?). Point "
+            "metadata.task.tracker (or --tracker when training) at the tracker it was trained on."
+        )

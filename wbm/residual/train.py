@@ -76,7 +76,15 @@ from wbm.residual.evaluate import (
     trajectory_from_arrays,
     write_summary,
 )
-from wbm.residual.tasks import ResidualTask, TaskConfig, build_task, task_config_to_dict, variant_config
+from wbm.residual.tasks import (
+    TRACKER_SHA256_KEY,
+    ResidualTask,
+    TaskConfig,
+    build_task,
+    check_trained_tracker,
+    task_config_to_dict,
+    variant_config,
+)
 from wbm.rl.checkpoint import (
     RUN_CHECKPOINTS,
     CheckpointError,
@@ -311,6 +319,11 @@ def task_input_stamps(task: TaskConfig) -> tuple[tuple[str, int, int], ...]:
 @functools.lru_cache(maxsize=2)
 def _stamped_task_env(task: TaskConfig, stamps: tuple) -> ResidualTask:
     return build_task(task)
+
+
+def tracker_fingerprint(env: ResidualTask) -> dict[str, str]:
+    """The checkpoint metadata naming the frozen tracker's weights (a G1 env; the Sharpa's has no tracker)."""
+    return {TRACKER_SHA256_KEY: env.tracker.weights_sha256} if hasattr(env, "tracker") else {}
 
 
 def task_env(task: TaskConfig) -> ResidualTask:
@@ -577,7 +590,9 @@ def _save_variants(run: RunConfig, trainer: VariantTrainer, ts: TrainState, obs_
     return paths
 
 
-def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs_sizes, action_size: int) -> TrainState | None:
+def _load_variants(
+    run: RunConfig, trainer: VariantTrainer, keys, curricula, obs_sizes, action_size: int, env: ResidualTask | None = None
+) -> TrainState | None:
     """The stacked train states of every variant's latest checkpoint (envs fresh), or None when there are none."""
     latest = {v.name: latest_checkpoint(pathlib.Path(run.out) / v.name / RUN_CHECKPOINTS) for v in run.variants}
     found = {k: p for k, p in latest.items() if p is not None}
@@ -600,6 +615,8 @@ def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs
             )
         if header["obs_sizes"] != obs_sizes or header["action_size"] != action_size:
             raise CheckpointError(f"{path}: obs sizes {header['obs_sizes']} differ from the env's {obs_sizes}")
+        if env is not None and hasattr(env, "tracker"):
+            check_trained_tracker(header.get("metadata", {}), env, str(path))
         states.append(load_train_state(path, template))
         iterations.add(int(header["iteration"]))
     if len(iterations) != 1:
@@ -754,6 +771,7 @@ def _prepare(run: RunConfig, env: ResidualTask | None, console) -> _Job:
             "action_layout": {k: list(s) for k, s in env.action_layout().items()},
             "obs_sizes": obs_sizes,
             "algo": algo_name(cfg),
+            **tracker_fingerprint(env),
             "note": "env states (and FlashSAC's replay buffer) are not checkpointed: a resumed run restarts its "
             "envs from fresh resets and refills the buffer",
         }
@@ -784,7 +802,7 @@ def _setup(job: _Job, pool: ThreadPoolExecutor):
     shapes = trainer.state_shapes(job.keys, job.curricula)
     iter_future = pool.submit(trainer.lower_iterate(shapes))
     eval_future = pool.submit(_lower_eval(job.env, job.cfg, run, shapes, job.num_variants)) if job.evaluates else None
-    ts = _load_variants(run, trainer, job.keys, job.curricula, job.obs_sizes, job.env.action_size) if run.resume else None
+    ts = _load_variants(run, trainer, job.keys, job.curricula, job.obs_sizes, job.env.action_size, job.env) if run.resume else None
     resumed = ts is not None
     if ts is None:
         ts = jax.block_until_ready(trainer.init(job.keys, job.curricula))

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import pathlib
 from typing import Any
 
 import jax
@@ -35,7 +36,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from robots.g1_dex3 import constants as c
-from wbm.rl.checkpoint import CheckpointError, load_checkpoint, mean_action, save_checkpoint
+from wbm.motion.plan import file_sha256
+from wbm.rl.checkpoint import POLICY_FILE, CheckpointError, load_checkpoint, mean_action, save_checkpoint
 from wbm.rl.config import NetworkConfig, ppo_config
 from wbm.rl.networks import init_actor_critic
 from wbm.rl.normalizer import init_running_stats
@@ -145,6 +147,12 @@ class TrackerPolicy:
         if meta is None:
             raise CheckpointError(f"{ckpt.path}: metadata has no '{METADATA_KEY}' entry; not a tracker checkpoint")
         return cls(ckpt, TrackerSpec.from_json(meta, str(ckpt.path / "config.json")))
+
+    @property
+    def weights_sha256(self) -> str:
+        """The sha256 of the policy's weights file: a residual trained on this tracker records it, so that a
+        tracker retrained in place (`data/checkpoints/tracker`) is not silently put under an old residual."""
+        return file_sha256(pathlib.Path(self.checkpoint.path) / POLICY_FILE)
 
     @property
     def obs_size(self) -> int:
