@@ -1,8 +1,10 @@
 """Policy copies (`wbm export policy`, what data/checkpoints ships): float16 weights that load as the source's
-rounded weights, float32 statistics kept exactly, the training state left out, and clear errors on bad headers."""
+rounded weights, float32 statistics kept exactly, the training state (and a PPO value function) left out, and clear
+errors on bad headers."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import jax
@@ -35,6 +37,9 @@ def test_a_float16_copy_loads_the_rounded_weights_and_acts_like_its_source(tmp_p
     assert header["policy_weights"] == "float16" and header["files"] == {"policy": POLICY_FILE}
 
     stored, original = load_file(str(copy / POLICY_FILE)), load_file(str(source / POLICY_FILE))
+    if make is make_checkpoint:  # PPO: the value function is left out, and the header says so
+        assert header["actor_only"] is True and any(k.startswith("params/critic/") for k in original)
+        original = {k: v for k, v in original.items() if not k.startswith(("params/critic/", "normalizer/critic/"))}
     assert stored.keys() == original.keys()
     for name, value in stored.items():
         if name.startswith("params/"):
@@ -43,6 +48,10 @@ def test_a_float16_copy_loads_the_rounded_weights_and_acts_like_its_source(tmp_p
             assert value.dtype == original[name].dtype and np.array_equal(value, original[name])
 
     loaded, before = load_checkpoint(copy), load_checkpoint(source)
+    if make is make_checkpoint:
+        assert loaded.params.critic is None and "critic" not in loaded.normalizer
+        before = dataclasses.replace(before, params=dataclasses.replace(before.params, critic=None))
+    assert len(_leaves(loaded.params)) == len(_leaves(before.params))
     for got, want in zip(_leaves(loaded.params), _leaves(before.params)):
         assert got.dtype == np.float32  # widened on load: the policy runs as it was trained
         np.testing.assert_array_equal(got, want.astype(np.float16).astype(np.float32))

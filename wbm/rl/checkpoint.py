@@ -65,6 +65,8 @@ FORMAT = "wbm.rl.checkpoint"
 VERSION = 1
 CONFIG_FILE = "config.json"
 POLICY_FILE = "policy.safetensors"
+# Header flag of a PPO policy copy that holds the actor alone (`write_policy_copy`): no value function to load.
+ACTOR_ONLY_KEY = "actor_only"
 STATE_FILE = "train_state.safetensors"
 RUN_CHECKPOINTS = "checkpoints"  # a training run folder keeps its iter_* checkpoints here
 _DIR_RE = re.compile(r"^iter_(\d+)$")
@@ -362,8 +364,13 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     action_size = int(header["action_size"])
     tensors = read_policy_tensors(path, header)
     source = str(path / POLICY_FILE)
-    params = unflatten_tree(_params_template(config, obs_sizes, action_size), tensors, "params", source)
-    normalizer = unflatten_tree(_normalizer_template(obs_sizes, config, action_size), tensors, "normalizer", source)
+    params_template = _params_template(config, obs_sizes, action_size)
+    normalizer_template = _normalizer_template(obs_sizes, config, action_size)
+    if header.get(ACTOR_ONLY_KEY) and isinstance(config, PPOConfig):  # a policy copy without the value function
+        params_template = dataclasses.replace(params_template, critic=None)
+        normalizer_template = {g: s for g, s in normalizer_template.items() if g != "critic"}
+    params = unflatten_tree(params_template, tensors, "params", source)
+    normalizer = unflatten_tree(normalizer_template, tensors, "normalizer", source)
     return Checkpoint(
         path=path,
         config=config,
@@ -407,7 +414,9 @@ def write_policy_copy(
     policy does not resume). `weights="float16"` stores the actor's `params/...` tensors as float16:
     half the file (the FlashSAC G1 actor: 4.9 -> 2.5 MB), each weight rounded to 11 significant bits
     (weights under 6e-5 in magnitude to fewer). The normalizer / BatchNorm statistics stay float32 (observation variances span more than
-    float16's range). The header keeps everything else, `"files"` naming the policy alone.
+    float16's range). A PPO checkpoint's value function (`params/critic`, `normalizer/critic`; the tracker's:
+    1.6 of its 2.8 MB) is left out, the header saying so (`"actor_only"`); a FlashSAC policy file holds the
+    actor alone already. The header keeps everything else, `"files"` naming the policy alone.
     """
     if weights not in POLICY_WEIGHTS:
         raise CheckpointError(f"write_policy_copy: weights {weights!r}; expected one of {list(POLICY_WEIGHTS)}")
@@ -424,6 +433,9 @@ def write_policy_copy(
                     raise CheckpointError(f"{source / POLICY_FILE}: tensor {name!r} reaches {big:.3g}, beyond float16")
                 tensors[name] = value.astype(np.float16)
     header = {**header, "policy_weights": weights, "files": {"policy": POLICY_FILE}, "copied_from": str(source)}
+    if header_algo(header, str(source / CONFIG_FILE)) == "ppo":
+        tensors = {k: v for k, v in tensors.items() if not k.startswith(("params/critic/", "normalizer/critic/"))}
+        header[ACTOR_ONLY_KEY] = True
 
     def write_json(p):
         p.write_text(json.dumps(header, indent=2) + "\n")
