@@ -38,6 +38,7 @@ name, shape and dtype.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import pathlib
@@ -382,6 +383,22 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         normalizer=normalizer,
         metadata=dict(header.get("metadata", {})),
     )
+
+
+def policy_fingerprint(ckpt: Checkpoint) -> str:
+    """The sha256 of what acts in `ckpt`: its params and normalizer as loaded (float32), without a PPO value
+    function, by tensor name. A policy copy of the same weights (`write_policy_copy`, float32, with or without
+    the critic) has the same fingerprint; a float16 copy or a retrained policy another."""
+    h = hashlib.sha256()
+    for prefix, tree in (("params", ckpt.params), ("normalizer", ckpt.normalizer)):
+        for path, leaf in jax.tree_util.tree_flatten_with_path(tree)[0]:
+            name = "/".join((prefix, tree_path_name(path)))
+            if name.startswith(("params/critic/", "normalizer/critic/")):
+                continue
+            value = np.ascontiguousarray(np.asarray(leaf))
+            h.update(f"{name}:{value.dtype}:{value.shape};".encode())
+            h.update(value.tobytes())
+    return h.hexdigest()
 
 
 def read_policy_tensors(path: str | os.PathLike, header: Mapping[str, Any]) -> dict[str, np.ndarray]:

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import pathlib
 from typing import Any
 
 import jax
@@ -36,8 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from robots.g1_dex3 import constants as c
-from wbm.motion.plan import file_sha256
-from wbm.rl.checkpoint import POLICY_FILE, CheckpointError, load_checkpoint, mean_action, save_checkpoint
+from wbm.rl.checkpoint import CheckpointError, load_checkpoint, mean_action, policy_fingerprint, save_checkpoint
 from wbm.rl.config import NetworkConfig, ppo_config
 from wbm.rl.networks import init_actor_critic
 from wbm.rl.normalizer import init_running_stats
@@ -150,9 +148,10 @@ class TrackerPolicy:
 
     @property
     def weights_sha256(self) -> str:
-        """The sha256 of the policy's weights file: a residual trained on this tracker records it, so that a
-        tracker retrained in place (`data/checkpoints/tracker`) is not silently put under an old residual."""
-        return file_sha256(pathlib.Path(self.checkpoint.path) / POLICY_FILE)
+        """The fingerprint of the acting weights (`policy_fingerprint`): a residual trained on this tracker records
+        it, so that a tracker retrained in place (`data/checkpoints/tracker`) is not silently put under an old
+        residual, while a float32 policy copy of the same tracker is accepted."""
+        return policy_fingerprint(self.checkpoint)
 
     @property
     def obs_size(self) -> int:
