@@ -52,3 +52,29 @@ def test_the_committed_state_refuses_a_checkpoint_with_the_env_batch(tmp_path):
     with pytest.raises(inst.InstallmentError, match="env batch"):
         inst.save_training_state(run, tmp_path / "state")
     assert (tmp_path / "state" / "checkpoints" / "iter_00000007").is_dir()  # the earlier state is untouched
+
+
+def test_the_committed_state_links_its_policy_to_the_identical_shipped_one(tmp_path):
+    import numpy as np
+    from safetensors.numpy import save_file
+
+    run = tmp_path / "run"
+    ckpt = run / "checkpoints" / "iter_00000007"
+    ckpt.mkdir(parents=True)
+    for name in inst.RUN_FILES:
+        (run / name).write_text("x\n")
+    (ckpt / "config.json").write_text("{}")
+    save_file({"params/w": np.zeros(2, np.float32)}, str(ckpt / "train_state.safetensors"))
+    save_file({"params/w": np.ones(2, np.float32)}, str(ckpt / "policy.safetensors"))
+    shipped = tmp_path / "data" / "checkpoints" / "tracker"
+    shipped.mkdir(parents=True)
+    (shipped / "policy.safetensors").write_bytes((ckpt / "policy.safetensors").read_bytes())
+    state = inst.save_training_state(run, tmp_path / "data" / "training" / "tracker", shipped_policy=shipped / "policy.safetensors")
+    kept = state / "checkpoints" / "iter_00000007" / "policy.safetensors"
+    assert kept.is_symlink() and not kept.readlink().is_absolute()  # relative: the repository can move
+    assert kept.read_bytes() == (ckpt / "policy.safetensors").read_bytes()
+    # A shipped policy that differs (another checkpoint shipped) is no reason to link: the state keeps its own file.
+    (shipped / "policy.safetensors").write_bytes(b"other")
+    state = inst.save_training_state(run, tmp_path / "data" / "training" / "tracker", shipped_policy=shipped / "policy.safetensors")
+    kept = state / "checkpoints" / "iter_00000007" / "policy.safetensors"
+    assert not kept.is_symlink() and kept.read_bytes() == (ckpt / "policy.safetensors").read_bytes()

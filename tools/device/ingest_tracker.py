@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-eval", action="store_true", help="skip the MuJoCo C evaluation (the row says so)")
     a = ap.parse_args(argv)
 
-    from wbm.rl.checkpoint import RUN_CHECKPOINTS, latest_checkpoint, read_header
+    from wbm.rl.checkpoint import POLICY_FILE, RUN_CHECKPOINTS, latest_checkpoint, read_header
     from wbm.tracker import installments as inst
     from wbm.tracker.train import export_tracker, replot
 
@@ -48,9 +48,9 @@ def main(argv=None) -> int:
     header = read_header(latest_checkpoint(run_dir / RUN_CHECKPOINTS))
     ppo = header["ppo_config"]
     progress = inst.read_progress(run_dir / "progress.csv", int(ppo["num_envs"]) * int(ppo["num_steps"]))
-    inst.save_training_state(run_dir, a.state_dir)
     replot(run_dir)
     export_tracker(run_dir, a.ship)
+    inst.save_training_state(run_dir, a.state_dir, shipped_policy=a.ship / POLICY_FILE)
     summary = None
     if not a.no_eval:
         from wbm.tracker.evaluate import evaluate_tracker, summarize

@@ -16,6 +16,7 @@ evaluation in MuJoCo C.
 from __future__ import annotations
 
 import dataclasses
+import filecmp
 import os
 import pathlib
 import shutil
@@ -24,7 +25,7 @@ import tempfile
 
 from wbm.errors import WbmError
 from wbm.fileio import atomic_write_text
-from wbm.rl.checkpoint import RUN_CHECKPOINTS, STATE_FILE, latest_checkpoint
+from wbm.rl.checkpoint import POLICY_FILE, RUN_CHECKPOINTS, STATE_FILE, latest_checkpoint
 from wbm.rl.progress import read_csv_rows
 
 STATE_DIR = pathlib.Path("data/training/tracker")
@@ -86,10 +87,15 @@ def unpack_run(tar_path: str | os.PathLike, run_dir: str | os.PathLike) -> pathl
     return run_dir
 
 
-def save_training_state(run_dir: str | os.PathLike, state_dir: str | os.PathLike = STATE_DIR) -> pathlib.Path:
+def save_training_state(
+    run_dir: str | os.PathLike, state_dir: str | os.PathLike = STATE_DIR, shipped_policy: str | os.PathLike | None = None
+) -> pathlib.Path:
     """Copy what the next installment resumes from into `state_dir` (replaced whole, via a temp folder).
 
     Refuses a checkpoint that holds the env batch (hundreds of MB; the installments save without it).
+    `shipped_policy`: the shipped tracker's `policy.safetensors`; when it is byte for byte the checkpoint's, the
+    state's policy file is a relative link to it (2.8 MB less in the tree, which a GPU call carries whole under
+    64 MiB; `tracker_installment.sh` copies the state dereferenced).
     """
     run_dir, state_dir = pathlib.Path(run_dir), pathlib.Path(state_dir)
     ckpt = latest_checkpoint(run_dir / RUN_CHECKPOINTS)
@@ -104,7 +110,10 @@ def save_training_state(run_dir: str | os.PathLike, state_dir: str | os.PathLike
     tmp = pathlib.Path(tempfile.mkdtemp(dir=state_dir.parent, prefix=f".{state_dir.name}_"))
     for name in RUN_FILES:
         shutil.copyfile(run_dir / name, tmp / name)
-    shutil.copytree(ckpt, tmp / RUN_CHECKPOINTS / ckpt.name)
+    kept = shutil.copytree(ckpt, tmp / RUN_CHECKPOINTS / ckpt.name)
+    if shipped_policy is not None and filecmp.cmp(ckpt / POLICY_FILE, shipped_policy, shallow=False):
+        (kept / POLICY_FILE).unlink()
+        (kept / POLICY_FILE).symlink_to(os.path.relpath(pathlib.Path(shipped_policy).resolve(), (state_dir / RUN_CHECKPOINTS / ckpt.name).resolve()))
     old = state_dir.with_name(f".{state_dir.name}_old")
     if state_dir.exists():
         state_dir.rename(old)
