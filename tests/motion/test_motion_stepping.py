@@ -96,7 +96,8 @@ def test_targets_behind_turn_the_robot():
 
 def test_out_of_reach_frames_by_distance_either_wrist_and_heading():
     """All frames at once (`stepping.out_of_reach_frames`): the midpoint or either wrist farther than the reach, or
-    a midpoint more than `min_turn_distance_m` away off the heading by more than `heading_tol_rad`."""
+    a midpoint more than `min_turn_distance_m` away off the heading by more than the waist's twist reaches
+    (`twist_reach_rad`, 100 deg: beyond the arms' own 60 deg, `heading_tol_rad`)."""
     cfg = stepping.stepping_config()
     centre = np.array([0.0, 0.0, 0.0])
     xy = np.array([
@@ -105,10 +106,11 @@ def test_out_of_reach_frames_by_distance_either_wrist_and_heading():
         [[0.3, 0.6], [0.3, -0.1]],  # the left wrist too far
         [[-0.3, 0.1], [-0.3, -0.1]],  # behind: off the heading
         [[0.1, 0.15], [0.1, 0.05]],  # 45 deg off but within min_turn_distance_m
-        [[0.25, 0.35], [0.15, 0.25]],  # 56 deg off, 0.36 m: within the heading tolerance (60 deg)
-        [[0.15, 0.4], [0.05, 0.3]],  # 74 deg off, 0.36 m: turned
+        [[0.25, 0.35], [0.15, 0.25]],  # 56 deg off, 0.36 m: within the arms' tolerance
+        [[0.15, 0.4], [0.05, 0.3]],  # 74 deg off, 0.36 m: a twisted torso reaches it (60 deg did not)
+        [[-0.07, 0.4], [-0.17, 0.3]],  # 110 deg off, 0.36 m: turned
     ])
     np.testing.assert_array_equal(stepping.out_of_reach_frames(xy, centre, cfg),
-                                  [False, True, True, True, False, False, True])
-    turned = np.array([0.0, 0.0, math.pi / 2])  # facing +y: the first frame is now 90 deg off
-    assert stepping.out_of_reach_frames(xy[:1], turned, cfg)[0]
+                                  [False, True, True, True, False, False, False, True])
+    turned = np.array([0.0, 0.0, -math.pi / 2])  # facing -y: the 74-deg frame is now 164 deg off
+    assert stepping.out_of_reach_frames(xy[6:7], turned, cfg)[0]

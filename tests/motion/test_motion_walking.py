@@ -2,6 +2,7 @@
 pendulum COM; no solver (cheap)."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from wbm.motion import stepping, walking
 from wbm.motion.probes import probe_targets, travel_path
 
 FPS = 30.0
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -162,6 +164,72 @@ def test_wrists_that_cross_are_no_turn(start):
     path = walking.support_path(tp, FPS, start[0], cfg)
     assert np.abs(path[:, 2] - path[0, 2]).max() < 0.2
     assert not walking.targets_travel(tp, FPS, start[0], scfg, cfg)
+
+
+def _library_targets(path: str) -> np.ndarray:
+    """(T, 2, 3) a shipped clip's wrists in its own robot frame (as `wbm eval plan` plans them)."""
+    from robots.g1_dex3 import constants as c
+    from wbm.motion.format import load_motion
+    from wbm.motion.kinematics import body_poses
+    from wbm.motion.plan import motion_to_robot_frame, robot_frame_from_motion
+
+    m = load_motion(REPO / path)
+    return body_poses(motion_to_robot_frame(m, *robot_frame_from_motion(m)), c.WRIST_BODIES)[0]
+
+
+def test_a_twisted_torso_is_in_reach_of_planted_feet(start):
+    """Both hands on a box 80 deg to the side (`torso_turn`'s farthest): the waist twists to it with the feet planted
+    (the IK there: waist yaw <= 0.88 rad, within 1 cm), so no shuffle and no walk. The arms' 60 deg alone read it
+    as out of reach, and as its turning shuffle does not fit in the 2.2 s clip, the plan walked (20 of the
+    library's 40 `torso_turn` clips; one of them here)."""
+    from wbm.motion.synth import _box_grasp
+    from wbm.motion.kinematics import stand_target_poses
+
+    cfg, scfg = walking.walk_config(), stepping.stepping_config()
+    p0, _ = stand_target_poses()
+    phi = math.radians(80.0)
+    p1, _ = _box_grasp(np.array([0.4 * math.cos(phi), 0.4 * math.sin(phi), 0.85]), 0.13, yaw=phi)
+    t = np.arange(66) / FPS
+    s = min_jerk(t / 1.2)[:, None, None]  # there in 1.2 s, held 1 s
+    tp = p0[None] + s * (p1 - p0)[None]
+    assert stepping.out_of_reach_frames(tp[..., :2], stepping.feet_centre(start[0]), scfg).sum() == 0
+    assert stepping.plan_footsteps(tp, FPS, start[0], scfg) == []
+    assert not walking.targets_travel(tp, FPS, start[0], scfg, cfg)
+    assert not walking.targets_travel(_library_targets("data/motions/0256_torso_turn.npz"), FPS, start[0], scfg, cfg)
+    # Behind the shoulder (130 deg off) the planted feet no longer reach: the robot turns toward it.
+    phi = math.radians(130.0)
+    tp_far = np.repeat(_box_grasp(np.array([0.4 * math.cos(phi), 0.4 * math.sin(phi), 0.85]), 0.13, yaw=phi)[0][None],
+                       300, 0)
+    steps = stepping.plan_footsteps(tp_far, FPS, start[0], scfg)
+    assert steps and all(s.end[2] > 0.5 for s in steps[-2:])
+
+
+def test_one_arm_reaching_across_is_no_turn_both_arms_turning_is(start):
+    """The left hand reaches across to the right of the body while the right one waits: the wrists' line turns by
+    1.7 rad (above `turn_trigger_rad`), the body does not (the other wrist's bearing stays), so no walk; the same
+    targets carried by a 1.7 rad turn of the whole body (both wrists around the feet) still turn on the spot, and
+    so does the `turn_spot` probe (pi) and a library `cross_reach` clip (line 2.08 rad) does not."""
+    cfg, scfg = walking.walk_config(), stepping.stepping_config()
+    tp = _targets(np.zeros((150, 3)))
+    s = min_jerk(np.clip(np.arange(150) / FPS / 2.0, 0, 1))[:, None]  # 2 s, then held 3 s
+    left = tp[0, stepping.LEFT].copy()
+    tp[:, stepping.LEFT] = left + s * (np.array([0.35, -0.25, 1.0]) - left)
+    path = walking.support_path(tp, FPS, start[0], cfg)
+    assert np.abs(path[:, 2] - path[0, 2]).max() > cfg.turn_trigger_rad  # the line alone reads a turn
+    assert not walking.targets_travel(tp, FPS, start[0], scfg, cfg)
+    assert not walking.targets_travel(_library_targets("data/motions/0444_cross_reach.npz"), FPS, start[0], scfg, cfg)
+    assert np.abs(walking.body_turn(tp, path, FPS, cfg)).max() < 0.05
+    # A real turn: the whole body turns 1.8 rad (held) and both wrists go around with it.
+    turn = np.zeros((150, 3))
+    turn[:, 2] = -1.8 * s[:, 0]
+    tp_turn = _targets(turn)
+    path = walking.support_path(tp_turn, FPS, start[0], cfg)
+    np.testing.assert_allclose(walking.body_turn(tp_turn, path, FPS, cfg), path[:, 2] - path[0, 2], atol=0.02)
+    assert walking.targets_travel(tp_turn, FPS, start[0], scfg, cfg)
+    spot, _ = probe_targets("turn_spot", FPS)
+    path = walking.support_path(spot, FPS, start[0], cfg)
+    assert abs(walking.body_turn(spot, path, FPS, cfg)[-1] - math.pi) < 0.06
+    assert walking.targets_travel(spot, FPS, start[0], scfg, cfg)
 
 
 def test_to_body_frame_undoes_carry_with_body():

@@ -81,7 +81,7 @@ to the side, past `reach_radius_m` 0.55 m), which planted feet reach.
 
 Walking (`stepping` and `wholebody`; issue 32). Before generation, each sequence's known targets are checked
 for travel (`wbm.motion.walking.targets_travel`: the midpoint faster than `WalkConfig.travel_speed_mps` while out
-of the planted feet's reach, or the heading turning more than `turn_trigger_rad`). A sequence that travels gets
+of the planted feet's reach, or the body turning more than `turn_trigger_rad`). A sequence that travels gets
 its footsteps and the linear-inverted-pendulum COM from `wbm.motion.walking.plan_walk` (lead-in frames before
 them), and one source of root motion: the walk. The network is handed the wrist targets in the walking body's
 frame (`to_body_frame`: targets that travel with the body stand still there, the in-place motion the library

@@ -345,8 +345,17 @@ class SteppingConfig:
     comfort_m: float = 0.35
     """After stepping, the targets' midpoint is this far from the new support centre."""
     heading_tol_rad: float = math.radians(60.0)
-    """Also step (turn toward the targets) when their direction from the support centre is
-    farther than this from the feet's heading and at least `min_turn_distance_m` away."""
+    """When stepping, the new stance faces the targets if their direction is farther than this from the feet's
+    heading (`_goal_centre`): the arms' comfortable reach about the torso's facing."""
+    twist_reach_rad: float = math.radians(100.0)
+    """Also step (turn toward the targets) when their midpoint's direction from the support centre is farther than
+    this from the feet's heading and at least `min_turn_distance_m` away. The planted feet reach beyond the arms'
+    `heading_tol_rad` by turning the waist (the G1's waist yaw spans +-2.62 rad): measured with the IK, feet
+    planted, both hands grasping a box (`torso_turn`'s) 0.35 / 0.45 m from the pelvis at 0.85 m, moved there
+    straight from the standing pose in 2 s: 100 deg off the heading max wrist error 0.13 / 0.23 cm (waist yaw
+    1.03-1.07 rad), 120 deg 0.94 / 1.83 cm, 140 deg 3.5 / 6.8 cm on the way (0.05-0.08 cm once there), 180 deg
+    27 / 31 cm. With the arms' 60 deg alone, 20 of the library's 40 planted-feet `torso_turn` clips (targets up to
+    80 deg off, which the IK reached with waist yaw <= 0.88 rad) read as out of reach and walked."""
     min_turn_distance_m: float = 0.2
     max_step_m: float = 0.25
     """Largest horizontal move of one foot in one step."""
@@ -363,13 +372,13 @@ def stepping_config(**overrides) -> SteppingConfig:
 
 def out_of_reach_frames(target_xy: np.ndarray, centre: np.ndarray, cfg: SteppingConfig) -> np.ndarray:
     """(T,) bool: the frames whose left/right wrist targets `target_xy (T, 2, 2)` are out of the reach of the support
-    centre pose `centre (3,)` (`SteppingConfig.reach_radius_m`, `heading_tol_rad`); all frames at once, as the
-    planners ask this of every frame of a clip."""
+    centre pose `centre (3,)` (`SteppingConfig.reach_radius_m`, `twist_reach_rad`: the arms' reach with the waist's
+    twist); all frames at once, as the planners ask this of every frame of a clip."""
     rel = target_xy.mean(axis=1) - centre[:2]  # (T, 2)
     dist = np.linalg.norm(rel, axis=-1)
     far = (dist > cfg.reach_radius_m) | (np.linalg.norm(target_xy - centre[:2], axis=-1).max(-1) > cfg.reach_radius_m)
     off = np.abs(_wrap(np.arctan2(rel[:, 1], rel[:, 0]) - centre[2]))
-    return far | ((dist > cfg.min_turn_distance_m) & (off > cfg.heading_tol_rad))
+    return far | ((dist > cfg.min_turn_distance_m) & (off > cfg.twist_reach_rad))
 
 
 def _goal_centre(target_xy: np.ndarray, centre: np.ndarray, cfg: SteppingConfig) -> np.ndarray:
@@ -403,7 +412,7 @@ def plan_footsteps(target_pos: np.ndarray, fps: float, start_feet: np.ndarray, c
     """Footsteps that keep the wrist targets (T, 2, 3) within reach of the support.
 
     Walks the trajectory; at the first frame whose targets are out of reach of the current
-    stance (`SteppingConfig.reach_radius_m`, `heading_tol_rad`), a new stance is chosen for the
+    stance (`out_of_reach_frames`), a new stance is chosen for the
     farthest targets within `lookahead_s`, and shuffle steps (alternating, the foot toward the
     goal first) are scheduled to end at that frame (earlier if the clip ends first; never
     before the previous steps end or the clip starts). Raises ValueError when the steps

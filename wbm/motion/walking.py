@@ -3,8 +3,8 @@ inverted pendulum over them, and the foot trajectories the whole-body solvers fo
 
 When the wrist targets travel (their midpoint moves faster than `WalkConfig.travel_speed_mps` while they leave
 the reach of the planted feet, `wbm.motion.stepping.SteppingConfig`'s trigger, along a path that goes
-`travel_min_m` or more; or their heading turns more than `turn_trigger_rad`), the plan walks instead of
-shuffling toward them:
+`travel_min_m` or more; or the body they ask for turns more than `turn_trigger_rad`: the wrists' facing turning,
+with both wrists carried around the feet, `body_turn`), the plan walks instead of shuffling toward them:
 
 1. **Path** (`support_path`): the support centre (the ankles' midpoint and heading, as
    `stepping.feet_centre`) the targets ask for on every frame. The heading is the torso's facing read from the
@@ -92,14 +92,21 @@ class WalkConfig:
     (`stepping.plan_footsteps`) do not fit in the clip: a reach that a few shuffle steps serve (the stepping tests'
     0.9 m reach: its path goes 0.8 m, at up to 0.36 m/s) keeps them."""
     turn_trigger_rad: float = 1.6
-    """Also walk (turn on the spot) when the targets' heading (`support_path`: the wrists' facing) turns more than
-    this from the first frame's: beyond what a person standing reaches by twisting (trunk and hips together,
+    """Also walk (turn on the spot) when the body the targets ask for (`body_turn`: the wrists' facing, as far as both
+    wrists go around the feet with it) turns more than this from the first frame's: beyond what a person standing reaches by twisting (trunk and hips together,
     about 90 deg), so a plan steps where a person would. Below it the waist and arms take the turn with the feet
     planted (the G1's waist yaw alone spans +-2.62 rad). Measured facing ranges: the shipped table-top demos
     0.72 rad at most (mug_pick_place: one hand reaches across); the library's planted-feet programs up to 1.53
     (`table_pick_place`, 19 of 28 clips above 1 rad; `torso_turn` 1.38, 21 of 40), which the earlier 1.0 turned
     on the spot (two held-out clips: COM outside support on 26-28 % of their frames, jerk ~285 rad/s^3 against
-    the clips' ~22); the stepping `pivot` programs 1.58-3.26; `wbm.motion.probes`' `turn_spot` 3.14."""
+    the clips' ~22); the stepping `pivot` programs 1.58-3.26; `wbm.motion.probes`' `turn_spot` 3.14. One arm
+    reaching across turns the facing up to 2.1 rad (`cross_reach`) but not the body (`body_turn` ~0)."""
+    turn_agree_fraction: float = 0.3
+    """A turn of the wrists' facing counts (`body_turn`) as far as each wrist's bearing from the feet turns at least
+    this fraction of it. Measured at the facing's peak, bearing turn / facing turn (the smaller wrist): the
+    library's pivots (23 clips, feet turning 1.6-3.2 rad) 0.60-1.00 (a pivot that also travels moves the wrists
+    off their circle about the start feet); the waiting wrist of a one-arm `cross_reach` 0.00; so about half the
+    smallest pivot's."""
     path_smooth_s: float = 0.3
     """Std (s) of the Gaussian over the path (position and heading): arm swing at a step's 1-2 Hz is left to the
     arms."""
@@ -165,10 +172,10 @@ def targets_travel(target_pos: np.ndarray, fps: float, start_feet: np.ndarray, s
                    cfg: WalkConfig) -> bool:
     """Whether the targets `(T, 2, 3)` ask for a walk (module docstring): some frame out of the planted feet's
     reach (`SteppingConfig`'s trigger) while the midpoint moves faster than `travel_speed_mps` and the path goes
-    `travel_min_m` from the start, or a heading that turns more than `turn_trigger_rad`."""
+    `travel_min_m` from the start, or a body that turns more than `turn_trigger_rad` (`body_turn`)."""
     xy = np.asarray(target_pos, dtype=np.float64)[..., :2]
     path = support_path(target_pos, fps, start_feet, cfg)
-    if np.abs(path[:, 2] - path[0, 2]).max() > cfg.turn_trigger_rad:
+    if np.abs(body_turn(target_pos, path, fps, cfg)).max() > cfg.turn_trigger_rad:
         return True
     if np.linalg.norm(path[:, :2] - path[0, :2], axis=-1).max() < cfg.travel_min_m:
         from wbm.motion.stepping import plan_footsteps
@@ -217,6 +224,31 @@ def support_path(target_pos: np.ndarray, fps: float, start_feet: np.ndarray, cfg
     xy = _smooth(mid, sigma) - np.einsum("tij,j->ti", rot, offset0)
     xy = xy - xy[0] + c0[:2]  # the smoothing moved frame 0 a little: the path starts at the feet
     return np.concatenate([xy, yaw[:, None]], -1)
+
+
+def body_turn(target_pos: np.ndarray, path: np.ndarray, fps: float, cfg: WalkConfig) -> np.ndarray:
+    """(T,) rad: how far the body turns from frame 0, as both arms agree: the turn of the wrists' facing (`path`'s
+    heading, from `support_path`), as far as each wrist's bearing from the start feet's centre (`path[0]`) turns the
+    same way by at least `turn_agree_fraction` of it (the line's turn capped at the smaller bearing turn over that
+    fraction). A body that turns carries both wrists around its feet; one arm reaching across turns the wrists'
+    line (by up to 2.1 rad in the library's `cross_reach`, the pelvis 0.45 rad at most) while the other wrist's
+    bearing stays (within 0.01 rad there). Bearings are unwrapped in time and smoothed as the path
+    (`path_smooth_s`); a wrist nearer the centre than `min_wrist_spread_m` gives none there (filled from its other
+    frames; never farther: no say)."""
+    pos = np.asarray(target_pos, dtype=np.float64)[:, :, :2]
+    line = path[:, 2] - path[0, 2]  # (T,)
+    sign = np.sign(line)
+    agreed = np.abs(line)
+    t = np.arange(len(pos))
+    for k in (LEFT, RIGHT):
+        rel = pos[:, k] - path[0, :2]  # (T, 2)
+        ok = np.linalg.norm(rel, axis=-1) > cfg.min_wrist_spread_m
+        if not ok.any():
+            continue
+        bearing = np.interp(t, t[ok], np.unwrap(np.arctan2(rel[ok, 1], rel[ok, 0])))
+        bearing = _smooth(bearing, cfg.path_smooth_s * fps)
+        agreed = np.minimum(agreed, np.maximum(sign * (bearing - bearing[0]), 0.0) / cfg.turn_agree_fraction)
+    return sign * agreed
 
 
 def _period(speed: float, turn_rate: float, cfg: WalkConfig) -> float:
