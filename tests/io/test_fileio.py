@@ -54,3 +54,32 @@ def test_a_read_only_file_system_is_reported_with_the_users_path(tmp_path, monke
     with pytest.raises(OSError) as e:
         atomic_savez(out / "p.plan.npz", {"x": np.zeros(2)})
     assert (e.value.errno, e.value.filename) == (errno.EROFS, str(out / "p.plan.npz")), e.value
+
+
+def test_npz_arrays_read_as_numpy_reads_them(tmp_path):
+    """`read_npz_of_format` parses the arrays' headers itself (`fileio._read_plain_npy`): every dtype, shape and memory
+    order comes back as `np.load` gives it (writable), and what it does not parse (an object array) still fails
+    with the field named."""
+    from wbm.fileio import read_npz_of_format
+
+    arrays = {
+        "format": np.array("wbm.test"), "f8": np.arange(12.0).reshape(2, 3, 2), "f4_big": np.arange(5, dtype=">f4"),
+        "flag": np.array([True, False]), "names": np.array(["a", "bcd"]), "scalar": np.array(7),
+        "fortran": np.asfortranarray(np.arange(6.0).reshape(2, 3)), "empty": np.zeros((0, 3)), "one": np.ones((1,)),
+        "wide": np.zeros((2, 30, 4, 1), dtype=np.int16),
+    }
+    for compressed in (True, False):
+        path = tmp_path / f"a{compressed}.npz"
+        (np.savez_compressed if compressed else np.savez)(path, **arrays)
+        got = read_npz_of_format(path, "wbm.test")
+        with np.load(path) as z:
+            assert set(got) == set(z.files)
+            for k in z.files:
+                a, b = z[k], got[k]
+                assert (a.dtype, a.shape, a.flags.f_contiguous, a.flags.c_contiguous) == \
+                       (b.dtype, b.shape, b.flags.f_contiguous, b.flags.c_contiguous), k
+                assert np.array_equal(a, b) and b.flags.writeable, k
+    bad = tmp_path / "obj.npz"
+    np.savez(bad, format=np.array("wbm.test"), things=np.array([{}, 1], dtype=object))
+    with pytest.raises(ValueError, match="field 'things' holds object arrays"):
+        read_npz_of_format(bad, "wbm.test")

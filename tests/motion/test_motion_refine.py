@@ -364,3 +364,50 @@ def test_a_failed_qp_keeps_the_previous_frame_with_its_own_hands():
     assert not np.array_equal(out.hand_joint_pos[k], out.hand_joint_pos[k - 1])
     assert np.abs(out.joint_pos[k + 1] - out.joint_pos[k]).max() > 1e-4  # the next frames move on
     np.testing.assert_array_equal(out.joint_pos[: k], ok.joint_pos[: k])
+
+
+def test_the_self_collision_gate_never_leaves_out_a_near_pair():
+    """`ik.SelfCollisionGate` on 400 configurations (joints drawn about the standing pose and across their
+    limits): wherever placo measures a pair within the trigger the gate keeps the pairs (it may keep them up to
+    1 mm beyond it), and where it leaves them out placo measures nothing."""
+    from wbm.motion.ik import SelfCollisionGate, load_ik_robot
+
+    robot = load_ik_robot(True)
+    trigger = refine_config().collision_trigger
+    gate = SelfCollisionGate(robot, trigger)
+    q0 = robot.state.q.copy()
+    lo, hi = np.clip(robot.model.lowerPositionLimit[7:], -3, 3), np.clip(robot.model.upperPositionLimit[7:], -3, 3)
+    rng = np.random.default_rng(0)
+    kept = 0
+    for i in range(400):
+        q = q0.copy()
+        q[7:] = rng.uniform(lo, hi) if i % 2 else np.clip(q0[7:] + rng.normal(0.0, 0.3, lo.shape), lo, hi)
+        robot.state.q = q
+        robot.update_kinematics()
+        gate.restore()
+        nearest = min(d.min_distance for d in robot.distances())
+        near = gate.update(q)
+        kept += near
+        assert near or nearest >= trigger, (i, nearest)
+        assert near == (len(robot.distances()) > 0)
+        if near:
+            assert nearest < trigger + 1e-3 + 1e-6
+    assert 50 < kept < 390  # both cases drawn
+
+
+def test_the_self_collision_gate_changes_no_plan():
+    """A one-hand reach across the body (the hand passes the torso): the refinement with the gate equals the one
+    that measures every pair on every solve, bit for bit, and the robot has its full pair list afterwards."""
+    clip = load_motion(MOTIONS / "0424_cross_reach.npz")
+    pos, quat = body_poses(clip, c.WRIST_BODIES)
+    gated, ungated = WholeBodyRefiner(), WholeBodyRefiner()
+    ungated._collision_gate = None
+    calls = []
+    update = gated._collision_gate.update
+    gated._collision_gate.update = lambda q: calls.append(update(q)) or calls[-1]
+    a, _ = gated.refine(clip, pos, quat)
+    b, _ = ungated.refine(clip, pos, quat)
+    assert any(calls) and not all(calls)  # some solves had a pair near, some none
+    np.testing.assert_array_equal(a.joint_pos, b.joint_pos)
+    np.testing.assert_array_equal(a.root_pos, b.root_pos)
+    assert len(gated.robot.collision_model.collisionPairs) == 45

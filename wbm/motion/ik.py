@@ -255,6 +255,51 @@ def add_self_collision_avoidance(solver, margin: float, trigger: float):
     return col
 
 
+class SelfCollisionGate:
+    """Leaves the self-collision pairs out of a solve when none of them is near (exactly what placo would do there).
+
+    placo's self-collision constraint measures every pair on every solve (`RobotWrapper.distances`: a fresh
+    pinocchio `GeometryData` and 45 result objects, ~100 of the QP's ~190 us) and adds rows only for pairs closer
+    than the trigger. Before a solve, `update(q)` asks pinocchio whether any pair is within `trigger` + `slack`
+    (`computeCollisions` with that security margin on a `GeometryData` kept here, stopping at the first: 10-20
+    us); if none is, the robot's pair list is emptied for the solve (placo then measures nothing and adds no row,
+    as it would have added none), else the full list is back in its order (the same rows as without the gate).
+    `slack` covers the difference between hpp-fcl's collision test and its distance (GJK tolerances, ~1e-6 m).
+    """
+
+    def __init__(self, robot, trigger: float, slack: float = 1e-3):
+        import pinocchio as pin
+
+        self._pin = pin
+        self._model = robot.model
+        self._geom = robot.collision_model  # placo's own (a reference: emptying it empties the robot's list)
+        self._check_geom = self._geom.copy()  # the full list, for the test (the robot's may be empty)
+        self._data = pin.Data(self._model)
+        self._geom_data = pin.GeometryData(self._check_geom)
+        for request in self._geom_data.collisionRequests:
+            request.security_margin = trigger + slack
+        self._pairs = [pin.CollisionPair(p.first, p.second) for p in self._geom.collisionPairs]
+        self.loaded = True
+
+    def update(self, q: np.ndarray) -> bool:
+        """Load the pairs (True) if some pair may be within the trigger at placo configuration `q`, else empty them."""
+        near = bool(self._pin.computeCollisions(self._model, self._data, self._check_geom, self._geom_data, q, True))
+        if near and not self.loaded:
+            for pair in self._pairs:
+                self._geom.addCollisionPair(pair)
+        elif not near and self.loaded:
+            self._geom.removeAllCollisionPairs()
+        self.loaded = near
+        return near
+
+    def restore(self) -> None:
+        """The full pair list back (after a plan: the robot is left as it was built)."""
+        if not self.loaded:
+            for pair in self._pairs:
+                self._geom.addCollisionPair(pair)
+            self.loaded = True
+
+
 # ---------------------------------------------------------------------------
 # Report
 # ---------------------------------------------------------------------------

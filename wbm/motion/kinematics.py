@@ -141,23 +141,27 @@ def _model_body_names(model) -> tuple[str, ...]:
 
 
 def _forward(
-    model, qpos: np.ndarray, qvel: np.ndarray | None, body_ids: np.ndarray, site_ids: np.ndarray | None = None
+    model, qpos: np.ndarray, qvel: np.ndarray | None, body_ids: np.ndarray, site_ids: np.ndarray | None = None,
+    com: bool = True,
 ) -> dict[str, np.ndarray]:
     """MuJoCo C kinematics per frame. qpos (T, nq), qvel (T, nv) or None.
 
-    Returns pos (T, B, 3), quat (T, B, 4), com (T, 3), and with qvel lin_vel,
-    ang_vel (T, B, 3); with site_ids site_pos (T, S, 3).
+    Returns pos (T, B, 3), quat (T, B, 4), com (T, 3) (unless `com` is False: no `mj_comPos`, ~2.7 of the
+    ~20 us a frame costs), and with qvel lin_vel, ang_vel (T, B, 3); with site_ids site_pos (T, S, 3).
     """
     import mujoco
 
     data = mujoco.MjData(model)
     num_frames, num_bodies = qpos.shape[0], len(body_ids)
     root = model.body(c.ROOT_BODY).id
+    com = com or qvel is not None  # the velocities need mj_comPos
     out = {
         "pos": np.empty((num_frames, num_bodies, 3)),
         "quat": np.empty((num_frames, num_bodies, 4)),
-        "com": np.empty((num_frames, 3)),
     }
+    com_out = np.empty((num_frames, 3)) if com else None
+    if com:
+        out["com"] = com_out
     if site_ids is not None:
         out["site_pos"] = np.empty((num_frames, len(site_ids), 3))
     if qvel is not None:
@@ -171,9 +175,10 @@ def _forward(
     for t in range(num_frames):
         data_qpos[:] = qpos[t]
         mujoco.mj_kinematics(model, data)
-        mujoco.mj_comPos(model, data)
         all_pos[t], all_quat[t] = xpos, xquat
-        out["com"][t] = subtree_com[root]
+        if com:
+            mujoco.mj_comPos(model, data)
+            com_out[t] = subtree_com[root]
         if site_ids is not None:
             out["site_pos"][t] = site_xpos[site_ids]
         if qvel is not None:
@@ -194,7 +199,7 @@ def _forward(
 def body_poses(motion: Motion, body_names: Sequence[str], model=None) -> tuple[np.ndarray, np.ndarray]:
     """World poses of `body_names` on every frame: pos (T, B, 3), quat (T, B, 4) wxyz."""
     model = g1_mj_model() if model is None else model
-    out = _forward(model, motion_qpos(motion, model), None, _body_ids(model, body_names))
+    out = _forward(model, motion_qpos(motion, model), None, _body_ids(model, body_names), com=False)
     return out["pos"], out["quat"]
 
 
@@ -202,7 +207,7 @@ def site_positions(motion: Motion, site_names: Sequence[str], model=None) -> np.
     """World positions `(T, S, 3)` of MuJoCo sites (`constants.SITE_FRAMES`) on every frame."""
     model = g1_mj_model() if model is None else model
     ids = np.array([model.site(n).id for n in site_names], dtype=np.int64)
-    return _forward(model, motion_qpos(motion, model), None, np.array([0]), ids)["site_pos"]
+    return _forward(model, motion_qpos(motion, model), None, np.array([0]), ids, com=False)["site_pos"]
 
 
 def com_positions(motion: Motion, model=None) -> np.ndarray:

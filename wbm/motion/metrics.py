@@ -184,8 +184,8 @@ def motion_errors(motion: Motion, reference: Motion, model=None) -> dict[str, fl
         raise ValueError(f"motion_errors: motion has {motion.num_frames} frames, reference {reference.num_frames}")
     model = g1_mj_model() if model is None else model
     ids = _body_link_ids(model)
-    pos = _forward(model, motion_qpos(motion, model), None, ids)["pos"]  # (T, 30, 3), pelvis first
-    ref = _forward(model, motion_qpos(reference, model), None, ids)["pos"]
+    pos = _forward(model, motion_qpos(motion, model), None, ids, com=False)["pos"]  # (T, 30, 3), pelvis first
+    ref = _forward(model, motion_qpos(reference, model), None, ids, com=False)["pos"]
     out = {
         "mpjpe_global_m": float(np.linalg.norm(pos - ref, axis=-1).mean()),
         "mpjpe_root_rel_m": float(np.linalg.norm((pos - pos[:, :1]) - (ref - ref[:, :1]), axis=-1).mean()),

@@ -84,7 +84,7 @@ from wbm.math import (
     quat_slerp,
 )
 from wbm.motion.format import Motion
-from wbm.motion.ik import add_self_collision_avoidance, clamp_target, load_ik_robot, pose_matrices
+from wbm.motion.ik import SelfCollisionGate, add_self_collision_avoidance, clamp_target, load_ik_robot, pose_matrices
 from wbm.motion.kinematics import _body_ids, _forward, g1_mj_model, motion_qpos
 from wbm.motion.support import convex_hull_clockwise, foot_sole_points_w
 
@@ -584,8 +584,12 @@ class WholeBodyRefiner:
             self.com_constraint = solver.add_com_polygon_constraint(square, cfg.com_margin)
             self.com_constraint.configure("com_in_support", "soft", cfg.com_weight)
         solver.add_regularization_task(cfg.step_damping_weight)
+        self._collision_gate = None
         if cfg.self_collisions:
             add_self_collision_avoidance(solver, cfg.collision_margin, cfg.collision_trigger)
+            # Pairs measured only on solves where one is near (bit-identical plans; the five demos' hybrid
+            # 57 % of solves have none within the trigger).
+            self._collision_gate = SelfCollisionGate(robot, cfg.collision_trigger)
         self.solver = solver
         for j in c.BODY_JOINTS:  # the limits the metrics check (`wbm.motion.metrics.body_joint_velocity_limits`)
             robot.set_velocity_limit(j, cfg.velocity_limit_scale * c.JOINT_GAINS[j].velocity_limit)
@@ -648,7 +652,7 @@ class WholeBodyRefiner:
         # Near a known frame an unknown one is pulled (with the ramp's weight) toward the interpolated targets.
         task_pos, task_quat = fill_unknown_targets(target_pos, target_quat, known)
         model = g1_mj_model()
-        fk = _forward(model, motion_qpos(motion, model), None, self._fk_ids[:2])  # one pass
+        fk = _forward(model, motion_qpos(motion, model), None, self._fk_ids[:2], com=False)  # one pass
         foot_pos, foot_quat = fk["pos"], fk["quat"]  # (T, 2, 3), (T, 2, 4) of the input
         if feet is not None:  # footsteps: planted outside the swings, at the footstep poses
             if feet.foot_pos.shape != (T, 2, 3) or feet.foot_quat.shape != (T, 2, 4) or feet.swing.shape != (T, 2) \
@@ -728,6 +732,7 @@ class WholeBodyRefiner:
         wrist_weight = w_wrist.astype(np.float64).tolist()
         polygon_keys = list(zip(*foot_contact.T.tolist(), *phase_start.T.tolist()))
         q_last = robot.state.q.copy()  # the configuration of the previous frame (qs[t - 1]), here the start
+        gate = self._collision_gate
         try:
             for t in range(T_solve):
                 if t > 0:  # the prior's step (module docstring); then the QP corrects within the rest of the limits
@@ -776,6 +781,8 @@ class WholeBodyRefiner:
                         self._set_wrist_targets(target_T[t])
                         # (a copy: placo reuses the array's memory)
                         q_it = robot.state.q.copy() if first and cfg.first_frame_tolerance > 0 else None
+                        if gate is not None:
+                            gate.update(robot.state.q)
                         solver.solve(True)
                         qp_iterations[t] = it + 1
                         if it == n_iter - 1:
@@ -793,6 +800,8 @@ class WholeBodyRefiner:
         finally:
             if com_task is not None:
                 solver.remove_task(com_task)
+            if gate is not None:
+                gate.restore()
         qs[T_solve:] = qs[T_solve - 1]
 
         # One QP step per frame leaves the held feet a second-order ~0.1-0.3 mm off their poses (measured on the
@@ -807,7 +816,7 @@ class WholeBodyRefiner:
         root_quat = quat_sign_continuous(quat_xyzw[:, [3, 0, 1, 2]])
         out = dataclasses.replace(motion, root_pos=qs[:, 0:3].copy(), root_quat=root_quat,
                                   joint_pos=qs[:, self._body_idx].copy(), hand_joint_pos=qs[:, self._hand_idx].copy())
-        fk = _forward(model, motion_qpos(out, model), None, self._fk_ids)
+        fk = _forward(model, motion_qpos(out, model), None, self._fk_ids, com=False)
         feet_p, feet_q, wrist_p, wrist_q = fk["pos"][:, :2], fk["quat"][:, :2], fk["pos"][:, 2:], fk["quat"][:, 2:]
         dz = sole_height_shift(lowest_contact_sole(foot_pos, foot_quat), lowest_contact_sole(feet_p, feet_q))  # (T,)
         out.root_pos[:, 2] += dz
