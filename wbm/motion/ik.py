@@ -499,8 +499,10 @@ class WholeBodyIK:
         self.posture_task = solver.add_joints_task()
         self.posture_task.set_joints({j: float(self._stand_q[i]) for j, i in zip(c.BODY_JOINTS, self._body_idx)})
         self.posture_task.configure("posture", "soft", config.posture_weight)
+        self._collision_gate = None
         if config.self_collisions:
             add_self_collision_avoidance(solver, config.collision_margin, config.collision_trigger)
+            self._collision_gate = SelfCollisionGate(robot, config.collision_trigger)  # the same plans, fewer measures
         self.solver = solver
 
     def _configure_com(self, soft: bool) -> None:
@@ -559,6 +561,8 @@ class WholeBodyIK:
         try:
             for _ in range(n):
                 self._set_clamped_targets(targets)
+                if self._collision_gate is not None:
+                    self._collision_gate.update(self.robot.state.q)
                 self.solver.solve(True)
                 self.robot.update_kinematics()
         except RuntimeError:  # placo raises QPError (a RuntimeError) on infeasible problems
@@ -708,6 +712,8 @@ class WholeBodyIK:
         finally:
             if com_task is not None:
                 self.solver.remove_task(com_task)
+            if self._collision_gate is not None:
+                self._collision_gate.restore()
 
         pos_err = np.linalg.norm(reached_T[..., :3, 3] - target_pos, axis=-1)
         rot_err = np.asarray(quat_angle_between(np.asarray(matrix_to_quat(reached_T[..., :3, :3])), target_quat))
