@@ -30,9 +30,14 @@ from benchmarks.report import append_table
 REPO = Path(__file__).resolve().parents[1]
 
 
+def _shown(folder: Path) -> str:
+    return str(folder.relative_to(REPO)) if folder.is_relative_to(REPO) else str(folder)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("folders", nargs="*", type=Path, default=[REPO / "data" / "motions", REPO / "data" / "motions_general"])
+    ap.add_argument("folders", nargs="*", type=Path,
+                    default=[REPO / "data" / "motions", REPO / "data" / "motions_general"])
     ap.add_argument("--notes", default="")
     ap.add_argument("--record", action="store_true")
     args = ap.parse_args()
@@ -71,8 +76,7 @@ def main() -> None:
          "body turn max (rad)"],
         rows,
         notes=("`benchmarks/walk_triggers.py` (module docstring): `walking.targets_travel` on every clip's wrists in "
-               f"its robot frame; folders {', '.join(str(f.relative_to(REPO)) if f.is_relative_to(REPO) else str(f) for f in args.folders)}. "
-               + args.notes),
+               f"its robot frame; folders {', '.join(_shown(f) for f in args.folders)}. " + args.notes),
         record=args.record,
     )
 

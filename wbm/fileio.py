@@ -235,8 +235,10 @@ def _npz_format_and(path, expected, error, wanted, read_all: bool) -> tuple[str,
     return fmt, arrays
 
 
-_PLAIN_NPY_HEADER = re.compile(r"\{'descr': '([<>|=]?[a-zA-Z]\d*)', 'fortran_order': (False|True), 'shape': \(([\d, ]*)\), \}")
-"""The header `np.save` writes (`np.lib.format`), e.g. `{'descr': '<f8', 'fortran_order': False, 'shape': (199, 2, 3), }`."""
+_PLAIN_NPY_HEADER = re.compile(
+    r"\{'descr': '([<>|=]?[a-zA-Z]\d*)', 'fortran_order': (False|True), 'shape': \(([\d, ]*)\), \}")
+"""The header `np.save` writes (`np.lib.format`), e.g.
+`{'descr': '<f8', 'fortran_order': False, 'shape': (199, 2, 3), }`."""
 
 
 def _read_plain_npy(z, key: str) -> np.ndarray:
