@@ -368,8 +368,8 @@ def test_a_failed_qp_keeps_the_previous_frame_with_its_own_hands():
 
 def test_the_self_collision_gate_never_leaves_out_a_near_pair():
     """`ik.SelfCollisionGate` on 400 configurations (joints drawn about the standing pose and across their
-    limits): wherever placo measures a pair within the trigger the gate keeps the pairs (it may keep them up to
-    1 mm beyond it), and where it leaves them out placo measures nothing."""
+    limits): every pair placo measures within the trigger is loaded, in the list's order (pairs out of it only
+    where some pair is within 1 mm more), and where no pair is near placo measures nothing."""
     from wbm.motion.ik import SelfCollisionGate, load_ik_robot
 
     robot = load_ik_robot(True)
@@ -385,13 +385,16 @@ def test_the_self_collision_gate_never_leaves_out_a_near_pair():
         robot.state.q = q
         robot.update_kinematics()
         gate.restore()
-        nearest = min(d.min_distance for d in robot.distances())
+        every = robot.distances()
+        within = {(d.objA, d.objB) for d in every if d.min_distance < trigger}
         near = gate.update(q)
         kept += near
-        assert near or nearest >= trigger, (i, nearest)
-        assert near == (len(robot.distances()) > 0)
+        loaded = [(d.objA, d.objB) for d in robot.distances()]
+        assert within <= set(loaded), (i, within, loaded)  # no pair within the trigger is left out
+        assert loaded == [(d.objA, d.objB) for d in every if (d.objA, d.objB) in set(loaded)]  # in their order
+        assert near == bool(loaded)
         if near:
-            assert nearest < trigger + 1e-3 + 1e-6
+            assert min(d.min_distance for d in every) < trigger + 1e-3 + 1e-6
     assert 50 < kept < 390  # both cases drawn
 
 
