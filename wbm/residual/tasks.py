@@ -108,7 +108,7 @@ def check_trained_tracker(metadata: dict[str, Any], env: ResidualTask, where: st
     trained_on = metadata.get(TRACKER_SHA256_KEY)
     if trained_on is not None and trained_on != env.tracker.weights_sha256:
         raise UsageError(
-            f"{where}: this residual was trained on the tracker whose weights have sha256 {trained_on[:12]}..., but "
+            f"{where}: this residual was trained on the tracker whose weights have fingerprint {trained_on[:12]}..., but "
             f"{env.cfg.tracker} holds {env.tracker.weights_sha256[:12]}... (a retrained tracker?). Point "
             "metadata.task.tracker (or --tracker when training) at the tracker it was trained on."
         )
