@@ -4,7 +4,7 @@
   plan's (measured 14.6 -> 5.1 cm over the whole box_lift episode; here the first 100 steps).
 * The command file round-trips through the task (`G1ResidualConfig.tracker_command`); a command that is not one
   of the plan (frames, pelvis, joint ranges, another plan's hash, not a plan file) is refused naming the file and
-  the field.
+  the field; it records the tracker it was shaped on and is refused under another.
 * A command equal to the plan gives the task exactly the plan's tracker window (so `tracker_command=None`, which
   reads the plan, is the task as before); `--g1.tracker-command` reaches the task config.
 * The smoothing is zero-phase and the rate limit holds.
@@ -47,6 +47,24 @@ def test_shaping_brings_the_tracker_wrists_onto_the_plan(tmp_path):
     np.testing.assert_array_equal(np.asarray(env.ref_wrist_pos), np.asarray(plan_env.ref_wrist_pos))
     moved = np.abs(np.asarray(env.cmd_joint_pos) - np.asarray(plan_env.cmd_joint_pos)).max()
     assert moved > 0.1
+    # The command answers one tracker's response: it records that tracker and is refused under another.
+    from wbm.sim.env import EnvError
+    from wbm.tracker.policy import TrackerPolicy, save_untrained_tracker
+
+    assert meta["tracker_sha256"] == TrackerPolicy.load(TRACKER).weights_sha256
+    other = save_untrained_tracker(tmp_path / "other_tracker")
+    with pytest.raises(EnvError, match="shaped on another tracker"):
+        G1ResidualEnv(dataclasses.replace(cfg, tracker=str(other), tracker_command=str(path)))
+
+
+def test_the_shipped_command_names_the_tracker_it_was_shaped_on():
+    """data/plans/box_lift.command.npz was shaped on the 2026-12-21 tracker, the one the shipped G1 residual carries."""
+    from wbm.motion.plan import load_plan
+    from wbm.tracker.policy import TrackerPolicy
+
+    meta = load_plan(ROOT / "data" / "plans" / "box_lift.command.npz").motion.meta["tracker_command"]
+    pinned = ROOT / "data" / "checkpoints" / "residual_g1" / "box_lift" / "tracker"
+    assert meta["tracker_sha256"] == TrackerPolicy.load(pinned).weights_sha256
 
 
 def _plan():

@@ -101,6 +101,7 @@ import numpy as np
 from robots.g1_dex3 import constants as c
 from robots.g1_dex3.model import build_spec, qpos_indices, qvel_indices
 from wbm.math import quat_conj, quat_mul, quat_rotate_inv, quat_to_rotvec
+from wbm.motion.plan import load_plan
 from wbm.residual.config import CONTACT_TERMS
 from wbm.residual.curriculum import evaluation_curriculum, task_curriculum
 from wbm.residual.g1_config import G1_TERM_NAMES, G1ResidualConfig
@@ -282,6 +283,14 @@ class G1ResidualEnv(MjxEnv):
             raise EnvError(f"{cfg.tracker}: the tracker runs at dt {tracker.spec.ctrl_dt} s, this task at {self.ctrl_dt} s")
         if tracker.spec.anchor_body != c.ANCHOR_BODY:
             raise EnvError(f"{cfg.tracker}: the tracker's anchor is {tracker.spec.anchor_body!r}, expected {c.ANCHOR_BODY!r}")
+        if cfg.tracker_command is not None:
+            shaped_on = dict(load_plan(cfg.tracker_command).motion.meta).get("tracker_command", {}).get("tracker_sha256")
+            if shaped_on is not None and shaped_on != tracker.weights_sha256:
+                raise EnvError(
+                    f"{cfg.tracker_command}: meta tracker_command.tracker_sha256 {shaped_on[:12]}... is not the fingerprint "
+                    f"of {cfg.tracker} ({tracker.weights_sha256[:12]}...): the command was shaped on another tracker's "
+                    "response; pass that tracker (--tracker) or shape the command again (benchmarks/g1_shaping.py)"
+                )
         m = self.mj_model
         self.cfg = cfg
         self.tracker = tracker

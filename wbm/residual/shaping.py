@@ -239,7 +239,8 @@ def shape_tracker_command(task_cfg, cfg: ShapingConfig = ShapingConfig(), tracke
     centre, half = ranges.mean(-1), 0.5 * cfg.limit_factor * (ranges[:, 1] - ranges[:, 0])
     lo, hi = np.minimum(centre - half, p.joint_pos), np.maximum(centre + half, p.joint_pos)  # (T_plan, 29)
     meta = {"tracker_command": {"plan": _shown(task_cfg.plan), "plan_sha256": file_sha256(task_cfg.plan),
-                                "tracker": _shown(task_cfg.tracker), "shaping": dataclasses.asdict(cfg)}}
+                                "tracker": _shown(task_cfg.tracker), "tracker_sha256": tracker.weights_sha256,
+                                "shaping": dataclasses.asdict(cfg)}}
     correction = np.zeros_like(p.joint_pos)  # (T_plan, 29) on the plan's grid
     rows, commands = [], []
     best, scale = None, 1.0  # best: (row index, its correction, its update); scale: the backtracking factor
