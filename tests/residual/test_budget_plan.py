@@ -1,5 +1,6 @@
 """A budgeted run (`max_minutes`) plans its length after the first timed iteration, so the VOC schedule runs
-to its last stage inside the budget; a budgeted resume plans again and the VOC never goes back up.
+to its last stage inside the budget; a budgeted resume plans again, its schedule continues where it stopped
+(a checkpoint from before the progress anchor too) and the VOC never goes back up.
 
 The env is a point mass carrying the residual task's curriculum entries and gate metric (constant, so the
 gate converges at once): `train_variants`'s budget path compiles in seconds and runs thousands of
@@ -13,10 +14,12 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from safetensors.numpy import load_file, save_file
 
 from wbm.residual.config import sharpa_residual_config
-from wbm.residual.curriculum import task_curriculum
+from wbm.residual.curriculum import PROGRESS_ANCHOR_DEFAULTS, schedule_progress, task_curriculum
 from wbm.residual.train import PROVISIONAL_PLAN, RunConfig, _set_plan, read_csv_rows, train_variants, variant_grid
+from wbm.rl.checkpoint import RUN_CHECKPOINTS, STATE_FILE, latest_checkpoint
 from wbm.rl.config import NetworkConfig, PPOConfig
 from wbm.rl.toy import PointMass
 from wbm.sim.voc import VOC_SCALES
@@ -90,6 +93,9 @@ def test_budgeted_run_reaches_the_last_voc_stage_and_a_resume_keeps_it(tmp_path)
     reached = next(i for i, s in enumerate(stages) if s == LAST_STAGE) + 1
     assert reached <= 0.9 * first["iterations"]  # VOC 0 with training left at it (published: at 0.55 of the plan)
 
+    # The checkpoints as written before the progress anchor existed: the resume fills it with (0, 0).
+    for name in ("cws_s0", "none_s0"):
+        _without_progress_anchor(latest_checkpoint(tmp_path / name / RUN_CHECKPOINTS))
     # Its setup reads the checkpoints and compiles the resumed envs' reset inside its budget (seconds on a loaded
     # CPU: with the first call's 0.08 minutes it once had no iteration left), so it gets a longer budget.
     second = train_variants(_budgeted(tmp_path, 0.3), env=env)
@@ -100,6 +106,23 @@ def test_budgeted_run_reaches_the_last_voc_stage_and_a_resume_keeps_it(tmp_path)
     after = [r for r in rows if r["iteration"] > first["iterations"]]
     assert after and all(r["curriculum/voc_stage"] == LAST_STAGE for r in after)  # the VOC never goes back up
     assert after[-1]["curriculum/plan_env_steps"] == planned
+    # The schedule continues across the resume: progress (1 at the first call's end) and the frame-0 starts
+    # never go back (before the anchor: progress fell to done / new plan and frame0_prob to 0).
+    for key in ("curriculum/progress", "curriculum/frame0_prob"):
+        values = [r[key] for r in rows if key in r]
+        assert values == sorted(values), key
+    before = [r for r in rows if r["iteration"] <= first["iterations"] and "curriculum/progress" in r]
+    assert after[-1]["curriculum/progress"] > before[-1]["curriculum/progress"]
+    assert after[-1]["curriculum/frame0_prob"] == 0.5
+
+
+def _without_progress_anchor(checkpoint) -> None:
+    """Rewrites `checkpoint` as one from before the progress anchor (no `curriculum/progress_anchor*` tensors)."""
+    file = checkpoint / STATE_FILE
+    saved = load_file(str(file))
+    tensors = {k: v for k, v in saved.items() if k.removeprefix("curriculum/") not in PROGRESS_ANCHOR_DEFAULTS}
+    assert len(tensors) == len(saved) - len(PROGRESS_ANCHOR_DEFAULTS)
+    save_file(tensors, str(file))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,16 +130,39 @@ class _State:
     curriculum: dict
 
 
+def _host_state(**entries) -> _State:
+    """Two variants' curricula on a plan of 1,000 env steps with a fresh run's anchor, `entries` over them."""
+    cur = {
+        "plan_env_steps": jnp.asarray([1000.0, 1000.0]),
+        "progress_anchor": jnp.zeros(2),
+        "progress_anchor_env_steps": jnp.zeros(2),
+        "voc_stage": jnp.asarray([3, 5], jnp.int32),
+        "voc_stage_start": jnp.asarray([0.2, 0.5]),  # progress units: env steps 200 and 500
+    }
+    return _State(curriculum={**cur, **{k: jnp.asarray(v) for k, v in entries.items()}})
+
+
 def test_a_new_plan_keeps_the_stage_and_the_env_step_it_started_at():
-    ts = _State(
-        curriculum={
-            "plan_env_steps": jnp.asarray([1000.0, 1000.0]),
-            "voc_stage": jnp.asarray([3, 5], jnp.int32),
-            "voc_stage_start": jnp.asarray([0.2, 0.5]),  # progress units: env steps 200 and 500
-        }
-    )
-    out = _set_plan(ts, 4000.0)
+    out = _set_plan(_host_state(), 4000.0)  # within a call (a fresh run's first plan, a late one shrunk)
     np.testing.assert_allclose(np.asarray(out.curriculum["plan_env_steps"]), [4000.0, 4000.0])
     np.testing.assert_allclose(np.asarray(out.curriculum["voc_stage_start"]) * 4000.0, [200.0, 500.0], rtol=1e-6)
     np.testing.assert_array_equal(np.asarray(out.curriculum["voc_stage"]), [3, 5])
+    np.testing.assert_array_equal(np.asarray(out.curriculum["progress_anchor"]), [0.0, 0.0])
     assert out.curriculum["voc_stage_start"].dtype == jnp.float32
+
+
+def test_a_resumed_plan_continues_the_progress_where_it_stopped():
+    # Resumed at 600 env steps of the 1,000 planned: progress 0.6, then the rest (0.6 -> 1) over a plan of 1,600.
+    out = _set_plan(_host_state(), 1600.0, anchor_env_steps=600.0)
+    cur = out.curriculum
+    np.testing.assert_allclose(np.asarray(cur["progress_anchor"]), [0.6, 0.6], rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(cur["progress_anchor_env_steps"]), [600.0, 600.0])
+    np.testing.assert_allclose(np.asarray(schedule_progress(cur, 600.0)), [0.6, 0.6], rtol=1e-6)  # continuous
+    np.testing.assert_allclose(np.asarray(schedule_progress(cur, 1100.0)), [0.8, 0.8], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(schedule_progress(cur, 1600.0)), [1.0, 1.0], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(cur["voc_stage_start"]), [0.2, 0.5])  # stages began before: kept
+    # A run that had finished (1,000 of 1,000) trains on at its end; the same plan again moves nothing.
+    done = _set_plan(_host_state(), 1500.0, anchor_env_steps=1000.0).curriculum
+    assert np.all(np.asarray(schedule_progress(done, 1500.0)) >= 1.0)
+    same = _set_plan(_host_state(), 1000.0, anchor_env_steps=600.0).curriculum
+    np.testing.assert_array_equal(np.asarray(same["progress_anchor"]), [0.0, 0.0])

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import pytest
 from safetensors.numpy import load_file, save_file
 
-from wbm.rl.checkpoint import CheckpointError, load_checkpoint, load_policy, mean_action
+from wbm.rl.checkpoint import CheckpointError, load_checkpoint, load_policy, mean_action, unflatten_tree
 from wbm.rl.config import NetworkConfig, PPOConfig
 from wbm.rl.loop import train_loop
 from wbm.rl.toy import PointMass
@@ -142,3 +142,14 @@ def test_checkpoint_seconds_writes_a_checkpoint_once_the_interval_has_passed(tmp
     saved = lambda d: sorted(p.name for p in (tmp_path / d).iterdir())  # noqa: E731
     assert saved("clock") == ["iter_00000001", "iter_00000002", "iter_00000003"]
     assert saved("count") == ["iter_00000003"]
+
+
+def test_a_tensor_older_checkpoints_lack_is_filled_only_where_a_default_is_given():
+    leaf = jax.ShapeDtypeStruct
+    template = {"curriculum": {"plan": leaf((), jnp.float32), "anchor": leaf((2,), jnp.float32)}}
+    tensors = {"curriculum/plan": np.asarray(5.0, np.float32)}  # written before "anchor" existed
+    tree = unflatten_tree(template, tensors, "", "old.safetensors", {"curriculum/anchor": 0.0})
+    np.testing.assert_array_equal(tree["curriculum"]["anchor"], np.zeros(2, np.float32))
+    assert tree["curriculum"]["anchor"].dtype == np.float32 and float(tree["curriculum"]["plan"]) == 5.0
+    with pytest.raises(CheckpointError, match="old.safetensors: tensor 'curriculum/anchor' is missing"):
+        unflatten_tree(template, tensors, "", "old.safetensors", {"curriculum/other": 0.0})

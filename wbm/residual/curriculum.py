@@ -6,8 +6,10 @@
   takes effect, run in units of the *planned* env steps: progress is
   `env_steps / plan_env_steps`, so the plan is data (`curriculum["plan_env_steps"]`)
   that the trainer sets once it has measured the throughput, and nothing
-  recompiles. Sharpa (`sharpa_voc_schedule`): the published 250M-step change
-  points (`wbm.sim.voc`), each decay held until the gate metric has converged
+  recompiles; a run resumed on a new plan (an installment) continues from
+  where it stopped (below). Sharpa (`sharpa_voc_schedule`): the published
+  250M-step change points (`wbm.sim.voc`), each decay held until the gate
+  metric has converged
   (`VocCurriculum`'s gate settings). The gate metric is the variant's own
   weighted contact reward (`env/contact_reward`): CWS for `cws`, the position
   term for `position`, nothing for `none` (a constant converges at once, so
@@ -24,6 +26,23 @@
 
 Every other curriculum entry (the reward weights `w/*`, `eval_mode`, ...)
 passes through unchanged.
+
+**Resuming on a new plan.** Progress is a piecewise-linear clock of the env
+steps, anchored at the last resume (p0 = `progress_anchor` at s0 =
+`progress_anchor_env_steps`):
+
+    progress = p0 + (1 - p0) * (env_steps - s0) / (plan_env_steps - s0)
+
+so a resumed run's progress is continuous at the resume and the rest of the
+schedule (p0 -> 1) is spread over the new plan; a fresh run's anchor is (0, 0),
+which is `env_steps / plan_env_steps` (`schedule_progress`; the trainer moves
+the anchor with `replanned_curriculum`). Without it a budgeted run, which re-plans
+at each resume (plan = env steps done + what fits the call), fell back at every
+installment: progress 1.0 -> 0.55 -> 0.72 over three GPU calls and the frame-0
+start probability 0.5 -> 0 -> 0.5 (docs/results.md, "Third G1 GPU run"). A run
+that had finished its schedule (p0 >= 1) goes on by one unit per plan (its last
+stage; the clock only matters to a gated stage still held, whose hold limit
+counts progress).
 """
 
 from __future__ import annotations
@@ -32,6 +51,7 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 
 from wbm.residual.config import weights_to_dict
@@ -40,6 +60,57 @@ from wbm.rl.curriculum import CurriculumInfo
 from wbm.sim.voc import VOC_RUN_STEPS_M, VOC_SCALE_STEPS_M, VOC_SCALES, VocCurriculum, converged_update, is_converged, voc_stage_advance
 
 GATE_METRIC = "env/contact_reward"
+PROGRESS_ANCHOR_DEFAULTS = {"progress_anchor": 0.0, "progress_anchor_env_steps": 0.0}
+"""The progress anchor of a fresh run, and what a checkpoint written before the anchor existed is filled with
+(its progress was `env_steps / plan_env_steps`: the anchor (0, 0))."""
+
+
+def schedule_progress(curriculum: Mapping[str, Any], env_steps) -> jax.Array:
+    """The schedule's progress at `env_steps` (the module docstring's clock; elementwise, any batch shape).
+
+    A fresh run's anchor (0, 0) gives exactly `env_steps / max(plan, 1)`, the progress of runs before the anchor.
+    """
+    p0 = jnp.asarray(curriculum["progress_anchor"], jnp.float32)
+    s0 = jnp.asarray(curriculum["progress_anchor_env_steps"], jnp.float32)
+    span = jnp.where(p0 < 1.0, 1.0 - p0, 1.0)  # a finished schedule goes on by one unit per plan
+    length = jnp.maximum(jnp.asarray(curriculum["plan_env_steps"], jnp.float32) - s0, 1.0)
+    return p0 + span * (jnp.asarray(env_steps, jnp.float32) - s0) / length
+
+
+def replanned_curriculum(curriculum: Mapping[str, Any], plan: float, anchor_env_steps=None) -> dict[str, Any]:
+    """`curriculum` on a plan of `plan` env steps (entries elementwise: `()` or `(V,)` per variant).
+
+    `anchor_env_steps` (a resume; the env steps done): the anchor moves to the progress reached there, so progress
+    is continuous and the rest of the schedule runs over the new plan; where the plan is unchanged nothing
+    moves (the resume is exact). None (a plan made or shrunk within a call): the anchor stays, so the progress
+    after it is rescaled to the new plan, the first plan of a fresh run being `env_steps / plan` as before.
+
+    `voc_stage_start` (progress units) follows the same clock: a start before the anchor keeps its progress, one
+    after it keeps its env step (its progress rescaled by old / new length past the anchor).
+    """
+    cur = dict(curriculum)
+    old_plan = jnp.asarray(cur["plan_env_steps"], jnp.float32)
+    new_plan = jnp.full_like(old_plan, float(plan))
+    p0 = jnp.asarray(cur["progress_anchor"], jnp.float32)
+    s0 = jnp.asarray(cur["progress_anchor_env_steps"], jnp.float32)
+    if anchor_env_steps is not None:
+        moved = new_plan != old_plan
+        steps = jnp.full_like(s0, float(anchor_env_steps))
+        p0 = jnp.where(moved, schedule_progress(cur, steps), p0)
+        s0 = jnp.where(moved, steps, s0)
+        # Every stage started at or before the progress reached at the resume: their starts keep their progress.
+        old_length = new_length = 1.0
+    else:
+        old_length = jnp.maximum(old_plan - s0, 1.0)
+        new_length = jnp.maximum(new_plan - s0, 1.0)
+    cur["plan_env_steps"] = new_plan.astype(jnp.asarray(curriculum["plan_env_steps"]).dtype)
+    cur["progress_anchor"] = p0
+    cur["progress_anchor_env_steps"] = s0
+    if "voc_stage_start" in cur:
+        start = jnp.asarray(cur["voc_stage_start"], jnp.float32)
+        start = jnp.where(start > p0, p0 + (start - p0) * old_length / new_length, start)
+        cur["voc_stage_start"] = start.astype(jnp.asarray(curriculum["voc_stage_start"]).dtype)
+    return cur
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,8 +169,7 @@ class ResidualCurriculum:
     """Longest hold of a gated stage, in multiples of its scheduled length."""
 
     def __call__(self, curriculum: Mapping[str, Any], info: CurriculumInfo) -> dict[str, Any]:
-        plan = jnp.maximum(jnp.asarray(curriculum["plan_env_steps"], jnp.float32), 1.0)
-        progress = jnp.asarray(info.env_steps, jnp.float32) / plan
+        progress = schedule_progress(curriculum, info.env_steps)
         out = dict(curriculum)
         g = self.voc
         if g.gate:
@@ -167,7 +237,8 @@ def task_curriculum(weights) -> dict[str, Any]:
     cur.update({k: jnp.asarray(v, jnp.float32) for k, v in weights_to_dict(weights).items()})
     cur.update(
         plan_env_steps=jnp.asarray(1.0, jnp.float32),  # planned env steps of the run (set by the trainer)
-        progress=jnp.asarray(0.0, jnp.float32),  # env steps / plan
+        progress=jnp.asarray(0.0, jnp.float32),  # env steps / plan (anchored at the last resume: `schedule_progress`)
+        **{k: jnp.asarray(v, jnp.float32) for k, v in PROGRESS_ANCHOR_DEFAULTS.items()},  # (p0, s0): fresh run
         frame0_prob=jnp.asarray(0.0, jnp.float32),  # chance that a reset starts at frame 0
         eval_mode=jnp.asarray(0.0, jnp.float32),  # 1: evaluation episodes (frame 0, no VOC, no deviation terminations)
         init_object_noise=jnp.asarray(0.0, jnp.float32),  # m: uniform xy offset of the objects at a reset

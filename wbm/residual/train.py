@@ -25,10 +25,16 @@ Either way `train_variants` drives it from the host:
   the measurement.
 * **Resuming under a budget.** A budgeted call that resumes plans again:
   plan = the iterations done + what fits this call's budget (so rerunning a
-  budgeted command trains for its budget again). The curriculum keeps its VOC
-  stage (the VOC never goes back up) and the env step at which that stage
-  started, so the stages still to come are spread over the new plan. A fixed
-  plan that differs from the saved one is applied the same way.
+  budgeted command trains for its budget again). The schedule continues from
+  where it stopped: the curriculum anchors its progress at the resume (the
+  progress p0 reached at the env steps s0 done, `progress_anchor` and
+  `progress_anchor_env_steps`), so progress is continuous and never goes back,
+  and the rest of it (p0 -> 1: the VOC stages still to come, the frame-0
+  starts) runs over the new plan (`wbm.residual.curriculum.schedule_progress`);
+  the VOC stage and its start (progress units) stay. Until this call's first
+  timed iteration the saved plan and anchor run on. A fixed plan that differs
+  from the saved one is applied the same way; a checkpoint from before the
+  anchor loads with the anchor (0, 0), its progress env steps / plan.
 * **Small checkpoints.** One `wbm.rl` checkpoint per variant
   (`<out>/<run>/checkpoints/iter_*`: policy, optimizer, normalizer, key,
   counters, curriculum) **without the env states** (thousands of MJX states
@@ -68,7 +74,7 @@ import numpy as np
 
 from wbm.fileio import atomic_path, atomic_write_text
 from wbm.residual.config import CONTACT_VARIANTS, EVAL_OBJECT_NOISE, weights_to_dict
-from wbm.residual.curriculum import residual_curriculum
+from wbm.residual.curriculum import PROGRESS_ANCHOR_DEFAULTS, replanned_curriculum, residual_curriculum
 from wbm.residual.evaluate import (
     make_mjx_eval,
     summarize_trajectory,
@@ -110,6 +116,9 @@ TrainState = Any  # wbm.rl.ppo.TrainState or wbm.rl.flashsac.FlashSACState
 PROVISIONAL_PLAN = 1e12  # env steps a fresh budgeted run starts with: progress ~0 until the trainer has measured the
 # throughput. Never compared with: the curriculum stores it as float32 (999,999,995,904), which once hid
 # that a budgeted run had never planned (VOC 1 for a whole GPU run, 2026-12-23).
+OLD_CHECKPOINT_DEFAULTS = {f"curriculum/{k}": v for k, v in PROGRESS_ANCHOR_DEFAULTS.items()}
+"""Tensors a checkpoint written before the progress anchor lacks (filled on load: its progress was env steps /
+plan, the anchor (0, 0))."""
 PLOT_KEYS = (  # keys no row has are skipped (each task logs its own reward terms)
     "episode/return",
     "episode/length",
@@ -617,7 +626,7 @@ def _load_variants(
             raise CheckpointError(f"{path}: obs sizes {header['obs_sizes']} differ from the env's {obs_sizes}")
         if env is not None and hasattr(env, "tracker"):
             check_trained_tracker(header.get("metadata", {}), env, str(path))
-        states.append(load_train_state(path, template))
+        states.append(load_train_state(path, template, OLD_CHECKPOINT_DEFAULTS))
         iterations.add(int(header["iteration"]))
     if len(iterations) != 1:
         raise CheckpointError(f"{run.out}: the runs' latest checkpoints are at different iterations {sorted(iterations)}")
@@ -626,17 +635,13 @@ def _load_variants(
     return fill_fresh(jax.device_put(loaded), fresh)
 
 
-def _set_plan(ts: TrainState, plan: float) -> TrainState:
+def _set_plan(ts: TrainState, plan: float, anchor_env_steps: float | None = None) -> TrainState:
     """`ts` with `plan` env steps per run: the curriculum's (the VOC schedule) and, for FlashSAC, the cosine lr's
-    horizon. The VOC stage and the env step at which it started stay: `voc_stage_start` is in units of the plan
-    (`wbm.residual.curriculum` runs the schedule on env steps / plan), so it is rescaled by old plan / new plan.
+    horizon. `anchor_env_steps` (a resume, the env steps done): the schedule continues from the progress reached
+    there, the rest of it spread over the new plan; None (a plan made or shrunk within a call): progress since
+    the anchor is rescaled to the new plan (`wbm.residual.curriculum.replanned_curriculum`). The VOC stage stays.
     """
-    cur = dict(ts.curriculum)
-    old = jnp.maximum(jnp.asarray(cur["plan_env_steps"], jnp.float32), 1.0)  # (V,)
-    cur["plan_env_steps"] = jnp.full_like(cur["plan_env_steps"], plan)
-    if "voc_stage_start" in cur:
-        start = jnp.asarray(cur["voc_stage_start"], jnp.float32) * old / max(float(plan), 1.0)
-        cur["voc_stage_start"] = start.astype(cur["voc_stage_start"].dtype)
+    cur = replanned_curriculum(ts.curriculum, plan, anchor_env_steps)
     if hasattr(ts, "planned_env_steps"):
         return dataclasses.replace(ts, curriculum=cur, planned_env_steps=jnp.full_like(ts.planned_env_steps, plan))
     return dataclasses.replace(ts, curriculum=cur)
@@ -706,11 +711,12 @@ class _Progress:
     ckpts: list[pathlib.Path] = dataclasses.field(default_factory=list)
     """The checkpoints written when the loop ended."""
 
-    def set_plan(self, planned_iters: int, steps_per_iter: int) -> None:
-        """Plan `planned_iters` iterations: the state's curriculum and lr horizon, and the loggers' totals."""
+    def set_plan(self, planned_iters: int, steps_per_iter: int, resume: bool = False) -> None:
+        """Plan `planned_iters` iterations: the state's curriculum and lr horizon, and the loggers' totals.
+        `resume`: this call's first plan of a resumed run, from which the schedule continues (`_set_plan`)."""
         self.planned_iters = planned_iters
         self.plan = float(planned_iters * steps_per_iter)
-        self.ts = _set_plan(self.ts, self.plan)
+        self.ts = _set_plan(self.ts, self.plan, float(self.iteration * steps_per_iter) if resume else None)
         for lg in self.loggers:
             lg.total_env_steps = int(self.plan)
 
@@ -846,7 +852,7 @@ def _resume_or_start(job: _Job, ts: TrainState, resumed: bool, eval_future, t_co
         planned_iters = None
     else:
         plan = float(job.fixed_plan)
-        ts = _set_plan(ts, plan)
+        ts = _set_plan(ts, plan, float(iteration * steps_per_iter) if resumed else None)
         planned_iters = int(math.ceil(plan / steps_per_iter))
     if resumed:
         refill = "; the replay buffer refills through the warm-up" if algo_name(job.cfg) == "flashsac" else ""
@@ -919,7 +925,7 @@ def _time_first_iterations(job: _Job, p: _Progress, metrics, t_call: float) -> N
             left = p.deadline - time.monotonic()
             n_evals = 0 if job.run.eval_minutes is None else int(left / 60.0 / job.run.eval_minutes)
             left -= n_evals * 5.0 + (30.0 if n_evals else 0.0)  # periodic evaluations (first one compiles)
-            p.set_plan(p.iteration + max(1, int(0.97 * left / p.iter_time)), job.steps_per_iter)
+            p.set_plan(p.iteration + max(1, int(0.97 * left / p.iter_time)), job.steps_per_iter, resume=p.resumed)
             p.plan_provisional = False
             p.budget_plan = (time.monotonic(), p.iteration)
         V, steps = job.num_variants, job.steps_per_iter
@@ -932,7 +938,7 @@ def _time_first_iterations(job: _Job, p: _Progress, metrics, t_call: float) -> N
 def _replan_if_late(job: _Job, p: _Progress, now: float) -> None:
     """One timed iteration can be optimistic (host logging, checkpoints, evaluations, a shared CPU): a plan that
     the measured rate would not finish by the deadline shrinks to what fits, so the VOC schedule still runs its
-    course (the stage reached so far stays)."""
+    course (the stage reached so far stays; progress since the call's anchor is rescaled: it moves forward)."""
     if p.budget_plan is None or p.iteration < p.budget_plan[1] + 3:
         return
     rate = (now - p.budget_plan[0]) / (p.iteration - p.budget_plan[1])

@@ -106,12 +106,25 @@ def flatten_tree(tree: Any, prefix: str) -> dict[str, np.ndarray]:
     return out
 
 
-def unflatten_tree(template: Any, tensors: Mapping[str, np.ndarray], prefix: str, source: str) -> Any:
-    """Fills `template` (arrays or ShapeDtypeStructs) with `tensors[prefix/path]`, checking shapes and dtypes."""
+def unflatten_tree(
+    template: Any,
+    tensors: Mapping[str, np.ndarray],
+    prefix: str,
+    source: str,
+    defaults: Mapping[str, float] | None = None,
+) -> Any:
+    """Fills `template` (arrays or ShapeDtypeStructs) with `tensors[prefix/path]`, checking shapes and dtypes.
+
+    `defaults`: `{name: value}` for tensors that checkpoints written before they existed lack (the value is
+    broadcast to the template leaf's shape and dtype); any other missing tensor is an error.
+    """
     leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
     filled = []
     for path, leaf in leaves:
         name = "/".join(p for p in (prefix, tree_path_name(path)) if p)
+        if name not in tensors and defaults is not None and name in defaults:
+            filled.append(np.full(tuple(leaf.shape), defaults[name], dtype=np.dtype(leaf.dtype)))
+            continue
         if name not in tensors:
             raise CheckpointError(f"{source}: tensor {name!r} is missing (the checkpoint was written by a different setup)")
         value = tensors[name]
@@ -465,11 +478,12 @@ def write_policy_copy(
     return dest
 
 
-def load_train_state(path: str | os.PathLike, template: Any) -> Any:
+def load_train_state(path: str | os.PathLike, template: Any, defaults: Mapping[str, float] | None = None) -> Any:
     """The full TrainState of a checkpoint, filled into `template` (e.g. `jax.eval_shape` of the init).
 
     A checkpoint saved with `include_env_state=False` returns the state with `envs=None`
-    (the caller supplies fresh envs).
+    (the caller supplies fresh envs). `defaults`: values of tensors that older checkpoints lack
+    (`unflatten_tree`; e.g. `{"curriculum/progress_anchor": 0.0}`).
     """
     path = pathlib.Path(path)
     file = path / STATE_FILE
@@ -480,7 +494,7 @@ def load_train_state(path: str | os.PathLike, template: Any) -> Any:
         template = dataclasses.replace(template, envs=None)
     if hasattr(template, "buffer") and not header.get("replay", False):
         template = dataclasses.replace(template, buffer=None)
-    return unflatten_tree(template, load_file(str(file)), "", str(file))
+    return unflatten_tree(template, load_file(str(file)), "", str(file), defaults)
 
 
 def mean_action(config: PPOConfig | FlashSACConfig, params: Any, normalizer: Any, obs: Obs) -> jax.Array:
