@@ -42,6 +42,7 @@ SHARED_FIXTURES = {
     ("tests/tracker", "trained"),  # a `wbm train tracker` subprocess: the G1 tracker's MJX step and PPO
     ("tests/sim", "toy_run"),  # the toy MJX task's scan, compiled once
     ("tests/inpaint", "tiny_run"),  # a tiny inpainting model trained for ~15 s
+    ("tests/residual", "g1_job"),  # a G1 FlashSAC residual job: the G1 chain reads it, the G1 FlashSAC test resumes it
 }
 
 # The files (with their groups) started first, longest first: a multi-minute test started last leaves the other
@@ -52,9 +53,9 @@ LONGEST_FIRST = (
     "tests/tracker/test_tracker_training.py",  # the `trained` group with test_tracker_eval.py: 1267 / ~540
     "tests/residual/test_residual_training.py",  # 797 / ~600: the PPO fixture
     "tests/tools/test_device_preflight.py",  # 1423 / 280: the tracker installment dry run
-    "tests/residual/test_g1_chain.py",  # 668 / 370
-    # 1208 / 975 until its resume stopped compiling again (2026-12-24, fourth pass: 1,097 -> 561 CPU s, 1,583 ->
-    # 597 s wall alone with -n 0 from an empty cache)
+    # The `g1_job` group: the G1 chain (668 / 370) and the G1 FlashSAC test (1208 / 975) share one G1 job since
+    # 2026-12-24 (fifth pass: the two files alone with -n 0 from an empty cache 977 -> 549 CPU s, 1,013 -> 518 s wall)
+    "tests/residual/test_g1_chain.py",
     "tests/residual/test_g1_flashsac.py",
     "tests/residual/test_g1_task.py",  # 1150 / ~230: G1 MJX vs MuJoCo C at batch 2
     "tests/residual/test_residual_flashsac.py",  # 447 / 362: the FlashSAC fixture

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 from residual_data import BOX_LIFT
+from residual_jobs import G1_JOB_ITERATIONS, g1_train_command
 
 
 @pytest.fixture(scope="session")
@@ -68,3 +69,25 @@ def g1_backend(g1_env):
     from wbm.sim.mujoco_c import MujocoBackend
 
     return MujocoBackend(g1_env)
+
+
+
+# ---- one G1 FlashSAC job, shared by the G1 chain and the G1 FlashSAC test ----
+
+
+@pytest.fixture(scope="session")
+def g1_job(tmp_path_factory):
+    """(job folder, tracker) of one `wbm train residual` G1 job: a shipped demo with no plan (planned with the
+    shipped inpainting model), an untrained tracker, `G1_JOB_ITERATIONS` FlashSAC iterations (`g1_train_command`).
+
+    The G1 chain (test_g1_chain.py) reads it as a user's job; the FlashSAC test (test_g1_flashsac.py) resumes a
+    copy of it in the same process, which finds the job's env and compiled programs (`wbm.residual.train.task_env`,
+    `variant_trainer`): the G1 residual iteration, the suite's largest program, is traced and compiled once.
+    Do not write into the folder: copy it (`shutil.copytree`)."""
+    from wbm.tracker.policy import save_untrained_tracker
+
+    root = tmp_path_factory.mktemp("g1_job")
+    tracker = save_untrained_tracker(root / "tracker", seed=0, hidden=(32,))
+    out = root / "job"
+    g1_train_command(out, tracker, G1_JOB_ITERATIONS).run()
+    return out, tracker

@@ -2,9 +2,12 @@
 
 One test, as a user would run it: `wbm train residual --robot g1_dex3` on a
 shipped demo with no plan (it plans with the shipped inpainting model) and an
-untrained tracker checkpoint (none is shipped yet), 2 envs x 2 PPO iterations
-with a small network; `wbm eval residual` of the run in MuJoCo C; `wbm view
---screenshot` of the rollout (robot, object, contacts, the plan as a ghost).
+untrained tracker checkpoint (none is shipped yet), 2 envs x 2 iterations of
+the release's learner (FlashSAC) with small networks: the session's `g1_job`
+(conftest.py), which tests/residual/test_g1_flashsac.py resumes, so the G1
+iteration compiles once per run; `wbm eval residual` of the job in MuJoCo C;
+`wbm view --screenshot` of the rollout (robot, object, contacts, the plan as a
+ghost). The residual PPO learner is the Sharpa tests' (test_residual_training.py).
 """
 
 from __future__ import annotations
@@ -16,51 +19,41 @@ import numpy as np
 import pytest
 
 from residual_data import BOX_LIFT
+from residual_jobs import G1_JOB_ITERATIONS, g1_train_command
 
 
-def test_demo_to_plan_to_tracker_to_residual_to_eval_to_view(tmp_path):
+def test_demo_to_plan_to_tracker_to_residual_to_eval_to_view(g1_job, tmp_path):
     from wbm.motion.plan import file_sha256, load_plan, robot_to_world
-    from wbm.commands.residual import EvalResidual, TrainResidual
-    from wbm.residual.learners import residual_ppo_config
-    from wbm.rl.config import NetworkConfig
+    from wbm.commands.residual import EvalResidual
     from wbm.residual.config import ResidualEvalConfig
     from wbm.residual.train import read_csv_rows
     from wbm.rl.checkpoint import latest_checkpoint, read_header
     from wbm.sim.rollout import load_rollout
-    from wbm.tracker.policy import save_untrained_tracker
 
-    tracker = save_untrained_tracker(tmp_path / "tracker", seed=0, hidden=(32,))
-    out = tmp_path / "job"
+    out, tracker = g1_job
     # No tracker at the default path and none given: a clear error that says how to get one.
     with pytest.raises(SystemExit, match="wbm train tracker"):
-        TrainResidual.for_robot("g1_dex3", demo=BOX_LIFT, out=out, tracker=tmp_path / "missing", iterations=1).run()
-    TrainResidual.for_robot(
-        "g1_dex3",
-        demo=BOX_LIFT,
-        out=out,
-        tracker=tracker,
-        algo="ppo",  # the cheaper compile (FlashSAC on the Sharpa task: tests/residual/test_residual_flashsac.py)
-        ppo=residual_ppo_config(2, 4, num_minibatches=2, num_epochs=1, network=NetworkConfig(actor_hidden=(32,), critic_hidden=(32,), init_std=0.1)),
-        iterations=2,
-        final_eval=False,  # one more MJX compile; the MuJoCo C evaluation below covers it
-        checkpoint_minutes=1e9,
-    ).run()
+        g1_train_command(tmp_path / "job", tmp_path / "missing", 1).run()
 
     # Plan: the shipped inpainting model's, of this demo.
     plan = load_plan(out / "plan.npz")
     assert plan.planner == "inpaint" and plan.demo_sha256 == file_sha256(BOX_LIFT) and plan.hand_reference == "dex3_ref"
-    # Residual: two PPO iterations of the G1 task, every reward term logged and finite.
+    # Residual: two FlashSAC iterations of the G1 task, every reward term logged and finite.
     rows = read_csv_rows(out / "cws_s0" / "progress.csv")
-    assert [int(r["iteration"]) for r in rows] == [1, 2]
+    assert [int(r["iteration"]) for r in rows] == list(range(1, G1_JOB_ITERATIONS + 1)) == [1, 2]
     for r in rows:
         for term in ("pelvis_pos", "body", "object_pos", "progress", "palm_pos", "cws", "missed", "unintended", "termination"):
             assert f"env/reward/{term}" in r, term
-        assert all(math.isfinite(v) for v in r.values()) and r["env/nan_resets"] == 0.0
+        assert r["env/nan_resets"] == 0.0
+        for k, v in r.items():  # the learner's update metrics are NaN until learning starts (the first iteration)
+            assert math.isfinite(v) or (math.isnan(v) and r["sac/learning"] == 0.0 and not k.startswith(("env/", "curriculum/"))), k
         assert r["curriculum/w/force_closure"] == 0.0 and r["curriculum/w/cws"] == 10.0
         for k in ("contacts/left", "contacts/right", "residual/body", "residual/fingers", "err/wrist_pos", "object/lift"):
             assert f"env/{k}" in r, k  # the diagnostics of progress.csv
+    assert [r["sac/learning"] for r in rows] == [0.0, 1.0]  # so the second row is finite throughout
     results = json.loads((out / "results.json").read_text())
-    assert results["robot"] == "g1_dex3" and results["iterations"] == 2 and results["env_steps_per_run"] == 2 * 2 * 4
+    assert results["robot"] == "g1_dex3" and results["algo"] == "flashsac" and results["iterations"] == 2
+    assert results["env_steps_per_run"] == 2 * 2 * 4  # envs x iterations x steps
     ckpt = latest_checkpoint(out / "cws_s0" / "checkpoints")
     meta = read_header(ckpt)["metadata"]
     assert meta["robot"] == "g1_dex3" and meta["task"]["plan"] == str(out / "plan.npz") and meta["task"]["tracker"] == str(tracker)

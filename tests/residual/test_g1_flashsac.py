@@ -1,45 +1,35 @@
 """`wbm train residual --robot g1_dex3 --algo flashsac` on the CPU: 2 envs, 2 iterations, then a resume.
 
-The G1 + Dex3 residual task with the release's learner (tests/residual/test_g1_chain.py runs the whole
-chain with PPO): the replay stores the raw per-term rewards and re-weights them at sampling time, so
-every logged weighted term is its curriculum weight times its raw term; the first iteration only
-collects (warm-up of 9 transitions, 8 per iteration), the second updates, and the resumed third
-refills an empty buffer.
+The G1 + Dex3 residual task with the release's learner. The 2 iterations are the session's `g1_job`
+(conftest.py; tests/residual/test_g1_chain.py evaluates and views them), resumed here in a copy in the same
+process, which finds the job's env and compiled programs (nothing is traced or compiled again). The replay
+stores the raw per-term rewards and re-weights them at sampling time, so every logged weighted term is its
+curriculum weight times its raw term; the first iteration only collects (warm-up of 9 transitions, 8 per
+iteration), the second updates, and the resumed third refills an empty buffer.
 """
 
 from __future__ import annotations
 
-import dataclasses
-
 import json
 import math
+import shutil
 
 import pytest
 
-from residual_data import BOX_LIFT
+from residual_jobs import G1_JOB_ITERATIONS, g1_train_command
 
 
 @pytest.mark.slow  # the G1 + Dex3 MJX step compiles for minutes on a 2-core CPU
-def test_g1_flashsac_residual_trains_relabels_and_resumes(tmp_path):
-    from wbm.commands.residual import TrainResidual
+def test_g1_flashsac_residual_trains_relabels_and_resumes(g1_job, tmp_path):
     from wbm.residual.g1_config import G1_TERM_NAMES
-    from wbm.residual.learners import flashsac_recipe
     from wbm.residual.train import read_csv_rows
     from wbm.rl.checkpoint import header_config, latest_checkpoint, read_header
-    from wbm.tracker.policy import save_untrained_tracker
 
-    tracker = save_untrained_tracker(tmp_path / "tracker", seed=0, hidden=(32,))
+    job, tracker = g1_job
     out = tmp_path / "job"
-    recipe = flashsac_recipe("g1_dex3", num_envs=2)
-    options = dataclasses.replace(
-        recipe, num_steps=4, updates_per_collection=2, batch_size=8, buffer_capacity=2 * 32, learning_starts=9, n_step=3,
-        precision="fp32", network=dataclasses.replace(recipe.network, actor_width=16, critic_width=16),
-    )
-    for iterations in (2, 3):
-        TrainResidual.for_robot(
-            "g1_dex3", demo=BOX_LIFT, out=out, tracker=tracker, algo="flashsac", flashsac=options, replay_to_device=False,
-            iterations=iterations, final_eval=False, checkpoint_minutes=1e9,
-        ).run()
+    shutil.copytree(job, out)
+    # The job's own plan file, so that the task config is the job's (the env and its compiled programs are reused).
+    g1_train_command(out, tracker, G1_JOB_ITERATIONS + 1, plan=job / "plan.npz").run()
 
     rows = read_csv_rows(out / "cws_s0" / "progress.csv")
     assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
