@@ -24,9 +24,12 @@ from wbm.sim.env import EnvError, EnvInfo
 from residual_data import BOX_LIFT
 
 
-# XLA's CPU backend at LLVM -O0: the G1 reset and step compile in about half the time (200 -> 92 s and 246 -> 125 s
-# on a loaded 2-core CPU, docs/benchmarks.md 2026-12-23) and run slower, which 3 calls do not notice.
-FAST_COMPILE = {"xla_backend_optimization_level": 0}
+# XLA's CPU backend at LLVM -O0 and with its older elemental emitters instead of the MLIR fusion emitters: these
+# programs' compile is code generation, not HLO passes, and each option halves it (batch-2 step, one lowering,
+# CPU s: default 100, fusion emitters off 74, -O0 56-72, both 42; reset: -O0 45, both 22.5; docs/benchmarks.md,
+# "Issue 31, fifth pass"). The code runs slower, which 3 calls do not notice; the results are checked against
+# MuJoCo C below either way.
+FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
 
 
 def _info(env, start_frame: int, step: int, last_action=None, prev_action=None, tracker_obs=None, hold: int = 0) -> EnvInfo:
@@ -333,7 +336,7 @@ def test_without_human_contacts_force_closure_is_each_hands_own(g1_env, g1_refer
 
 
 def test_mjx_steps_at_batch_2_match_mujoco_c(g1_env, g1_backend):
-    """Compiled without LLVM's optimizations (`FAST_COMPILE`): the same programs, for 1 reset and 2 steps."""
+    """Compiled for a short compile (`FAST_COMPILE`): the same programs, for 1 reset and 2 steps."""
     env = g1_env
     keys = jax.random.split(jax.random.PRNGKey(5), 2)
     cur = env.eval_curriculum()
