@@ -4,9 +4,10 @@
 defaults are untouched, and the persistent compilation cache keys these programs apart from the optimized
 ones (the key holds XLA's debug options). Measured (docs/benchmarks.md, "Test suite", third pass): the small
 learners of tests/rl/test_rl_flashsac.py and tests/residual/test_variant_vmap.py 649 -> 392 CPU s, of
-tests/rl/test_rl_checkpoint.py and tests/tracker/test_rl_extensions.py 157 -> 83; the G1
-FlashSAC residual run (MJX iteration, tests/residual/test_g1_flashsac.py) 780 -> 772, i.e. nothing, so the
-MJX training tests do not use it. Runtime-bound tests (the FlashSAC-vs-PPO toy) must not use it either.
+tests/rl/test_rl_checkpoint.py and tests/tracker/test_rl_extensions.py 157 -> 83. The G1 FlashSAC
+residual job (tests/residual/conftest.py's `g1_job`, fifth pass): its iteration alone 203 -> 128 CPU s at -O0, the
+G1 chain + G1 FlashSAC files 549 -> 465 CPU s (the third pass's "nothing" there, 780 -> 772, was measured while the
+resume still compiled everything again). Runtime-bound tests (the FlashSAC-vs-PPO toy) must not use it.
 """
 
 from __future__ import annotations

@@ -82,12 +82,15 @@ def g1_job(tmp_path_factory):
 
     The G1 chain (test_g1_chain.py) reads it as a user's job; the FlashSAC test (test_g1_flashsac.py) resumes a
     copy of it in the same process, which finds the job's env and compiled programs (`wbm.residual.train.task_env`,
-    `variant_trainer`): the G1 residual iteration, the suite's largest program, is traced and compiled once.
-    Do not write into the folder: copy it (`shutil.copytree`)."""
+    `variant_trainer`): the G1 residual iteration, the suite's largest program, is traced and compiled once, at
+    XLA's least optimization (`tests/xla_effort.py`: the iteration's compile 203 -> 128 CPU s; 3 iterations of
+    2 envs do not need fast code). Do not write into the folder: copy it (`shutil.copytree`)."""
     from wbm.tracker.policy import save_untrained_tracker
+    from xla_effort import least_xla_optimization
 
     root = tmp_path_factory.mktemp("g1_job")
     tracker = save_untrained_tracker(root / "tracker", seed=0, hidden=(32,))
     out = root / "job"
-    g1_train_command(out, tracker, G1_JOB_ITERATIONS).run()
+    with least_xla_optimization():
+        g1_train_command(out, tracker, G1_JOB_ITERATIONS).run()
     return out, tracker
