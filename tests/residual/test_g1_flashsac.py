@@ -5,8 +5,8 @@ The G1 + Dex3 residual task with the release's learner. The 2 iterations are the
 process, which finds the job's env and compiled programs (nothing is traced or compiled again). The replay
 stores the raw per-term rewards and re-weights them at sampling time, so every logged weighted term is its
 curriculum weight times its raw term; the first iteration only collects (warm-up of 9 transitions, 8 per
-iteration), the second updates, and the resumed third refills an empty buffer. The checkpoint records its tracker's fingerprint, and an evaluation on another
-tracker is refused.
+iteration), the second updates, and the resumed third refills an empty buffer. The checkpoint records its
+tracker's fingerprint, and an evaluation on another tracker is refused.
 """
 
 from __future__ import annotations
@@ -22,11 +22,11 @@ from residual_jobs import G1_JOB_ITERATIONS, g1_train_command
 
 @pytest.mark.slow  # the G1 + Dex3 MJX step compiles for minutes on a 2-core CPU
 def test_g1_flashsac_residual_trains_relabels_and_resumes(g1_job, tmp_path):
+    from wbm.errors import UsageError
+    from wbm.residual.evaluate import load_checkpoint_env
     from wbm.residual.g1_config import G1_TERM_NAMES
     from wbm.residual.train import read_csv_rows
     from wbm.rl.checkpoint import header_config, latest_checkpoint, read_header
-    from wbm.errors import UsageError
-    from wbm.residual.evaluate import load_checkpoint_env
     from wbm.tracker.policy import TrackerPolicy, save_untrained_tracker
 
     job, tracker = g1_job
