@@ -99,8 +99,9 @@ class WalkConfig:
     facing ranges: the shipped table-top demos 0.72 rad at most (mug_pick_place: one hand reaches across); the
     library's planted-feet programs up to 1.53 (`table_pick_place`, 19 of 28 clips above 1 rad; `torso_turn` 1.38,
     21 of 40), which the earlier 1.0 turned on the spot (two held-out clips: COM outside support on 26-28 % of
-    their frames, jerk ~285 rad/s^3 against the clips' ~22); the stepping `pivot` programs 1.58-3.26; `wbm.motion.probes`' `turn_spot` 3.14. One arm
-    reaching across turns the facing up to 2.1 rad (`cross_reach`) but not the body (`body_turn` ~0)."""
+    their frames, jerk ~285 rad/s^3 against the clips' ~22); the stepping `pivot` programs 1.58-3.26;
+    `wbm.motion.probes`' `turn_spot` 3.14. One arm reaching across turns the facing up to 2.1 rad (`cross_reach`)
+    but not the body (`body_turn` ~0)."""
     turn_agree_fraction: float = 0.3
     """A turn of the wrists' facing counts (`body_turn`) as far as each wrist's bearing from the feet turns at least
     this fraction of it. Measured at the facing's peak, bearing turn / facing turn (the smaller wrist): the
