@@ -8,7 +8,8 @@ tests/rl/test_rl_checkpoint.py and tests/tracker/test_rl_extensions.py 157 -> 83
 residual job (tests/residual/conftest.py's `g1_job`, fifth pass): its iteration alone 203 -> 128 CPU s at -O0, the
 G1 chain + G1 FlashSAC files 549 -> 465 CPU s (the third pass's "nothing" there, 780 -> 772, was measured while the
 resume still compiled everything again); the Sharpa FlashSAC fixture (tests/residual/test_residual_flashsac.py)
-421 -> 270. Runtime-bound tests (the FlashSAC-vs-PPO toy) must not use it.
+421 -> 270, and the Sharpa PPO fixture (tests/residual/test_residual_training.py) 453 -> 349 (whole file, cold).
+Runtime-bound tests (the FlashSAC-vs-PPO toy) must not use it.
 """
 
 from __future__ import annotations

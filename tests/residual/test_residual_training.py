@@ -36,9 +36,12 @@ def _run(out, iterations: int) -> RunConfig:
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory, box_env):
+    from xla_effort import least_xla_optimization
+
     out = tmp_path_factory.mktemp("residual_run")
-    first = train_variants(_run(out, 2), env=box_env)
-    resumed = train_variants(_run(out, 3), env=box_env)  # the same compiled programs (`variant_trainer` cache)
+    with least_xla_optimization():  # compile-bound: 2 + 1 iterations of 2 envs (tests/xla_effort.py)
+        first = train_variants(_run(out, 2), env=box_env)
+        resumed = train_variants(_run(out, 3), env=box_env)  # the same compiled programs (`variant_trainer` cache)
     return out, first, resumed
 
 
