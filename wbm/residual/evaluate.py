@@ -384,8 +384,7 @@ def load_checkpoint_env(checkpoint: str | pathlib.Path, demo: str | pathlib.Path
         if getattr(cfg, field, None) is not None and not pathlib.Path(getattr(cfg, field)).exists():
             raise ValueError(f"{ckpt.path}: metadata.task.{field} {getattr(cfg, field)} does not exist here")
     env = build_task(cfg)
-    if hasattr(env, "tracker"):
-        check_trained_tracker(meta, env, f"{ckpt.path}/config.json")
+    check_trained_tracker(meta, env, f"{ckpt.path}/config.json")
 
     sizes = observation_sizes(env)
     if sizes != ckpt.obs_sizes:

@@ -98,15 +98,21 @@ def variant_config(cfg: TaskConfig, contact_reward: str) -> TaskConfig:
 TRACKER_SHA256_KEY = "tracker_sha256"
 
 
+def tracker_fingerprint(env: ResidualTask) -> dict[str, str]:
+    """The checkpoint metadata naming the frozen tracker's weights (a G1 env; the Sharpa's has no tracker: none)."""
+    return {TRACKER_SHA256_KEY: env.tracker.weights_sha256} if hasattr(env, "tracker") else {}
+
+
 def check_trained_tracker(metadata: dict[str, Any], env: ResidualTask, where: str) -> None:
     """Refuse to run a residual on a tracker other than the frozen one it was trained on.
 
     The residual's actions are corrections to that tracker's; a tracker retrained in place (the shipped
     `data/checkpoints/tracker` after a GPU installment) would put them under another policy without a sign.
-    Checkpoints from before the fingerprint was recorded carry none and are not checked.
+    Checkpoints from before the fingerprint was recorded carry none and are not checked; nor is an env
+    without a tracker (Sharpa).
     """
     trained_on = metadata.get(TRACKER_SHA256_KEY)
-    if trained_on is not None and trained_on != env.tracker.weights_sha256:
+    if trained_on is not None and hasattr(env, "tracker") and trained_on != env.tracker.weights_sha256:
         raise UsageError(
             f"{where}: this residual was trained on the tracker whose weights have fingerprint {trained_on[:12]}..., but "
             f"{env.cfg.tracker} holds {env.tracker.weights_sha256[:12]}... (a retrained tracker?). Point "

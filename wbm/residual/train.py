@@ -83,12 +83,12 @@ from wbm.residual.evaluate import (
     write_summary,
 )
 from wbm.residual.tasks import (
-    TRACKER_SHA256_KEY,
     ResidualTask,
     TaskConfig,
     build_task,
     check_trained_tracker,
     task_config_to_dict,
+    tracker_fingerprint,
     variant_config,
 )
 from wbm.rl.checkpoint import (
@@ -328,11 +328,6 @@ def task_input_stamps(task: TaskConfig) -> tuple[tuple[str, int, int], ...]:
 @functools.lru_cache(maxsize=2)
 def _stamped_task_env(task: TaskConfig, stamps: tuple) -> ResidualTask:
     return build_task(task)
-
-
-def tracker_fingerprint(env: ResidualTask) -> dict[str, str]:
-    """The checkpoint metadata naming the frozen tracker's weights (a G1 env; the Sharpa's has no tracker)."""
-    return {TRACKER_SHA256_KEY: env.tracker.weights_sha256} if hasattr(env, "tracker") else {}
 
 
 def task_env(task: TaskConfig) -> ResidualTask:
@@ -599,9 +594,7 @@ def _save_variants(run: RunConfig, trainer: VariantTrainer, ts: TrainState, obs_
     return paths
 
 
-def _load_variants(
-    run: RunConfig, trainer: VariantTrainer, keys, curricula, obs_sizes, action_size: int, env: ResidualTask | None = None
-) -> TrainState | None:
+def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs_sizes, env: ResidualTask) -> TrainState | None:
     """The stacked train states of every variant's latest checkpoint (envs fresh), or None when there are none."""
     latest = {v.name: latest_checkpoint(pathlib.Path(run.out) / v.name / RUN_CHECKPOINTS) for v in run.variants}
     found = {k: p for k, p in latest.items() if p is not None}
@@ -622,10 +615,9 @@ def _load_variants(
                 f"{path}: the {algo_name(saved)} config differs from this run's {algo_name(run.learner)} config; "
                 f"pass --no-resume or another --out"
             )
-        if header["obs_sizes"] != obs_sizes or header["action_size"] != action_size:
+        if header["obs_sizes"] != obs_sizes or header["action_size"] != env.action_size:
             raise CheckpointError(f"{path}: obs sizes {header['obs_sizes']} differ from the env's {obs_sizes}")
-        if env is not None and hasattr(env, "tracker"):
-            check_trained_tracker(header.get("metadata", {}), env, str(path))
+        check_trained_tracker(header.get("metadata", {}), env, str(path))
         states.append(load_train_state(path, template, OLD_CHECKPOINT_DEFAULTS))
         iterations.add(int(header["iteration"]))
     if len(iterations) != 1:
@@ -808,7 +800,7 @@ def _setup(job: _Job, pool: ThreadPoolExecutor):
     shapes = trainer.state_shapes(job.keys, job.curricula)
     iter_future = pool.submit(trainer.lower_iterate(shapes))
     eval_future = pool.submit(_lower_eval(job.env, job.cfg, run, shapes, job.num_variants)) if job.evaluates else None
-    ts = _load_variants(run, trainer, job.keys, job.curricula, job.obs_sizes, job.env.action_size, job.env) if run.resume else None
+    ts = _load_variants(run, trainer, job.keys, job.curricula, job.obs_sizes, job.env) if run.resume else None
     resumed = ts is not None
     if ts is None:
         ts = jax.block_until_ready(trainer.init(job.keys, job.curricula))
