@@ -1,6 +1,8 @@
 """Tracker installments: counters across resumed runs, the results table, the committed state without envs."""
 
+import numpy as np
 import pytest
+from safetensors.numpy import save_file
 
 from wbm.tracker import installments as inst
 
@@ -35,10 +37,8 @@ def test_rows_go_under_the_markers_and_are_counted(tmp_path):
     assert text.index(inst.INSTALLMENTS_BEGIN) < text.index(rows[0]) < text.index(inst.INSTALLMENTS_END)
 
 
-def test_the_committed_state_refuses_a_checkpoint_with_the_env_batch(tmp_path):
-    import numpy as np
-    from safetensors.numpy import save_file
-
+def _run_with_a_checkpoint(tmp_path):
+    """A run folder (`RUN_FILES`) with one checkpoint, iteration 7, whose train state holds no env batch."""
     run = tmp_path / "run"
     ckpt = run / "checkpoints" / "iter_00000007"
     ckpt.mkdir(parents=True)
@@ -46,6 +46,11 @@ def test_the_committed_state_refuses_a_checkpoint_with_the_env_batch(tmp_path):
         (run / name).write_text("x\n")
     (ckpt / "config.json").write_text("{}")
     save_file({"params/w": np.zeros(2, np.float32)}, str(ckpt / "train_state.safetensors"))
+    return run, ckpt
+
+
+def test_the_committed_state_refuses_a_checkpoint_with_the_env_batch(tmp_path):
+    run, ckpt = _run_with_a_checkpoint(tmp_path)
     state = inst.save_training_state(run, tmp_path / "state")
     assert sorted(p.name for p in (state / "checkpoints" / "iter_00000007").iterdir()) == ["config.json", "train_state.safetensors"]
     save_file({"envs/qpos": np.zeros(2, np.float32)}, str(ckpt / "train_state.safetensors"))
@@ -55,16 +60,7 @@ def test_the_committed_state_refuses_a_checkpoint_with_the_env_batch(tmp_path):
 
 
 def test_the_committed_state_links_its_policy_to_the_identical_shipped_one(tmp_path):
-    import numpy as np
-    from safetensors.numpy import save_file
-
-    run = tmp_path / "run"
-    ckpt = run / "checkpoints" / "iter_00000007"
-    ckpt.mkdir(parents=True)
-    for name in inst.RUN_FILES:
-        (run / name).write_text("x\n")
-    (ckpt / "config.json").write_text("{}")
-    save_file({"params/w": np.zeros(2, np.float32)}, str(ckpt / "train_state.safetensors"))
+    run, ckpt = _run_with_a_checkpoint(tmp_path)
     save_file({"params/w": np.ones(2, np.float32)}, str(ckpt / "policy.safetensors"))
     shipped = tmp_path / "data" / "checkpoints" / "tracker"
     shipped.mkdir(parents=True)
