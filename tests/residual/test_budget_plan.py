@@ -1,6 +1,7 @@
 """A budgeted run (`max_minutes`) plans its length after the first timed iteration, so the VOC schedule runs
 to its last stage inside the budget; a budgeted resume plans again, its schedule continues where it stopped
-(a checkpoint from before the progress anchor too) and the VOC never goes back up.
+(a checkpoint from before the progress anchor too) and the VOC never goes back up; FlashSAC's cosine lr
+continues across a resume the same way.
 
 The env is a point mass carrying the residual task's curriculum entries and gate metric (constant, so the
 gate converges at once): `train_variants`'s budget path compiles in seconds and runs thousands of
@@ -21,6 +22,8 @@ from wbm.residual.curriculum import PROGRESS_ANCHOR_DEFAULTS, schedule_progress,
 from wbm.residual.train import PROVISIONAL_PLAN, RunConfig, _set_plan, read_csv_rows, train_variants, variant_grid
 from wbm.rl.checkpoint import RUN_CHECKPOINTS, STATE_FILE, latest_checkpoint
 from wbm.rl.config import NetworkConfig, PPOConfig
+from wbm.rl.flashsac import FlashSACState, LrAnchor, cosine_lr, lr_fractions
+from wbm.rl.flashsac_config import FlashSACConfig
 from wbm.rl.toy import PointMass
 from wbm.sim.voc import VOC_SCALES
 
@@ -166,3 +169,53 @@ def test_a_resumed_plan_continues_the_progress_where_it_stopped():
     assert np.all(np.asarray(schedule_progress(done, 1500.0)) >= 1.0)
     same = _set_plan(_host_state(), 1000.0, anchor_env_steps=600.0).curriculum
     np.testing.assert_array_equal(np.asarray(same["progress_anchor"]), [0.0, 0.0])
+
+
+def _flashsac_state(cfg: FlashSACConfig, updates: int, planned_updates: float, anchor=(0.0, 0)) -> FlashSACState:
+    """A FlashSAC state holding only what the lr schedule reads (two variants), the rest None."""
+    fields = {f.name: None for f in dataclasses.fields(FlashSACState)}
+    plan = planned_updates * cfg.num_envs / cfg.updates_per_collection  # env steps
+    return FlashSACState(**{
+        **fields,
+        "updates": jnp.full((2,), updates, jnp.int32),
+        "planned_env_steps": jnp.full((2,), plan, jnp.float32),
+        "lr_anchor": LrAnchor(fraction=jnp.full((2,), anchor[0], jnp.float32), updates=jnp.full((2,), anchor[1], jnp.int32)),
+        "curriculum": _host_state().curriculum,
+    })
+
+
+def _at(ts: FlashSACState, updates: int) -> FlashSACState:
+    return dataclasses.replace(ts, updates=jnp.full_like(ts.updates, updates))
+
+
+def test_a_resumed_plan_continues_the_cosine_lr_where_it_stopped():
+    cfg = FlashSACConfig(num_envs=4, updates_per_collection=2, actor_every=2)
+    env_steps = lambda updates: updates * cfg.num_envs / cfg.updates_per_collection
+    fresh = _flashsac_state(cfg, 600, 1000.0)
+    critic, actor = (np.asarray(f) for f in lr_fractions(cfg, fresh))
+    np.testing.assert_array_equal(critic, np.float32(600) / np.float32(1000))  # upstream's u / U, bit for bit
+    np.testing.assert_array_equal(actor, np.float32(300) / np.float32(1000))  # the actor's own clock a / U
+    # Resumed at update 600 of the 1,000 planned (fraction 0.6) onto a plan of 1,600 updates: the lr is continuous
+    # and the rest of the cosine (0.6 -> 1) runs over the new plan; before the anchor it read 600 / 1,600 (lr back up).
+    resumed = _set_plan(fresh, env_steps(1600), anchor_env_steps=env_steps(600), cfg=cfg)
+    np.testing.assert_allclose(np.asarray(resumed.lr_anchor.fraction), [0.6, 0.6], rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(resumed.lr_anchor.updates), [600, 600])
+    for updates, want_critic, want_actor in ((600, 0.6, 0.3), (1100, 0.8, 0.4), (1600, 1.0, 0.5)):
+        critic, actor = lr_fractions(cfg, _at(resumed, updates))
+        np.testing.assert_allclose(np.asarray(critic), want_critic, rtol=1e-6)
+        np.testing.assert_allclose(np.asarray(actor), want_actor, rtol=1e-6)  # ends at 1 / actor_every, as a fresh run
+    lrs = [float(cosine_lr(cfg, lr_fractions(cfg, _at(resumed, u))[0][0])) for u in range(600, 1700, 100)]
+    assert lrs == sorted(lrs, reverse=True) and lrs[-1] == pytest.approx(cfg.lr_min)
+    assert lrs[0] == pytest.approx(float(cosine_lr(cfg, lr_fractions(cfg, fresh)[0][0])))
+    # The plan of the first call again moves nothing (the resume is exact); a plan made within a call keeps the
+    # anchor and rescales what follows it (a fresh run's first plan: u / U as before).
+    same = _set_plan(fresh, env_steps(1000), anchor_env_steps=env_steps(600), cfg=cfg)
+    np.testing.assert_array_equal(np.asarray(same.lr_anchor.fraction), [0.0, 0.0])
+    within = _set_plan(resumed, env_steps(2600), cfg=cfg)
+    np.testing.assert_array_equal(np.asarray(within.lr_anchor.updates), [600, 600])
+    np.testing.assert_allclose(np.asarray(lr_fractions(cfg, _at(within, 1600))[0]), 0.8, rtol=1e-6)
+    # A finished schedule resumed on a longer plan stays at lr_min.
+    done = _set_plan(_at(fresh, 1000), env_steps(1500), anchor_env_steps=env_steps(1000), cfg=cfg)
+    assert float(cosine_lr(cfg, lr_fractions(cfg, _at(done, 1400))[0][0])) == pytest.approx(cfg.lr_min)
+    with pytest.raises(TypeError, match="FlashSACConfig"):
+        _set_plan(fresh, env_steps(1600), anchor_env_steps=env_steps(600))

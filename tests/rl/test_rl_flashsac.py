@@ -10,9 +10,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from safetensors.numpy import load_file, save_file
 
 from wbm.rl import flashsac
-from wbm.rl.checkpoint import load_checkpoint, load_policy, load_train_state, mean_action, save_checkpoint
+from wbm.rl.checkpoint import STATE_FILE, load_checkpoint, load_policy, load_train_state, mean_action, save_checkpoint
 from wbm.rl.env import episode_returns
 from wbm.rl.flashsac_config import FlashSACConfig, FlashSACNetworkConfig, flashsac_config, validate_flashsac_config
 from wbm.rl.flashsac_networks import (
@@ -495,6 +496,18 @@ def test_resume_equals_an_uninterrupted_run(tmp_path):
     after, _ = it(after)
     assert int(after.updates) > int(ts.updates)
 
+    # A checkpoint written before the lr anchor existed loads with a fresh run's anchor, under which its lr
+    # schedule is the one it trained with (wbm.rl.flashsac.FlashSACState.FILLED_ON_LOAD).
+    state_file = tmp_path / "small" / STATE_FILE
+    saved = load_file(str(state_file))
+    old = {k: v for k, v in saved.items() if not k.startswith("lr_anchor/")}
+    assert len(old) == len(saved) - 2
+    save_file(old, str(state_file))
+    aged = load_train_state(tmp_path / "small", template)
+    assert float(aged.lr_anchor.fraction) == 0.0 and int(aged.lr_anchor.updates) == 0
+    assert aged.lr_anchor.updates.dtype == np.int32
+    np.testing.assert_array_equal(np.asarray(aged.updates), np.asarray(small.updates))
+
 
 @pytest.mark.usefixtures("least_optimized_xla")  # compile-bound: a tiny learner, a few steps (tests/xla_effort.py)
 def test_checkpoint_policy_round_trip(tmp_path):
@@ -511,8 +524,6 @@ def test_checkpoint_policy_round_trip(tmp_path):
     assert np.all(np.abs(np.asarray(expect)) <= cfg.action_scale)
     # The policy file is the actor: at the recipe's widths the twin critics are 4x its size, and a GPU run's
     # bundle of policies must fit what a call hands back (the critics stay in the train state).
-    from safetensors.numpy import load_file
-
     names = load_file(str(path / "policy.safetensors")).keys()
     assert names and all(n.startswith(("params/actor/", "normalizer/actor/")) for n in names)
     assert any(k.startswith("params/critic/") for k in load_file(str(path / "train_state.safetensors")))

@@ -105,7 +105,7 @@ from wbm.rl.checkpoint import (
     save_checkpoint,
 )
 from wbm.rl.env import check_env
-from wbm.rl.flashsac import buffer_bytes, device_memory_bytes
+from wbm.rl.flashsac import FlashSACState, buffer_bytes, device_memory_bytes, replanned_lr
 from wbm.rl.flashsac_config import FlashSACConfig
 from wbm.rl.learner import LearnerConfig, algo_name, fill_fresh, init_train_state, train_iteration, unsaved_fields, validate
 from wbm.rl.progress import TrainingLogger, plot_rows, plot_runs, read_csv_rows
@@ -627,15 +627,18 @@ def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs
     return fill_fresh(jax.device_put(loaded), fresh)
 
 
-def _set_plan(ts: TrainState, plan: float, anchor_env_steps: float | None = None) -> TrainState:
-    """`ts` with `plan` env steps per run: the curriculum's (the VOC schedule) and, for FlashSAC, the cosine lr's
-    horizon. `anchor_env_steps` (a resume, the env steps done): the schedule continues from the progress reached
-    there, the rest of it spread over the new plan; None (a plan made or shrunk within a call): progress since
-    the anchor is rescaled to the new plan (`wbm.residual.curriculum.replanned_curriculum`). The VOC stage stays.
+def _set_plan(ts: TrainState, plan: float, anchor_env_steps: float | None = None, cfg: LearnerConfig | None = None) -> TrainState:
+    """`ts` with `plan` env steps per run: the curriculum's (the VOC schedule) and, for FlashSAC (`cfg`), the
+    cosine lr's horizon. `anchor_env_steps` (a resume, the env steps done): both schedules continue from where
+    they stood, the rest of them spread over the new plan; None (a plan made or shrunk within a call): what
+    follows the anchor is rescaled to the new plan (`wbm.residual.curriculum.replanned_curriculum`,
+    `wbm.rl.flashsac.replanned_lr`). The VOC stage stays.
     """
     cur = replanned_curriculum(ts.curriculum, plan, anchor_env_steps)
-    if hasattr(ts, "planned_env_steps"):
-        return dataclasses.replace(ts, curriculum=cur, planned_env_steps=jnp.full_like(ts.planned_env_steps, plan))
+    if isinstance(ts, FlashSACState):
+        if not isinstance(cfg, FlashSACConfig):
+            raise TypeError(f"_set_plan: a FlashSAC state needs its FlashSACConfig, got {type(cfg).__name__}")
+        ts = replanned_lr(cfg, ts, plan, resume=anchor_env_steps is not None)
     return dataclasses.replace(ts, curriculum=cur)
 
 
@@ -703,12 +706,13 @@ class _Progress:
     ckpts: list[pathlib.Path] = dataclasses.field(default_factory=list)
     """The checkpoints written when the loop ended."""
 
-    def set_plan(self, planned_iters: int, steps_per_iter: int, resume: bool = False) -> None:
+    def set_plan(self, job: _Job, planned_iters: int, resume: bool = False) -> None:
         """Plan `planned_iters` iterations: the state's curriculum and lr horizon, and the loggers' totals.
-        `resume`: this call's first plan of a resumed run, from which the schedule continues (`_set_plan`)."""
+        `resume`: this call's first plan of a resumed run, from which the schedules continue (`_set_plan`)."""
+        steps_per_iter = job.steps_per_iter
         self.planned_iters = planned_iters
         self.plan = float(planned_iters * steps_per_iter)
-        self.ts = _set_plan(self.ts, self.plan, float(self.iteration * steps_per_iter) if resume else None)
+        self.ts = _set_plan(self.ts, self.plan, float(self.iteration * steps_per_iter) if resume else None, job.cfg)
         for lg in self.loggers:
             lg.total_env_steps = int(self.plan)
 
@@ -844,7 +848,7 @@ def _resume_or_start(job: _Job, ts: TrainState, resumed: bool, eval_future, t_co
         planned_iters = None
     else:
         plan = float(job.fixed_plan)
-        ts = _set_plan(ts, plan, float(iteration * steps_per_iter) if resumed else None)
+        ts = _set_plan(ts, plan, float(iteration * steps_per_iter) if resumed else None, job.cfg)
         planned_iters = int(math.ceil(plan / steps_per_iter))
     if resumed:
         refill = "; the replay buffer refills through the warm-up" if algo_name(job.cfg) == "flashsac" else ""
@@ -917,7 +921,7 @@ def _time_first_iterations(job: _Job, p: _Progress, metrics, t_call: float) -> N
             left = p.deadline - time.monotonic()
             n_evals = 0 if job.run.eval_minutes is None else int(left / 60.0 / job.run.eval_minutes)
             left -= n_evals * 5.0 + (30.0 if n_evals else 0.0)  # periodic evaluations (first one compiles)
-            p.set_plan(p.iteration + max(1, int(0.97 * left / p.iter_time)), job.steps_per_iter, resume=p.resumed)
+            p.set_plan(job, p.iteration + max(1, int(0.97 * left / p.iter_time)), resume=p.resumed)
             p.plan_provisional = False
             p.budget_plan = (time.monotonic(), p.iteration)
         V, steps = job.num_variants, job.steps_per_iter
@@ -935,7 +939,7 @@ def _replan_if_late(job: _Job, p: _Progress, now: float) -> None:
         return
     rate = (now - p.budget_plan[0]) / (p.iteration - p.budget_plan[1])
     if now + (p.planned_iters - p.iteration) * rate > p.deadline:
-        p.set_plan(p.iteration + max(1, int(0.97 * (p.deadline - now) / rate)), job.steps_per_iter)
+        p.set_plan(job, p.iteration + max(1, int(0.97 * (p.deadline - now) / rate)))
         job.console.print(
             f"[yellow]{rate:.2f} s per iteration so far: re-planned to {p.planned_iters} iterations = "
             f"{p.plan:.3g} env steps per run[/yellow]"

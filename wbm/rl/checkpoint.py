@@ -483,7 +483,8 @@ def load_train_state(path: str | os.PathLike, template: Any, defaults: Mapping[s
 
     A checkpoint saved with `include_env_state=False` returns the state with `envs=None`
     (the caller supplies fresh envs). `defaults`: values of tensors that older checkpoints lack
-    (`unflatten_tree`; e.g. `{"curriculum/progress_anchor": 0.0}`).
+    (`unflatten_tree`; e.g. `{"curriculum/progress_anchor": 0.0}`), on top of the state class's own
+    (`FILLED_ON_LOAD`, e.g. FlashSAC's lr anchor).
     """
     path = pathlib.Path(path)
     file = path / STATE_FILE
@@ -494,6 +495,7 @@ def load_train_state(path: str | os.PathLike, template: Any, defaults: Mapping[s
         template = dataclasses.replace(template, envs=None)
     if hasattr(template, "buffer") and not header.get("replay", False):
         template = dataclasses.replace(template, buffer=None)
+    defaults = {**getattr(template, "FILLED_ON_LOAD", {}), **(defaults or {})}
     return unflatten_tree(template, load_file(str(file)), "", str(file), defaults)
 
 

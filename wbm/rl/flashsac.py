@@ -50,7 +50,13 @@ in optimizer steps as upstream's schedulers (each optimizer has its own
 clock: the critic's counts every update, the actor's and the temperature's
 every `actor_every`-th); the horizon is `planned_env_steps / num_envs x
 updates_per_collection` critic updates, `planned_env_steps` a state field
-that the training loop sets once it knows its plan.
+that the training loop sets once it knows its plan. A resume onto another
+plan (a budgeted call measures its own) continues the cosine where it
+stopped instead of re-reading the done updates against the new horizon
+(which sent the lr back up, 2026-12-23's G1 run): `LrAnchor` holds the
+critic's schedule fraction and its updates at the resume, and the rest of
+the schedule runs over the new plan (`replanned_lr`), as the residual
+curriculum's progress does (`wbm.residual.curriculum.schedule_progress`).
 
 Exploration (upstream `_sample_flashsac_actions`, the release's
 `exploration.py`). One Gaussian noise draw `(N, A)` for all envs at once is
@@ -80,7 +86,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -165,6 +171,20 @@ class RewardScaler:
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
+class LrAnchor:
+    """Where the cosine lr schedule stood when a resume last changed the plan (module docstring).
+
+    Attributes:
+      fraction: `()` float32 the critic's schedule fraction there, in [0, 1] (0 for a fresh run).
+      updates: `()` int32 critic updates done there (0 for a fresh run).
+    """
+
+    fraction: jax.Array
+    updates: jax.Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
 class FlashSACState:
     """Everything a run needs to continue (all but `buffer` goes into checkpoints by default).
 
@@ -186,6 +206,7 @@ class FlashSACState:
         (unbatched).
       planned_env_steps: `()` float32 env steps (per run) the cosine lr decays over: the training loop
         sets it to its plan (init: `num_iterations x num_envs x num_steps`).
+      lr_anchor: where the schedule continues from after a resume onto another plan (`LrAnchor`).
       last_episode_return, last_episode_length: `()` as in `wbm.rl.ppo.TrainState`.
     """
 
@@ -210,6 +231,11 @@ class FlashSACState:
     last_episode_return: jax.Array
     last_episode_length: jax.Array
     planned_env_steps: jax.Array
+    lr_anchor: LrAnchor
+
+    FILLED_ON_LOAD: ClassVar[dict[str, float]] = {"lr_anchor/fraction": 0.0, "lr_anchor/updates": 0.0}
+    """Tensors a checkpoint written before `lr_anchor` lacks (`wbm.rl.checkpoint.load_train_state`): a fresh
+    run's anchor, under which the schedule is what it was then."""
 
 
 # ---------------------------------------------------------------------------
@@ -254,11 +280,51 @@ def planned_updates(config: FlashSACConfig, planned_env_steps: jax.Array) -> jax
     return jnp.maximum(planned_env_steps / config.num_envs * config.updates_per_collection, 1.0)
 
 
-def cosine_lr(config: FlashSACConfig, step: jax.Array, total_steps: jax.Array) -> jax.Array:
-    """`lr_min + (lr - lr_min)(1 + cos(pi step / total)) / 2`, held at `lr_min` past `total` (upstream's
+def lr_fractions(config: FlashSACConfig, ts: FlashSACState) -> tuple[jax.Array, jax.Array]:
+    """`()` float32 schedule fractions of the critic and of the actor (and temperature) at `ts.updates`.
+
+    The critic's: `f0 + (1 - f0)(u - u0) / (U - u0)`, U the plan's updates and (f0, u0) the anchor; a fresh run's
+    anchor (0, 0) gives upstream's `u / U`. The actor's clock counts `a = ceil(u / actor_every)` steps against the
+    same horizon at the same rate: `f0 / actor_every + (1 - f0)(a - a0) / (U - u0)` (fresh: `a / U`).
+    """
+    total = planned_updates(config, ts.planned_env_steps)
+    f0 = jnp.asarray(ts.lr_anchor.fraction, jnp.float32)
+    u0 = jnp.asarray(ts.lr_anchor.updates, jnp.int32)
+    length = jnp.maximum(total - u0.astype(jnp.float32), 1.0)
+    span = 1.0 - f0
+    every = config.actor_every
+    actor_steps = (ts.updates + every - 1) // every
+    actor_anchor = (u0 + every - 1) // every
+    critic = f0 + span * (ts.updates - u0).astype(jnp.float32) / length
+    actor = f0 / every + span * (actor_steps - actor_anchor).astype(jnp.float32) / length
+    return critic, actor
+
+
+def cosine_lr(config: FlashSACConfig, fraction: jax.Array) -> jax.Array:
+    """`lr_min + (lr - lr_min)(1 + cos(pi f)) / 2` at schedule fraction `f`, held at `lr_min` past 1 (upstream's
     warm-up of 1e-6 of the run is under one step for every run here, so there is none)."""
-    frac = jnp.clip(jnp.asarray(step, jnp.float32) / total_steps, 0.0, 1.0)
+    frac = jnp.clip(jnp.asarray(fraction, jnp.float32), 0.0, 1.0)
     return (config.lr_min + (config.lr - config.lr_min) * 0.5 * (1.0 + jnp.cos(math.pi * frac))).astype(jnp.float32)
+
+
+def replanned_lr(config: FlashSACConfig, ts: FlashSACState, plan: float, resume: bool) -> FlashSACState:
+    """`ts` with `plan` env steps per run as the lr's horizon (entries elementwise: `()` or `(V,)` per variant).
+
+    `resume` (the first plan of a resumed call): where the plan changes, the anchor moves to the critic's fraction
+    reached at the updates done, so the lr is continuous and the rest of the cosine runs over the new plan; the
+    same plan moves nothing (the resume is exact). Otherwise (a plan made or shrunk within a call) the anchor
+    stays and the schedule after it is rescaled to the new plan, as a fresh run's first plan always was.
+    """
+    new_plan = jnp.full_like(ts.planned_env_steps, float(plan))
+    anchor = ts.lr_anchor
+    if resume:
+        moved = new_plan != ts.planned_env_steps
+        reached = jnp.clip(lr_fractions(config, ts)[0], 0.0, 1.0)
+        anchor = LrAnchor(
+            fraction=jnp.where(moved, reached, anchor.fraction).astype(anchor.fraction.dtype),
+            updates=jnp.where(moved, ts.updates, anchor.updates).astype(anchor.updates.dtype),
+        )
+    return dataclasses.replace(ts, planned_env_steps=new_plan, lr_anchor=anchor)
 
 
 def make_adam(config: FlashSACConfig) -> optax.GradientTransformation:
@@ -592,11 +658,10 @@ def update_step(
     k_batch, k_target, k_actor = jax.random.split(key, 3)
     batch = sample_batch(config, ts.buffer, k_batch, weights, scale)
     h_target = target_entropy(config, action_size)
-    total = planned_updates(config, ts.planned_env_steps)
-    actor_steps = (ts.updates + config.actor_every - 1) // config.actor_every
+    critic_fraction, actor_fraction = lr_fractions(config, ts)
 
     def actor_update(ts: FlashSACState) -> tuple[FlashSACState, Metrics]:
-        lr = cosine_lr(config, actor_steps, total)
+        lr = cosine_lr(config, actor_fraction)
         (a_stats, log_prob, a_aux), a_grads, a_finite = scaled_grad(
             lambda a: actor_loss(config, a, ts, batch, k_actor, dtype, groups), ts.params.actor, ts.loss_scale["actor"], fp16
         )
@@ -628,7 +693,7 @@ def update_step(
     ts, a_aux = jax.lax.cond(ts.updates % config.actor_every == 0, actor_update, no_actor, ts)
 
     # the critic with the updated actor and temperature (upstream order)
-    lr = cosine_lr(config, ts.updates, total)
+    lr = cosine_lr(config, critic_fraction)
     action_next, log_prob_next = next_action(config, ts, batch, k_target, dtype)
     target = target_distribution(config, ts, batch, action_next, log_prob_next, dtype)
     obs2, act2 = critic_inputs(batch, action_next)
@@ -734,6 +799,7 @@ def init_train_state(config: FlashSACConfig, env: Env, key: jax.Array, mesh: Mes
         last_episode_return=jnp.zeros((), jnp.float32),
         last_episode_length=jnp.zeros((), jnp.float32),
         planned_env_steps=jnp.asarray(float(config.num_iterations * config.num_envs * config.num_steps), jnp.float32),
+        lr_anchor=LrAnchor(fraction=jnp.zeros((), jnp.float32), updates=jnp.zeros((), jnp.int32)),
     )
 
 
