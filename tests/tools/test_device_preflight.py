@@ -75,7 +75,7 @@ def test_tracker_installment_dry_run_then_ingest(tmp_path, monkeypatch):
             str(tmp_path / "state"), "--ship", str(tmp_path / "ship"), "--results", str(results), "--no-eval"]
     assert ingest.main(args) == 0
     state = tmp_path / "state"
-    assert sorted(p.name for p in state.iterdir()) == ["checkpoints", "progress.csv", "run.json"]
+    assert sorted(p.name for p in state.iterdir()) == ["checkpoints", "progress.csv.gz", "run.json"]
     (ckpt,) = (state / "checkpoints").iterdir()
     assert sorted(p.name for p in ckpt.iterdir()) == ["config.json", "policy.safetensors", "train_state.safetensors"]
     assert (tmp_path / "ship" / "policy.safetensors").is_file()

@@ -1,5 +1,7 @@
 """Tracker installments: counters across resumed runs, the results table, the committed state without envs."""
 
+import gzip
+
 import numpy as np
 import pytest
 from safetensors.numpy import save_file
@@ -51,8 +53,15 @@ def _run_with_a_checkpoint(tmp_path):
 
 def test_the_committed_state_refuses_a_checkpoint_with_the_env_batch(tmp_path):
     run, ckpt = _run_with_a_checkpoint(tmp_path)
+    (run / "progress.csv").write_text("iteration,step\n" + "".join(f"{i},{16 * i}\n" for i in range(1, 500)))
     state = inst.save_training_state(run, tmp_path / "state")
     assert sorted(p.name for p in (state / "checkpoints" / "iter_00000007").iterdir()) == ["config.json", "train_state.safetensors"]
+    # The progress is kept gzipped, whole, and the same progress gives the same bytes (no change for git to see).
+    assert sorted(p.name for p in state.iterdir()) == ["checkpoints", inst.STATE_PROGRESS, "run.json"]
+    packed = (state / inst.STATE_PROGRESS).read_bytes()
+    assert gzip.decompress(packed) == (run / "progress.csv").read_bytes()
+    assert len(packed) < (run / "progress.csv").stat().st_size / 2
+    assert inst.save_training_state(run, tmp_path / "again").joinpath(inst.STATE_PROGRESS).read_bytes() == packed
     save_file({"envs/qpos": np.zeros(2, np.float32)}, str(ckpt / "train_state.safetensors"))
     with pytest.raises(inst.InstallmentError, match="env batch"):
         inst.save_training_state(run, tmp_path / "state")

@@ -17,9 +17,11 @@ MOTIONS=${MOTIONS:-data/motions$([ -d data/motions_general ] && echo " data/moti
 latest_iteration() { ls "$1/checkpoints" 2>/dev/null | sed -n 's/^iter_0*\([0-9]\)/\1/p' | sort -n | tail -1; }
 # The committed state's policy file is a link to the identical shipped policy (the ingest links them to keep the
 # tree small); a link that points outside the copy breaks in runs/, and the device tool may not carry links at all:
-# copy dereferenced, and take the shipped policy for a checkpoint that arrived without one.
+# copy dereferenced, and take the shipped policy for a checkpoint that arrived without one. The state's progress is
+# gzipped (wbm.tracker.installments.STATE_PROGRESS); the run appends to it unzipped.
 copy_state() {  # copy_state DEST
   rm -rf "$1" && mkdir -p "$(dirname "$1")" && cp -rL "$STATE" "$1" 2>/dev/null || cp -r "$STATE" "$1"
+  [ ! -f "$1/progress.csv.gz" ] || gunzip -f "$1/progress.csv.gz" || return 1
   for ck in "$1"/checkpoints/*/; do
     [ -f "$ck/policy.safetensors" ] || { rm -f "$ck/policy.safetensors"; cp data/checkpoints/tracker/policy.safetensors "$ck/"; }
   done

@@ -3,7 +3,7 @@
 GPU time comes in calls of at most 10 minutes (`tools/device/tracker_installment.sh`). Each call resumes from
 the training state committed in the repository and hands back the run folder as one tar; here the tar becomes
 
-    data/training/tracker/          the state the next installment resumes from: run.json, progress.csv and
+    data/training/tracker/          the state the next installment resumes from: run.json, progress.csv.gz and
                                     the newest checkpoint (policy, optimizer, normalizer, sampling curriculum,
                                     PRNG key, counters; never the env batch)
     data/checkpoints/tracker/       the shippable policy (`export_tracker`), read by `TrackerPolicy.load`
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import filecmp
+import gzip
 import os
 import pathlib
 import shutil
@@ -37,6 +38,10 @@ TABLE_HEADER = (
     "MPJPE local (mm) | MPJPE global (mm) | wrists global (mm) |\n|---|---|---|---|---|---|---|---|---|---|"
 )
 RUN_FILES = ("run.json", "progress.csv")
+STATE_PROGRESS = "progress.csv.gz"
+"""The state keeps the run's progress.csv gzipped: it grows ~0.8 kB per iteration (2.15 MB at iteration 2,686,
+0.93 MB gzipped) and travels with every GPU call, whose whole tree must stay under 64 MiB.
+`tracker_installment.sh` unzips it into the run it resumes."""
 
 
 class InstallmentError(WbmError, ValueError):
@@ -92,7 +97,7 @@ def save_training_state(
 ) -> pathlib.Path:
     """Copy what the next installment resumes from into `state_dir` (replaced whole, via a temp folder).
 
-    Refuses a checkpoint that holds the env batch (hundreds of MB; the installments save without it).
+    The run's progress.csv is kept gzipped (`STATE_PROGRESS`). Refuses a checkpoint that holds the env batch (hundreds of MB; the installments save without it).
     `shipped_policy`: the shipped tracker's `policy.safetensors`; when it is byte for byte the checkpoint's, the
     state's policy file is a relative link to it (2.8 MB less in the tree, which a GPU call carries whole under
     64 MiB; `tracker_installment.sh` copies the state dereferenced).
@@ -108,8 +113,9 @@ def save_training_state(
             raise InstallmentError(f"{ckpt}: holds the env batch; train with --train.no-save-env-state")
     state_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = pathlib.Path(tempfile.mkdtemp(dir=state_dir.parent, prefix=f".{state_dir.name}_"))
-    for name in RUN_FILES:
-        shutil.copyfile(run_dir / name, tmp / name)
+    shutil.copyfile(run_dir / "run.json", tmp / "run.json")
+    with open(run_dir / "progress.csv", "rb") as src, gzip.GzipFile(tmp / STATE_PROGRESS, "wb", 9, mtime=0) as dst:
+        shutil.copyfileobj(src, dst)  # mtime 0: the same progress gives the same bytes (no spurious git change)
     kept = shutil.copytree(ckpt, tmp / RUN_CHECKPOINTS / ckpt.name)
     if shipped_policy is not None and filecmp.cmp(ckpt / POLICY_FILE, shipped_policy, shallow=False):
         (kept / POLICY_FILE).unlink()
