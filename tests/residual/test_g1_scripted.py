@@ -19,7 +19,9 @@ import pytest
 from residual_data import ROOT
 
 PLAN = ROOT / "data" / "plans" / "box_lift.plan.npz"
-TRACKER = ROOT / "data" / "checkpoints" / "tracker"
+# The 2026-12-21 tracker the shipped G1 residual carries, not data/checkpoints/tracker (retrained by the GPU
+# installments): the script's grasp and its measured lift were tuned on it.
+TRACKER = ROOT / "data" / "checkpoints" / "residual_g1" / "box_lift" / "tracker"
 DEMO = ROOT / "data" / "demos" / "box_lift.npz"
 MUG_PLAN = ROOT / "data" / "plans" / "mug_pick_place.plan.npz"
 MUG_DEMO = ROOT / "data" / "demos" / "mug_pick_place.npz"

@@ -20,7 +20,9 @@ import pytest
 from residual_data import ROOT
 
 PLAN = ROOT / "data" / "plans" / "box_lift.plan.npz"
-TRACKER = ROOT / "data" / "checkpoints" / "tracker"
+# The 2026-12-21 tracker the shipped G1 residual carries, not data/checkpoints/tracker (retrained by the GPU
+# installments): the measured wrist errors below are its response.
+TRACKER = ROOT / "data" / "checkpoints" / "residual_g1" / "box_lift" / "tracker"
 DEMO = ROOT / "data" / "demos" / "box_lift.npz"
 
 
@@ -63,8 +65,7 @@ def test_the_shipped_command_names_the_tracker_it_was_shaped_on():
     from wbm.tracker.policy import TrackerPolicy
 
     meta = load_plan(ROOT / "data" / "plans" / "box_lift.command.npz").motion.meta["tracker_command"]
-    pinned = ROOT / "data" / "checkpoints" / "residual_g1" / "box_lift" / "tracker"
-    assert meta["tracker_sha256"] == TrackerPolicy.load(pinned).weights_sha256
+    assert meta["tracker_sha256"] == TrackerPolicy.load(TRACKER).weights_sha256
 
 
 def _plan():
