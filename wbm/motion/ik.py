@@ -256,15 +256,20 @@ def add_self_collision_avoidance(solver, margin: float, trigger: float):
 
 
 class SelfCollisionGate:
-    """Leaves the self-collision pairs out of a solve when none of them is near (exactly what placo would do there).
+    """Leaves out of a solve the self-collision pairs that are not near (exactly what placo would do there).
 
-    placo's self-collision constraint measures every pair on every solve (`RobotWrapper.distances`: a fresh
-    pinocchio `GeometryData` and 45 result objects, ~100 of the QP's ~190 us) and adds rows only for pairs closer
-    than the trigger. Before a solve, `update(q)` asks pinocchio whether any pair is within `trigger` + `slack`
-    (`computeCollisions` with that security margin on a `GeometryData` kept here, stopping at the first: 10-20
-    us); if none is, the robot's pair list is emptied for the solve (placo then measures nothing and adds no row,
-    as it would have added none), else the full list is back in its order (the same rows as without the gate).
-    `slack` covers the difference between hpp-fcl's collision test and its distance (GJK tolerances, ~1e-6 m).
+    placo's self-collision constraint measures every loaded pair on every solve (`RobotWrapper.distances`: a fresh
+    pinocchio `GeometryData` and a result object per pair; ~3.8 us a pair: with all 45 a solve took ~250 us, with
+    none ~130) and adds rows only for pairs closer than the trigger. The pair list is cut into groups (runs of
+    consecutive pairs that share their first primitive: 9 groups of 3 or 6 pairs). Before a solve, `update(q)`
+    asks pinocchio which groups have a pair within `trigger` + `slack` (`computeCollisions` with that security
+    margin on models and data kept here, stopping at a group's first hit): the groups loaded at the last solve one
+    by one, the others together (one test: the same as all 45 pairs before a first hit, 10-20 us), and those only
+    one by one when that test finds one. Only the near groups stay in the robot's list, in the list's order, so
+    placo adds the same rows in the same order as without the gate (none where nothing is near). On the five shipped
+    demos 44 % of the hybrid's solves have a pair near, one or two (a forearm and the torso): placo then measures
+    the forearm's 6 pairs instead of all 45. `slack` covers the difference between hpp-fcl's collision test and its
+    distance (GJK tolerances, ~1e-6 m).
     """
 
     def __init__(self, robot, trigger: float, slack: float = 1e-3):
@@ -273,31 +278,70 @@ class SelfCollisionGate:
         self._pin = pin
         self._model = robot.model
         self._geom = robot.collision_model  # placo's own (a reference: emptying it empties the robot's list)
-        self._check_geom = self._geom.copy()  # the full list, for the test (the robot's may be empty)
+        self._full = self._geom.copy()  # the full list (the robot's may be cut)
+        self._margin = trigger + slack
         self._data = pin.Data(self._model)
-        self._geom_data = pin.GeometryData(self._check_geom)
-        for request in self._geom_data.collisionRequests:
-            request.security_margin = trigger + slack
         self._pairs = [pin.CollisionPair(p.first, p.second) for p in self._geom.collisionPairs]
-        self.loaded = True
+        runs: list[list[int]] = []  # pair indices of each group
+        for k, pair in enumerate(self._pairs):
+            if runs and self._pairs[runs[-1][0]].first == pair.first:
+                runs[-1].append(k)
+            else:
+                runs.append([k])
+        self._runs = runs
+        self._group_checks = [self._check_of(run) for run in runs]
+        self._rest_checks: dict[tuple[int, ...], tuple] = {}  # loaded groups -> the check of all other pairs
+        self._loaded: tuple[int, ...] | None = None  # the groups in the robot's list (None: all pairs, as built)
+
+    def _check_of(self, pair_indices) -> tuple:
+        """A geometry model holding only these pairs (the list's order) and its data with the margin."""
+        geom = self._full.copy()
+        geom.removeAllCollisionPairs()
+        for k in pair_indices:
+            geom.addCollisionPair(self._pairs[k])
+        data = self._pin.GeometryData(geom)
+        for request in data.collisionRequests:
+            request.security_margin = self._margin
+        return geom, data
+
+    def _near(self, group: int) -> bool:
+        """Whether group `group` has a pair within the margin (the joint placements already in `self._data`)."""
+        geom, data = self._group_checks[group]
+        self._pin.updateGeometryPlacements(self._model, self._data, geom, data)
+        return bool(self._pin.computeCollisions(geom, data, True))
+
+    @property
+    def loaded(self) -> bool:
+        """Whether the robot's list holds some pair."""
+        return self._loaded is None or bool(self._loaded)
 
     def update(self, q: np.ndarray) -> bool:
-        """Load the pairs (True) if some pair may be within the trigger at placo configuration `q`, else empty them."""
-        near = bool(self._pin.computeCollisions(self._model, self._data, self._check_geom, self._geom_data, q, True))
-        if near and not self.loaded:
-            for pair in self._pairs:
-                self._geom.addCollisionPair(pair)
-        elif not near and self.loaded:
+        """Load the groups that may hold a pair within the trigger at placo configuration `q` (True if any)."""
+        pin = self._pin
+        before = self._loaded or ()
+        rest = self._rest_checks.get(before)
+        if rest is None:
+            rest = self._rest_checks[before] = self._check_of(
+                [k for g, run in enumerate(self._runs) if g not in before for k in run])
+        # One test over the groups not loaded (the joint placements of `q` land in self._data), then the loaded ones.
+        rest_near = bool(pin.computeCollisions(self._model, self._data, rest[0], rest[1], q, True))
+        groups = tuple(g for g in range(len(self._runs))
+                       if (g in before or rest_near) and self._near(g))
+        if groups != self._loaded:
             self._geom.removeAllCollisionPairs()
-        self.loaded = near
-        return near
+            for g in groups:
+                for k in self._runs[g]:
+                    self._geom.addCollisionPair(self._pairs[k])
+            self._loaded = groups
+        return bool(groups)
 
     def restore(self) -> None:
         """The full pair list back (after a plan: the robot is left as it was built)."""
-        if not self.loaded:
+        if self._loaded is not None:
+            self._geom.removeAllCollisionPairs()
             for pair in self._pairs:
                 self._geom.addCollisionPair(pair)
-            self.loaded = True
+            self._loaded = None
 
 
 # ---------------------------------------------------------------------------
