@@ -311,6 +311,30 @@ def test_solve_frames_solves_the_head_as_the_whole_refinement_and_holds_the_tail
         refiner.refine(prior, pos, quat, solve_frames=0)
 
 
+def test_start_frame_solves_from_it_as_a_first_frame_and_holds_the_head():
+    """`start_frame` (the planner's lead-in is not solved): on a fresh refiner (nothing set by an earlier plan),
+    a library clip toward its own wrists moved 1 cm, started at frame 40: the head runs no QP and holds frame 40's
+    configuration, frame 40 iterates as a first frame, and from there the wrists are met (measured 0.3 mm), the
+    planted feet held at their pose of the contact's first frame (in the head) and the velocity limits kept."""
+    clip = load_motion(MOTIONS / "0000_reach.npz")
+    pos, quat = body_poses(clip, c.WRIST_BODIES)
+    pos = pos + np.array([0.01, 0.0, 0.0])
+    k = 40
+    out, report = WholeBodyRefiner().refine(clip, pos, quat, start_frame=k)
+    assert (report.qp_iterations[:k] == 0).all() and report.qp_iterations[k] > 1
+    assert (report.qp_iterations[k + 1:] == 1).all()
+    assert (out.joint_pos[:k] == out.joint_pos[k]).all() and (out.root_pos[:k, :2] == out.root_pos[k, :2]).all()
+    assert report.pos_err[k:].max() < 2e-3 and not report.unreachable[k:].any()
+    feet, _ = body_poses(out, c.FOOT_BODIES)
+    feet0, _ = body_poses(clip, c.FOOT_BODIES)
+    assert np.abs(feet[k:] - feet0[0]).max() < 1e-3  # the clip's feet stay planted where they start
+    lim = body_joint_velocity_limits()
+    assert (np.abs(np.diff(out.joint_pos[k:], axis=0)) * clip.fps <= lim).all()
+    for bad in (-1, len(pos)):
+        with pytest.raises(ValueError, match="start_frame"):
+            WholeBodyRefiner().refine(clip, pos, quat, start_frame=bad)
+
+
 def test_gaussian_smooth_np_is_the_reflected_sum_of_shifted_frames():
     """The scipy correlation equals the Gaussian-weighted sum of the frames reflected about the ends (x[1] before
     x[0]), the window cut at 3 std or the clip's length."""

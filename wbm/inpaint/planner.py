@@ -47,7 +47,8 @@ Post-processing (`postprocess`, then the `wholebody` refinement in `plan_batch`)
   would need leg IK and is left as is);
 * the refinement toward the known wrists (`refine`):
   - `"wholebody"` (the default: the hybrid planner): `wbm.motion.refine.WholeBodyRefiner`
-    on each post-processed sequence, lead-in included, with the model's foot
+    on each post-processed sequence, its loop from the sequence's first frame (the lead-in is smoothed
+    over and held, not solved: it is dropped) to the lead-out, with the model's foot
     contact flags: one warm-started placo QP per frame with the network's joints and
     pelvis as the posture prior, the wrists as ramped soft tasks, planted feet held
     at their first contact pose, the COM softly in support, joint position and
@@ -575,7 +576,8 @@ class InpaintPlanner:
     def refine_wholebody(self, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor, contact: torch.Tensor,
                          wrist_pos_w: torch.Tensor, wrist_rot_w: torch.Tensor, known: torch.Tensor,
                          hand_joint_pos: np.ndarray | None = None, feet: Sequence[FootTrajectory | None] | None = None,
-                         solve_frames: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[RefineReport]]:
+                         solve_frames: int | None = None, start_frame: int = 0
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[RefineReport]]:
         """The `wholebody` refinement (`wbm.motion.refine.WholeBodyRefiner`) of post-processed sequences, one per
         batch entry: root_pos (N, T, 3), root_rot (N, T, 3, 3), q (N, T, 29), contact (N, T, 2) the model's foot
         contact flags, wrist targets (N, T, 2, 3) / (N, T, 2, 3, 3), known (N, T, 2), hand_joint_pos optional
@@ -606,7 +608,8 @@ class InpaintPlanner:
 
                 prior_pos, prior_quat = carry_with_body(prior_pos, prior_quat, feet_n.body)
             motion = Motion(fps=self.fps, root_pos=prior_pos, root_quat=prior_quat, joint_pos=qq[n], hand_joint_pos=hand)
-            refined, report = self._refiner.refine(motion, tp[n], tq[n], kn[n], ct[n], feet=feet_n, solve_frames=solve_frames)
+            refined, report = self._refiner.refine(motion, tp[n], tq[n], kn[n], ct[n], feet=feet_n, solve_frames=solve_frames,
+                                                   start_frame=start_frame)
             out_p[n], out_q[n], out_j[n] = refined.root_pos, refined.root_quat, refined.joint_pos
             reports.append(report)
         return out_p, out_q, out_j, reports
@@ -652,7 +655,8 @@ class InpaintPlanner:
             sl = slice(n, n + 1)
             hand = None if hand_joint_pos is None else hand_joint_pos[sl]
             p, qt, j, (rep,) = self.refine_wholebody(root_pos[sl], root_rot[sl], q[sl], contact[sl], wrist_pos_w[sl],
-                                                     wrist_rot_w[sl], known[sl], hand, feet=[feet], solve_frames=stop)
+                                                     wrist_rot_w[sl], known[sl], hand, feet=[feet], solve_frames=stop,
+                                                     start_frame=n_lead)
             out_p[n], out_q[n], out_j[n] = p[0], qt[0], j[0]
             reports[n] = dataclasses.replace(rep, footsteps=tuple(steps))
         return out_p, out_q, out_j, reports
@@ -797,15 +801,21 @@ class InpaintPlanner:
             net_pos, net_rot = self._in_walking_frames(pos_t, rot_t, walks)
             feats, root_w = self.generate(net_pos, net_rot, known_t)
             root_pos, root_rot, q = self.postprocess(feats, root_w, net_pos, net_rot, known_t)
-            if self.config.refine == "wholebody":  # over the lead-in too: the refinement starts where the model does
+            if self.config.refine == "wholebody":
                 hand = None
                 if hand_joint_pos is not None:
                     hand = np.asarray(hand_joint_pos, dtype=np.float64)
                     hand = np.concatenate([np.repeat(hand[:, :1], n_lead, 1), hand, np.repeat(hand[:, -1:], n_out, 1)], 1)
                 contact = feats[..., feature_slice("foot_contact")] > 0.5  # (N, T', 2), as `postprocess`
-                # The lead-out frames are dropped below: not solved (the refinement runs forward in time).
+                # The lead-in and lead-out frames are dropped below: not solved. The first frame the plan keeps is
+                # solved as a first frame (converged from the prior's); solving the lead-in first instead took 15 %
+                # more QPs on the five demos (0.925x refinement CPU time without them, in-process, load ~2) for
+                # plans as good: wrist error mean 0.040-0.052 -> 0.039-0.051 cm, max, jerk (+-0.1 rad/s^3), foot
+                # slide and velocity violations (0) unchanged; the joints differ in the posture's null space by
+                # <= 0.041 rad on the first 10 frames, <= 0.006 rad after 60.
                 refined = self.refine_wholebody(root_pos, root_rot, q, contact, pos_t, rot_t, known_t, hand,
-                                                feet=[None if w is None else w.feet for w in walks], solve_frames=stop)
+                                                feet=[None if w is None else w.feet for w in walks], solve_frames=stop,
+                                                start_frame=n_lead)
                 if self.config.stepping:
                     refined = self._step_where_needed(refined, root_pos, root_rot, q, contact, pos_t, rot_t, known_t,
                                                       hand, n_lead, stop, skip=[w is not None for w in walks])

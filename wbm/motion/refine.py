@@ -54,6 +54,8 @@ frame is solved from the prior's first frame with up to `first_frame_iterations`
 (until a step moves nothing more than `first_frame_tolerance`) and no velocity limit.
 Frames after `solve_frames` are not solved (the loop runs forward in time: a caller that
 drops them, the planner's lead-out, gets the frames it keeps as from a full refinement).
+Frames before `start_frame` are not solved either: the loop starts there, that frame solved as
+the first (a caller that drops the head, the planner's lead-in); they hold its configuration.
 
 Outputs: the refined motion and a `RefineReport` with the per-frame wrist errors;
 frames whose known error stays above the IK's unreachable thresholds (`IKConfig`,
@@ -610,6 +612,7 @@ class WholeBodyRefiner:
         foot_contact: np.ndarray | None = None,
         feet=None,
         solve_frames: int | None = None,
+        start_frame: int = 0,
     ) -> tuple[Motion, RefineReport]:
         """Refine `motion` toward the wrist targets (module docstring).
 
@@ -627,6 +630,10 @@ class WholeBodyRefiner:
                 configuration. The loop runs forward in time, so the solved frames are those of a refinement of all
                 T frames (the prior's smoothing still sees all of them): for a caller that drops the tail (the
                 planner's lead-out).
+            start_frame: start the loop at this frame (< `solve_frames`), solved as the first frame is (from the
+                prior's, `first_frame_iterations`, no velocity limit); the earlier frames hold its configuration and
+                run no QP. For a caller that drops the head (the planner's lead-in): the prior's smoothing, the
+                held foot poses and the target weights still see every frame.
 
         Returns:
             the refined motion (same fps, hands and meta) and its `RefineReport`.
@@ -636,6 +643,9 @@ class WholeBodyRefiner:
         T_solve = T if solve_frames is None else int(solve_frames)
         if not 1 <= T_solve <= T:
             raise ValueError(f"refine: solve_frames must be in [1, {T}] for a {T}-frame motion, got {solve_frames}")
+        t0 = int(start_frame)
+        if not 0 <= t0 < T_solve:
+            raise ValueError(f"refine: start_frame must be in [0, {T_solve}) (solve_frames), got {start_frame}")
         target_pos = np.asarray(target_pos, dtype=np.float64)
         target_quat = np.asarray(target_quat, dtype=np.float64)
         if target_pos.shape != (T, 2, 3) or target_quat.shape != (T, 2, 4):
@@ -689,8 +699,8 @@ class WholeBodyRefiner:
         rq = np.asarray(quat_normalize(smoothed[:, 32:]))
         root_T = pose_matrices(prior_root_pos, rq)
 
-        q0 = placo_q_from_pose(robot, prior_root_pos[0], rq[0],
-                               np.concatenate([joints[0], hand[0]]))
+        q0 = placo_q_from_pose(robot, prior_root_pos[t0], rq[t0],
+                               np.concatenate([joints[t0], hand[t0]]))
         robot.state.q = q0
         robot.state.qd = np.zeros(robot.model.nv)
         robot.update_kinematics()
@@ -727,6 +737,7 @@ class WholeBodyRefiner:
         posture_rows = joints.tolist()
         foot_moved = np.ones((T, 2), dtype=bool)
         foot_moved[1:] = (held_T[1:] != held_T[:-1]).any(axis=(-1, -2))
+        foot_moved[t0] = True  # the first solved frame sets every held pose
         foot_moved = foot_moved.tolist()
         foot_weight = np.where(foot_contact, cfg.planted_foot_weight, swing_weight).tolist()
         wrist_weight = w_wrist.astype(np.float64).tolist()
@@ -734,8 +745,8 @@ class WholeBodyRefiner:
         q_last = robot.state.q.copy()  # the configuration of the previous frame (qs[t - 1]), here the start
         gate = self._collision_gate
         try:
-            for t in range(T_solve):
-                if t > 0:  # the prior's step (module docstring); then the QP corrects within the rest of the limits
+            for t in range(t0, T_solve):
+                if t > t0:  # the prior's step (module docstring); then the QP corrects within the rest of the limits
                     q = np.minimum(np.maximum(q_last + prior_step[t], q_lo[t]), q_hi[t])
                     q[3:7] = _turn_xyzw(root_dquat[t - 1], q_last[3:7])
                 else:
@@ -769,9 +780,9 @@ class WholeBodyRefiner:
                             pts = soles[grounded].reshape(-1, 3)[:, :2]  # (4 or 8, 2)
                             self.com_constraint.polygon = [np.asarray(p) for p in convex_hull_clockwise(pts)]
                         self.com_constraint.configure("com_in_support", "soft", cfg.com_weight if grounded.any() else 0.0)
-                first = t == 0
+                first = t == t0
                 n_iter = cfg.first_frame_iterations if first else iterations
-                if t <= 1:  # the first frame and then all others
+                if t <= t0 + 1:  # the first frame and then all others
                     solver.enable_velocity_limits(cfg.velocity_limits and not first)
                     # The velocity limits bound each QP step by dt * limit: the QP's share of the frame, split over its
                     # iterations.
@@ -803,6 +814,7 @@ class WholeBodyRefiner:
             if gate is not None:
                 gate.restore()
         qs[T_solve:] = qs[T_solve - 1]
+        qs[:t0] = qs[t0]
 
         # One QP step per frame leaves the held feet a second-order ~0.1-0.3 mm off their poses (measured on the
         # probes; the foot weight does not change it). Vertically that lifts or sinks a planted sole: shift the
