@@ -73,18 +73,26 @@ def test_the_pelvis_prior_is_carried_with_the_feet():
 
 
 def test_a_side_reach_the_planted_feet_reach_takes_no_steps(shipped_planner):
-    """The IK's trigger alone fires on the side-reach probe (right wrist 0.58 m out to the side, past
-    `reach_radius_m`); the planted plan reaches it, so the hybrid plans exactly what it plans without stepping."""
+    """The side-reach probe (right wrist 0.58 m out to the side) is within the hand's reach from its shoulder
+    (`hand_reach_radius_m`), so the trigger is quiet; the rule before it (either wrist within `reach_radius_m` of the
+    support centre) fired, and a hybrid with that rule, whose planted plan reaches the probe, still plans exactly
+    what it plans without stepping."""
     from wbm.motion.probes import probe_targets
 
     pos, quat = probe_targets("side_reach")
     feet0, _ = stepping.stand_feet()
-    try:
-        fired = bool(stepping.plan_footsteps(pos, 30.0, feet0, stepping.stepping_config()))
-    except ValueError:  # steps that do not fit in the clip: the trigger fired too
-        fired = True
-    assert fired
-    (m1,), (r1,) = shipped_planner.plan_batch_with_reports(pos[None], quat[None])
+    old_rule = stepping.stepping_config(hand_reach_radius_m=stepping.stepping_config().reach_radius_m,
+                                        shoulder_offset_m=0.0)
+
+    def fires(cfg):
+        try:
+            return bool(stepping.plan_footsteps(pos, 30.0, feet0, cfg))
+        except ValueError:  # steps that do not fit in the clip: the trigger fired too
+            return True
+
+    assert not fires(stepping.stepping_config()) and fires(old_rule)
+    planner = InpaintPlanner(shipped_planner.model, planner_config(stepping_config=old_rule))
+    (m1,), (r1,) = planner.plan_batch_with_reports(pos[None], quat[None])
     m0 = InpaintPlanner(shipped_planner.model, planner_config(stepping=False)).plan_batch(pos[None], quat[None])[0]
     assert not r1.unreachable.any() and r1.footsteps == () and r1.stepping_note == ""
     assert "footsteps" not in m1.meta and "stepping_note" not in m1.meta

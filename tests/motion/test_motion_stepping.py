@@ -95,15 +95,18 @@ def test_targets_behind_turn_the_robot():
 
 
 def test_out_of_reach_frames_by_distance_either_wrist_and_heading():
-    """All frames at once (`stepping.out_of_reach_frames`): the midpoint or either wrist farther than the reach, or
-    a midpoint more than `min_turn_distance_m` away off the heading by more than the waist's twist reaches
+    """All frames at once (`stepping.out_of_reach_frames`): the midpoint farther than the reach, either wrist farther
+    than a hand's reach from its own shoulder's ground point (0.10 m to its side of the support centre), or a
+    midpoint more than `min_turn_distance_m` away off the heading by more than the waist's twist reaches
     (`twist_reach_rad`, 100 deg: beyond the arms' own 60 deg, `heading_tol_rad`)."""
     cfg = stepping.stepping_config()
     centre = np.array([0.0, 0.0, 0.0])
     xy = np.array([
         [[0.3, 0.1], [0.3, -0.1]],  # ahead, in reach
         [[0.6, 0.1], [0.6, -0.1]],  # the midpoint too far
-        [[0.3, 0.6], [0.3, -0.1]],  # the left wrist too far
+        [[0.3, 0.7], [0.3, -0.1]],  # the left wrist too far (0.67 m from its shoulder)
+        [[0.3, 0.6], [0.3, -0.1]],  # one hand out to its side: 0.67 m from the centre, 0.58 m from its shoulder
+        [[0.3, 0.1], [0.3, 0.45]],  # the right wrist across the body: 0.54 m from the centre, 0.63 from its shoulder
         [[-0.3, 0.1], [-0.3, -0.1]],  # behind: off the heading
         [[0.1, 0.15], [0.1, 0.05]],  # 45 deg off but within min_turn_distance_m
         [[0.25, 0.35], [0.15, 0.25]],  # 56 deg off, 0.36 m: within the arms' tolerance
@@ -111,6 +114,10 @@ def test_out_of_reach_frames_by_distance_either_wrist_and_heading():
         [[-0.07, 0.4], [-0.17, 0.3]],  # 110 deg off, 0.36 m: turned
     ])
     np.testing.assert_array_equal(stepping.out_of_reach_frames(xy, centre, cfg),
-                                  [False, True, True, True, False, False, False, True])
+                                  [False, True, True, False, True, True, False, False, False, True])
     turned = np.array([0.0, 0.0, -math.pi / 2])  # facing -y: the 74-deg frame is now 164 deg off
-    assert stepping.out_of_reach_frames(xy[6:7], turned, cfg)[0]
+    assert stepping.out_of_reach_frames(xy[8:9], turned, cfg)[0]
+    # Facing +y the left shoulder is 0.10 m toward -x: a left wrist 0.54 m from it reaches, 0.61 m does not.
+    facing_y = np.array([0.0, 0.0, math.pi / 2])
+    np.testing.assert_array_equal(stepping.out_of_reach_frames(
+        np.array([[[-0.6, 0.2], [0.1, 0.2]], [[-0.68, 0.2], [0.1, 0.2]]]), facing_y, cfg), [False, True])

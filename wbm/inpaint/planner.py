@@ -77,8 +77,9 @@ refinement runs again with the footsteps as the feet (planted and swing phases a
 stance foot; `WholeBodyRefiner.refine(feet=...)`). The footsteps go to the motion's meta (`footsteps`) and the
 report (`RefineReport.footsteps`); why a sequence that could have stepped did not (steps that do not fit in the
 clip, the network stepping itself) goes to `stepping_note` in both. Gate (1) keeps every plan that is reached
-with planted feet as it was: the IK's trigger alone fires on the `side_reach` probe (its right wrist 0.58 m out
-to the side, past `reach_radius_m` 0.55 m), which planted feet reach.
+with planted feet as it was: the trigger before `SteppingConfig.hand_reach_radius_m` (either wrist within 0.55 m of
+the support centre) fired on the `side_reach` probe (its right wrist 0.58 m out to the side), which planted feet
+reach.
 
 Walking (`stepping` and `wholebody`; issue 32). Before generation, each sequence's known targets are checked
 for travel (`wbm.motion.walking.targets_travel`: the midpoint faster than `WalkConfig.travel_speed_mps` while out

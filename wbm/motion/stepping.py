@@ -338,10 +338,21 @@ class SteppingConfig:
     """When and how `plan_with_stepping` steps (build with `stepping_config()`)."""
 
     reach_radius_m: float = 0.55
-    """Step when the targets' midpoint or either target is farther than this, horizontally,
-    from the support centre (the ankles' midpoint). Measured with planted feet at chest
-    height (z = 1.0 m, both hands 0.4 m apart, straight ahead): the IK tracks within 1 cm
-    out to a midpoint 0.55 m ahead (0.9 mm; 3.9 cm at 0.6 m, 33 cm at 0.9 m)."""
+    """Step when the targets' midpoint is farther than this, horizontally, from the support centre (the ankles'
+    midpoint). Measured with planted feet at chest height (z = 1.0 m, both hands 0.4 m apart, straight ahead): the
+    IK tracks within 1 cm out to a midpoint 0.55 m ahead (0.9 mm; 3.9 cm at 0.6 m, 33 cm at 0.9 m)."""
+    hand_reach_radius_m: float = 0.60
+    """... or either target farther than this, horizontally, from its own shoulder's ground point (the support
+    centre moved `shoulder_offset_m` toward that hand's side). One hand reaches farther than the pair's midpoint:
+    the torso leans and turns toward it. Measured with the planted IK, one wrist moved from standing in 2 s and
+    held 1 s there, the other standing, at heights 0.40 / 0.55 / 0.70 / 1.00 m and directions -20 (across the body)
+    / 0 / 30 / 60 / 90 deg from the heading: max error over the hold <= 0.72 cm at 0.60 m (1.0 m high, straight
+    out to the side), <= 1.73 cm at 0.62 m, up to 5.1 cm at 0.66 m. (Before, either target counted out of reach
+    beyond 0.55 m from the support centre: a `lunge_reach` and a `squat_pump` of the library, whose planted-feet
+    reference reaches one hand 0.60 m out and low, walked.)"""
+    shoulder_offset_m: float = 0.10
+    """Lateral offset (m) of each shoulder's ground point from the support centre, toward its side: the standing
+    G1's `*_shoulder_pitch_link` origins are 0.10 m either side of the pelvis."""
     comfort_m: float = 0.35
     """After stepping, the targets' midpoint is this far from the new support centre."""
     heading_tol_rad: float = math.radians(60.0)
@@ -372,11 +383,15 @@ def stepping_config(**overrides) -> SteppingConfig:
 
 def out_of_reach_frames(target_xy: np.ndarray, centre: np.ndarray, cfg: SteppingConfig) -> np.ndarray:
     """(T,) bool: the frames whose left/right wrist targets `target_xy (T, 2, 2)` are out of the reach of the support
-    centre pose `centre (3,)` (`SteppingConfig.reach_radius_m`, `twist_reach_rad`: the arms' reach with the waist's
-    twist); all frames at once, as the planners ask this of every frame of a clip."""
+    centre pose `centre (3,)` (`SteppingConfig.reach_radius_m` of the midpoint, `hand_reach_radius_m` of each
+    target from its shoulder, `twist_reach_rad`: the arms' reach with the waist's twist); all frames at once, as the
+    planners ask this of every frame of a clip."""
     rel = target_xy.mean(axis=1) - centre[:2]  # (T, 2)
     dist = np.linalg.norm(rel, axis=-1)
-    far = (dist > cfg.reach_radius_m) | (np.linalg.norm(target_xy - centre[:2], axis=-1).max(-1) > cfg.reach_radius_m)
+    left = np.array([-math.sin(centre[2]), math.cos(centre[2])])  # the support's +y axis, world
+    shoulders = centre[:2] + cfg.shoulder_offset_m * np.array([1.0, -1.0])[:, None] * left  # (2, 2) left, right
+    hand_far = np.linalg.norm(target_xy - shoulders, axis=-1).max(-1) > cfg.hand_reach_radius_m
+    far = (dist > cfg.reach_radius_m) | hand_far
     off = np.abs(_wrap(np.arctan2(rel[:, 1], rel[:, 0]) - centre[2]))
     return far | ((dist > cfg.min_turn_distance_m) & (off > cfg.twist_reach_rad))
 
