@@ -267,8 +267,8 @@ class SelfCollisionGate:
     by one, the others together (one test: the same as all 45 pairs before a first hit, 10-20 us), and those only
     one by one when that test finds one. Only the near groups stay in the robot's list, in the list's order, so
     placo adds the same rows in the same order as without the gate (none where nothing is near). On the five shipped
-    demos 44 % of the hybrid's solves have a pair near, one or two (a forearm and the torso): placo then measures
-    the forearm's 6 pairs instead of all 45. `slack` covers the difference between hpp-fcl's collision test and its
+    demos 444 of the hybrid's 1,011 solves (lead-in solved) had a pair near, one or two (a forearm and the torso):
+    placo then measures the forearm's 6 pairs instead of all 45. `slack` covers the difference between hpp-fcl's collision test and its
     distance (GJK tolerances, ~1e-6 m).
     """
 
@@ -309,11 +309,6 @@ class SelfCollisionGate:
         geom, data = self._group_checks[group]
         self._pin.updateGeometryPlacements(self._model, self._data, geom, data)
         return bool(self._pin.computeCollisions(geom, data, True))
-
-    @property
-    def loaded(self) -> bool:
-        """Whether the robot's list holds some pair."""
-        return self._loaded is None or bool(self._loaded)
 
     def update(self, q: np.ndarray) -> bool:
         """Load the groups that may hold a pair within the trigger at placo configuration `q` (True if any)."""
