@@ -32,7 +32,8 @@ if [ -n "${DRY_RUN:-}" ]; then
   # against 4,096 stop it at once), but checks that the committed state copies whole and loads.
   rm -rf runs/tracker
   if [ -d "$STATE/checkpoints" ]; then
-    copy_state runs/tracker_state_check
+    copy_state runs/tracker_state_check && [ -f runs/tracker_state_check/progress.csv ] \
+      || { echo "the committed state $STATE did not copy whole (its progress unzipped)"; exit 1; }
     python3 -c "import sys; from wbm.rl.checkpoint import load_checkpoint; c = load_checkpoint(sys.argv[1]); print('committed state loads:', c.path.name, c.env_steps, 'env steps')" runs/tracker_state_check/checkpoints || exit 1
     rm -rf runs/tracker_state_check
   fi
@@ -40,7 +41,8 @@ elif [ "$(latest_iteration runs/tracker)" -gt "$(latest_iteration "$STATE")" ] 2
   # A second call on the same warm machine continues the run the first one left here (runs/ is not in the tree).
   echo "continuing the run on this machine at iteration $(latest_iteration runs/tracker) (committed: $(latest_iteration "$STATE"))"
 elif [ -d "$STATE/checkpoints" ]; then
-  copy_state runs/tracker; echo "resuming from $STATE: $(ls $STATE/checkpoints)"
+  copy_state runs/tracker || { echo "the committed state $STATE did not copy"; exit 1; }
+  echo "resuming from $STATE: $(ls $STATE/checkpoints)"
 else
   rm -rf runs/tracker
 fi
