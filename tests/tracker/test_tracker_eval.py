@@ -10,6 +10,7 @@ import tyro
 
 from wbm.sim.rollout import load_rollout
 from wbm.tracker.evaluate import evaluate_tracker
+from wbm.tracker.terms import TERMINATIONS
 from wbm.tracker.train import CHECKPOINTS, replot
 
 
@@ -23,7 +24,7 @@ def test_eval_on_the_held_out_clip_in_mujoco_c_writes_results_and_rollouts(train
     assert result.clip not in held_out  # never trained on
     assert result.steps == 201 and 1 <= result.steps_tracked <= result.steps  # 0095_torso_turn: 202 frames at 50 Hz
     assert result.success == (result.steps_tracked == result.steps and result.failure == "")
-    assert result.failure in ("", "anchor_z", "anchor_ori", "end_effector_z", "nan")
+    assert result.failure in ("", *TERMINATIONS, "nan")
     for k in ("mpjpe_local_mm", "mpjpe_global_mm", "wrist_err_global_mm", "anchor_pos_err_m", "foot_slide_cm_per_frame"):
         assert np.isfinite(getattr(result, k)) and getattr(result, k) >= 0.0, k
     assert result.ref_foot_slide_cm_per_frame < 0.05  # the reference keeps its feet planted

@@ -15,7 +15,7 @@ import pytest
 from tracker_helpers import c_view, info_at
 from wbm.math import quat_from_axis_angle, quat_mul
 from wbm.tracker.config import RewardOptions, TerminationOptions
-from wbm.tracker.terms import KERNELS, tracking_terminations
+from wbm.tracker.terms import KERNELS, TERMINATIONS, tracking_terminations
 
 FRAME = 40  # inside the squat-reach clip (clip 1), the reference moving
 W = RewardOptions()
@@ -101,12 +101,15 @@ def test_terminations_fire_at_their_thresholds():
     p0 = jnp.asarray([0.3, -0.2, 1.0])
     ee_ref = jnp.asarray([0.05, 0.05, 1.0, 1.0])
 
-    def flags(dz=0.0, pitch=0.0, yaw=0.0, ee_dz=0.0):
+    def flags(dz=0.0, pitch=0.0, yaw=0.0, ee_dz=0.0, dxy=(0.0, 0.0)):
         q = quat_mul(quat_from_axis_angle(jnp.asarray([0.0, 0.0, 1.0]), yaw), quat_from_axis_angle(jnp.asarray([0.0, 1.0, 0.0]), pitch))
-        out = tracking_terminations(cfg, p0 + jnp.asarray([0.0, 0.0, dz]), q, p0, up, ee_ref.at[2].add(ee_dz), ee_ref)
+        out = tracking_terminations(cfg, p0 + jnp.asarray([*dxy, dz]), q, p0, up, ee_ref.at[2].add(ee_dz), ee_ref)
         return {k: bool(v) for k, v in out.items()}
 
-    assert flags() == {"anchor_z": False, "anchor_ori": False, "end_effector_z": False}
+    assert flags() == dict.fromkeys(TERMINATIONS, False)
+    # The anchor's horizontal drift: 0.5 m in any direction; height is anchor_z's alone.
+    assert not flags(dxy=(0.3, 0.39))["anchor_xy"] and flags(dxy=(0.3, 0.41))["anchor_xy"] and flags(dxy=(-0.51, 0.0))["anchor_xy"]
+    assert not flags(dz=0.24, dxy=(0.0, 0.49))["anchor_xy"]
     assert not flags(dz=0.24)["anchor_z"] and flags(dz=0.26)["anchor_z"] and flags(dz=-0.26)["anchor_z"]
     # Gravity in the anchor frame: g_z = -cos(pitch), so |g_z - g_z,ref| = 1 - cos(pitch) > 0.8.
     critical = math.acos(1.0 - 0.8)

@@ -176,10 +176,18 @@ class RewardOptions:
 
 @dataclasses.dataclass(frozen=True)
 class TerminationOptions:
-    """Failure terminations (BeyondMimic); a time-out or the end of the clip truncates instead."""
+    """Failure terminations (BeyondMimic's, and the anchor's horizontal drift); a time-out or the end of the clip
+    truncates instead."""
 
     anchor_z: float = 0.25
     """|z_anchor - z_anchor_ref| (m)."""
+    anchor_xy: float = 0.5
+    """|xy_anchor - xy_anchor_ref| (m), horizontal. Not BeyondMimic's (its terminations all measure heights and
+    tilt): with those alone the tracker of 2026-12-24 "succeeded" on both held-out walks while its root ended 0.76
+    and 1.31 m behind the walking reference (docs/results.md, installment 3), and a drift that never terminates
+    never draws the failure-weighted sampling to the walks. 0.5 m: HumanoidVerse's (ASAP) default
+    `termination_motion_far_threshold` for its "motion far" termination; the table-top clips' anchor stays within
+    0.05-0.12 m on average."""
     anchor_gravity_z: float = 0.8
     """|g_b,z(robot anchor) - g_b,z(reference anchor)|: the z component of gravity in the
     anchor frame, i.e. the tilt difference (BeyondMimic's "anchor orientation error")."""

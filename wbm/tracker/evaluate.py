@@ -39,6 +39,7 @@ from wbm.sim.rollout import Rollout, save_rollout
 from wbm.tracker.config import env_config_from_dict, eval_env_config
 from wbm.tracker.policy import TrackerPolicy
 from wbm.tracker.reference import table_from_library
+from wbm.tracker.terms import TERMINATIONS
 
 SIMULATORS = ("mjx", "mujoco_c")
 STEP_METRICS = (
@@ -55,7 +56,7 @@ class ClipResult:
     steps: int  # control steps of the clip (frames - 1)
     steps_tracked: int  # steps until the episode ended
     success: bool
-    failure: str  # "" or the termination that fired ("anchor_z", "anchor_ori", "end_effector_z", "nan")
+    failure: str  # "" or the termination that fired (`wbm.tracker.terms.TERMINATIONS`, or "nan")
     mpjpe_local_mm: float
     mpjpe_global_mm: float
     wrist_err_global_mm: float
@@ -78,7 +79,7 @@ def _episode(terminated: np.ndarray, truncated: np.ndarray) -> tuple[int, bool]:
 def _failure(metrics: dict[str, np.ndarray], t: int, success: bool) -> str:
     if success:
         return ""
-    for name in ("anchor_z", "anchor_ori", "end_effector_z"):
+    for name in TERMINATIONS:
         key = f"termination/{name}"
         if key in metrics and metrics[key][t] > 0.5:
             return name

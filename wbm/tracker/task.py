@@ -32,6 +32,7 @@ autoreset's reset-every-step much cheaper than a full `mjx.forward`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import re
 
 import jax
@@ -419,7 +420,7 @@ class TrackingEnv(MjxEnv):
             robot["body_pos_w"][self.ee_index, 2],
             ref_pos[self.ee_index, 2],
         )
-        terminated = flags["anchor_z"] | flags["anchor_ori"] | flags["end_effector_z"]
+        terminated = functools.reduce(jnp.logical_or, flags.values())
         truncated = f >= jnp.asarray(self.clip_last)[task.clip]
         p, pr = robot["body_pos_w"], ref_pos
         r = self.root_index

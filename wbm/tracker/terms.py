@@ -17,7 +17,8 @@ Terminations (failures; no bootstrap):
 * `anchor_z`: |z_a - z_a,ref| > 0.25 m;
 * `anchor_ori`: |g_z(q_a) - g_z(q_a,ref)| > 0.8, g = gravity in the anchor frame (a tilt
   difference; yaw never terminates);
-* `end_effector_z`: any ankle/wrist with |z - z_ref| > 0.25 m (the re-anchoring keeps z).
+* `end_effector_z`: any ankle/wrist with |z - z_ref| > 0.25 m (the re-anchoring keeps z);
+* `anchor_xy`: the anchor's horizontal drift |xy_a - xy_a,ref| > 0.5 m (not BeyondMimic's: `TerminationOptions`).
 """
 
 from __future__ import annotations
@@ -42,6 +43,8 @@ from wbm.tracker.observations import gravity_in_frame
 Array = jax.Array
 
 KERNELS = ("anchor_pos", "anchor_ori", "body_pos", "body_ori", "body_lin_vel", "body_ang_vel")
+TERMINATIONS = ("anchor_z", "anchor_ori", "end_effector_z", "anchor_xy")
+"""The failure flags of `tracking_terminations`, in the order a failure is named (`wbm.tracker.evaluate`)."""
 PENALTIES = ("action_rate", "joint_limit")
 
 
@@ -108,4 +111,5 @@ def tracking_terminations(
         "anchor_z": jnp.abs(anchor_pos_w[2] - ref_anchor_pos_w[2]) > cfg.anchor_z,
         "anchor_ori": jnp.abs(g_robot[2] - g_ref[2]) > cfg.anchor_gravity_z,
         "end_effector_z": jnp.any(ee_err > cfg.end_effector_z),
+        "anchor_xy": jnp.linalg.norm(anchor_pos_w[:2] - ref_anchor_pos_w[:2]) > cfg.anchor_xy,
     }
