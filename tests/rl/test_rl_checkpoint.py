@@ -153,3 +153,39 @@ def test_a_tensor_older_checkpoints_lack_is_filled_only_where_a_default_is_given
     assert tree["curriculum"]["anchor"].dtype == np.float32 and float(tree["curriculum"]["plan"]) == 5.0
     with pytest.raises(CheckpointError, match="old.safetensors: tensor 'curriculum/anchor' is missing"):
         unflatten_tree(template, tensors, "", "old.safetensors", {"curriculum/other": 0.0})
+
+
+# One `train_loop` run in a fresh process: argv = (run folder, iterations); the tiny config of this file.
+_RUN_IN_A_NEW_PROCESS = """
+import sys
+import jax
+from wbm.rl.config import NetworkConfig, PPOConfig
+from wbm.rl.loop import train_loop
+from wbm.rl.toy import PointMass
+config = PPOConfig(num_envs=4, num_steps=4, num_iterations=4, num_epochs=1, num_minibatches=2,
+                   network=NetworkConfig(actor_hidden=(8,), critic_hidden=(8,)))
+train_loop(config, PointMass(), jax.random.PRNGKey(0), int(sys.argv[2]), None, sys.argv[1], checkpoint_every=1)
+"""
+
+
+def test_a_resume_in_a_new_process_finds_the_fresh_runs_compiled_iteration(tmp_path):
+    """A GPU installment (or a rerun of the same command) resumes in a new process: its iteration must be the
+    fresh run's program for the persistent compilation cache, not a second compile of it. Before the states were
+    placed alike (`train_loop`), the resumed envs' batch-axis sharding made a second `run_chunk` entry (on the
+    G1 FlashSAC tracker, a second ~180 CPU s compile). Two fresh processes, an empty cache of their own, -O0."""
+    import os
+    import pathlib
+    import subprocess
+    import sys
+
+    repo = pathlib.Path(__file__).resolve().parents[2]
+    cache = tmp_path / "cache"
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(cache), JAX_DISABLE_MOST_OPTIMIZATIONS="1",
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", PYTHONPATH=str(repo) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    for iterations in (1, 2):  # a fresh run of one iteration, then the same command to 2: a resume
+        proc = subprocess.run([sys.executable, "-c", _RUN_IN_A_NEW_PROCESS, str(tmp_path / "run"), str(iterations)],
+                              env=env, cwd=repo, capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["iter_00000001", "iter_00000002"]  # it resumed
+    iterations = [p.name for p in cache.iterdir() if p.name.startswith("jit_run_chunk-") and p.name.endswith("-cache")]
+    assert len(iterations) == 1, iterations

@@ -193,6 +193,12 @@ def train_loop(
     resumed_at = None if ts is None else int(ts.iteration)
     if ts is None:
         ts = init_fn(key)
+    # A fresh and a resumed state placed alike (envs on the batch axis, the rest replicated): a resumed one came
+    # through `device_put` with these shardings, a fresh one as `init_fn` left it, and the iteration lowered for
+    # the two differed in its argument shardings alone, so a resume in a new process missed the persistent
+    # compilation cache and compiled the iteration again (the 2-env G1 FlashSAC tracker: 178 CPU s fresh, 182
+    # resumed; docs/benchmarks.md, "Issue 31, sixth pass").
+    ts = jax.device_put(ts, train_state_shardings(ts, mesh))
 
     def run_chunk(ts: TrainState, length: int):
         return jax.lax.scan(lambda s, _: train_iteration(config, env, s, mesh, curriculum_fn), ts, None, length=length)
