@@ -197,7 +197,7 @@ def train_loop(
     # through `device_put` with these shardings, a fresh one as `init_fn` left it, and the iteration lowered for
     # the two differed in its argument shardings alone, so a resume in a new process missed the persistent
     # compilation cache and compiled the iteration again (the 2-env G1 FlashSAC tracker: 178 CPU s fresh, 182
-    # resumed; docs/benchmarks.md, "Issue 31, sixth pass").
+    # resumed; docs/benchmarks.md, "Issue 31, sixth pass"). On one device this aliases the buffers (no copy).
     ts = jax.device_put(ts, train_state_shardings(ts, mesh))
 
     def run_chunk(ts: TrainState, length: int):
