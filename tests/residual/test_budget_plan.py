@@ -73,6 +73,9 @@ def _budgeted(out, minutes: float) -> RunConfig:
     )
 
 
+# Compile-bound (tests/xla_effort.py): the file cold 48.1 -> 36.6 CPU s; the 0.08-minute budget still fits ~800
+# iterations against >= 30 asked (819 at -O0, 712 at the default effort, load ~3.7; docs/benchmarks.md, sixth pass).
+@pytest.mark.usefixtures("least_optimized_xla")
 def test_budgeted_run_reaches_the_last_voc_stage_and_a_resume_keeps_it(tmp_path):
     env = ScheduledPointMass()
     # Compile outside the budget: a fixed plan of 2 iterations (the compiled programs are reused in-process).
