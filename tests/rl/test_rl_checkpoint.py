@@ -2,6 +2,10 @@
 
 import dataclasses
 import json
+import os
+import pathlib
+import subprocess
+import sys
 
 import numpy as np
 import jax
@@ -168,16 +172,12 @@ train_loop(config, PointMass(), jax.random.PRNGKey(0), int(sys.argv[2]), None, s
 """
 
 
+@pytest.mark.slow  # two fresh processes: jax import + a tiny PPO compile each (~20 s)
 def test_a_resume_in_a_new_process_finds_the_fresh_runs_compiled_iteration(tmp_path):
     """A GPU installment (or a rerun of the same command) resumes in a new process: its iteration must be the
     fresh run's program for the persistent compilation cache, not a second compile of it. Before the states were
     placed alike (`train_loop`), the resumed envs' batch-axis sharding made a second `run_chunk` entry (on the
     G1 FlashSAC tracker, a second ~180 CPU s compile). Two fresh processes, an empty cache of their own, -O0."""
-    import os
-    import pathlib
-    import subprocess
-    import sys
-
     repo = pathlib.Path(__file__).resolve().parents[2]
     cache = tmp_path / "cache"
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(cache), JAX_DISABLE_MOST_OPTIMIZATIONS="1",
