@@ -144,18 +144,20 @@ def test_sigterm_during_training_saves_a_checkpoint_and_the_run_resumes(box_env,
     from wbm.rl.checkpoint import latest_checkpoint
     from wbm.terminal import PlainConsole
 
-    class TerminateAfterTheThroughputLine(PlainConsole):
+    class TerminateAfterTheFirstIteration(PlainConsole):
         def print(self, text: str) -> None:
             super().print(text)
-            if "s per iteration" in text:  # printed once, after the second iteration
+            if text.startswith("compiled and ran the first iteration"):  # printed once, after the first
                 os.kill(os.getpid(), signal.SIGTERM)
 
+    # After the first iteration, not the second: each iteration of these -O0 programs costs ~15 CPU s of runtime
+    # (docs/benchmarks.md, "Issue 31, sixth pass"); the stop, its checkpoint and the resume are the same.
     with pytest.raises(KeyboardInterrupt):
-        train_variants(_run(tmp_path, 50), env=box_env, console=TerminateAfterTheThroughputLine())
+        train_variants(_run(tmp_path, 50), env=box_env, console=TerminateAfterTheFirstIteration())
     for name in ("cws_s0", "none_s0"):
-        assert latest_checkpoint(tmp_path / name / "checkpoints").name == "iter_00000002"
-        assert [int(r["iteration"]) for r in read_csv_rows(tmp_path / name / "progress.csv")] == [1, 2]
+        assert latest_checkpoint(tmp_path / name / "checkpoints").name == "iter_00000001"
+        assert [int(r["iteration"]) for r in read_csv_rows(tmp_path / name / "progress.csv")] == [1]
     assert not (tmp_path / "results.json").exists()
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is the run's alone
-    resumed = train_variants(_run(tmp_path, 3), env=box_env)
-    assert resumed["resumed"] and resumed["iterations"] == 3
+    resumed = train_variants(_run(tmp_path, 2), env=box_env)
+    assert resumed["resumed"] and resumed["iterations"] == 2
