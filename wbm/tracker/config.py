@@ -3,7 +3,7 @@
 Defaults follow the BeyondMimic G1 tracker as ported by mjlab
 (`facts/reference_numbers.md`, "Whole-body tracking anchor"; mjlab
 `tasks/tracking/tracking_env_cfg.py`, `mdp/commands.py`): physics 0.005 s x 4
-(50 Hz), 10 s episodes, the six exp reward kernels with their weights and
+(50 Hz), 10 s episodes, the exp reward kernels (BeyondMimic's six and a narrow anchor one) with their weights and
 sigmas, action-rate and joint-limit penalties, the z-only anchor / end-effector
 and projected-gravity terminations, reset noise, pushes every 1-3 s, friction
 0.3-1.6, torso COM shift, default joint offsets +-0.01 rad, and adaptive
@@ -149,6 +149,14 @@ class RewardOptions:
     anchor_pos_weight: float = 0.5
     anchor_pos_sigma: float = 0.3
     """m."""
+    anchor_pos_fine_weight: float = 0.5
+    anchor_pos_fine_sigma: float = 0.1
+    """m. Not BeyondMimic's: a second, narrow kernel on the same anchor error. BeyondMimic's (sigma 0.3) still pays
+    0.85 of its maximum at 0.12 m, and the tracker of 2026-12-24 (installment 3, trained with it alone) left the five
+    demos' plans with the anchor 0.110 m and the wrists 123 mm (global) from the plan: each plan moves its pelvis ~12
+    cm forward in its first 0.5 s and the robot ends that half-second 7-13 cm behind and stays there (docs/results.md).
+    At sigma 0.1 that offset costs 0.76 of this kernel (0.15 of the wide one); the wide one keeps the gradient where the
+    robot is far off (a walk it lags by 0.3 m)."""
     anchor_ori_weight: float = 0.5
     anchor_ori_sigma: float = 0.4
     """rad."""

@@ -4,6 +4,7 @@ Kernels (from `wbm.rewards.tracking`; each is 1 on the reference and 1/e at
 an error of sigma):
 
 * `anchor_pos` = exp(-|p_a - p_a,ref|^2 / 0.3^2), `anchor_ori` = exp(-angle^2 / 0.4^2);
+* `anchor_pos_fine`: the same anchor error at 0.1 m (not BeyondMimic's: `RewardOptions.anchor_pos_fine_sigma`);
 * `body_pos` = exp(-mean_l |p_l - p~_l|^2 / 0.3^2) and `body_ori` (0.4) against the
   reference bodies re-anchored on the robot's anchor (x, y and yaw follow the robot:
   `relative_body_targets`), so they score posture, not drift;
@@ -42,7 +43,7 @@ from wbm.tracker.observations import gravity_in_frame
 
 Array = jax.Array
 
-KERNELS = ("anchor_pos", "anchor_ori", "body_pos", "body_ori", "body_lin_vel", "body_ang_vel")
+KERNELS = ("anchor_pos", "anchor_pos_fine", "anchor_ori", "body_pos", "body_ori", "body_lin_vel", "body_ang_vel")
 TERMINATIONS = ("anchor_z", "anchor_ori", "end_effector_z", "anchor_xy")
 """The failure flags of `tracking_terminations`, in the order a failure is named (`wbm.tracker.evaluate`)."""
 PENALTIES = ("action_rate", "joint_limit")
@@ -63,7 +64,7 @@ def tracking_kernels(
     ref_body_lin_vel_w,
     ref_body_ang_vel_w,
 ) -> dict[str, Array]:
-    """The six unweighted exp kernels `()` each.
+    """The seven unweighted exp kernels `()` each (`KERNELS`).
 
     anchor `(3,)`, `(4,)`; bodies `(L, 3)` / `(L, 4)`, robot and reference, world frame.
     """
@@ -72,6 +73,7 @@ def tracking_kernels(
     )
     return {
         "anchor_pos": anchor_pos_exp(anchor_pos_w, ref_anchor_pos_w, cfg.anchor_pos_sigma),
+        "anchor_pos_fine": anchor_pos_exp(anchor_pos_w, ref_anchor_pos_w, cfg.anchor_pos_fine_sigma),
         "anchor_ori": anchor_ori_exp(anchor_quat_w, ref_anchor_quat_w, cfg.anchor_ori_sigma),
         "body_pos": body_pos_exp(body_pos_w, target_pos, cfg.body_pos_sigma),
         "body_ori": body_ori_exp(body_quat_w, target_quat, cfg.body_ori_sigma),

@@ -72,6 +72,7 @@ CURVE_KEYS: tuple[str, ...] = (
     "episode/terminated_frac",
     "reward/step",
     "env/reward/anchor_pos",
+    "env/reward/anchor_pos_fine",
     "env/reward/anchor_ori",
     "env/reward/body_pos",
     "env/reward/body_ori",
