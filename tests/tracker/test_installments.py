@@ -1,6 +1,9 @@
 """Tracker installments: counters across resumed runs, the results table, the committed state without envs."""
 
+import csv
 import gzip
+import io
+import math
 
 import numpy as np
 import pytest
@@ -53,14 +56,26 @@ def _run_with_a_checkpoint(tmp_path):
 
 def test_the_committed_state_refuses_a_checkpoint_with_the_env_batch(tmp_path):
     run, ckpt = _run_with_a_checkpoint(tmp_path)
-    (run / "progress.csv").write_text("iteration,step\n" + "".join(f"{i},{16 * i}\n" for i in range(1, 500)))
+    # As the run writes it: every float at 17 digits, a metric that appears late (an empty cell before).
+    (run / "progress.csv").write_text(
+        "iteration,late_metric,loss,step\n"
+        + "".join(f"{i},{'' if i < 300 else repr(1 / i)},{repr(math.pi * i / 7)},{16 * i + 2**40}\n" for i in range(1, 500))
+    )
     state = inst.save_training_state(run, tmp_path / "state")
     assert sorted(p.name for p in (state / "checkpoints" / "iter_00000007").iterdir()) == ["config.json", "train_state.safetensors"]
-    # The progress is kept gzipped, whole, and the same progress gives the same bytes (no change for git to see).
+    # The progress is kept gzipped, every row and cell, integers exact and the rest to 6 significant digits, and the
+    # same progress gives the same bytes (no change for git to see).
     assert sorted(p.name for p in state.iterdir()) == ["checkpoints", inst.STATE_PROGRESS, "run.json"]
     packed = (state / inst.STATE_PROGRESS).read_bytes()
-    assert gzip.decompress(packed) == (run / "progress.csv").read_bytes()
-    assert len(packed) < (run / "progress.csv").stat().st_size / 2
+    with open(run / "progress.csv") as f:
+        written = list(csv.reader(f))
+    kept = list(csv.reader(io.StringIO(gzip.decompress(packed).decode())))
+    assert kept[0] == written[0] and len(kept) == len(written) == 500
+    for w, k in zip(written[1:], kept[1:]):
+        assert k[0] == w[0] and k[3] == w[3]  # iteration, step: exact (the step above 2**40)
+        assert (k[1] == "") == (w[1] == "") and float(k[2]) == pytest.approx(float(w[2]), rel=5e-6)
+        assert k[1] == "" or float(k[1]) == pytest.approx(float(w[1]), rel=5e-6)
+    assert len(packed) < (run / "progress.csv").stat().st_size / 4
     assert inst.save_training_state(run, tmp_path / "again").joinpath(inst.STATE_PROGRESS).read_bytes() == packed
     save_file({"envs/qpos": np.zeros(2, np.float32)}, str(ckpt / "train_state.safetensors"))
     with pytest.raises(inst.InstallmentError, match="env batch"):

@@ -15,9 +15,11 @@ evaluation in MuJoCo C.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import filecmp
 import gzip
+import io
 import os
 import pathlib
 import shutil
@@ -39,9 +41,12 @@ TABLE_HEADER = (
 )
 RUN_FILES = ("run.json", "progress.csv")
 STATE_PROGRESS = "progress.csv.gz"
-"""The state keeps the run's progress.csv gzipped: it grows ~0.8 kB per iteration (2.15 MB at iteration 2,686,
-0.93 MB gzipped) and travels with every GPU call, whose whole tree must stay under 64 MiB.
-`tracker_installment.sh` unzips it into the run it resumes."""
+"""The state keeps the run's progress.csv gzipped, its numbers at `PROGRESS_DIGITS` significant digits: it travels
+with every GPU call, whose whole tree must stay under 64 MiB, and written as the run writes it (17 digits) it grew
+~0.35 kB per iteration gzipped (1.36 MB at iteration 3,922; 0.60 MB at 6 digits). `tracker_installment.sh` unzips
+it into the run it resumes."""
+PROGRESS_DIGITS = 6
+"""Significant digits of the state's progress numbers (integers, e.g. steps and counts, are kept exact)."""
 
 
 class InstallmentError(WbmError, ValueError):
@@ -92,12 +97,30 @@ def unpack_run(tar_path: str | os.PathLike, run_dir: str | os.PathLike) -> pathl
     return run_dir
 
 
+def compact_progress_csv(text: str, digits: int = PROGRESS_DIGITS) -> str:
+    """A progress CSV's text with each number at `digits` significant digits and integral numbers exact (so
+    steps, iterations and counts read back unchanged); header, empty cells and row order kept."""
+    rows = list(csv.reader(io.StringIO(text)))
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(rows[0] if rows else [])
+
+    def cell(v: str) -> str:
+        if v == "":
+            return v
+        x = float(v)
+        return str(int(x)) if x.is_integer() and abs(x) < 2**53 else f"{x:.{digits}g}"
+
+    writer.writerows([cell(v) for v in row] for row in rows[1:])
+    return out.getvalue()
+
+
 def save_training_state(
     run_dir: str | os.PathLike, state_dir: str | os.PathLike = STATE_DIR, shipped_policy: str | os.PathLike | None = None
 ) -> pathlib.Path:
     """Copy what the next installment resumes from into `state_dir` (replaced whole, via a temp folder).
 
-    The run's progress.csv is kept gzipped (`STATE_PROGRESS`). Refuses a checkpoint that holds the env batch
+    The run's progress.csv is kept gzipped and compacted (`STATE_PROGRESS`, `compact_progress_csv`). Refuses a checkpoint that holds the env batch
     (hundreds of MB; the installments save without it).
     `shipped_policy`: the shipped tracker's `policy.safetensors`; when it is byte for byte the checkpoint's, the
     state's policy file is a relative link to it (2.8 MB less in the tree, which a GPU call carries whole under
@@ -115,8 +138,9 @@ def save_training_state(
     state_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = pathlib.Path(tempfile.mkdtemp(dir=state_dir.parent, prefix=f".{state_dir.name}_"))
     shutil.copyfile(run_dir / "run.json", tmp / "run.json")
-    with open(run_dir / "progress.csv", "rb") as src, gzip.GzipFile(tmp / STATE_PROGRESS, "wb", 9, mtime=0) as dst:
-        shutil.copyfileobj(src, dst)  # mtime 0: the same progress gives the same bytes (no spurious git change)
+    compact = compact_progress_csv((run_dir / "progress.csv").read_text())
+    with gzip.GzipFile(tmp / STATE_PROGRESS, "wb", 9, mtime=0) as dst:
+        dst.write(compact.encode())  # mtime 0: the same progress gives the same bytes (no spurious git change)
     kept = shutil.copytree(ckpt, tmp / RUN_CHECKPOINTS / ckpt.name)
     if shipped_policy is not None and filecmp.cmp(ckpt / POLICY_FILE, shipped_policy, shallow=False):
         (kept / POLICY_FILE).unlink()
