@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import pathlib
 
 import numpy as np
 import pytest
@@ -103,3 +104,25 @@ def test_eval_of_a_users_own_csv_clip_evaluates_it_whole(trained, tmp_path):
     (result,) = by_sim["mujoco_c"]
     assert result.clip == "my_turn" and result.steps == 65  # 40 frames at 30 fps = 1.3 s -> 66 frames at 50 Hz
     assert "# Tracker evaluation\n" in (tmp_path / "eval" / "results.md").read_text()
+
+
+@pytest.mark.slow  # plans the probe (~10 s) and rolls 325 steps out in MuJoCo C
+def test_the_shipped_tracker_turns_on_the_spot_planned_from_the_travelling_probe(tmp_path):
+    """`wbm eval tracker data/checkpoints/tracker --probes turn_spot`: the probe is written as a hand trajectory,
+    planned as `wbm plan` plans one (footsteps and a 180-degree turn), and the shipped tracker follows the plan to
+    its end in MuJoCo C, facing the other way (measured 2026-12-24 on installment 4: anchor 0.06 m, 69 mm wrists)."""
+    from wbm.commands.tracker import EvalTracker
+    from wbm.math import quat_to_matrix
+
+    out = tmp_path / "eval"
+    EvalTracker(checkpoint=pathlib.Path("data/checkpoints/tracker"), probes=("turn_spot",), out=out,
+                jax_cache=None).run()
+    plan = out / "probes" / "turn_spot.plan.npz"
+    assert plan.is_file() and (out / "probes" / "turn_spot.npz").is_file()
+    (clip,) = json.loads((out / "results.json").read_text())["clips"]["mujoco_c"]
+    assert clip["clip"] == "turn_spot.plan" and clip["success"], clip
+    assert clip["steps_tracked"] == clip["steps"] > 300  # 6.5 s at 50 Hz
+    roll = load_rollout(out / "rollouts" / "mujoco_c" / "turn_spot.plan.npz")
+    heading = np.asarray(quat_to_matrix(roll.base_quat[0, -1, 0]))[:, 0]  # the pelvis' x axis, last frame
+    assert heading[0] < -0.85, heading  # turned about 180 deg (within ~30 deg)
+    assert clip["anchor_pos_err_m"] < 0.2

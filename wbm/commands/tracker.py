@@ -161,6 +161,10 @@ class EvalTracker:
     """Seed of the resets (evaluation has no noise; kept for reproducibility)."""
     rollouts: bool = True
     """Write a rollout file per clip."""
+    probes: tuple[Literal["walk_curve", "turn_spot"], ...] = ()
+    """Also evaluate on these travelling probes (`wbm.motion.probes`: `walk_curve` = 10 s at 1 m/s along an S, with
+    a start and a stop; `turn_spot` = 180 deg on the spot), each planned first as `wbm plan` plans a hand trajectory
+    (the hybrid planner, footsteps; the plans are written to <out>/probes/). Without --motions, only the probes."""
     jax_cache: pathlib.Path | None = pathlib.Path(".cache/jax")
     """Persistent XLA compilation cache; None: off."""
 
@@ -169,13 +173,40 @@ class EvalTracker:
         from wbm.tracker.evaluate import evaluate_tracker, markdown_table
         from wbm.tracker.train import enable_compile_cache
 
+        if self.probes and self.held_out:
+            from wbm.errors import UsageError
+
+            raise UsageError("--held-out would split the probes' plans off too: evaluate the probes without it")
         check_output_folder(self.out)  # before the evaluation, not after it
         enable_compile_cache(self.jax_cache)
 
         sims = ("mjx", "mujoco_c") if self.sim == "both" else (self.sim,)
-        motions, held_out = (self.motions, self.held_out) if self.motions else (DEFAULT_MOTIONS, True)
+        motions, held_out = (self.motions, self.held_out) if self.motions or self.probes else (DEFAULT_MOTIONS, True)
+        if self.probes:
+            motions = (*motions, *plan_travel_probes(self.probes, self.out / "probes"))
         by_sim = evaluate_tracker(
             self.checkpoint, motions, self.out, sims, self.clips, self.batch, self.seed, self.rollouts, held_out=held_out
         )
         print(markdown_table(by_sim, str(self.checkpoint), held_out).split("\n\n| clip")[0])
         print(f"wrote {self.out / 'results.md'}")
+
+
+def plan_travel_probes(names, folder: pathlib.Path) -> list[pathlib.Path]:
+    """Each travelling probe written as a hand trajectory (`<folder>/<name>.npz`, wrists in the G1 frame, the robot
+    at the origin facing +x) and planned by `wbm plan`'s defaults into `<folder>/<name>.plan.npz`; -> the plans."""
+    import numpy as np
+
+    from wbm.commands.plan import Plan
+    from wbm.motion.hand_traj import PLAN_FPS, HandTrajectory, save_hand_traj_npz
+    from wbm.motion.probes import travel_probe_targets
+
+    folder.mkdir(parents=True, exist_ok=True)
+    plans = []
+    for name in names:
+        pos, quat = travel_probe_targets(name, PLAN_FPS)
+        traj = save_hand_traj_npz(folder / f"{name}.npz", HandTrajectory(
+            np.arange(len(pos)) / PLAN_FPS, pos, quat, None, "g1", f"wbm.motion.probes {name}"))
+        plan = folder / f"{name}.plan.npz"
+        Plan(demo=traj, robot_frame=(0.0, 0.0, 0.0), out=plan).run()
+        plans.append(plan)
+    return plans
