@@ -156,7 +156,8 @@ class RewardOptions:
     demos' plans with the anchor 0.110 m and the wrists 123 mm (global) from the plan: each plan moves its pelvis ~12
     cm forward in its first 0.5 s and the robot ends that half-second 7-13 cm behind and stays there (docs/results.md).
     At sigma 0.1 that offset costs 0.76 of this kernel (0.15 of the wide one); the wide one keeps the gradient where the
-    robot is far off (a walk it lags by 0.3 m)."""
+    robot is far off (a walk it lags by 0.3 m). Installment 4 (1,236 iterations with it): the demos' anchor 0.110 ->
+    0.076 m, wrists 123 -> 106 mm; held-out MPJPE-global 99.9 -> 57.7 mm, MPJPE-local 33.3 -> 30.3 mm."""
     anchor_ori_weight: float = 0.5
     anchor_ori_sigma: float = 0.4
     """rad."""
