@@ -8,7 +8,7 @@ import pytest
 from robots.g1_dex3 import constants as c
 from wbm.motion.format import standing_motion
 from wbm.motion.kinematics import body_poses
-from wbm.motion.metrics import body_joint_limits, motion_metrics
+from wbm.motion.metrics import body_joint_limits, motion_metrics, zmp_xy
 from wbm.motion.support import convex_hull_clockwise, signed_distance_to_polygon
 
 
@@ -154,3 +154,40 @@ def test_motion_errors_hand_computed():
     assert e["joint_err_legs_rad"] == pytest.approx(0.12 / 2 / 12)  # half the frames, one of 12 leg joints
     assert e["joint_err_arms_rad"] == 0.0
     assert e["mpjpe_root_rel_m"] > 0.01  # the waist turn moves the upper body
+
+
+def test_zmp_of_a_still_com_is_the_com():
+    com = np.tile([0.03, -0.01, 0.7], (12, 1))
+    np.testing.assert_allclose(zmp_xy(com, 30.0), com[:, :2], atol=1e-12)
+
+
+def test_zmp_of_a_constant_acceleration_is_offset_by_height_over_g_times_it():
+    fps, a = 50.0, 2.0  # m/s^2 forward
+    t = np.arange(40) / fps
+    com = np.stack([0.5 * a * t**2, np.zeros_like(t), np.full_like(t, 0.7)], 1)
+    z = zmp_xy(com, fps)
+    # Away from the ends (the moving average and the differences see a parabola there), the ZMP is behind the COM
+    # by z / g * a = 0.7 / 9.81 * 2 = 0.1427 m, less what the 5-frame moving average lifts a parabola by:
+    # a / 2 * mean(k^2) / fps^2 = 1 * 2 / 2500 = 0.0008 m.
+    inner = slice(4, -4)
+    np.testing.assert_allclose((com[inner, 0] - z[inner, 0]), 0.7 / 9.81 * a - 0.5 * a * 2.0 / fps**2, atol=1e-9)
+    np.testing.assert_allclose(z[inner, 1], 0.0, atol=1e-12)
+
+
+def test_standing_still_keeps_the_zmp_on_the_com():
+    m = motion_metrics(standing_motion(20))
+    assert m["zmp_outside_frac"] == 0.0
+    assert m["zmp_margin_min_m"] == pytest.approx(m["com_margin_min_m"], abs=1e-9)
+
+
+def test_a_hard_sway_puts_the_zmp_outside_while_the_com_stays_inside():
+    s = standing_motion(60)
+    root = s.root_pos.copy()
+    t = np.arange(60) / s.fps
+    root[:, 0] += 0.03 * np.sin(2 * np.pi * 3.0 * t)  # 3 Hz, +-3 cm: peak acceleration 10.7 m/s^2, ZMP ~0.75 m off
+    m = motion_metrics(dataclasses.replace(s, root_pos=root))
+    assert m["com_outside_frac"] == 0.0  # the feet move with the root: the COM stays over them
+    assert m["zmp_outside_frac"] > 0.5 and m["zmp_margin_min_m"] < -0.3
+    slow = root.copy()
+    slow[:, 0] = s.root_pos[:, 0] + 0.03 * np.sin(2 * np.pi * 0.3 * t)  # 0.3 Hz: 0.1 m/s^2, ZMP within 1 cm of the COM
+    assert motion_metrics(dataclasses.replace(s, root_pos=slow))["zmp_outside_frac"] == 0.0

@@ -114,6 +114,7 @@ class Plan:
         console.print(f"[{colour}]wrote {out}: {summary}[/{colour}]")
         console.print(f"[{colour}]{plan.planner} ({self.refine if self.planner == 'inpaint' else 'placo IK'}): "
                       f"{residuals}[/{colour}]", highlight=False)
+        console.print(balance_line(plan.motion), highlight=False, markup=False)
         if self.stepping:
             console.print(footstep_line(plan.motion.meta), highlight=False, markup=False)
 
@@ -166,3 +167,14 @@ def footstep_line(meta: dict) -> str:
 
     line = "stepping: " + describe_footsteps([Footstep.from_json(d) for d in meta.get("footsteps", [])])
     return line + (f" ({meta['stepping_note']})" if meta.get("stepping_note") else "")
+
+
+def balance_line(motion) -> str:
+    """The line `wbm plan` prints about a plan's balance: the COM's and the cart-table ZMP's margins to the support
+    polygon (`wbm.motion.metrics`; a ZMP outside asks planted feet for a push a tracker cannot make, issue 29)."""
+    from wbm.motion.metrics import motion_metrics
+
+    m = motion_metrics(motion)
+    return (f"balance: COM margin min {100 * m['com_margin_min_m']:.1f} cm ({100 * m['com_outside_frac']:.0f} % of "
+            f"frames outside); ZMP (cart-table) margin min {100 * m['zmp_margin_min_m']:.1f} cm, 5th percentile "
+            f"{100 * m['zmp_margin_p05_m']:.1f} cm ({100 * m['zmp_outside_frac']:.0f} % of frames outside)")

@@ -12,6 +12,16 @@ carries its unit. Definitions:
   `support_height` (4 cm; real retargeted soles rest 1-3 cm up and sink up to
   3.5 cm, `shared/facts/measurements.md`). A frame with fewer than three
   supporting points has no polygon and counts as outside.
+* `zmp_outside_frac`, `zmp_margin_min_m`, `zmp_margin_p05_m`: the same test for the
+  zero-moment point of the cart-table model (`zmp_xy`): the COM (x, y, z) smoothed
+  by a centred moving average of `ZMP_SMOOTH_S` (0.1 s: 3 frames at 30 fps, 5 at
+  50; its ends held), its horizontal acceleration by two central differences
+  (`np.gradient`), ZMP = COM_xy - z_COM / g * COM_xy''. A COM held still has its
+  ZMP on it; one accelerated toward the toes puts the ZMP behind the heels (and a
+  stop, ahead of the toes). Feet that stay planted cannot hold a ZMP outside their
+  soles, so a plan whose ZMP leaves the support asks for a push no tracker makes.
+  A coarse check: on a tracker's own MuJoCo rollouts of the five demos' plans (50
+  fps) the estimate wanders ~10 cm around the soles (issue 29).
 * `joint_limit_violation_*`: body joints beyond the model's ranges by more than
   `limit_tol` rad.
 * velocities by central differences, jerk by third differences (`np.diff`,
@@ -37,6 +47,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
+import scipy.ndimage
 
 from robots.g1_dex3 import constants as c
 from wbm.math import quat_angle_between
@@ -75,6 +86,28 @@ def com_margins(com_xy: np.ndarray, sole_points_w: np.ndarray, support_height: f
         poly = support_polygon_w(soles, soles[..., 2] < support_height)
         margins[t] = -np.inf if poly is None else float(signed_distance_to_polygon(p, poly))
     return margins
+
+
+# s: width of the moving average that smooths the COM before its second difference (`zmp_xy`); 0.1 s keeps a
+# 5 Hz sway (the tracker's fastest balance motions) and drops frame-to-frame noise that the second difference
+# multiplies by fps^2.
+ZMP_SMOOTH_S = 0.1
+GRAVITY = 9.81
+
+
+def zmp_xy(com: np.ndarray, fps: float, smooth_s: float = ZMP_SMOOTH_S) -> np.ndarray:
+    """Cart-table zero-moment point `(T, 2)` (m, world frame) of a COM trajectory `com (T, 3)` sampled at `fps`:
+    the COM smoothed by a centred moving average of `smooth_s` seconds (an odd number of frames, >= 1; its ends
+    held), then ZMP = COM_xy - COM_z / g * d2/dt2 COM_xy (central differences). Fewer than 3 frames: the COM."""
+    com = np.asarray(com, dtype=np.float64)
+    if com.ndim != 2 or com.shape[1] != 3:
+        raise ValueError(f"zmp_xy: com has shape {com.shape}, expected (T, 3)")
+    width = max(1, int(round(smooth_s * fps)) | 1)  # odd, so the average is centred
+    smooth = scipy.ndimage.uniform_filter1d(com, width, axis=0, mode="nearest") if width > 1 else com
+    if len(com) < 3:
+        return smooth[:, :2].copy()
+    acc = np.gradient(np.gradient(smooth[:, :2], 1.0 / fps, axis=0), 1.0 / fps, axis=0)  # (T, 2) m/s^2
+    return smooth[:, :2] - smooth[:, 2:3] / GRAVITY * acc
 
 
 def motion_metrics(
@@ -118,6 +151,10 @@ def motion_metrics(
     margins = com_margins(fk["com"][:, :2], soles, support_height)
     out["com_outside_frac"] = float((margins < 0.0).mean())
     out["com_margin_min_m"] = float(margins.min())
+    zmp_margins = com_margins(zmp_xy(fk["com"], motion.fps), soles, support_height)
+    out["zmp_outside_frac"] = float((zmp_margins < 0.0).mean())
+    out["zmp_margin_min_m"] = float(zmp_margins.min())
+    out["zmp_margin_p05_m"] = float(np.percentile(zmp_margins, 5.0, method="lower"))  # "lower": -inf frames stay -inf
 
     # Ground.
     lowest = np.minimum(soles[..., 2].min(axis=(1, 2)), fk["site_pos"][..., 2].min(axis=1))  # (T,)
@@ -202,6 +239,9 @@ SUMMARY_METRICS = (
     ("foot_contact_frac", "foot contact", 100.0, "% of frames"),
     ("foot_slide_max_cm_per_frame", "foot slide max", 1.0, "cm/frame"),
     ("com_outside_frac", "COM outside support", 100.0, "% of frames"),
+    ("com_margin_min_m", "COM margin min", 100.0, "cm"),
+    ("zmp_outside_frac", "ZMP outside support (cart-table)", 100.0, "% of frames"),
+    ("zmp_margin_min_m", "ZMP margin min", 100.0, "cm"),
     ("ground_penetration_max_m", "ground penetration max", 100.0, "cm"),
     ("joint_limit_violation_frac", "joint limit violations", 100.0, "% of frames"),
     ("joint_limit_violation_max_rad", "joint limit violation max", 1.0, "rad"),
