@@ -164,12 +164,14 @@ def test_a_prior_that_meets_its_targets_is_left_as_it_is(refiner):
     out, report = refiner.refine(clip, pos, quat)
     assert np.abs(out.joint_pos - clip.joint_pos).max() < 0.07
     assert np.abs(out.root_pos - clip.root_pos).max() < 0.015
-    fixed, _ = WholeBodyRefiner(refine_config(prior_smooth_max_sigma_frames=0.0)).refine(clip, pos, quat)
+    # The clip's IK kept its COM 2 cm inside the soles; the refinement's wider default margin (6 cm, both feet held)
+    # moves a leaning clip back by design, so the no-op is checked at the clip's own margin.
+    fixed, _ = WholeBodyRefiner(refine_config(prior_smooth_max_sigma_frames=0.0, com_margin=0.02)).refine(clip, pos, quat)
     assert np.abs(fixed.joint_pos - clip.joint_pos).max() < 0.02
     assert np.abs(fixed.root_pos - clip.root_pos).max() < 5e-3
     assert report.pos_err.max() < 1e-3 and not report.unreachable.any() and not report.qp_failed.any()
-    exact, _ = WholeBodyRefiner(refine_config(prior_smooth_sigma_frames=0.0, prior_smooth_max_sigma_frames=0.0)).refine(
-        clip, pos, quat)
+    exact, _ = WholeBodyRefiner(refine_config(prior_smooth_sigma_frames=0.0, prior_smooth_max_sigma_frames=0.0,
+                                              com_margin=0.02)).refine(clip, pos, quat)
     assert np.abs(exact.joint_pos - clip.joint_pos).max() < 1e-4
     assert np.abs(exact.root_pos - clip.root_pos).max() < 1e-5
 
@@ -438,3 +440,43 @@ def test_the_self_collision_gate_changes_no_plan():
     np.testing.assert_array_equal(a.joint_pos, b.joint_pos)
     np.testing.assert_array_equal(a.root_pos, b.root_pos)
     assert len(gated.robot.collision_model.collisionPairs) == 45
+
+
+def _forward_reach(T: int = 45, reach_m: float = 0.30):
+    """A standing prior and wrist targets that move `reach_m` straight ahead of the standing wrists (minimum jerk
+    over the first 30 frames, then held): beyond the arms' reach, so the body must lean."""
+    prior = standing_motion(T)
+    pos, quat = body_poses(prior, c.WRIST_BODIES)  # (T, 2, 3), (T, 2, 4)
+    u = np.clip(np.arange(T) / 30.0, 0.0, 1.0)
+    s = 10 * u**3 - 15 * u**4 + 6 * u**5
+    pos = pos.copy()
+    pos[..., 0] += reach_m * s[:, None]
+    return prior, pos, quat
+
+
+def test_the_com_margin_holds_a_leaning_reach_back_from_the_toes():
+    """A 30 cm forward reach leans the body: with a 2 cm margin the COM ends near the toes, with 6 cm it stays 6 cm
+    behind them (soft: within 1 cm of it); the wrists still reach (the arms and waist give the rest)."""
+    prior, pos, quat = _forward_reach()
+    margins = {}
+    for margin in (0.02, 0.06):
+        out, report = WholeBodyRefiner(refine_config(com_margin=margin)).refine(prior, pos, quat)
+        m = motion_metrics(out, pos, quat)
+        margins[margin] = m["com_margin_min_m"]
+        assert m["wrist_pos_err_max_m"] < 0.03
+    assert margins[0.02] < 0.04  # the lean uses the room the small margin leaves
+    assert margins[0.06] > 0.045  # measured 0.051 (2 cm: 0.013)
+
+
+def test_one_held_foot_keeps_the_stepping_margin():
+    """The wide margin is for both feet held; on one foot (a sole is 5.2 cm wide) the COM keeps `com_margin_stepping`."""
+    prior, pos, quat = _forward_reach(T=12)
+    cfg = refine_config(com_margin=0.06, com_margin_stepping=0.02)
+    refiner = WholeBodyRefiner(cfg)
+    both = np.ones((12, 2), dtype=bool)
+    refiner.refine(prior, pos, quat, foot_contact=both)
+    assert refiner.com_constraint.margin == pytest.approx(0.06)
+    left_only = both.copy()
+    left_only[:, 1] = False
+    refiner.refine(prior, pos, quat, foot_contact=left_only)
+    assert refiner.com_constraint.margin == pytest.approx(0.02)

@@ -237,8 +237,19 @@ class RefineConfig:
     output: 0 %); with it none leaves (smallest margin 1.5 cm), the wrist error max going 0.37 -> 0.66 cm on
     pour and the mean unchanged (0.04 cm). Soft, so it never makes the QP infeasible (the IK's hard one froze
     up to 259 of 300 frames of a dynamic clip, issue 19)."""
-    com_margin: float = 0.02
-    """m: the COM is kept this far inside the support polygon (the IK's margin)."""
+    com_margin: float = 0.06
+    """m: the COM is kept this far inside the support polygon of both held feet, without footsteps (the IK keeps
+    0.02, a hard constraint). A tracker holds its COM near the middle of the soles (the shipped one at most 3.5 cm
+    ahead of the ankles, 9.5 cm behind the toes): with 0.02 the five demos' plans put it 1.4 cm from the toes, the
+    tracked pelvis ended 4-8 cm behind the plan's and the wrists 106.7 mm from the plan's (MuJoCo C); 0.04 91.9,
+    0.06 83.3, 0.08 83.8 (weight 10: 84.8), 0.10 (weight 10) 85.0 mm, for plans whose own wrist error went from
+    0.45 / 6.4 mm (mean / max) to 0.54 / 9.8, 0.73 / 14.5, 1.03 / 18.4 and 1.27 / 22.6 mm (0 frames above 2 cm
+    at 0.06) and whose cart-table ZMP left the soles on 14-23 % of the frames at 0.02, 9-12 % at 0.06
+    (docs/results.md, "The demos' plans: what the tracker can follow", issue 29)."""
+    com_margin_stepping: float = 0.02
+    """m: ... and this far where one foot is off the ground or footsteps move the feet (`refine(feet=...)`): a sole
+    is 17.5 x 5.2 cm (a margin above 2.6 cm cannot be met on one foot), and a step's COM targets carry the COM
+    toward the next foot."""
     unreachable_pos_m: float = 0.02
     """A frame whose known wrist position error exceeds this is reported (the IK's threshold)."""
     unreachable_rot_rad: float = math.radians(10.0)
@@ -723,6 +734,7 @@ class WholeBodyRefiner:
         q_lo, q_hi = np.full((T, robot.model.nq), -np.inf), np.full((T, robot.model.nq), np.inf)
         q_lo[:, self._body_idx], q_hi[:, self._body_idx] = self._body_lo, self._body_hi
         q_lo[:, self._hand_idx] = q_hi[:, self._hand_idx] = hand
+        planted = feet is None  # no footsteps: the feet stay where the prior holds them (the wider `com_margin`)
         iterations = cfg.iterations if feet is None else max(cfg.iterations, cfg.walk_iterations if walking else cfg.footstep_iterations)
         # The COM target task exists only while refining with footsteps: without them the QP is the one it was.
         com_task = None
@@ -779,6 +791,7 @@ class WholeBodyRefiner:
                             soles = foot_sole_points_w(held_T[t, :, :3, 3], np.asarray(matrix_to_quat(held_T[t, :, :3, :3])))
                             pts = soles[grounded].reshape(-1, 3)[:, :2]  # (4 or 8, 2)
                             self.com_constraint.polygon = [np.asarray(p) for p in convex_hull_clockwise(pts)]
+                            self.com_constraint.margin = cfg.com_margin if planted and grounded.all() else cfg.com_margin_stepping
                         self.com_constraint.configure("com_in_support", "soft", cfg.com_weight if grounded.any() else 0.0)
                 first = t == t0
                 n_iter = cfg.first_frame_iterations if first else iterations
