@@ -13,7 +13,8 @@ torch on one CPU thread. The rounds (`--repeats`) interleave the planners, so a
 change in the machine's load touches all of them; the table keeps the median round.
 Metrics: `wbm.motion.metrics.motion_metrics` against the plan's own wrist targets
 (jerk, joint-velocity-limit violations: frame steps over the URDF limit, foot slide
-with the 4 cm contact height of `wbm eval plan`, COM outside support); "frames above
+with the 4 cm contact height of `wbm eval plan`, COM outside support, the COM's and the cart-table ZMP's margins
+to the support polygon: `wbm.motion.metrics.zmp_xy`); "frames above
 2 cm / 10 deg" = the plan's `unreachable` frames (what `wbm plan` reports).
 """
 
@@ -98,13 +99,15 @@ def main() -> None:
             rows.append([d, name, 100 * m["wrist_pos_err_mean_m"], 100 * m["wrist_pos_err_max_m"],
                          float(np.degrees(m["wrist_rot_err_mean_rad"])), int(plan.unreachable.sum()),
                          m["joint_jerk_mean_abs_rad_s3"], int(m["joint_vel_violations"]),
-                         m["foot_slide_mean_cm_per_frame"], m["com_outside_frac"], plan.motion.num_frames / s])
-        rows.append(["all five", name, "", "", "", "", "", "", "", "", total_f / total_s])
+                         m["foot_slide_mean_cm_per_frame"], m["com_outside_frac"], 100 * m["com_margin_min_m"],
+                         m["zmp_outside_frac"], 100 * m["zmp_margin_min_m"], plan.motion.num_frames / s])
+        rows.append(["all five", name, "", "", "", "", "", "", "", "", "", "", "", total_f / total_s])
     append_table(
         "wbm plan on the shipped demos: hybrid vs raw network vs arm steps vs IK",
         ["demo", "planner", "wrist err mean (cm)", "wrist err max (cm)", "wrist rot err (deg)",
          "frames above 2 cm / 10 deg", "jerk (rad/s^3)", "joint-velocity-limit violations", "foot slide (cm/frame)",
-         "COM outside support", "frames/s (cpu, batch 1)"],
+         "COM outside support", "COM margin min (cm)", "ZMP outside support", "ZMP margin min (cm)",
+         "frames/s (cpu, batch 1)"],
         rows,
         notes=("`benchmarks/plan_demos.py` (module docstring): the `wbm plan` code path per demo, planners built and "
                f"warmed up first, median of {args.repeats} interleaved rounds, torch on 1 CPU thread; self-collisions "
