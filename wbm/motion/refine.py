@@ -242,12 +242,12 @@ class RefineConfig:
     0.02, a hard constraint). A tracker holds its COM near the middle of the soles (the shipped one at most 3.5 cm
     ahead of the ankles, 9.5 cm behind the toes): with 0.02 the five demos' plans put it 1.4 cm from the toes, the
     tracked pelvis ended 4-8 cm behind the plan's and the wrists 106.7 mm from the plan's (MuJoCo C); 0.04 91.9,
-    0.06 83.3, 0.08 83.8 (weight 10: 84.8), 0.10 (weight 10) 85.0 mm, for plans whose own wrist error went from
-    0.45 / 6.4 mm (mean / max) to 0.54 / 9.8, 0.73 / 14.5, 1.03 / 18.4 and 1.27 / 22.6 mm (0 frames above 2 cm
-    at 0.06) and whose cart-table ZMP left the soles on 14-23 % of the frames at 0.02, 9-12 % at 0.06
-    (docs/results.md, "The demos' plans: what the tracker can follow", issue 29). The cost: library clips (IK-built
-    with 0.02) are pulled back from their lean: MPJPE root-rel on 8 held-out clips 0.93 -> 0.98 (0.04), 1.32
-    (0.06), 2.05 cm (0.08); the walking probes keep `com_margin_stepping` and are unchanged."""
+    0.05 86.3, 0.06 83.3, 0.08 83.8 (weight 10: 84.8), 0.10 (weight 10) 85.0 mm, for plans whose own wrist error
+    went from 0.45 / 6.4 mm (mean / max) to 0.54 / 9.8, 0.62 / 12.7, 0.73 / 14.5, 1.03 / 18.4 and 1.27 / 22.6 mm
+    (0 frames above 2 cm at 0.06) and whose cart-table ZMP left the soles on 14-23 % of the frames at 0.02, 9-12 %
+    at 0.06 (docs/results.md, "The demos' plans: what the tracker can follow", issue 29). The cost: library clips
+    (IK-built with 0.02) are pulled back from their lean: MPJPE root-rel on 8 held-out clips 0.93 -> 0.98 (0.04),
+    1.10 (0.05), 1.32 (0.06), 2.05 cm (0.08); the walking probes keep `com_margin_stepping` and are unchanged."""
     com_margin_stepping: float = 0.02
     """m: ... and this far where one foot is off the ground or footsteps move the feet (`refine(feet=...)`): a sole
     is 17.5 x 5.2 cm (a margin above 2.6 cm cannot be met on one foot), and a step's COM targets carry the COM
