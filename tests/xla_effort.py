@@ -10,6 +10,10 @@ G1 chain + G1 FlashSAC files 549 -> 465 CPU s (the third pass's "nothing" there,
 resume still compiled everything again); the Sharpa FlashSAC fixture (tests/residual/test_residual_flashsac.py)
 421 -> 270, and the Sharpa PPO fixture (tests/residual/test_residual_training.py) 453 -> 349 (whole file, cold).
 Runtime-bound tests (the FlashSAC-vs-PPO toy) must not use it.
+
+`FAST_COMPILE` goes further for the programs whose compile is mostly code generation: XLA's older elemental
+emitters instead of the MLIR fusion emitters, given as `jax.jit` compiler options (a debug option that neither
+jax.config nor a context can set). Measured per program (docs/benchmarks.md, "Issue 31, seventh pass").
 """
 
 from __future__ import annotations
@@ -17,6 +21,14 @@ from __future__ import annotations
 import contextlib
 
 import jax
+
+# LLVM -O0 and the elemental emitters, as `jax.jit(..., compiler_options=...)`. Measured: one lowering of the G1
+# batch-2 step (CPU s) default 100, fusion emitters off 74, -O0 56-72, both 42 (tests/residual/test_g1_task.py);
+# the Sharpa PPO fixture's training (2 + 1 iterations, empty cache) 339 CPU s at -O0 alone (backend compiles
+# 256 s), 231 with both on its init and iteration (113 s), 408 at LLVM -O1, 266 at -O1 without the fusion
+# emitters (seventh pass). Not for the G1 training iteration: there the emitters' switch cost (203 -> 238 CPU s,
+# fifth pass).
+FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
 
 
 @contextlib.contextmanager

@@ -22,15 +22,13 @@ from wbm.residual.terms import contact_reward_terms, robot_support
 from wbm.sim.env import EnvError, EnvInfo
 
 from residual_data import BOX_LIFT
+from xla_effort import FAST_COMPILE
 
 
-# XLA's CPU backend at LLVM -O0 and with its older elemental emitters instead of the MLIR fusion emitters: these
-# programs' compile is mostly code generation, which each option cuts (one lowering of the batch-2 step, CPU s:
-# default 100, fusion emitters off 74, -O0 56-72, both 42). In this test, from an empty cache: the code generation
-# of reset + step 53 -> 28 s (their HLO passes ~22 s either way), the test 198 -> 161 CPU s (docs/benchmarks.md,
-# "Issue 31, fifth pass"). Not for the training iterations: there the switch costs (203 -> 238 CPU s). The code runs
-# slower, which 3 calls do not notice; its results are checked against MuJoCo C below either way.
-FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
+# `FAST_COMPILE` (tests/xla_effort.py): these programs' compile is mostly code generation. In this test, from an
+# empty cache: the code generation of reset + step 53 -> 28 s (their HLO passes ~22 s either way), the test
+# 198 -> 161 CPU s (docs/benchmarks.md, "Issue 31, fifth pass"). The code runs slower, which 3 calls do not
+# notice; its results are checked against MuJoCo C below either way.
 
 
 def _info(env, start_frame: int, step: int, last_action=None, prev_action=None, tracker_obs=None, hold: int = 0) -> EnvInfo:

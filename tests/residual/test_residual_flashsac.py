@@ -21,6 +21,7 @@ from wbm.residual.train import RunConfig, read_csv_rows, train_variants, variant
 from wbm.rl.flashsac_config import FlashSACNetworkConfig
 
 from residual_data import BOX_LIFT
+from xla_effort import FAST_COMPILE, least_xla_optimization
 
 
 def _run(out, iterations: int) -> RunConfig:
@@ -40,12 +41,12 @@ def _run(out, iterations: int) -> RunConfig:
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory, box_env):
-    from xla_effort import least_xla_optimization
-
     out = tmp_path_factory.mktemp("residual_flashsac")
-    with least_xla_optimization():  # compile-bound: 2 + 1 iterations of 2 envs (tests/xla_effort.py)
-        first = train_variants(_run(out, 2), env=box_env)
-        resumed = train_variants(_run(out, 3), env=box_env)
+    # Compile-bound: 2 + 1 iterations of 2 envs; the init and the iteration also without the fusion emitters
+    # (tests/xla_effort.py; this file, with the cheaper progress plot, 273.7 -> 208.6 CPU s from an empty cache).
+    with least_xla_optimization():
+        first = train_variants(_run(out, 2), env=box_env, compiler_options=FAST_COMPILE)
+        resumed = train_variants(_run(out, 3), env=box_env, compiler_options=FAST_COMPILE)
     return out, first, resumed
 
 

@@ -19,6 +19,7 @@ from wbm.residual.learners import residual_ppo_config
 from wbm.residual.train import RunConfig, read_csv_rows, train_variants, variant_grid
 
 from residual_data import BOX_LIFT
+from xla_effort import FAST_COMPILE, least_xla_optimization
 
 
 def _run(out, iterations: int) -> RunConfig:
@@ -36,12 +37,13 @@ def _run(out, iterations: int) -> RunConfig:
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory, box_env):
-    from xla_effort import least_xla_optimization
-
     out = tmp_path_factory.mktemp("residual_run")
-    with least_xla_optimization():  # compile-bound: 2 + 1 iterations of 2 envs (tests/xla_effort.py)
-        first = train_variants(_run(out, 2), env=box_env)
-        resumed = train_variants(_run(out, 3), env=box_env)  # the same compiled programs (`variant_trainer` cache)
+    # Compile-bound: 2 + 1 iterations of 2 envs; the init and the iteration also without the fusion emitters
+    # (tests/xla_effort.py: this training 339 -> 231 CPU s from an empty cache, the same losses to 3-4 digits).
+    with least_xla_optimization():
+        first = train_variants(_run(out, 2), env=box_env, compiler_options=FAST_COMPILE)
+        # the same compiled programs (`variant_trainer` cache: the same compiler options)
+        resumed = train_variants(_run(out, 3), env=box_env, compiler_options=FAST_COMPILE)
     return out, first, resumed
 
 
@@ -91,6 +93,9 @@ def test_checkpoints_are_small_and_resume(trained):
     assert (out / "results.md").read_text().count("| cws_s0 |") == 1
 
 
+# Compile-bound: 2 episodes x 4 MuJoCo C steps, 96 small compiles (the command alone from an empty cache 61.6 ->
+# 50.3 CPU s at the least optimization, the same summary; docs/benchmarks.md, "Issue 31, seventh pass").
+@pytest.mark.usefixtures("least_optimized_xla")
 def test_eval_command_in_mujoco_c_writes_a_rollout(trained, tmp_path):
     from wbm.commands.residual import EvalResidual
     from wbm.residual.config import ResidualEvalConfig
@@ -135,6 +140,10 @@ def test_bundle_round_trip(trained, tmp_path):
         assert (restored / name / "progress.csv").read_text() == (out / name / "progress.csv").read_text()
 
 
+# Compiled as the fixture (the small programs beside the training's): with the eval test at the least optimization
+# this test at the default effort took 78.2 s (16.5 s before: it likely found programs the eval had compiled at the
+# default effort), at the least optimization 26.7 s at load ~4 (the file 300.4 / 354.0 / 267.2 CPU s; seventh pass).
+@pytest.mark.usefixtures("least_optimized_xla")
 def test_sigterm_during_training_saves_a_checkpoint_and_the_run_resumes(box_env, tmp_path):
     """A scheduler's SIGTERM (or Ctrl-C) mid-run: the runs stop with a checkpoint of the last iteration, no
     results are written, and the same command continues from there (the compiled programs are the fixture's)."""
@@ -150,14 +159,16 @@ def test_sigterm_during_training_saves_a_checkpoint_and_the_run_resumes(box_env,
             if text.startswith("compiled and ran the first iteration"):  # printed once, after the first
                 os.kill(os.getpid(), signal.SIGTERM)
 
-    # After the first iteration, not the second: each iteration of these -O0 programs costs ~15 CPU s of runtime
-    # (docs/benchmarks.md, "Issue 31, sixth pass"); the stop, its checkpoint and the resume are the same.
+    # After the first iteration, not the second (docs/benchmarks.md, "Issue 31, sixth pass"); the stop, its
+    # checkpoint and the resume are the same. The fixture's compiler options: its compiled programs.
     with pytest.raises(KeyboardInterrupt):
-        train_variants(_run(tmp_path, 50), env=box_env, console=TerminateAfterTheFirstIteration())
+        train_variants(
+            _run(tmp_path, 50), env=box_env, console=TerminateAfterTheFirstIteration(), compiler_options=FAST_COMPILE
+        )
     for name in ("cws_s0", "none_s0"):
         assert latest_checkpoint(tmp_path / name / "checkpoints").name == "iter_00000001"
         assert [int(r["iteration"]) for r in read_csv_rows(tmp_path / name / "progress.csv")] == [1]
     assert not (tmp_path / "results.json").exists()
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is the run's alone
-    resumed = train_variants(_run(tmp_path, 2), env=box_env)
+    resumed = train_variants(_run(tmp_path, 2), env=box_env, compiler_options=FAST_COMPILE)
     assert resumed["resumed"] and resumed["iterations"] == 2

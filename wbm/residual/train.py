@@ -219,6 +219,10 @@ def _index(tree: Any, i: int) -> Any:
     return jax.tree_util.tree_map(lambda x: x[i], tree)
 
 
+CompilerOptions = tuple[tuple[str, Any], ...]
+"""XLA compile options as sorted (name, value) pairs (hashable: a key of `variant_trainer`'s cache)."""
+
+
 class VariantTrainer:
     """Jitted init and iteration of V variants; batched leaves have a leading `(V,)` on the host side.
 
@@ -226,7 +230,16 @@ class VariantTrainer:
     and removes the axis); with V > 1 they are `jax.vmap`ped over variants.
     """
 
-    def __init__(self, config: LearnerConfig, env: ResidualTask, curriculum_fn: Callable, num_variants: int):
+    def __init__(
+        self,
+        config: LearnerConfig,
+        env: ResidualTask,
+        curriculum_fn: Callable,
+        num_variants: int,
+        compiler_options: CompilerOptions = (),
+    ):
+        """`compiler_options`: XLA options of the init and iteration compiles (`jax.jit`'s), as (name, value) pairs;
+        () for XLA's defaults."""
         validate(config)
         self.config = config
         self.env = env
@@ -241,13 +254,14 @@ class VariantTrainer:
             return train_iteration(config, env, ts, None, curriculum_fn)
 
         donate = (0,) if jax.default_backend() != "cpu" else ()
+        jit = functools.partial(jax.jit, compiler_options=dict(compiler_options) or None)
         if self.num_variants > 1:
-            self._init = jax.jit(jax.vmap(init))
-            self._iterate = jax.jit(jax.vmap(iterate), donate_argnums=donate)
+            self._init = jit(jax.vmap(init))
+            self._iterate = jit(jax.vmap(iterate), donate_argnums=donate)
         else:
             add = lambda t: jax.tree_util.tree_map(lambda x: x[None], t)  # noqa: E731
-            self._init = jax.jit(lambda k, c: add(init(k[0], _index(c, 0))))
-            self._iterate = jax.jit(lambda ts: add(iterate(_index(ts, 0))), donate_argnums=donate)
+            self._init = jit(lambda k, c: add(init(k[0], _index(c, 0))))
+            self._iterate = jit(lambda ts: add(iterate(_index(ts, 0))), donate_argnums=donate)
 
         # Both kept for the trainer's life: a second `train_variants` call on it (a resume in the same process)
         # traces nothing again. A new trace of the same program need not give the same module: jax's tracing
@@ -344,10 +358,16 @@ def _checked_env(env: ResidualTask) -> tuple[dict[str, int], int]:
 
 
 @functools.lru_cache(maxsize=4)
-def variant_trainer(config: LearnerConfig, env: ResidualTask, curriculum_fn: Callable, num_variants: int) -> VariantTrainer:
-    """A `VariantTrainer`, reused for the same (config, env, curriculum, V): a resume in the same process
-    (or a second run on the same env) does not compile again."""
-    return VariantTrainer(config, env, curriculum_fn, num_variants)
+def variant_trainer(
+    config: LearnerConfig,
+    env: ResidualTask,
+    curriculum_fn: Callable,
+    num_variants: int,
+    compiler_options: CompilerOptions = (),
+) -> VariantTrainer:
+    """A `VariantTrainer`, reused for the same (config, env, curriculum, V, compiler options): a resume in the
+    same process (or a second run on the same env) does not compile again."""
+    return VariantTrainer(config, env, curriculum_fn, num_variants, compiler_options)
 
 
 @functools.lru_cache(maxsize=4)
@@ -717,12 +737,17 @@ class _Progress:
             lg.total_env_steps = int(self.plan)
 
 
-def train_variants(run: RunConfig, env: ResidualTask | None = None, console=None) -> dict[str, Any]:
+def train_variants(
+    run: RunConfig, env: ResidualTask | None = None, console=None, compiler_options: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """Train every variant of `run` (module docstring); returns the results written to `<out>/results.json`.
 
     `console`: where the log lines go (a `wbm.terminal.console`, the default, or anything with its `print`).
+    `compiler_options`: XLA options for the compiles of the training init and iteration (`jax.jit`'s, e.g. a
+    CPU test's quicker compile); None: XLA's defaults. A resume in the same process reuses the compiled
+    programs only with the same options.
     """
-    job = _prepare(run, env, console or make_console(highlight=False))
+    job = _prepare(run, env, console or make_console(highlight=False), tuple(sorted((compiler_options or {}).items())))
     progress = _resume_or_start(job, *_compile(job))
     interrupted = _iterate(job, progress)
     if interrupted:
@@ -737,7 +762,7 @@ def train_variants(run: RunConfig, env: ResidualTask | None = None, console=None
     return _finish(job, progress)
 
 
-def _prepare(run: RunConfig, env: ResidualTask | None, console) -> _Job:
+def _prepare(run: RunConfig, env: ResidualTask | None, console, compiler_options: CompilerOptions = ()) -> _Job:
     """Build the env (unless given), size the replay to the device, check the plan; print what will run."""
     t0 = time.monotonic()
     out = pathlib.Path(run.out)
@@ -755,7 +780,7 @@ def _prepare(run: RunConfig, env: ResidualTask | None, console) -> _Job:
         console.print(line)
         cfg = run.learner
     _check_replay_fits(cfg, obs_sizes, env, V)
-    trainer = variant_trainer(cfg, env, residual_curriculum(run.task), V)
+    trainer = variant_trainer(cfg, env, residual_curriculum(run.task), V, compiler_options)
     fixed_plan = run.total_env_steps or (None if run.max_iterations is None else run.max_iterations * steps_per_iter)
     if fixed_plan is None and run.max_minutes is None:
         raise ValueError("train_variants: give max_minutes, total_env_steps or max_iterations")
