@@ -213,8 +213,15 @@ def plot_runs(runs: Mapping[str, Sequence[dict[str, float]]], keys: Sequence[str
         return True
     ncols = min(4, len(keys))
     nrows = math.ceil(len(keys) / ncols)
-    fig = Figure(figsize=(4.0 * ncols, 2.5 * nrows), dpi=90, layout="constrained")
+    width, height = 4.0 * ncols, 2.5 * nrows  # inches
+    fig = Figure(figsize=(width, height), dpi=90)
     FigureCanvasAgg(fig)
+    # Fixed margins (inches) and at most ~4 ticks an axis instead of the constrained layout: a residual run's
+    # 26 panels, drawn as each run ends, 8.5 -> 1.9 CPU s (its layout solver ~5 s, the tick labels most of the
+    # rest; docs/benchmarks.md, "Issue 31, seventh pass").
+    fig.subplots_adjust(
+        left=0.65 / width, right=1 - 0.15 / width, bottom=0.5 / height, top=1 - 0.3 / height, wspace=0.3, hspace=0.6
+    )
     for i, key in enumerate(keys):
         ax = fig.add_subplot(nrows, ncols, i + 1)
         marker = "o" if key.startswith("eval/") else None
@@ -223,6 +230,7 @@ def plot_runs(runs: Mapping[str, Sequence[dict[str, float]]], keys: Sequence[str
             ax.plot([p[0] for p in pts], [p[1] for p in pts], lw=1.2, marker=marker, ms=3, label=label or None)
         ax.set_title(key, fontsize=9)
         ax.tick_params(labelsize=7)
+        ax.locator_params(nbins=4)
         ax.grid(alpha=0.3)
         if i == 0 and any(runs):
             ax.legend(fontsize=7)
