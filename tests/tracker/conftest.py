@@ -115,7 +115,9 @@ def trained(motions_dir, tmp_path_factory):
     """(run dir, final TrainState, printed lines) of a 2-iteration `wbm train tracker` run.
 
     The run is a subprocess with XLA's backend optimization off: it halves the minutes the
-    MJX step takes to compile on a CPU, and 12 env steps do not need fast code.
+    MJX step takes to compile on a CPU, and 12 env steps do not need fast code. Also without
+    XLA's fusion emitters (tests/xla_effort.py): this command from an empty cache 199.9 ->
+    146.5 CPU s, the same printed returns and errors (docs/benchmarks.md, "Issue 31, seventh pass").
     """
     import jax
 
@@ -128,7 +130,8 @@ def trained(motions_dir, tmp_path_factory):
 
     run = tmp_path_factory.mktemp("tracker_run")
     env_vars = dict(os.environ, PYTHONPATH=str(ROOT))
-    env_vars["XLA_FLAGS"] = (env_vars.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+    fast = " --xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
+    env_vars["XLA_FLAGS"] = (env_vars.get("XLA_FLAGS", "") + fast).strip()
     cmd = [sys.executable, "-m", "wbm.cli", "train", "tracker", "--motions", str(motions_dir), "--out", str(run), "--no-progress-bar"]
     proc = subprocess.run(cmd + tiny_cli_args(), cwd=ROOT, env=env_vars, capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
