@@ -29,6 +29,8 @@ import jax
 # emitters (seventh pass). Not for the G1 training iteration: there the emitters' switch cost (203 -> 238 CPU s,
 # fifth pass).
 FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
+# The same as XLA_FLAGS, for the `wbm train tracker` subprocesses (their whole process).
+FAST_COMPILE_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
 
 
 @contextlib.contextmanager

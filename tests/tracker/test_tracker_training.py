@@ -17,6 +17,7 @@ import pytest
 from safetensors.numpy import load_file
 
 from tracker_helpers import c_view, info_at
+from xla_effort import FAST_COMPILE_XLA_FLAGS
 from wbm.rl.checkpoint import checkpoint_dirs, mean_action
 from wbm.tracker.policy import TrackerPolicy
 from wbm.tracker.config import TrainOptions
@@ -156,7 +157,9 @@ def test_flashsac_tracker_trains_resumes_and_writes_the_ppo_columns(trained, mot
     ppo_run, _, _ = trained
     run = tmp_path / "sac"
     env_vars = dict(os.environ, PYTHONPATH=str(ROOT))
-    env_vars["XLA_FLAGS"] = (env_vars.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+    # -O0 without XLA's fusion emitters, as the `trained` fixture: the first command from an empty cache 243.1 ->
+    # 152.3 CPU s, the same printed returns (docs/benchmarks.md, "Issue 31, seventh pass").
+    env_vars["XLA_FLAGS"] = f"{env_vars.get('XLA_FLAGS', '')} {FAST_COMPILE_XLA_FLAGS}".strip()
     cmd = [sys.executable, "-m", "wbm.cli", "train", "tracker", "--motions", str(motions_dir), "--out", str(run), "--no-progress-bar"]
     for iterations in (2, 3):
         proc = subprocess.run(cmd + _flashsac_cli_args(iterations), cwd=ROOT, env=env_vars, capture_output=True, text=True, timeout=1200)
