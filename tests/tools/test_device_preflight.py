@@ -8,6 +8,7 @@ import os
 import pathlib
 
 import pytest
+from xla_effort import FAST_COMPILE_XLA_FLAGS
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
@@ -60,10 +61,11 @@ def test_the_wheel_script_lists_what_the_cli_needs():
 def test_tracker_installment_dry_run_then_ingest(tmp_path, monkeypatch):
     """The exact GPU command at dry-run sizes (an MJX compile on the CPU), then its ingestion.
 
-    The script's `wbm train tracker` compiles at LLVM -O0 (XLA_FLAGS, as the tracker fixtures do): its MJX
-    programs in about half the CPU time, and 2 iterations of 2 envs do not need fast code; the command, its
-    files and their ingestion are the same."""
-    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
+    The script's `wbm train tracker` compiles at LLVM -O0 without XLA's fusion emitters (XLA_FLAGS, as the tracker
+    fixtures do, tests/xla_effort.py): its MJX programs in about half the CPU time, and 2 iterations of 2 envs do not
+    need fast code; the command, its files and their ingestion are the same (this test from an empty cache with the
+    emitters off: 223 CPU s, load 1.1, 2026-12-24)."""
+    flags = f"{os.environ.get('XLA_FLAGS', '')} {FAST_COMPILE_XLA_FLAGS}".strip()
     monkeypatch.setenv("XLA_FLAGS", flags)  # preflight passes it on to the script
     out = tmp_path / "out"
     script = REPO / "tools" / "device" / "tracker_installment.sh"

@@ -17,6 +17,7 @@ import pytest
 from safetensors.numpy import load_file, save_file
 
 from tracker_helpers import MOTIONS
+from xla_effort import FAST_COMPILE_XLA_FLAGS
 from wbm.motion.loaders import is_held_out, load_motion_library
 from wbm.rl.checkpoint import checkpoint_dirs
 from wbm.rl.progress import read_csv_rows
@@ -86,7 +87,9 @@ def test_a_run_resumes_onto_a_grown_library_carrying_each_clips_sampling_state(t
     old_ckpt = _as_old_checkpoint(run, planted)
 
     env_vars = dict(os.environ, PYTHONPATH=str(ROOT))
-    env_vars["XLA_FLAGS"] = (env_vars.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+    # -O0 without XLA's fusion emitters (tests/xla_effort.py): this file from empty caches 425 -> 311 CPU s (-O0 alone
+    # before; load 1.1-1.6, 2026-12-24).
+    env_vars["XLA_FLAGS"] = f"{env_vars.get('XLA_FLAGS', '')} {FAST_COMPILE_XLA_FLAGS}".strip()
     cmd = [sys.executable, "-m", "wbm.cli", "train", "tracker", "--motions", str(grown), "--out", str(run), "--no-progress-bar"]
     proc = subprocess.run(cmd + _tiny_cli_args(3), cwd=ROOT, env=env_vars, capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
