@@ -33,6 +33,11 @@ FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitter
 FAST_COMPILE_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
 
 
+def fast_compile_xla_flags(flags: str | None) -> str:
+    """An XLA_FLAGS value (`flags`, None for unset) with `FAST_COMPILE_XLA_FLAGS` appended, for a subprocess."""
+    return f"{flags or ''} {FAST_COMPILE_XLA_FLAGS}".strip()
+
+
 @contextlib.contextmanager
 def least_xla_optimization():
     """Every XLA compile inside (in any thread: a global flag, read at compile time) at the least optimization.

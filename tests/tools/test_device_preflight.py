@@ -8,7 +8,7 @@ import os
 import pathlib
 
 import pytest
-from xla_effort import FAST_COMPILE_XLA_FLAGS
+from xla_effort import fast_compile_xla_flags
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
@@ -65,8 +65,8 @@ def test_tracker_installment_dry_run_then_ingest(tmp_path, monkeypatch):
     fixtures do, tests/xla_effort.py): its MJX programs in about half the CPU time, and 2 iterations of 2 envs do not
     need fast code; the command, its files and their ingestion are the same (this test from an empty cache with the
     emitters off: 223 CPU s, load 1.1, 2026-12-24)."""
-    flags = f"{os.environ.get('XLA_FLAGS', '')} {FAST_COMPILE_XLA_FLAGS}".strip()
-    monkeypatch.setenv("XLA_FLAGS", flags)  # preflight passes it on to the script
+    # preflight passes it on to the script
+    monkeypatch.setenv("XLA_FLAGS", fast_compile_xla_flags(os.environ.get("XLA_FLAGS")))
     out = tmp_path / "out"
     script = REPO / "tools" / "device" / "tracker_installment.sh"
     assert preflight.preflight(script, ["tracker_run.tar", "tracker_train.log"], WHEELS, out=out) == 0

@@ -17,7 +17,7 @@ import sys
 import pytest
 
 from tracker_helpers import CLIPS, MOTIONS
-from xla_effort import FAST_COMPILE_XLA_FLAGS
+from xla_effort import fast_compile_xla_flags
 from wbm.motion.format import load_motion
 from wbm.motion.loaders import is_held_out
 from wbm.rl.config import NetworkConfig
@@ -131,7 +131,7 @@ def trained(motions_dir, tmp_path_factory):
 
     run = tmp_path_factory.mktemp("tracker_run")
     env_vars = dict(os.environ, PYTHONPATH=str(ROOT))
-    env_vars["XLA_FLAGS"] = f"{env_vars.get('XLA_FLAGS', '')} {FAST_COMPILE_XLA_FLAGS}".strip()
+    env_vars["XLA_FLAGS"] = fast_compile_xla_flags(env_vars.get("XLA_FLAGS"))
     cmd = [sys.executable, "-m", "wbm.cli", "train", "tracker", "--motions", str(motions_dir), "--out", str(run), "--no-progress-bar"]
     proc = subprocess.run(cmd + tiny_cli_args(), cwd=ROOT, env=env_vars, capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]

@@ -17,7 +17,7 @@ import pytest
 from safetensors.numpy import load_file, save_file
 
 from tracker_helpers import MOTIONS
-from xla_effort import FAST_COMPILE_XLA_FLAGS
+from xla_effort import fast_compile_xla_flags
 from wbm.motion.loaders import is_held_out, load_motion_library
 from wbm.rl.checkpoint import checkpoint_dirs
 from wbm.rl.progress import read_csv_rows
@@ -89,7 +89,7 @@ def test_a_run_resumes_onto_a_grown_library_carrying_each_clips_sampling_state(t
     env_vars = dict(os.environ, PYTHONPATH=str(ROOT))
     # -O0 without XLA's fusion emitters (tests/xla_effort.py): this file from empty caches 425 -> 311 CPU s (-O0 alone
     # before; load 1.1-1.6, 2026-12-24).
-    env_vars["XLA_FLAGS"] = f"{env_vars.get('XLA_FLAGS', '')} {FAST_COMPILE_XLA_FLAGS}".strip()
+    env_vars["XLA_FLAGS"] = fast_compile_xla_flags(env_vars.get("XLA_FLAGS"))
     cmd = [sys.executable, "-m", "wbm.cli", "train", "tracker", "--motions", str(grown), "--out", str(run), "--no-progress-bar"]
     proc = subprocess.run(cmd + _tiny_cli_args(3), cwd=ROOT, env=env_vars, capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]

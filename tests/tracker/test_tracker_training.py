@@ -17,7 +17,7 @@ import pytest
 from safetensors.numpy import load_file
 
 from tracker_helpers import c_view, info_at
-from xla_effort import FAST_COMPILE_XLA_FLAGS
+from xla_effort import fast_compile_xla_flags
 from wbm.rl.checkpoint import checkpoint_dirs, mean_action
 from wbm.tracker.policy import TrackerPolicy
 from wbm.tracker.config import TrainOptions
@@ -159,7 +159,7 @@ def test_flashsac_tracker_trains_resumes_and_writes_the_ppo_columns(trained, mot
     env_vars = dict(os.environ, PYTHONPATH=str(ROOT))
     # -O0 without XLA's fusion emitters, as the `trained` fixture: the first command from an empty cache 243.1 ->
     # 152.3 CPU s, the same printed returns (docs/benchmarks.md, "Issue 31, seventh pass").
-    env_vars["XLA_FLAGS"] = f"{env_vars.get('XLA_FLAGS', '')} {FAST_COMPILE_XLA_FLAGS}".strip()
+    env_vars["XLA_FLAGS"] = fast_compile_xla_flags(env_vars.get("XLA_FLAGS"))
     cmd = [sys.executable, "-m", "wbm.cli", "train", "tracker", "--motions", str(motions_dir), "--out", str(run), "--no-progress-bar"]
     for iterations in (2, 3):
         proc = subprocess.run(cmd + _flashsac_cli_args(iterations), cwd=ROOT, env=env_vars, capture_output=True, text=True, timeout=1200)
