@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from tracker_helpers import c_view, info_at
-from wbm.math import quat_from_axis_angle, quat_mul
+from wbm.math import quat_from_axis_angle, quat_mul, quat_rotate
 from wbm.tracker.config import RewardOptions, TerminationOptions
+from wbm.rewards.tracking import flat_foot_slip_l2
 from wbm.tracker.terms import KERNELS, TERMINATIONS, tracking_terminations
 
 FRAME = 40  # inside the squat-reach clip (clip 1), the reference moving
@@ -39,6 +40,7 @@ def test_every_kernel_is_one_and_every_penalty_zero_on_the_reference(eval_env):
     for k in KERNELS:
         assert raw[k] == pytest.approx(1.0, abs=2e-5), k
     assert raw["action_rate"] == 0.0 and raw["joint_limit"] == 0.0
+    assert raw["foot_slip"] == pytest.approx(0.0, abs=1e-3)  # the plan's planted feet barely move
     # reward = dt x sum of the kernel weights (anchor 0.5 + fine anchor 0.5 + 0.5 + 4 x 1.0) x 1
     assert float(ev.reward) == pytest.approx(eval_env.ctrl_dt * 5.5, rel=1e-5)
     assert not bool(ev.terminated) and not bool(ev.truncated)
@@ -96,6 +98,32 @@ def test_velocity_kernels_and_penalties_by_hand(eval_env):
     q[env.body_qadr[j]] = env.soft_upper[j] + 0.05
     _, raw = _evaluate(env, q, v)
     assert raw["joint_limit"] == pytest.approx(0.05, rel=1e-4)
+
+
+def test_foot_slip_counts_only_feet_standing_flat(eval_env):
+    env = eval_env
+    q, v = _ref(env)
+    v[0] += 0.3  # the whole robot sliding at 0.3 m/s in x, both feet on the floor
+    _, raw = _evaluate(env, q, v)
+    assert raw["foot_slip"] == pytest.approx(2 * 0.3**2, rel=0.05)
+    q[2] += 0.05  # the same slide 5 cm above the floor: no foot is planted
+    _, raw = _evaluate(env, q, v)
+    assert raw["foot_slip"] == 0.0
+
+
+def test_a_heel_rising_about_the_toes_is_not_a_slip():
+    # One foot: sole spheres (radius 1 cm) at heel x = -0.05 and toe x = 0.125, 2.54 cm below the frame origin.
+    soles = jnp.asarray([[[-0.05, 0.026, -0.0254], [-0.05, -0.026, -0.0254], [0.125, 0.026, -0.0254], [0.125, -0.026, -0.0254]]])
+    radius = jnp.full((1, 4), 0.01)
+    rest = jnp.asarray([[0.0, 0.0, 0.0354]])  # every sphere touching the floor
+    vel = jnp.asarray([[0.4, -0.3, 0.1]])
+    flat = jnp.asarray([[1.0, 0.0, 0.0, 0.0]])
+    assert float(flat_foot_slip_l2(rest, flat, vel, soles, radius, 0.01)) == pytest.approx(0.25, rel=1e-6)  # |v_xy|^2
+    # Pitched 20 degrees toes-down about the toe spheres: the heel is ~6 cm up, the frame origin moves, no penalty.
+    pitch = quat_from_axis_angle(jnp.asarray([0.0, 1.0, 0.0]), math.radians(20.0))
+    toe = jnp.asarray([0.125, 0.0, -0.0254])
+    origin = rest[0] + toe - quat_rotate(pitch, toe)  # keeps the toe spheres where they were
+    assert float(flat_foot_slip_l2(origin[None], pitch[None], vel, soles, radius, 0.01)) == 0.0
 
 
 def test_terminations_fire_at_their_thresholds():

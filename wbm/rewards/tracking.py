@@ -238,6 +238,21 @@ def action_l2(action) -> Array:
 
 
 @jax.jit
+def flat_foot_slip_l2(foot_pos_w, foot_quat_w, foot_lin_vel_w, sole_points_f, sole_radius, contact_height) -> Array:
+    """`sum_f flat_f |v_xy,f|^2` (m^2/s^2): horizontal speed of each foot that stands flat on the floor.
+
+    A foot is flat when the bottoms of all its sole spheres are below `contact_height` (m): sliding a planted
+    sole is penalized, a heel rising about the toes (whose frame origin moves while the toes stay put) is not.
+    Feet: `foot_pos_w (F, 3)`, `foot_quat_w (F, 4)`, `foot_lin_vel_w (F, 3)` of the foot frame origins, world;
+    `sole_points_f (F, P, 3)` sphere centres in each foot's frame, `sole_radius (F, P)`.
+    """
+    centres_w = jnp.asarray(foot_pos_w)[:, None, :] + quat_rotate(jnp.asarray(foot_quat_w)[:, None, :], sole_points_f)
+    flat = jnp.all(centres_w[..., 2] - sole_radius < contact_height, axis=-1)  # (F,)
+    v_xy = jnp.asarray(foot_lin_vel_w)[:, :2]
+    return jnp.sum(jnp.where(flat, jnp.sum(v_xy * v_xy, -1), 0.0), -1)
+
+
+@jax.jit
 def soft_joint_limits(lower, upper, factor: float = 1.0):
     """Limits shrunk about their midpoint to `factor` of the range; `(J,), (J,) -> (J,), (J,)`."""
     lo, hi = jnp.asarray(lower), jnp.asarray(upper)

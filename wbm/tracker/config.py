@@ -177,6 +177,14 @@ class RewardOptions:
     """On sum (a - a_prev)^2 of the raw actions."""
     joint_limit_weight: float = -10.0
     """On the L1 excursion of the body joints past the soft limits."""
+    foot_slip_weight: float = -1.0
+    foot_slip_contact_height: float = 0.01
+    """m. Not BeyondMimic's: on sum |v_xy|^2 of the feet whose four sole spheres are all within this height of the
+    floor (flat, planted; `wbm.motion.metrics` counts contact below the same 1 cm). The tracker of installment 4
+    walked the 10-s, 1-m/s probe by shuffling: its planted feet slid 0.77 cm per 20-ms frame (0.39 m/s) against the
+    plan's 0.04 (docs/results.md), a slide the body-velocity kernel (sigma 1 m/s, averaged over 14 bodies) barely
+    sees. At -1.0 that slide costs 0.15 per second per foot, ~3% of the kernels' 5.5; mjlab's G1 velocity task puts
+    -0.1 on its foot-slip term beside velocity-command rewards (no posture kernels to outweigh)."""
     soft_limit_factor: float = 0.9
     """Soft joint limits as a fraction of the range about its middle (IsaacLab default 0.9)."""
     scale_by_dt: bool = True

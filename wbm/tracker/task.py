@@ -58,7 +58,7 @@ from wbm.tracker.observations import (
 )
 from wbm.tracker.reference import ReferenceTable, window_indices
 from wbm.tracker.sampling import BIN_METRIC, FAILED_METRIC, build_bins, initial_sampling_state, sample_start
-from wbm.tracker.terms import tracking_kernels, tracking_penalties, tracking_terminations, weighted_terms
+from wbm.tracker.terms import FeetState, tracking_kernels, tracking_penalties, tracking_terminations, weighted_terms
 
 Array = jax.Array
 
@@ -169,6 +169,14 @@ class TrackingEnv(MjxEnv):
         self.wrist_index = np.array([cfg.tracked_bodies.index(b) for b in c.WRIST_BODIES])
         self.sole_geoms = np.array([m.geom(g).id for g in contact_geoms])
         self.sole_radius = np.asarray(m.geom_size[self.sole_geoms, 0], np.float32)
+        # The feet and their sole spheres for the foot-slip penalty: (F,) tracked-body indices, (F, P, 3) sphere
+        # centres in each foot's frame, (F, P) radii.
+        self.foot_index = np.array([cfg.tracked_bodies.index(b) for b in c.FOOT_BODIES])
+        foot_soles = [[g for g in self.sole_geoms if m.geom_bodyid[g] == m.body(b).id] for b in c.FOOT_BODIES]
+        if len({len(g) for g in foot_soles}) != 1 or not foot_soles[0]:
+            raise EnvError(f"TrackingEnv: every foot needs the same number of sole spheres, got {[len(g) for g in foot_soles]}")
+        self.foot_sole_points = np.asarray([m.geom_pos[g] for g in foot_soles], np.float32)
+        self.foot_sole_radius = np.asarray([m.geom_size[g, 0] for g in foot_soles], np.float32)
         self.default_joint_pos = default_joint_pos()
         self.action_scale = action_scale(cfg)
         lo, hi = m.jnt_range[[m.joint(j).id for j in c.BODY_JOINTS]].T
@@ -409,7 +417,18 @@ class TrackingEnv(MjxEnv):
             R["body_lin_vel_w"][f],
             R["body_ang_vel_w"][f],
         )
-        raw.update(tracking_penalties(action, task.prev_action, robot["joint_pos"], self.soft_lower, self.soft_upper))
+        feet = FeetState(
+            robot["body_pos_w"][self.foot_index],
+            robot["body_quat_w"][self.foot_index],
+            robot["body_lin_vel_w"][self.foot_index],
+            jnp.asarray(self.foot_sole_points),
+            jnp.asarray(self.foot_sole_radius),
+        )
+        raw.update(
+            tracking_penalties(
+                self.cfg.rewards, action, task.prev_action, robot["joint_pos"], self.soft_lower, self.soft_upper, feet
+            )
+        )
         terms = weighted_terms(self.cfg.rewards, raw, self.ctrl_dt)
         flags = tracking_terminations(
             self.cfg.terminations,

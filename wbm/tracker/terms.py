@@ -11,7 +11,8 @@ an error of sigma):
 * `body_lin_vel` (1.0 m/s) and `body_ang_vel` (3.14 rad/s): world-frame velocities;
 
 penalties: `action_rate` = sum (a - a_prev)^2, `joint_limit` = L1 excursion past
-the soft limits. Reward = dt x sum_k w_k term_k (weights per second).
+the soft limits, `foot_slip` = sum of |v_xy|^2 over the feet standing flat on the floor
+(not BeyondMimic's: `RewardOptions.foot_slip_weight`). Reward = dt x sum_k w_k term_k (weights per second).
 
 Terminations (failures; no bootstrap):
 
@@ -24,6 +25,8 @@ Terminations (failures; no bootstrap):
 
 from __future__ import annotations
 
+import typing
+
 import jax
 import jax.numpy as jnp
 
@@ -35,6 +38,7 @@ from wbm.rewards.tracking import (
     body_lin_vel_exp,
     body_ori_exp,
     body_pos_exp,
+    flat_foot_slip_l2,
     joint_limit_l1,
     relative_body_targets,
 )
@@ -43,10 +47,21 @@ from wbm.tracker.observations import gravity_in_frame
 
 Array = jax.Array
 
+
+class FeetState(typing.NamedTuple):
+    """The robot's feet for `foot_slip`: frame origins `pos_w (F, 3)`, `quat_w (F, 4)`, `lin_vel_w (F, 3)`, world;
+    their sole spheres `sole_points_f (F, P, 3)` (centres, foot frame) and `sole_radius (F, P)` (m)."""
+
+    pos_w: Array
+    quat_w: Array
+    lin_vel_w: Array
+    sole_points_f: Array
+    sole_radius: Array
+
 KERNELS = ("anchor_pos", "anchor_pos_fine", "anchor_ori", "body_pos", "body_ori", "body_lin_vel", "body_ang_vel")
 TERMINATIONS = ("anchor_z", "anchor_ori", "end_effector_z", "anchor_xy")
 """The failure flags of `tracking_terminations`, in the order a failure is named (`wbm.tracker.evaluate`)."""
-PENALTIES = ("action_rate", "joint_limit")
+PENALTIES = ("action_rate", "joint_limit", "foot_slip")
 
 
 def tracking_kernels(
@@ -82,11 +97,17 @@ def tracking_kernels(
     }
 
 
-def tracking_penalties(action, last_action, joint_pos, soft_lower, soft_upper) -> dict[str, Array]:
-    """`action_rate` (raw actions `(A,)`) and `joint_limit` (body joints `(J,)` vs soft limits `(J,)`), `()` each."""
+def tracking_penalties(
+    cfg: RewardOptions, action, last_action, joint_pos, soft_lower, soft_upper, feet: FeetState
+) -> dict[str, Array]:
+    """The unweighted penalties `()` each (`PENALTIES`): `action_rate` (raw actions `(A,)`), `joint_limit` (body
+    joints `(J,)` vs soft limits `(J,)`) and `foot_slip` (`feet`)."""
     return {
         "action_rate": action_rate_l2(action, last_action),
         "joint_limit": joint_limit_l1(joint_pos, soft_lower, soft_upper),
+        "foot_slip": flat_foot_slip_l2(
+            feet.pos_w, feet.quat_w, feet.lin_vel_w, feet.sole_points_f, feet.sole_radius, cfg.foot_slip_contact_height
+        ),
     }
 
 

@@ -80,6 +80,7 @@ CURVE_KEYS: tuple[str, ...] = (
     "env/reward/body_ang_vel",
     "env/reward/action_rate",
     "env/reward/joint_limit",
+    "env/reward/foot_slip",
     "env/mpjpe_local_mm",
     "env/mpjpe_global_mm",
     "env/anchor_ori_err_rad",
