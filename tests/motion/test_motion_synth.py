@@ -9,7 +9,17 @@ import pytest
 from wbm import math as rot
 from wbm.motion.loaders import load_motion_library
 from wbm.math import min_jerk
-from wbm.motion.synth import ALL_PROGRAMS, FAST_PROGRAMS, g1_wrist_quat, generate_library, make_program, synth_config
+from wbm.motion.synth import (
+    ALL_PROGRAMS,
+    DURATION_LIMITS_S,
+    FAST_PROGRAMS,
+    MAX_DURATION,
+    MIN_DURATION,
+    g1_wrist_quat,
+    generate_library,
+    make_program,
+    synth_config,
+)
 
 
 @pytest.mark.parametrize("program", ALL_PROGRAMS)
@@ -17,7 +27,8 @@ def test_programs_are_smooth_bounded_and_deterministic(program):
     a = make_program(program, np.random.default_rng([5, 1]))
     b = make_program(program, np.random.default_rng([5, 1]))
     np.testing.assert_array_equal(a.target_pos, b.target_pos)
-    assert 2.0 - 1e-9 <= (len(a.target_pos) - 1) / a.fps <= 8.0 + 1e-9
+    lo, hi = DURATION_LIMITS_S.get(program, (MIN_DURATION, MAX_DURATION))
+    assert lo - 1e-9 <= (len(a.target_pos) - 1) / a.fps <= hi + 1e-9
     assert a.target_pos.shape == (len(a.target_pos), 2, 3) and a.hand_joint_pos.shape == (len(a.target_pos), 14)
     np.testing.assert_allclose(np.linalg.norm(a.target_quat, axis=-1), 1.0, atol=1e-12)
     # Starts at rest: the first frames do not move (the tracker starts standing still).

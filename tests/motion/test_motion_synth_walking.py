@@ -33,3 +33,16 @@ def test_walking_programs_travel_and_their_clips_follow_the_footsteps():
         for side, end in last.items():  # each foot ends where its last step put it
             assert np.linalg.norm(feet[-1, side, :2] - np.array(end[:2])) < 0.01
     assert abs(steps[-1].end[2]) > np.radians(80)  # the last clip is the pivot: it turned (90-180 deg)
+
+
+def test_the_long_walk_is_the_locomotion_bar_and_only_where_asked_for():
+    # The bar's walk (issue 29): 10 s of cruise at ~1 m/s between a start and a stop, longer than the library's 8 s.
+    prog = make_program("long_walk", np.random.default_rng([3, 0, 0]))
+    centre = prog.target_pos.mean(1)[:, :2]  # (T, 2) between the wrists
+    speed = np.linalg.norm(np.diff(centre, axis=0), axis=-1) * prog.fps
+    assert 0.85 < np.median(speed[speed > 0.5]) < 1.15 and (speed > 0.85).sum() / prog.fps >= 10.0
+    assert speed[:5].max() < 1e-6 and speed[-5:].max() < 0.05  # at rest at both ends
+    assert (len(prog.target_pos) - 1) / prog.fps > 12.0 and len(prog.footsteps) >= 16
+    cfg = synth_config(num_clips=0, num_table_clips=0, num_coverage_clips=0, num_locomotion_clips=3, locomotion_programs=("long_walk", "pivot"))
+    assert [clip_program(k, cfg) for k in range(3)] == ["long_walk", "pivot", "long_walk"]
+    assert "long_walk" not in synth_config().locomotion_programs

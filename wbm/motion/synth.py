@@ -992,6 +992,13 @@ def program_turn(rng, rest_pos, rest_quat) -> _Track:
 # network the walks the planners make.
 
 LOCOMOTION_PROGRAMS = ("walk", "side_walk", "pivot")
+LONG_WALK_PROGRAMS = ("long_walk",)
+"""Walks longer than `MAX_DURATION` (issue 29's locomotion bar: 10 s at 1 m/s), in no block of the library by default:
+`wbm data motions --num-clips 0 --num-table-clips 0 --num-coverage-clips 0 --num-locomotion-clips N
+--locomotion-programs long_walk pivot` makes a locomotion set the library never trained on."""
+WALKING_PROGRAMS = LOCOMOTION_PROGRAMS + LONG_WALK_PROGRAMS
+DURATION_LIMITS_S: dict[str, tuple[float, float]] = {"long_walk": (MIN_DURATION, 18.0)}
+"""Programs whose clips may pass `MAX_DURATION` (s): `make_program` fits the others into 2-8 s."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -1057,6 +1064,15 @@ def program_side_walk(rng, rest_pos, rest_quat) -> _Track:
     ramp = _u(rng, 0.8, 1.2)
     cruise = max(_u(rng, 1.1, 1.6) / speed - ramp, 0.2)  # up to 7 s: the clip may pass 8 s and be sped up a little
     return _walking_track(rng, rest_pos, rest_quat, lambda t0: WalkSpec(t0, ramp, cruise, speed, direction))
+
+
+def program_long_walk(rng, rest_pos, rest_quat) -> _Track:
+    """Walk forward 10 s at 0.9-1.1 m/s (plus the ramps: ~11-12 m), straight or along an arc (up to 0.25 rad per
+    metre either way: a circle of 4 m or more), starting and ending at rest."""
+    speed = _u(rng, 0.9, 1.1)
+    ramp = _u(rng, 0.9, 1.2)
+    curvature = _u(rng, -0.25, 0.25) if rng.uniform() < 0.6 else 0.0
+    return _walking_track(rng, rest_pos, rest_quat, lambda t0: WalkSpec(t0, ramp, 10.0, speed, 0.0, curvature))
 
 
 def program_pivot(rng, rest_pos, rest_quat) -> _Track:
@@ -1329,9 +1345,9 @@ PROGRAM_FUNCS: dict[str, Callable[..., _Track]] = {
     "table_pour": program_table_pour,
     "table_handover": program_table_handover,
     "table_lid": program_table_lid,
-    **{name: globals()[f"program_{name}"] for name in COVERAGE_PROGRAMS + LOCOMOTION_PROGRAMS + FAST_PROGRAMS},
+    **{name: globals()[f"program_{name}"] for name in COVERAGE_PROGRAMS + WALKING_PROGRAMS + FAST_PROGRAMS},
 }
-ALL_PROGRAMS = PROGRAMS + TABLE_PROGRAMS + COVERAGE_PROGRAMS + LOCOMOTION_PROGRAMS + FAST_PROGRAMS
+ALL_PROGRAMS = PROGRAMS + TABLE_PROGRAMS + COVERAGE_PROGRAMS + WALKING_PROGRAMS + FAST_PROGRAMS
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -1367,14 +1383,16 @@ def _stand_com_xy() -> np.ndarray:
 
 
 def make_program(program: str, rng: np.random.Generator, fps: float = SYNTH_FPS) -> WristProgram:
-    """Draw one randomized program and render it at `fps` (durations within 2-8 s)."""
+    """Draw one randomized program and render it at `fps` (durations within 2-8 s, `DURATION_LIMITS_S` for the long
+    walks)."""
     if program not in PROGRAM_FUNCS:
         raise ValueError(f"unknown program {program!r}; expected one of {ALL_PROGRAMS}")
     rest_pos, rest_quat = stand_target_poses(c.WRIST_BODIES)
     tr = PROGRAM_FUNCS[program](rng, rest_pos, rest_quat)
     span = tr.times[-1] - tr.times[0]
     # Scale time into [MIN_DURATION, MAX_DURATION]: slower stays smooth, faster only mildly.
-    scale = min(max(span, MIN_DURATION), MAX_DURATION) / span
+    lo, hi = DURATION_LIMITS_S.get(program, (MIN_DURATION, MAX_DURATION))
+    scale = min(max(span, lo), hi) / span
     tr.times = [t * scale for t in tr.times]
     pos, quat, hand = tr.render(fps)
     if tr.walk is not None:
@@ -1536,7 +1554,7 @@ def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
     """Clip `index` of the library (program `clip_program(index, cfg)`), re-drawn until
     the IK meets the acceptance thresholds. Returns the motion and its index entry."""
     program = clip_program(index, cfg)
-    walks = program in LOCOMOTION_PROGRAMS
+    walks = program in WALKING_PROGRAMS
     ik = _worker_ik(walks)
     fast = program in FAST_PROGRAMS
     attempts, fps = (cfg.max_fast_attempts, cfg.fast_fps) if fast else (cfg.max_attempts, cfg.fps)
