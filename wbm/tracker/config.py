@@ -164,6 +164,13 @@ class RewardOptions:
     body_pos_weight: float = 1.0
     body_pos_sigma: float = 0.3
     """m, bodies re-anchored on the robot's anchor (x, y, yaw)."""
+    body_pos_fine_weight: float = 0.5
+    body_pos_fine_sigma: float = 0.1
+    """m. Not BeyondMimic's: the same re-anchored body error under a narrow kernel, as `anchor_pos_fine` is for the
+    anchor. At sigma 0.3 the posture kernel is 0.98 of its maximum at the tracker's errors (installment 4: MPJPE-local
+    28-44 mm, the wrists 43 mm from the demos' plans in the pelvis frame), so it no longer asks for the last few cm:
+    SONIC's 29 mm and the demos' 50 mm wrists (issue 29) are both inside that flat top. At sigma 0.1 a mean squared
+    error of (4 cm)^2 costs 0.15 of this kernel."""
     body_ori_weight: float = 1.0
     body_ori_sigma: float = 0.4
     """rad."""
@@ -183,7 +190,7 @@ class RewardOptions:
     floor (flat, planted; `wbm.motion.metrics` counts contact below the same 1 cm). The tracker of installment 4
     walked the 10-s, 1-m/s probe by shuffling: its planted feet slid 0.77 cm per 20-ms frame (0.39 m/s) against the
     plan's 0.04 (docs/results.md), a slide the body-velocity kernel (sigma 1 m/s, averaged over 14 bodies) barely
-    sees. At -1.0 that slide costs 0.15 per second per foot, ~3% of the kernels' 5.5; mjlab's G1 velocity task puts
+    sees. At -1.0 that slide costs 0.15 per second per foot, ~3% of the kernels' 6.0; mjlab's G1 velocity task puts
     -0.1 on its foot-slip term beside velocity-command rewards (no posture kernels to outweigh)."""
     soft_limit_factor: float = 0.9
     """Soft joint limits as a fraction of the range about its middle (IsaacLab default 0.9)."""

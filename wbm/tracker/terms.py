@@ -7,7 +7,8 @@ an error of sigma):
 * `anchor_pos_fine`: the same anchor error at 0.1 m (not BeyondMimic's: `RewardOptions.anchor_pos_fine_sigma`);
 * `body_pos` = exp(-mean_l |p_l - p~_l|^2 / 0.3^2) and `body_ori` (0.4) against the
   reference bodies re-anchored on the robot's anchor (x, y and yaw follow the robot:
-  `relative_body_targets`), so they score posture, not drift;
+  `relative_body_targets`), so they score posture, not drift; `body_pos_fine`: the same at 0.1 m (not BeyondMimic's:
+  `RewardOptions.body_pos_fine_sigma`);
 * `body_lin_vel` (1.0 m/s) and `body_ang_vel` (3.14 rad/s): world-frame velocities;
 
 penalties: `action_rate` = sum (a - a_prev)^2, `joint_limit` = L1 excursion past
@@ -58,7 +59,9 @@ class FeetState(typing.NamedTuple):
     sole_points_f: Array
     sole_radius: Array
 
-KERNELS = ("anchor_pos", "anchor_pos_fine", "anchor_ori", "body_pos", "body_ori", "body_lin_vel", "body_ang_vel")
+KERNELS = (
+    "anchor_pos", "anchor_pos_fine", "anchor_ori", "body_pos", "body_pos_fine", "body_ori", "body_lin_vel", "body_ang_vel"
+)
 TERMINATIONS = ("anchor_z", "anchor_ori", "end_effector_z", "anchor_xy")
 """The failure flags of `tracking_terminations`, in the order a failure is named (`wbm.tracker.evaluate`)."""
 PENALTIES = ("action_rate", "joint_limit", "foot_slip")
@@ -79,7 +82,7 @@ def tracking_kernels(
     ref_body_lin_vel_w,
     ref_body_ang_vel_w,
 ) -> dict[str, Array]:
-    """The seven unweighted exp kernels `()` each (`KERNELS`).
+    """The eight unweighted exp kernels `()` each (`KERNELS`).
 
     anchor `(3,)`, `(4,)`; bodies `(L, 3)` / `(L, 4)`, robot and reference, world frame.
     """
@@ -91,6 +94,7 @@ def tracking_kernels(
         "anchor_pos_fine": anchor_pos_exp(anchor_pos_w, ref_anchor_pos_w, cfg.anchor_pos_fine_sigma),
         "anchor_ori": anchor_ori_exp(anchor_quat_w, ref_anchor_quat_w, cfg.anchor_ori_sigma),
         "body_pos": body_pos_exp(body_pos_w, target_pos, cfg.body_pos_sigma),
+        "body_pos_fine": body_pos_exp(body_pos_w, target_pos, cfg.body_pos_fine_sigma),
         "body_ori": body_ori_exp(body_quat_w, target_quat, cfg.body_ori_sigma),
         "body_lin_vel": body_lin_vel_exp(body_lin_vel_w, ref_body_lin_vel_w, cfg.body_lin_vel_sigma),
         "body_ang_vel": body_ang_vel_exp(body_ang_vel_w, ref_body_ang_vel_w, cfg.body_ang_vel_sigma),

@@ -75,6 +75,7 @@ CURVE_KEYS: tuple[str, ...] = (
     "env/reward/anchor_pos_fine",
     "env/reward/anchor_ori",
     "env/reward/body_pos",
+    "env/reward/body_pos_fine",
     "env/reward/body_ori",
     "env/reward/body_lin_vel",
     "env/reward/body_ang_vel",
