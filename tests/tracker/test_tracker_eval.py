@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pathlib
 
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 import tyro
 
+from wbm.errors import UsageError
 from wbm.sim.rollout import load_rollout
 from wbm.tracker.evaluate import evaluate_tracker
 from wbm.tracker.terms import TERMINATIONS
@@ -126,3 +128,40 @@ def test_the_shipped_tracker_turns_on_the_spot_planned_from_the_travelling_probe
     heading = np.asarray(quat_to_matrix(roll.base_quat[0, -1, 0]))[:, 0]  # the pelvis' x axis, last frame
     assert heading[0] < -0.85, heading  # turned about 180 deg (within ~30 deg)
     assert clip["anchor_pos_err_m"] < 0.2
+
+
+def test_entering_a_clip_mid_way_windows_it_from_that_frame():
+    from wbm.motion.format import standing_motion
+    from wbm.motion.loaders import MotionLibrary
+    from wbm.tracker.evaluate import MIN_WINDOW_S, entered_at
+
+    long, short = standing_motion(250, 50.0), standing_motion(120, 50.0)  # 5.0 s and 2.4 s at 50 Hz
+    long = dataclasses.replace(long, root_pos=long.root_pos + np.arange(250)[:, None] * np.array([0.02, 0.0, 0.0]))
+    lib = MotionLibrary(names=("walk", "stand"), clips=(long, short), held_out=(True, False))
+    out = entered_at(lib, (0.0, 2.0, 4.5))
+    # 4.5 s leaves 0.5 s of the long clip (< MIN_WINDOW_S) and nothing of the short one; 2 s leaves 0.4 s of the short.
+    assert MIN_WINDOW_S == 1.0 and out.names == ("walk", "walk@2s", "stand")
+    assert out.clips[0] is long and out.held_out == (True, True, False)
+    window = out.clips[1]
+    assert window.num_frames == 150 and window.root_pos[0, 0] == pytest.approx(long.root_pos[100, 0])
+    with pytest.raises(UsageError, match="nothing to enter"):
+        entered_at(lib, (10.0,))
+
+
+@pytest.mark.slow  # one 4-s rollout of the shipped tracker in MuJoCo C
+def test_the_shipped_tracker_can_be_entered_mid_walk(tmp_path):
+    """`wbm eval tracker --start-s 3`: a held-out walk entered at 3 s (the reference moving at ~0.6 m/s): the robot
+    starts on that frame with its velocities and keeps walking (measured 2026-12-24 night on installment 4: 40 of
+    40 mid-walk entries of a held-out locomotion set held, anchor <= 0.14 m)."""
+    from wbm.commands.tracker import EvalTracker
+
+    walk = pathlib.Path("data/motions_general/0612_walk.npz")
+    out = tmp_path / "eval"
+    EvalTracker(checkpoint=pathlib.Path("data/checkpoints/tracker"), motions=(walk,), start_s=(3.0,), out=out,
+                jax_cache=None).run()
+    (clip,) = json.loads((out / "results.json").read_text())["clips"]["mujoco_c"]
+    assert clip["clip"] == "0612_walk@3s" and clip["steps"] == 400 - 150, clip  # 8 s at 50 Hz, entered at frame 150
+    roll = load_rollout(out / "rollouts" / "mujoco_c" / "0612_walk@3s.npz")
+    np.testing.assert_allclose(roll.base_pos[0, 0], roll.ref_base_pos[0, 0], atol=1e-5)  # on the reference at 3 s
+    assert np.linalg.norm(roll.ref_base_pos[0, 10, 0, :2] - roll.ref_base_pos[0, 0, 0, :2]) > 0.05  # ... and moving
+    assert clip["success"] and clip["anchor_pos_err_m"] < 0.2, clip

@@ -165,6 +165,9 @@ class EvalTracker:
     """Also evaluate on these travelling probes (`wbm.motion.probes`: `walk_curve` = 10 s at 1 m/s along an S, with
     a start and a stop; `turn_spot` = 180 deg on the spot), each planned first as `wbm plan` plans a hand trajectory
     (the hybrid planner, footsteps; the plans are written to <out>/probes/). Without --motions, only the probes."""
+    start_s: tuple[float, ...] = (0.0,)
+    """Enter every clip at each of these times (s), the robot placed on that reference frame with its velocities
+    (as training's mid-clip resets): e.g. `--start-s 0 2 4`; windows named `<clip>@2s`, starts leaving < 1 s dropped."""
     jax_cache: pathlib.Path | None = pathlib.Path(".cache/jax")
     """Persistent XLA compilation cache; None: off."""
 
@@ -185,7 +188,8 @@ class EvalTracker:
         if self.probes:
             motions = (*motions, *plan_travel_probes(self.probes, self.out / "probes"))
         by_sim = evaluate_tracker(
-            self.checkpoint, motions, self.out, sims, self.clips, self.batch, self.seed, self.rollouts, held_out=held_out
+            self.checkpoint, motions, self.out, sims, self.clips, self.batch, self.seed, self.rollouts, held_out=held_out,
+            start_s=self.start_s,
         )
         print(markdown_table(by_sim, str(self.checkpoint), held_out).split("\n\n| clip")[0])
         print(f"wrote {self.out / 'results.md'}")

@@ -2,7 +2,9 @@
 
 Every held-out clip (never trained on) is tracked once from its first frame,
 without noise, randomization or pushes (`eval_env_config`), until the clip ends
-or the robot fails. Per clip:
+or the robot fails; with `start_s`, also entered mid-clip (`entered_at`: the robot
+placed on a later reference frame, velocities included, as training's resets do).
+Per clip:
 
 * `success`: no failure termination over the whole clip (the clip's end is reached);
 * `mpjpe_local_mm`: mean over steps and tracked bodies of |(p - p_pelvis) - (p_ref - p_ref,pelvis)|
@@ -32,8 +34,8 @@ from robots.g1_dex3 import constants as c
 from robots.g1_dex3.model import qpos_indices
 from wbm.errors import UsageError
 from wbm.fileio import atomic_write_json, atomic_write_text
-from wbm.motion.format import Motion
-from wbm.motion.loaders import load_motion_set
+from wbm.motion.format import Motion, slice_motion
+from wbm.motion.loaders import MotionLibrary, load_motion_set
 from wbm.motion.metrics import motion_metrics
 from wbm.sim.rollout import Rollout, save_rollout
 from wbm.tracker.config import env_config_from_dict, eval_env_config
@@ -45,6 +47,31 @@ SIMULATORS = ("mjx", "mujoco_c")
 STEP_METRICS = (
     "mpjpe_local_mm", "mpjpe_global_mm", "wrist_err_global_mm", "anchor_pos_err_m", "anchor_ori_err_rad", "joint_pos_err_rad",
 )
+
+
+MIN_WINDOW_S = 1.0
+"""A mid-clip entry is evaluated only if it leaves at least this much of the clip (s)."""
+
+
+def entered_at(library: MotionLibrary, start_s: Sequence[float]) -> MotionLibrary:
+    """Every clip entered at each of `start_s` (s from its first frame): the window from frame round(s x fps) to
+    the clip's end, named `<clip>@<s>s` (`<clip>` at 0); a start leaving less than `MIN_WINDOW_S` is dropped. The
+    reference velocities at a window's first frame come from its own frames (`table_from_library`), so an entry
+    mid-walk starts the robot moving, as a mid-clip training reset does."""
+    if not start_s or any(s < 0 for s in start_s):
+        raise UsageError(f"entered_at: start times must be >= 0 s, got {tuple(start_s)}")
+    names, clips, held = [], [], []
+    for name, clip, h in zip(library.names, library.clips, library.held_out):
+        for s in start_s:
+            first = int(round(s * clip.fps))
+            if clip.num_frames - first < MIN_WINDOW_S * clip.fps:
+                continue
+            names.append(name if first == 0 else f"{name}@{s:g}s")
+            clips.append(clip if first == 0 else slice_motion(clip, first, clip.num_frames))
+            held.append(h)
+    if not clips:
+        raise UsageError(f"no clip is longer than {min(start_s):g} + {MIN_WINDOW_S:g} s: nothing to enter at {tuple(start_s)} s")
+    return MotionLibrary(names=tuple(names), clips=tuple(clips), held_out=tuple(held))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -255,10 +282,11 @@ def evaluate_tracker(
     write_rollouts: bool = True,
     log: Callable[[str], None] = print,
     held_out: bool = True,
+    start_s: Sequence[float] = (0.0,),
 ) -> dict[str, list[ClipResult]]:
     """Evaluate `checkpoint` on the clips of `motions` (a library folder, or motion files and
-    folders: `wbm.motion.loaders.load_motion_set`), only their held-out split when `held_out`;
-    writes `out/results.md`, `out/results.json` and `out/rollouts/<simulator>/<clip>.npz`."""
+    folders: `wbm.motion.loaders.load_motion_set`), only their held-out split when `held_out`, each
+    entered at every time of `start_s` (`entered_at`; `max_clips` counts clips before that); writes `out/results.md`, `out/results.json` and `out/rollouts/<simulator>/<clip>.npz`."""
     import jax
 
     from wbm.tracker.task import TrackingEnv
@@ -282,6 +310,8 @@ def evaluate_tracker(
         library = dataclasses.replace(
             library, names=library.names[:max_clips], clips=library.clips[:max_clips], held_out=library.held_out[:max_clips]
         )
+    if tuple(start_s) != (0.0,):
+        library = entered_at(library, start_s)
     table = table_from_library(library, cfg.fps, cfg.tracked_bodies)
     env = TrackingEnv(table, cfg)
     act = jax.jit(policy.action)
