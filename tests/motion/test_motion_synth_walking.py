@@ -43,6 +43,8 @@ def test_the_long_walk_is_the_locomotion_bar_and_only_where_asked_for():
     assert 0.85 < np.median(speed[speed > 0.5]) < 1.15 and (speed > 0.85).sum() / prog.fps >= 10.0
     assert speed[:5].max() < 1e-6 and speed[-5:].max() < 0.05  # at rest at both ends
     assert (len(prog.target_pos) - 1) / prog.fps > 12.0 and len(prog.footsteps) >= 16
-    cfg = synth_config(num_clips=0, num_table_clips=0, num_coverage_clips=0, num_locomotion_clips=3, locomotion_programs=("long_walk", "pivot"))
+    cfg = synth_config(
+        num_clips=0, num_table_clips=0, num_coverage_clips=0, num_locomotion_clips=3, locomotion_programs=("long_walk", "pivot")
+    )
     assert [clip_program(k, cfg) for k in range(3)] == ["long_walk", "pivot", "long_walk"]
     assert "long_walk" not in synth_config().locomotion_programs

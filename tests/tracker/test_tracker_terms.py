@@ -115,7 +115,9 @@ def test_foot_slip_counts_only_feet_standing_flat(eval_env):
 
 def test_a_heel_rising_about_the_toes_is_not_a_slip():
     # One foot: sole spheres (radius 1 cm) at heel x = -0.05 and toe x = 0.125, 2.54 cm below the frame origin.
-    soles = jnp.asarray([[[-0.05, 0.026, -0.0254], [-0.05, -0.026, -0.0254], [0.125, 0.026, -0.0254], [0.125, -0.026, -0.0254]]])
+    soles = jnp.asarray(
+        [[[-0.05, 0.026, -0.0254], [-0.05, -0.026, -0.0254], [0.125, 0.026, -0.0254], [0.125, -0.026, -0.0254]]]
+    )
     radius = jnp.full((1, 4), 0.01)
     rest = jnp.asarray([[0.0, 0.0, 0.0354]])  # every sphere touching the floor
     vel = jnp.asarray([[0.4, -0.3, 0.1]])

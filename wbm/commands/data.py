@@ -282,7 +282,7 @@ class Motions:
     num_coverage_clips: int = 180
     """Clips of the coverage programs, numbered on after the table-top ones (they cycle: arms_spread, side_reach, overhead, behind_reach, cross_reach, full_reach, crouch_reach, lunge_reach, step, turn)."""
     num_locomotion_clips: int = 0
-    """Clips of the walking programs, numbered on after the coverage ones (they cycle over --locomotion-programs; issue 32)."""
+    """Clips of the walking programs, numbered on after the coverage ones (cycling over --locomotion-programs; issue 32)."""
     locomotion_programs: tuple[Literal["walk", "side_walk", "pivot", "long_walk"], ...] = ("walk", "side_walk", "pivot")
     """The walking programs those clips cycle over (`wbm.motion.synth`; `long_walk`: 10 s at ~1 m/s, in no block of the
     shipped library: a set the tracker never trained on is `--num-clips 0 --num-table-clips 0 --num-coverage-clips 0

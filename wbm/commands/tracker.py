@@ -188,8 +188,8 @@ class EvalTracker:
         if self.probes:
             motions = (*motions, *plan_travel_probes(self.probes, self.out / "probes"))
         by_sim = evaluate_tracker(
-            self.checkpoint, motions, self.out, sims, self.clips, self.batch, self.seed, self.rollouts, held_out=held_out,
-            start_s=self.start_s,
+            self.checkpoint, motions, self.out, sims, self.clips, self.batch, self.seed, self.rollouts,
+            held_out=held_out, start_s=self.start_s,
         )
         print(markdown_table(by_sim, str(self.checkpoint), held_out).split("\n\n| clip")[0])
         print(f"wrote {self.out / 'results.md'}")

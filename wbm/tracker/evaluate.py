@@ -70,7 +70,9 @@ def entered_at(library: MotionLibrary, start_s: Sequence[float]) -> MotionLibrar
             clips.append(clip if first == 0 else slice_motion(clip, first, clip.num_frames))
             held.append(h)
     if not clips:
-        raise UsageError(f"no clip is longer than {min(start_s):g} + {MIN_WINDOW_S:g} s: nothing to enter at {tuple(start_s)} s")
+        raise UsageError(
+            f"no clip is longer than {min(start_s):g} + {MIN_WINDOW_S:g} s: nothing to enter at {tuple(start_s)} s"
+        )
     return MotionLibrary(names=tuple(names), clips=tuple(clips), held_out=tuple(held))
 
 
@@ -286,7 +288,8 @@ def evaluate_tracker(
 ) -> dict[str, list[ClipResult]]:
     """Evaluate `checkpoint` on the clips of `motions` (a library folder, or motion files and
     folders: `wbm.motion.loaders.load_motion_set`), only their held-out split when `held_out`, each
-    entered at every time of `start_s` (`entered_at`; `max_clips` counts clips before that); writes `out/results.md`, `out/results.json` and `out/rollouts/<simulator>/<clip>.npz`."""
+    entered at every time of `start_s` (`entered_at`; `max_clips` counts clips before that); writes
+    `out/results.md`, `out/results.json` and `out/rollouts/<simulator>/<clip>.npz`."""
     import jax
 
     from wbm.tracker.task import TrackingEnv

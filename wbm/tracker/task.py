@@ -174,7 +174,8 @@ class TrackingEnv(MjxEnv):
         self.foot_index = np.array([cfg.tracked_bodies.index(b) for b in c.FOOT_BODIES])
         foot_soles = [[g for g in self.sole_geoms if m.geom_bodyid[g] == m.body(b).id] for b in c.FOOT_BODIES]
         if len({len(g) for g in foot_soles}) != 1 or not foot_soles[0]:
-            raise EnvError(f"TrackingEnv: every foot needs the same number of sole spheres, got {[len(g) for g in foot_soles]}")
+            counts = [len(g) for g in foot_soles]
+            raise EnvError(f"TrackingEnv: every foot needs the same number of sole spheres, got {counts}")
         self.foot_sole_points = np.asarray([m.geom_pos[g] for g in foot_soles], np.float32)
         self.foot_sole_radius = np.asarray([m.geom_size[g, 0] for g in foot_soles], np.float32)
         self.default_joint_pos = default_joint_pos()

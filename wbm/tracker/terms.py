@@ -59,8 +59,10 @@ class FeetState(typing.NamedTuple):
     sole_points_f: Array
     sole_radius: Array
 
+
 KERNELS = (
-    "anchor_pos", "anchor_pos_fine", "anchor_ori", "body_pos", "body_pos_fine", "body_ori", "body_lin_vel", "body_ang_vel"
+    "anchor_pos", "anchor_pos_fine", "anchor_ori", "body_pos", "body_pos_fine", "body_ori", "body_lin_vel",
+    "body_ang_vel",
 )
 TERMINATIONS = ("anchor_z", "anchor_ori", "end_effector_z", "anchor_xy")
 """The failure flags of `tracking_terminations`, in the order a failure is named (`wbm.tracker.evaluate`)."""
