@@ -244,3 +244,27 @@ def test_to_body_frame_undoes_carry_with_body():
         p, q = stepping.carry_with_body(local_p[:, k], local_q[:, k], body)
         assert np.abs(p - pos[:, k]).max() < 1e-12
         assert np.abs(np.abs(np.sum(q * quat[:, k], -1)) - 1).max() < 1e-12
+
+
+def test_faster_than_1_m_s_the_cadence_rises_and_the_steps_keep_up(start):
+    """A straight 1.4 m/s walk: above `fast_speed_mps` the period shrinks as 1 / speed (to `period_min_s`), so the
+    landings stay in the stance foot's reach and the feet keep up with the path (with the period held at 0.45 s the
+    steps hit `max_forward_m` at 1.1 m/s and the IK's wrists trailed the plan by 0.3-1.5 m at 1.2-1.4 m/s)."""
+    cfg = walking.walk_config()
+    assert walking._period(1.0, 0.0, cfg) == pytest.approx(cfg.period_fast_s)
+    assert walking._period(1.2, 0.0, cfg) == pytest.approx(cfg.period_fast_s / 1.2)  # 45 cm steps, quicker
+    assert walking._period(2.0, 0.0, cfg) == cfg.period_min_s
+    fps, speed = FPS, 1.4
+    t = np.arange(int(10.0 * fps) + 1) / fps
+    v = speed * (min_jerk((t - 1.0) / 1.5) - min_jerk((t - 7.5) / 1.5))  # 1 s still, up in 1.5 s, 5 s cruise, down
+    x = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) / fps)])
+    path = np.stack([x, np.zeros_like(x), np.zeros_like(x)], -1)
+    plan = walking.plan_walk(_targets(path), fps, stepping.stepping_config(), cfg)
+    assert plan is not None
+    _check_feet(plan.footsteps, start[0], cfg)
+    cruise = [s for s in plan.footsteps if 3.5 < s.t_lift < 7.0]
+    assert cruise and all(s.t_land - s.t_lift < 0.75 * cfg.period_fast_s - 0.05 for s in cruise)
+    # The feet keep up: mid-cruise their centre is within a step of the path (it would fall ~1 m behind).
+    k = int(6.5 * fps)
+    lag = x[k] - (plan.feet.centre[k, 0] - stepping.feet_centre(start[0])[0])
+    assert abs(lag) < 0.35, lag

@@ -116,8 +116,13 @@ class WalkConfig:
     period_slow_s: float = 0.8
     """Step period (lift to the next lift) when the path is at rest (turning on the spot, the first steps)."""
     period_fast_s: float = 0.45
-    """... at `fast_speed_mps` and above (G1 at 1 m/s: 45 cm steps; its legs are 0.6 m)."""
+    """... at `fast_speed_mps` (G1 at 1 m/s: 45 cm steps; its legs are 0.6 m) ..."""
     fast_speed_mps: float = 1.0
+    period_min_s: float = 0.33
+    """... and above it the period shrinks as 1 / speed, keeping the 45 cm steps (a quicker cadence, as a person's
+    grows with speed), down to this at 1.36 m/s; faster, the steps lengthen to `max_forward_m` (0.5 m at 1.5 m/s).
+    With the period held at 0.45 s the steps hit `max_forward_m` at 1.1 m/s and the wrists ran ahead of the feet: no
+    draw of a 1.1-1.25 m/s walk (12 per clip) met the library's 1 cm acceptance."""
     turn_radius_m: float = 0.5
     """A turn at w rad/s sets the period as a walk at w * this m/s (0.3: the `turn_spot` probe's 180 deg in 4 s
     ended 23 deg short when the clip ended 1 s after the turn; 0.5: 7 deg short; the clip now ends 1.5 s after)."""
@@ -254,7 +259,9 @@ def body_turn(target_pos: np.ndarray, path: np.ndarray, fps: float, cfg: WalkCon
 
 def _period(speed: float, turn_rate: float, cfg: WalkConfig) -> float:
     v = max(speed, abs(turn_rate) * cfg.turn_radius_m)
-    u = min(v / cfg.fast_speed_mps, 1.0)
+    if v > cfg.fast_speed_mps:
+        return max(cfg.period_fast_s * cfg.fast_speed_mps / v, cfg.period_min_s)
+    u = v / cfg.fast_speed_mps
     return cfg.period_slow_s + u * (cfg.period_fast_s - cfg.period_slow_s)
 
 
