@@ -48,3 +48,11 @@ def test_the_long_walk_is_the_locomotion_bar_and_only_where_asked_for():
     )
     assert [clip_program(k, cfg) for k in range(3)] == ["long_walk", "pivot", "long_walk"]
     assert "long_walk" not in synth_config().locomotion_programs
+
+
+def test_the_fast_walk_cruises_faster_than_the_librarys_walks():
+    prog = make_program("fast_walk", np.random.default_rng([3, 0, 0]))
+    centre = prog.target_pos.mean(1)[:, :2]
+    speed = np.linalg.norm(np.diff(centre, axis=0), axis=-1) * prog.fps
+    assert 1.05 < speed.max() < 1.45 and (speed > 1.05).sum() / prog.fps >= 2.0  # >= 2 s above the library's 1 m/s
+    assert speed[:5].max() < 1e-6 and speed[-5:].max() < 0.05

@@ -283,9 +283,11 @@ class Motions:
     """Clips of the coverage programs, numbered on after the table-top ones (they cycle: arms_spread, side_reach, overhead, behind_reach, cross_reach, full_reach, crouch_reach, lunge_reach, step, turn)."""
     num_locomotion_clips: int = 0
     """Clips of the walking programs, numbered on after the coverage ones (cycling over --locomotion-programs; issue 32)."""
-    locomotion_programs: tuple[Literal["walk", "side_walk", "pivot", "long_walk"], ...] = ("walk", "side_walk", "pivot")
-    """The walking programs those clips cycle over (`wbm.motion.synth`; `long_walk`: 10 s at ~1 m/s, in no block of the
-    shipped library: a set the tracker never trained on is `--num-clips 0 --num-table-clips 0 --num-coverage-clips 0
+    locomotion_programs: tuple[Literal["walk", "side_walk", "pivot", "long_walk", "fast_walk"], ...] = (
+        "walk", "side_walk", "pivot"
+    )
+    """The walking programs those clips cycle over (`wbm.motion.synth`; `long_walk`: 10 s at ~1 m/s, `fast_walk`:
+    1.1-1.35 m/s, in no block of the shipped library: a set the tracker never trained on is `--num-clips 0 --num-table-clips 0 --num-coverage-clips 0
     --num-locomotion-clips 12 --locomotion-programs long_walk pivot --seed 29`)."""
     num_fast_clips: int = 0
     """Clips of the fast-limb programs, numbered on after the walking ones (they cycle: arm_swing, punch, fast_reach, dance, squat_pump, step_reach; issue 29)."""

@@ -992,12 +992,12 @@ def program_turn(rng, rest_pos, rest_quat) -> _Track:
 # network the walks the planners make.
 
 LOCOMOTION_PROGRAMS = ("walk", "side_walk", "pivot")
-LONG_WALK_PROGRAMS = ("long_walk",)
-"""Walks longer than `MAX_DURATION` (issue 29's locomotion bar: 10 s at 1 m/s), in no block of the library by default:
-`wbm data motions --num-clips 0 --num-table-clips 0 --num-coverage-clips 0 --num-locomotion-clips N
---locomotion-programs long_walk pivot` makes a locomotion set the library never trained on."""
+LONG_WALK_PROGRAMS = ("long_walk", "fast_walk")
+"""Walks longer or faster than the library's (issue 29: 10 s at 1 m/s; 1.1-1.35 m/s), in no block of the shipped
+library: `wbm data motions --num-clips 0 --num-table-clips 0 --num-coverage-clips 0 --num-locomotion-clips N
+--locomotion-programs long_walk pivot` makes a locomotion set the tracker never trained on."""
 WALKING_PROGRAMS = LOCOMOTION_PROGRAMS + LONG_WALK_PROGRAMS
-DURATION_LIMITS_S: dict[str, tuple[float, float]] = {"long_walk": (MIN_DURATION, 18.0)}
+DURATION_LIMITS_S: dict[str, tuple[float, float]] = {"long_walk": (MIN_DURATION, 18.0), "fast_walk": (MIN_DURATION, 12.0)}
 """Programs whose clips may pass `MAX_DURATION` (s): `make_program` fits the others into 2-8 s."""
 
 
@@ -1073,6 +1073,16 @@ def program_long_walk(rng, rest_pos, rest_quat) -> _Track:
     ramp = _u(rng, 0.9, 1.2)
     curvature = _u(rng, -0.25, 0.25) if rng.uniform() < 0.6 else 0.0
     return _walking_track(rng, rest_pos, rest_quat, lambda t0: WalkSpec(t0, ramp, 10.0, speed, 0.0, curvature))
+
+
+def program_fast_walk(rng, rest_pos, rest_quat) -> _Track:
+    """Walk forward 2-4 s at 1.1-1.35 m/s (a brisk human walk; the planners step at up to ~1.4 m/s,
+    `wbm.motion.walking.WalkConfig.period_min_s`), straight or along an arc of up to 0.15 rad per metre."""
+    speed = _u(rng, 1.1, 1.35)
+    ramp = _u(rng, 1.0, 1.4)
+    cruise = _u(rng, 2.0, 4.0)
+    curvature = _u(rng, -0.15, 0.15) if rng.uniform() < 0.5 else 0.0
+    return _walking_track(rng, rest_pos, rest_quat, lambda t0: WalkSpec(t0, ramp, cruise, speed, 0.0, curvature))
 
 
 def program_pivot(rng, rest_pos, rest_quat) -> _Track:
