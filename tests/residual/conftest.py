@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 from residual_data import BOX_LIFT
-from residual_jobs import G1_JOB_ITERATIONS, g1_train_command
+from residual_jobs import G1_JOB_ITERATIONS, g1_train_command, least_g1_compile_effort
 
 
 @pytest.fixture(scope="session")
@@ -83,14 +83,14 @@ def g1_job(tmp_path_factory):
     The G1 chain (test_g1_chain.py) reads it as a user's job; the FlashSAC test (test_g1_flashsac.py) resumes a
     copy of it in the same process, which finds the job's env and compiled programs (`wbm.residual.train.task_env`,
     `variant_trainer`): the G1 residual iteration, the suite's largest program, is traced and compiled once, at
-    XLA's least optimization (`tests/xla_effort.py`: the iteration's compile 203 -> 128 CPU s; 3 iterations of
-    2 envs do not need fast code). Do not write into the folder: copy it (`shutil.copytree`)."""
+    XLA's least effort (`least_g1_compile_effort`: the iteration's compile 203 -> 128 CPU s at -O0; the job
+    369 -> 314 CPU s with the fusion emitters off too; 3 iterations of 2 envs do not need fast code). Do not
+    write into the folder: copy it (`shutil.copytree`)."""
     from wbm.tracker.policy import save_untrained_tracker
-    from xla_effort import least_xla_optimization
 
     root = tmp_path_factory.mktemp("g1_job")
     tracker = save_untrained_tracker(root / "tracker", seed=0, hidden=(32,))
     out = root / "job"
-    with least_xla_optimization():
+    with least_g1_compile_effort():
         g1_train_command(out, tracker, G1_JOB_ITERATIONS).run()
     return out, tracker

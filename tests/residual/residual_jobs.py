@@ -3,7 +3,10 @@ and the G1 FlashSAC test compile the same programs (a uniquely named module: `co
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
+from unittest import mock
 
 from residual_data import BOX_LIFT
 
@@ -30,3 +33,19 @@ def g1_train_command(out, tracker, iterations: int, plan=None):
         "g1_dex3", demo=BOX_LIFT, out=out, tracker=tracker, plan=plan, algo="flashsac", flashsac=g1_tiny_flashsac(),
         replay_to_device=False, iterations=iterations, final_eval=False, checkpoint_minutes=1e9,
     )
+
+
+@contextlib.contextmanager
+def least_g1_compile_effort():
+    """The G1 job's compiles at XLA's least effort: every compile at -O0 (`least_xla_optimization`), and the
+    training init and iteration also without XLA's fusion emitters (`FAST_COMPILE`, given to `train_variants` as
+    `wbm train residual` calls it). 2 iterations of 2 envs do not need fast code. Measured (the job in a fresh
+    process, empty cache, CPU s user+sys): -O0 alone 368.7 / REPEAT, with the emitters off too 313.5 (load 2-3.4,
+    docs/benchmarks.md, "Issue 31, eighth pass"). A resume in the same process finds the compiled programs only
+    under the same options: the G1 FlashSAC test resumes inside this too."""
+    import wbm.residual.train as train
+    from xla_effort import FAST_COMPILE, least_xla_optimization
+
+    quick = functools.partial(train.train_variants, compiler_options=FAST_COMPILE)
+    with least_xla_optimization(), mock.patch.object(train, "train_variants", quick):
+        yield

@@ -17,7 +17,7 @@ import shutil
 
 import pytest
 
-from residual_jobs import G1_JOB_ITERATIONS, g1_train_command
+from residual_jobs import G1_JOB_ITERATIONS, g1_train_command, least_g1_compile_effort
 
 
 @pytest.mark.slow  # the G1 + Dex3 MJX step compiles for minutes on a 2-core CPU
@@ -32,8 +32,10 @@ def test_g1_flashsac_residual_trains_relabels_and_resumes(g1_job, tmp_path):
     job, tracker = g1_job
     out = tmp_path / "job"
     shutil.copytree(job, out)
-    # The job's own plan file, so that the task config is the job's (the env and its compiled programs are reused).
-    g1_train_command(out, tracker, G1_JOB_ITERATIONS + 1, plan=job / "plan.npz").run()
+    # The job's own plan file, so that the task config is the job's, and the job's compile options: the env and its
+    # compiled programs are reused.
+    with least_g1_compile_effort():
+        g1_train_command(out, tracker, G1_JOB_ITERATIONS + 1, plan=job / "plan.npz").run()
 
     rows = read_csv_rows(out / "cws_s0" / "progress.csv")
     assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
