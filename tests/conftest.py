@@ -54,7 +54,8 @@ LONGEST_FIRST = (
     "tests/residual/test_residual_training.py",  # 797 / ~600: the PPO fixture
     "tests/tools/test_device_preflight.py",  # 1423 / 280: the tracker installment dry run
     # The `g1_job` group: the G1 chain (668 / 370) and the G1 FlashSAC test (1208 / 975) share one G1 job, trained
-    # at -O0, since 2026-12-24 (fifth pass: the two files alone with -n 0 from an empty cache 977 -> 465 CPU s)
+    # at -O0, since 2026-12-24 (fifth pass: the two files alone with -n 0 from an empty cache 977 -> 465 CPU s;
+    # eighth pass, its init and iteration also without XLA's fusion emitters: 386 -> 320)
     "tests/residual/test_g1_chain.py",
     "tests/residual/test_g1_flashsac.py",
     "tests/residual/test_g1_task.py",  # 1150 / ~230: G1 MJX vs MuJoCo C at batch 2

@@ -26,8 +26,9 @@ import jax
 # batch-2 step (CPU s) default 100, fusion emitters off 74, -O0 56-72, both 42 (tests/residual/test_g1_task.py);
 # the Sharpa PPO fixture's training (2 + 1 iterations, empty cache) 339 CPU s at -O0 alone (backend compiles
 # 256 s), 231 with both on its init and iteration (113 s), 408 at LLVM -O1, 266 at -O1 without the fusion
-# emitters (seventh pass). Not for the G1 training iteration: there the emitters' switch cost (203 -> 238 CPU s,
-# fifth pass).
+# emitters (seventh pass). The G1 FlashSAC residual job (tests/residual/residual_jobs.py): the fifth pass measured
+# its iteration alone 203 -> 238 CPU s with the emitters off; the whole job in a fresh process from an empty cache
+# reads 369 / 398 -> 314 (eighth pass; -O0 on in both), and the two test files that share it 386 -> 320.
 FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
 # The same as XLA_FLAGS, for the `wbm train tracker` subprocesses (their whole process).
 FAST_COMPILE_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"

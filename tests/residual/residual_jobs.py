@@ -40,9 +40,10 @@ def least_g1_compile_effort():
     """The G1 job's compiles at XLA's least effort: every compile at -O0 (`least_xla_optimization`), and the
     training init and iteration also without XLA's fusion emitters (`FAST_COMPILE`, given to `train_variants` as
     `wbm train residual` calls it). 2 iterations of 2 envs do not need fast code. Measured (the job in a fresh
-    process, empty cache, CPU s user+sys): -O0 alone 368.7 / REPEAT, with the emitters off too 313.5 (load 2-3.4,
-    docs/benchmarks.md, "Issue 31, eighth pass"). A resume in the same process finds the compiled programs only
-    under the same options: the G1 FlashSAC test resumes inside this too."""
+    process, empty cache, CPU s user+sys): -O0 alone 368.7 / 398.3, with the emitters off too 313.5 (load 1.7-3.8);
+    test_g1_chain.py + test_g1_flashsac.py cold with -n 0 386.4 -> 320.3 (docs/benchmarks.md, "Issue 31, eighth
+    pass"). A resume in the same process finds the compiled programs only under the same options: the G1 FlashSAC
+    test resumes inside this too."""
     import wbm.residual.train as train
     from xla_effort import FAST_COMPILE, least_xla_optimization
 

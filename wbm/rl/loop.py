@@ -140,6 +140,12 @@ def train_loop(
     """
     mesh = env_mesh() if mesh is None else mesh
     validate(config, mesh.size)
+    # One device: traced without the mesh, the state placed on the device. With the mesh every per-env value
+    # carries its "batch" axis in its type, so the rollout traced the env's jitted step and reset again instead of
+    # reusing `check_env`'s traces (the 2-env G1 tracker's iteration: traced in 29.5 CPU s, 7.8 without the mesh;
+    # docs/benchmarks.md, "Issue 31, eighth pass"). Several devices: sharded as the module docstring says.
+    device = mesh.devices.flat[0] if mesh.size == 1 else None
+    trace_mesh = None if device is not None else mesh
     num_iterations = config.num_iterations if num_iterations is None else int(num_iterations)
     if iterations_per_call <= 0:
         raise ValueError(f"train_loop: iterations_per_call is {iterations_per_call}; expected a positive int")
@@ -152,7 +158,7 @@ def train_loop(
     steps_per_iteration = env_steps_per_iteration(config)
     flash = algo_name(config) == "flashsac"
 
-    init_fn = jax.jit(lambda k: init_train_state(config, env, k, mesh))
+    init_fn = jax.jit(lambda k: init_train_state(config, env, k, trace_mesh))
     ts = None
     if resume and checkpoint_dir is not None:
         latest = latest_checkpoint(checkpoint_dir)
@@ -179,12 +185,15 @@ def train_loop(
                 host_state = load_train_state(latest, dataclasses.replace(template, envs=None, curriculum=None))
                 host_state = dataclasses.replace(host_state, envs=None, curriculum=jax.device_get(carried))
                 _check_same_structure(carried, template.curriculum, str(latest))
-            shardings = train_state_shardings(template, mesh)
-            missing = {f: None for f in ("envs", "buffer") if hasattr(host_state, f) and getattr(host_state, f) is None}
-            ts = jax.device_put(host_state, dataclasses.replace(shardings, **missing))
+            if device is not None:
+                ts = jax.device_put(host_state, device)
+            else:
+                shardings = train_state_shardings(template, mesh)
+                missing = {f: None for f in ("envs", "buffer") if hasattr(host_state, f) and getattr(host_state, f) is None}
+                ts = jax.device_put(host_state, dataclasses.replace(shardings, **missing))
             if host_state.envs is None:  # saved without env state: fresh resets
                 env_key = jax.random.fold_in(ts.key, ts.iteration)
-                envs = jax.jit(lambda k: init_env_batch(config, env, k, mesh))(env_key)
+                envs = jax.jit(lambda k: init_env_batch(config, env, k, trace_mesh))(env_key)
                 ts = dataclasses.replace(ts, envs=envs)
             if flash and ts.buffer is None:  # the replay buffer is never saved by default: refill it
                 from wbm.rl.flashsac import empty_buffer_like
@@ -198,10 +207,10 @@ def train_loop(
     # the two differed in its argument shardings alone, so a resume in a new process missed the persistent
     # compilation cache and compiled the iteration again (the 2-env G1 FlashSAC tracker: 178 CPU s fresh, 182
     # resumed; docs/benchmarks.md, "Issue 31, sixth pass"). On one device this aliases the buffers (no copy).
-    ts = jax.device_put(ts, train_state_shardings(ts, mesh))
+    ts = jax.device_put(ts, device if device is not None else train_state_shardings(ts, mesh))
 
     def run_chunk(ts: TrainState, length: int):
-        return jax.lax.scan(lambda s, _: train_iteration(config, env, s, mesh, curriculum_fn), ts, None, length=length)
+        return jax.lax.scan(lambda s, _: train_iteration(config, env, s, trace_mesh, curriculum_fn), ts, None, length=length)
 
     # Donating the state halves device memory on GPUs; the CPU backend ignores donation with a warning.
     donate = (0,) if jax.default_backend() != "cpu" else ()
