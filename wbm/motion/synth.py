@@ -992,11 +992,11 @@ def program_turn(rng, rest_pos, rest_quat) -> _Track:
 # network the walks the planners make.
 
 LOCOMOTION_PROGRAMS = ("walk", "side_walk", "pivot")
-LONG_WALK_PROGRAMS = ("long_walk", "fast_walk")
+EXTRA_WALKING_PROGRAMS = ("long_walk", "fast_walk")
 """Walks longer or faster than the library's (issue 29: 10 s at 1 m/s; 1.1-1.35 m/s), in no block of the shipped
 library: `wbm data motions --num-clips 0 --num-table-clips 0 --num-coverage-clips 0 --num-locomotion-clips N
 --locomotion-programs long_walk pivot` makes a locomotion set the tracker never trained on."""
-WALKING_PROGRAMS = LOCOMOTION_PROGRAMS + LONG_WALK_PROGRAMS
+WALKING_PROGRAMS = LOCOMOTION_PROGRAMS + EXTRA_WALKING_PROGRAMS
 DURATION_LIMITS_S: dict[str, tuple[float, float]] = {"long_walk": (MIN_DURATION, 18.0), "fast_walk": (MIN_DURATION, 12.0)}
 """Programs whose clips may pass `MAX_DURATION` (s): `make_program` fits the others into 2-8 s."""
 

@@ -55,16 +55,16 @@ MIN_WINDOW_S = 1.0
 
 def entered_at(library: MotionLibrary, start_s: Sequence[float]) -> MotionLibrary:
     """Every clip entered at each of `start_s` (s from its first frame): the window from frame round(s x fps) to
-    the clip's end, named `<clip>@<s>s` (`<clip>` at 0); a start leaving less than `MIN_WINDOW_S` is dropped. The
-    reference velocities at a window's first frame come from its own frames (`table_from_library`), so an entry
-    mid-walk starts the robot moving, as a mid-clip training reset does."""
+    the clip's end, named `<clip>@<s>s` (at 0: the clip itself, whatever its length); a later start leaving less
+    than `MIN_WINDOW_S` is dropped. The reference velocities at a window's first frame come from its own frames
+    (`table_from_library`), so an entry mid-walk starts the robot moving, as a mid-clip training reset does."""
     if not start_s or any(s < 0 for s in start_s):
         raise UsageError(f"entered_at: start times must be >= 0 s, got {tuple(start_s)}")
     names, clips, held = [], [], []
     for name, clip, h in zip(library.names, library.clips, library.held_out):
         for s in start_s:
             first = int(round(s * clip.fps))
-            if clip.num_frames - first < MIN_WINDOW_S * clip.fps:
+            if first > 0 and clip.num_frames - first < MIN_WINDOW_S * clip.fps:
                 continue
             names.append(name if first == 0 else f"{name}@{s:g}s")
             clips.append(clip if first == 0 else slice_motion(clip, first, clip.num_frames))
@@ -313,8 +313,7 @@ def evaluate_tracker(
         library = dataclasses.replace(
             library, names=library.names[:max_clips], clips=library.clips[:max_clips], held_out=library.held_out[:max_clips]
         )
-    if tuple(start_s) != (0.0,):
-        library = entered_at(library, start_s)
+    library = entered_at(library, start_s)
     table = table_from_library(library, cfg.fps, cfg.tracked_bodies)
     env = TrackingEnv(table, cfg)
     act = jax.jit(policy.action)

@@ -120,8 +120,8 @@ def save_training_state(
 ) -> pathlib.Path:
     """Copy what the next installment resumes from into `state_dir` (replaced whole, via a temp folder).
 
-    The run's progress.csv is kept gzipped and compacted (`STATE_PROGRESS`, `compact_progress_csv`). Refuses a checkpoint that holds the env batch
-    (hundreds of MB; the installments save without it).
+    The run's progress.csv is kept gzipped and compacted (`STATE_PROGRESS`, `compact_progress_csv`). Refuses a
+    checkpoint that holds the env batch (hundreds of MB; the installments save without it).
     `shipped_policy`: the shipped tracker's `policy.safetensors`; when it is byte for byte the checkpoint's, the
     state's policy file is a relative link to it (2.8 MB less in the tree, which a GPU call carries whole under
     64 MiB; `tracker_installment.sh` copies the state dereferenced).
