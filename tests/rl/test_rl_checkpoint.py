@@ -13,7 +13,15 @@ import jax.numpy as jnp
 import pytest
 from safetensors.numpy import load_file, save_file
 
-from wbm.rl.checkpoint import CheckpointError, load_checkpoint, load_policy, mean_action, unflatten_tree
+from wbm.rl.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    load_policy,
+    load_train_state,
+    mean_action,
+    omit_policy_tensors_from_state,
+    unflatten_tree,
+)
 from wbm.rl.config import NetworkConfig, PPOConfig
 from wbm.rl.loop import train_loop
 from wbm.rl.toy import PointMass
@@ -133,6 +141,31 @@ def test_damaged_checkpoints_give_clear_errors(runs, tmp_path):
         load_checkpoint(bad)
     with pytest.raises(CheckpointError, match="neither a checkpoint"):
         load_checkpoint(tmp_path / "nothing_here")
+
+
+def test_a_state_that_leaves_its_policy_tensors_to_the_policy_file_loads_the_same(runs, tmp_path):
+    """The committed tracker state omits what its policy file holds bit for bit (`omit_policy_tensors_from_state`):
+    the state file shrinks by exactly those tensors and the whole TrainState loads as before."""
+    import shutil
+
+    source = runs["root"] / "full" / "iter_00000004"
+    kept = shutil.copytree(source, tmp_path / "iter_00000004")
+    omitted = omit_policy_tensors_from_state(kept)
+    policy, before, after = (load_file(str(d / f)) for d, f in (
+        (source, "policy.safetensors"), (source, "train_state.safetensors"), (kept, "train_state.safetensors")))
+    assert omitted == sorted(policy) and any(n.startswith("params/critic/") for n in omitted)
+    assert sorted(after) == sorted(set(before) - set(policy))
+    assert omit_policy_tensors_from_state(kept) == []  # nothing left to omit: a second pass changes nothing
+    loaded, reference = load_train_state(kept, runs["full"]), load_train_state(source, runs["full"])
+    names = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(reference)[0]]
+    for name, a, b in zip(names, jax.tree_util.tree_leaves(reference), jax.tree_util.tree_leaves(loaded)):
+        assert np.array_equal(np.asarray(a), np.asarray(b)), f"TrainState{name} differs"
+    # A policy file that lost one of them is named in the error, with the tensor.
+    tensors = load_file(str(kept / "policy.safetensors"))
+    del tensors["params/critic/0/w"]
+    save_file(tensors, str(kept / "policy.safetensors"))
+    with pytest.raises(CheckpointError, match=r"policy.safetensors: lacks 1 tensor.*state_in_policy.*params/critic/0/w"):
+        load_train_state(kept, runs["full"])
 
 
 @pytest.mark.usefixtures("least_optimized_xla")  # the `runs` programs, compiled as there (tests/xla_effort.py)

@@ -3,11 +3,12 @@
 import csv
 import gzip
 import io
+import json
 import math
 
 import numpy as np
 import pytest
-from safetensors.numpy import save_file
+from safetensors.numpy import load_file, save_file
 
 from wbm.tracker import installments as inst
 
@@ -49,8 +50,10 @@ def _run_with_a_checkpoint(tmp_path):
     ckpt.mkdir(parents=True)
     for name in inst.RUN_FILES:
         (run / name).write_text("x\n")
-    (ckpt / "config.json").write_text("{}")
-    save_file({"params/w": np.zeros(2, np.float32)}, str(ckpt / "train_state.safetensors"))
+    header = {"format": "wbm.rl.checkpoint", "version": 1, "algo": "ppo", "ppo_config": {}, "obs_sizes": {},
+              "action_size": 1, "iteration": 7, "env_steps": 7}
+    (ckpt / "config.json").write_text(json.dumps(header))
+    save_file({"params/w": np.zeros(2, np.float32), "opt/mu": np.ones(3, np.float32)}, str(ckpt / "train_state.safetensors"))
     return run, ckpt
 
 
@@ -93,8 +96,24 @@ def test_the_committed_state_links_its_policy_to_the_identical_shipped_one(tmp_p
     kept = state / "checkpoints" / "iter_00000007" / "policy.safetensors"
     assert kept.is_symlink() and not kept.readlink().is_absolute()  # relative: the repository can move
     assert kept.read_bytes() == (ckpt / "policy.safetensors").read_bytes()
+    # The state's params/w differs from the policy's (zeros vs ones): kept; nothing is left to the policy file.
+    assert sorted(load_file(str(kept.parent / "train_state.safetensors"))) == ["opt/mu", "params/w"]
     # A shipped policy that differs (another checkpoint shipped) is no reason to link: the state keeps its own file.
     (shipped / "policy.safetensors").write_bytes(b"other")
     state = inst.save_training_state(run, tmp_path / "data" / "training" / "tracker", shipped_policy=shipped / "policy.safetensors")
     kept = state / "checkpoints" / "iter_00000007" / "policy.safetensors"
     assert not kept.is_symlink() and kept.read_bytes() == (ckpt / "policy.safetensors").read_bytes()
+
+
+def test_the_committed_state_leaves_the_policy_tensors_to_the_policy_file(tmp_path):
+    from wbm.rl.checkpoint import read_train_state_tensors
+
+    run, ckpt = _run_with_a_checkpoint(tmp_path)
+    save_file({"params/w": np.zeros(2, np.float32)}, str(ckpt / "policy.safetensors"))  # the state's params/w, bit for bit
+    state = inst.save_training_state(run, tmp_path / "state")
+    kept = state / "checkpoints" / "iter_00000007"
+    assert sorted(load_file(str(kept / "train_state.safetensors"))) == ["opt/mu"]
+    assert json.loads((kept / "config.json").read_text())["files"]["state_in_policy"] == ["params/w"]
+    tensors = read_train_state_tensors(kept)
+    assert sorted(tensors) == ["opt/mu", "params/w"] and np.array_equal(tensors["params/w"], np.zeros(2, np.float32))
+    assert sorted(load_file(str(ckpt / "train_state.safetensors"))) == ["opt/mu", "params/w"]  # the run's own is untouched

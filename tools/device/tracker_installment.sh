@@ -34,7 +34,7 @@ if [ -n "${DRY_RUN:-}" ]; then
   if [ -d "$STATE/checkpoints" ]; then
     copy_state runs/tracker_state_check && [ -f runs/tracker_state_check/progress.csv ] \
       || { echo "the committed state $STATE did not copy whole (its progress unzipped)"; exit 1; }
-    python3 -c "import sys; from wbm.rl.checkpoint import load_checkpoint; c = load_checkpoint(sys.argv[1]); print('committed state loads:', c.path.name, c.env_steps, 'env steps')" runs/tracker_state_check/checkpoints || exit 1
+    python3 -c "import sys; from wbm.rl.checkpoint import load_checkpoint, read_train_state_tensors as state; c = load_checkpoint(sys.argv[1]); print('committed state loads:', c.path.name, c.env_steps, 'env steps,', len(state(c.path)), 'train-state tensors')" runs/tracker_state_check/checkpoints || exit 1
     rm -rf runs/tracker_state_check
   fi
 elif [ "$(latest_iteration runs/tracker)" -gt "$(latest_iteration "$STATE")" ] 2>/dev/null; then

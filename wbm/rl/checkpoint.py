@@ -17,7 +17,9 @@ the same parent, then `os.replace`):
                                   a resume starts them from fresh resets. A FlashSAC
                                   state's replay buffer is left out unless
                                   `include_replay` (`"replay": false`): a resumed run
-                                  refills it through the warm-up
+                                  refills it through the warm-up; a kept state may leave out
+                                  the tensors its policy file holds bit for bit
+                                  (`omit_policy_tensors_from_state`; config.json names them)
 
 A policy copy (`write_policy_copy`: what is shipped in data/checkpoints) has
 config.json and policy.safetensors only; with `"policy_weights": "float16"` in
@@ -54,7 +56,7 @@ from safetensors import SafetensorError
 from safetensors.numpy import load_file, save_file
 
 from wbm.errors import WbmError
-from wbm.fileio import describe_format
+from wbm.fileio import atomic_path, atomic_write_text, describe_format
 from wbm.rl.config import PPOConfig, config_from_dict, config_to_dict
 from wbm.rl.env import Obs, obs_groups
 from wbm.rl.flashsac_config import FlashSACConfig, flashsac_config_from_dict, flashsac_config_to_dict
@@ -69,6 +71,9 @@ POLICY_FILE = "policy.safetensors"
 # Header flag of a PPO policy copy that holds the actor alone (`write_policy_copy`): no value function to load.
 ACTOR_ONLY_KEY = "actor_only"
 STATE_FILE = "train_state.safetensors"
+# config.json's "files" entry naming the train-state tensors that live in the policy file only
+# (`omit_policy_tensors_from_state`): a resume reads them from there.
+STATE_IN_POLICY_KEY = "state_in_policy"
 RUN_CHECKPOINTS = "checkpoints"  # a training run folder keeps its iter_* checkpoints here
 _DIR_RE = re.compile(r"^iter_(\d+)$")
 POLICY_WEIGHTS = ("float32", "float16")  # how a policy file may store its params/... tensors
@@ -478,25 +483,76 @@ def write_policy_copy(
     return dest
 
 
+def read_train_state_tensors(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Every tensor of a checkpoint's train state by name: its state file's, plus those it leaves to the policy
+    file (`omit_policy_tensors_from_state`), which must be there with the same name."""
+    path = pathlib.Path(path)
+    file = path / STATE_FILE
+    if not file.is_file():
+        raise CheckpointError(f"{file}: not found (a policy-only checkpoint cannot be resumed)")
+    header = read_header(path)
+    tensors = load_file(str(file))
+    in_policy = header.get("files", {}).get(STATE_IN_POLICY_KEY, [])
+    if in_policy:
+        policy = read_policy_tensors(path, header)
+        missing = [name for name in in_policy if name not in policy]
+        if missing:
+            raise CheckpointError(
+                f"{path / POLICY_FILE}: lacks {len(missing)} tensor(s) that {path / CONFIG_FILE} says the train state "
+                f"keeps there ({STATE_IN_POLICY_KEY}), e.g. {missing[0]!r}"
+            )
+        tensors.update({name: policy[name] for name in in_policy})
+    return tensors
+
+
+def omit_policy_tensors_from_state(path: str | os.PathLike) -> list[str]:
+    """Rewrites checkpoint `path`'s train state without the tensors its float32 policy file holds bit for bit
+    (a PPO state's params and normalizer: 2.8 MB of the tracker's 8.3 MB), naming them in config.json so that
+    `load_train_state` reads them from the policy file. For a state kept in the repository, which every GPU call
+    carries whole under 64 MiB. Returns the names left out (none when the policy stores float16 weights or
+    differs). Both files are replaced atomically, the header first: a crash between the two leaves a state file
+    that still holds the tensors, which then load from either file alike."""
+    path = pathlib.Path(path)
+    header = read_header(path)
+    if header.get("policy_weights", "float32") != "float32":
+        return []
+    state = load_file(str(path / STATE_FILE))
+    policy = load_file(str(path / POLICY_FILE))
+    same = sorted(
+        name for name, value in state.items()
+        if name in policy and policy[name].dtype == value.dtype and policy[name].shape == value.shape
+        and np.array_equal(policy[name], value)
+    )
+    if not same:
+        return []
+    files = dict(header.get("files", {}))
+    files[STATE_IN_POLICY_KEY] = sorted({*files.get(STATE_IN_POLICY_KEY, []), *same})
+    header["files"] = files
+    atomic_write_text(path / CONFIG_FILE, json.dumps(header, indent=2) + "\n")
+    kept = {name: value for name, value in state.items() if name not in same}
+    with atomic_path(path / STATE_FILE) as tmp:
+        save_file(kept, str(tmp), metadata={"format": FORMAT, "version": str(VERSION)})
+    return same
+
+
 def load_train_state(path: str | os.PathLike, template: Any, defaults: Mapping[str, float] | None = None) -> Any:
     """The full TrainState of a checkpoint, filled into `template` (e.g. `jax.eval_shape` of the init).
 
     A checkpoint saved with `include_env_state=False` returns the state with `envs=None`
     (the caller supplies fresh envs). `defaults`: values of tensors that older checkpoints lack
     (`unflatten_tree`; e.g. `{"curriculum/progress_anchor": 0.0}`), on top of the state class's own
-    (`FILLED_ON_LOAD`, e.g. FlashSAC's lr anchor).
+    (`FILLED_ON_LOAD`, e.g. FlashSAC's lr anchor). Tensors the state leaves to the policy file are read from
+    there (`read_train_state_tensors`).
     """
     path = pathlib.Path(path)
-    file = path / STATE_FILE
-    if not file.is_file():
-        raise CheckpointError(f"{file}: not found (a policy-only checkpoint cannot be resumed)")
+    tensors = read_train_state_tensors(path)
     header = read_header(path)
     if not header.get("env_state", True):
         template = dataclasses.replace(template, envs=None)
     if hasattr(template, "buffer") and not header.get("replay", False):
         template = dataclasses.replace(template, buffer=None)
     defaults = {**getattr(template, "FILLED_ON_LOAD", {}), **(defaults or {})}
-    return unflatten_tree(template, load_file(str(file)), "", str(file), defaults)
+    return unflatten_tree(template, tensors, "", str(path / STATE_FILE), defaults)
 
 
 def mean_action(config: PPOConfig | FlashSACConfig, params: Any, normalizer: Any, obs: Obs) -> jax.Array:

@@ -28,7 +28,7 @@ import tempfile
 
 from wbm.errors import WbmError
 from wbm.fileio import atomic_write_text
-from wbm.rl.checkpoint import POLICY_FILE, RUN_CHECKPOINTS, STATE_FILE, latest_checkpoint
+from wbm.rl.checkpoint import POLICY_FILE, RUN_CHECKPOINTS, STATE_FILE, latest_checkpoint, omit_policy_tensors_from_state
 from wbm.rl.progress import read_csv_rows
 
 STATE_DIR = pathlib.Path("data/training/tracker")
@@ -121,7 +121,9 @@ def save_training_state(
     """Copy what the next installment resumes from into `state_dir` (replaced whole, via a temp folder).
 
     The run's progress.csv is kept gzipped and compacted (`STATE_PROGRESS`, `compact_progress_csv`). Refuses a
-    checkpoint that holds the env batch (hundreds of MB; the installments save without it).
+    checkpoint that holds the env batch (hundreds of MB; the installments save without it). The state file leaves
+    out the params and normalizer its policy file holds (`omit_policy_tensors_from_state`: 8.3 -> 5.5 MB at
+    iteration 3,922), which a resume reads from there.
     `shipped_policy`: the shipped tracker's `policy.safetensors`; when it is byte for byte the checkpoint's, the
     state's policy file is a relative link to it (2.8 MB less in the tree, which a GPU call carries whole under
     64 MiB; `tracker_installment.sh` copies the state dereferenced).
@@ -142,6 +144,8 @@ def save_training_state(
     with gzip.GzipFile(tmp / STATE_PROGRESS, "wb", 9, mtime=0) as dst:
         dst.write(compact.encode())  # mtime 0: the same progress gives the same bytes (no spurious git change)
     kept = shutil.copytree(ckpt, tmp / RUN_CHECKPOINTS / ckpt.name)
+    if (kept / POLICY_FILE).is_file():
+        omit_policy_tensors_from_state(kept)
     if shipped_policy is not None and filecmp.cmp(ckpt / POLICY_FILE, shipped_policy, shallow=False):
         (kept / POLICY_FILE).unlink()
         (kept / POLICY_FILE).symlink_to(os.path.relpath(pathlib.Path(shipped_policy).resolve(), (state_dir / RUN_CHECKPOINTS / ckpt.name).resolve()))
