@@ -6,7 +6,15 @@ import numpy as np
 from robots.g1_dex3 import constants as c
 from wbm.motion import stepping
 from wbm.motion.kinematics import body_poses
-from wbm.motion.synth import LOCOMOTION_PROGRAMS, clip_program, generate_clip, make_program, num_library_clips, synth_config
+from wbm.motion.synth import (
+    FAST_PROGRAMS,
+    LOCOMOTION_PROGRAMS,
+    clip_program,
+    generate_clip,
+    make_program,
+    num_library_clips,
+    synth_config,
+)
 
 
 def test_locomotion_clips_come_after_the_coverage_block():
@@ -56,3 +64,35 @@ def test_the_fast_walk_cruises_faster_than_the_librarys_walks():
     speed = np.linalg.norm(np.diff(centre, axis=0), axis=-1) * prog.fps
     assert 1.05 < speed.max() < 1.45 and (speed > 1.05).sum() / prog.fps >= 2.0  # >= 2 s above the library's 1 m/s
     assert speed[:5].max() < 1e-6 and speed[-5:].max() < 0.05
+
+
+def test_the_cruise_block_comes_after_the_fast_limb_block():
+    cfg = synth_config(num_locomotion_clips=3, num_fast_clips=7, num_cruise_clips=4)
+    first = cfg.num_clips + cfg.num_table_clips + cfg.num_coverage_clips + 3 + 7
+    assert num_library_clips(cfg) == first + 4
+    assert [clip_program(first + k, cfg) for k in range(4)] == ["fast_walk", "long_walk", "fast_walk", "fast_walk"]
+    assert clip_program(first - 1, cfg) == FAST_PROGRAMS[0]  # appending renames nothing
+    assert synth_config().num_cruise_clips == 0  # the shipped library is what the default config makes
+
+
+def test_the_shipped_cruise_block_is_the_block_its_index_says_after_the_general_one():
+    """data/motions_cruise (issue 29): clips 732.. of the library its index's config makes, after
+    data/motions_general's last, each solved within the acceptance, and the three folders load as one library."""
+    import json
+    import pathlib
+
+    from wbm.motion.loaders import load_motion_set
+    from wbm.motion.synth import CRUISE_PROGRAMS, SynthConfig
+
+    index = json.loads(pathlib.Path("data/motions_cruise/index.json").read_text())
+    general = json.loads(pathlib.Path("data/motions_general/index.json").read_text())
+    config = {k: tuple(v) if isinstance(v, list) else v for k, v in index["config"].items()}
+    cfg = SynthConfig(**config)
+    assert index["first_clip"] == 732 == general["first_clip"] + general["num_clips"]
+    assert index["num_clips"] == cfg.num_cruise_clips == num_library_clips(cfg) - 732
+    assert {k: v for k, v in index["config"].items() if k != "num_cruise_clips"} == general["config"] | {"cruise_programs": list(CRUISE_PROGRAMS)}
+    for k, entry in enumerate(index["clips"]):
+        assert entry["program"] == clip_program(732 + k, cfg) and entry["name"].startswith(f"{732 + k:04d}_")
+        assert entry["wrist_pos_err_max_m"] <= cfg.accept_pos_m
+    library = load_motion_set(["data/motions", "data/motions_general", "data/motions_cruise"])
+    assert len(library.clips) == 600 + 132 + 36

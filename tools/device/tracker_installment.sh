@@ -10,10 +10,11 @@ set -u
 MIN=${MIN:-7.5}; ENVS=${ENVS:-4096}; ITERS=100000; CKPT_MIN=1; SNAP_S=60
 if [ -n "${DRY_RUN:-}" ]; then MIN=2.5; ENVS=2; ITERS=2; CKPT_MIN=0.01; SNAP_S=5; fi
 STATE=data/training/tracker
-# The library: the shipped clips plus, when the folder is there, the walking and fast-limb blocks appended after
-# them (`wbm data motions --first-clip 600 ...`). A resume onto a grown library carries the committed per-clip
-# sampling state by clip id (wbm/tracker/train.py); the policy, optimizer and normalizer continue unchanged.
-MOTIONS=${MOTIONS:-data/motions$([ -d data/motions_general ] && echo " data/motions_general")}
+# The library: the shipped clips plus, where the folders are there, the walking and fast-limb blocks appended after
+# them (`wbm data motions --first-clip 600 ...`) and the cruise walks after those (`--first-clip 732`). A resume onto
+# a grown library carries the committed per-clip sampling state by clip id (wbm/tracker/train.py); the policy,
+# optimizer and normalizer continue unchanged.
+MOTIONS=${MOTIONS:-data/motions$(for d in data/motions_general data/motions_cruise; do [ -d $d ] && printf ' %s' $d; done)}
 latest_iteration() { ls "$1/checkpoints" 2>/dev/null | sed -n 's/^iter_0*\([0-9]\)/\1/p' | sort -n | tail -1; }
 # The committed state's policy file is a link to the identical shipped policy (the ingest links them to keep the
 # tree small); a link that points outside the copy breaks in runs/, and the device tool may not carry links at all:

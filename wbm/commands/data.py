@@ -291,6 +291,10 @@ class Motions:
     --num-locomotion-clips 12 --locomotion-programs long_walk pivot --seed 29`)."""
     num_fast_clips: int = 0
     """Clips of the fast-limb programs, numbered on after the walking ones (they cycle: arm_swing, punch, fast_reach, dance, squat_pump, step_reach; issue 29)."""
+    num_cruise_clips: int = 0
+    """Clips of the cruise walks, numbered on after the fast-limb ones (they cycle: fast_walk, long_walk, fast_walk;
+    issue 29): `data/motions_cruise` is `--num-locomotion-clips 60 --num-fast-clips 72 --num-cruise-clips 36
+    --first-clip 732`."""
     first_clip: int = 0
     """Generate only the clips from this index on (named and seeded as in the whole library), e.g. `--first-clip 600`:
     the walking and fast-limb blocks appended after the shipped library, into their own folder."""
@@ -313,6 +317,7 @@ class Motions:
             num_locomotion_clips=self.num_locomotion_clips,
             locomotion_programs=tuple(self.locomotion_programs),
             num_fast_clips=self.num_fast_clips,
+            num_cruise_clips=self.num_cruise_clips,
             seed=self.seed,
             fps=self.fps,
         )

@@ -51,8 +51,8 @@ the arm's reach (`ARM_REACH_M`), palms rolled about the fingers up to
 | `step` | 2-4 alternating steps of 10-30 cm forward, back or diagonally (the feet pass), wrists carried with the body |
 | `turn` | a turn in place of 20-90 deg in 2 or 4 steps, wrists carried with the body |
 
-Then, when asked for (`num_locomotion_clips`, `num_fast_clips`; 0 in the shipped library), the walking
-programs (`LOCOMOTION_PROGRAMS`: walk, side_walk, pivot) and the fast-limb programs (`FAST_PROGRAMS`, issue 29:
+Then, when asked for (`num_locomotion_clips`, `num_fast_clips`, `num_cruise_clips`; 0 in the shipped library),
+the walking programs (`LOCOMOTION_PROGRAMS`: walk, side_walk, pivot) and the fast-limb programs (`FAST_PROGRAMS`, issue 29:
 the speeds of human motion: moves of 0.2-0.5 s at a pace drawn per clip, 2-4.5 m/s mean wrist speed and
 8-18 rad/s mean turn, rendered at 60 fps (`SynthConfig.fast_fps`), kept only where the IK follows and the arms'
 torques stay within the actuators' limits):
@@ -65,6 +65,9 @@ torques stay within the actuators' limits):
 | `dance` | 6-14 figures on a 90-140 bpm beat (arms up, out, diagonal, across the body, a clap, a forearm twist) |
 | `squat_pump` | 2-4 quick squats (or side lunges) reaching low, back up or to an overhead reach |
 | `step_reach` | 2-4 steps (forward, back, sideways, turning up to 45 deg) while the wrists make quick reaches |
+
+and last the cruise walks (`CRUISE_PROGRAMS`: `fast_walk` at 1.1-1.35 m/s for 2-4 s, `long_walk` cruising 10 s at
+0.9-1.1 m/s; both from rest to rest, the planners' walks as the walking block's).
 
 The stepping programs (`wbm.motion.stepping`) give the IK foot targets (min-jerk
 swing, 3-6 cm clearance, double support in which the COM moves over the coming
@@ -993,9 +996,17 @@ def program_turn(rng, rest_pos, rest_quat) -> _Track:
 
 LOCOMOTION_PROGRAMS = ("walk", "side_walk", "pivot")
 EXTRA_WALKING_PROGRAMS = ("long_walk", "fast_walk")
-"""Walks longer or faster than the library's (issue 29: 10 s at 1 m/s; 1.1-1.35 m/s), in no block of the shipped
-library: `wbm data motions --num-clips 0 --num-table-clips 0 --num-coverage-clips 0 --num-locomotion-clips N
---locomotion-programs long_walk pivot` makes a locomotion set the tracker never trained on."""
+"""Walks longer or faster than the library's (issue 29: 10 s at 1 m/s; 1.1-1.35 m/s), in neither the shipped
+library nor its walking block: `wbm data motions --num-clips 0 --num-table-clips 0 --num-coverage-clips 0
+--num-locomotion-clips N --locomotion-programs long_walk pivot` makes a locomotion set the tracker never trained
+on; the cruise block (`SynthConfig.num_cruise_clips`) trains on them."""
+HARD_TO_ACCEPT_WALKS = ("fast_walk",)
+"""Walks drawn up to `SynthConfig.max_fast_attempts` times: above ~1.2 m/s the IK's wrist error nears the 1 cm
+acceptance (0.99 cm on a straight 1.2 m/s walk, 1.29 at 1.4), and 2 of 16 `fast_walk` draws of clips 738-747 were
+kept (12 draws left clip 738 without a clip; the errors of the others 1.0-6.7 cm, at the swing's fastest frames)."""
+CRUISE_PROGRAMS = ("fast_walk", "long_walk", "fast_walk")
+"""The cruise block's cycle: two fast walks to each long one (the installment-4 tracker held every 10-s walk at
+1 m/s of the held-out locomotion set, 20 of 20, and 7 of 8 fast walks: the one it lost drifted out at 1.3 m/s)."""
 WALKING_PROGRAMS = LOCOMOTION_PROGRAMS + EXTRA_WALKING_PROGRAMS
 DURATION_LIMITS_S: dict[str, tuple[float, float]] = {"long_walk": (MIN_DURATION, 18.0), "fast_walk": (MIN_DURATION, 12.0)}
 """Programs whose clips may pass `MAX_DURATION` (s): `make_program` fits the others into 2-8 s."""
@@ -1484,6 +1495,10 @@ class SynthConfig:
     """Clips after the locomotion ones, numbered on, cycling over `fast_programs` (arm swings, punches, fast
     reaches, dance phrases, squat pumps, stepping while reaching: issue 29). 0 by default, as the locomotion block."""
     fast_programs: tuple[str, ...] = FAST_PROGRAMS
+    num_cruise_clips: int = 0
+    """Clips after the fast-limb ones, numbered on, cycling over `cruise_programs`: walks held at speed or for long
+    (`fast_walk` 1.1-1.35 m/s, `long_walk` 10 s at ~1 m/s; issue 29). 0 by default, as the blocks before it."""
+    cruise_programs: tuple[str, ...] = CRUISE_PROGRAMS
     fast_fps: float = 60.0
     """Frame rate of the fast-limb clips: a 0.2 s move is 12 frames, so the IK (one solve a frame) follows its
     profile and a 5-frame average does not flatten its peak (measured on 12 clips: 7 with a joint at >= 10 rad/s
@@ -1502,7 +1517,8 @@ class SynthConfig:
     max_attempts: int = 12
     """Re-draws of one clip's program before giving up ..."""
     max_fast_attempts: int = 36
-    """... and of a fast-limb program's (a draw is 1-2 s; the measured acceptance of `dance` is 1 in 3-6 draws)."""
+    """... and of a fast-limb program's (a draw is 1-2 s; the measured acceptance of `dance` is 1 in 3-6 draws) or
+    a `HARD_TO_ACCEPT_WALKS` one's."""
     held_out_fraction: float = 0.1
 
 
@@ -1532,19 +1548,22 @@ def _worker_ik(walking: bool = False):
 
 
 def num_library_clips(cfg: SynthConfig) -> int:
-    """Clips in the library of `cfg`: the five blocks together."""
-    return cfg.num_clips + cfg.num_table_clips + cfg.num_coverage_clips + cfg.num_locomotion_clips + cfg.num_fast_clips
+    """Clips in the library of `cfg`: the six blocks together."""
+    return (
+        cfg.num_clips + cfg.num_table_clips + cfg.num_coverage_clips + cfg.num_locomotion_clips + cfg.num_fast_clips
+        + cfg.num_cruise_clips
+    )
 
 
 def clip_program(index: int, cfg: SynthConfig) -> str:
     """Program of clip `index`: `programs` cycle over the first `num_clips` clips, then
     `table_programs` over the next `num_table_clips`, then `coverage_programs` over the next
     `num_coverage_clips`, `locomotion_programs` over `num_locomotion_clips`, `fast_programs` over
-    `num_fast_clips` (appending a block never renames a clip)."""
+    `num_fast_clips`, `cruise_programs` over `num_cruise_clips` (appending a block never renames a clip)."""
     if not 0 <= index < num_library_clips(cfg):
         raise IndexError(
             f"clip {index} is outside the library's {cfg.num_clips} + {cfg.num_table_clips} + {cfg.num_coverage_clips} + "
-            f"{cfg.num_locomotion_clips} + {cfg.num_fast_clips} clips"
+            f"{cfg.num_locomotion_clips} + {cfg.num_fast_clips} + {cfg.num_cruise_clips} clips"
         )
     if index < cfg.num_clips:
         return cfg.programs[index % len(cfg.programs)]
@@ -1557,7 +1576,10 @@ def clip_program(index: int, cfg: SynthConfig) -> str:
     index -= cfg.num_coverage_clips
     if index < cfg.num_locomotion_clips:
         return cfg.locomotion_programs[index % len(cfg.locomotion_programs)]
-    return cfg.fast_programs[(index - cfg.num_locomotion_clips) % len(cfg.fast_programs)]
+    index -= cfg.num_locomotion_clips
+    if index < cfg.num_fast_clips:
+        return cfg.fast_programs[index % len(cfg.fast_programs)]
+    return cfg.cruise_programs[(index - cfg.num_fast_clips) % len(cfg.cruise_programs)]
 
 
 def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
@@ -1568,6 +1590,8 @@ def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
     ik = _worker_ik(walks)
     fast = program in FAST_PROGRAMS
     attempts, fps = (cfg.max_fast_attempts, cfg.fast_fps) if fast else (cfg.max_attempts, cfg.fps)
+    if program in HARD_TO_ACCEPT_WALKS:
+        attempts = cfg.max_fast_attempts
     for attempt in range(attempts):
         rng = np.random.default_rng([cfg.seed, index, attempt])
         prog = make_program(program, rng, fps)
