@@ -1002,8 +1002,9 @@ library nor its walking block: `wbm data motions --num-clips 0 --num-table-clips
 on; the cruise block (`SynthConfig.num_cruise_clips`) trains on them."""
 HARD_TO_ACCEPT_WALKS = ("fast_walk",)
 """Walks drawn up to `SynthConfig.max_fast_attempts` times: above ~1.2 m/s the IK's wrist error nears the 1 cm
-acceptance (0.99 cm on a straight 1.2 m/s walk, 1.29 at 1.4), and 2 of 16 `fast_walk` draws of clips 738-747 were
-kept (12 draws left clip 738 without a clip; the errors of the others 1.0-6.7 cm, at the swing's fastest frames)."""
+acceptance (0.99 cm on a straight 1.2 m/s walk, 1.29 at 1.4): the 24 `fast_walk` clips of data/motions_cruise took
+5.5 draws each on average, up to 20 (12 draws left clip 738 without a clip; the rejected draws' errors 1.0-6.7 cm,
+at the swing's fastest frames)."""
 CRUISE_PROGRAMS = ("fast_walk", "long_walk", "fast_walk")
 """The cruise block's cycle: two fast walks to each long one (the installment-4 tracker held every 10-s walk at
 1 m/s of the held-out locomotion set, 20 of 20, and 7 of 8 fast walks: the one it lost drifted out at 1.3 m/s)."""
