@@ -15,7 +15,7 @@ import pytest
 from tracker_helpers import c_view, info_at
 from wbm.math import quat_from_axis_angle, quat_mul, quat_rotate
 from wbm.tracker.config import RewardOptions, TerminationOptions
-from wbm.rewards.tracking import flat_foot_slip_l2
+from wbm.rewards.tracking import flat_foot_slip_l2, planted_foot_pos_exp
 from wbm.tracker.terms import KERNELS, TERMINATIONS, tracking_terminations
 
 FRAME = 40  # inside the squat-reach clip (clip 1), the reference moving
@@ -41,8 +41,9 @@ def test_every_kernel_is_one_and_every_penalty_zero_on_the_reference(eval_env):
         assert raw[k] == pytest.approx(1.0, abs=2e-5), k
     assert raw["action_rate"] == 0.0 and raw["joint_limit"] == 0.0
     assert raw["foot_slip"] == pytest.approx(0.0, abs=1e-3)  # the plan's planted feet barely move
-    # reward = dt x sum of the kernel weights (anchor 0.5 + fine anchor 0.5 + 0.5 + fine body 0.5 + 4 x 1.0) x 1
-    assert float(ev.reward) == pytest.approx(eval_env.ctrl_dt * 6.0, rel=1e-4)
+    # reward = dt x sum of the kernel weights (anchor 0.5 + fine anchor 0.5 + 0.5 + fine body 0.5 + 4 x 1.0 + planted
+    # feet 0.5) x 1
+    assert float(ev.reward) == pytest.approx(eval_env.ctrl_dt * 6.5, rel=1e-4)
     assert not bool(ev.terminated) and not bool(ev.truncated)
     assert float(ev.metrics["mpjpe_global_mm"]) < 0.01 and float(ev.metrics["mpjpe_local_mm"]) < 0.01
     assert float(ev.metrics["wrist_err_global_mm"]) < 0.01
@@ -59,7 +60,7 @@ def test_a_raised_robot_loses_the_anchor_and_body_position_terms_as_exp(eval_env
     # the narrow anchor kernel (sigma 0.1 m) is at 1/e at this offset: it is the one that asks for 10 cm
     assert raw["anchor_pos_fine"] == pytest.approx(math.exp(-1.0), rel=1e-4)
     assert raw["body_pos_fine"] == pytest.approx(math.exp(-1.0), rel=1e-4)  # likewise for the posture (0.1 m)
-    for k in ("anchor_ori", "body_ori", "body_lin_vel", "body_ang_vel"):
+    for k in ("anchor_ori", "body_ori", "body_lin_vel", "body_ang_vel", "planted_foot"):  # the feet's xy unmoved
         assert raw[k] == pytest.approx(1.0, abs=2e-5), k
 
 
@@ -83,6 +84,26 @@ def test_a_yawed_robot_loses_only_the_global_anchor_terms(eval_env):
     assert raw["body_pos"] == pytest.approx(1.0, abs=2e-5)
     assert raw["body_pos_fine"] == pytest.approx(1.0, abs=2e-5)
     assert raw["body_ori"] == pytest.approx(1.0, abs=2e-5)
+
+
+def test_the_planted_foot_kernel_counts_only_the_feet_the_reference_plants():
+    feet = jnp.asarray([[0.05, 0.1, 0.03], [0.0, -0.1, 0.03]])
+    ref = jnp.asarray([[0.0, 0.1, 0.05], [0.0, -0.1, 0.03]])  # the left foot 5 cm off in x (and 2 cm in z: not counted)
+    still, swinging = jnp.zeros((2, 3)), jnp.asarray([[0.5, 0.0, 0.2], [0.05, 0.0, 0.0]])
+    assert float(planted_foot_pos_exp(feet, ref, still, 0.05, 0.1)) == pytest.approx(0.5 * (math.exp(-1.0) + 1.0), rel=1e-6)
+    # The reference's left foot is swinging (0.5 m/s): its offset is the swing's, not a step away from a planted foot.
+    assert float(planted_foot_pos_exp(feet, ref, swinging, 0.05, 0.1)) == pytest.approx(1.0, rel=1e-6)
+
+
+def test_a_robot_that_stepped_away_loses_the_planted_foot_kernel(eval_env):
+    env = eval_env
+    q, v = _ref(env)
+    q[0] += 0.05  # the whole robot 5 cm forward: both feet off the reference's planted ones
+    _, raw = _evaluate(env, q, v)
+    ref_speed = np.linalg.norm(np.asarray(env.ref["body_lin_vel_w"][info_at(env, 1, FRAME).task.frame, env.foot_index, :2]), axis=-1)
+    planted = ref_speed < W.planted_foot_speed
+    assert planted.any()  # the squat-reach plan keeps its feet on the floor
+    assert raw["planted_foot"] == pytest.approx(np.mean(np.where(planted, math.exp(-1.0), 1.0)), rel=1e-4)
 
 
 def test_velocity_kernels_and_penalties_by_hand(eval_env):

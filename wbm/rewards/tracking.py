@@ -253,6 +253,16 @@ def flat_foot_slip_l2(foot_pos_w, foot_quat_w, foot_lin_vel_w, sole_points_f, so
 
 
 @jax.jit
+def planted_foot_pos_exp(foot_pos_w, ref_foot_pos_w, ref_foot_lin_vel_w, sigma: float, planted_speed: float) -> Array:
+    """Mean over the feet of `exp(-||p_xy - p_ref,xy||^2 / sigma^2)`, a foot counting 1 while the reference's foot
+    moves (horizontal speed >= `planted_speed`, m/s): where the reference plants a foot, the robot's stands there,
+    in the world. Feet `(F, 3)` frame origins, robot and reference, and the reference's velocities `(F, 3)`."""
+    d = jnp.asarray(foot_pos_w)[:, :2] - jnp.asarray(ref_foot_pos_w)[:, :2]
+    planted = jnp.linalg.norm(jnp.asarray(ref_foot_lin_vel_w)[:, :2], axis=-1) < planted_speed
+    return jnp.mean(jnp.where(planted, jnp.exp(-jnp.sum(d * d, -1) / sigma**2), 1.0), -1)
+
+
+@jax.jit
 def soft_joint_limits(lower, upper, factor: float = 1.0):
     """Limits shrunk about their midpoint to `factor` of the range; `(J,), (J,) -> (J,), (J,)`."""
     lo, hi = jnp.asarray(lower), jnp.asarray(upper)

@@ -184,6 +184,17 @@ class RewardOptions:
     """On sum (a - a_prev)^2 of the raw actions."""
     joint_limit_weight: float = -10.0
     """On the L1 excursion of the body joints past the soft limits."""
+    planted_foot_weight: float = 0.5
+    planted_foot_sigma: float = 0.05
+    planted_foot_speed: float = 0.1
+    """m, m/s. Not BeyondMimic's: a kernel on the world xy distance of each foot from the reference's while the
+    reference's foot is planted (moves slower than `planted_foot_speed`; a moving reference foot counts 1). The body
+    kernels are re-anchored on the pelvis, so a foot that steps away from a planted reference foot costs only through
+    the anchor (sigma 0.3 / 0.1 m). The installment-5 tracker stepped where the demos' plans keep both feet planted
+    (docs/results.md, "Installment 5"): in three of the five plans a foot ends 4-9 cm from the plan's, with the pelvis
+    27-75 mm behind. At sigma 5 cm a foot 5 cm off keeps 1/e of this kernel; a recovery step (10 cm or more) costs at
+    most 0.5 per second, far less than a fall ends. On those rollouts (MuJoCo C) the kernel averages 0.50-0.75 on
+    the three plans stepped away from (0.12-0.25 per second at 0.5) and 0.99-1.00 on the two whose feet stayed."""
     foot_slip_weight: float = -1.0
     foot_slip_contact_height: float = 0.01
     """m. Not BeyondMimic's: on sum |v_xy|^2 of the feet whose four sole spheres are all within this height of the

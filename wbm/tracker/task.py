@@ -417,6 +417,7 @@ class TrackingEnv(MjxEnv):
             ref_quat,
             R["body_lin_vel_w"][f],
             R["body_ang_vel_w"][f],
+            self.foot_index,
         )
         feet = FeetState(
             robot["body_pos_w"][self.foot_index],

@@ -10,6 +10,8 @@ an error of sigma):
   `relative_body_targets`), so they score posture, not drift; `body_pos_fine`: the same at 0.1 m (not BeyondMimic's:
   `RewardOptions.body_pos_fine_sigma`);
 * `body_lin_vel` (1.0 m/s) and `body_ang_vel` (3.14 rad/s): world-frame velocities;
+* `planted_foot`: the world xy distance of each foot from the reference's while the reference plants it, at 0.05 m
+  (not BeyondMimic's: `RewardOptions.planted_foot_sigma`);
 
 penalties: `action_rate` = sum (a - a_prev)^2, `joint_limit` = L1 excursion past
 the soft limits, `foot_slip` = sum of |v_xy|^2 over the feet standing flat on the floor
@@ -41,6 +43,7 @@ from wbm.rewards.tracking import (
     body_pos_exp,
     flat_foot_slip_l2,
     joint_limit_l1,
+    planted_foot_pos_exp,
     relative_body_targets,
 )
 from wbm.tracker.config import RewardOptions, TerminationOptions
@@ -62,7 +65,7 @@ class FeetState(typing.NamedTuple):
 
 KERNELS = (
     "anchor_pos", "anchor_pos_fine", "anchor_ori", "body_pos", "body_pos_fine", "body_ori", "body_lin_vel",
-    "body_ang_vel",
+    "body_ang_vel", "planted_foot",
 )
 TERMINATIONS = ("anchor_z", "anchor_ori", "end_effector_z", "anchor_xy")
 """The failure flags of `tracking_terminations`, in the order a failure is named (`wbm.tracker.evaluate`)."""
@@ -83,10 +86,12 @@ def tracking_kernels(
     ref_body_quat_w,
     ref_body_lin_vel_w,
     ref_body_ang_vel_w,
+    foot_index,
 ) -> dict[str, Array]:
-    """The eight unweighted exp kernels `()` each (`KERNELS`).
+    """The nine unweighted exp kernels `()` each (`KERNELS`).
 
-    anchor `(3,)`, `(4,)`; bodies `(L, 3)` / `(L, 4)`, robot and reference, world frame.
+    anchor `(3,)`, `(4,)`; bodies `(L, 3)` / `(L, 4)`, robot and reference, world frame; `foot_index (F,)`: the
+    feet among the bodies (`planted_foot`).
     """
     target_pos, target_quat = relative_body_targets(
         anchor_pos_w, anchor_quat_w, ref_anchor_pos_w, ref_anchor_quat_w, ref_body_pos_w, ref_body_quat_w
@@ -100,6 +105,10 @@ def tracking_kernels(
         "body_ori": body_ori_exp(body_quat_w, target_quat, cfg.body_ori_sigma),
         "body_lin_vel": body_lin_vel_exp(body_lin_vel_w, ref_body_lin_vel_w, cfg.body_lin_vel_sigma),
         "body_ang_vel": body_ang_vel_exp(body_ang_vel_w, ref_body_ang_vel_w, cfg.body_ang_vel_sigma),
+        "planted_foot": planted_foot_pos_exp(
+            body_pos_w[foot_index], ref_body_pos_w[foot_index], ref_body_lin_vel_w[foot_index],
+            cfg.planted_foot_sigma, cfg.planted_foot_speed,
+        ),
     }
 
 
