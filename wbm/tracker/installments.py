@@ -122,7 +122,7 @@ def save_training_state(
 
     The run's progress.csv is kept gzipped and compacted (`STATE_PROGRESS`, `compact_progress_csv`). Refuses a
     checkpoint that holds the env batch (hundreds of MB; the installments save without it). The state file leaves
-    out the params and normalizer its policy file holds (`omit_policy_tensors_from_state`: 8.3 -> 5.5 MB at
+    out the params and normalizer its policy file holds (`omit_policy_tensors_from_state`: 8.3 -> 5.6 MB at
     iteration 3,922), which a resume reads from there.
     `shipped_policy`: the shipped tracker's `policy.safetensors`; when it is byte for byte the checkpoint's, the
     state's policy file is a relative link to it (2.8 MB less in the tree, which a GPU call carries whole under
