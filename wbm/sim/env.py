@@ -409,6 +409,12 @@ class MjxEnv(abc.ABC):
             self.model = mjx.put_model(self.mj_model, impl="jax")
             self._data_template = mjx.make_data(self.model, impl="jax")
         self._body_rootid = np.asarray(self.mj_model.body_rootid, dtype=np.int32)
+        # reset and step are jitted so that they are traced once per argument types and reused: the trainer traces
+        # them in check_env, again in its init and inside its iteration (vmap and scan of a jitted function reuse
+        # its jaxpr). Measured (the tests' G1 residual job, docs/benchmarks.md, "Issue 31, ninth pass"): the plain
+        # methods were traced 3 + 3 + 2 times, 104 -> 51 s of tracing of the process's 316 CPU s.
+        self._reset_jit = jax.jit(self._traced_reset)
+        self._step_jit = jax.jit(self._traced_step)
 
     # ---- hooks (override in tasks) -------------------------------------------------
 
@@ -555,7 +561,10 @@ class MjxEnv(abc.ABC):
         )
 
     def reset(self, key: Array, curriculum: Any = None) -> State:
-        """A fresh env: `initial_state`, forward kinematics, first observation."""
+        """A fresh env: `initial_state`, forward kinematics, first observation (jitted: traced once per argument types)."""
+        return self._reset_jit(key, curriculum)
+
+    def _traced_reset(self, key: Array, curriculum: Any) -> State:
         curriculum, init, info = self.begin_reset(key, curriculum)
         data = self.make_data(self.model_for(info), init.qpos, init.qvel, init.ctrl)
         return self.finish_reset(data, self.view(data), info, curriculum)
@@ -590,7 +599,10 @@ class MjxEnv(abc.ABC):
         )
 
     def step(self, state: State, action: Array) -> State:
-        """One control step: `control`, `substeps` physics steps, `evaluate`, `observe`."""
+        """One control step: `control`, `substeps` physics steps, `evaluate`, `observe` (jitted, as `reset`)."""
+        return self._step_jit(state, action)
+
+    def _traced_step(self, state: State, action: Array) -> State:
         ctrl, info = self.begin_step(state, action)
         data = self.simulate(self.model_for(info), state.data, ctrl, info, state.curriculum)
         physics_ok = self.state_ok(data.qpos, data.qvel)

@@ -210,17 +210,6 @@ class TrackingEnv(MjxEnv):
         self._curriculum0 = {k: np.asarray(v) for k, v in initial_sampling_state(self.bins, cfg.sampling).items()}
         # The reference frames as device constants (gathered per env, never transformed whole).
         self.ref = {k: jnp.asarray(v) for k, v in table.frames.items()}
-        # reset/step are traced once and reused: the trainer traces them in check_env, in its init
-        # and inside the rollout (vmap and scan of a jitted function reuse its jaxpr); tracing MJX
-        # costs seconds per call on a CPU.
-        self._reset_jit = jax.jit(lambda key, curriculum: MjxEnv.reset(self, key, curriculum))
-        self._step_jit = jax.jit(lambda state, action: MjxEnv.step(self, state, action))
-
-    def reset(self, key, curriculum=None):
-        return self._reset_jit(key, curriculum)
-
-    def step(self, state, action):
-        return self._step_jit(state, action)
 
     # ---- sizes ------------------------------------------------------------------
 
