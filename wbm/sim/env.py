@@ -562,7 +562,9 @@ class MjxEnv(abc.ABC):
 
     def reset(self, key: Array, curriculum: Any = None) -> State:
         """A fresh env: `initial_state`, forward kinematics, first observation (jitted: traced once per argument types)."""
-        return self._reset_jit(key, curriculum)
+        # The default curriculum given as an argument: `reset(key)` and the loop's `reset(key, curriculum)` then share
+        # one trace when their curricula have the same types (the residual tasks'; check_env traces both).
+        return self._reset_jit(key, self.default_curriculum() if curriculum is None else curriculum)
 
     def _traced_reset(self, key: Array, curriculum: Any) -> State:
         curriculum, init, info = self.begin_reset(key, curriculum)
