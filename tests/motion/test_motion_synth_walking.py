@@ -90,7 +90,8 @@ def test_the_shipped_cruise_block_is_the_block_its_index_says_after_the_general_
     cfg = SynthConfig(**config)
     assert index["first_clip"] == 732 == general["first_clip"] + general["num_clips"]
     assert index["num_clips"] == cfg.num_cruise_clips == num_library_clips(cfg) - 732
-    assert {k: v for k, v in index["config"].items() if k != "num_cruise_clips"} == general["config"] | {"cruise_programs": list(CRUISE_PROGRAMS)}
+    same_as_general = {k: v for k, v in index["config"].items() if k != "num_cruise_clips"}
+    assert same_as_general == general["config"] | {"cruise_programs": list(CRUISE_PROGRAMS)}
     for k, entry in enumerate(index["clips"]):
         assert entry["program"] == clip_program(732 + k, cfg) and entry["name"].startswith(f"{732 + k:04d}_")
         assert entry["wrist_pos_err_max_m"] <= cfg.accept_pos_m

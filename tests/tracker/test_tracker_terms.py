@@ -90,7 +90,8 @@ def test_the_planted_foot_kernel_counts_only_the_feet_the_reference_plants():
     feet = jnp.asarray([[0.05, 0.1, 0.03], [0.0, -0.1, 0.03]])
     ref = jnp.asarray([[0.0, 0.1, 0.05], [0.0, -0.1, 0.03]])  # the left foot 5 cm off in x (and 2 cm in z: not counted)
     still, swinging = jnp.zeros((2, 3)), jnp.asarray([[0.5, 0.0, 0.2], [0.05, 0.0, 0.0]])
-    assert float(planted_foot_pos_exp(feet, ref, still, 0.05, 0.1)) == pytest.approx(0.5 * (math.exp(-1.0) + 1.0), rel=1e-6)
+    expected = 0.5 * (math.exp(-1.0) + 1.0)  # the left foot at 1/e, the right on its reference
+    assert float(planted_foot_pos_exp(feet, ref, still, 0.05, 0.1)) == pytest.approx(expected, rel=1e-6)
     # The reference's left foot is swinging (0.5 m/s): its offset is the swing's, not a step away from a planted foot.
     assert float(planted_foot_pos_exp(feet, ref, swinging, 0.05, 0.1)) == pytest.approx(1.0, rel=1e-6)
 
@@ -100,7 +101,8 @@ def test_a_robot_that_stepped_away_loses_the_planted_foot_kernel(eval_env):
     q, v = _ref(env)
     q[0] += 0.05  # the whole robot 5 cm forward: both feet off the reference's planted ones
     _, raw = _evaluate(env, q, v)
-    ref_speed = np.linalg.norm(np.asarray(env.ref["body_lin_vel_w"][info_at(env, 1, FRAME).task.frame, env.foot_index, :2]), axis=-1)
+    ref_feet_vel = np.asarray(env.ref["body_lin_vel_w"][info_at(env, 1, FRAME).task.frame, env.foot_index])
+    ref_speed = np.linalg.norm(ref_feet_vel[:, :2], axis=-1)
     planted = ref_speed < W.planted_foot_speed
     assert planted.any()  # the squat-reach plan keeps its feet on the floor
     assert raw["planted_foot"] == pytest.approx(np.mean(np.where(planted, math.exp(-1.0), 1.0)), rel=1e-4)
