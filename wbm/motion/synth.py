@@ -1590,9 +1590,8 @@ def generate_clip(index: int, cfg: SynthConfig) -> tuple[Motion, dict]:
     walks = program in WALKING_PROGRAMS
     ik = _worker_ik(walks)
     fast = program in FAST_PROGRAMS
-    attempts, fps = (cfg.max_fast_attempts, cfg.fast_fps) if fast else (cfg.max_attempts, cfg.fps)
-    if program in HARD_TO_ACCEPT_WALKS:
-        attempts = cfg.max_fast_attempts
+    fps = cfg.fast_fps if fast else cfg.fps
+    attempts = cfg.max_fast_attempts if fast or program in HARD_TO_ACCEPT_WALKS else cfg.max_attempts
     for attempt in range(attempts):
         rng = np.random.default_rng([cfg.seed, index, attempt])
         prog = make_program(program, rng, fps)

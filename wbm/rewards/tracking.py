@@ -259,7 +259,7 @@ def planted_foot_pos_exp(foot_pos_w, ref_foot_pos_w, ref_foot_lin_vel_w, sigma: 
     in the world. Feet `(F, 3)` frame origins, robot and reference, and the reference's velocities `(F, 3)`."""
     d = jnp.asarray(foot_pos_w)[:, :2] - jnp.asarray(ref_foot_pos_w)[:, :2]
     planted = jnp.linalg.norm(jnp.asarray(ref_foot_lin_vel_w)[:, :2], axis=-1) < planted_speed
-    return jnp.mean(jnp.where(planted, jnp.exp(-jnp.sum(d * d, -1) / sigma**2), 1.0), -1)
+    return jnp.mean(jnp.where(planted, jnp.exp(-_sq_norm(d) / sigma**2), 1.0), -1)
 
 
 @jax.jit
