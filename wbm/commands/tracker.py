@@ -60,7 +60,14 @@ class TrainTracker:
     """Iterations (the one length setting of a tracker run), seed and checkpoints."""
 
     def run(self) -> None:
-        from wbm.tracker.train import CHECKPOINTS, enable_compile_cache, export_tracker, replot, train_tracker
+        from wbm.tracker.train import (
+            CHECKPOINTS,
+            enable_compile_cache,
+            export_tracker,
+            hoist_closed_over_constants,
+            replot,
+            train_tracker,
+        )
 
         if self.plot_only:
             drawn = replot(self.out)
@@ -75,6 +82,7 @@ class TrainTracker:
                 )
             cfg = TrackerConfig(env=self.env, ppo=self.ppo, train=self.train, algo=self.algo, flashsac=self.flashsac)
             enable_compile_cache(self.jax_cache)
+            hoist_closed_over_constants()
             bar = self.progress_bar and sys.stdout.isatty()
             created, fresh = not self.out.exists(), not (self.out / CHECKPOINTS).exists()
             run_interruptibly(

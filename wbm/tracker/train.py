@@ -121,6 +121,24 @@ def enable_compile_cache(path: str | os.PathLike | None) -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", min(1.0, jax.config.jax_persistent_cache_min_compile_time_secs))
 
 
+def hoist_closed_over_constants() -> None:
+    """Give XLA the arrays a traced function closes over as program arguments, not as literals in the program.
+
+    The env's reference table (`TrackingEnv.ref`: ~190 MB at 50 Hz for the 768-clip library) is closed over by
+    every training program. As literals (JAX's default), XLA compiled it into each program and the persistent cache
+    stored it with each one: the installment dry run's two programs were 386 and 197 MB on disk, its compile from an
+    empty cache 88.8 CPU s; as arguments (`jax_use_simplified_jaxpr_constants`, JAX's coming default) 1.7 and 0.7
+    MB, 79.7 CPU s, the same returns (2-core AMD EPYC, LLVM -O0, 2026-12-25). A JAX without the option (where it
+    has become the default) is left as it is.
+    """
+    import jax
+
+    try:
+        jax.config.update("jax_use_simplified_jaxpr_constants", True)
+    except (AttributeError, KeyError):  # an unknown option: this JAX has no other way
+        pass
+
+
 def plot_curves(csv_path: str | os.PathLike, png_path: str | os.PathLike, keys: Sequence[str] = CURVE_KEYS) -> bool:
     """Draw `keys` of a progress CSV against env steps into a PNG (atomically).
 
