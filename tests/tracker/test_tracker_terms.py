@@ -15,7 +15,7 @@ import pytest
 from tracker_helpers import c_view, info_at
 from wbm.math import quat_from_axis_angle, quat_mul, quat_rotate
 from wbm.tracker.config import RewardOptions, TerminationOptions
-from wbm.rewards.tracking import flat_foot_slip_l2, planted_foot_pos_exp
+from wbm.rewards.tracking import com_over_feet_exp, flat_foot_slip_l2, planted_foot_pos_exp
 from wbm.tracker.terms import KERNELS, TERMINATIONS, tracking_terminations
 
 FRAME = 40  # inside the squat-reach clip (clip 1), the reference moving
@@ -42,8 +42,8 @@ def test_every_kernel_is_one_and_every_penalty_zero_on_the_reference(eval_env):
     assert raw["action_rate"] == 0.0 and raw["joint_limit"] == 0.0
     assert raw["foot_slip"] == pytest.approx(0.0, abs=1e-3)  # the plan's planted feet barely move
     # reward = dt x sum of the kernel weights (anchor 0.5 + fine anchor 0.5 + 0.5 + fine body 0.5 + 4 x 1.0 + planted
-    # feet 0.5) x 1
-    assert float(ev.reward) == pytest.approx(eval_env.ctrl_dt * 6.5, rel=1e-4)
+    # feet 0.5 + centre of mass over the feet 0.5) x 1
+    assert float(ev.reward) == pytest.approx(eval_env.ctrl_dt * 7.0, rel=1e-4)
     assert not bool(ev.terminated) and not bool(ev.truncated)
     assert float(ev.metrics["mpjpe_global_mm"]) < 0.01 and float(ev.metrics["mpjpe_local_mm"]) < 0.01
     assert float(ev.metrics["wrist_err_global_mm"]) < 0.01
@@ -60,7 +60,8 @@ def test_a_raised_robot_loses_the_anchor_and_body_position_terms_as_exp(eval_env
     # the narrow anchor kernel (sigma 0.1 m) is at 1/e at this offset: it is the one that asks for 10 cm
     assert raw["anchor_pos_fine"] == pytest.approx(math.exp(-1.0), rel=1e-4)
     assert raw["body_pos_fine"] == pytest.approx(math.exp(-1.0), rel=1e-4)  # likewise for the posture (0.1 m)
-    for k in ("anchor_ori", "body_ori", "body_lin_vel", "body_ang_vel", "planted_foot"):  # the feet's xy unmoved
+    # the feet's xy unmoved; the centre of mass keeps its place over them
+    for k in ("anchor_ori", "body_ori", "body_lin_vel", "body_ang_vel", "planted_foot", "com_over_feet"):
         assert raw[k] == pytest.approx(1.0, abs=2e-5), k
 
 
@@ -106,6 +107,38 @@ def test_a_robot_that_stepped_away_loses_the_planted_foot_kernel(eval_env):
     planted = ref_speed < W.planted_foot_speed
     assert planted.any()  # the squat-reach plan keeps its feet on the floor
     assert raw["planted_foot"] == pytest.approx(np.mean(np.where(planted, math.exp(-1.0), 1.0)), rel=1e-4)
+
+
+def test_the_com_kernel_scores_the_lean_over_the_feet_not_where_the_robot_stands():
+    feet = jnp.asarray([[0.0, 0.1, 0.03], [0.0, -0.1, 0.03]])
+    ref_com = jnp.asarray([0.06, 0.0, 0.7])  # the reference leans 6 cm ahead of its feet
+    # the robot 1 m away with the same lean: no loss; the same feet with its COM 3 cm further back: 1/e at 3 cm
+    assert float(com_over_feet_exp(ref_com + jnp.asarray([1.0, 0.5, 0.0]), feet + jnp.asarray([1.0, 0.5, 0.0]), ref_com, feet, 0.03)) == pytest.approx(1.0)
+    assert float(com_over_feet_exp(jnp.asarray([0.03, 0.0, 0.5]), feet, ref_com, feet, 0.03)) == pytest.approx(math.exp(-1.0), rel=1e-6)
+    # a 2 cm sideways lean is scored like a forward one; height never counts
+    assert float(com_over_feet_exp(jnp.asarray([0.06, 0.02, 0.2]), feet, ref_com, feet, 0.04)) == pytest.approx(math.exp(-0.25), rel=1e-6)
+
+
+def test_a_robot_that_bends_its_waist_loses_the_com_kernel_by_its_measured_lean(eval_env):
+    import mujoco
+
+    env = eval_env
+    q, v = _ref(env)
+    waist = env.mj_model.joint("waist_pitch_joint").qposadr[0]
+    q[waist] += 0.3  # the torso pitched forward: the feet stay, the COM moves ahead of them
+    _, raw = _evaluate(env, q, v)
+    data = mujoco.MjData(env.mj_model)
+    feet = [env.tracked_ids[i] for i in env.foot_index]
+
+    def lead(qpos):
+        data.qpos[:] = qpos
+        mujoco.mj_kinematics(env.mj_model, data)
+        mujoco.mj_comPos(env.mj_model, data)
+        return data.subtree_com[env.robot_body_id, :2] - data.xpos[feet, :2].mean(axis=0)
+
+    moved = np.linalg.norm(lead(q) - lead(_ref(env)[0]))
+    assert 0.01 < moved < 0.1  # the waist moves the COM by centimetres
+    assert raw["com_over_feet"] == pytest.approx(math.exp(-(moved**2) / W.com_over_feet_sigma**2), rel=2e-3)
 
 
 def test_velocity_kernels_and_penalties_by_hand(eval_env):

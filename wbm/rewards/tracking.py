@@ -262,6 +262,15 @@ def planted_foot_pos_exp(foot_pos_w, ref_foot_pos_w, ref_foot_lin_vel_w, sigma: 
     return jnp.mean(jnp.where(planted, jnp.exp(-_sq_norm(d) / sigma**2), 1.0), -1)
 
 
+def com_over_feet_exp(com_w, foot_pos_w, ref_com_w, ref_foot_pos_w, sigma: float) -> Array:
+    """`exp(-||e||^2 / sigma^2)`, `e` the horizontal offset of the whole-body centre of mass from the feet's
+    midpoint, robot's minus reference's: how far the robot leans (or sits back) over its feet compared with the
+    reference, wherever both stand. COMs `(3,)`, feet `(F, 3)` frame origins, world frame."""
+    lead = jnp.asarray(com_w)[:2] - jnp.mean(jnp.asarray(foot_pos_w)[:, :2], axis=0)
+    ref_lead = jnp.asarray(ref_com_w)[:2] - jnp.mean(jnp.asarray(ref_foot_pos_w)[:, :2], axis=0)
+    return jnp.exp(-_sq_norm(lead - ref_lead) / sigma**2)
+
+
 @jax.jit
 def soft_joint_limits(lower, upper, factor: float = 1.0):
     """Limits shrunk about their midpoint to `factor` of the range; `(J,), (J,) -> (J,), (J,)`."""

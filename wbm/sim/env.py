@@ -226,6 +226,7 @@ class SimView:
       xpos: `(nbody, 3)` body frame origins, world; xquat: `(nbody, 4)` wxyz.
       body_linvel_w: `(nbody, 3)` linear velocity of each body frame origin, world.
       body_angvel_w: `(nbody, 3)` angular velocity, world.
+      subtree_com: `(nbody, 3)` centre of mass of each body's subtree, world (a free body's: its whole robot).
       site_xpos: `(nsite, 3)`; site_xmat: `(nsite, 3, 3)`.
       sensordata: `(nsensordata,)`.
       contacts: `ContactReadout` per hand and part, or None when the env has no contact layout.
@@ -240,6 +241,7 @@ class SimView:
     xquat: Array
     body_linvel_w: Array
     body_angvel_w: Array
+    subtree_com: Array
     site_xpos: Array
     site_xmat: Array
     sensordata: Array
@@ -489,6 +491,7 @@ class MjxEnv(abc.ABC):
             xquat=data.xquat,
             body_linvel_w=lin,
             body_angvel_w=ang,
+            subtree_com=data.subtree_com,
             site_xpos=data.site_xpos,
             site_xmat=data.site_xmat,
             sensordata=data.sensordata,
@@ -519,6 +522,7 @@ class MjxEnv(abc.ABC):
             xquat=f(data.xquat),
             body_linvel_w=lin,
             body_angvel_w=ang,
+            subtree_com=subtree_com,
             site_xpos=f(data.site_xpos),
             site_xmat=f(data.site_xmat).reshape(-1, 3, 3),
             sensordata=f(data.sensordata),

@@ -195,6 +195,16 @@ class RewardOptions:
     27-75 mm behind. At sigma 5 cm a foot 5 cm off keeps 1/e of this kernel; a recovery step (10 cm or more) costs at
     most 0.5 per second, far less than a fall ends. On those rollouts (MuJoCo C) the kernel averages 0.50-0.75 on
     the three plans stepped away from (0.12-0.25 per second at 0.5) and 0.99-1.00 on the two whose feet stayed."""
+    com_over_feet_weight: float = 0.5
+    com_over_feet_sigma: float = 0.05
+    """m. Not BeyondMimic's: a kernel on the horizontal offset of the whole-body centre of mass from the feet's
+    midpoint, robot's against reference's (`wbm.rewards.tracking.com_over_feet_exp`). No other term asks for the
+    lean itself: the posture kernels are re-anchored on the pelvis and the anchor kernels score the pelvis alone, and
+    the installment-5 tracker on the five demos' plans (MuJoCo C, 2026-12-25) keeps its COM 1.4-4.0 cm further back
+    over its feet than the plans (which lean 1.8-5.9 cm ahead on average, up to 7.2) and 1.1-5.2 cm to the side where
+    it stepped: a 4.7 cm error on average (p90 7.2), the wrists 74 mm from the plan. At sigma 5 cm this kernel averages
+    0.44 there (0.31-0.59 per plan), and still has a slope at the p90 error (0.14 at 7 cm), which sigma 3 cm has not
+    (0.004)."""
     foot_slip_weight: float = -1.0
     foot_slip_contact_height: float = 0.01
     """m. Not BeyondMimic's: on sum |v_xy|^2 of the feet whose four sole spheres are all within this height of the

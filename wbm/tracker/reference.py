@@ -46,6 +46,7 @@ FRAME_FIELDS = (
     "body_quat_w",  # (F, L, 4)
     "body_lin_vel_w",  # (F, L, 3)
     "body_ang_vel_w",  # (F, L, 3)
+    "com_pos_w",  # (F, 3) whole-robot centre of mass
 )
 
 

@@ -165,6 +165,7 @@ class TrackingEnv(MjxEnv):
         self.tracked_ids = np.array([m.body(b).id for b in cfg.tracked_bodies])
         self.anchor_index = cfg.tracked_bodies.index(cfg.anchor_body)
         self.root_index = cfg.tracked_bodies.index(c.ROOT_BODY)
+        self.robot_body_id = m.body(c.ROOT_BODY).id  # the free body: its subtree COM is the whole robot's
         self.ee_index = np.array([cfg.tracked_bodies.index(b) for b in cfg.terminations.end_effector_bodies])
         self.wrist_index = np.array([cfg.tracked_bodies.index(b) for b in c.WRIST_BODIES])
         self.sole_geoms = np.array([m.geom(g).id for g in contact_geoms])
@@ -407,6 +408,8 @@ class TrackingEnv(MjxEnv):
             R["body_lin_vel_w"][f],
             R["body_ang_vel_w"][f],
             self.foot_index,
+            view.subtree_com[self.robot_body_id],
+            R["com_pos_w"][f],
         )
         feet = FeetState(
             robot["body_pos_w"][self.foot_index],

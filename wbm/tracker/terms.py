@@ -12,6 +12,8 @@ an error of sigma):
 * `body_lin_vel` (1.0 m/s) and `body_ang_vel` (3.14 rad/s): world-frame velocities;
 * `planted_foot`: the world xy distance of each foot from the reference's while the reference plants it, at 0.05 m
   (not BeyondMimic's: `RewardOptions.planted_foot_sigma`);
+* `com_over_feet`: the whole-body centre of mass's horizontal offset from the feet's midpoint against the
+  reference's (not BeyondMimic's: `RewardOptions.com_over_feet_sigma`);
 
 penalties: `action_rate` = sum (a - a_prev)^2, `joint_limit` = L1 excursion past
 the soft limits, `foot_slip` = sum of |v_xy|^2 over the feet standing flat on the floor
@@ -41,6 +43,7 @@ from wbm.rewards.tracking import (
     body_lin_vel_exp,
     body_ori_exp,
     body_pos_exp,
+    com_over_feet_exp,
     flat_foot_slip_l2,
     joint_limit_l1,
     planted_foot_pos_exp,
@@ -65,7 +68,7 @@ class FeetState(typing.NamedTuple):
 
 KERNELS = (
     "anchor_pos", "anchor_pos_fine", "anchor_ori", "body_pos", "body_pos_fine", "body_ori", "body_lin_vel",
-    "body_ang_vel", "planted_foot",
+    "body_ang_vel", "planted_foot", "com_over_feet",
 )
 TERMINATIONS = ("anchor_z", "anchor_ori", "end_effector_z", "anchor_xy")
 """The failure flags of `tracking_terminations`, in the order a failure is named (`wbm.tracker.evaluate`)."""
@@ -87,11 +90,13 @@ def tracking_kernels(
     ref_body_lin_vel_w,
     ref_body_ang_vel_w,
     foot_index,
+    com_w,
+    ref_com_w,
 ) -> dict[str, Array]:
-    """The nine unweighted exp kernels `()` each (`KERNELS`).
+    """The ten unweighted exp kernels `()` each (`KERNELS`).
 
     anchor `(3,)`, `(4,)`; bodies `(L, 3)` / `(L, 4)`, robot and reference, world frame; `foot_index (F,)`: the
-    feet among the bodies (`planted_foot`).
+    feet among the bodies (`planted_foot`, `com_over_feet`); whole-body centres of mass `(3,)`, robot and reference.
     """
     target_pos, target_quat = relative_body_targets(
         anchor_pos_w, anchor_quat_w, ref_anchor_pos_w, ref_anchor_quat_w, ref_body_pos_w, ref_body_quat_w
@@ -108,6 +113,9 @@ def tracking_kernels(
         "planted_foot": planted_foot_pos_exp(
             body_pos_w[foot_index], ref_body_pos_w[foot_index], ref_body_lin_vel_w[foot_index],
             cfg.planted_foot_sigma, cfg.planted_foot_speed,
+        ),
+        "com_over_feet": com_over_feet_exp(
+            com_w, body_pos_w[foot_index], ref_com_w, ref_body_pos_w[foot_index], cfg.com_over_feet_sigma
         ),
     }
 
