@@ -34,6 +34,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(REPO / ".cache" / "jax"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")  # -1: no size floor, no override
+# The JAX commands' setting (`wbm.tracker.train.hoist_closed_over_constants`) for the in-process tests and every
+# subprocess: closed-over arrays become program arguments. The suite from an empty cache 1,910 -> 1,755 CPU s
+# (16.3 -> 14.9 min), its compilation cache 1.2 GB -> 36 MB (2-core AMD EPYC, quiet, 2026-12-25).
+os.environ.setdefault("JAX_USE_SIMPLIFIED_JAXPR_CONSTANTS", "True")
 
 MAX_WORKERS = 4  # each worker holds its compiled MJX programs (1-3 GiB); more cores rarely have tests left to share
 
@@ -72,6 +76,10 @@ def pytest_configure(config):
     jax.config.update("jax_compilation_cache_dir", str(cache))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", int(os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"]))
+    from wbm.tracker.train import hoist_closed_over_constants
+
+    if os.environ["JAX_USE_SIMPLIFIED_JAXPR_CONSTANTS"].lower() in ("1", "true"):
+        hoist_closed_over_constants()
 
 
 @pytest.fixture

@@ -285,9 +285,10 @@ class TrainResidual:
         import jax  # noqa: F401  (after argument checks: keeps `--help` fast)
 
         from wbm.residual.train import RunConfig, train_variants, variant_grid
-        from wbm.tracker.train import enable_compile_cache
+        from wbm.tracker.train import enable_compile_cache, hoist_closed_over_constants
 
         enable_compile_cache(self.jax_cache)
+        hoist_closed_over_constants()
         if self.robot == "g1_dex3":
             tracker = self._g1_tracker()  # before planning: a missing tracker fails at once
             task = self.task_config(names[0], plan=str(self._g1_plan()), tracker=str(tracker))

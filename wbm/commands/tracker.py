@@ -182,7 +182,7 @@ class EvalTracker:
     def run(self) -> None:
         from wbm.fileio import check_output_folder
         from wbm.tracker.evaluate import evaluate_tracker, markdown_table
-        from wbm.tracker.train import enable_compile_cache
+        from wbm.tracker.train import enable_compile_cache, hoist_closed_over_constants
 
         if self.probes and self.held_out:
             from wbm.errors import UsageError
@@ -190,6 +190,7 @@ class EvalTracker:
             raise UsageError("--held-out would split the probes' plans off too: evaluate the probes without it")
         check_output_folder(self.out)  # before the evaluation, not after it
         enable_compile_cache(self.jax_cache)
+        hoist_closed_over_constants()
 
         sims = ("mjx", "mujoco_c") if self.sim == "both" else (self.sim,)
         motions, held_out = (self.motions, self.held_out) if self.motions or self.probes else (DEFAULT_MOTIONS, True)

@@ -128,8 +128,11 @@ def hoist_closed_over_constants() -> None:
     every training program. As literals (JAX's default), XLA compiled it into each program and the persistent cache
     stored it with each one: the installment dry run's two programs were 386 and 197 MB on disk, its compile from an
     empty cache 88.8 CPU s; as arguments (`jax_use_simplified_jaxpr_constants`, JAX's coming default) 1.7 and 0.7
-    MB, 79.7 CPU s, the same returns (2-core AMD EPYC, LLVM -O0, 2026-12-25). A JAX without the option (where it
-    has become the default) is left as it is.
+    MB, 79.7 CPU s, the same returns (2-core AMD EPYC, LLVM -O0, 2026-12-25). The evaluations' MuJoCo C loops,
+    which call small programs every control step, run as fast (the five demos' plans 11.3 -> 11.0 s, the same
+    metrics), and so does the FlashSAC toy's update (0.73 s per 200 updates either way). The JAX commands (train and
+    eval tracker, train residual) turn it on; a JAX without the option (where it has become the default) is left as
+    it is.
     """
     import jax
 
