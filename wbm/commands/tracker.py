@@ -60,7 +60,14 @@ class TrainTracker:
     """Iterations (the one length setting of a tracker run), seed and checkpoints."""
 
     def run(self) -> None:
-        from wbm.tracker.train import CHECKPOINTS, enable_compile_cache, export_tracker, replot, train_tracker
+        from wbm.tracker.train import (
+            CHECKPOINTS,
+            enable_compile_cache,
+            export_tracker,
+            hoist_closed_over_constants,
+            replot,
+            train_tracker,
+        )
 
         if self.plot_only:
             drawn = replot(self.out)
@@ -75,6 +82,7 @@ class TrainTracker:
                 )
             cfg = TrackerConfig(env=self.env, ppo=self.ppo, train=self.train, algo=self.algo, flashsac=self.flashsac)
             enable_compile_cache(self.jax_cache)
+            hoist_closed_over_constants()
             bar = self.progress_bar and sys.stdout.isatty()
             created, fresh = not self.out.exists(), not (self.out / CHECKPOINTS).exists()
             run_interruptibly(
@@ -174,7 +182,7 @@ class EvalTracker:
     def run(self) -> None:
         from wbm.fileio import check_output_folder
         from wbm.tracker.evaluate import evaluate_tracker, markdown_table
-        from wbm.tracker.train import enable_compile_cache
+        from wbm.tracker.train import enable_compile_cache, hoist_closed_over_constants
 
         if self.probes and self.held_out:
             from wbm.errors import UsageError
@@ -182,6 +190,7 @@ class EvalTracker:
             raise UsageError("--held-out would split the probes' plans off too: evaluate the probes without it")
         check_output_folder(self.out)  # before the evaluation, not after it
         enable_compile_cache(self.jax_cache)
+        hoist_closed_over_constants()
 
         sims = ("mjx", "mujoco_c") if self.sim == "both" else (self.sim,)
         motions, held_out = (self.motions, self.held_out) if self.motions or self.probes else (DEFAULT_MOTIONS, True)
