@@ -131,11 +131,14 @@ def hoist_closed_over_constants() -> None:
     MB, 79.7 CPU s, the same returns (2-core AMD EPYC, LLVM -O0, 2026-12-25). The evaluations' MuJoCo C loops,
     which call small programs every control step, run as fast (the five demos' plans 11.3 -> 11.0 s, the same
     metrics), and so does the FlashSAC toy's update (0.73 s per 200 updates either way). The JAX commands (train and
-    eval tracker, train residual) turn it on; a JAX without the option (where it has become the default) is left as
-    it is.
+    eval tracker, train residual) turn it on unless `JAX_USE_SIMPLIFIED_JAXPR_CONSTANTS` is set (`=False` is the
+    way back, e.g. should a GPU iteration turn out slower with it); a JAX without the option (where it has become
+    the default) is left as it is.
     """
     import jax
 
+    if "JAX_USE_SIMPLIFIED_JAXPR_CONSTANTS" in os.environ:  # JAX read it at import
+        return
     try:
         jax.config.update("jax_use_simplified_jaxpr_constants", True)
     except (AttributeError, KeyError):  # an unknown option: this JAX has no other way
