@@ -35,8 +35,8 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(REPO / ".cache" / "jax"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")  # -1: no size floor, no override
 # The JAX commands' setting (`wbm.tracker.train.hoist_closed_over_constants`) for the in-process tests and every
-# subprocess: closed-over arrays become program arguments. The suite from an empty cache 1,910 -> 1,755 CPU s
-# (16.3 -> 14.9 min), its compilation cache 1.2 GB -> 36 MB (2-core AMD EPYC, quiet, 2026-12-25).
+# subprocess: closed-over arrays become program arguments. The suite from an empty cache 1,910 -> 1,725 CPU s
+# (16.3 -> 14.6 min), its compilation cache 1.2 GB -> 46 MB (2-core AMD EPYC, quiet, 2026-12-25).
 os.environ.setdefault("JAX_USE_SIMPLIFIED_JAXPR_CONSTANTS", "True")
 
 MAX_WORKERS = 4  # each worker holds its compiled MJX programs (1-3 GiB); more cores rarely have tests left to share

@@ -112,11 +112,15 @@ def test_a_robot_that_stepped_away_loses_the_planted_foot_kernel(eval_env):
 def test_the_com_kernel_scores_the_lean_over_the_feet_not_where_the_robot_stands():
     feet = jnp.asarray([[0.0, 0.1, 0.03], [0.0, -0.1, 0.03]])
     ref_com = jnp.asarray([0.06, 0.0, 0.7])  # the reference leans 6 cm ahead of its feet
-    # the robot 1 m away with the same lean: no loss; the same feet with its COM 3 cm further back: 1/e at 3 cm
-    assert float(com_over_feet_exp(ref_com + jnp.asarray([1.0, 0.5, 0.0]), feet + jnp.asarray([1.0, 0.5, 0.0]), ref_com, feet, 0.03)) == pytest.approx(1.0)
-    assert float(com_over_feet_exp(jnp.asarray([0.03, 0.0, 0.5]), feet, ref_com, feet, 0.03)) == pytest.approx(math.exp(-1.0), rel=1e-6)
+
+    def kernel(com, robot_feet=feet, sigma=0.03):
+        return float(com_over_feet_exp(jnp.asarray(com), robot_feet, ref_com, feet, sigma))
+
+    away = jnp.asarray([1.0, 0.5, 0.0])
+    assert kernel(ref_com + away, feet + away) == pytest.approx(1.0)  # 1 m away with the same lean: no loss
+    assert kernel([0.03, 0.0, 0.5]) == pytest.approx(math.exp(-1.0), rel=1e-6)  # the COM 3 cm further back: 1/e
     # a 2 cm sideways lean is scored like a forward one; height never counts
-    assert float(com_over_feet_exp(jnp.asarray([0.06, 0.02, 0.2]), feet, ref_com, feet, 0.04)) == pytest.approx(math.exp(-0.25), rel=1e-6)
+    assert kernel([0.06, 0.02, 0.2], sigma=0.04) == pytest.approx(math.exp(-0.25), rel=1e-6)
 
 
 def test_a_robot_that_bends_its_waist_loses_the_com_kernel_by_its_measured_lean(eval_env):

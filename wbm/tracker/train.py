@@ -130,10 +130,11 @@ def hoist_closed_over_constants() -> None:
     empty cache 88.8 CPU s; as arguments (`jax_use_simplified_jaxpr_constants`, JAX's coming default) 1.7 and 0.7
     MB, 79.7 CPU s, the same returns (2-core AMD EPYC, LLVM -O0, 2026-12-25). The evaluations' MuJoCo C loops,
     which call small programs every control step, run as fast (the five demos' plans 11.3 -> 11.0 s, the same
-    metrics), and so does the FlashSAC toy's update (0.73 s per 200 updates either way). The JAX commands (train and
-    eval tracker, train residual) turn it on unless `JAX_USE_SIMPLIFIED_JAXPR_CONSTANTS` is set (`=False` is the
-    way back, e.g. should a GPU iteration turn out slower with it); a JAX without the option (where it has become
-    the default) is left as it is.
+    metrics), and so does the FlashSAC toy's update (0.73 s per 200 updates either way). On an H100 (tracker
+    installment 6, 4,096 envs) an iteration took 0.674 s as before (145.9k env steps/s), and a warm machine's second
+    call loaded its programs from the persistent cache in 50 s where it used to compile again for 106-118 s. The JAX
+    commands (train and eval tracker, train residual) turn it on unless `JAX_USE_SIMPLIFIED_JAXPR_CONSTANTS` is set
+    (`=False` turns it off); a JAX without the option (where it has become the default) is left as it is.
     """
     import jax
 
@@ -141,7 +142,7 @@ def hoist_closed_over_constants() -> None:
         return
     try:
         jax.config.update("jax_use_simplified_jaxpr_constants", True)
-    except (AttributeError, KeyError):  # an unknown option: this JAX has no other way
+    except AttributeError:  # "Unrecognized config option": this JAX has no other way
         pass
 
 
