@@ -114,7 +114,11 @@ def enable_compile_cache(path: str | os.PathLike | None) -> None:
         return
     import jax
 
-    pathlib.Path(path).mkdir(parents=True, exist_ok=True)
+    # Absolute: JAX passes the folder on to XLA as a compile option (its autotuning cache beside the entries), which
+    # is part of every program's cache key, so ".cache/jax" and "/repo/.cache/jax" would key the same program apart
+    # (the suite's G1 batch-2 programs missed the cache after an in-process command had set the relative form).
+    path = pathlib.Path(path).resolve()
+    path.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(path))
     # Cache programs that took >= 1 s (JAX's default) or the lower bound already set (the test suite's 0.2 s:
     # an in-process command must not raise it for the rest of the session).
