@@ -101,6 +101,7 @@ def tracking_kernels(
     target_pos, target_quat = relative_body_targets(
         anchor_pos_w, anchor_quat_w, ref_anchor_pos_w, ref_anchor_quat_w, ref_body_pos_w, ref_body_quat_w
     )
+    feet, ref_feet = body_pos_w[foot_index], ref_body_pos_w[foot_index]  # (F, 3) each
     return {
         "anchor_pos": anchor_pos_exp(anchor_pos_w, ref_anchor_pos_w, cfg.anchor_pos_sigma),
         "anchor_pos_fine": anchor_pos_exp(anchor_pos_w, ref_anchor_pos_w, cfg.anchor_pos_fine_sigma),
@@ -111,12 +112,9 @@ def tracking_kernels(
         "body_lin_vel": body_lin_vel_exp(body_lin_vel_w, ref_body_lin_vel_w, cfg.body_lin_vel_sigma),
         "body_ang_vel": body_ang_vel_exp(body_ang_vel_w, ref_body_ang_vel_w, cfg.body_ang_vel_sigma),
         "planted_foot": planted_foot_pos_exp(
-            body_pos_w[foot_index], ref_body_pos_w[foot_index], ref_body_lin_vel_w[foot_index],
-            cfg.planted_foot_sigma, cfg.planted_foot_speed,
+            feet, ref_feet, ref_body_lin_vel_w[foot_index], cfg.planted_foot_sigma, cfg.planted_foot_speed
         ),
-        "com_over_feet": com_over_feet_exp(
-            com_w, body_pos_w[foot_index], ref_com_w, ref_body_pos_w[foot_index], cfg.com_over_feet_sigma
-        ),
+        "com_over_feet": com_over_feet_exp(com_w, feet, ref_com_w, ref_feet, cfg.com_over_feet_sigma),
     }
 
 
