@@ -58,7 +58,9 @@ def test_ctrl_c_while_the_tracker_compiles_ends_at_once_and_leaves_nothing(tmp_p
     try:
         first = proc.stdout.readline()
         assert first.startswith("tracker: "), (first, proc.poll())
-        time.sleep(15.0)  # the learner's init and the compile of its iteration (minutes on a CPU)
+        # Inside the learner's init (its trace, then compiles that take minutes here without a cache); 15 s until
+        # 2026-12-25, which kept a compile running beside the other worker for 10 s more than the point needs.
+        time.sleep(5.0)
         assert proc.poll() is None, proc.communicate()
         os.killpg(proc.pid, signal.SIGINT)
         out, err = proc.communicate(timeout=60)  # a hang guard: the compile alone takes minutes here

@@ -19,8 +19,7 @@ SCRIPT = textwrap.dedent(
     import json, re, sys, tempfile
     import numpy as np
     import jax
-    jax.config.update("jax_compilation_cache_dir", sys.argv[1])
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    jax.config.update("jax_compilation_cache_dir", sys.argv[1])  # the threshold: the suite's, from the environment
     from wbm.rl.config import NetworkConfig, PPOConfig
     from wbm.rl.loop import train_loop
     from wbm.rl.ppo import init_train_state, make_train, train_iteration

@@ -120,7 +120,7 @@ def enable_compile_cache(path: str | os.PathLike | None) -> None:
     path = pathlib.Path(path).resolve()
     path.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(path))
-    # Cache programs that took >= 1 s (JAX's default) or the lower bound already set (the test suite's 0.2 s:
+    # Cache programs that took >= 1 s (JAX's default) or the lower bound already set (the test suite's 0, every program:
     # an in-process command must not raise it for the rest of the session).
     jax.config.update("jax_persistent_cache_min_compile_time_secs", min(1.0, jax.config.jax_persistent_cache_min_compile_time_secs))
 
