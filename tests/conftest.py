@@ -32,10 +32,10 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(REPO / ".cache" / "jax"))
-# Every program, however small, goes into the cache: the suite's eager ops and small jits (~30 ms each, ~100 s of a
-# warm rerun at the old 0.2 s floor) are read back in ~5 ms; a warm rerun 476 -> 399 s, 904 -> 750 CPU s, and
-# from an empty cache 14.6 -> 13.8 min, since a process meets the same small program again (2-core AMD EPYC,
-# 2026-12-25; docs/benchmarks.md, "Issue 31, eleventh pass"). Subprocesses inherit it.
+# Every program, however small, goes into the cache: the suite's eager ops and small jits (~25 ms each, ~100 s of a
+# warm rerun at the old 0.2 s floor) are read back in ~5 ms. A warm rerun 904 -> 750 CPU s; from an empty cache too a
+# process meets the same small program again (three files 65.9 -> 53.4 s). 2-core AMD EPYC, 2026-12-25;
+# docs/benchmarks.md, "Issue 31, eleventh pass". Subprocesses inherit it.
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "-1")  # -1: no size floor, no override
 # The JAX commands' setting (`wbm.tracker.train.hoist_closed_over_constants`) for the in-process tests and every
