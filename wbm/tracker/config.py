@@ -158,6 +158,14 @@ class RewardOptions:
     At sigma 0.1 that offset costs 0.76 of this kernel (0.15 of the wide one); the wide one keeps the gradient where the
     robot is far off (a walk it lags by 0.3 m). Installment 4 (1,236 iterations with it): the demos' anchor 0.110 ->
     0.076 m, wrists 123 -> 106 mm; held-out MPJPE-global 99.9 -> 57.7 mm, MPJPE-local 33.3 -> 30.3 mm."""
+    anchor_pos_close_weight: float = 0.5
+    anchor_pos_close_sigma: float = 0.05
+    """m. Not BeyondMimic's: a third kernel on the anchor error, for the last centimetres. The installment-7 tracker
+    (2026-12-25) leaves the five re-planned demos' wrists 59 mm from the plan, half of it a clip-constant offset of the
+    whole body (the pelvis 19-43 mm behind, 7-51 mm to the side; docs/results.md, "Installment 7"); its anchor is 4.3
+    cm from the plan's on average (p90 6.9), where the sigma-0.1 kernel still pays 0.81 of its maximum (0.74-0.89 per
+    plan). At sigma 5 cm this one averages 0.50 there and still has a slope at the p90 (0.15 at 6.9 cm); at 3 cm it
+    would average 0.24 and be flat beyond 6 cm. Committed before training (no GPU time was left that session)."""
     anchor_ori_weight: float = 0.5
     anchor_ori_sigma: float = 0.4
     """rad."""

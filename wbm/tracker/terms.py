@@ -4,7 +4,8 @@ Kernels (from `wbm.rewards.tracking`; each is 1 on the reference and 1/e at
 an error of sigma):
 
 * `anchor_pos` = exp(-|p_a - p_a,ref|^2 / 0.3^2), `anchor_ori` = exp(-angle^2 / 0.4^2);
-* `anchor_pos_fine`: the same anchor error at 0.1 m (not BeyondMimic's: `RewardOptions.anchor_pos_fine_sigma`);
+* `anchor_pos_fine`: the same anchor error at 0.1 m (not BeyondMimic's: `RewardOptions.anchor_pos_fine_sigma`),
+  `anchor_pos_close` at 0.05 m (`RewardOptions.anchor_pos_close_sigma`);
 * `body_pos` = exp(-mean_l |p_l - p~_l|^2 / 0.3^2) and `body_ori` (0.4) against the
   reference bodies re-anchored on the robot's anchor (x, y and yaw follow the robot:
   `relative_body_targets`), so they score posture, not drift; `body_pos_fine`: the same at 0.1 m (not BeyondMimic's:
@@ -67,7 +68,7 @@ class FeetState(typing.NamedTuple):
 
 
 KERNELS = (
-    "anchor_pos", "anchor_pos_fine", "anchor_ori", "body_pos", "body_pos_fine", "body_ori", "body_lin_vel",
+    "anchor_pos", "anchor_pos_fine", "anchor_pos_close", "anchor_ori", "body_pos", "body_pos_fine", "body_ori", "body_lin_vel",
     "body_ang_vel", "planted_foot", "com_over_feet",
 )
 TERMINATIONS = ("anchor_z", "anchor_ori", "end_effector_z", "anchor_xy")
@@ -93,7 +94,7 @@ def tracking_kernels(
     com_w,
     ref_com_w,
 ) -> dict[str, Array]:
-    """The ten unweighted exp kernels `()` each (`KERNELS`).
+    """The eleven unweighted exp kernels `()` each (`KERNELS`).
 
     anchor `(3,)`, `(4,)`; bodies `(L, 3)` / `(L, 4)`, robot and reference, world frame; `foot_index (F,)`: the
     feet among the bodies (`planted_foot`, `com_over_feet`); whole-body centres of mass `(3,)`, robot and reference.
@@ -105,6 +106,7 @@ def tracking_kernels(
     return {
         "anchor_pos": anchor_pos_exp(anchor_pos_w, ref_anchor_pos_w, cfg.anchor_pos_sigma),
         "anchor_pos_fine": anchor_pos_exp(anchor_pos_w, ref_anchor_pos_w, cfg.anchor_pos_fine_sigma),
+        "anchor_pos_close": anchor_pos_exp(anchor_pos_w, ref_anchor_pos_w, cfg.anchor_pos_close_sigma),
         "anchor_ori": anchor_ori_exp(anchor_quat_w, ref_anchor_quat_w, cfg.anchor_ori_sigma),
         "body_pos": body_pos_exp(body_pos_w, target_pos, cfg.body_pos_sigma),
         "body_pos_fine": body_pos_exp(body_pos_w, target_pos, cfg.body_pos_fine_sigma),
