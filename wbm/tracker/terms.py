@@ -68,8 +68,8 @@ class FeetState(typing.NamedTuple):
 
 
 KERNELS = (
-    "anchor_pos", "anchor_pos_fine", "anchor_pos_close", "anchor_ori", "body_pos", "body_pos_fine", "body_ori", "body_lin_vel",
-    "body_ang_vel", "planted_foot", "com_over_feet",
+    "anchor_pos", "anchor_pos_fine", "anchor_pos_close", "anchor_ori", "body_pos", "body_pos_fine", "body_ori",
+    "body_lin_vel", "body_ang_vel", "planted_foot", "com_over_feet",
 )
 TERMINATIONS = ("anchor_z", "anchor_ori", "end_effector_z", "anchor_xy")
 """The failure flags of `tracking_terminations`, in the order a failure is named (`wbm.tracker.evaluate`)."""
