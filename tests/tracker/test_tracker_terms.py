@@ -42,8 +42,8 @@ def test_every_kernel_is_one_and_every_penalty_zero_on_the_reference(eval_env):
     assert raw["action_rate"] == 0.0 and raw["joint_limit"] == 0.0
     assert raw["foot_slip"] == pytest.approx(0.0, abs=1e-3)  # the plan's planted feet barely move
     # reward = dt x sum of the kernel weights (anchor 0.5 + fine anchor 0.5 + close anchor 0.5 + 0.5 + fine body 0.5 +
-    # 4 x 1.0 + planted feet 0.5 + centre of mass over the feet 0.5) x 1
-    assert float(ev.reward) == pytest.approx(eval_env.ctrl_dt * 7.5, rel=1e-4)
+    # close wrists 0.5 + 4 x 1.0 + planted feet 0.5 + centre of mass over the feet 0.5) x 1
+    assert float(ev.reward) == pytest.approx(eval_env.ctrl_dt * 8.0, rel=1e-4)
     assert not bool(ev.terminated) and not bool(ev.truncated)
     assert float(ev.metrics["mpjpe_global_mm"]) < 0.01 and float(ev.metrics["mpjpe_local_mm"]) < 0.01
     assert float(ev.metrics["wrist_err_global_mm"]) < 0.01
@@ -61,6 +61,7 @@ def test_a_raised_robot_loses_the_anchor_and_body_position_terms_as_exp(eval_env
     assert raw["anchor_pos_fine"] == pytest.approx(math.exp(-1.0), rel=1e-4)
     assert raw["anchor_pos_close"] == pytest.approx(math.exp(-4.0), rel=1e-4)  # sigma 0.05 m: 10 cm is two sigmas
     assert raw["body_pos_fine"] == pytest.approx(math.exp(-1.0), rel=1e-4)  # likewise for the posture (0.1 m)
+    assert raw["wrist_pos_close"] == pytest.approx(math.exp(-4.0), rel=1e-4)  # and the wrists alone (0.05 m)
     # the feet's xy unmoved; the centre of mass keeps its place over them
     for k in ("anchor_ori", "body_ori", "body_lin_vel", "body_ang_vel", "planted_foot", "com_over_feet"):
         assert raw[k] == pytest.approx(1.0, abs=2e-5), k
@@ -86,6 +87,7 @@ def test_a_yawed_robot_loses_only_the_global_anchor_terms(eval_env):
     # The body targets are re-anchored on the robot's anchor (x, y, yaw): posture is unchanged.
     assert raw["body_pos"] == pytest.approx(1.0, abs=2e-5)
     assert raw["body_pos_fine"] == pytest.approx(1.0, abs=2e-5)
+    assert raw["wrist_pos_close"] == pytest.approx(1.0, abs=2e-5)
     assert raw["body_ori"] == pytest.approx(1.0, abs=2e-5)
 
 

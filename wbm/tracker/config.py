@@ -179,6 +179,13 @@ class RewardOptions:
     28-44 mm, the wrists 43 mm from the demos' plans in the pelvis frame), so it no longer asks for the last few cm:
     SONIC's 29 mm and the demos' 50 mm wrists (issue 29) are both inside that flat top. At sigma 0.1 a mean squared
     error of (4 cm)^2 costs 0.15 of this kernel."""
+    wrist_pos_close_weight: float = 0.5
+    wrist_pos_close_sigma: float = 0.05
+    """m. Not BeyondMimic's: the two wrists' re-anchored error alone, where the hands go. Installment 8
+    (`anchor_pos_close` trained) brought the demos' anchor in (4.4 -> 3.4 cm) and the other tracked bodies' re-anchored
+    error down (24 -> 19 mm) while the wrists' grew (32 -> 40 mm, p90 57): `body_pos_fine`, averaged over 14 bodies,
+    pays 0.92-0.94 of its maximum there and does not see two bodies. At sigma 5 cm this kernel pays 0.40-0.59 per plan
+    (docs/results.md, "Installment 8"). Committed before training (no GPU time was left that session)."""
     body_ori_weight: float = 1.0
     body_ori_sigma: float = 0.4
     """rad."""

@@ -408,6 +408,7 @@ class TrackingEnv(MjxEnv):
             R["body_lin_vel_w"][f],
             R["body_ang_vel_w"][f],
             self.foot_index,
+            self.wrist_index,
             view.subtree_com[self.robot_body_id],
             R["com_pos_w"][f],
         )

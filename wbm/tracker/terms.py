@@ -9,7 +9,8 @@ an error of sigma):
 * `body_pos` = exp(-mean_l |p_l - p~_l|^2 / 0.3^2) and `body_ori` (0.4) against the
   reference bodies re-anchored on the robot's anchor (x, y and yaw follow the robot:
   `relative_body_targets`), so they score posture, not drift; `body_pos_fine`: the same at 0.1 m (not BeyondMimic's:
-  `RewardOptions.body_pos_fine_sigma`);
+  `RewardOptions.body_pos_fine_sigma`); `wrist_pos_close`: the two wrists' re-anchored error alone at 0.05 m
+  (`RewardOptions.wrist_pos_close_sigma`);
 * `body_lin_vel` (1.0 m/s) and `body_ang_vel` (3.14 rad/s): world-frame velocities;
 * `planted_foot`: the world xy distance of each foot from the reference's while the reference plants it, at 0.05 m
   (not BeyondMimic's: `RewardOptions.planted_foot_sigma`);
@@ -68,8 +69,8 @@ class FeetState(typing.NamedTuple):
 
 
 KERNELS = (
-    "anchor_pos", "anchor_pos_fine", "anchor_pos_close", "anchor_ori", "body_pos", "body_pos_fine", "body_ori",
-    "body_lin_vel", "body_ang_vel", "planted_foot", "com_over_feet",
+    "anchor_pos", "anchor_pos_fine", "anchor_pos_close", "anchor_ori", "body_pos", "body_pos_fine", "wrist_pos_close",
+    "body_ori", "body_lin_vel", "body_ang_vel", "planted_foot", "com_over_feet",
 )
 TERMINATIONS = ("anchor_z", "anchor_ori", "end_effector_z", "anchor_xy")
 """The failure flags of `tracking_terminations`, in the order a failure is named (`wbm.tracker.evaluate`)."""
@@ -91,13 +92,15 @@ def tracking_kernels(
     ref_body_lin_vel_w,
     ref_body_ang_vel_w,
     foot_index,
+    wrist_index,
     com_w,
     ref_com_w,
 ) -> dict[str, Array]:
-    """The eleven unweighted exp kernels `()` each (`KERNELS`).
+    """The twelve unweighted exp kernels `()` each (`KERNELS`).
 
     anchor `(3,)`, `(4,)`; bodies `(L, 3)` / `(L, 4)`, robot and reference, world frame; `foot_index (F,)`: the
-    feet among the bodies (`planted_foot`, `com_over_feet`); whole-body centres of mass `(3,)`, robot and reference.
+    feet among the bodies (`planted_foot`, `com_over_feet`); `wrist_index (2,)`: the wrists (`wrist_pos_close`);
+    whole-body centres of mass `(3,)`, robot and reference.
     """
     target_pos, target_quat = relative_body_targets(
         anchor_pos_w, anchor_quat_w, ref_anchor_pos_w, ref_anchor_quat_w, ref_body_pos_w, ref_body_quat_w
@@ -110,6 +113,7 @@ def tracking_kernels(
         "anchor_ori": anchor_ori_exp(anchor_quat_w, ref_anchor_quat_w, cfg.anchor_ori_sigma),
         "body_pos": body_pos_exp(body_pos_w, target_pos, cfg.body_pos_sigma),
         "body_pos_fine": body_pos_exp(body_pos_w, target_pos, cfg.body_pos_fine_sigma),
+        "wrist_pos_close": body_pos_exp(body_pos_w[wrist_index], target_pos[wrist_index], cfg.wrist_pos_close_sigma),
         "body_ori": body_ori_exp(body_quat_w, target_quat, cfg.body_ori_sigma),
         "body_lin_vel": body_lin_vel_exp(body_lin_vel_w, ref_body_lin_vel_w, cfg.body_lin_vel_sigma),
         "body_ang_vel": body_ang_vel_exp(body_ang_vel_w, ref_body_ang_vel_w, cfg.body_ang_vel_sigma),
