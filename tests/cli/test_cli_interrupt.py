@@ -39,6 +39,21 @@ def test_ctrl_c_during_data_motions(tmp_path):
         load_motion_library(lib)
 
 
+def test_the_library_workers_start_with_ctrl_c_ignored():
+    """A spawned worker imports wbm before its initializer runs; a Ctrl-C then printed a traceback beside the
+    command's one line (the test above, once, on a loaded machine). Processes started inside the guard begin with
+    SIGINT ignored (inherited across exec: Python installs no KeyboardInterrupt handler); the parent's is restored."""
+    from wbm.motion.synth import _children_start_ignoring_sigint
+
+    probe = [sys.executable, "-c", "import signal; print(signal.getsignal(signal.SIGINT) == signal.SIG_IGN)"]
+    before = signal.getsignal(signal.SIGINT)
+    with _children_start_ignoring_sigint():
+        inside = subprocess.run(probe, capture_output=True, text=True, check=True).stdout.strip()
+    outside = subprocess.run(probe, capture_output=True, text=True, check=True).stdout.strip()
+    assert (inside, outside) == ("True", "False")
+    assert signal.getsignal(signal.SIGINT) is before
+
+
 def test_ctrl_c_while_the_tracker_compiles_ends_at_once_and_leaves_nothing(tmp_path):
     """Ctrl-C waited for the XLA compile (minutes on a CPU), then exited 139 (a segfault) and left run.json;
     now it ends within seconds, status 130, one line, and the new run folder is gone."""

@@ -90,6 +90,7 @@ costs 40 % less than at 50 fps).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -1659,6 +1660,26 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+@contextlib.contextmanager
+def _children_start_ignoring_sigint():
+    """Processes spawned inside start with Ctrl-C ignored: an ignored SIGINT survives exec, and Python then installs
+    no KeyboardInterrupt handler. A spawned worker imports this module (seconds on a loaded machine) before its
+    initializer runs; a Ctrl-C in that window printed a traceback beside the command's one line (seen once in the
+    suite, 2026-12-25). The parent ignores Ctrl-C only while it starts them (milliseconds); off the main thread,
+    where no handler can be set, nothing changes."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 def generate_library(
     out_dir: str | os.PathLike,
     cfg: SynthConfig | None = None,
@@ -1699,9 +1720,12 @@ def generate_library(
         ctx = multiprocessing.get_context("spawn")
         # Ctrl-C reaches the whole process group: the workers ignore it and the parent alone
         # stops (one message, no traceback per worker), dropping the clips not yet started.
+        # (The initializer covers a worker started later; `map` submits every chunk at once, which spawns them all.)
         pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_sigint)
         try:
-            for k, entry in enumerate(pool.map(_generate_and_save, jobs, chunksize=4)):
+            with _children_start_ignoring_sigint():
+                results = pool.map(_generate_and_save, jobs, chunksize=4)
+            for k, entry in enumerate(results):
                 entries.append(entry)
                 if progress:
                     progress(k + 1, len(jobs))
