@@ -1720,7 +1720,8 @@ def generate_library(
         ctx = multiprocessing.get_context("spawn")
         # Ctrl-C reaches the whole process group: the workers ignore it and the parent alone
         # stops (one message, no traceback per worker), dropping the clips not yet started.
-        # (The initializer covers a worker started later; `map` submits every chunk at once, which spawns them all.)
+        # `map` submits every chunk at once, which spawns every worker inside the guard; the initializer covers what
+        # the guard cannot: a call off the main thread (the guard does nothing there) or a worker started later.
         pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_sigint)
         try:
             with _children_start_ignoring_sigint():
