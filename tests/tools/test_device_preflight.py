@@ -69,7 +69,7 @@ def test_tracker_installment_dry_run_then_ingest(tmp_path, monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", fast_compile_xla_flags(os.environ.get("XLA_FLAGS")))
     out = tmp_path / "out"
     script = REPO / "tools" / "device" / "tracker_installment.sh"
-    assert preflight.preflight(script, ["tracker_run.tar", "tracker_train.log"], WHEELS, out=out) == 0
+    assert preflight.preflight(script, ["tracker_run.tar.gz", "tracker_train.log"], WHEELS, out=out) == 0
     ingest = _load("ingest_tracker")
     results = tmp_path / "results.md"
     results.write_text("# Results\n")
@@ -83,6 +83,19 @@ def test_tracker_installment_dry_run_then_ingest(tmp_path, monkeypatch):
     assert (tmp_path / "ship" / "policy.safetensors").is_file()
     rows = [line for line in results.read_text().splitlines() if line.startswith("| 1 |")]
     assert len(rows) == 1 and "| CPU preflight |" in rows[0]
+
+
+def test_ingest_takes_the_gzipped_tar_then_an_older_calls_plain_one_and_names_the_folder_without_either(tmp_path):
+    """The script hands back `tracker_run.tar.gz` since an uncompressed tar outgrew the tool's 16 MiB per file."""
+    from wbm.tracker.installments import InstallmentError
+
+    ingest = _load("ingest_tracker")
+    with pytest.raises(InstallmentError, match=f"{tmp_path}: no tracker_run.tar.gz or tracker_run.tar"):
+        ingest.returned_run_tar(tmp_path)
+    (tmp_path / "tracker_run.tar").write_bytes(b"")
+    assert ingest.returned_run_tar(tmp_path).name == "tracker_run.tar"
+    (tmp_path / "tracker_run.tar.gz").write_bytes(b"")
+    assert ingest.returned_run_tar(tmp_path).name == "tracker_run.tar.gz"
 
 
 def test_slim_wheel_drops_test_data_and_its_record_lines(tmp_path):

@@ -2,7 +2,7 @@
 
     python tools/device/ingest_tracker.py <files_at> --gpu "H100 80GB HBM3"
 
-`<files_at>` is the folder the device tool copied `$OUT` into (it holds `tracker_run.tar`). Then commit
+`<files_at>` is the folder the device tool copied `$OUT` into (it holds `tracker_run.tar.gz`, or an older call's `tracker_run.tar`). Then commit
 `data/training/tracker`, `data/checkpoints/tracker` and `docs/results.md` at once: the next installment
 resumes from the committed state (`tools/device/README.md`).
 """
@@ -26,9 +26,28 @@ def trained_motions(run_dir: pathlib.Path) -> list[pathlib.Path]:
     return [p if p.is_absolute() else REPO / p for p in map(pathlib.Path, [motions] if isinstance(motions, str) else motions)]
 
 
+# The device tool returns no file over 16 MiB (its README's limits); the script's tar grows with the run's progress.
+RETURN_LIMIT_BYTES = 16 * 2**20
+RUN_TARS = ("tracker_run.tar.gz", "tracker_run.tar")  # the script's since 2026-12-25; the earlier calls'
+
+
+def returned_run_tar(files_at: pathlib.Path) -> pathlib.Path:
+    """The run's tar that a device call handed back in `files_at`, after saying how close it came to the limit."""
+    from wbm.tracker.installments import InstallmentError
+
+    for name in RUN_TARS:
+        if (files_at / name).is_file():
+            tar = files_at / name
+            size = tar.stat().st_size
+            print(f"{tar}: {size / 2**20:.1f} MiB of the device tool's {RETURN_LIMIT_BYTES / 2**20:.0f} MiB per file")
+            return tar
+    raise InstallmentError(f"{files_at}: no {' or '.join(RUN_TARS)} (a tar over 16 MiB is not handed back: "
+                           "see the call's files_left_out)")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("files_at", type=pathlib.Path, help="the folder holding tracker_run.tar")
+    ap.add_argument("files_at", type=pathlib.Path, help="the folder holding tracker_run.tar.gz")
     ap.add_argument("--gpu", required=True, help="the card that trained it, as the device tool named it")
     ap.add_argument("--motions", type=pathlib.Path, nargs="+", default=None,
                     help="the library to evaluate on (default: the folders the run trained on, from its run.json)")
@@ -44,7 +63,7 @@ def main(argv=None) -> int:
     from wbm.tracker import installments as inst
     from wbm.tracker.train import export_tracker, replot
 
-    run_dir = inst.unpack_run(a.files_at / "tracker_run.tar", a.run_dir)
+    run_dir = inst.unpack_run(returned_run_tar(a.files_at), a.run_dir)
     header = read_header(latest_checkpoint(run_dir / RUN_CHECKPOINTS))
     ppo = header["ppo_config"]
     progress = inst.read_progress(run_dir / "progress.csv", int(ppo["num_envs"]) * int(ppo["num_steps"]))

@@ -1,6 +1,6 @@
 """Preflight of a GPU device command on this CPU machine: the exact script, tiny sizes, the GPU image's imports.
 
-    python tools/device/preflight.py tools/device/tracker_installment.sh --expect tracker_run.tar
+    python tools/device/preflight.py tools/device/tracker_installment.sh --expect tracker_run.tar.gz
 
 A GPU start is scarce (minutes of a 30-minute lease, often refused), so a command that dies at an import or
 a typo wastes it. The preflight runs the same shell script here with

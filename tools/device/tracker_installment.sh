@@ -2,7 +2,7 @@
 #   device: bash tools/device/tracker_installment.sh     (carry [".whl", ".g1site"]; MIN minutes of training)
 #   here:   python tools/device/ingest_tracker.py <files_at> --gpu NAME   (then commit what it names)
 # The run resumes from the committed training state in data/training/tracker/ (policy, optimizer, normalizer,
-# sampling curriculum, counters; no env state) and leaves $OUT/tracker_run.tar, refreshed every minute from
+# sampling curriculum, counters; no env state) and leaves $OUT/tracker_run.tar.gz, refreshed every minute from
 # the run's checkpoints (one a minute, --train.checkpoint-minutes 1) and once more after the final checkpoint,
 # so a run killed at the limit still hands back its last minute. DRY_RUN=1 (the CPU preflight) shrinks it.
 set -u
@@ -47,9 +47,15 @@ elif [ -d "$STATE/checkpoints" ]; then
 else
   rm -rf runs/tracker
 fi
+# The device tool hands back no file over 16 MiB: on 2026-12-25 the uncompressed tar of iteration 10,400 (16.9 MB; the
+# run's progress.csv 6.1 MB and growing ~0.7 MB a call) stayed on the machine. Gzipped it is 12.6 MB at 11,077 (the
+# progress compresses ~5x, the safetensors hardly), growing ~0.15 MB a call; the log says when it no longer fits.
+RETURN_LIMIT_BYTES=$((16 * 1024 * 1024))
 snapshot() {  # atomic: the tar that comes back is always a whole one
   [ -d runs/tracker/checkpoints ] || return 0
-  tar cf "$OUT/tracker_run.tar.tmp" --exclude=curves.png -C runs tracker && mv "$OUT/tracker_run.tar.tmp" "$OUT/tracker_run.tar"
+  tar czf "$OUT/tracker_run.tar.gz.tmp" --exclude=curves.png -C runs tracker && mv "$OUT/tracker_run.tar.gz.tmp" "$OUT/tracker_run.tar.gz"
+  [ "$(stat -c %s "$OUT/tracker_run.tar.gz")" -le $RETURN_LIMIT_BYTES ] \
+    || echo "tracker_run.tar.gz is $(stat -c %s "$OUT/tracker_run.tar.gz") bytes, over the device tool's 16 MiB: it will not come back" >&2
 }
 ( while sleep $SNAP_S; do snapshot; done ) &
 SNAP_PID=$!
