@@ -2,9 +2,9 @@
 
     python tools/device/ingest_tracker.py <files_at> --gpu "H100 80GB HBM3"
 
-`<files_at>` is the folder the device tool copied `$OUT` into (it holds `tracker_run.tar.gz`, or an older call's `tracker_run.tar`). Then commit
-`data/training/tracker`, `data/checkpoints/tracker` and `docs/results.md` at once: the next installment
-resumes from the committed state (`tools/device/README.md`).
+`<files_at>` is the folder the device tool copied `$OUT` into (it holds `tracker_run.tar.gz`, or an older
+call's `tracker_run.tar`). Then commit `data/training/tracker`, `data/checkpoints/tracker` and `docs/results.md`
+at once: the next installment resumes from the committed state (`tools/device/README.md`).
 """
 
 from __future__ import annotations
