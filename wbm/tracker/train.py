@@ -59,6 +59,7 @@ from wbm.tracker.config import (
 from wbm.tracker.policy import METADATA_KEY, tracker_spec
 from wbm.tracker.reference import library_fingerprint, table_from_library
 from wbm.tracker.sampling import LAYOUT_KEY, SamplingLayout, SamplingUpdate, carried_sampling_state, carry_fail_rates
+from wbm.tracker.terms import KERNELS, PENALTIES
 
 RUN_FILE = "run.json"
 CSV_FILE = "progress.csv"
@@ -71,17 +72,8 @@ CURVE_KEYS: tuple[str, ...] = (
     "episode/return",
     "episode/terminated_frac",
     "reward/step",
-    "env/reward/anchor_pos",
-    "env/reward/anchor_pos_fine",
-    "env/reward/anchor_ori",
-    "env/reward/body_pos",
-    "env/reward/body_pos_fine",
-    "env/reward/body_ori",
-    "env/reward/body_lin_vel",
-    "env/reward/body_ang_vel",
-    "env/reward/action_rate",
-    "env/reward/joint_limit",
-    "env/reward/foot_slip",
+    # every reward term, in the order the env logs them (a term added later gets its curve)
+    *(f"env/reward/{name}" for name in (*KERNELS, *PENALTIES)),
     "env/mpjpe_local_mm",
     "env/mpjpe_global_mm",
     "env/anchor_ori_err_rad",
