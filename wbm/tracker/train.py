@@ -72,7 +72,7 @@ CURVE_KEYS: tuple[str, ...] = (
     "episode/return",
     "episode/terminated_frac",
     "reward/step",
-    # every reward term, in the order the env logs them (a term added later gets its curve)
+    # every reward term, the kernels then the penalties (a term added later gets its curve)
     *(f"env/reward/{name}" for name in (*KERNELS, *PENALTIES)),
     "env/mpjpe_local_mm",
     "env/mpjpe_global_mm",
