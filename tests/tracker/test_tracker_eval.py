@@ -130,6 +130,20 @@ def test_the_shipped_tracker_turns_on_the_spot_planned_from_the_travelling_probe
     assert clip["anchor_pos_err_m"] < 0.2
 
 
+def test_the_shipped_tracker_keeps_its_wrists_near_the_g1_residuals_plan(tmp_path):
+    """`wbm eval tracker --motions data/plans/box_lift.plan.npz`: the G1 residual's plan tracked to its end in MuJoCo C
+    with the wrists near the plan's, what a residual trained on this tracker inherits. Measured 2026-12-25: wrists
+    42.8 mm on installment 9 (installment 8: 76.3; the 2026-12-21 tracker 12-18 cm on the demos' plans)."""
+    from wbm.commands.tracker import EvalTracker
+
+    out = tmp_path / "eval"
+    EvalTracker(checkpoint=pathlib.Path("data/checkpoints/tracker"), motions=(pathlib.Path("data/plans/box_lift.plan.npz"),),
+                out=out, rollouts=False, jax_cache=None).run()
+    (clip,) = json.loads((out / "results.json").read_text())["clips"]["mujoco_c"]
+    assert clip["success"] and clip["steps_tracked"] == clip["steps"] == 275, clip
+    assert clip["wrist_err_global_mm"] < 55.0, clip
+
+
 def test_entering_a_clip_mid_way_windows_it_from_that_frame():
     from wbm.motion.format import standing_motion
     from wbm.motion.loaders import MotionLibrary
