@@ -66,7 +66,7 @@ def test_the_committed_state_refuses_a_checkpoint_with_the_env_batch(tmp_path):
     )
     state = inst.save_training_state(run, tmp_path / "state")
     assert sorted(p.name for p in (state / "checkpoints" / "iter_00000007").iterdir()) == ["config.json", "train_state.safetensors"]
-    # The progress is kept gzipped, every row and cell, integers exact and the rest to 6 significant digits, and the
+    # The progress is kept gzipped, every row and cell, integers exact and the rest to 4 significant digits, and the
     # same progress gives the same bytes (no change for git to see).
     assert sorted(p.name for p in state.iterdir()) == ["checkpoints", inst.STATE_PROGRESS, "run.json"]
     packed = (state / inst.STATE_PROGRESS).read_bytes()
@@ -76,8 +76,8 @@ def test_the_committed_state_refuses_a_checkpoint_with_the_env_batch(tmp_path):
     assert kept[0] == written[0] and len(kept) == len(written) == 500
     for w, k in zip(written[1:], kept[1:]):
         assert k[0] == w[0] and k[3] == w[3]  # iteration, step: exact (the step above 2**40)
-        assert (k[1] == "") == (w[1] == "") and float(k[2]) == pytest.approx(float(w[2]), rel=5e-6)
-        assert k[1] == "" or float(k[1]) == pytest.approx(float(w[1]), rel=5e-6)
+        assert (k[1] == "") == (w[1] == "") and float(k[2]) == pytest.approx(float(w[2]), rel=5e-4)
+        assert k[1] == "" or float(k[1]) == pytest.approx(float(w[1]), rel=5e-4)
     assert len(packed) < (run / "progress.csv").stat().st_size / 4
     assert inst.save_training_state(run, tmp_path / "again").joinpath(inst.STATE_PROGRESS).read_bytes() == packed
     save_file({"envs/qpos": np.zeros(2, np.float32)}, str(ckpt / "train_state.safetensors"))

@@ -43,9 +43,10 @@ RUN_FILES = ("run.json", "progress.csv")
 STATE_PROGRESS = "progress.csv.gz"
 """The state keeps the run's progress.csv gzipped, its numbers at `PROGRESS_DIGITS` significant digits: it travels
 with every GPU call, whose whole tree must stay under 64 MiB, and written as the run writes it (17 digits) it grew
-~0.35 kB per iteration gzipped (1.36 MB at iteration 3,922; 0.60 MB at 6 digits). `tracker_installment.sh` unzips
-it into the run it resumes."""
-PROGRESS_DIGITS = 6
+~0.35 kB per iteration gzipped (1.36 MB at iteration 3,922; 0.60 MB at 6 digits). At iteration 11,077 (2026-12-25,
+the tree 63.1 MiB with the carried wheels) 6 digits were 1.84 MB and 4 are 1.23 MB: the curves need no more, times
+keep 0.1 s below 1,000 s, and integers stay exact. `tracker_installment.sh` unzips it into the run it resumes."""
+PROGRESS_DIGITS = 4
 """Significant digits of the state's progress numbers (integers, e.g. steps and counts, are kept exact)."""
 
 
