@@ -35,14 +35,13 @@ def returned_run_tar(files_at: pathlib.Path) -> pathlib.Path:
     """The run's tar that a device call handed back in `files_at`, after saying how close it came to the limit."""
     from wbm.tracker.installments import InstallmentError
 
-    for name in RUN_TARS:
-        if (files_at / name).is_file():
-            tar = files_at / name
-            size = tar.stat().st_size
-            print(f"{tar}: {size / 2**20:.1f} MiB of the device tool's {RETURN_LIMIT_BYTES / 2**20:.0f} MiB per file")
+    limit_mib = RETURN_LIMIT_BYTES / 2**20
+    for tar in (files_at / name for name in RUN_TARS):
+        if tar.is_file():
+            print(f"{tar}: {tar.stat().st_size / 2**20:.1f} MiB of the device tool's {limit_mib:.0f} MiB per file")
             return tar
-    raise InstallmentError(f"{files_at}: no {' or '.join(RUN_TARS)} (a tar over 16 MiB is not handed back: "
-                           "see the call's files_left_out)")
+    raise InstallmentError(f"{files_at}: no {' or '.join(RUN_TARS)} (a tar over {limit_mib:.0f} MiB is not handed "
+                           "back: see the call's files_left_out)")
 
 
 def main(argv=None) -> int:
