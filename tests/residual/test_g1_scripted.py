@@ -16,12 +16,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from residual_data import ROOT
+from residual_data import ROOT, TRACKER_2026_12_21
 
 PLAN = ROOT / "data" / "plans" / "box_lift.plan.npz"
-# The 2026-12-21 tracker the shipped G1 residual carries, not data/checkpoints/tracker (retrained by the GPU
-# installments): the script's grasp and its measured lift were tuned on it.
-TRACKER = ROOT / "data" / "checkpoints" / "residual_g1" / "box_lift" / "tracker"
+TRACKER = TRACKER_2026_12_21  # the script's grasp and its measured lift were tuned on it.
 DEMO = ROOT / "data" / "demos" / "box_lift.npz"
 MUG_PLAN = ROOT / "data" / "plans" / "mug_pick_place.plan.npz"
 MUG_DEMO = ROOT / "data" / "demos" / "mug_pick_place.npz"

@@ -17,12 +17,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from residual_data import ROOT
+from residual_data import ROOT, TRACKER_2026_12_21
 
 PLAN = ROOT / "data" / "plans" / "box_lift.plan.npz"
-# The 2026-12-21 tracker the shipped G1 residual carries, not data/checkpoints/tracker (retrained by the GPU
-# installments): the measured wrist errors below are its response.
-TRACKER = ROOT / "data" / "checkpoints" / "residual_g1" / "box_lift" / "tracker"
+TRACKER = TRACKER_2026_12_21  # the measured wrist errors below are its response.
 DEMO = ROOT / "data" / "demos" / "box_lift.npz"
 
 
@@ -60,7 +58,7 @@ def test_shaping_brings_the_tracker_wrists_onto_the_plan(tmp_path):
 
 
 def test_the_shipped_command_names_the_tracker_it_was_shaped_on():
-    """data/plans/box_lift.command.npz was shaped on the 2026-12-21 tracker, the one the shipped G1 residual carries."""
+    """data/plans/box_lift.command.npz was shaped on the 2026-12-21 tracker (data/checkpoints/tracker_2026-12-21)."""
     from wbm.motion.plan import load_plan
     from wbm.tracker.policy import TrackerPolicy
 

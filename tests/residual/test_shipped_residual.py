@@ -1,12 +1,12 @@
 """The shipped `cws` policies still lift and hold the box in MuJoCo C: the Sharpa hands'
 (`data/checkpoints/residual/box_lift`) and the G1 + Dex3's on the frozen tracker (`data/checkpoints/residual_g1/box_lift`).
 
-Trained on a GPU in MJX (docs/results.md: the Sharpa's second GPU run, the G1's third), judged in MuJoCo C: one
+Trained on a GPU in MJX (docs/results.md: the Sharpa's second GPU run, the G1's fourth), judged in MuJoCo C: one
 evaluation episode from frame 0 at VOC 0 with the box shifted by up to 1 cm must lift the box to near the
 reference's height (15 cm) and keep every frame within the paper's failure line. It fails if the task, the
 scene, the simulator settings, the plan or the tracker a policy runs on drift from what it was trained on, or if
 its float16 weights (`wbm export policy`) stop loading as trained. The G1's frozen tracker is shipped with it
-(`residual_g1/box_lift/tracker`, the actor of the 2026-12-21 tracker), its fingerprint checked on load, so that
+(`residual_g1/box_lift/tracker`, the actor of tracker installment 9), its fingerprint checked on load, so that
 retraining the shipped tracker (`data/checkpoints/tracker`) does not move the residual onto another base.
 """
 

@@ -7,7 +7,8 @@
 #     planner needs placo, which the GPU image lacks).
 #   TASK_ARGS: more `wbm train residual` options for every variant, e.g. the G1's object lever (docs/results.md,
 #     "What pays for a lift"): TASK_ARGS="--g1.weights.object-pos 10 --g1.object-pos-sigma 0.1 --g1.weights.object-rot 5 --g1.max-object-rot-err 0.70",
-#     or the shaped tracker command TASK_ARGS="--g1.tracker-command data/plans/box_lift.command.npz".
+#     or the shaped tracker command with the tracker it was shaped on:
+#     TASK_ARGS="--tracker data/checkpoints/tracker_2026-12-21 --g1.tracker-command data/plans/box_lift.command.npz".
 #   device: [ROBOT=g1_dex3] DEMO=box_lift bash tools/device/residual_installment.sh
 #           (carry [".whl"], and ".g1site" for the G1; MIN minutes; timeout_s 590)
 #   here:   for t in <files_at>/${DEMO}_part*.tar; do tar xf $t -C runs/<residual|residual_g1>/$DEMO; done
