@@ -13,6 +13,8 @@ import pytest
 from wbm.motion.format import MotionFormatError
 from wbm.motion.loaders import load_motion_library
 
+from ctrl_c import default_sigint, python_sigint_handler
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
@@ -22,7 +24,8 @@ def test_ctrl_c_during_data_motions(tmp_path):
     env["PYTHONPATH"] = str(ROOT)
     cmd = [sys.executable, "-m", "wbm", "data", "motions", "--out", str(lib), "--num-clips", "400", "--num-table-clips", "0", "--workers", "2"]
     # Its own session, as a terminal's foreground job: Ctrl-C signals the whole group, workers included.
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=default_sigint)
     try:
         deadline = time.monotonic() + 120
         while len(list(lib.glob("*.npz"))) < 2 and time.monotonic() < deadline and proc.poll() is None:
@@ -46,12 +49,13 @@ def test_the_library_workers_start_with_ctrl_c_ignored():
     from wbm.motion.synth import _children_start_ignoring_sigint
 
     probe = [sys.executable, "-c", "import signal; print(signal.getsignal(signal.SIGINT) == signal.SIG_IGN)"]
-    before = signal.getsignal(signal.SIGINT)
-    with _children_start_ignoring_sigint():
-        inside = subprocess.run(probe, capture_output=True, text=True, check=True).stdout.strip()
-    outside = subprocess.run(probe, capture_output=True, text=True, check=True).stdout.strip()
+    with python_sigint_handler():  # as a terminal's command has it, even when the suite runs with SIGINT ignored
+        before = signal.getsignal(signal.SIGINT)
+        with _children_start_ignoring_sigint():
+            inside = subprocess.run(probe, capture_output=True, text=True, check=True).stdout.strip()
+        outside = subprocess.run(probe, capture_output=True, text=True, check=True).stdout.strip()
+        assert signal.getsignal(signal.SIGINT) is before
     assert (inside, outside) == ("True", "False")
-    assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_ctrl_c_while_the_tracker_compiles_ends_at_once_and_leaves_nothing(tmp_path):
@@ -69,7 +73,8 @@ def test_ctrl_c_while_the_tracker_compiles_ends_at_once_and_leaves_nothing(tmp_p
     env["PYTHONUNBUFFERED"] = "1"  # the "tracker: ..." line, printed as the learner starts compiling
     cmd = [sys.executable, "-m", "wbm", "train", "tracker", "--motions", str(lib), "--out", str(run),
            "--ppo.num-envs", "2", "--train.iterations", "2", "--jax-cache", "None", "--no-progress-bar"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=default_sigint)
     try:
         first = proc.stdout.readline()
         assert first.startswith("tracker: "), (first, proc.poll())

@@ -9,6 +9,7 @@ import sys
 import threading
 import time
 
+from ctrl_c import default_sigint
 from residual_data import BOX_LIFT
 
 
@@ -19,7 +20,7 @@ def test_ctrl_c_while_compiling_ends_at_once_with_nothing_written(tmp_path):
            "--iterations", "2", "--flashsac.num-envs", "2", "--flashsac.buffer-capacity", "2000",
            "--flashsac.learning-starts", "16", "--flashsac.batch-size", "32", "--out", str(out)]
     env = dict(os.environ, PYTHONUNBUFFERED="1", JAX_PLATFORMS="cpu")
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, preexec_fn=default_sigint)
     watchdog = threading.Timer(600.0, proc.kill)  # a hang fails the test instead of the suite
     watchdog.start()
     lines = []
