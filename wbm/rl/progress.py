@@ -204,7 +204,9 @@ def plot_runs(runs: Mapping[str, Sequence[dict[str, float]]], keys: Sequence[str
     """`plot_rows` for several runs (label -> rows), one line per run in each panel and a legend when labelled."""
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
+        import numpy as np
         from matplotlib.figure import Figure
+        from PIL import Image
     except ImportError:
         return False
 
@@ -235,6 +237,11 @@ def plot_runs(runs: Mapping[str, Sequence[dict[str, float]]], keys: Sequence[str
         if i == 0 and any(runs):
             ax.legend(fontsize=7)
     fig.supxlabel("env steps", fontsize=9)
+    canvas = fig.canvas
+    canvas.draw()
+    # Stored with a 256-colour palette: line plots lose nothing visible, and the file is a third (a G1 residual's
+    # 43 panels 566 -> 212 KB). Shipped curves travel with every GPU call, whose tree is capped at 64 MiB.
+    image = Image.fromarray(np.asarray(canvas.buffer_rgba())).convert("RGB").quantize(colors=256)
     with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, format="png")
+        image.save(tmp, format="PNG", optimize=True)
     return True
