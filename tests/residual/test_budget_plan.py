@@ -11,6 +11,7 @@ iterations in a few seconds, where the Sharpa task would take minutes to compile
 from __future__ import annotations
 
 import dataclasses
+import types
 
 import jax.numpy as jnp
 import numpy as np
@@ -18,8 +19,11 @@ import pytest
 from safetensors.numpy import load_file, save_file
 
 from wbm.residual.config import sharpa_residual_config
-from wbm.residual.curriculum import PROGRESS_ANCHOR_DEFAULTS, schedule_progress, task_curriculum
-from wbm.residual.train import PROVISIONAL_PLAN, RunConfig, _set_plan, read_csv_rows, train_variants, variant_grid
+from wbm.residual.curriculum import PROGRESS_ANCHOR_DEFAULTS, residual_curriculum, schedule_progress, task_curriculum
+from wbm.residual.train import (
+    PROVISIONAL_PLAN, RunConfig, _Progress, _replan_if_late, _set_plan, read_csv_rows, train_variants, variant_grid,
+)
+from wbm.rl.curriculum import CurriculumInfo
 from wbm.rl.checkpoint import RUN_CHECKPOINTS, STATE_FILE, latest_checkpoint
 from wbm.rl.config import NetworkConfig, PPOConfig
 from wbm.rl.flashsac import FlashSACState, LrAnchor, cosine_lr, lr_fractions
@@ -131,6 +135,45 @@ def _without_progress_anchor(checkpoint) -> None:
     save_file(tensors, str(file))
 
 
+def test_a_plan_shrunk_late_continues_the_schedule_and_still_reaches_voc_0():
+    """`_replan_if_late` on the budget test's stall (seen 2026-12-25, a loaded CPU): planned 628 iterations, slow
+    from iteration 213 on, re-planned to 232. The gated Sharpa schedule (constant gate metric: it converges)
+    keeps its progress at the shrink and runs the stages left over the 19 iterations after it; rescaling the
+    progress there (0.34 -> 0.92) had left the run at VOC stage 6 of 8."""
+    steps_per_iter, planned, shrink_at, fits = 16, 628, 213, 232
+    fn = residual_curriculum(sharpa_residual_config(str(BOX_LIFT)))
+    cur = dict(task_curriculum(sharpa_residual_config(str(BOX_LIFT)).weights), plan_env_steps=jnp.asarray(float(planned * steps_per_iter)))
+    stages, progress = [], []
+
+    def iterate(cur, it):
+        cur = fn(cur, CurriculumInfo(it, jnp.asarray(float(it * steps_per_iter)), {"env/contact_reward": jnp.asarray(0.5)}))
+        stages.append(int(cur["voc_stage"]))
+        progress.append(float(cur["progress"]))
+        return cur
+
+    for it in range(1, shrink_at + 1):
+        cur = iterate(cur, it)
+    assert 0 < stages[-1] < LAST_STAGE
+    job = types.SimpleNamespace(steps_per_iter=steps_per_iter, cfg=PPOConfig(), console=types.SimpleNamespace(print=lambda *a: None))
+    p = _Progress(
+        ts=_State(curriculum=cur), resumed=False, iteration=shrink_at, plan=float(planned * steps_per_iter),
+        plan_provisional=False, planned_iters=planned, loggers=[], deadline=100.0, t_compile=0.0, eval_future=None,
+        budget_plan=(0.0, 2),
+    )
+    # The rate since the plan (made at iteration 2, time 0) at which 97 % of the time left fits 19.5 iterations.
+    rate = p.deadline / (shrink_at - 2 + (fits - shrink_at + 0.5) / 0.97)
+    _replan_if_late(job, p, now=(shrink_at - 2) * rate)
+    assert p.planned_iters == fits
+    cur = p.ts.curriculum
+    assert float(schedule_progress(cur, shrink_at * steps_per_iter)) == pytest.approx(progress[-1], abs=1e-6)  # continuous
+    for it in range(shrink_at + 1, fits + 1):
+        cur = iterate(cur, it)
+    assert progress[-1] == pytest.approx(1.0, abs=1e-5)
+    assert np.all(np.diff(progress) > 0) and np.all(np.diff(stages) >= 0)
+    reached = stages.index(LAST_STAGE) + 1
+    assert shrink_at < reached < fits  # VOC 0 after the shrink, with iterations left at it
+
+
 @dataclasses.dataclass(frozen=True)
 class _State:
     curriculum: dict
@@ -149,7 +192,7 @@ def _host_state(**entries) -> _State:
 
 
 def test_a_new_plan_keeps_the_stage_and_the_env_step_it_started_at():
-    out = _set_plan(_host_state(), 4000.0)  # within a call (a fresh run's first plan, a late one shrunk)
+    out = _set_plan(_host_state(), 4000.0)  # a fresh run's first plan
     np.testing.assert_allclose(np.asarray(out.curriculum["plan_env_steps"]), [4000.0, 4000.0])
     np.testing.assert_allclose(np.asarray(out.curriculum["voc_stage_start"]) * 4000.0, [200.0, 500.0], rtol=1e-6)
     np.testing.assert_array_equal(np.asarray(out.curriculum["voc_stage"]), [3, 5])

@@ -153,7 +153,7 @@ def test_a_new_plan_without_a_resume_is_the_fresh_runs_env_steps_over_plan():
     assert float(cur["progress_anchor"]) == 0.0 and float(cur["progress_anchor_env_steps"]) == 0.0
     for steps in (0.0, 1.23e6, 5e6, 6e6):
         assert float(schedule_progress(cur, steps)) == np.float32(steps) / np.float32(5e6)  # bit for bit
-    # Shrunk within a resumed call (`_replan_if_late`): progress past the anchor moves forward, never back.
+    # A new plan without an anchor (a fresh run's first plan) after a resume: progress past the anchor moves forward, never back.
     anchored = replanned_curriculum(dict(cur, voc_stage_start=jnp.asarray(0.5)), 8e6, anchor_env_steps=6e6)
     assert float(anchored["progress_anchor"]) == pytest.approx(1.2) and float(anchored["voc_stage_start"]) == 0.5
     shrunk = replanned_curriculum(anchored, 7e6)

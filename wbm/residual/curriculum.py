@@ -80,10 +80,10 @@ def schedule_progress(curriculum: Mapping[str, Any], env_steps) -> jax.Array:
 def replanned_curriculum(curriculum: Mapping[str, Any], plan: float, anchor_env_steps=None) -> dict[str, Any]:
     """`curriculum` on a plan of `plan` env steps (entries elementwise: `()` or `(V,)` per variant).
 
-    `anchor_env_steps` (a resume; the env steps done): the anchor moves to the progress reached there, so progress
-    is continuous and the rest of the schedule runs over the new plan; where the plan is unchanged nothing
-    moves (the resume is exact). None (a plan made or shrunk within a call): the anchor stays, so the progress
-    after it is rescaled to the new plan, the first plan of a fresh run being `env_steps / plan` as before.
+    `anchor_env_steps` (the env steps done: a resume, or a plan shrunk within a call): the anchor moves to the
+    progress reached there, so progress is continuous and the rest of the schedule runs over the new plan; where
+    the plan is unchanged nothing moves (the resume is exact). None (a fresh run's first plan): the anchor stays,
+    so the progress after it is rescaled to the new plan, the first plan of a fresh run being `env_steps / plan`.
 
     `voc_stage_start` (progress units) follows the same clock: a start before the anchor keeps its progress, one
     after it keeps its env step (its progress rescaled by old / new length past the anchor).

@@ -20,8 +20,9 @@ Either way `train_variants` drives it from the host:
   the VOC schedule (`wbm.residual.curriculum`). Until then the plan is
   provisional (host state, not a value of the float32 curriculum). A plan that
   the rate measured since would not finish by the deadline shrinks to what fits
-  (one timed iteration can be optimistic), so the schedule runs its course
-  inside the budget. A fixed plan (`total_env_steps` or `max_iterations`) skips
+  (one timed iteration can be optimistic), and the schedule continues from
+  where it stands over what is left (anchored as at a resume, below), so it
+  runs its course inside the budget. A fixed plan (`total_env_steps` or `max_iterations`) skips
   the measurement.
 * **Resuming under a budget.** A budgeted call that resumes plans again:
   plan = the iterations done + what fits this call's budget (so rerunning a
@@ -649,9 +650,9 @@ def _load_variants(run: RunConfig, trainer: VariantTrainer, keys, curricula, obs
 
 def _set_plan(ts: TrainState, plan: float, anchor_env_steps: float | None = None, cfg: LearnerConfig | None = None) -> TrainState:
     """`ts` with `plan` env steps per run: the curriculum's (the VOC schedule) and, for FlashSAC (`cfg`), the
-    cosine lr's horizon. `anchor_env_steps` (a resume, the env steps done): both schedules continue from where
-    they stood, the rest of them spread over the new plan; None (a plan made or shrunk within a call): what
-    follows the anchor is rescaled to the new plan (`wbm.residual.curriculum.replanned_curriculum`,
+    cosine lr's horizon. `anchor_env_steps` (the env steps done: a resume, or a plan shrunk within a call): both
+    schedules continue from where they stood, the rest of them spread over the new plan; None (a fresh run's
+    first plan): what follows the anchor is rescaled to the new plan (`wbm.residual.curriculum.replanned_curriculum`,
     `wbm.rl.flashsac.replanned_lr`). The VOC stage stays.
     """
     cur = replanned_curriculum(ts.curriculum, plan, anchor_env_steps)
@@ -726,13 +727,14 @@ class _Progress:
     ckpts: list[pathlib.Path] = dataclasses.field(default_factory=list)
     """The checkpoints written when the loop ended."""
 
-    def set_plan(self, job: _Job, planned_iters: int, resume: bool = False) -> None:
+    def set_plan(self, job: _Job, planned_iters: int, continue_here: bool) -> None:
         """Plan `planned_iters` iterations: the state's curriculum and lr horizon, and the loggers' totals.
-        `resume`: this call's first plan of a resumed run, from which the schedules continue (`_set_plan`)."""
+        `continue_here` (a resumed call's first plan, a plan shrunk late): the schedules continue from the env
+        steps done over what is left; False (a fresh run's first plan): progress is env steps / plan (`_set_plan`)."""
         steps_per_iter = job.steps_per_iter
         self.planned_iters = planned_iters
         self.plan = float(planned_iters * steps_per_iter)
-        self.ts = _set_plan(self.ts, self.plan, float(self.iteration * steps_per_iter) if resume else None, job.cfg)
+        self.ts = _set_plan(self.ts, self.plan, float(self.iteration * steps_per_iter) if continue_here else None, job.cfg)
         for lg in self.loggers:
             lg.total_env_steps = int(self.plan)
 
@@ -946,7 +948,7 @@ def _time_first_iterations(job: _Job, p: _Progress, metrics, t_call: float) -> N
             left = p.deadline - time.monotonic()
             n_evals = 0 if job.run.eval_minutes is None else int(left / 60.0 / job.run.eval_minutes)
             left -= n_evals * 5.0 + (30.0 if n_evals else 0.0)  # periodic evaluations (first one compiles)
-            p.set_plan(job, p.iteration + max(1, int(0.97 * left / p.iter_time)), resume=p.resumed)
+            p.set_plan(job, p.iteration + max(1, int(0.97 * left / p.iter_time)), continue_here=p.resumed)
             p.plan_provisional = False
             p.budget_plan = (time.monotonic(), p.iteration)
         V, steps = job.num_variants, job.steps_per_iter
@@ -958,13 +960,17 @@ def _time_first_iterations(job: _Job, p: _Progress, metrics, t_call: float) -> N
 
 def _replan_if_late(job: _Job, p: _Progress, now: float) -> None:
     """One timed iteration can be optimistic (host logging, checkpoints, evaluations, a shared CPU): a plan that
-    the measured rate would not finish by the deadline shrinks to what fits, so the VOC schedule still runs its
-    course (the stage reached so far stays; progress since the call's anchor is rescaled: it moves forward)."""
+    the measured rate would not finish by the deadline shrinks to what fits, and the schedules continue from
+    where they stand over the iterations left (the stage reached stays), so the VOC schedule still runs its course.
+
+    Rescaling the progress instead (as a fresh run's first plan does) jumps it forward by old / new plan: a stall
+    at iteration 213 of 628 that shrank the plan to 232 moved progress 0.34 -> 0.92 and the gated run ended at
+    VOC stage 6 of 8 (the budget test, 2026-12-25); the G1's fixed schedule would skip the stages in one step."""
     if p.budget_plan is None or p.iteration < p.budget_plan[1] + 3:
         return
     rate = (now - p.budget_plan[0]) / (p.iteration - p.budget_plan[1])
     if now + (p.planned_iters - p.iteration) * rate > p.deadline:
-        p.set_plan(job, p.iteration + max(1, int(0.97 * (p.deadline - now) / rate)))
+        p.set_plan(job, p.iteration + max(1, int(0.97 * (p.deadline - now) / rate)), continue_here=True)
         job.console.print(
             f"[yellow]{rate:.2f} s per iteration so far: re-planned to {p.planned_iters} iterations = "
             f"{p.plan:.3g} env steps per run[/yellow]"

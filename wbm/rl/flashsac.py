@@ -310,10 +310,10 @@ def cosine_lr(config: FlashSACConfig, fraction: jax.Array) -> jax.Array:
 def replanned_lr(config: FlashSACConfig, ts: FlashSACState, plan: float, resume: bool) -> FlashSACState:
     """`ts` with `plan` env steps per run as the lr's horizon (entries elementwise: `()` or `(V,)` per variant).
 
-    `resume` (the first plan of a resumed call): where the plan changes, the anchor moves to the critic's fraction
-    reached at the updates done, so the lr is continuous and the rest of the cosine runs over the new plan; the
-    same plan moves nothing (the resume is exact). Otherwise (a plan made or shrunk within a call) the anchor
-    stays and the schedule after it is rescaled to the new plan, as a fresh run's first plan always was.
+    `resume` (the first plan of a resumed call, or a plan shrunk within a call): where the plan changes, the anchor
+    moves to the critic's fraction reached at the updates done, so the lr is continuous and the rest of the cosine
+    runs over the new plan; the same plan moves nothing (the resume is exact). Otherwise (a fresh run's first
+    plan) the anchor stays and the schedule after it is rescaled to the new plan.
     """
     new_plan = jnp.full_like(ts.planned_env_steps, float(plan))
     anchor = ts.lr_anchor
