@@ -12,6 +12,8 @@ import textwrap
 
 import pytest
 
+from xla_effort import fast_compile_xla_flags
+
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
 SCRIPT = textwrap.dedent(
@@ -66,7 +68,7 @@ SCRIPT = textwrap.dedent(
 def test_two_device_sharding_matches_one_device():
     env = dict(os.environ)
     env.update(
-        XLA_FLAGS="--xla_force_host_platform_device_count=2",
+        XLA_FLAGS=fast_compile_xla_flags("--xla_force_host_platform_device_count=2"),
         JAX_PLATFORMS="cpu",
         PYTHONPATH=str(REPO) + os.pathsep + env.get("PYTHONPATH", ""),
     )

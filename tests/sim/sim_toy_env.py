@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sim_scenes import finger_box_spec, squeeze_ctrl
+from xla_effort import FAST_COMPILE
 from wbm.sim.contacts import build_contact_layout
 from wbm.sim.env import Applied, Evaluation, InitialState, MjxEnv, PhysicsConfig
 from wbm.rl.env import autoreset_step
@@ -108,7 +109,8 @@ class ToyRun:
             _, (traj, final_obs) = jax.lax.scan(body, init, (actions, step_keys))
             return init, traj, final_obs
 
-        self._rollout = jax.jit(rollout)
+        # Compile-bound (a few envs, a few steps): XLA's least effort (tests/xla_effort.py).
+        self._rollout = jax.jit(rollout, compiler_options=FAST_COMPILE)
 
     def keys(self, seed: int = 0):
         k = jax.random.PRNGKey(seed)

@@ -16,6 +16,7 @@ from robots.sharpa import constants as sc
 from robots.sharpa import model as sm
 from robots.sharpa import wrist_control as wc
 from sim_scenes import BOX_HALF, finger_box_spec, squeeze_ctrl
+from xla_effort import FAST_COMPILE
 from wbm.geometry.spec import ObjectSpec, PartSpec
 from wbm.math import quat_from_axis_angle
 from wbm.rewards.wrench import primitive_wrenches, sample_basis, support
@@ -244,7 +245,7 @@ def test_replayed_layout_matches_the_buffer_mjx_fills():
     model = _mixed_types_model()
     replay = ct.mjx_contact_geoms(model)
     m = mjx.put_model(model)
-    d = jax.jit(lambda m, d: mjx.collision(m, mjx.kinematics(m, d)))(m, mjx.make_data(m))
+    d = jax.jit(lambda m, d: mjx.collision(m, mjx.kinematics(m, d)), compiler_options=FAST_COMPILE)(m, mjx.make_data(m))
     np.testing.assert_array_equal(np.asarray(d._impl.contact.geom), replay)
     assert len({int(x) for x in np.asarray(d._impl.contact.dim)}) == 4
 

@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 import pytest
 from mujoco import mjx
+from xla_effort import FAST_COMPILE
 
 from wbm.geometry.spec import ObjectSpec, PartSpec
 from wbm.math import quat_from_rotvec
@@ -44,7 +45,7 @@ def _table_contacts_c(model, data) -> np.ndarray:
 
 
 def _table_contacts_mjx(model, data) -> np.ndarray:
-    d = jax.jit(mjx.forward)(mjx.put_model(model), mjx.put_data(model, data))
+    d = jax.jit(mjx.forward, compiler_options=FAST_COMPILE)(mjx.put_model(model), mjx.put_data(model, data))  # compile-bound: least effort
     c = d._impl.contact
     active = np.asarray(c.dist) < 0
     touches = np.any(np.asarray(c.geom) == model.geom(S.TABLE_GEOM).id, axis=1)
