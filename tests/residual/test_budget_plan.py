@@ -23,9 +23,9 @@ from wbm.residual.curriculum import PROGRESS_ANCHOR_DEFAULTS, residual_curriculu
 from wbm.residual.train import (
     PROVISIONAL_PLAN, RunConfig, _Progress, _replan_if_late, _set_plan, read_csv_rows, train_variants, variant_grid,
 )
-from wbm.rl.curriculum import CurriculumInfo
 from wbm.rl.checkpoint import RUN_CHECKPOINTS, STATE_FILE, latest_checkpoint
 from wbm.rl.config import NetworkConfig, PPOConfig
+from wbm.rl.curriculum import CurriculumInfo
 from wbm.rl.flashsac import FlashSACState, LrAnchor, cosine_lr, lr_fractions
 from wbm.rl.flashsac_config import FlashSACConfig
 from wbm.rl.toy import PointMass
