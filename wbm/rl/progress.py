@@ -26,6 +26,8 @@ import pathlib
 import time
 from collections.abc import Mapping, Sequence
 
+import numpy as np
+
 from wbm.fileio import atomic_path
 
 # Metrics shown next to the progress bar when present.
@@ -204,7 +206,6 @@ def plot_runs(runs: Mapping[str, Sequence[dict[str, float]]], keys: Sequence[str
     """`plot_rows` for several runs (label -> rows), one line per run in each panel and a legend when labelled."""
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
-        import numpy as np
         from matplotlib.figure import Figure
         from PIL import Image
     except ImportError:
@@ -217,7 +218,7 @@ def plot_runs(runs: Mapping[str, Sequence[dict[str, float]]], keys: Sequence[str
     nrows = math.ceil(len(keys) / ncols)
     width, height = 4.0 * ncols, 2.5 * nrows  # inches
     fig = Figure(figsize=(width, height), dpi=90)
-    FigureCanvasAgg(fig)
+    canvas = FigureCanvasAgg(fig)
     # Fixed margins (inches) and at most ~4 ticks an axis instead of the constrained layout: a residual run's
     # 26 panels, drawn as each run ends, 8.5 -> 1.9 CPU s (its layout solver ~5 s, the tick labels most of the
     # rest; docs/benchmarks.md, "Issue 31, seventh pass").
@@ -237,7 +238,6 @@ def plot_runs(runs: Mapping[str, Sequence[dict[str, float]]], keys: Sequence[str
         if i == 0 and any(runs):
             ax.legend(fontsize=7)
     fig.supxlabel("env steps", fontsize=9)
-    canvas = fig.canvas
     canvas.draw()
     # Stored with a 256-colour palette: line plots lose nothing visible, and the file is a third (a G1 residual's
     # 43 panels 566 -> 212 KB). Shipped curves travel with every GPU call, whose tree is capped at 64 MiB.
